@@ -1,0 +1,50 @@
+cmake_minimum_required(VERSION 3.20)
+project(nimbus VERSION 0.1 LANGUAGES C CXX)
+
+# nimbus: a SIMD, multithreaded CPU volume renderer.  C17 everywhere; the one
+# C++ file is the OpenImageIO shim behind src/image.h.
+
+set(CMAKE_C_STANDARD 17)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+
+set(NB_SANITIZE "" CACHE STRING "Sanitizers to build with: address,undefined or thread")
+
+add_compile_options(-Wall -Wextra -Werror -Wshadow -Wno-unused-parameter)
+if(NB_SANITIZE)
+  add_compile_options(-fsanitize=${NB_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${NB_SANITIZE})
+endif()
+
+find_package(Threads REQUIRED)
+find_package(OpenImageIO REQUIRED)
+# OpenImageIO's imported target names include directories (OpenCV's) that
+# Debian does not install; CMake's generate step fails on a missing one.
+get_target_property(_oiio_inc OpenImageIO::OpenImageIO INTERFACE_INCLUDE_DIRECTORIES)
+set(_oiio_inc_ok "")
+foreach(_d IN LISTS _oiio_inc)
+  if(EXISTS "${_d}")
+    list(APPEND _oiio_inc_ok "${_d}")
+  endif()
+endforeach()
+set_target_properties(OpenImageIO::OpenImageIO PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_oiio_inc_ok}")
+
+# Where the practice's data and the project's headers are looked for by default.
+get_filename_component(_nb_shared_volumes "${CMAKE_SOURCE_DIR}/../shared/volumes" ABSOLUTE)
+set(NB_DATA_DIR "${_nb_shared_volumes}" CACHE PATH "Directory with the practice's .data files")
+set(NB_VOLUMES_DIR "${CMAKE_SOURCE_DIR}/volumes")
+
+add_subdirectory(kernels)
+add_subdirectory(src)
+
+include(CTest)
+if(BUILD_TESTING)
+  add_subdirectory(tests)
+endif()
+add_subdirectory(perf)

@@ -1,0 +1,45 @@
+/* reference.c: the double-precision kernel, the oracle every faster kernel is
+ * tested against.  March code: march_impl.h. */
+#include <math.h>
+
+#include "kernel.h"
+
+#define REAL double
+#define FN(name) ref_##name
+#define R_EXP exp
+#define R_EXPM1 expm1
+#include "march_impl.h"
+
+int nb_slab_ref(const double o[3], const double d[3], const double bmin[3], const double bmax[3],
+                double *tmin, double *tmax)
+{
+    return ref_slab(o, d, bmin, bmax, tmin, tmax);
+}
+
+double nb_sample_level_ref(const nb_klevel *lv, const double p[3])
+{
+    return ref_sample_level(lv, p);
+}
+
+double nb_sample_lod_ref(const nb_klevel *lv, int nlevels, double lod, const double p[3])
+{
+    return ref_sample_lod(lv, nlevels, lod, p);
+}
+
+void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
+                  double tmax, int hit, double out[4])
+{
+    ref_trace(ks, o, d, tmin, tmax, hit, out);
+}
+
+static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba)
+{
+    for (int i = 0; i < sp->n; i++) {
+        double out[4];
+        ref_trace(ks, sp->o, sp->d[i], sp->tmin[i], sp->tmax[i], sp->hit[i], out);
+        for (int c = 0; c < 4; c++)
+            rgba[4 * i + c] = (float)out[c];
+    }
+}
+
+const nb_kernel nb_kernel_reference = { "reference", ref_span };

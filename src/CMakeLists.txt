@@ -1,0 +1,14 @@
+# libnimbus: volumes, scene, frames and tiles, images.  The command line is
+# a client of the library's public header (nimbus.h), like viewer/ and perf/.
+add_library(nimbus STATIC alloc.c volume.c procedural.c scene.c pool.c frame.c image.cpp)
+target_include_directories(nimbus PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(nimbus PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
+target_link_libraries(nimbus PUBLIC nb_kernels Threads::Threads m PRIVATE OpenImageIO::OpenImageIO)
+
+add_library(nb_cli STATIC cli.c)
+target_compile_definitions(nb_cli PUBLIC NB_VOLUMES_DIR="${NB_VOLUMES_DIR}")
+target_link_libraries(nb_cli PUBLIC nimbus)
+
+add_executable(nimbus_cmd main.c)
+set_target_properties(nimbus_cmd PROPERTIES OUTPUT_NAME nimbus RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_link_libraries(nimbus_cmd PRIVATE nb_cli)

@@ -1,0 +1,375 @@
+/* cli.c: `nimbus render`: options to a scene, a frame, an image file.
+ *
+ * Exit codes: 0 done; 2 a bad command line (nothing is rendered or
+ * written); 1 a failure while loading, rendering or writing.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <errno.h>
+#include <getopt.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "cli.h"
+
+#define DEG (3.14159265358979323846 / 180.0)
+
+static const char usage[] =
+    "usage: nimbus render [options]\n"
+    "\n"
+    "Renders one frame of a volume and writes it as PNG or OpenEXR.\n"
+    "\n"
+    "Stage and medium (defaults are SPEC.md's, by mode):\n"
+    "  --mode K             stage 1..7: 1 thickness, 2 constant absorption, 3 mid-point\n"
+    "                       sample, 4 absorption march, 5 single scattering, 6 + ambient,\n"
+    "                       7 chromatic (default 5)\n"
+    "  --steps N            view steps (default 64)\n"
+    "  --light-steps M      light steps per view step (default 16)\n"
+    "  --absorption A       sigma_a, one value or r,g,b (default 1 in modes 1-4, 0 in 5-7)\n"
+    "  --scattering S       sigma_s, one value or r,g,b (default 4; 2,4,8 in mode 7)\n"
+    "                       per-channel values need mode 7\n"
+    "  --light-color C      light colour, one value or r,g,b (default 16)\n"
+    "  --ambient C          ambient light, one value or r,g,b (default 2.4,3.2,4)\n"
+    "  --background r,g,b   background colour (default 0.6,0.8,1)\n"
+    "  --shadow-lod L       read shadow samples from mip level L, fractional levels\n"
+    "                       blend (default 0: full resolution)\n"
+    "  --composite RULE     course (the practice's look, default) or physical\n"
+    "\n"
+    "Camera and light:\n"
+    "  --width W, --height H   image size in pixels (default 640 x 480)\n"
+    "  --distance D         camera distance from the origin (default 2.5)\n"
+    "  --pitch DEG          camera pitch in degrees (default 15)\n"
+    "  --yaw DEG            camera yaw in degrees (default 90)\n"
+    "  --fov DEG            vertical field of view in degrees (default 90)\n"
+    "  --light-time T       light direction normalize(cos T, 1, sin T) (default 0)\n"
+    "  --light-dir x,y,z    light direction, pointing toward the light (overrides\n"
+    "                       --light-time)\n"
+    "\n"
+    "Data and execution:\n"
+    "  --volume V           procedural (default, built in), a header FILE.nhdr, or the\n"
+    "                       name of one in nimbus's volumes/ (disney_cloud,\n"
+    "                       disney_cloud_ao, bunny, cloud)\n"
+    "  --kernel K           scalar (default) or reference (double precision)\n"
+    "  --threads T          worker threads, 0 = the calling thread (default: one per core)\n"
+    "  --tile S             tile edge in pixels (default 16)\n"
+    "  -o, --output FILE    image to write, .png or .exr (default nimbus.png)\n"
+    "  -q, --quiet          print nothing on success\n"
+    "  -h, --help           this text\n"
+    "\n"
+    "Exit status: 0 done, 1 a failure loading, rendering or writing, 2 a bad option.\n";
+
+static int bad(const char *opt, const char *val, const char *want)
+{
+    fprintf(stderr, "nimbus: %s: '%s' is not %s\n", opt, val, want);
+    return 2;
+}
+
+static int parse_int(const char *opt, const char *s, long lo, long hi, int *out)
+{
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (!*s || *end || errno == ERANGE) {
+        return bad(opt, s, "a whole number");
+    }
+    if (v < lo || v > hi) {
+        fprintf(stderr, "nimbus: %s: %s is out of range (%ld..%ld)\n", opt, s, lo, hi);
+        return 2;
+    }
+    *out = (int)v;
+    return 0;
+}
+
+static int parse_real(const char *opt, const char *s, double lo, double hi, double *out)
+{
+    char *end;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (!*s || *end || !isfinite(v) || errno == ERANGE)
+        return bad(opt, s, "a finite number");
+    if (v < lo || v > hi) {
+        fprintf(stderr, "nimbus: %s: %s is out of range (%g..%g)\n", opt, s, lo, hi);
+        return 2;
+    }
+    *out = v;
+    return 0;
+}
+
+/* One value (copied to all three) or exactly three separated by commas. */
+static int parse_rgb(const char *opt, const char *s, double lo, double hi, double out[3],
+                     int allow_one)
+{
+    char buf[256];
+    if (strlen(s) >= sizeof buf)
+        return bad(opt, s, "r,g,b");
+    strcpy(buf, s);
+    char *parts[4];
+    int n = 0;
+    for (char *p = buf;; p++) {
+        if (n == 4)
+            return bad(opt, s, allow_one ? "one number or r,g,b" : "x,y,z");
+        parts[n++] = p;
+        p = strchr(p, ',');
+        if (!p)
+            break;
+        *p = '\0';
+    }
+    if (n != 3 && !(allow_one && n == 1))
+        return bad(opt, s, allow_one ? "one number or r,g,b" : "three numbers x,y,z");
+    for (int i = 0; i < n; i++)
+        if (parse_real(opt, parts[i], lo, hi, &out[i]))
+            return 2;
+    if (n == 1)
+        out[1] = out[2] = out[0];
+    return 0;
+}
+
+enum {
+    O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
+    O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE
+};
+
+static const struct option options[] = {
+    { "mode", required_argument, 0, O_MODE },
+    { "steps", required_argument, 0, O_STEPS },
+    { "light-steps", required_argument, 0, O_LSTEPS },
+    { "absorption", required_argument, 0, O_ABS },
+    { "scattering", required_argument, 0, O_SCAT },
+    { "light-color", required_argument, 0, O_LCOL },
+    { "ambient", required_argument, 0, O_AMB },
+    { "background", required_argument, 0, O_BG },
+    { "shadow-lod", required_argument, 0, O_LOD },
+    { "composite", required_argument, 0, O_COMP },
+    { "width", required_argument, 0, O_W },
+    { "height", required_argument, 0, O_H },
+    { "distance", required_argument, 0, O_DIST },
+    { "pitch", required_argument, 0, O_PITCH },
+    { "yaw", required_argument, 0, O_YAW },
+    { "fov", required_argument, 0, O_FOV },
+    { "light-time", required_argument, 0, O_LTIME },
+    { "light-dir", required_argument, 0, O_LDIR },
+    { "volume", required_argument, 0, O_VOL },
+    { "kernel", required_argument, 0, O_KERNEL },
+    { "threads", required_argument, 0, O_THREADS },
+    { "tile", required_argument, 0, O_TILE },
+    { "output", required_argument, 0, 'o' },
+    { "quiet", no_argument, 0, 'q' },
+    { "help", no_argument, 0, 'h' },
+    { 0, 0, 0, 0 },
+};
+
+/* Values given on the command line, applied over the mode's defaults. */
+typedef struct given {
+    unsigned set; /* bit (option - O_MODE) */
+    nb_scene v;
+    double light_time;
+} given;
+
+#define SET(g, o) ((g)->set & (1u << ((o)-O_MODE)))
+
+static int parse_one(int o, const char *arg, given *g, nb_cli *c)
+{
+    const double big = 1e9, huge = 1e30;
+    nb_scene *v = &g->v;
+    g->set |= o >= O_MODE ? 1u << (o - O_MODE) : 0;
+    switch (o) {
+    case O_MODE: return parse_int("--mode", arg, 1, 7, &v->mode);
+    case O_STEPS: return parse_int("--steps", arg, 1, 1000000, &v->steps);
+    case O_LSTEPS: return parse_int("--light-steps", arg, 1, 1000000, &v->light_steps);
+    case O_ABS: return parse_rgb("--absorption", arg, 0, big, v->absorption, 1);
+    case O_SCAT: return parse_rgb("--scattering", arg, 0, big, v->scattering, 1);
+    case O_LCOL: return parse_rgb("--light-color", arg, 0, huge, v->light_color, 1);
+    case O_AMB: return parse_rgb("--ambient", arg, 0, huge, v->ambient, 1);
+    case O_BG: return parse_rgb("--background", arg, 0, huge, v->background, 1);
+    case O_LOD: return parse_real("--shadow-lod", arg, 0, NB_LOD_MAX, &v->shadow_lod);
+    case O_COMP:
+        if (!strcmp(arg, "course"))
+            v->composite = NB_COMPOSITE_COURSE;
+        else if (!strcmp(arg, "physical"))
+            v->composite = NB_COMPOSITE_PHYSICAL;
+        else
+            return bad("--composite", arg, "course or physical");
+        return 0;
+    case O_W: return parse_int("--width", arg, 1, 16384, &v->width);
+    case O_H: return parse_int("--height", arg, 1, 16384, &v->height);
+    case O_DIST: return parse_real("--distance", arg, 0, 1e7, &v->distance);
+    case O_PITCH: return parse_real("--pitch", arg, -1e6, 1e6, &v->pitch);
+    case O_YAW: return parse_real("--yaw", arg, -1e6, 1e6, &v->yaw);
+    case O_FOV:
+        if (parse_real("--fov", arg, 0, 180, &v->fov))
+            return 2;
+        if (v->fov <= 0 || v->fov >= 180)
+            return bad("--fov", arg, "an angle between 0 and 180 degrees");
+        return 0;
+    case O_LTIME: return parse_real("--light-time", arg, -1e9, 1e9, &g->light_time);
+    case O_LDIR:
+        if (parse_rgb("--light-dir", arg, -huge, huge, v->light_dir, 0))
+            return 2;
+        if (v->light_dir[0] == 0 && v->light_dir[1] == 0 && v->light_dir[2] == 0)
+            return bad("--light-dir", arg, "a non-zero direction");
+        return 0;
+    case O_VOL:
+        if (!*arg)
+            return bad("--volume", arg, "a volume name or file");
+        c->volume = arg;
+        return 0;
+    case O_KERNEL:
+        for (const char *const *k = nb_kernel_names(); *k; k++)
+            if (!strcmp(arg, *k)) {
+                c->kernel = arg;
+                return 0;
+            }
+        return bad("--kernel", arg, "a kernel: scalar or reference");
+    case O_THREADS: return parse_int("--threads", arg, 0, NB_THREADS_MAX, &c->threads);
+    case O_TILE: return parse_int("--tile", arg, 1, NB_TILE_MAX, &c->tile);
+    case 'o':
+        if (nb_image_format_of(arg) == NB_IMAGE_NONE)
+            return bad("--output", arg, "a file name ending in .png or .exr");
+        c->output = arg;
+        return 0;
+    case 'q': c->quiet = 1; return 0;
+    }
+    return 2;
+}
+
+int nb_cli_parse(int argc, char **argv, nb_cli *c)
+{
+    memset(c, 0, sizeof *c);
+    c->threads = -1;
+    c->volume = "procedural";
+    c->output = "nimbus.png";
+    given g = { 0 };
+    optind = 1;
+    opterr = 0;
+    int o;
+    while ((o = getopt_long(argc, argv, ":o:qh", options, NULL)) != -1) {
+        if (o == 'h') {
+            fputs(usage, stdout);
+            return -1;
+        }
+        if (o == '?') {
+            fprintf(stderr, "nimbus: unknown option '%s' (see nimbus render --help)\n",
+                    argv[optind - 1]);
+            return 2;
+        }
+        if (o == ':') {
+            fprintf(stderr, "nimbus: option '%s' needs a value\n", argv[optind - 1]);
+            return 2;
+        }
+        int rc = parse_one(o, optarg, &g, c);
+        if (rc)
+            return rc;
+    }
+    if (optind < argc) {
+        fprintf(stderr, "nimbus: unexpected argument '%s' (see nimbus render --help)\n",
+                argv[optind]);
+        return 2;
+    }
+    nb_scene *s = &c->scene;
+    nb_scene_defaults(s, SET(&g, O_MODE) ? g.v.mode : 5);
+    if (SET(&g, O_STEPS)) s->steps = g.v.steps;
+    if (SET(&g, O_LSTEPS)) s->light_steps = g.v.light_steps;
+    if (SET(&g, O_ABS)) memcpy(s->absorption, g.v.absorption, sizeof s->absorption);
+    if (SET(&g, O_SCAT)) memcpy(s->scattering, g.v.scattering, sizeof s->scattering);
+    if (SET(&g, O_LCOL)) memcpy(s->light_color, g.v.light_color, sizeof s->light_color);
+    if (SET(&g, O_AMB)) memcpy(s->ambient, g.v.ambient, sizeof s->ambient);
+    if (SET(&g, O_BG)) memcpy(s->background, g.v.background, sizeof s->background);
+    if (SET(&g, O_LOD)) s->shadow_lod = g.v.shadow_lod;
+    if (SET(&g, O_COMP)) s->composite = g.v.composite;
+    if (SET(&g, O_W)) s->width = g.v.width;
+    if (SET(&g, O_H)) s->height = g.v.height;
+    if (SET(&g, O_DIST)) s->distance = g.v.distance;
+    if (SET(&g, O_PITCH)) s->pitch = g.v.pitch * DEG;
+    if (SET(&g, O_YAW)) s->yaw = g.v.yaw * DEG;
+    if (SET(&g, O_FOV)) s->fov = g.v.fov * DEG;
+    if (SET(&g, O_LTIME)) nb_light_dir_at(g.light_time, s->light_dir);
+    if (SET(&g, O_LDIR)) memcpy(s->light_dir, g.v.light_dir, sizeof s->light_dir);
+    /* Per-channel media need mode 7: say so before anything is loaded. */
+    nb_err err;
+    if (nb_scene_validate(s, &err) != NB_OK) {
+        fprintf(stderr, "nimbus: %s\n", err.msg);
+        return 2;
+    }
+    return 0;
+}
+
+/* procedural, a path to a header, or a header's name in volumes/. */
+int nb_cli_load_volume(const char *spec, nb_volume **out)
+{
+    nb_err err;
+    nb_status s;
+    if (!strcmp(spec, "procedural")) {
+        s = nb_volume_procedural(out, &err);
+    } else if (strchr(spec, '/') || strstr(spec, ".nhdr")) {
+        s = nb_volume_load(spec, out, &err);
+    } else {
+        char path[4096];
+        snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, spec);
+        s = nb_volume_load(path, out, &err);
+        if (s == NB_ERR_IO)
+            snprintf(err.msg, sizeof err.msg, "no volume '%s': not a file, and no %s/%s.nhdr",
+                     spec, NB_VOLUMES_DIR, spec);
+    }
+    if (s != NB_OK) {
+        fprintf(stderr, "nimbus: %s\n", err.msg);
+        return 1;
+    }
+    return 0;
+}
+
+double nb_cli_now_ms(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec * 1e3 + t.tv_nsec / 1e6;
+}
+
+int nb_cli_render(int argc, char **argv)
+{
+    nb_cli c;
+    int rc = nb_cli_parse(argc, argv, &c);
+    if (rc)
+        return rc < 0 ? 0 : rc;
+    nb_volume *vol = NULL;
+    nb_renderer *r = NULL;
+    float *rgba = NULL;
+    nb_err err;
+    if ((rc = nb_cli_load_volume(c.volume, &vol)))
+        goto done;
+    c.scene.volume = vol;
+    nb_renderer_desc rd = { .threads = c.threads, .tile = c.tile, .kernel = c.kernel };
+    rc = 1;
+    if (nb_renderer_create(&rd, &r, &err) != NB_OK) {
+        fprintf(stderr, "nimbus: %s\n", err.msg);
+        goto done;
+    }
+    rgba = malloc((size_t)c.scene.width * c.scene.height * 4 * sizeof *rgba);
+    if (!rgba) {
+        fprintf(stderr, "nimbus: out of memory for a %d x %d image\n", c.scene.width,
+                c.scene.height);
+        goto done;
+    }
+    double t0 = nb_cli_now_ms();
+    if (nb_render(r, &c.scene, rgba, &err) != NB_OK) {
+        fprintf(stderr, "nimbus: %s\n", err.msg);
+        goto done;
+    }
+    double ms = nb_cli_now_ms() - t0;
+    if (nb_image_write(c.output, c.scene.width, c.scene.height, rgba, &err) != NB_OK) {
+        fprintf(stderr, "nimbus: %s\n", err.msg);
+        goto done;
+    }
+    if (!c.quiet)
+        printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms  -> %s\n",
+               c.scene.mode, c.scene.width, c.scene.height, c.scene.steps, c.scene.light_steps,
+               nb_renderer_kernel_name(r), nb_renderer_threads(r), c.tile ? c.tile : NB_TILE_DEFAULT,
+               ms, c.output);
+    rc = 0;
+done:
+    free(rgba);
+    nb_renderer_destroy(r);
+    nb_volume_destroy(vol);
+    return rc;
+}

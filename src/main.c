@@ -1,0 +1,27 @@
+/* main.c: the `nimbus` command: dispatches to its subcommands. */
+#include <stdio.h>
+#include <string.h>
+
+#include "cli.h"
+
+static const char usage[] =
+    "usage: nimbus COMMAND [options]\n"
+    "\n"
+    "A SIMD, multithreaded CPU volume renderer.\n"
+    "\n"
+    "commands:\n"
+    "  render     render one frame to a PNG or OpenEXR file (nimbus render --help)\n"
+    "  help       this text\n";
+
+int main(int argc, char **argv)
+{
+    if (argc < 2 || !strcmp(argv[1], "help") || !strcmp(argv[1], "--help") ||
+        !strcmp(argv[1], "-h")) {
+        fputs(usage, argc < 2 ? stderr : stdout);
+        return argc < 2 ? 2 : 0;
+    }
+    if (!strcmp(argv[1], "render"))
+        return nb_cli_render(argc - 1, argv + 1);
+    fprintf(stderr, "nimbus: unknown command '%s' (see nimbus --help)\n", argv[1]);
+    return 2;
+}

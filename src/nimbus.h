@@ -1,0 +1,168 @@
+/* nimbus.h: the library's public interface.
+ *
+ * What an image means is defined by SPEC.md (shared/), stage by stage; this
+ * header is the way in for the command line, the viewer, the tests and perf/.
+ * Volumes are loaded once and are read-only afterwards; a renderer owns a
+ * worker pool and renders one frame at a time.  Every function may be called
+ * from any thread, but one renderer renders one frame at a time.
+ */
+#ifndef NIMBUS_H
+#define NIMBUS_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---- status ----------------------------------------------------------- */
+
+typedef enum nb_status {
+    NB_OK = 0,
+    NB_ERR_ARG,         /* a value out of its range, or an unknown name     */
+    NB_ERR_IO,          /* a file could not be opened, read or written       */
+    NB_ERR_FORMAT,      /* a file's contents contradict its header           */
+    NB_ERR_NOT_FOUND,   /* a named file is nowhere on the search path        */
+    NB_ERR_UNSUPPORTED, /* a valid request nimbus does not implement         */
+    NB_ERR_NOMEM        /* an allocation failed                              */
+} nb_status;
+
+/* Detail for a failed call: one line, names the file and the fault. */
+typedef struct nb_err {
+    char msg[512];
+} nb_err;
+
+const char *nb_status_string(nb_status s);
+
+/* ---- volumes (src/volume.c) -------------------------------------------- */
+
+typedef struct nb_volume nb_volume;
+
+typedef enum nb_voxel_type { NB_U8 = 1, NB_F32 = 2 } nb_voxel_type;
+
+typedef struct nb_volume_info {
+    int nx, ny, nz;          /* level-0 texels, x fastest                     */
+    nb_voxel_type type;      /* U8: density = texel / 255; F32: density as is */
+    double bbox_min[3];      /* world units                                   */
+    double bbox_max[3];
+    int levels;              /* mip levels, level 0 included                  */
+    char name[128];          /* for messages: the header's file name          */
+} nb_volume_info;
+
+/* Loads a detached NRRD header (.nhdr) and its raw data file.  The data file
+ * is looked for beside the header, then in each directory of the
+ * environment variable NIMBUS_DATA_PATH (':'-separated), then in the
+ * practice's data directory that the build was configured with. */
+nb_status nb_volume_load(const char *nhdr_path, nb_volume **out, nb_err *err);
+
+/* Parses a header held in memory (the fuzzers' and tests' entry point).
+ * header_dir is where a relative data file is looked for first. */
+nb_status nb_volume_load_mem(const char *text, size_t len, const char *header_dir,
+                             const char *name, nb_volume **out, nb_err *err);
+
+/* Builds a volume from texels in memory (copied): data is nx*ny*nz values of
+ * the given type, x fastest. */
+nb_status nb_volume_create(int nx, int ny, int nz, nb_voxel_type type, const void *data,
+                           const double bbox_min[3], const double bbox_max[3],
+                           const char *name, nb_volume **out, nb_err *err);
+
+/* The built-in procedural cloud: deterministic, needs no data file. */
+nb_status nb_volume_procedural(nb_volume **out, nb_err *err);
+
+void nb_volume_destroy(nb_volume *v); /* accepts NULL */
+void nb_volume_get_info(const nb_volume *v, nb_volume_info *info);
+
+/* Density at world point p, sampled as SPEC.md says (trilinear over texel
+ * centres, clamp to edge) at mip level lod (fractional levels blend the two
+ * nearest).  Double precision: the reference sampler. */
+double nb_volume_sample(const nb_volume *v, double lod, const double p[3]);
+
+/* Texel (i, j, k) of mip level `level`, as a density. */
+double nb_volume_texel(const nb_volume *v, int level, int i, int j, int k);
+void nb_volume_level_size(const nb_volume *v, int level, int size[3]);
+
+/* ---- scene ------------------------------------------------------------- */
+
+enum { NB_MODE_MIN = 1, NB_MODE_MAX = 7, NB_LOD_MAX = 24 };
+
+typedef enum nb_composite { NB_COMPOSITE_COURSE = 0, NB_COMPOSITE_PHYSICAL = 1 } nb_composite;
+
+typedef struct nb_scene {
+    const nb_volume *volume;
+    int mode;               /* 1..7, SPEC.md's stages                         */
+    int width, height;      /* pixels                                         */
+    int steps;              /* N: view steps                                  */
+    int light_steps;        /* M: light steps per view step                   */
+    double absorption[3];   /* sigma_a per channel (grey: all three equal)    */
+    double scattering[3];   /* sigma_s per channel                            */
+    double light_color[3];  /* Lc                                             */
+    double ambient[3];      /* La                                             */
+    double background[3];   /* B                                              */
+    double light_dir[3];    /* toward the light; normalised by the renderer   */
+    double shadow_lod;      /* mip level of the shadow samples (0 = off)      */
+    nb_composite composite;
+    double distance, pitch, yaw; /* camera, world units and radians           */
+    double fov;             /* vertical field of view, radians                */
+} nb_scene;
+
+/* Fills s with SPEC.md's defaults for `mode` (coefficients depend on it). */
+void nb_scene_defaults(nb_scene *s, int mode);
+
+/* L = normalize(cos t, 1, sin t). */
+void nb_light_dir_at(double t, double dir[3]);
+
+/* Checks every value (not the volume); the message names the first bad one. */
+nb_status nb_scene_validate(const nb_scene *s, nb_err *err);
+
+/* The camera ray through the centre of pixel (px, py), py = 0 the top row:
+ * origin o and unit direction d in world space.  The one definition. */
+void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double d[3]);
+
+/* The slab test of SPEC.md: [tmin, tmax] of the ray o + t d in the box,
+ * tmin clamped to 0.  Returns 0 when the ray misses (tmin >= tmax). */
+int nb_ray_box(const double o[3], const double d[3], const double bmin[3],
+               const double bmax[3], double *tmin, double *tmax);
+
+/* ---- rendering (src/frame.c) -------------------------------------------- */
+
+typedef struct nb_renderer nb_renderer;
+
+typedef struct nb_renderer_desc {
+    int threads;            /* workers; 0 = render on the calling thread;
+                               -1 = one per online core                       */
+    int tile;               /* tile edge in pixels; 0 = the default           */
+    const char *kernel;     /* "reference", "scalar"; NULL = the default      */
+} nb_renderer_desc;
+
+enum { NB_TILE_DEFAULT = 16, NB_THREADS_MAX = 256, NB_TILE_MAX = 4096 };
+
+nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err);
+void nb_renderer_destroy(nb_renderer *r); /* accepts NULL */
+const char *nb_renderer_kernel_name(const nb_renderer *r);
+int nb_renderer_threads(const nb_renderer *r);
+
+/* Renders s into rgba: width * height * 4 floats, row 0 at the top, linear
+ * RGB already composited over the background, A the stage's opacity. */
+nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err);
+
+/* Names of the kernels this build has, NULL-terminated. */
+const char *const *nb_kernel_names(void);
+
+/* ---- images (src/image.cpp, behind a C interface) ------------------------ */
+
+typedef enum nb_image_format { NB_IMAGE_NONE = 0, NB_IMAGE_PNG, NB_IMAGE_EXR } nb_image_format;
+
+/* The format a file name asks for by its extension (case-insensitive). */
+nb_image_format nb_image_format_of(const char *path);
+
+/* Writes rgba (as nb_render fills it): PNG as 8-bit RGB, clamped and
+ * rounded, no sRGB curve; EXR as 32-bit float RGBA, unclamped.  Writes a
+ * temporary file beside `path` and renames it: no partial file is left. */
+nb_status nb_image_write(const char *path, int width, int height, const float *rgba,
+                         nb_err *err);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

@@ -1,0 +1,158 @@
+/* scene.c: SPEC.md's scene conventions: defaults, the camera's ray through
+ * a pixel, the light direction, and the checks of a scene's values.
+ * Pure functions of their arguments; callable from any thread.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "internal.h"
+
+#define PI 3.14159265358979323846
+
+/* Largest accepted step counts and coefficients: beyond them a frame takes
+ * hours or the optical depths leave float range for no visible change. */
+#define NB_MAX_STEPS 1000000
+#define NB_MAX_SIGMA 1e9
+#define NB_MAX_SIZE 16384
+
+void nb_scene_defaults(nb_scene *s, int mode)
+{
+    memset(s, 0, sizeof *s);
+    s->mode = mode;
+    s->width = 640;
+    s->height = 480;
+    s->steps = 64;
+    s->light_steps = 16;
+    double sa = mode >= 5 ? 0.0 : 1.0;
+    for (int c = 0; c < 3; c++) {
+        s->absorption[c] = sa;
+        s->scattering[c] = 4.0;
+        s->light_color[c] = 16.0;
+    }
+    if (mode == 7) {
+        s->scattering[0] = 2.0;
+        s->scattering[2] = 8.0;
+    }
+    const double B[3] = { 0.6, 0.8, 1.0 };
+    for (int c = 0; c < 3; c++) {
+        s->background[c] = B[c];
+        s->ambient[c] = 4.0 * B[c];
+    }
+    nb_light_dir_at(0.0, s->light_dir);
+    s->shadow_lod = 0.0;
+    s->composite = NB_COMPOSITE_COURSE;
+    s->distance = 2.5;
+    s->pitch = PI / 12;
+    s->yaw = PI / 2;
+    s->fov = PI / 2;
+}
+
+void nb_light_dir_at(double t, double dir[3])
+{
+    double x = cos(t), z = sin(t), n = sqrt(x * x + 1.0 + z * z);
+    dir[0] = x / n;
+    dir[1] = 1.0 / n;
+    dir[2] = z / n;
+}
+
+/* view = T(0, 0, -distance) . Rx(pitch) . Ry(yaw), so world = Ry^T Rx^T view:
+ * the rows of rot are that product, eye its image of the view-space origin. */
+void nb_camera_setup(const nb_scene *s, nb_camera *cam)
+{
+    double cp = cos(s->pitch), sp = sin(s->pitch), cy = cos(s->yaw), sy = sin(s->yaw);
+    const double m[3][3] = { { cy, sy * sp, -sy * cp }, { 0, cp, sp }, { sy, -cy * sp, cy * cp } };
+    memcpy(cam->rot, m, sizeof m);
+    for (int a = 0; a < 3; a++)
+        cam->eye[a] = m[a][2] * s->distance;
+    cam->th = tan(s->fov / 2);
+    cam->width = s->width;
+    cam->height = s->height;
+}
+
+void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], double d[3])
+{
+    double W = cam->width, H = cam->height;
+    double xn = 2.0 * (px + 0.5) / W - 1.0, yn = 1.0 - 2.0 * (py + 0.5) / H;
+    const double v[3] = { xn * cam->th * W / H, yn * cam->th, -1.0 };
+    double n2 = 0;
+    for (int a = 0; a < 3; a++) {
+        o[a] = cam->eye[a];
+        d[a] = cam->rot[a][0] * v[0] + cam->rot[a][1] * v[1] + cam->rot[a][2] * v[2];
+        n2 += d[a] * d[a];
+    }
+    double n = sqrt(n2);
+    for (int a = 0; a < 3; a++)
+        d[a] /= n;
+}
+
+void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double d[3])
+{
+    nb_camera cam;
+    nb_camera_setup(s, &cam);
+    nb_camera_ray_at(&cam, px, py, o, d);
+}
+
+int nb_ray_box(const double o[3], const double d[3], const double bmin[3], const double bmax[3],
+               double *tmin, double *tmax)
+{
+    return nb_slab_ref(o, d, bmin, bmax, tmin, tmax);
+}
+
+static int finite_in(double v, double lo, double hi)
+{
+    return isfinite(v) && v >= lo && v <= hi;
+}
+
+static nb_status check3(const double v[3], double lo, double hi, const char *what, nb_err *err)
+{
+    for (int c = 0; c < 3; c++)
+        if (!finite_in(v[c], lo, hi))
+            return nb_fail(err, NB_ERR_ARG, "%s must be finite, from %g to %g (got %g)", what, lo,
+                           hi, v[c]);
+    return NB_OK;
+}
+
+static int grey(const double v[3])
+{
+    return v[0] == v[1] && v[1] == v[2];
+}
+
+nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
+{
+    nb_status st;
+    if (s->mode < NB_MODE_MIN || s->mode > NB_MODE_MAX)
+        return nb_fail(err, NB_ERR_ARG, "mode must be 1..7 (got %d)", s->mode);
+    if (s->width < 1 || s->width > NB_MAX_SIZE || s->height < 1 || s->height > NB_MAX_SIZE)
+        return nb_fail(err, NB_ERR_ARG, "width and height must be 1..%d (got %d x %d)",
+                       NB_MAX_SIZE, s->width, s->height);
+    if (s->steps < 1 || s->steps > NB_MAX_STEPS || s->light_steps < 1 ||
+        s->light_steps > NB_MAX_STEPS)
+        return nb_fail(err, NB_ERR_ARG, "steps and light steps must be 1..%d (got %d, %d)",
+                       NB_MAX_STEPS, s->steps, s->light_steps);
+    if ((st = check3(s->absorption, 0, NB_MAX_SIGMA, "absorption", err)) ||
+        (st = check3(s->scattering, 0, NB_MAX_SIGMA, "scattering", err)) ||
+        (st = check3(s->light_color, 0, 1e30, "light colour", err)) ||
+        (st = check3(s->ambient, 0, 1e30, "ambient", err)) ||
+        (st = check3(s->background, 0, 1e30, "background", err)) ||
+        (st = check3(s->light_dir, -1e30, 1e30, "light direction", err)))
+        return st;
+    double l2 = s->light_dir[0] * s->light_dir[0] + s->light_dir[1] * s->light_dir[1] +
+                s->light_dir[2] * s->light_dir[2];
+    if (!(l2 > 1e-200) || !isfinite(l2))
+        return nb_fail(err, NB_ERR_ARG, "the light direction must not be zero");
+    if (s->mode != 7 && (!grey(s->absorption) || !grey(s->scattering)))
+        return nb_fail(err, NB_ERR_ARG, "per-channel absorption or scattering needs mode 7");
+    if (!finite_in(s->shadow_lod, 0, NB_LOD_MAX))
+        return nb_fail(err, NB_ERR_ARG, "shadow LOD must be 0..%d (got %g)", NB_LOD_MAX,
+                       s->shadow_lod);
+    if (s->composite != NB_COMPOSITE_COURSE && s->composite != NB_COMPOSITE_PHYSICAL)
+        return nb_fail(err, NB_ERR_ARG, "unknown compositing rule %d", (int)s->composite);
+    if (!finite_in(s->distance, 0, 1e7))
+        return nb_fail(err, NB_ERR_ARG, "distance must be finite, 0..1e7 (got %g)", s->distance);
+    if (!finite_in(s->pitch, -1e6, 1e6) || !finite_in(s->yaw, -1e6, 1e6))
+        return nb_fail(err, NB_ERR_ARG, "pitch and yaw must be finite (got %g, %g)", s->pitch,
+                       s->yaw);
+    if (!(s->fov > 0 && s->fov < PI))
+        return nb_fail(err, NB_ERR_ARG, "field of view must be between 0 and 180 degrees");
+    return NB_OK;
+}
