@@ -72,5 +72,9 @@ int nb_slab_ref(const double o[3], const double d[3], const double bmin[3],
                 const double bmax[3], double *tmin, double *tmax);
 double nb_sample_level_ref(const nb_klevel *lv, const double p[3]);
 double nb_sample_lod_ref(const nb_klevel *lv, int nlevels, double lod, const double p[3]);
+/* Their float instances (scalar.c), for the tests that tie them together. */
+int nb_slab_f32(const float o[3], const float d[3], const float bmin[3], const float bmax[3],
+                float *tmin, float *tmax);
+float nb_sample_lod_f32(const nb_klevel *lv, int nlevels, float lod, const float p[3]);
 
 #endif

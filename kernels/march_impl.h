@@ -174,16 +174,16 @@ static void FN(trace)(const nb_kscene *ks, const REAL o[3], const REAL d[3], REA
         return;
     }
 
-    /* Modes 5..7.  Grey media march one channel and copy it. */
+    /* Modes 5..7.  A grey medium has one transmittance for all channels:
+     * it marches one channel with two sums, sun = sum e^-tauL e^-tau dt rho
+     * and sky = sum e^-tau dt rho, so color = sigma_s/4pi (Lc sun + La sky)
+     * per channel.  A chromatic medium marches three. */
     const int nch = ks->chromatic ? 3 : 1;
     const REAL inv4pi = R(1.0 / (4.0 * 3.14159265358979323846));
-    REAL tau[3] = { 0, 0, 0 }, color[3] = { 0, 0, 0 }, st[3], ss[3], Lc[3], La[3];
-    for (int c = 0; c < 3; c++) {
+    const int ambient = mode >= 6;
+    REAL tau[3] = { 0, 0, 0 }, sun[3] = { 0, 0, 0 }, sky[3] = { 0, 0, 0 }, st[3], color[3];
+    for (int c = 0; c < 3; c++)
         st[c] = R(ks->sigma_t[c]);
-        ss[c] = R(ks->sigma_s[c]) * inv4pi;
-        Lc[c] = R(ks->light_color[c]);
-        La[c] = mode >= 6 ? R(ks->ambient[c]) : R(0);
-    }
     for (int i = 0; i < N; i++) {
         REAL t = tmin + (R(i) + R(0.5)) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
         REAL rho = FN(sample_level)(&ks->level[0], p);
@@ -193,12 +193,18 @@ static void FN(trace)(const nb_kscene *ks, const REAL o[3], const REAL d[3], REA
         for (int c = 0; c < nch; c++)
             tau[c] += st[c] * rho * dt;
         FN(light_depth)(ks, p, nch, tauL);
-        for (int c = 0; c < nch; c++)
-            color[c] += (Lc[c] * R_EXP(-tauL[c]) + La[c]) * R_EXP(-tau[c]) * dt * rho * ss[c];
+        for (int c = 0; c < nch; c++) {
+            REAL w = R_EXP(-tau[c]) * dt * rho;
+            sun[c] += R_EXP(-tauL[c]) * w;
+            if (ambient)
+                sky[c] += w;
+        }
     }
-    for (int c = nch; c < 3; c++) {
-        tau[c] = tau[0];
-        color[c] = color[0];
+    for (int c = 0; c < 3; c++) {
+        int k = c < nch ? c : 0;
+        tau[c] = tau[k];
+        color[c] = (R(ks->light_color[c]) * sun[k] + (ambient ? R(ks->ambient[c]) * sky[k] : R(0))) *
+                   R(ks->sigma_s[c]) * inv4pi;
     }
     if (ks->physical) {
         for (int c = 0; c < 3; c++)

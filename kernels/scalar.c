@@ -11,6 +11,17 @@
 #define R_EXPM1 expm1f
 #include "march_impl.h"
 
+int nb_slab_f32(const float o[3], const float d[3], const float bmin[3], const float bmax[3],
+                float *tmin, float *tmax)
+{
+    return f32_slab(o, d, bmin, bmax, tmin, tmax);
+}
+
+float nb_sample_lod_f32(const nb_klevel *lv, int nlevels, float lod, const float p[3])
+{
+    return f32_sample_lod(lv, nlevels, lod, p);
+}
+
 void nb_scalar_trace(const nb_kscene *ks, const float o[3], const float d[3], float tmin,
                      float tmax, int hit, float out[4])
 {

@@ -85,8 +85,7 @@ int nb_renderer_threads(const nb_renderer *r)
     return nb_pool_threads(r->pool);
 }
 
-/* The kernels' view of a checked scene. */
-static void kscene_setup(const nb_scene *s, nb_kscene *ks)
+void nb_kscene_setup(const nb_scene *s, nb_kscene *ks)
 {
     memset(ks, 0, sizeof *ks);
     nb_volume_info vi;
@@ -152,7 +151,7 @@ nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err)
     nb_kscene *ks = nb_malloc(sizeof *ks);
     if (!ks)
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frame");
-    kscene_setup(s, ks);
+    nb_kscene_setup(s, ks);
     frame f = { .ks = ks, .kernel = r->kernel, .rgba = rgba, .width = s->width,
                 .height = s->height, .tile = r->tile };
     nb_camera_setup(s, &f.cam);

@@ -7,6 +7,7 @@
 #include <OpenImageIO/imageio.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <cstring>
 #include <string>
@@ -104,5 +105,37 @@ extern "C" nb_status nb_image_write(const char *path, int width, int height, con
         return fail(err, NB_ERR_IO, std::string(path) + ": " + e.what());
     } catch (...) {
         return fail(err, NB_ERR_IO, std::string(path) + ": unknown error writing the image");
+    }
+}
+
+extern "C" nb_status nb_image_read(const char *path, int *width, int *height, float **rgba,
+                                   nb_err *err)
+{
+    *rgba = nullptr;
+    try {
+        auto in = OIIO::ImageInput::open(path);
+        if (!in)
+            return fail(err, NB_ERR_IO, std::string(path) + ": cannot read: " + OIIO::geterror());
+        const OIIO::ImageSpec &spec = in->spec();
+        int w = spec.width, h = spec.height, nc = spec.nchannels;
+        if (w < 1 || h < 1 || nc < 1 || (size_t)w * h > ((size_t)1 << 28))
+            return fail(err, NB_ERR_FORMAT, std::string(path) + ": unusable image size");
+        std::vector<float> px((size_t)w * h * nc);
+        if (!in->read_image(0, 0, 0, nc, OIIO::TypeDesc::FLOAT, px.data()))
+            return fail(err, NB_ERR_IO, std::string(path) + ": cannot read: " + in->geterror());
+        float *out = (float *)std::malloc((size_t)w * h * 4 * sizeof(float));
+        if (!out)
+            return fail(err, NB_ERR_NOMEM, std::string(path) + ": out of memory");
+        for (size_t i = 0; i < (size_t)w * h; i++)
+            for (int c = 0; c < 4; c++)
+                out[4 * i + c] = c < nc ? px[i * nc + c] : c == 3 ? 1.0f : px[i * nc];
+        *width = w;
+        *height = h;
+        *rgba = out;
+        return NB_OK;
+    } catch (const std::exception &e) {
+        return fail(err, NB_ERR_IO, std::string(path) + ": " + e.what());
+    } catch (...) {
+        return fail(err, NB_ERR_IO, std::string(path) + ": unknown error reading the image");
     }
 }

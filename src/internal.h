@@ -20,6 +20,9 @@ void nb_free(void *p);
 /* The volume's mip levels in the kernels' form (volume.c). */
 const nb_klevel *nb_volume_levels(const nb_volume *v, int *nlevels);
 
+/* The kernels' view of a checked scene (frame.c). */
+void nb_kscene_setup(const nb_scene *s, nb_kscene *ks);
+
 /* The camera of a frame, set up once (scene.c): nb_camera_ray is
  * nb_camera_setup followed by nb_camera_ray_at. */
 typedef struct nb_camera {

@@ -162,6 +162,10 @@ nb_image_format nb_image_format_of(const char *path);
 nb_status nb_image_write(const char *path, int width, int height, const float *rgba,
                          nb_err *err);
 
+/* Reads an image as float RGBA (alpha 1 where the file has none) into a
+ * malloc'd buffer the caller frees with free(). */
+nb_status nb_image_read(const char *path, int *width, int *height, float **rgba, nb_err *err);
+
 #ifdef __cplusplus
 }
 #endif

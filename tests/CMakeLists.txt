@@ -1,1 +1,51 @@
+# The test suite: each case of each program is one ctest test, module.case.
+# Labels: `pool` marks the tests that exercise the worker pool (the
+# ThreadSanitizer job runs those), `data` the ones that need ../shared/volumes.
 
+# nb_program(name source.c): a test program, test_<name>.
+function(nb_program name source)
+  add_executable(test_${name} ${source})
+  target_link_libraries(test_${name} PRIVATE nb_cli)
+  target_include_directories(test_${name} PRIVATE ${CMAKE_SOURCE_DIR}/src ${CMAKE_CURRENT_SOURCE_DIR})
+endfunction()
+
+# nb_cases(module program CASES case... [LABELS label...])
+function(nb_cases module program)
+  cmake_parse_arguments(T "" "" "CASES;LABELS" ${ARGN})
+  foreach(c IN LISTS T_CASES)
+    add_test(NAME ${module}.${c} COMMAND test_${program} ${c})
+    set_tests_properties(${module}.${c} PROPERTIES SKIP_RETURN_CODE 77 LABELS "${T_LABELS}")
+  endforeach()
+endfunction()
+
+nb_program(interval test_interval.c)
+nb_cases(interval interval CASES table_double table_float random_rays_end_on_the_box)
+
+nb_program(sample test_sample.c)
+nb_cases(sample sample CASES texel_centres_are_texels midpoints_are_means
+         outside_the_centres_clamps matches_opengl_everywhere mip_levels_average
+         one_texel_grid_is_constant fractional_levels_blend)
+
+nb_program(stages test_stages.c)
+nb_cases(stages stages CASES stage1_is_the_chord_over_4 stage2_is_one_minus_exp
+         stage3_samples_the_midpoint stage4_on_a_constant_grid_is_stage2
+         stage4_is_exact_on_a_linear_ramp stage4_converges_at_second_order
+         stage5_constant_box_closed_form stage5_tends_to_the_integral
+         stage7_is_stage6_per_channel shadow_lod_reads_coarser_levels)
+
+nb_program(render test_render.c)
+target_compile_definitions(test_render PRIVATE NB_PROCEDURAL_HASH=0x1ebc5c05755de7c8ull)
+nb_cases(render render CASES camera_matches_the_matrix_inverse procedural_cloud_is_deterministic
+         scalar_matches_reference bad_requests_are_refused)
+nb_cases(pool render CASES threads_and_tiles_change_no_pixel a_renderer_renders_many_frames
+         LABELS pool)
+
+nb_program(volume test_volume.c)
+target_compile_definitions(test_volume PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
+nb_cases(volume volume CASES a_good_header_loads float_grids_load_in_either_byte_order
+         lying_headers_are_clear_errors the_search_path_finds_data create_checks_its_arguments)
+nb_cases(data volume CASES the_practices_data_sets_load LABELS data)
+
+nb_program(image test_image.c)
+nb_cases(image image CASES png_clamps_and_rounds_to_8_bits exr_keeps_floats_and_alpha
+         failed_writes_leave_no_file)

@@ -1,0 +1,277 @@
+/* test_render.c: whole frames: the camera convention, the invariance of
+ * the image under threads and tiles, the procedural cloud's determinism,
+ * and the float kernel against the double one. */
+#include "check.h"
+#include "internal.h"
+
+#define PI 3.14159265358979323846
+
+static float *render(const nb_scene *s, const char *kernel, int threads, int tile)
+{
+    nb_renderer_desc d = { .threads = threads, .tile = tile, .kernel = kernel };
+    nb_renderer *r;
+    nb_err err;
+    if (nb_renderer_create(&d, &r, &err) != NB_OK) {
+        CHECK(0, "%s", err.msg);
+        return NULL;
+    }
+    float *px = malloc((size_t)s->width * s->height * 4 * sizeof *px);
+    CHECK(nb_render(r, s, px, &err) == NB_OK, "%s", err.msg);
+    nb_renderer_destroy(r);
+    return px;
+}
+
+static nb_volume *procedural(void)
+{
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    return v;
+}
+
+/* 4x4 matrices, row-major, for an independent camera. */
+static void mul(const double a[16], const double b[16], double c[16])
+{
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) {
+            c[4 * i + j] = 0;
+            for (int k = 0; k < 4; k++)
+                c[4 * i + j] += a[4 * i + k] * b[4 * k + j];
+        }
+}
+
+/* Gauss-Jordan with partial pivoting. */
+static void invert(const double m[16], double inv[16])
+{
+    double a[4][8];
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 8; j++)
+            a[i][j] = j < 4 ? m[4 * i + j] : (j - 4 == i);
+    for (int c = 0; c < 4; c++) {
+        int p = c;
+        for (int r = c + 1; r < 4; r++)
+            if (fabs(a[r][c]) > fabs(a[p][c]))
+                p = r;
+        for (int j = 0; j < 8; j++) {
+            double t = a[c][j];
+            a[c][j] = a[p][j];
+            a[p][j] = t;
+        }
+        double piv = a[c][c];
+        for (int j = 0; j < 8; j++)
+            a[c][j] /= piv;
+        for (int r = 0; r < 4; r++)
+            if (r != c) {
+                double f = a[r][c];
+                for (int j = 0; j < 8; j++)
+                    a[r][j] -= f * a[c][j];
+            }
+    }
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++)
+            inv[4 * i + j] = a[i][j + 4];
+}
+
+/* SPEC.md: view = T(0, 0, -distance) . Rx(pitch) . Ry(yaw); camera at
+ * inverse(view) . (0, 0, 0, 1); pixel directions through inverse(view). */
+static void spec_camera(const nb_scene *s, double px, double py, double o[3], double d[3])
+{
+    double cp = cos(s->pitch), sp = sin(s->pitch), cy = cos(s->yaw), sy = sin(s->yaw);
+    const double T[16] = { 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, -s->distance, 0, 0, 0, 1 };
+    const double Rx[16] = { 1, 0, 0, 0, 0, cp, -sp, 0, 0, sp, cp, 0, 0, 0, 0, 1 };
+    const double Ry[16] = { cy, 0, sy, 0, 0, 1, 0, 0, -sy, 0, cy, 0, 0, 0, 0, 1 };
+    double tr[16], view[16], inv[16];
+    mul(T, Rx, tr);
+    mul(tr, Ry, view);
+    invert(view, inv);
+    for (int a = 0; a < 3; a++)
+        o[a] = inv[4 * a + 3];
+    double W = s->width, H = s->height, th = tan(s->fov / 2);
+    double xn = 2 * (px + 0.5) / W - 1, yn = 1 - 2 * (py + 0.5) / H;
+    const double v[3] = { xn * th * W / H, yn * th, -1 };
+    double n = 0;
+    for (int a = 0; a < 3; a++) {
+        d[a] = inv[4 * a] * v[0] + inv[4 * a + 1] * v[1] + inv[4 * a + 2] * v[2];
+        n += d[a] * d[a];
+    }
+    for (int a = 0; a < 3; a++)
+        d[a] /= sqrt(n);
+}
+
+static void camera_matches_the_matrix_inverse(void)
+{
+    const double views[][6] = { /* distance, pitch, yaw, fov, W, H */
+        { 2.5, PI / 12, PI / 2, PI / 2, 640, 480 },
+        { 0.1, -0.7, 2.9, 0.3, 33, 17 },
+        { 1e4, 1.4, -5, 2.5, 1, 1 },
+        { 0, 0, 0, PI / 2, 8, 8 },
+    };
+    for (int v = 0; v < 4; v++) {
+        nb_scene s;
+        nb_scene_defaults(&s, 5);
+        s.distance = views[v][0], s.pitch = views[v][1], s.yaw = views[v][2], s.fov = views[v][3];
+        s.width = (int)views[v][4], s.height = (int)views[v][5];
+        const double pix[][2] = { { 0, 0 }, { s.width - 1, s.height - 1 }, { s.width / 2.0, 0 } };
+        for (int p = 0; p < 3; p++) {
+            double o[3], d[3], wo[3], wd[3];
+            nb_camera_ray(&s, pix[p][0], pix[p][1], o, d);
+            spec_camera(&s, pix[p][0], pix[p][1], wo, wd);
+            for (int a = 0; a < 3; a++) {
+                CHECK_NEAR(o[a], wo[a], 1e-12 * (1 + s.distance), "view %d origin %d", v, a);
+                CHECK_NEAR(d[a], wd[a], 1e-14, "view %d pixel %d direction %d", v, p, a);
+            }
+        }
+    }
+    /* The defaults: the camera at (-2.5 cos 15deg, 2.5 sin 15deg, 0), the
+     * image's centre looking at the origin. */
+    nb_scene s;
+    nb_scene_defaults(&s, 5);
+    double o[3], d[3];
+    nb_camera_ray(&s, 319.5, 239.5, o, d);
+    CHECK_NEAR(o[0], -2.5 * cos(PI / 12), 1e-14, "default camera x");
+    CHECK_NEAR(o[1], 2.5 * sin(PI / 12), 1e-14, "default camera y");
+    CHECK_NEAR(o[2], 0, 1e-14, "default camera z");
+    for (int a = 0; a < 3; a++)
+        CHECK_NEAR(d[a], -o[a] / 2.5, 1e-14, "centre ray axis %d", a);
+}
+
+static int same(const float *a, const float *b, size_t n)
+{
+    return a && b && !memcmp(a, b, n * sizeof *a);
+}
+
+static void threads_and_tiles_change_no_pixel(void)
+{
+    nb_volume *v = procedural();
+    const char *kernels[] = { "scalar", "reference" };
+    const int modes[] = { 5, 7 };
+    for (int k = 0; k < 2; k++)
+        for (int m = 0; m < 2; m++) {
+            nb_scene s;
+            nb_scene_defaults(&s, modes[m]);
+            s.volume = v;
+            s.width = 67, s.height = 53, s.steps = 16, s.light_steps = 8;
+            float *base = render(&s, kernels[k], 0, 16);
+            const int threads[] = { 1, 2, 3 }, tiles[] = { 1, 7, 16, 64 };
+            for (int t = 0; t < 3; t++)
+                for (int i = 0; i < 4; i++) {
+                    float *img = render(&s, kernels[k], threads[t], tiles[i]);
+                    CHECK(same(base, img, 67 * 53 * 4), "%s mode %d: %d threads, tile %d differs",
+                          kernels[k], modes[m], threads[t], tiles[i]);
+                    free(img);
+                }
+            free(base);
+        }
+    nb_volume_destroy(v);
+}
+
+/* One renderer, many frames: the pool is reused without drift. */
+static void a_renderer_renders_many_frames(void)
+{
+    nb_volume *v = procedural();
+    nb_scene s;
+    nb_scene_defaults(&s, 4);
+    s.volume = v;
+    s.width = 40, s.height = 30;
+    nb_renderer_desc d = { .threads = 2, .tile = 8 };
+    nb_renderer *r;
+    nb_err err;
+    CHECK(nb_renderer_create(&d, &r, &err) == NB_OK, "%s", err.msg);
+    float *a = malloc(40 * 30 * 4 * sizeof *a), *b = malloc(40 * 30 * 4 * sizeof *b);
+    CHECK(nb_render(r, &s, a, &err) == NB_OK, "%s", err.msg);
+    for (int i = 0; i < 50; i++) {
+        CHECK(nb_render(r, &s, b, &err) == NB_OK, "%s", err.msg);
+        CHECK(same(a, b, 40 * 30 * 4), "frame %d differs", i);
+    }
+    free(a);
+    free(b);
+    nb_renderer_destroy(r);
+    nb_volume_destroy(v);
+}
+
+static void procedural_cloud_is_deterministic(void)
+{
+    nb_volume *v = procedural();
+    nb_volume_info info;
+    nb_volume_get_info(v, &info);
+    CHECK(info.nx == 128 && info.ny == 64 && info.nz == 128, "%d %d %d", info.nx, info.ny, info.nz);
+    CHECK(info.type == NB_U8, "type");
+    uint64_t h = 1469598103934665603ull; /* FNV-1a over the texels */
+    long filled = 0;
+    for (int k = 0; k < info.nz; k++)
+        for (int j = 0; j < info.ny; j++)
+            for (int i = 0; i < info.nx; i++) {
+                int t = (int)lround(nb_volume_texel(v, 0, i, j, k) * 255);
+                filled += t > 0;
+                h = (h ^ (uint64_t)t) * 1099511628211ull;
+            }
+    printf("  procedural: %ld of %d texels non-zero, hash %016llx\n", filled,
+           info.nx * info.ny * info.nz, (unsigned long long)h);
+    CHECK(h == NB_PROCEDURAL_HASH, "texel hash %016llx changed", (unsigned long long)h);
+    CHECK(filled > 50000 && filled < 600000, "%ld texels non-zero", filled);
+    nb_volume_destroy(v);
+}
+
+/* The float kernel against the double reference at the defaults. */
+static void scalar_matches_reference(void)
+{
+    nb_volume *v = procedural();
+    for (int mode = 1; mode <= 7; mode++) {
+        nb_scene s;
+        nb_scene_defaults(&s, mode);
+        s.volume = v;
+        s.width = 96, s.height = 72;
+        float *ref = render(&s, "reference", 2, 16), *f = render(&s, "scalar", 2, 16);
+        double maxd = 0, sq = 0;
+        for (int i = 0; i < 96 * 72 * 4; i++) {
+            double e = fabs((double)f[i] - ref[i]);
+            maxd = e > maxd ? e : maxd;
+            sq += e * e;
+        }
+        printf("  mode %d: max |scalar - reference| %.2e, rms %.2e\n", mode, maxd,
+               sqrt(sq / (96 * 72 * 4)));
+        CHECK(maxd < 1.0 / 4096, "mode %d: max difference %g", mode, maxd);
+        free(ref);
+        free(f);
+    }
+    nb_volume_destroy(v);
+}
+
+static void bad_requests_are_refused(void)
+{
+    nb_renderer *r;
+    nb_err err;
+    nb_renderer_desc bad_kernel = { .kernel = "avx9" }, bad_tile = { .tile = -3 },
+                     bad_threads = { .threads = 100000 };
+    CHECK(nb_renderer_create(&bad_kernel, &r, &err) == NB_ERR_ARG && !r, "unknown kernel");
+    CHECK(nb_renderer_create(&bad_tile, &r, &err) == NB_ERR_ARG, "tile -3");
+    CHECK(nb_renderer_create(&bad_threads, &r, &err) == NB_ERR_ARG, "100000 threads");
+    nb_renderer_desc d = { .threads = 0 };
+    CHECK(nb_renderer_create(&d, &r, &err) == NB_OK, "%s", err.msg);
+    nb_scene s;
+    nb_scene_defaults(&s, 5);
+    float px[4];
+    s.width = s.height = 1;
+    CHECK(nb_render(r, &s, px, &err) == NB_ERR_ARG, "no volume");
+    nb_volume *v = procedural();
+    s.volume = v;
+    s.steps = 0;
+    CHECK(nb_render(r, &s, px, &err) == NB_ERR_ARG && strstr(err.msg, "steps"), "0 steps: %s", err.msg);
+    s.steps = 64;
+    s.scattering[0] = 1;
+    CHECK(nb_render(r, &s, px, &err) == NB_ERR_ARG && strstr(err.msg, "mode 7"), "rgb in mode 5");
+    s.scattering[0] = NAN;
+    CHECK(nb_render(r, &s, px, &err) == NB_ERR_ARG, "NaN scattering");
+    nb_renderer_destroy(r);
+    nb_volume_destroy(v);
+}
+
+static const nb_case cases[] = {
+    { "camera_matches_the_matrix_inverse", camera_matches_the_matrix_inverse },
+    { "threads_and_tiles_change_no_pixel", threads_and_tiles_change_no_pixel },
+    { "a_renderer_renders_many_frames", a_renderer_renders_many_frames },
+    { "procedural_cloud_is_deterministic", procedural_cloud_is_deterministic },
+    { "scalar_matches_reference", scalar_matches_reference },
+    { "bad_requests_are_refused", bad_requests_are_refused },
+};
+NB_TEST_MAIN(cases)
