@@ -1,1 +1,4 @@
-
+# Benchmarks: programs that print tables (see README, "Performance").
+add_executable(nimbus-frames frames.c)
+target_link_libraries(nimbus-frames PRIVATE nb_cli)
+set_target_properties(nimbus-frames PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})

@@ -53,7 +53,7 @@ static const char usage[] =
     "                       disney_cloud_ao, bunny, cloud)\n"
     "  --kernel K           scalar (default) or reference (double precision)\n"
     "  --threads T          worker threads, 0 = the calling thread (default: one per core)\n"
-    "  --tile S             tile edge in pixels (default 16)\n"
+    "  --tile S             tile edge in pixels (default 32)\n"
     "  -o, --output FILE    image to write, .png or .exr (default nimbus.png)\n"
     "  -q, --quiet          print nothing on success\n"
     "  -h, --help           this text\n"

@@ -1,9 +1,12 @@
-// image.cpp: image output through OpenImageIO behind nimbus.h's C interface.
+// image.cpp: image files through OpenImageIO, behind a C interface.
 //
-// The only C++ in nimbus.  Every OpenImageIO call stays in this file; every
-// exception is caught and becomes a status.  A file is written under a
-// temporary name beside the target and renamed into place, so a failed
-// write leaves no partial file.
+// The only C++ in nimbus.  Built as a shared module that image.c loads on
+// the first image read or write: OpenImageIO brings some 260 shared
+// libraries, and loading them costs about 0.4 s that a run which writes no
+// image (a bad option, --help, the viewer) should not pay.  Every
+// OpenImageIO call stays in this file; every exception is caught and
+// becomes a status.  A file is written under a temporary name beside the
+// target and renamed into place, so a failed write leaves no partial file.
 #include <OpenImageIO/imageio.h>
 
 #include <cmath>
@@ -13,10 +16,9 @@
 #include <string>
 #include <vector>
 
-#include <strings.h>
 #include <unistd.h>
 
-#include "nimbus.h"
+#include "image.h"
 
 namespace {
 
@@ -73,26 +75,10 @@ nb_status write_file(const char *path, const std::string &tmp, nb_image_format f
 
 } // namespace
 
-extern "C" nb_image_format nb_image_format_of(const char *path)
-{
-    const char *ext = extension(path);
-    if (!strcasecmp(ext, ".png"))
-        return NB_IMAGE_PNG;
-    if (!strcasecmp(ext, ".exr"))
-        return NB_IMAGE_EXR;
-    return NB_IMAGE_NONE;
-}
-
-extern "C" nb_status nb_image_write(const char *path, int width, int height, const float *rgba,
-                                    nb_err *err)
+extern "C" nb_status nb_oiio_write(const char *path, nb_image_format fmt, int width, int height,
+                                   const float *rgba, nb_err *err)
 {
     try {
-        nb_image_format fmt = nb_image_format_of(path);
-        if (fmt == NB_IMAGE_NONE)
-            return fail(err, NB_ERR_UNSUPPORTED, std::string(path) +
-                                                     ": unknown image type (use .png or .exr)");
-        if (width < 1 || height < 1)
-            return fail(err, NB_ERR_ARG, std::string(path) + ": empty image");
         std::string tmp = std::string(path) + ".tmp" + std::to_string(getpid()) + extension(path);
         nb_status s = write_file(path, tmp, fmt, width, height, rgba, err);
         if (s == NB_OK && std::rename(tmp.c_str(), path) != 0)
@@ -108,8 +94,8 @@ extern "C" nb_status nb_image_write(const char *path, int width, int height, con
     }
 }
 
-extern "C" nb_status nb_image_read(const char *path, int *width, int *height, float **rgba,
-                                   nb_err *err)
+extern "C" nb_status nb_oiio_read(const char *path, int *width, int *height, float **rgba,
+                                  nb_err *err)
 {
     *rgba = nullptr;
     try {

@@ -135,7 +135,7 @@ typedef struct nb_renderer_desc {
     const char *kernel;     /* "reference", "scalar"; NULL = the default      */
 } nb_renderer_desc;
 
-enum { NB_TILE_DEFAULT = 16, NB_THREADS_MAX = 256, NB_TILE_MAX = 4096 };
+enum { NB_TILE_DEFAULT = 32, NB_THREADS_MAX = 256, NB_TILE_MAX = 4096 };
 
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err);
 void nb_renderer_destroy(nb_renderer *r); /* accepts NULL */

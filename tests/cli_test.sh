@@ -1,0 +1,92 @@
+#!/usr/bin/env bash
+# cli_test.sh NIMBUS: the command line's contract.  Every bad value exits 2
+# with one line on stderr and writes no file; load and write failures exit
+# 1 and leave no file; --help tells the truth about the options.
+set -u
+nimbus=$1
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+cd "$work" || exit 1
+fails=0 checked=0
+
+expect() { # expect CODE ARGS...: exit code CODE, one stderr line on error, no out.png
+    local want=$1; shift
+    rm -f out.png
+    "$nimbus" render --width 8 --height 6 -q -o out.png "$@" >stdout 2>stderr
+    local rc=$? lines
+    lines=$(wc -l <stderr)
+    checked=$((checked + 1))
+    if [ "$rc" != "$want" ]; then
+        echo "FAIL: render $* exited $rc, want $want: $(head -c 300 stderr)"; fails=$((fails + 1))
+    elif [ "$want" != 0 ] && [ -e out.png ]; then
+        echo "FAIL: render $* wrote out.png"; fails=$((fails + 1))
+    elif [ "$want" != 0 ] && [ "$lines" != 1 ]; then
+        echo "FAIL: render $* printed $lines lines on stderr, want 1"; fails=$((fails + 1))
+    elif [ "$want" = 0 ] && [ ! -s out.png ]; then
+        echo "FAIL: render $* wrote no image"; fails=$((fails + 1))
+    fi
+}
+
+# Every numeric option with the values that must be refused.
+for opt in --mode --steps --light-steps --width --height --threads --tile; do
+    for v in abc "" 1.5 -1 0x 99999999999999999999 nan inf 1e3x; do
+        expect 2 "$opt" "$v"
+    done
+done
+for opt in --absorption --scattering --light-color --ambient --shadow-lod --distance \
+           --pitch --yaw --fov --light-time; do
+    for v in abc "" nan NaN inf -inf 1e999 1,2 ,, 1,,2; do
+        expect 2 "$opt" "$v"
+    done
+done
+for opt in --absorption --scattering --light-color --ambient --shadow-lod --distance; do
+    expect 2 "$opt" -1
+done
+expect 2 --steps 0
+expect 2 --light-steps 0
+expect 2 --width 0
+expect 2 --height 0
+expect 2 --mode 0
+expect 2 --mode 8
+expect 2 --fov 0
+expect 2 --fov 180
+expect 2 --tile 0
+expect 2 --threads 100000
+expect 2 --steps 1000001
+expect 2 --light-dir 0,0,0
+expect 2 --light-dir 1,2
+expect 2 --background 1,2,3,4
+expect 2 --composite nice
+expect 2 --kernel avx9
+expect 2 --volume ""
+expect 2 --scattering 1,2,3            # per-channel needs mode 7
+expect 2 --mode 4 --absorption 1,2,3
+expect 2 --frobnicate
+expect 2 --steps                        # missing value
+expect 2 extra-argument
+expect 2 -o out.tiff
+# Load and write failures: exit 1, no file.
+expect 1 --volume no_such_volume
+expect 1 --volume /nonexistent/x.nhdr
+rm -f out.png
+"$nimbus" render --width 4 --height 4 -q -o "$work/no/such/dir/x.png" 2>stderr
+rc=$?; checked=$((checked + 1))
+if [ $rc != 1 ] || [ -e "$work/no/such/dir/x.png" ]; then echo "FAIL: unwritable output exited $rc"; fails=$((fails + 1)); fi
+# Good runs.
+expect 0
+expect 0 --mode 7 --scattering 1,2,3 --composite physical --light-dir 0,1,0 --kernel reference
+expect 0 --mode 5 --shadow-lod 1.5 --threads 0 --tile 3 --fov 60 --pitch -10 --yaw 45 --distance 0.5
+expect 0 --mode 1 -o out.png
+[ -s out.png ] || { echo "FAIL: no image"; fails=$((fails + 1)); }
+# --help: exit 0, and it names every long option the parser takes.
+checked=$((checked + 1))
+if ! "$nimbus" render --help >help.txt; then echo "FAIL: --help exit code"; fails=$((fails + 1)); fi
+for opt in mode steps light-steps absorption scattering light-color ambient background shadow-lod \
+           composite width height distance pitch yaw fov light-time light-dir volume kernel \
+           threads tile output quiet help; do
+    grep -q -- "--$opt" help.txt || { echo "FAIL: --help does not mention --$opt"; fails=$((fails + 1)); }
+done
+"$nimbus" >/dev/null 2>&1; [ $? = 2 ] || { echo "FAIL: no command should exit 2"; fails=$((fails + 1)); }
+"$nimbus" paint >/dev/null 2>&1; [ $? = 2 ] || { echo "FAIL: unknown command should exit 2"; fails=$((fails + 1)); }
+echo "$checked command lines checked, $fails failures"
+[ $fails = 0 ]
