@@ -14,7 +14,7 @@ function(nb_cases module program)
   cmake_parse_arguments(T "" "" "CASES;LABELS" ${ARGN})
   foreach(c IN LISTS T_CASES)
     add_test(NAME ${module}.${c} COMMAND test_${program} ${c})
-    set_tests_properties(${module}.${c} PROPERTIES SKIP_RETURN_CODE 77 LABELS "${T_LABELS}")
+    set_tests_properties(${module}.${c} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300 LABELS "${T_LABELS}")
   endforeach()
 endfunction()
 
@@ -51,3 +51,4 @@ nb_cases(image image CASES png_clamps_and_rounds_to_8_bits exr_keeps_floats_and_
          failed_writes_leave_no_file)
 
 add_test(NAME cli.bad_values_exit_2_and_write_nothing COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:nimbus_cmd>)
+set_tests_properties(cli.bad_values_exit_2_and_write_nothing PROPERTIES TIMEOUT 300)
