@@ -11,19 +11,26 @@
 
 #include <stdint.h>
 
-/* One mip level.  Texel values are raw: densities are value * vscale. */
+/* One mip level.  Texel values are raw: densities are value * vscale.
+ * The f-prefixed fields are the same in float, and the index helpers, for
+ * the SIMD kernels (filled by nb_kscene_prepare). */
 typedef struct nb_klevel {
     int n[3];               /* texels per axis, x fastest                    */
-    const uint8_t *u8;      /* exactly one of u8 and f is set                */
-    const float *f;
+    const uint8_t *u8;      /* exactly one of u8 and f is set; an 8-bit grid */
+    const float *f;         /* has 8 readable bytes past its end             */
     double vscale;          /* 1/255 for 8-bit texels, 1 for float ones      */
     double scale[3];        /* texel coordinate x = p * scale + offset; the  */
     double offset[3];       /* texel-centre rule is in march_impl.h          */
+    float fscale[3], foffset[3], fvscale;
+    float fnmax[3];         /* n - 1: the last texel centre                   */
+    int32_t imax[3];        /* the largest lower corner: max(n - 2, 0)        */
+    int32_t sx, sy, sz;     /* index steps to the upper corner (0 if n = 1)   */
 } nb_klevel;
 
 enum { NB_MAX_LEVELS = 24 };
 
-/* The scene as the kernels see it: units as in nb_scene (nimbus.h). */
+/* The scene as the kernels see it: units as in nb_scene (nimbus.h).  The
+ * f-prefixed and light_ fields are derived (nb_kscene_prepare). */
 typedef struct nb_kscene {
     int mode;                         /* 1..7                                */
     int chromatic;                    /* coefficients differ per channel     */
@@ -36,7 +43,26 @@ typedef struct nb_kscene {
     double shadow_lod;                /* >= 0; 0 reads level 0               */
     int nlevels;
     nb_klevel level[NB_MAX_LEVELS];
+    /* derived */
+    int lod_mode;                     /* 0 level 0; 1 level lod_k0; 2 blend  */
+    int lod_k0;                       /* ... of lod_k0 and lod_k0 + 1        */
+    float lod_w;                      /* weight of lod_k0 + 1                */
+    float flight[3];                  /* light direction                     */
+    float light_inv[3];               /* 1 / L per axis, 0 where L is 0      */
+    float light_face[3];              /* the box face each lit axis exits by */
+    float fsigma_a, fsigma_t[3], fsigma_s4pi[3];
+    float flight_color[3], fambient[3], fbackground[3];
 } nb_kscene;
+
+/* Fills the derived fields; call after the others are set. */
+void nb_kscene_prepare(nb_kscene *ks);
+/* Sets the shadow level of detail's derived fields for lod. */
+void nb_kscene_lod(nb_kscene *ks, double lod);
+
+/* Samples taken, counted per worker: view samples and light samples. */
+typedef struct nb_kstats {
+    uint64_t view, light;
+} nb_kstats;
 
 /* A span: up to NB_SPAN_MAX camera rays from one origin, with their box
  * intervals (tmin >= 0; hit[i] == 0 where the ray misses the box). */
@@ -49,22 +75,31 @@ typedef struct nb_span {
     uint8_t hit[NB_SPAN_MAX];
 } nb_span;
 
-/* A kernel writes n RGBA pixels (4 floats each) for a span. */
+/* A kernel writes n RGBA pixels (4 floats each) for a span and adds the
+ * samples it took to st; `sample` gives the density at n points at mip
+ * level lod (for the tests).  `width` is the rays per packet. */
 typedef struct nb_kernel {
     const char *name;
-    void (*span)(const nb_kscene *ks, const nb_span *sp, float *rgba);
+    int width;
+    void (*span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st);
+    void (*sample)(const nb_kscene *ks, float lod, int n, const float (*p)[3], float *out);
 } nb_kernel;
 
 extern const nb_kernel nb_kernel_reference; /* double precision: the oracle  */
-extern const nb_kernel nb_kernel_scalar;    /* float: the portable baseline   */
+extern const nb_kernel nb_kernel_w1;        /* float, one lane: the portable fallback */
+extern const nb_kernel nb_kernel_avx2;      /* 8 lanes, AVX2 + FMA (x86-64 builds)   */
+extern const nb_kernel nb_kernel_avx512;    /* 16 lanes, AVX-512F (x86-64 builds)    */
+
+/* The kernels this build has and this CPU runs, best first, NULL-ended. */
+const nb_kernel *const *nb_kernels_available(void);
+/* A kernel by name ("auto": the best available); NULL if unknown or the CPU
+ * cannot run it.  *why, when not NULL, says which. */
+const nb_kernel *nb_kernel_find(const char *name, const char **why);
 
 /* The double-precision march of one ray over [tmin, tmax] (hit or not):
  * out = final RGB (composited) and alpha.  Tests call it directly. */
 void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
                   double tmin, double tmax, int hit, double out[4]);
-/* The same march in float. */
-void nb_scalar_trace(const nb_kscene *ks, const float o[3], const float d[3],
-                     float tmin, float tmax, int hit, float out[4]);
 
 /* The slab test and the texel-centre sampler, double instances (the
  * definitions every kernel mirrors; see march_impl.h). */
@@ -72,9 +107,5 @@ int nb_slab_ref(const double o[3], const double d[3], const double bmin[3],
                 const double bmax[3], double *tmin, double *tmax);
 double nb_sample_level_ref(const nb_klevel *lv, const double p[3]);
 double nb_sample_lod_ref(const nb_klevel *lv, int nlevels, double lod, const double p[3]);
-/* Their float instances (scalar.c), for the tests that tie them together. */
-int nb_slab_f32(const float o[3], const float d[3], const float bmin[3], const float bmax[3],
-                float *tmin, float *tmax);
-float nb_sample_lod_f32(const nb_klevel *lv, int nlevels, float lod, const float p[3]);
 
 #endif

@@ -1,14 +1,13 @@
-/* march_impl.h: the one scalar march, written once for a real type.
+/* march_impl.h: the reference march, one ray at a time, for a real type.
  *
- * Included by reference.c (REAL = double) and scalar.c (REAL = float), each
- * defining:
- *   REAL        the arithmetic type
+ * Included by reference.c with
+ *   REAL        the arithmetic type (double)
  *   FN(name)    the instance's name for `name`
- *   R_EXP, R_EXPM1, R_FLOOR   the libm functions of that type
+ *   R_EXP, R_EXPM1   the libm functions of that type
  * It defines SPEC.md's conventions once: the slab test (slab), the
  * texel-centre rule (sample_level), mip blending (sample_lod) and the
- * stages with their compositing (trace).  SIMD kernels mirror these
- * definitions; tests/test_kernels.c ties them together.
+ * stages with their compositing (trace).  The SIMD march (march_simd.h)
+ * mirrors these definitions; tests/test_kernels.c ties them together.
  */
 
 #define R(x) ((REAL)(x))
@@ -132,7 +131,7 @@ static void FN(light_depth)(const nb_kscene *ks, const REAL p[3], int nch, REAL 
 
 /* The march of one camera ray: SPEC.md's stages 1..7 and compositing. */
 static void FN(trace)(const nb_kscene *ks, const REAL o[3], const REAL d[3], REAL tmin,
-                      REAL tmax, int hit, REAL out[4])
+                      REAL tmax, int hit, REAL out[4], nb_kstats *st)
 {
     const REAL B[3] = { R(ks->background[0]), R(ks->background[1]), R(ks->background[2]) };
     if (!hit || !(tmin < tmax)) {
@@ -150,6 +149,7 @@ static void FN(trace)(const nb_kscene *ks, const REAL o[3], const REAL d[3], REA
         REAL tm = (tmin + tmax) * R(0.5), p[3] = { o[0] + tm * d[0], o[1] + tm * d[1], o[2] + tm * d[2] };
         out[0] = out[1] = out[2] = FN(sample_level)(&ks->level[0], p);
         out[3] = R(1);
+        st->view++;
         return;
     }
     const int N = ks->steps;
@@ -165,6 +165,7 @@ static void FN(trace)(const nb_kscene *ks, const REAL o[3], const REAL d[3], REA
                 sum += FN(sample_level)(&ks->level[0], p);
             }
             sum *= dt;
+            st->view += (uint64_t)N;
         }
         REAL a = FN(opacity)(sum * R(ks->sigma_a[0]));
         const REAL rgb[3] = { R(1), R(0.5), R(0.5) };
@@ -181,9 +182,9 @@ static void FN(trace)(const nb_kscene *ks, const REAL o[3], const REAL d[3], REA
     const int nch = ks->chromatic ? 3 : 1;
     const REAL inv4pi = R(1.0 / (4.0 * 3.14159265358979323846));
     const int ambient = mode >= 6;
-    REAL tau[3] = { 0, 0, 0 }, sun[3] = { 0, 0, 0 }, sky[3] = { 0, 0, 0 }, st[3], color[3];
+    REAL tau[3] = { 0, 0, 0 }, sun[3] = { 0, 0, 0 }, sky[3] = { 0, 0, 0 }, sig_t[3], color[3];
     for (int c = 0; c < 3; c++)
-        st[c] = R(ks->sigma_t[c]);
+        sig_t[c] = R(ks->sigma_t[c]);
     for (int i = 0; i < N; i++) {
         REAL t = tmin + (R(i) + R(0.5)) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
         REAL rho = FN(sample_level)(&ks->level[0], p);
@@ -191,8 +192,9 @@ static void FN(trace)(const nb_kscene *ks, const REAL o[3], const REAL d[3], REA
             continue; /* adds nothing to tau or color: exact to skip */
         REAL tauL[3];
         for (int c = 0; c < nch; c++)
-            tau[c] += st[c] * rho * dt;
+            tau[c] += sig_t[c] * rho * dt;
         FN(light_depth)(ks, p, nch, tauL);
+        st->light += (uint64_t)ks->light_steps;
         for (int c = 0; c < nch; c++) {
             REAL w = R_EXP(-tau[c]) * dt * rho;
             sun[c] += R_EXP(-tauL[c]) * w;
@@ -200,6 +202,7 @@ static void FN(trace)(const nb_kscene *ks, const REAL o[3], const REAL d[3], REA
                 sky[c] += w;
         }
     }
+    st->view += (uint64_t)N;
     for (int c = 0; c < 3; c++) {
         int k = c < nch ? c : 0;
         tau[c] = tau[k];

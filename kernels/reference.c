@@ -1,5 +1,5 @@
 /* reference.c: the double-precision kernel, the oracle every faster kernel is
- * tested against.  March code: march_impl.h. */
+ * tested against.  One ray at a time; march code: march_impl.h. */
 #include <math.h>
 
 #include "kernel.h"
@@ -29,17 +29,26 @@ double nb_sample_lod_ref(const nb_klevel *lv, int nlevels, double lod, const dou
 void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
                   double tmax, int hit, double out[4])
 {
-    ref_trace(ks, o, d, tmin, tmax, hit, out);
+    nb_kstats st = { 0, 0 };
+    ref_trace(ks, o, d, tmin, tmax, hit, out, &st);
 }
 
-static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba)
+static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st)
 {
     for (int i = 0; i < sp->n; i++) {
         double out[4];
-        ref_trace(ks, sp->o, sp->d[i], sp->tmin[i], sp->tmax[i], sp->hit[i], out);
+        ref_trace(ks, sp->o, sp->d[i], sp->tmin[i], sp->tmax[i], sp->hit[i], out, st);
         for (int c = 0; c < 4; c++)
             rgba[4 * i + c] = (float)out[c];
     }
 }
 
-const nb_kernel nb_kernel_reference = { "reference", ref_span };
+static void ref_sample(const nb_kscene *ks, float lod, int n, const float (*p)[3], float *out)
+{
+    for (int i = 0; i < n; i++) {
+        const double q[3] = { p[i][0], p[i][1], p[i][2] };
+        out[i] = (float)ref_sample_lod(ks->level, ks->nlevels, lod, q);
+    }
+}
+
+const nb_kernel nb_kernel_reference = { "reference", 1, ref_span, ref_sample };

@@ -1,8 +1,9 @@
 # libnimbus: volumes, scene, frames and tiles, images.  The command line is
 # a client of the library's public header (nimbus.h), like viewer/ and perf/.
-add_library(nimbus STATIC alloc.c volume.c procedural.c scene.c pool.c frame.c image.c)
+add_library(nimbus STATIC alloc.c volume.c procedural.c scene.c pool.c rayq.c frame.c image.c)
 target_include_directories(nimbus PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(nimbus PUBLIC nb_kernels Threads::Threads m ${CMAKE_DL_LIBS})
+find_package(embree 3 REQUIRED)
+target_link_libraries(nimbus PUBLIC nb_kernels Threads::Threads m ${CMAKE_DL_LIBS} PRIVATE embree)
 
 # OpenImageIO lives in a module that image.c loads on first use (see image.cpp).
 add_library(nb_image_oiio MODULE image.cpp)

@@ -51,7 +51,9 @@ static const char usage[] =
     "  --volume V           procedural (default, built in), a header FILE.nhdr, or the\n"
     "                       name of one in nimbus's volumes/ (disney_cloud,\n"
     "                       disney_cloud_ao, bunny, cloud)\n"
-    "  --kernel K           scalar (default) or reference (double precision)\n"
+    "  --kernel K           auto (default: the widest this CPU runs), avx512, avx2,\n"
+    "                       scalar (portable float) or reference (double precision);\n"
+    "                       $NIMBUS_KERNEL sets the default\n"
     "  --threads T          worker threads, 0 = the calling thread (default: one per core)\n"
     "  --tile S             tile edge in pixels (default 32)\n"
     "  -o, --output FILE    image to write, .png or .exr (default nimbus.png)\n"
@@ -221,7 +223,7 @@ static int parse_one(int o, const char *arg, given *g, nb_cli *c)
                 c->kernel = arg;
                 return 0;
             }
-        return bad("--kernel", arg, "a kernel: scalar or reference");
+        return bad("--kernel", arg, "a kernel: auto, avx512, avx2, scalar or reference");
     case O_THREADS: return parse_int("--threads", arg, 0, NB_THREADS_MAX, &c->threads);
     case O_TILE: return parse_int("--tile", arg, 1, NB_TILE_MAX, &c->tile);
     case 'o':
@@ -340,11 +342,13 @@ int nb_cli_render(int argc, char **argv)
         goto done;
     c.scene.volume = vol;
     nb_renderer_desc rd = { .threads = c.threads, .tile = c.tile, .kernel = c.kernel };
-    rc = 1;
-    if (nb_renderer_create(&rd, &r, &err) != NB_OK) {
+    nb_status st = nb_renderer_create(&rd, &r, &err);
+    if (st != NB_OK) {
         fprintf(stderr, "nimbus: %s\n", err.msg);
+        rc = st == NB_ERR_ARG ? 2 : 1; /* e.g. a kernel this CPU cannot run */
         goto done;
     }
+    rc = 1;
     rgba = malloc((size_t)c.scene.width * c.scene.height * 4 * sizeof *rgba);
     if (!rgba) {
         fprintf(stderr, "nimbus: out of memory for a %d x %d image\n", c.scene.width,

@@ -5,32 +5,57 @@
  *   and the camera once per frame.
  * - Execution (pool workers): a task is one tile, S x S pixels in scanline
  *   order of tiles; per row of the tile, spans of up to NB_SPAN_MAX pixels
- *   get their rays and box intervals here and go to the kernel.
+ *   get their rays and box intervals here (Embree packets of 8, or the
+ *   double slab test for the reference kernel) and go to the kernel.
+ * - Counters live in each worker's own worker_stats and are summed after
+ *   the frame; no atomics on the hot path.
  * - Each pixel is a function of the scene and its own coordinates only, and
  *   each is written by exactly one task: the image cannot depend on the
  *   thread count, the tile size or the order tiles are taken in.
  */
+#define _POSIX_C_SOURCE 200809L
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "internal.h"
 #include "pool.h"
+#include "rayq.h"
 
 _Static_assert((int)NB_LOD_MAX <= (int)NB_MAX_LEVELS, "shadow LOD range within the mip levels");
+
+/* A worker's counters, on a cache line of its own; summed after a frame. */
+typedef struct worker_stats {
+    nb_kstats k;
+    uint64_t rays, hits;
+    char pad[64 - 2 * sizeof(uint64_t)];
+} worker_stats;
 
 struct nb_renderer {
     nb_pool *pool;
     const nb_kernel *kernel;
+    nb_rayq *rayq;          /* NULL for the reference, which uses the slab test */
     int tile;
+    worker_stats *ws;       /* one per worker (at least one) */
+    int nws;
+    nb_frame_stats last;
 };
-
-static const nb_kernel *const kernels[] = { &nb_kernel_scalar, &nb_kernel_reference };
-static const char *const kernel_names[] = { "scalar", "reference", NULL };
 
 const char *const *nb_kernel_names(void)
 {
-    return kernel_names;
+    static const char *names[8];
+    if (!names[0]) {
+        static const char *const all[] = { "auto", "scalar", "avx2", "avx512", "reference" };
+        int n = 0;
+        for (unsigned i = 0; i < sizeof all / sizeof all[0]; i++) {
+            const char *why = NULL;
+            if (nb_kernel_find(all[i], &why) || (why && strcmp(why, "no such kernel in this build")))
+                names[n++] = all[i];
+        }
+    }
+    return names;
 }
 
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err)
@@ -44,25 +69,30 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
     int tile = d->tile ? d->tile : NB_TILE_DEFAULT;
     if (tile < 1 || tile > NB_TILE_MAX)
         return nb_fail(err, NB_ERR_ARG, "tile must be 1..%d (got %d)", NB_TILE_MAX, d->tile);
-    const nb_kernel *k = kernels[0];
-    if (d->kernel) {
-        k = NULL;
-        for (unsigned i = 0; i < sizeof kernels / sizeof kernels[0]; i++)
-            if (!strcmp(d->kernel, kernels[i]->name))
-                k = kernels[i];
-        if (!k)
-            return nb_fail(err, NB_ERR_ARG, "unknown kernel '%s' (reference or scalar)", d->kernel);
-    }
+    const char *name = d->kernel ? d->kernel : getenv("NIMBUS_KERNEL");
+    if (!name || !*name)
+        name = "auto";
+    const char *why = "unknown";
+    const nb_kernel *k = nb_kernel_find(name, &why);
+    if (!k)
+        return nb_fail(err, NB_ERR_ARG, "kernel '%s': %s", name, why);
     nb_renderer *r = nb_calloc(1, sizeof *r);
     if (!r)
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the renderer");
-    nb_status s = nb_pool_create(threads, &r->pool, err);
-    if (s != NB_OK) {
-        nb_free(r);
-        return s;
-    }
     r->kernel = k;
     r->tile = tile;
+    r->nws = threads > 0 ? threads : 1;
+    nb_status s = NB_OK;
+    if (!(r->ws = nb_calloc((size_t)r->nws, sizeof *r->ws)))
+        s = nb_fail(err, NB_ERR_NOMEM, "out of memory for the renderer");
+    if (s == NB_OK && k != &nb_kernel_reference)
+        s = nb_rayq_create(&r->rayq, err);
+    if (s == NB_OK)
+        s = nb_pool_create(threads, &r->pool, err);
+    if (s != NB_OK) {
+        nb_renderer_destroy(r);
+        return s;
+    }
     *out = r;
     return NB_OK;
 }
@@ -72,6 +102,8 @@ void nb_renderer_destroy(nb_renderer *r)
     if (!r)
         return;
     nb_pool_destroy(r->pool);
+    nb_rayq_destroy(r->rayq);
+    nb_free(r->ws);
     nb_free(r);
 }
 
@@ -83,6 +115,11 @@ const char *nb_renderer_kernel_name(const nb_renderer *r)
 int nb_renderer_threads(const nb_renderer *r)
 {
     return nb_pool_threads(r->pool);
+}
+
+void nb_renderer_stats(const nb_renderer *r, nb_frame_stats *st)
+{
+    *st = r->last;
 }
 
 void nb_kscene_setup(const nb_scene *s, nb_kscene *ks)
@@ -112,19 +149,40 @@ void nb_kscene_setup(const nb_scene *s, nb_kscene *ks)
     ks->shadow_lod = s->shadow_lod;
     const nb_klevel *lv = nb_volume_levels(s->volume, &ks->nlevels);
     memcpy(ks->level, lv, (size_t)ks->nlevels * sizeof *lv);
+    nb_kscene_prepare(ks);
 }
 
 typedef struct frame {
     const nb_kscene *ks;
     const nb_kernel *kernel;
+    const nb_rayq *rayq;
+    worker_stats *ws;
     nb_camera cam;
     float *rgba;
     int width, height, tile, tiles_x;
 } frame;
 
+/* A span's rays and intervals: Embree's packets for the float kernels, the
+ * double slab test for the reference. */
+static void span_rays(const frame *f, int x, int y, nb_span *sp)
+{
+    for (int i = 0; i < sp->n; i++)
+        nb_camera_ray_at(&f->cam, x + i, y, sp->o, sp->d[i]);
+    if (f->rayq) {
+        for (int b = 0; b < sp->n; b += 8)
+            nb_rayq_intervals8(f->rayq, sp->o, sp->n - b < 8 ? sp->n - b : 8, sp->d + b,
+                               sp->tmin + b, sp->tmax + b, sp->hit + b);
+    } else {
+        for (int i = 0; i < sp->n; i++)
+            sp->hit[i] = (uint8_t)nb_slab_ref(sp->o, sp->d[i], f->ks->bmin, f->ks->bmax,
+                                              &sp->tmin[i], &sp->tmax[i]);
+    }
+}
+
 static void render_tile(void *ctx, int task, int worker)
 {
     const frame *f = ctx;
+    worker_stats *ws = &f->ws[worker];
     const int x0 = task % f->tiles_x * f->tile, y0 = task / f->tiles_x * f->tile;
     const int x1 = x0 + f->tile < f->width ? x0 + f->tile : f->width;
     const int y1 = y0 + f->tile < f->height ? y0 + f->tile : f->height;
@@ -132,12 +190,11 @@ static void render_tile(void *ctx, int task, int worker)
     for (int y = y0; y < y1; y++)
         for (int x = x0; x < x1; x += NB_SPAN_MAX) {
             sp.n = x1 - x < NB_SPAN_MAX ? x1 - x : NB_SPAN_MAX;
-            for (int i = 0; i < sp.n; i++) {
-                nb_camera_ray_at(&f->cam, x + i, y, sp.o, sp.d[i]);
-                sp.hit[i] = (uint8_t)nb_slab_ref(sp.o, sp.d[i], f->ks->bmin, f->ks->bmax,
-                                                 &sp.tmin[i], &sp.tmax[i]);
-            }
-            f->kernel->span(f->ks, &sp, f->rgba + 4 * ((size_t)y * f->width + x));
+            span_rays(f, x, y, &sp);
+            for (int i = 0; i < sp.n; i++)
+                ws->hits += sp.hit[i];
+            ws->rays += (uint64_t)sp.n;
+            f->kernel->span(f->ks, &sp, f->rgba + 4 * ((size_t)y * f->width + x), &ws->k);
         }
 }
 
@@ -152,12 +209,29 @@ nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err)
     if (!ks)
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frame");
     nb_kscene_setup(s, ks);
-    frame f = { .ks = ks, .kernel = r->kernel, .rgba = rgba, .width = s->width,
-                .height = s->height, .tile = r->tile };
+    if (r->rayq && (st = nb_rayq_set_boxes(r->rayq, 1, (const double(*)[3])ks->bmin,
+                                           (const double(*)[3])ks->bmax, err)) != NB_OK) {
+        nb_free(ks);
+        return st;
+    }
+    memset(r->ws, 0, (size_t)r->nws * sizeof *r->ws);
+    frame f = { .ks = ks, .kernel = r->kernel, .rayq = r->rayq, .ws = r->ws, .rgba = rgba,
+                .width = s->width, .height = s->height, .tile = r->tile };
     nb_camera_setup(s, &f.cam);
     f.tiles_x = (s->width + r->tile - 1) / r->tile;
     int tiles_y = (s->height + r->tile - 1) / r->tile;
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
     nb_pool_run(r->pool, render_tile, &f, f.tiles_x * tiles_y);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    nb_frame_stats fs = { .ms = (t1.tv_sec - t0.tv_sec) * 1e3 + (t1.tv_nsec - t0.tv_nsec) / 1e6 };
+    for (int i = 0; i < r->nws; i++) {
+        fs.view_samples += r->ws[i].k.view;
+        fs.light_samples += r->ws[i].k.light;
+        fs.rays += r->ws[i].rays;
+        fs.hits += r->ws[i].hits;
+    }
+    r->last = fs;
     nb_free(ks);
     return NB_OK;
 }

@@ -132,8 +132,17 @@ typedef struct nb_renderer_desc {
     int threads;            /* workers; 0 = render on the calling thread;
                                -1 = one per online core                       */
     int tile;               /* tile edge in pixels; 0 = the default           */
-    const char *kernel;     /* "reference", "scalar"; NULL = the default      */
+    const char *kernel;     /* "auto", "scalar", "avx2", "avx512", "reference";
+                               NULL = $NIMBUS_KERNEL, or else "auto"          */
 } nb_renderer_desc;
+
+/* What the last frame did (nb_renderer_stats). */
+typedef struct nb_frame_stats {
+    double ms;                /* wall time of the frame's tiles              */
+    uint64_t rays, hits;      /* camera rays, and those that hit the box     */
+    uint64_t view_samples;    /* density samples along camera rays           */
+    uint64_t light_samples;   /* density samples along light rays            */
+} nb_frame_stats;
 
 enum { NB_TILE_DEFAULT = 32, NB_THREADS_MAX = 256, NB_TILE_MAX = 4096 };
 
@@ -141,12 +150,14 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
 void nb_renderer_destroy(nb_renderer *r); /* accepts NULL */
 const char *nb_renderer_kernel_name(const nb_renderer *r);
 int nb_renderer_threads(const nb_renderer *r);
+void nb_renderer_stats(const nb_renderer *r, nb_frame_stats *st);
 
 /* Renders s into rgba: width * height * 4 floats, row 0 at the top, linear
  * RGB already composited over the background, A the stage's opacity. */
 nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err);
 
-/* Names of the kernels this build has, NULL-terminated. */
+/* Names --kernel takes in this build ("auto" first), NULL-terminated; a
+ * name the CPU cannot run is listed but fails nb_renderer_create. */
 const char *const *nb_kernel_names(void);
 
 /* ---- images (src/image.cpp, behind a C interface) ------------------------ */

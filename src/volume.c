@@ -22,6 +22,8 @@
 /* Largest grid nimbus takes: texel indices stay within 32 bits. */
 #define NB_MAX_TEXELS (1LL << 31)
 #define NB_MAX_SIDE (1 << 16)
+/* Zeroed bytes after an 8-bit grid: the SIMD fetch reads texel pairs. */
+#define U8_PAD 8
 
 struct nb_volume {
     nb_volume_info info;
@@ -211,10 +213,11 @@ nb_status nb_volume_create(int nx, int ny, int nz, nb_voxel_type type, const voi
     if (type == NB_F32 && (s = check_floats(data, count, n, name, err)) != NB_OK)
         return s;
     size_t bytes = (size_t)count * type_size(type);
-    void *copy = nb_malloc(bytes);
+    void *copy = nb_malloc(bytes + U8_PAD);
     if (!copy)
         return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for %zu bytes", name, bytes);
     memcpy(copy, data, bytes);
+    memset((char *)copy + bytes, 0, U8_PAD);
     return volume_wrap(nx, ny, nz, type, copy, bmin, bmax, name, out, err);
 }
 
@@ -565,10 +568,11 @@ static nb_status read_data(const header *h, const char *header_dir, void **out, 
                     skip < 0 ? 0 : skip, (skip < 0 ? 0 : skip) + (long long)bytes);
         goto done;
     }
-    if (!(data = nb_malloc(bytes))) {
+    if (!(data = nb_malloc(bytes + U8_PAD))) {
         s = nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for %zu bytes", h->name, bytes);
         goto done;
     }
+    memset((char *)data + bytes, 0, U8_PAD);
     if (fseek(f, (long)skip, SEEK_SET) != 0 || fread(data, 1, bytes, f) != bytes) {
         s = nb_fail(err, NB_ERR_IO, "%s: reading '%s' failed", h->name, path);
         goto done;

@@ -19,7 +19,7 @@ function(nb_cases module program)
 endfunction()
 
 nb_program(interval test_interval.c)
-nb_cases(interval interval CASES table_double table_float random_rays_end_on_the_box)
+nb_cases(interval interval CASES table_double table_embree random_rays_end_on_the_box)
 
 nb_program(sample test_sample.c)
 nb_cases(sample sample CASES texel_centres_are_texels midpoints_are_means
@@ -36,7 +36,7 @@ nb_cases(stages stages CASES stage1_is_the_chord_over_4 stage2_is_one_minus_exp
 nb_program(render test_render.c)
 target_compile_definitions(test_render PRIVATE NB_PROCEDURAL_HASH=0x1ebc5c05755de7c8ull)
 nb_cases(render render CASES camera_matches_the_matrix_inverse procedural_cloud_is_deterministic
-         scalar_matches_reference bad_requests_are_refused)
+         kernels_match_reference bad_requests_are_refused)
 nb_cases(pool render CASES threads_and_tiles_change_no_pixel a_renderer_renders_many_frames
          LABELS pool)
 

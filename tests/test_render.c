@@ -143,9 +143,12 @@ static int same(const float *a, const float *b, size_t n)
 static void threads_and_tiles_change_no_pixel(void)
 {
     nb_volume *v = procedural();
-    const char *kernels[] = { "scalar", "reference" };
+    const char *kernels[8];
+    int nk = 0;
+    for (const nb_kernel *const *k = nb_kernels_available(); *k; k++)
+        kernels[nk++] = (*k)->name;
     const int modes[] = { 5, 7 };
-    for (int k = 0; k < 2; k++)
+    for (int k = 0; k < nk; k++)
         for (int m = 0; m < 2; m++) {
             nb_scene s;
             nb_scene_defaults(&s, modes[m]);
@@ -212,27 +215,31 @@ static void procedural_cloud_is_deterministic(void)
     nb_volume_destroy(v);
 }
 
-/* The float kernel against the double reference at the defaults. */
-static void scalar_matches_reference(void)
+/* Every float kernel against the double reference at the defaults. */
+static void kernels_match_reference(void)
 {
     nb_volume *v = procedural();
-    for (int mode = 1; mode <= 7; mode++) {
-        nb_scene s;
-        nb_scene_defaults(&s, mode);
-        s.volume = v;
-        s.width = 96, s.height = 72;
-        float *ref = render(&s, "reference", 2, 16), *f = render(&s, "scalar", 2, 16);
-        double maxd = 0, sq = 0;
-        for (int i = 0; i < 96 * 72 * 4; i++) {
-            double e = fabs((double)f[i] - ref[i]);
-            maxd = e > maxd ? e : maxd;
-            sq += e * e;
+    for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
+        if (*k == &nb_kernel_reference)
+            continue;
+        for (int mode = 1; mode <= 7; mode++) {
+            nb_scene s;
+            nb_scene_defaults(&s, mode);
+            s.volume = v;
+            s.width = 96, s.height = 72;
+            float *ref = render(&s, "reference", 2, 16), *f = render(&s, (*k)->name, 2, 16);
+            double maxd = 0, sq = 0;
+            for (int i = 0; i < 96 * 72 * 4; i++) {
+                double e = fabs((double)f[i] - ref[i]);
+                maxd = e > maxd ? e : maxd;
+                sq += e * e;
+            }
+            printf("  %-7s mode %d: max |kernel - reference| %.2e, rms %.2e\n", (*k)->name, mode,
+                   maxd, sqrt(sq / (96 * 72 * 4)));
+            CHECK(maxd < 1.0 / 4096, "%s mode %d: max difference %g", (*k)->name, mode, maxd);
+            free(ref);
+            free(f);
         }
-        printf("  mode %d: max |scalar - reference| %.2e, rms %.2e\n", mode, maxd,
-               sqrt(sq / (96 * 72 * 4)));
-        CHECK(maxd < 1.0 / 4096, "mode %d: max difference %g", mode, maxd);
-        free(ref);
-        free(f);
     }
     nb_volume_destroy(v);
 }
@@ -271,7 +278,7 @@ static const nb_case cases[] = {
     { "threads_and_tiles_change_no_pixel", threads_and_tiles_change_no_pixel },
     { "a_renderer_renders_many_frames", a_renderer_renders_many_frames },
     { "procedural_cloud_is_deterministic", procedural_cloud_is_deterministic },
-    { "scalar_matches_reference", scalar_matches_reference },
+    { "kernels_match_reference", kernels_match_reference },
     { "bad_requests_are_refused", bad_requests_are_refused },
 };
 NB_TEST_MAIN(cases)

@@ -1,8 +1,7 @@
 /* test_sample.c: the texel-centre rule, clamping and the mip pyramid,
  * against the texels themselves and OpenGL's formula for GL_LINEAR with
  * CLAMP_TO_EDGE (written here independently of the kernels). */
-#include "check.h"
-#include "internal.h"
+#include "ktest.h"
 
 enum { NX = 5, NY = 3, NZ = 4 };
 
@@ -51,12 +50,30 @@ static double gl_linear(const double *texels, const int n[3], const double u[3])
     return sum;
 }
 
+/* The float kernels' sampler at p (p in lane 5 of 7 points, the other
+ * points elsewhere): the value furthest from the reference's. */
 static double sample_f(const nb_volume *v, double lod, const double p[3])
 {
-    int nl;
-    const nb_klevel *lv = nb_volume_levels(v, &nl);
-    const float pf[3] = { (float)p[0], (float)p[1], (float)p[2] };
-    return nb_sample_lod_f32(lv, nl, (float)lod, pf);
+    nb_scene s;
+    nb_scene_defaults(&s, 5);
+    s.volume = v;
+    nb_kscene *ks = malloc(sizeof *ks);
+    nb_kscene_setup(&s, ks);
+    float pts[7][3];
+    for (int i = 0; i < 7; i++)
+        for (int a = 0; a < 3; a++)
+            pts[i][a] = i == 5 ? (float)p[a] : (float)(i * 0.37 - 1.1);
+    const nb_kernel *k[8];
+    int nk = float_kernels(k);
+    double want = nb_volume_sample(v, lod, p), worst = want;
+    for (int i = 0; i < nk; i++) {
+        float out[7];
+        k[i]->sample(ks, (float)lod, 7, (const float(*)[3])pts, out);
+        if (fabs(out[5] - want) >= fabs(worst - want))
+            worst = out[5];
+    }
+    free(ks);
+    return worst;
 }
 
 static void texel_centres_are_texels(void)

@@ -1,7 +1,6 @@
 /* test_stages.c: SPEC.md's stages against their closed forms, through the
  * double reference march and the scalar float one. */
-#include "check.h"
-#include "internal.h"
+#include "ktest.h"
 
 #define PI 3.14159265358979323846
 static const double B[3] = { 0.6, 0.8, 1.0 };
@@ -44,16 +43,31 @@ static void setup(nb_kscene *ks, const nb_volume *v, int mode, int steps, void (
     nb_kscene_setup(&s, ks);
 }
 
-/* Both marches along one ray; the interval from the slab test. */
+/* The reference along one ray (the interval from the slab test), and every
+ * float kernel along it, in lanes 0, 3 and 13: f32 gets the one that
+ * strays furthest from the reference. */
 static void trace2(const nb_kscene *ks, const double o[3], const double d[3], double ref[4],
                    float f32[4])
 {
     double t0, t1;
     int hit = nb_ray_box(o, d, ks->bmin, ks->bmax, &t0, &t1);
     nb_ref_trace(ks, o, d, t0, t1, hit, ref);
-    const float of[3] = { (float)o[0], (float)o[1], (float)o[2] };
-    const float df[3] = { (float)d[0], (float)d[1], (float)d[2] };
-    nb_scalar_trace(ks, of, df, (float)t0, (float)t1, hit, f32);
+    const nb_kernel *ks_[8];
+    int nk = float_kernels(ks_);
+    double worst = -1;
+    const int lanes[] = { 0, 3, 13 };
+    for (int k = 0; k < nk; k++)
+        for (int l = 0; l < 3; l++) {
+            float f[4];
+            kernel_trace(ks_[k], ks, o, d, t0, t1, hit, lanes[l], f);
+            double e = 0;
+            for (int c = 0; c < 4; c++)
+                e = fmax(e, isnan(f[c]) ? INFINITY : fabs(f[c] - ref[c]) / (1e-30 + fabs(ref[c])));
+            if (e > worst) {
+                worst = e;
+                memcpy(f32, f, 4 * sizeof *f);
+            }
+        }
 }
 
 static const double ox[3] = { -3, 0.2, -0.3 }, dx[3] = { 1, 0, 0 }; /* chord 2 */

@@ -1,0 +1,110 @@
+/* dispatch.c: which kernels this build has and this CPU runs, and the
+ * kernels' derived scene fields.  Called once per renderer (the choice)
+ * and once per frame (nb_kscene_prepare), from the calling thread. */
+#include <math.h>
+#include <string.h>
+
+#include "kernel.h"
+
+static int cpu_has(const char *what)
+{
+#if NB_HAVE_X86
+    __builtin_cpu_init();
+    if (!strcmp(what, "avx2"))
+        return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    if (!strcmp(what, "avx512"))
+        return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("fma");
+#endif
+    (void)what;
+    return 0;
+}
+
+/* Best first: the order `auto` picks in. */
+static const nb_kernel *const all[] = {
+#if NB_HAVE_X86
+    &nb_kernel_avx512,
+    &nb_kernel_avx2,
+#endif
+    &nb_kernel_w1,
+    &nb_kernel_reference,
+};
+
+static int runs_here(const nb_kernel *k)
+{
+    return k->width == 1 || cpu_has(k->name);
+}
+
+const nb_kernel *const *nb_kernels_available(void)
+{
+    static const nb_kernel *list[sizeof all / sizeof all[0] + 1];
+    int n = 0;
+    for (unsigned i = 0; i < sizeof all / sizeof all[0]; i++)
+        if (runs_here(all[i]))
+            list[n++] = all[i];
+    list[n] = NULL;
+    return list;
+}
+
+const nb_kernel *nb_kernel_find(const char *name, const char **why)
+{
+    if (!strcmp(name, "auto"))
+        return nb_kernels_available()[0];
+    for (unsigned i = 0; i < sizeof all / sizeof all[0]; i++)
+        if (!strcmp(name, all[i]->name)) {
+            if (runs_here(all[i]))
+                return all[i];
+            if (why)
+                *why = "this CPU cannot run it";
+            return NULL;
+        }
+    if (why)
+        *why = "no such kernel in this build";
+    return NULL;
+}
+
+void nb_kscene_lod(nb_kscene *ks, double lod)
+{
+    ks->shadow_lod = lod;
+    int top = ks->nlevels - 1;
+    if (!(lod > 0)) {
+        ks->lod_mode = 0, ks->lod_k0 = 0, ks->lod_w = 0;
+    } else if (lod >= top) {
+        ks->lod_mode = top == 0 ? 0 : 1, ks->lod_k0 = top, ks->lod_w = 0;
+    } else {
+        int k = (int)lod;
+        ks->lod_k0 = k;
+        ks->lod_w = (float)(lod - k);
+        ks->lod_mode = ks->lod_w == 0 ? 1 : 2;
+    }
+}
+
+void nb_kscene_prepare(nb_kscene *ks)
+{
+    for (int i = 0; i < ks->nlevels; i++) {
+        nb_klevel *l = &ks->level[i];
+        for (int a = 0; a < 3; a++) {
+            l->fscale[a] = (float)l->scale[a];
+            l->foffset[a] = (float)l->offset[a];
+            l->fnmax[a] = (float)(l->n[a] - 1);
+            l->imax[a] = l->n[a] > 1 ? l->n[a] - 2 : 0;
+        }
+        l->fvscale = (float)l->vscale;
+        l->sx = l->n[0] > 1;
+        l->sy = l->n[1] > 1 ? l->n[0] : 0;
+        l->sz = l->n[2] > 1 ? l->n[0] * l->n[1] : 0;
+    }
+    nb_kscene_lod(ks, ks->shadow_lod);
+    const double inv4pi = 1.0 / (4.0 * 3.14159265358979323846);
+    for (int c = 0; c < 3; c++) {
+        double L = ks->light_dir[c];
+        ks->flight[c] = (float)L;
+        ks->light_inv[c] = L != 0 ? (float)(1.0 / L) : 0.0f;
+        ks->light_face[c] = (float)(L > 0 ? ks->bmax[c] : ks->bmin[c]);
+        ks->fsigma_t[c] = (float)ks->sigma_t[c];
+        ks->fsigma_s4pi[c] = (float)(ks->sigma_s[c] * inv4pi);
+        ks->flight_color[c] = (float)ks->light_color[c];
+        ks->fambient[c] = (float)ks->ambient[c];
+        ks->fbackground[c] = (float)ks->background[c];
+    }
+    ks->fsigma_a = (float)ks->sigma_a[0];
+}

@@ -1,0 +1,335 @@
+/* march_simd.h: the march for W rays at once, written once in the SIMD
+ * vocabulary (simd_scalar.h, simd_avx2.h, simd_avx512.h) and compiled once
+ * per ISA: march_w1.c, march_avx2.c, march_avx512.c.
+ *
+ * It mirrors the reference (march_impl.h), SPEC.md's definitions, in
+ * float: the texel-centre rule and clamping (sample_level), mip blending
+ * (sample_lod), the light ray's exit (light_depth), the stages and the
+ * compositing (march).  tests/test_kernels.c ties every width to the
+ * reference, lane by lane.
+ *
+ * A packet is W neighbouring pixels of a span.  Lanes past the span's end
+ * or whose ray misses the box are inactive: they march harmless values
+ * (every texel index is clamped into the grid) and are never written.
+ * Each lane's result depends on its own ray only, so the packing of rays
+ * into packets (the tile size) cannot change a pixel.
+ *
+ * What a stage does not need it does not do: the stage, a chromatic medium
+ * and the shadow level of detail are compile-time parameters of march(),
+ * so each combination is its own loop, and a packet whose every active
+ * lane has zero density at a step skips that step's light march (exact:
+ * the step adds nothing).
+ */
+#include <math.h>
+#include <string.h>
+
+#include "kernel.h"
+
+#define INLINE static inline __attribute__((always_inline))
+
+typedef struct packet {
+    vf o[3], d[3], t0, t1;
+    vm active;
+} packet;
+
+/* Trilinear density on one level at W points: GL_LINEAR, CLAMP_TO_EDGE. */
+INLINE vf sample_level(const nb_klevel *l, const vf p[3])
+{
+    vf f[3];
+    vi i[3];
+    for (int a = 0; a < 3; a++) {
+        /* max(x, 0) first: it also turns NaN into 0. */
+        vf x = vf_min(vf_max(vf_fma(p[a], vf_set1(l->fscale[a]), vf_set1(l->foffset[a])),
+                             vf_set1(0.0f)), vf_set1(l->fnmax[a]));
+        i[a] = vi_min(vi_trunc(x), vi_set1(l->imax[a]));
+        f[a] = vf_sub(x, vf_from_vi(i[a]));
+    }
+    vi idx = vi_add(i[0], vi_mul(vi_add(i[1], vi_mul(i[2], vi_set1(l->n[1]))), vi_set1(l->n[0])));
+    int32_t id[W];
+    vi_store(id, idx);
+    const int32_t sy = l->sy, sz = l->sz;
+    vf c[8];
+    if (l->u8) {
+        /* x and x+1 are neighbouring bytes: one 16-bit load gives both. */
+        int32_t w[4][W];
+        for (int k = 0; k < W; k++) {
+            const uint8_t *b = l->u8 + id[k];
+            uint16_t v0, v1, v2, v3;
+            memcpy(&v0, b, 2);
+            memcpy(&v1, b + sy, 2);
+            memcpy(&v2, b + sz, 2);
+            memcpy(&v3, b + sy + sz, 2);
+            w[0][k] = v0, w[1][k] = v1, w[2][k] = v2, w[3][k] = v3;
+        }
+        for (int q = 0; q < 4; q++) {
+            vi v = vi_load(w[q]);
+            c[2 * q] = vf_from_vi(vi_and(v, vi_set1(255)));
+            c[2 * q + 1] = l->sx ? vf_from_vi(vi_srl(v, 8)) : c[2 * q];
+        }
+    } else {
+        float v[8][W];
+        const int32_t sx = l->sx;
+        for (int k = 0; k < W; k++) {
+            const float *b = l->f + id[k];
+            v[0][k] = b[0], v[1][k] = b[sx], v[2][k] = b[sy], v[3][k] = b[sy + sx];
+            v[4][k] = b[sz], v[5][k] = b[sz + sx], v[6][k] = b[sz + sy], v[7][k] = b[sz + sy + sx];
+        }
+        for (int q = 0; q < 8; q++)
+            c[q] = vf_load(v[q]);
+    }
+    vf x00 = vf_fma(f[0], vf_sub(c[1], c[0]), c[0]), x10 = vf_fma(f[0], vf_sub(c[3], c[2]), c[2]);
+    vf x01 = vf_fma(f[0], vf_sub(c[5], c[4]), c[4]), x11 = vf_fma(f[0], vf_sub(c[7], c[6]), c[6]);
+    vf y0 = vf_fma(f[1], vf_sub(x10, x00), x00), y1 = vf_fma(f[1], vf_sub(x11, x01), x01);
+    return vf_mul(vf_fma(f[2], vf_sub(y1, y0), y0), vf_set1(l->fvscale));
+}
+
+/* Shadow samples: LOD 0 level 0; 1 the one level lod_k0; 2 a blend of
+ * lod_k0 and lod_k0 + 1 by lod_w (GL_LINEAR_MIPMAP_LINEAR). */
+INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
+{
+    if (LOD == 0)
+        return sample_level(&ks->level[0], p);
+    vf a = sample_level(&ks->level[ks->lod_k0], p);
+    if (LOD == 1)
+        return a;
+    vf b = sample_level(&ks->level[ks->lod_k0 + 1], p);
+    return vf_fma(vf_set1(ks->lod_w), vf_sub(b, a), a);
+}
+
+/* Optical depth toward the light from p, in units of sigma_t: the exit of
+ * the ray p + s L is the nearest face ahead on each lit axis. */
+INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3])
+{
+    vf sL = vf_set1(INFINITY);
+    for (int a = 0; a < 3; a++)
+        if (ks->light_inv[a] != 0.0f)
+            sL = vf_min(sL, vf_mul(vf_sub(vf_set1(ks->light_face[a]), p[a]), vf_set1(ks->light_inv[a])));
+    sL = vf_max(sL, vf_set1(0.0f)); /* p just past a face: no light path inside */
+    const vf ds = vf_div(sL, vf_set1((float)ks->light_steps));
+    vf sum = vf_set1(0.0f);
+    for (int j = 0; j < ks->light_steps; j++) {
+        vf s = vf_mul(vf_set1((float)j + 0.5f), ds), q[3];
+        for (int a = 0; a < 3; a++)
+            q[a] = vf_fma(s, vf_set1(ks->flight[a]), p[a]);
+        sum = vf_add(sum, sample_lod(ks, LOD, q));
+    }
+    return vf_mul(sum, ds);
+}
+
+INLINE vf opacity(vf tau)
+{
+    return vf_sub(vf_set1(0.0f), vf_expm1(vf_sub(vf_set1(0.0f), tau)));
+}
+
+INLINE void point_at(const packet *pk, vf t, vf p[3])
+{
+    for (int a = 0; a < 3; a++)
+        p[a] = vf_fma(t, pk->d[a], pk->o[a]);
+}
+
+static inline int popcount(unsigned b)
+{
+    return __builtin_popcount(b);
+}
+
+/* The march of one packet: out[c] holds channel c of W pixels. */
+INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
+                  const int LOD, vf out[4], nb_kstats *st)
+{
+    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
+    const vf len = vf_max(vf_sub(pk->t1, pk->t0), zero);
+    const int lanes = popcount(vm_bits(pk->active));
+    if (MODE == 1) {
+        out[0] = out[1] = out[2] = vf_mul(len, vf_set1(0.25f));
+        out[3] = one;
+        return;
+    }
+    if (MODE == 3) {
+        vf p[3];
+        point_at(pk, vf_mul(vf_add(pk->t0, pk->t1), vf_set1(0.5f)), p);
+        out[0] = out[1] = out[2] = sample_level(&ks->level[0], p);
+        out[3] = one;
+        st->view += lanes;
+        return;
+    }
+    const int N = ks->steps;
+    const vf dt = vf_div(len, vf_set1((float)N));
+    if (MODE == 2 || MODE == 4) {
+        vf sum;
+        if (MODE == 2) {
+            sum = len;
+        } else {
+            sum = zero;
+            for (int i = 0; i < N; i++) {
+                vf p[3];
+                point_at(pk, vf_fma(vf_set1((float)i + 0.5f), dt, pk->t0), p);
+                sum = vf_add(sum, sample_level(&ks->level[0], p));
+            }
+            sum = vf_mul(sum, dt);
+            st->view += (uint64_t)lanes * N;
+        }
+        vf a = opacity(vf_mul(sum, vf_set1(ks->fsigma_a)));
+        const float rgb[3] = { 1.0f, 0.5f, 0.5f };
+        for (int c = 0; c < 3; c++)
+            out[c] = vf_fma(vf_set1(rgb[c]), a, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, a)));
+        out[3] = a;
+        return;
+    }
+
+    /* Stages 5..7: as march_impl.h, a grey medium marches one channel with
+     * the sums sun = sum e^-tauL e^-tau dt rho and sky = sum e^-tau dt rho. */
+    const int nch = CHROMA ? 3 : 1, ambient = MODE >= 6;
+    vf tau[3], sun[3], sky[3];
+    for (int c = 0; c < 3; c++)
+        tau[c] = sun[c] = sky[c] = zero;
+    for (int i = 0; i < N; i++) {
+        vf p[3];
+        point_at(pk, vf_fma(vf_set1((float)i + 0.5f), dt, pk->t0), p);
+        vf rho = sample_level(&ks->level[0], p);
+        vm dense = vm_and(vm_gt(rho, zero), pk->active);
+        if (!vm_any(dense))
+            continue; /* every active lane adds exactly nothing */
+        vf rdt = vf_mul(rho, dt);
+        for (int c = 0; c < nch; c++)
+            tau[c] = vf_fma(vf_set1(ks->fsigma_t[c]), rdt, tau[c]);
+        vf depth = light_depth(ks, LOD, p);
+        for (int c = 0; c < nch; c++) {
+            vf w = vf_mul(vf_exp(vf_sub(zero, tau[c])), rdt);
+            vf tl = vf_mul(vf_set1(ks->fsigma_t[c]), depth);
+            sun[c] = vf_fma(vf_exp(vf_sub(zero, tl)), w, sun[c]);
+            if (ambient)
+                sky[c] = vf_add(sky[c], w);
+        }
+        st->light += (uint64_t)lanes * ks->light_steps;
+    }
+    st->view += (uint64_t)lanes * N;
+    vf color[3];
+    for (int c = 0; c < 3; c++) {
+        int k = c < nch ? c : 0;
+        tau[c] = tau[k];
+        vf cc = vf_mul(vf_set1(ks->flight_color[c]), sun[k]);
+        if (ambient)
+            cc = vf_fma(vf_set1(ks->fambient[c]), sky[k], cc);
+        color[c] = vf_mul(cc, vf_set1(ks->fsigma_s4pi[c]));
+    }
+    if (ks->physical) {
+        for (int c = 0; c < 3; c++)
+            out[c] = vf_fma(vf_set1(ks->fbackground[c]), vf_exp(vf_sub(zero, tau[c])), color[c]);
+        out[3] = MODE == 7 ? one : opacity(tau[0]);
+    } else if (MODE == 7) {
+        for (int c = 0; c < 3; c++) {
+            vf op = opacity(tau[c]);
+            out[c] = vf_fma(color[c], op, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, op)));
+        }
+        out[3] = one;
+    } else {
+        vf a = opacity(tau[0]);
+        for (int c = 0; c < 3; c++)
+            out[c] = vf_fma(color[c], a, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, a)));
+        out[3] = a;
+    }
+}
+
+/* One instance of march() per (stage, chromatic, shadow LOD) it can meet. */
+#define INSTANCE(M, C, L)                                                                     \
+    static void SIMD_NAME(march_##M##_##C##_##L)(const nb_kscene *ks, const packet *pk,       \
+                                                 vf out[4], nb_kstats *st)                    \
+    {                                                                                         \
+        march(ks, pk, M, C, L, out, st);                                                      \
+    }
+INSTANCE(1, 0, 0) INSTANCE(2, 0, 0) INSTANCE(3, 0, 0) INSTANCE(4, 0, 0)
+INSTANCE(5, 0, 0) INSTANCE(5, 0, 1) INSTANCE(5, 0, 2)
+INSTANCE(6, 0, 0) INSTANCE(6, 0, 1) INSTANCE(6, 0, 2)
+INSTANCE(7, 0, 0) INSTANCE(7, 0, 1) INSTANCE(7, 0, 2)
+INSTANCE(7, 1, 0) INSTANCE(7, 1, 1) INSTANCE(7, 1, 2)
+#undef INSTANCE
+
+typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *);
+
+static march_fn SIMD_NAME(choose)(const nb_kscene *ks)
+{
+#define PICK(M, C)                                                                            \
+    (ks->lod_mode == 0 ? SIMD_NAME(march_##M##_##C##_0)                                       \
+     : ks->lod_mode == 1 ? SIMD_NAME(march_##M##_##C##_1) : SIMD_NAME(march_##M##_##C##_2))
+    switch (ks->mode) {
+    case 1: return SIMD_NAME(march_1_0_0);
+    case 2: return SIMD_NAME(march_2_0_0);
+    case 3: return SIMD_NAME(march_3_0_0);
+    case 4: return SIMD_NAME(march_4_0_0);
+    case 5: return PICK(5, 0);
+    case 6: return PICK(6, 0);
+    default: return ks->chromatic ? PICK(7, 1) : PICK(7, 0);
+    }
+#undef PICK
+}
+
+static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st)
+{
+    const march_fn fn = SIMD_NAME(choose)(ks);
+    for (int base = 0; base < sp->n; base += W) {
+        float d[3][W], t0[W], t1[W];
+        unsigned bits = 0;
+        for (int k = 0; k < W; k++) {
+            int i = base + k < sp->n ? base + k : base; /* lanes past the end copy a live one */
+            for (int a = 0; a < 3; a++)
+                d[a][k] = (float)sp->d[i][a];
+            t0[k] = (float)sp->tmin[i];
+            t1[k] = (float)sp->tmax[i];
+            int on = base + k < sp->n && sp->hit[i] && t0[k] < t1[k];
+            if (!on)
+                t0[k] = t1[k] = 0.0f; /* inactive: a harmless empty interval */
+            bits |= (unsigned)on << k;
+        }
+        const int live = sp->n - base < W ? sp->n - base : W;
+        if (!bits) {
+            for (int k = 0; k < live; k++)
+                for (int c = 0; c < 4; c++)
+                    rgba[4 * (base + k) + c] = c < 3 ? ks->fbackground[c] : 0.0f;
+            continue;
+        }
+        packet pk;
+        for (int a = 0; a < 3; a++) {
+            pk.o[a] = vf_set1((float)sp->o[a]);
+            pk.d[a] = vf_load(d[a]);
+        }
+        pk.t0 = vf_load(t0);
+        pk.t1 = vf_load(t1);
+        pk.active = vm_from_bits(bits);
+        vf out[4];
+        fn(ks, &pk, out, st);
+        float o[4][W];
+        for (int c = 0; c < 4; c++)
+            vf_store(o[c], out[c]);
+        for (int k = 0; k < live; k++)
+            for (int c = 0; c < 4; c++)
+                rgba[4 * (base + k) + c] = bits >> k & 1 ? o[c][k]
+                                                         : c < 3 ? ks->fbackground[c] : 0.0f;
+    }
+}
+
+/* Densities at n points at mip level lod (tests). */
+static void SIMD_NAME(sample)(const nb_kscene *ks, float lod, int n, const float (*pts)[3],
+                              float *out)
+{
+    for (int base = 0; base < n; base += W) {
+        float c[3][W];
+        for (int k = 0; k < W; k++)
+            for (int a = 0; a < 3; a++)
+                c[a][k] = pts[base + k < n ? base + k : base][a];
+        const vf p[3] = { vf_load(c[0]), vf_load(c[1]), vf_load(c[2]) };
+        vf v;
+        if (!(lod > 0)) {
+            v = sample_level(&ks->level[0], p);
+        } else {
+            nb_kscene tmp = *ks;
+            nb_kscene_lod(&tmp, lod);
+            v = tmp.lod_mode == 1 ? sample_lod(&tmp, 1, p) : sample_lod(&tmp, 2, p);
+        }
+        float o[W];
+        vf_store(o, v);
+        for (int k = 0; k < W && base + k < n; k++)
+            out[base + k] = o[k];
+    }
+}
+
+const nb_kernel SIMD_NAME(nb_kernel) = { KERNEL_NAME, W, SIMD_NAME(span), SIMD_NAME(sample) };

@@ -1,0 +1,54 @@
+/* simd_avx2.h: the SIMD vocabulary at width 8, AVX2 + FMA, exp from SLEEF
+ * (Sleef_expf8_u10avx2: at most 1 ulp).  Compile with -mavx2 -mfma. */
+#ifndef NB_SIMD_H
+#define NB_SIMD_H
+#include <immintrin.h>
+#include <sleef.h>
+#include <stdint.h>
+
+#define W 8
+#define SIMD_NAME(name) name##_avx2
+
+typedef __m256 vf;
+typedef __m256i vi;
+typedef __m256 vm; /* all ones or all zeros per lane */
+
+static inline vf vf_set1(float a) { return _mm256_set1_ps(a); }
+static inline vf vf_load(const float *p) { return _mm256_loadu_ps(p); }
+static inline void vf_store(float *p, vf a) { _mm256_storeu_ps(p, a); }
+static inline vf vf_add(vf a, vf b) { return _mm256_add_ps(a, b); }
+static inline vf vf_sub(vf a, vf b) { return _mm256_sub_ps(a, b); }
+static inline vf vf_mul(vf a, vf b) { return _mm256_mul_ps(a, b); }
+static inline vf vf_div(vf a, vf b) { return _mm256_div_ps(a, b); }
+static inline vf vf_fma(vf a, vf b, vf c) { return _mm256_fmadd_ps(a, b, c); }
+static inline vf vf_min(vf a, vf b) { return _mm256_min_ps(a, b); }
+static inline vf vf_max(vf a, vf b) { return _mm256_max_ps(a, b); }
+static inline vf vf_exp(vf a) { return Sleef_expf8_u10avx2(a); }
+static inline vf vf_expm1(vf a) { return Sleef_expm1f8_u10avx2(a); }
+static inline vf vf_lanes(void) { return _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7); }
+
+static inline vm vm_lt(vf a, vf b) { return _mm256_cmp_ps(a, b, _CMP_LT_OQ); }
+static inline vm vm_gt(vf a, vf b) { return _mm256_cmp_ps(a, b, _CMP_GT_OQ); }
+static inline vm vm_and(vm a, vm b) { return _mm256_and_ps(a, b); }
+static inline vm vm_from_bits(unsigned bits)
+{
+    const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+    __m256i b = _mm256_and_si256(_mm256_set1_epi32((int)bits), bit);
+    return _mm256_castsi256_ps(_mm256_cmpeq_epi32(b, bit));
+}
+static inline int vm_any(vm m) { return _mm256_movemask_ps(m) != 0; }
+static inline unsigned vm_bits(vm m) { return (unsigned)_mm256_movemask_ps(m); }
+static inline vf vf_select(vm m, vf a, vf b) { return _mm256_blendv_ps(b, a, m); }
+
+static inline vi vi_set1(int32_t a) { return _mm256_set1_epi32(a); }
+static inline vi vi_load(const int32_t *p) { return _mm256_loadu_si256((const __m256i *)p); }
+static inline void vi_store(int32_t *p, vi a) { _mm256_storeu_si256((__m256i *)p, a); }
+static inline vi vi_add(vi a, vi b) { return _mm256_add_epi32(a, b); }
+static inline vi vi_mul(vi a, vi b) { return _mm256_mullo_epi32(a, b); }
+static inline vi vi_min(vi a, vi b) { return _mm256_min_epi32(a, b); }
+static inline vi vi_and(vi a, vi b) { return _mm256_and_si256(a, b); }
+static inline vi vi_srl(vi a, int n) { return _mm256_srli_epi32(a, n); }
+static inline vi vi_trunc(vf a) { return _mm256_cvttps_epi32(a); }
+static inline vf vf_from_vi(vi a) { return _mm256_cvtepi32_ps(a); }
+
+#endif

@@ -1,0 +1,53 @@
+/* simd_avx512.h: the SIMD vocabulary at width 16, AVX-512F, exp from
+ * SLEEF (Sleef_expf16_u10avx512f: at most 1 ulp).  Compile with
+ * -mavx512f -mfma. */
+#ifndef NB_SIMD_H
+#define NB_SIMD_H
+#include <immintrin.h>
+#include <sleef.h>
+#include <stdint.h>
+
+#define W 16
+#define SIMD_NAME(name) name##_avx512
+
+typedef __m512 vf;
+typedef __m512i vi;
+typedef __mmask16 vm;
+
+static inline vf vf_set1(float a) { return _mm512_set1_ps(a); }
+static inline vf vf_load(const float *p) { return _mm512_loadu_ps(p); }
+static inline void vf_store(float *p, vf a) { _mm512_storeu_ps(p, a); }
+static inline vf vf_add(vf a, vf b) { return _mm512_add_ps(a, b); }
+static inline vf vf_sub(vf a, vf b) { return _mm512_sub_ps(a, b); }
+static inline vf vf_mul(vf a, vf b) { return _mm512_mul_ps(a, b); }
+static inline vf vf_div(vf a, vf b) { return _mm512_div_ps(a, b); }
+static inline vf vf_fma(vf a, vf b, vf c) { return _mm512_fmadd_ps(a, b, c); }
+static inline vf vf_min(vf a, vf b) { return _mm512_min_ps(a, b); }
+static inline vf vf_max(vf a, vf b) { return _mm512_max_ps(a, b); }
+static inline vf vf_exp(vf a) { return Sleef_expf16_u10avx512f(a); }
+static inline vf vf_expm1(vf a) { return Sleef_expm1f16_u10avx512f(a); }
+static inline vf vf_lanes(void)
+{
+    return _mm512_setr_ps(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+}
+
+static inline vm vm_lt(vf a, vf b) { return _mm512_cmp_ps_mask(a, b, _CMP_LT_OQ); }
+static inline vm vm_gt(vf a, vf b) { return _mm512_cmp_ps_mask(a, b, _CMP_GT_OQ); }
+static inline vm vm_and(vm a, vm b) { return (vm)(a & b); }
+static inline vm vm_from_bits(unsigned bits) { return (vm)bits; }
+static inline int vm_any(vm m) { return m != 0; }
+static inline unsigned vm_bits(vm m) { return m; }
+static inline vf vf_select(vm m, vf a, vf b) { return _mm512_mask_blend_ps(m, b, a); }
+
+static inline vi vi_set1(int32_t a) { return _mm512_set1_epi32(a); }
+static inline vi vi_load(const int32_t *p) { return _mm512_loadu_si512(p); }
+static inline void vi_store(int32_t *p, vi a) { _mm512_storeu_si512(p, a); }
+static inline vi vi_add(vi a, vi b) { return _mm512_add_epi32(a, b); }
+static inline vi vi_mul(vi a, vi b) { return _mm512_mullo_epi32(a, b); }
+static inline vi vi_min(vi a, vi b) { return _mm512_min_epi32(a, b); }
+static inline vi vi_and(vi a, vi b) { return _mm512_and_si512(a, b); }
+static inline vi vi_srl(vi a, int n) { return _mm512_srli_epi32(a, (unsigned)n); }
+static inline vi vi_trunc(vf a) { return _mm512_cvttps_epi32(a); }
+static inline vf vf_from_vi(vi a) { return _mm512_cvtepi32_ps(a); }
+
+#endif

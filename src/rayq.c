@@ -1,0 +1,160 @@
+/* rayq.c: the volumes' boxes as an Embree scene (see rayq.h). */
+#include <embree3/rtcore.h>
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "internal.h"
+#include "rayq.h"
+
+enum { MAX_BOXES = 64 };
+
+struct nb_rayq {
+    RTCDevice device;
+    RTCScene scene;
+    int nboxes;
+    double bmin[MAX_BOXES][3], bmax[MAX_BOXES][3];
+    char error[256];
+};
+
+static void on_error(void *user, enum RTCError code, const char *str)
+{
+    nb_rayq *q = user;
+    snprintf(q->error, sizeof q->error, "Embree error %d: %s", (int)code, str ? str : "");
+}
+
+static void box_bounds(const struct RTCBoundsFunctionArguments *args)
+{
+    const nb_rayq *q = args->geometryUserPtr;
+    const double *lo = q->bmin[args->primID], *hi = q->bmax[args->primID];
+    struct RTCBounds *b = args->bounds_o;
+    b->lower_x = (float)lo[0], b->lower_y = (float)lo[1], b->lower_z = (float)lo[2];
+    b->upper_x = (float)hi[0], b->upper_y = (float)hi[1], b->upper_z = (float)hi[2];
+}
+
+/* RTCRayHitN is structure-of-arrays: field f of ray i at [f * N + i]. */
+enum { F_OX, F_OY, F_OZ, F_TNEAR, F_DX, F_DY, F_DZ, F_TIME, F_TFAR, F_MASK, F_ID, F_FLAGS,
+       F_NGX, F_NGY, F_NGZ, F_U, F_V, F_PRIM, F_GEOM };
+
+static void box_intersect(const struct RTCIntersectFunctionNArguments *args)
+{
+    const nb_rayq *q = args->geometryUserPtr;
+    const unsigned N = args->N;
+    float *f = (float *)args->rayhit;
+    unsigned *u = (unsigned *)args->rayhit;
+    for (unsigned i = 0; i < N; i++) {
+        if (args->valid[i] != -1)
+            continue;
+        const double o[3] = { f[F_OX * N + i], f[F_OY * N + i], f[F_OZ * N + i] };
+        const double d[3] = { f[F_DX * N + i], f[F_DY * N + i], f[F_DZ * N + i] };
+        double t0, t1;
+        if (!nb_slab_ref(o, d, q->bmin[args->primID], q->bmax[args->primID], &t0, &t1))
+            continue;
+        if (t0 < f[F_TNEAR * N + i] || t0 >= f[F_TFAR * N + i])
+            continue;
+        f[F_TFAR * N + i] = (float)t0;
+        f[F_U * N + i] = (float)t1;
+        f[F_V * N + i] = 0;
+        u[F_PRIM * N + i] = args->primID;
+        u[F_GEOM * N + i] = args->geomID;
+    }
+}
+
+nb_status nb_rayq_create(nb_rayq **out, nb_err *err)
+{
+    *out = NULL;
+    nb_rayq *q = nb_calloc(1, sizeof *q);
+    if (!q)
+        return nb_fail(err, NB_ERR_NOMEM, "out of memory for the ray queries");
+    /* One box needs no build threads: keep Embree's pool out of the way. */
+    q->device = rtcNewDevice("threads=1,set_affinity=0");
+    if (!q->device) {
+        nb_free(q);
+        return nb_fail(err, NB_ERR_UNSUPPORTED, "Embree: cannot create a device (error %d)",
+                       (int)rtcGetDeviceError(NULL));
+    }
+    rtcSetDeviceErrorFunction(q->device, on_error, q);
+    *out = q;
+    return NB_OK;
+}
+
+void nb_rayq_destroy(nb_rayq *q)
+{
+    if (!q)
+        return;
+    if (q->scene)
+        rtcReleaseScene(q->scene);
+    rtcReleaseDevice(q->device);
+    nb_free(q);
+}
+
+nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const double (*bmax)[3],
+                            nb_err *err)
+{
+    if (n < 1 || n > MAX_BOXES)
+        return nb_fail(err, NB_ERR_ARG, "1..%d boxes (got %d)", MAX_BOXES, n);
+    if (q->scene && n == q->nboxes && !memcmp(q->bmin, bmin, n * sizeof *bmin) &&
+        !memcmp(q->bmax, bmax, n * sizeof *bmax))
+        return NB_OK;
+    if (q->scene)
+        rtcReleaseScene(q->scene);
+    q->scene = NULL;
+    q->error[0] = '\0';
+    memcpy(q->bmin, bmin, n * sizeof *bmin);
+    memcpy(q->bmax, bmax, n * sizeof *bmax);
+    q->nboxes = n;
+    RTCScene scene = rtcNewScene(q->device);
+    RTCGeometry g = rtcNewGeometry(q->device, RTC_GEOMETRY_TYPE_USER);
+    if (!scene || !g) {
+        if (g)
+            rtcReleaseGeometry(g);
+        if (scene)
+            rtcReleaseScene(scene);
+        return nb_fail(err, NB_ERR_NOMEM, "Embree: %s", q->error[0] ? q->error : "out of memory");
+    }
+    rtcSetGeometryUserPrimitiveCount(g, (unsigned)n);
+    rtcSetGeometryUserData(g, q);
+    rtcSetGeometryBoundsFunction(g, box_bounds, NULL);
+    rtcSetGeometryIntersectFunction(g, box_intersect);
+    rtcCommitGeometry(g);
+    rtcAttachGeometry(scene, g);
+    rtcReleaseGeometry(g);
+    rtcSetSceneFlags(scene, RTC_SCENE_FLAG_ROBUST);
+    rtcCommitScene(scene);
+    if (q->error[0]) {
+        rtcReleaseScene(scene);
+        return nb_fail(err, NB_ERR_UNSUPPORTED, "%s", q->error);
+    }
+    q->scene = scene;
+    return NB_OK;
+}
+
+void nb_rayq_intervals8(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
+                        double *tmin, double *tmax, uint8_t *hit)
+{
+    _Alignas(32) struct RTCRayHit8 rh;
+    _Alignas(32) int valid[8];
+    for (int i = 0; i < 8; i++) {
+        int k = i < n ? i : 0;
+        valid[i] = i < n ? -1 : 0;
+        rh.ray.org_x[i] = (float)o[0], rh.ray.org_y[i] = (float)o[1], rh.ray.org_z[i] = (float)o[2];
+        rh.ray.dir_x[i] = (float)d[k][0], rh.ray.dir_y[i] = (float)d[k][1], rh.ray.dir_z[i] = (float)d[k][2];
+        rh.ray.tnear[i] = 0.0f;
+        rh.ray.tfar[i] = INFINITY;
+        rh.ray.time[i] = 0.0f;
+        rh.ray.mask[i] = ~0u;
+        rh.ray.id[i] = (unsigned)i;
+        rh.ray.flags[i] = 0;
+        rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+    }
+    struct RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    rtcIntersect8(valid, q->scene, &ctx, &rh);
+    for (int i = 0; i < n; i++) {
+        hit[i] = rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
+        tmin[i] = hit[i] ? rh.ray.tfar[i] : 0.0;
+        tmax[i] = hit[i] ? rh.hit.u[i] : 0.0;
+    }
+}

@@ -1,0 +1,31 @@
+/* rayq.h: ray queries against the volumes' boxes, through Embree.
+ *
+ * Each box is a primitive of one Embree user geometry whose intersect
+ * callback returns the entry distance (as tfar) and the exit (in hit.u),
+ * so one rtcIntersect8 gives a packet's [tmin, tmax].  The callback
+ * computes the interval with the one slab test (kernels/march_impl.h, in
+ * double).  Set the boxes from one thread; query from any number.
+ */
+#ifndef NB_RAYQ_H
+#define NB_RAYQ_H
+
+#include <stdint.h>
+
+#include "nimbus.h"
+
+typedef struct nb_rayq nb_rayq;
+
+nb_status nb_rayq_create(nb_rayq **out, nb_err *err);
+void nb_rayq_destroy(nb_rayq *q); /* accepts NULL */
+
+/* Makes the scene the n boxes given; a call with the boxes it already has
+ * does nothing. */
+nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const double (*bmax)[3],
+                            nb_err *err);
+
+/* Intervals of up to 8 rays from origin o with unit directions d: hit[i]
+ * is 1 where ray i enters a box (tmin < tmax, tmin >= 0). */
+void nb_rayq_intervals8(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
+                        double *tmin, double *tmax, uint8_t *hit);
+
+#endif

@@ -1,0 +1,58 @@
+/* ktest.h: running every compiled kernel on one ray, lane by lane.
+ *
+ * kernel_trace puts the ray in lane `lane` of a span whose other lanes
+ * hold other rays (garbage for this ray), runs the kernel, checks that no
+ * pixel past the span was written, and returns the ray's pixel. */
+#ifndef NB_KTEST_H
+#define NB_KTEST_H
+
+#include "check.h"
+#include "internal.h"
+
+/* The float kernels this CPU runs (not the reference). */
+static inline int float_kernels(const nb_kernel **out)
+{
+    int n = 0;
+    for (const nb_kernel *const *k = nb_kernels_available(); *k; k++)
+        if (*k != &nb_kernel_reference)
+            out[n++] = *k;
+    return n;
+}
+
+static inline void kernel_trace(const nb_kernel *k, const nb_kscene *ks, const double o[3],
+                                const double d[3], double t0, double t1, int hit, int lane,
+                                float out[4])
+{
+    nb_span sp;
+    memset(&sp, 0, sizeof sp);
+    sp.n = lane + 1 + (lane % 3); /* the ray is not always the last lane */
+    if (sp.n > NB_SPAN_MAX)
+        sp.n = NB_SPAN_MAX;
+    memcpy(sp.o, o, sizeof sp.o);
+    unsigned s = 99u + (unsigned)lane;
+    for (int i = 0; i < sp.n; i++) {
+        double g[3], n2 = 0;
+        for (int a = 0; a < 3; a++) {
+            s = s * 1664525u + 1013904223u;
+            g[a] = (s >> 8) * (2.0 / 16777216.0) - 1 + (a == 0);
+            n2 += g[a] * g[a];
+        }
+        for (int a = 0; a < 3; a++)
+            sp.d[i][a] = g[a] / sqrt(n2);
+        sp.hit[i] = (uint8_t)nb_slab_ref(sp.o, sp.d[i], ks->bmin, ks->bmax, &sp.tmin[i], &sp.tmax[i]);
+    }
+    memcpy(sp.d[lane], d, sizeof sp.d[lane]);
+    sp.tmin[lane] = t0;
+    sp.tmax[lane] = t1;
+    sp.hit[lane] = (uint8_t)hit;
+    float px[(NB_SPAN_MAX + 2) * 4];
+    for (int i = 0; i < (NB_SPAN_MAX + 2) * 4; i++)
+        px[i] = -12345.0f;
+    nb_kstats st = { 0, 0 };
+    k->span(ks, &sp, px, &st);
+    for (int i = sp.n * 4; i < (NB_SPAN_MAX + 2) * 4; i++)
+        CHECK(px[i] == -12345.0f, "%s wrote past the span (float %d)", k->name, i);
+    memcpy(out, px + 4 * lane, 4 * sizeof *out);
+}
+
+#endif
