@@ -45,13 +45,14 @@ INLINE vf sample_level(const nb_klevel *l, const vf p[3])
         f[a] = vf_sub(x, vf_from_vi(i[a]));
     }
     vi idx = vi_add(i[0], vi_mul(vi_add(i[1], vi_mul(i[2], vi_set1(l->n[1]))), vi_set1(l->n[0])));
-    int32_t id[W];
-    vi_store(id, idx);
     const int32_t sy = l->sy, sz = l->sz;
     vf c[8];
     if (l->u8) {
-        /* x and x+1 are neighbouring bytes: one 16-bit load gives both. */
-        int32_t w[4][W];
+        /* x and x+1 are neighbouring bytes: one 16-bit load gives both.
+         * Scalar loads packed into vectors: faster than hardware gathers
+         * here (shared/FACTS.md, and measured again for this kernel). */
+        int32_t id[W], w[4][W];
+        vi_store(id, idx);
         for (int k = 0; k < W; k++) {
             const uint8_t *b = l->u8 + id[k];
             uint16_t v0, v1, v2, v3;
@@ -61,12 +62,14 @@ INLINE vf sample_level(const nb_klevel *l, const vf p[3])
             memcpy(&v3, b + sy + sz, 2);
             w[0][k] = v0, w[1][k] = v1, w[2][k] = v2, w[3][k] = v3;
         }
+        const vi v4[4] = { vi_load(w[0]), vi_load(w[1]), vi_load(w[2]), vi_load(w[3]) };
         for (int q = 0; q < 4; q++) {
-            vi v = vi_load(w[q]);
-            c[2 * q] = vf_from_vi(vi_and(v, vi_set1(255)));
-            c[2 * q + 1] = l->sx ? vf_from_vi(vi_srl(v, 8)) : c[2 * q];
+            c[2 * q] = vf_from_vi(vi_and(v4[q], vi_set1(255)));
+            c[2 * q + 1] = l->sx ? vf_from_vi(vi_srl(v4[q], 8)) : c[2 * q];
         }
     } else {
+        int32_t id[W];
+        vi_store(id, idx);
         float v[8][W];
         const int32_t sx = l->sx;
         for (int k = 0; k < W; k++) {

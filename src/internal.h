@@ -26,10 +26,10 @@ void nb_kscene_setup(const nb_scene *s, nb_kscene *ks);
 /* The camera of a frame, set up once (scene.c): nb_camera_ray is
  * nb_camera_setup followed by nb_camera_ray_at. */
 typedef struct nb_camera {
-    double rot[3][3]; /* view-space to world-space rotation                */
     double eye[3];    /* camera position, world units                      */
-    double th;        /* tan(fov / 2)                                      */
-    int width, height;
+    double base[3];   /* world direction through the image's corner (0, 0) */
+    double ax[3];     /* its change per pixel to the right                 */
+    double ay[3];     /* and per pixel down                                */
 } nb_camera;
 void nb_camera_setup(const nb_scene *s, nb_camera *cam);
 void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], double d[3]);

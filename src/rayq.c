@@ -14,6 +14,7 @@ struct nb_rayq {
     RTCScene scene;
     int nboxes;
     double bmin[MAX_BOXES][3], bmax[MAX_BOXES][3];
+    float fmin[MAX_BOXES][3], fmax[MAX_BOXES][3];
     char error[256];
 };
 
@@ -36,6 +37,33 @@ static void box_bounds(const struct RTCBoundsFunctionArguments *args)
 enum { F_OX, F_OY, F_OZ, F_TNEAR, F_DX, F_DY, F_DZ, F_TIME, F_TFAR, F_MASK, F_ID, F_FLAGS,
        F_NGX, F_NGY, F_NGZ, F_U, F_V, F_PRIM, F_GEOM };
 
+/* SPEC.md's slab test in float, mirroring nb_slab_ref (march_impl.h): a
+ * zero component has no crossing; tmin is clamped to 0.  The rays are
+ * float already; test_interval.table_embree ties this to the table. */
+static inline int slab_f(const float o[3], const float d[3], const float lo[3], const float hi[3],
+                         float *tmin, float *tmax)
+{
+    float t0 = 0.0f, t1 = INFINITY;
+    for (int a = 0; a < 3; a++) {
+        if (d[a] == 0.0f) {
+            if (o[a] < lo[a] || o[a] > hi[a])
+                return 0;
+            continue;
+        }
+        float inv = 1.0f / d[a], n = (lo[a] - o[a]) * inv, f = (hi[a] - o[a]) * inv;
+        if (n > f) {
+            float t = n;
+            n = f;
+            f = t;
+        }
+        t0 = n > t0 ? n : t0;
+        t1 = f < t1 ? f : t1;
+    }
+    *tmin = t0;
+    *tmax = t1;
+    return t0 < t1;
+}
+
 static void box_intersect(const struct RTCIntersectFunctionNArguments *args)
 {
     const nb_rayq *q = args->geometryUserPtr;
@@ -45,15 +73,15 @@ static void box_intersect(const struct RTCIntersectFunctionNArguments *args)
     for (unsigned i = 0; i < N; i++) {
         if (args->valid[i] != -1)
             continue;
-        const double o[3] = { f[F_OX * N + i], f[F_OY * N + i], f[F_OZ * N + i] };
-        const double d[3] = { f[F_DX * N + i], f[F_DY * N + i], f[F_DZ * N + i] };
-        double t0, t1;
-        if (!nb_slab_ref(o, d, q->bmin[args->primID], q->bmax[args->primID], &t0, &t1))
+        const float o[3] = { f[F_OX * N + i], f[F_OY * N + i], f[F_OZ * N + i] };
+        const float d[3] = { f[F_DX * N + i], f[F_DY * N + i], f[F_DZ * N + i] };
+        float t0, t1;
+        if (!slab_f(o, d, q->fmin[args->primID], q->fmax[args->primID], &t0, &t1))
             continue;
         if (t0 < f[F_TNEAR * N + i] || t0 >= f[F_TFAR * N + i])
             continue;
-        f[F_TFAR * N + i] = (float)t0;
-        f[F_U * N + i] = (float)t1;
+        f[F_TFAR * N + i] = t0;
+        f[F_U * N + i] = t1;
         f[F_V * N + i] = 0;
         u[F_PRIM * N + i] = args->primID;
         u[F_GEOM * N + i] = args->geomID;
@@ -102,6 +130,9 @@ nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const do
     q->error[0] = '\0';
     memcpy(q->bmin, bmin, n * sizeof *bmin);
     memcpy(q->bmax, bmax, n * sizeof *bmax);
+    for (int b = 0; b < n; b++)
+        for (int a = 0; a < 3; a++)
+            q->fmin[b][a] = (float)bmin[b][a], q->fmax[b][a] = (float)bmax[b][a];
     q->nboxes = n;
     RTCScene scene = rtcNewScene(q->device);
     RTCGeometry g = rtcNewGeometry(q->device, RTC_GEOMETRY_TYPE_USER);

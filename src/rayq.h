@@ -2,9 +2,10 @@
  *
  * Each box is a primitive of one Embree user geometry whose intersect
  * callback returns the entry distance (as tfar) and the exit (in hit.u),
- * so one rtcIntersect8 gives a packet's [tmin, tmax].  The callback
- * computes the interval with the one slab test (kernels/march_impl.h, in
- * double).  Set the boxes from one thread; query from any number.
+ * so one rtcIntersect8 gives a packet's [tmin, tmax].  The callback's slab
+ * test is a float mirror of the one definition (nb_slab_ref in
+ * kernels/march_impl.h); tests/test_interval.c ties the two.  Set the
+ * boxes from one thread; query from any number.
  */
 #ifndef NB_RAYQ_H
 #define NB_RAYQ_H

@@ -56,33 +56,35 @@ void nb_light_dir_at(double t, double dir[3])
 }
 
 /* view = T(0, 0, -distance) . Rx(pitch) . Ry(yaw), so world = Ry^T Rx^T view:
- * the rows of rot are that product, eye its image of the view-space origin. */
+ * m is that product, eye its image of the view-space origin.  The view
+ * direction through pixel (px, py) is (x_ndc th W/H, y_ndc th, -1), affine
+ * in px and py; so is its world image: base + (px + 1/2) ax + (py + 1/2) ay. */
 void nb_camera_setup(const nb_scene *s, nb_camera *cam)
 {
     double cp = cos(s->pitch), sp = sin(s->pitch), cy = cos(s->yaw), sy = sin(s->yaw);
     const double m[3][3] = { { cy, sy * sp, -sy * cp }, { 0, cp, sp }, { sy, -cy * sp, cy * cp } };
-    memcpy(cam->rot, m, sizeof m);
-    for (int a = 0; a < 3; a++)
+    double th = tan(s->fov / 2), W = s->width, H = s->height;
+    /* x_ndc = 2 (px + 1/2) / W - 1, y_ndc = 1 - 2 (py + 1/2) / H */
+    const double vbase[3] = { -th * W / H, th, -1 }, vx = 2 * th / H, vy = -2 * th / H;
+    for (int a = 0; a < 3; a++) {
         cam->eye[a] = m[a][2] * s->distance;
-    cam->th = tan(s->fov / 2);
-    cam->width = s->width;
-    cam->height = s->height;
+        cam->base[a] = m[a][0] * vbase[0] + m[a][1] * vbase[1] + m[a][2] * vbase[2];
+        cam->ax[a] = m[a][0] * vx;
+        cam->ay[a] = m[a][1] * vy;
+    }
 }
 
 void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], double d[3])
 {
-    double W = cam->width, H = cam->height;
-    double xn = 2.0 * (px + 0.5) / W - 1.0, yn = 1.0 - 2.0 * (py + 0.5) / H;
-    const double v[3] = { xn * cam->th * W / H, yn * cam->th, -1.0 };
-    double n2 = 0;
+    double u = px + 0.5, v = py + 0.5, n2 = 0;
     for (int a = 0; a < 3; a++) {
         o[a] = cam->eye[a];
-        d[a] = cam->rot[a][0] * v[0] + cam->rot[a][1] * v[1] + cam->rot[a][2] * v[2];
+        d[a] = cam->base[a] + u * cam->ax[a] + v * cam->ay[a];
         n2 += d[a] * d[a];
     }
-    double n = sqrt(n2);
+    double inv = 1.0 / sqrt(n2);
     for (int a = 0; a < 3; a++)
-        d[a] /= n;
+        d[a] *= inv;
 }
 
 void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double d[3])

@@ -52,3 +52,8 @@ nb_cases(image image CASES png_clamps_and_rounds_to_8_bits exr_keeps_floats_and_
 
 add_test(NAME cli.bad_values_exit_2_and_write_nothing COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:nimbus_cmd>)
 set_tests_properties(cli.bad_values_exit_2_and_write_nothing PROPERTIES TIMEOUT 300)
+
+nb_program(accuracy test_accuracy.c)
+target_compile_definitions(test_accuracy PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
+nb_cases(accuracy accuracy CASES procedural_cloud)
+nb_cases(accuracy_data accuracy CASES data_sets LABELS data)

@@ -1,0 +1,107 @@
+/* test_accuracy.c: every float kernel against the double reference on
+ * whole images: the procedural cloud and the practice's data sets, every
+ * stage at the defaults (max |difference| below 1/4096, under one 8-bit
+ * step), and N = 1 and N = 4096 for the marching stages.  Prints the max
+ * absolute and RMS differences as a table. */
+#include <unistd.h>
+
+#include "ktest.h"
+
+static float *render(const nb_scene *s, const char *kernel)
+{
+    nb_renderer_desc d = { .threads = 2, .tile = 16, .kernel = kernel };
+    nb_renderer *r;
+    nb_err err;
+    if (nb_renderer_create(&d, &r, &err) != NB_OK) {
+        CHECK(0, "%s", err.msg);
+        return NULL;
+    }
+    float *px = malloc((size_t)s->width * s->height * 4 * sizeof *px);
+    CHECK(nb_render(r, s, px, &err) == NB_OK, "%s", err.msg);
+    nb_renderer_destroy(r);
+    return px;
+}
+
+static void compare(const char *vname, const nb_volume *v, int mode, int steps, double bound,
+                    int w, int h)
+{
+    nb_scene s;
+    nb_scene_defaults(&s, mode);
+    s.volume = v;
+    s.width = w, s.height = h, s.steps = steps;
+    float *ref = render(&s, "reference");
+    const nb_kernel *k[8];
+    int nk = float_kernels(k);
+    for (int i = 0; i < nk && ref; i++) {
+        float *f = render(&s, k[i]->name);
+        double maxd = 0, sq = 0;
+        int n = w * h * 4, nan = 0;
+        for (int j = 0; j < n && f; j++) {
+            double e = fabs((double)f[j] - ref[j]);
+            nan += isnan(f[j]) || isinf(f[j]);
+            maxd = e > maxd ? e : maxd;
+            sq += e * e;
+        }
+        printf("| %s | %d | %d | %s | %.2e | %.2e |\n", vname, mode, steps, k[i]->name, maxd,
+               sqrt(sq / n));
+        CHECK(!nan, "%s mode %d N %d %s: NaN or Inf", vname, mode, steps, k[i]->name);
+        CHECK(maxd < bound, "%s mode %d N %d %s: max difference %g >= %g", vname, mode, steps,
+              k[i]->name, maxd, bound);
+        free(f);
+    }
+    free(ref);
+}
+
+static void run_volume(const char *name, const nb_volume *v)
+{
+    for (int mode = 1; mode <= 7; mode++)
+        compare(name, v, mode, 64, 1.0 / 4096, 64, 48);
+    const int modes[] = { 4, 5, 7 };
+    for (int i = 0; i < 3; i++) {
+        compare(name, v, modes[i], 1, 1.0 / 4096, 64, 48);
+        compare(name, v, modes[i], 4096, 1.0 / 4096, 32, 24);
+    }
+}
+
+static void header(void)
+{
+    printf("| volume | mode | N | kernel | max abs diff | RMS diff |\n|---|---:|---:|---|---:|---:|\n");
+}
+
+static void procedural_cloud(void)
+{
+    nb_volume *v;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    header();
+    run_volume("procedural", v);
+    nb_volume_destroy(v);
+}
+
+static void data_sets(void)
+{
+    char probe[1024];
+    snprintf(probe, sizeof probe, "%s/disney_cloud.data", NB_DATA_DIR);
+    if (access(probe, R_OK) != 0)
+        SKIP("no %s: the practice's data is not beside the project", probe);
+    header();
+    const char *names[] = { "disney_cloud", "bunny", "cloud" };
+    for (int i = 0; i < 3; i++) {
+        char path[1024];
+        snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, names[i]);
+        nb_volume *v;
+        nb_err err;
+        if (nb_volume_load(path, &v, &err) != NB_OK) {
+            CHECK(0, "%s", err.msg);
+            continue;
+        }
+        run_volume(names[i], v);
+        nb_volume_destroy(v);
+    }
+}
+
+static const nb_case cases[] = {
+    { "procedural_cloud", procedural_cloud },
+    { "data_sets", data_sets },
+};
+NB_TEST_MAIN(cases)
