@@ -18,6 +18,9 @@ typedef struct nb_klevel {
     int n[3];               /* texels per axis, x fastest                    */
     const uint8_t *u8;      /* exactly one of u8 and f is set; an 8-bit grid */
     const float *f;         /* has 8 readable bytes past its end             */
+    const uint64_t *pack;   /* or NULL: for each lower corner (i, j, k) its
+                               2x2x2 texels in 8 bytes, byte b = corner
+                               (b & 1, b >> 1 & 1, b >> 2), steps clamped    */
     double vscale;          /* 1/255 for 8-bit texels, 1 for float ones      */
     double scale[3];        /* texel coordinate x = p * scale + offset; the  */
     double offset[3];       /* texel-centre rule is in march_impl.h          */

@@ -47,10 +47,17 @@ INLINE vf sample_level(const nb_klevel *l, const vf p[3])
     vi idx = vi_add(i[0], vi_mul(vi_add(i[1], vi_mul(i[2], vi_set1(l->n[1]))), vi_set1(l->n[0])));
     const int32_t sy = l->sy, sz = l->sz;
     vf c[8];
+#ifdef SIMD_FETCH_PACK
+    if (l->pack) {
+        vf_fetch_pack(l->pack, idx, c);
+    } else
+#endif
     if (l->u8) {
         /* x and x+1 are neighbouring bytes: one 16-bit load gives both.
-         * Scalar loads packed into vectors: faster than hardware gathers
-         * here (shared/FACTS.md, and measured again for this kernel). */
+         * Scalar loads packed into vectors: as fast as hardware gathers or
+         * faster here (shared/FACTS.md, and measured again for this
+         * kernel); at width 8 as fast as the 8-byte pack, which costs 8
+         * bytes a texel, so the pack is read at width 16 only. */
         int32_t id[W], w[4][W];
         vi_store(id, idx);
         for (int k = 0; k < W; k++) {

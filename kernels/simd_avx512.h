@@ -1,6 +1,6 @@
 /* simd_avx512.h: the SIMD vocabulary at width 16, AVX-512F, exp from
  * SLEEF (Sleef_expf16_u10avx512f: at most 1 ulp).  Compile with
- * -mavx512f -mfma. */
+ * -mavx512f -mavx512bw -mavx512vbmi -mfma. */
 #ifndef NB_SIMD_H
 #define NB_SIMD_H
 #include <immintrin.h>
@@ -49,5 +49,34 @@ static inline vi vi_and(vi a, vi b) { return _mm512_and_si512(a, b); }
 static inline vi vi_srl(vi a, int n) { return _mm512_srli_epi32(a, (unsigned)n); }
 static inline vi vi_trunc(vf a) { return _mm512_cvttps_epi32(a); }
 static inline vf vf_from_vi(vi a) { return _mm512_cvtepi32_ps(a); }
+
+/* The eight corners of W trilinear samples from the 8-byte neighbourhood
+ * pack (kernel.h): one 64-bit load per lane, then vpermt2b gathers byte c
+ * of every lane (byte 8 l + c of the two loaded vectors) into a row. */
+#define SIMD_FETCH_PACK 1
+static inline void vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8])
+{
+    int32_t id[16];
+    _mm512_storeu_si512(id, idx);
+    uint64_t q[16];
+    for (int k = 0; k < 16; k++)
+        q[k] = pack[id[k]];
+    const __m512i z0 = _mm512_loadu_si512(q), z1 = _mm512_loadu_si512(q + 8);
+    static const uint8_t sel[2][64] = {
+#define ROW(c) 8 * 0 + c, 8 * 1 + c, 8 * 2 + c, 8 * 3 + c, 8 * 4 + c, 8 * 5 + c, 8 * 6 + c,    \
+               8 * 7 + c, 8 * 8 + c, 8 * 9 + c, 8 * 10 + c, 8 * 11 + c, 8 * 12 + c, 8 * 13 + c, \
+               8 * 14 + c, 8 * 15 + c
+        { ROW(0), ROW(1), ROW(2), ROW(3) },
+        { ROW(4), ROW(5), ROW(6), ROW(7) },
+#undef ROW
+    };
+    for (int g = 0; g < 2; g++) {
+        __m512i r = _mm512_permutex2var_epi8(z0, _mm512_loadu_si512(sel[g]), z1);
+        c[4 * g + 0] = _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(r, 0)));
+        c[4 * g + 1] = _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(r, 1)));
+        c[4 * g + 2] = _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(r, 2)));
+        c[4 * g + 3] = _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(r, 3)));
+    }
+}
 
 #endif

@@ -30,7 +30,37 @@ struct nb_volume {
     int nlevels;
     nb_klevel lv[NB_MAX_LEVELS];
     void *data[NB_MAX_LEVELS]; /* owned texel arrays */
+    uint64_t *pack;            /* owned: level 0's packed neighbourhoods, or NULL */
 };
+
+/* Grids up to this many texels also get the 8-byte neighbourhood pack
+ * (8 bytes a texel: 512 MiB at the limit). */
+#define PACK_MAX_TEXELS (1LL << 26)
+
+/* For every texel, its 2x2x2 neighbourhood (upper neighbours clamped to
+ * the grid) in one 64-bit word: one load fetches a trilinear sample's
+ * eight corners (the AVX-512 kernel reads it; shared/FACTS.md). */
+static uint64_t *make_pack(const nb_klevel *l)
+{
+    const int nx = l->n[0], ny = l->n[1], nz = l->n[2];
+    uint64_t *pk = nb_malloc((size_t)nx * ny * nz * sizeof *pk);
+    if (!pk)
+        return NULL;
+    for (int k = 0; k < nz; k++)
+        for (int j = 0; j < ny; j++)
+            for (int i = 0; i < nx; i++) {
+                uint64_t w = 0;
+                for (int b = 0; b < 8; b++) {
+                    int x = i + (b & 1), y = j + (b >> 1 & 1), z = k + (b >> 2);
+                    x = x < nx ? x : nx - 1;
+                    y = y < ny ? y : ny - 1;
+                    z = z < nz ? z : nz - 1;
+                    w |= (uint64_t)l->u8[x + (long)nx * (y + (long)ny * z)] << (8 * b);
+                }
+                pk[i + (long)nx * (j + (long)ny * k)] = w;
+            }
+    return pk;
+}
 
 nb_status nb_fail(nb_err *err, nb_status s, const char *fmt, ...)
 {
@@ -161,7 +191,14 @@ static nb_status volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *d
     level_transform(l, bmin, bmax);
     v->data[0] = data;
     v->nlevels = 1;
-    nb_status s = build_levels(v, err);
+    nb_status s = NB_OK;
+    if (type == NB_U8 && (long long)nx * ny * nz <= PACK_MAX_TEXELS) {
+        if (!(v->pack = make_pack(l)))
+            s = nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the texel pack", name);
+        l->pack = v->pack;
+    }
+    if (s == NB_OK)
+        s = build_levels(v, err);
     if (s != NB_OK) {
         nb_volume_destroy(v);
         return s;
@@ -227,6 +264,7 @@ void nb_volume_destroy(nb_volume *v)
         return;
     for (int i = 0; i < v->nlevels; i++)
         nb_free(v->data[i]);
+    nb_free(v->pack);
     nb_free(v);
 }
 
