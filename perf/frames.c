@@ -26,7 +26,9 @@ static const char usage[] =
     "  --threads LIST  e.g. 1,2 (default 1,2)\n"
     "  --tiles LIST    tile edges, e.g. 8,16,32 (default 32)\n"
     "  --steps N, --light-steps M   (default 64, 16)\n"
-    "  --runs R        runs per configuration (default 5)\n";
+    "  --runs R        runs per configuration (default 5)\n"
+    "  --intervals I   embree (default) or slab: where camera rays' box intervals\n"
+    "                  come from (the reference kernel always uses the slab)\n";
 
 static int parse_list(const char *s, int *out, int max)
 {
@@ -79,14 +81,14 @@ int main(int argc, char **argv)
     const char *volume = "procedural";
     int widths[8] = { 640 }, heights[8] = { 480 }, nsizes = 1, steps = 64, lsteps = 16, runs = 5;
     int modes[8] = { 1, 2, 3, 4, 5, 6, 7 }, nmodes = 7, threads[8] = { 1, 2 }, nthreads = 2;
-    int tiles[8] = { 32 }, ntiles = 1;
+    int tiles[8] = { 32 }, ntiles = 1, slab = 0;
     const char *kernels[4] = { "scalar", "reference" };
     int nkernels = 2;
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "sizes", 1, 0, 's' },
         { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' }, { "threads", 1, 0, 't' },
         { "tiles", 1, 0, 'T' }, { "steps", 1, 0, 'n' }, { "light-steps", 1, 0, 'l' },
-        { "runs", 1, 0, 'r' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
+        { "runs", 1, 0, 'r' }, { "intervals", 1, 0, 'i' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
     char kbuf[256];
     for (int o; (o = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
@@ -106,6 +108,11 @@ int main(int argc, char **argv)
         case 'n': steps = atoi(optarg); break;
         case 'l': lsteps = atoi(optarg); break;
         case 'r': runs = atoi(optarg); break;
+        case 'i':
+            if (strcmp(optarg, "embree") && strcmp(optarg, "slab"))
+                return fputs(usage, stderr), 2;
+            slab = !strcmp(optarg, "slab");
+            break;
         case 'm': nmodes = parse_list(optarg, modes, 8); break;
         case 't': nthreads = parse_list(optarg, threads, 8); break;
         case 'T': ntiles = parse_list(optarg, tiles, 8); break;
@@ -141,13 +148,15 @@ int main(int argc, char **argv)
                 for (int s = 0; s < ntiles; s++, c++) {
                     cfg[c] = (config){ .mode = modes[m], .kernel = kernels[k], .threads = threads[t],
                                        .tile = tiles[s], .width = widths[z], .height = heights[z] };
-                    nb_renderer_desc d = { .threads = threads[t], .tile = tiles[s], .kernel = kernels[k] };
+                    nb_renderer_desc d = { .threads = threads[t], .tile = tiles[s], .kernel = kernels[k],
+                                           .slab_intervals = slab };
                     if (nb_renderer_create(&d, &cfg[c].r, &err) != NB_OK) {
                         fprintf(stderr, "nimbus-frames: %s\n", err.msg);
                         return 1;
                     }
                 }
-    printf("volume %s, N=%d M=%d, %d runs each, interleaved\n\n", volume, steps, lsteps, runs);
+    printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n", volume, steps,
+           lsteps, slab ? "the slab test" : "Embree", runs);
     for (int run = 0; run < runs; run++)
         for (c = 0; c < ncfg; c++) {
             nb_scene sc;

@@ -5,8 +5,8 @@
  *   and the camera once per frame.
  * - Execution (pool workers): a task is one tile, S x S pixels in scanline
  *   order of tiles; per row of the tile, spans of up to NB_SPAN_MAX pixels
- *   get their rays and box intervals here (Embree packets of 8, or the
- *   double slab test for the reference kernel) and go to the kernel.
+ *   get their rays and box intervals here (one Embree packet of 16, or
+ *   the double slab test for the reference kernel) and go to the kernel.
  * - Counters live in each worker's own worker_stats and are summed after
  *   the frame; no atomics on the hot path.
  * - Each pixel is a function of the scene and its own coordinates only, and
@@ -85,7 +85,7 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
     nb_status s = NB_OK;
     if (!(r->ws = nb_calloc((size_t)r->nws, sizeof *r->ws)))
         s = nb_fail(err, NB_ERR_NOMEM, "out of memory for the renderer");
-    if (s == NB_OK && k != &nb_kernel_reference)
+    if (s == NB_OK && k != &nb_kernel_reference && !d->slab_intervals)
         s = nb_rayq_create(&r->rayq, err);
     if (s == NB_OK)
         s = nb_pool_create(threads, &r->pool, err);
@@ -162,16 +162,14 @@ typedef struct frame {
     int width, height, tile, tiles_x;
 } frame;
 
-/* A span's rays and intervals: Embree's packets for the float kernels, the
- * double slab test for the reference. */
+/* A span's rays and intervals: one Embree packet for the float kernels, the
+ * double slab test for the reference (or when asked for, to measure). */
 static void span_rays(const frame *f, int x, int y, nb_span *sp)
 {
     for (int i = 0; i < sp->n; i++)
         nb_camera_ray_at(&f->cam, x + i, y, sp->o, sp->d[i]);
     if (f->rayq) {
-        for (int b = 0; b < sp->n; b += 8)
-            nb_rayq_intervals8(f->rayq, sp->o, sp->n - b < 8 ? sp->n - b : 8, sp->d + b,
-                               sp->tmin + b, sp->tmax + b, sp->hit + b);
+        nb_rayq_intervals16(f->rayq, sp->o, sp->n, sp->d, sp->tmin, sp->tmax, sp->hit);
     } else {
         for (int i = 0; i < sp->n; i++)
             sp->hit[i] = (uint8_t)nb_slab_ref(sp->o, sp->d[i], f->ks->bmin, f->ks->bmax,

@@ -134,6 +134,9 @@ typedef struct nb_renderer_desc {
     int tile;               /* tile edge in pixels; 0 = the default           */
     const char *kernel;     /* "auto", "scalar", "avx2", "avx512", "reference";
                                NULL = $NIMBUS_KERNEL, or else "auto"          */
+    int slab_intervals;     /* 1: camera rays' box intervals from the plain
+                               slab test instead of Embree (for measuring);
+                               the reference kernel always uses the slab     */
 } nb_renderer_desc;
 
 /* What the last frame did (nb_renderer_stats). */

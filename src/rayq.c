@@ -160,12 +160,12 @@ nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const do
     return NB_OK;
 }
 
-void nb_rayq_intervals8(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
-                        double *tmin, double *tmax, uint8_t *hit)
+void nb_rayq_intervals16(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
+                         double *tmin, double *tmax, uint8_t *hit)
 {
-    _Alignas(32) struct RTCRayHit8 rh;
-    _Alignas(32) int valid[8];
-    for (int i = 0; i < 8; i++) {
+    _Alignas(64) struct RTCRayHit16 rh;
+    _Alignas(64) int valid[16];
+    for (int i = 0; i < 16; i++) {
         int k = i < n ? i : 0;
         valid[i] = i < n ? -1 : 0;
         rh.ray.org_x[i] = (float)o[0], rh.ray.org_y[i] = (float)o[1], rh.ray.org_z[i] = (float)o[2];
@@ -182,7 +182,7 @@ void nb_rayq_intervals8(const nb_rayq *q, const double o[3], int n, const double
     struct RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-    rtcIntersect8(valid, q->scene, &ctx, &rh);
+    rtcIntersect16(valid, q->scene, &ctx, &rh);
     for (int i = 0; i < n; i++) {
         hit[i] = rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
         tmin[i] = hit[i] ? rh.ray.tfar[i] : 0.0;

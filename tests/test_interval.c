@@ -81,14 +81,14 @@ static void table_embree(void)
          * resolution, and a miss Embree's box culling may not see. */
         if (strstr(r->what, "just outside") || strstr(r->what, "corner only"))
             continue;
-        for (int lane = 0; lane < 8; lane++) {
-            double d[8][3], t0[8], t1[8];
-            uint8_t hit[8];
-            for (int k = 0; k < 8; k++) {
-                const double other[3] = { k - 3.5, 1, 0.5 };
+        for (int lane = 0; lane < 16; lane += 3) {
+            double d[16][3], t0[16], t1[16];
+            uint8_t hit[16];
+            for (int k = 0; k < 16; k++) {
+                const double other[3] = { k - 7.5, 1, 0.5 };
                 unit(k == lane ? r->d : other, d[k]);
             }
-            nb_rayq_intervals8(q, r->o, 8, (const double(*)[3])d, t0, t1, hit);
+            nb_rayq_intervals16(q, r->o, lane + 1 + lane % 2, (const double(*)[3])d, t0, t1, hit);
             CHECK(hit[lane] == r->hit, "%s, lane %d: hit %d, want %d", r->what, lane, hit[lane], r->hit);
             /* Grazing exits are ill-conditioned: 1 - 0.9997 loses 12 bits in float. */
             double tol = strstr(r->what, "grazing") ? 1e-3 : 1e-6;
