@@ -1,4 +1,5 @@
 /* rayq.c: the volumes' boxes as an Embree scene (see rayq.h). */
+#include <assert.h>
 #include <embree3/rtcore.h>
 #include <math.h>
 #include <stdio.h>
@@ -163,6 +164,7 @@ nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const do
 void nb_rayq_intervals16(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
                          double *tmin, double *tmax, uint8_t *hit)
 {
+    assert(n >= 1 && n <= 16);
     _Alignas(64) struct RTCRayHit16 rh;
     _Alignas(64) int valid[16];
     for (int i = 0; i < 16; i++) {

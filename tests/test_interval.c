@@ -88,7 +88,8 @@ static void table_embree(void)
                 const double other[3] = { k - 7.5, 1, 0.5 };
                 unit(k == lane ? r->d : other, d[k]);
             }
-            nb_rayq_intervals16(q, r->o, lane + 1 + lane % 2, (const double(*)[3])d, t0, t1, hit);
+            int n = lane + 1 + lane % 2 < 16 ? lane + 1 + lane % 2 : 16;
+            nb_rayq_intervals16(q, r->o, n, (const double(*)[3])d, t0, t1, hit);
             CHECK(hit[lane] == r->hit, "%s, lane %d: hit %d, want %d", r->what, lane, hit[lane], r->hit);
             /* Grazing exits are ill-conditioned: 1 - 0.9997 loses 12 bits in float. */
             double tol = strstr(r->what, "grazing") ? 1e-3 : 1e-6;
