@@ -56,6 +56,31 @@ static int check_failures, check_skipped;
         return;                                                                               \
     } while (0)
 
+/* A fresh directory for this program's files, removed at exit. */
+static char check_dir[256];
+
+static void check_remove_dir(void)
+{
+    char cmd[300];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", check_dir);
+    if (system(cmd) != 0)
+        fprintf(stderr, "could not remove %s\n", check_dir);
+}
+
+char *mkdtemp(char *);
+static inline const char *test_dir(void)
+{
+    if (!check_dir[0]) {
+        snprintf(check_dir, sizeof check_dir, "/tmp/nb_test.XXXXXX");
+        if (!mkdtemp(check_dir)) {
+            fprintf(stderr, "cannot make a temporary directory\n");
+            exit(1);
+        }
+        atexit(check_remove_dir);
+    }
+    return check_dir;
+}
+
 static inline int nb_run_cases(const nb_case *cases, size_t n, int argc, char **argv)
 {
     int ran = 0, failed = 0;

@@ -19,6 +19,23 @@ static inline int float_kernels(const nb_kernel **out)
     return n;
 }
 
+/* A whole frame of s with the named kernel; NULL (and a failed check) on
+ * error.  The caller frees it. */
+static inline float *render_image(const nb_scene *s, const char *kernel, int threads, int tile)
+{
+    nb_renderer_desc d = { .threads = threads, .tile = tile, .kernel = kernel };
+    nb_renderer *r;
+    nb_err err;
+    if (nb_renderer_create(&d, &r, &err) != NB_OK) {
+        CHECK(0, "%s", err.msg);
+        return NULL;
+    }
+    float *px = malloc((size_t)s->width * s->height * 4 * sizeof *px);
+    CHECK(nb_render(r, s, px, &err) == NB_OK, "%s", err.msg);
+    nb_renderer_destroy(r);
+    return px;
+}
+
 static inline void kernel_trace(const nb_kernel *k, const nb_kscene *ks, const double o[3],
                                 const double d[3], double t0, double t1, int hit, int lane,
                                 float out[4])

@@ -7,20 +7,6 @@
 
 #include "ktest.h"
 
-static float *render(const nb_scene *s, const char *kernel)
-{
-    nb_renderer_desc d = { .threads = 2, .tile = 16, .kernel = kernel };
-    nb_renderer *r;
-    nb_err err;
-    if (nb_renderer_create(&d, &r, &err) != NB_OK) {
-        CHECK(0, "%s", err.msg);
-        return NULL;
-    }
-    float *px = malloc((size_t)s->width * s->height * 4 * sizeof *px);
-    CHECK(nb_render(r, s, px, &err) == NB_OK, "%s", err.msg);
-    nb_renderer_destroy(r);
-    return px;
-}
 
 static void compare(const char *vname, const nb_volume *v, int mode, int steps, double bound,
                     int w, int h)
@@ -29,11 +15,11 @@ static void compare(const char *vname, const nb_volume *v, int mode, int steps, 
     nb_scene_defaults(&s, mode);
     s.volume = v;
     s.width = w, s.height = h, s.steps = steps;
-    float *ref = render(&s, "reference");
+    float *ref = render_image(&s, "reference", 2, 16);
     const nb_kernel *k[8];
     int nk = float_kernels(k);
     for (int i = 0; i < nk && ref; i++) {
-        float *f = render(&s, k[i]->name);
+        float *f = render_image(&s, k[i]->name, 2, 16);
         double maxd = 0, sq = 0;
         int n = w * h * 4, nan = 0;
         for (int j = 0; j < n && f; j++) {

@@ -8,31 +8,16 @@
 #include "check.h"
 #include "nimbus.h"
 
-static char dir[256];
-
-static void remove_dir(void)
-{
-    char cmd[300];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
-    if (system(cmd) != 0)
-        fprintf(stderr, "could not remove %s\n", dir);
-}
-
 static const char *path_in(const char *name)
 {
     static char p[512];
-    if (!dir[0]) {
-        snprintf(dir, sizeof dir, "/tmp/nb_test_image.XXXXXX");
-        CHECK(mkdtemp(dir) != NULL, "mkdtemp");
-        atexit(remove_dir);
-    }
-    snprintf(p, sizeof p, "%s/%s", dir, name);
+    snprintf(p, sizeof p, "%s/%s", test_dir(), name);
     return p;
 }
 
 static int files_in_dir(void)
 {
-    DIR *d = opendir(dir);
+    DIR *d = opendir(test_dir());
     int n = 0;
     for (struct dirent *e; d && (e = readdir(d));)
         n += e->d_name[0] != '.';

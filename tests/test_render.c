@@ -1,25 +1,10 @@
 /* test_render.c: whole frames: the camera convention, the invariance of
  * the image under threads and tiles, the procedural cloud's determinism,
  * and the float kernel against the double one. */
-#include "check.h"
-#include "internal.h"
+#include "ktest.h"
 
 #define PI 3.14159265358979323846
 
-static float *render(const nb_scene *s, const char *kernel, int threads, int tile)
-{
-    nb_renderer_desc d = { .threads = threads, .tile = tile, .kernel = kernel };
-    nb_renderer *r;
-    nb_err err;
-    if (nb_renderer_create(&d, &r, &err) != NB_OK) {
-        CHECK(0, "%s", err.msg);
-        return NULL;
-    }
-    float *px = malloc((size_t)s->width * s->height * 4 * sizeof *px);
-    CHECK(nb_render(r, s, px, &err) == NB_OK, "%s", err.msg);
-    nb_renderer_destroy(r);
-    return px;
-}
 
 static nb_volume *procedural(void)
 {
@@ -154,11 +139,11 @@ static void threads_and_tiles_change_no_pixel(void)
             nb_scene_defaults(&s, modes[m]);
             s.volume = v;
             s.width = 67, s.height = 53, s.steps = 16, s.light_steps = 8;
-            float *base = render(&s, kernels[k], 0, 16);
+            float *base = render_image(&s, kernels[k], 0, 16);
             const int threads[] = { 1, 2, 3 }, tiles[] = { 1, 7, 16, 64 };
             for (int t = 0; t < 3; t++)
                 for (int i = 0; i < 4; i++) {
-                    float *img = render(&s, kernels[k], threads[t], tiles[i]);
+                    float *img = render_image(&s, kernels[k], threads[t], tiles[i]);
                     CHECK(same(base, img, 67 * 53 * 4), "%s mode %d: %d threads, tile %d differs",
                           kernels[k], modes[m], threads[t], tiles[i]);
                     free(img);
@@ -227,7 +212,7 @@ static void kernels_match_reference(void)
             nb_scene_defaults(&s, mode);
             s.volume = v;
             s.width = 96, s.height = 72;
-            float *ref = render(&s, "reference", 2, 16), *f = render(&s, (*k)->name, 2, 16);
+            float *ref = render_image(&s, "reference", 2, 16), *f = render_image(&s, (*k)->name, 2, 16);
             double maxd = 0, sq = 0;
             for (int i = 0; i < 96 * 72 * 4; i++) {
                 double e = fabs((double)f[i] - ref[i]);

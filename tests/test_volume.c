@@ -9,23 +9,11 @@
 #include "check.h"
 #include "internal.h"
 
-static char dir[256];
-
-static void remove_dir(void)
-{
-    char cmd[300];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
-    if (system(cmd) != 0)
-        fprintf(stderr, "could not remove %s\n", dir);
-}
+#define dir test_dir()
 
 static void make_dir(void)
 {
-    if (dir[0])
-        return;
-    snprintf(dir, sizeof dir, "/tmp/nb_test_volume.XXXXXX");
-    CHECK(mkdtemp(dir) != NULL, "mkdtemp");
-    atexit(remove_dir);
+    (void)test_dir();
 }
 
 static void write_file(const char *name, const void *data, size_t n)
