@@ -32,6 +32,35 @@ typedef struct packet {
     vm active;
 } packet;
 
+/* Long sums in float.  A sum of n similar terms loses about n/2 ulps of the
+ * sum when added one by one (the rounding errors of equal increments do
+ * not cancel): 100 000 steps cost 5e-4 relative.  Sums of samples are kept
+ * in two levels, blocks of BLOCK terms added to the total, so the error is
+ * about (BLOCK + n / BLOCK) / 2 ulps for one add per block.  The optical
+ * depth and the light sums, needed at every step, are compensated sums:
+ * each addition's rounding error, exact by Fast2Sum (the terms are never
+ * negative, so the larger operand is max(s, x)), is collected in c, and
+ * the value is s + c.  Adding 0 leaves both unchanged, so a skipped step
+ * and a step of zero density agree bit for bit, whatever the packet. */
+enum { BLOCK = 256 };
+
+typedef struct ksum {
+    vf s, c; /* the sum, and the rounding errors lost from it */
+} ksum;
+
+INLINE void ksum_add(ksum *k, vf x)
+{
+    vf t = vf_add(k->s, x);
+    vf hi = vf_max(k->s, x), lo = vf_min(k->s, x);
+    k->c = vf_add(k->c, vf_sub(lo, vf_sub(t, hi)));
+    k->s = t;
+}
+
+INLINE vf ksum_value(const ksum *k)
+{
+    return vf_add(k->s, k->c);
+}
+
 /* Trilinear density on one level at W points: GL_LINEAR, CLAMP_TO_EDGE. */
 INLINE vf sample_level(const nb_klevel *l, const vf p[3])
 {
@@ -116,14 +145,18 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3])
             sL = vf_min(sL, vf_mul(vf_sub(vf_set1(ks->light_face[a]), p[a]), vf_set1(ks->light_inv[a])));
     sL = vf_max(sL, vf_set1(0.0f)); /* p just past a face: no light path inside */
     const vf ds = vf_div(sL, vf_set1((float)ks->light_steps));
-    vf sum = vf_set1(0.0f);
+    vf sum = vf_set1(0.0f), part = sum;
     for (int j = 0; j < ks->light_steps; j++) {
         vf s = vf_mul(vf_set1((float)j + 0.5f), ds), q[3];
         for (int a = 0; a < 3; a++)
             q[a] = vf_fma(s, vf_set1(ks->flight[a]), p[a]);
-        sum = vf_add(sum, sample_lod(ks, LOD, q));
+        part = vf_add(part, sample_lod(ks, LOD, q));
+        if ((j & (BLOCK - 1)) == BLOCK - 1) { /* two-level sum: see BLOCK */
+            sum = vf_add(sum, part);
+            part = vf_set1(0.0f);
+        }
     }
-    return vf_mul(sum, ds);
+    return vf_mul(vf_add(sum, part), ds);
 }
 
 INLINE vf opacity(vf tau)
@@ -170,12 +203,17 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
             sum = len;
         } else {
             sum = zero;
+            vf part = zero;
             for (int i = 0; i < N; i++) {
                 vf p[3];
                 point_at(pk, vf_fma(vf_set1((float)i + 0.5f), dt, pk->t0), p);
-                sum = vf_add(sum, sample_level(&ks->level[0], p));
+                part = vf_add(part, sample_level(&ks->level[0], p));
+                if ((i & (BLOCK - 1)) == BLOCK - 1) {
+                    sum = vf_add(sum, part);
+                    part = zero;
+                }
             }
-            sum = vf_mul(sum, dt);
+            sum = vf_mul(vf_add(sum, part), dt);
             st->view += (uint64_t)lanes * N;
         }
         vf a = opacity(vf_mul(sum, vf_set1(ks->fsigma_a)));
@@ -189,9 +227,9 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
     /* Stages 5..7: as march_impl.h, a grey medium marches one channel with
      * the sums sun = sum e^-tauL e^-tau dt rho and sky = sum e^-tau dt rho. */
     const int nch = CHROMA ? 3 : 1, ambient = MODE >= 6;
-    vf tau[3], sun[3], sky[3];
+    ksum tau[3], sun[3], sky[3];
     for (int c = 0; c < 3; c++)
-        tau[c] = sun[c] = sky[c] = zero;
+        tau[c].s = tau[c].c = sun[c].s = sun[c].c = sky[c].s = sky[c].c = zero;
     for (int i = 0; i < N; i++) {
         vf p[3];
         point_at(pk, vf_fma(vf_set1((float)i + 0.5f), dt, pk->t0), p);
@@ -201,39 +239,39 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
             continue; /* every active lane adds exactly nothing */
         vf rdt = vf_mul(rho, dt);
         for (int c = 0; c < nch; c++)
-            tau[c] = vf_fma(vf_set1(ks->fsigma_t[c]), rdt, tau[c]);
+            ksum_add(&tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
         vf depth = light_depth(ks, LOD, p);
         for (int c = 0; c < nch; c++) {
-            vf w = vf_mul(vf_exp(vf_sub(zero, tau[c])), rdt);
+            vf w = vf_mul(vf_exp(vf_sub(zero, ksum_value(&tau[c]))), rdt);
             vf tl = vf_mul(vf_set1(ks->fsigma_t[c]), depth);
-            sun[c] = vf_fma(vf_exp(vf_sub(zero, tl)), w, sun[c]);
+            ksum_add(&sun[c], vf_mul(vf_exp(vf_sub(zero, tl)), w));
             if (ambient)
-                sky[c] = vf_add(sky[c], w);
+                ksum_add(&sky[c], w);
         }
         st->light += (uint64_t)lanes * ks->light_steps;
     }
     st->view += (uint64_t)lanes * N;
-    vf color[3];
+    vf color[3], tauc[3];
     for (int c = 0; c < 3; c++) {
         int k = c < nch ? c : 0;
-        tau[c] = tau[k];
-        vf cc = vf_mul(vf_set1(ks->flight_color[c]), sun[k]);
+        tauc[c] = ksum_value(&tau[k]);
+        vf cc = vf_mul(vf_set1(ks->flight_color[c]), ksum_value(&sun[k]));
         if (ambient)
-            cc = vf_fma(vf_set1(ks->fambient[c]), sky[k], cc);
+            cc = vf_fma(vf_set1(ks->fambient[c]), ksum_value(&sky[k]), cc);
         color[c] = vf_mul(cc, vf_set1(ks->fsigma_s4pi[c]));
     }
     if (ks->physical) {
         for (int c = 0; c < 3; c++)
-            out[c] = vf_fma(vf_set1(ks->fbackground[c]), vf_exp(vf_sub(zero, tau[c])), color[c]);
-        out[3] = MODE == 7 ? one : opacity(tau[0]);
+            out[c] = vf_fma(vf_set1(ks->fbackground[c]), vf_exp(vf_sub(zero, tauc[c])), color[c]);
+        out[3] = MODE == 7 ? one : opacity(tauc[0]);
     } else if (MODE == 7) {
         for (int c = 0; c < 3; c++) {
-            vf op = opacity(tau[c]);
+            vf op = opacity(tauc[c]);
             out[c] = vf_fma(color[c], op, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, op)));
         }
         out[3] = one;
     } else {
-        vf a = opacity(tau[0]);
+        vf a = opacity(tauc[0]);
         for (int c = 0; c < 3; c++)
             out[c] = vf_fma(color[c], a, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, a)));
         out[3] = a;
