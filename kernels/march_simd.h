@@ -315,17 +315,19 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
 {
     const march_fn fn = SIMD_NAME(choose)(ks);
     for (int base = 0; base < sp->n; base += W) {
-        float d[3][W], t0[W], t1[W];
+        /* Each lane marches from its entry into the box, computed in double:
+         * positions o + t d lose precision in float when o and t are large
+         * (a camera 1e4 away); entry + s d, s in [0, tmax - tmin], do not. */
+        float e[3][W], d[3][W], t1[W];
         unsigned bits = 0;
         for (int k = 0; k < W; k++) {
             int i = base + k < sp->n ? base + k : base; /* lanes past the end copy a live one */
-            for (int a = 0; a < 3; a++)
+            int on = base + k < sp->n && sp->hit[i] && sp->tmin[i] < sp->tmax[i];
+            for (int a = 0; a < 3; a++) {
                 d[a][k] = (float)sp->d[i][a];
-            t0[k] = (float)sp->tmin[i];
-            t1[k] = (float)sp->tmax[i];
-            int on = base + k < sp->n && sp->hit[i] && t0[k] < t1[k];
-            if (!on)
-                t0[k] = t1[k] = 0.0f; /* inactive: a harmless empty interval */
+                e[a][k] = (float)(sp->o[a] + sp->tmin[i] * sp->d[i][a]);
+            }
+            t1[k] = on ? (float)(sp->tmax[i] - sp->tmin[i]) : 0.0f; /* inactive: empty */
             bits |= (unsigned)on << k;
         }
         const int live = sp->n - base < W ? sp->n - base : W;
@@ -337,10 +339,10 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
         }
         packet pk;
         for (int a = 0; a < 3; a++) {
-            pk.o[a] = vf_set1((float)sp->o[a]);
+            pk.o[a] = vf_load(e[a]);
             pk.d[a] = vf_load(d[a]);
         }
-        pk.t0 = vf_load(t0);
+        pk.t0 = vf_set1(0.0f);
         pk.t1 = vf_load(t1);
         pk.active = vm_from_bits(bits);
         vf out[4];

@@ -170,6 +170,13 @@ static void span_rays(const frame *f, int x, int y, nb_span *sp)
         nb_camera_ray_at(&f->cam, x + i, y, sp->o, sp->d[i]);
     if (f->rayq) {
         nb_rayq_intervals16(f->rayq, sp->o, sp->n, sp->d, sp->tmin, sp->tmax, sp->hit);
+        /* Embree's interval is float: far from the box (tmin beyond 256
+         * chords) its ends err by more than 1e-5 of the chord, so there the
+         * one definition recomputes it in double. */
+        for (int i = 0; i < sp->n; i++)
+            if (sp->hit[i] && sp->tmin[i] > 256 * (sp->tmax[i] - sp->tmin[i]))
+                sp->hit[i] = (uint8_t)nb_slab_ref(sp->o, sp->d[i], f->ks->bmin, f->ks->bmax,
+                                                  &sp->tmin[i], &sp->tmax[i]);
     } else {
         for (int i = 0; i < sp->n; i++)
             sp->hit[i] = (uint8_t)nb_slab_ref(sp->o, sp->d[i], f->ks->bmin, f->ks->bmax,

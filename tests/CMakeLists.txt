@@ -57,3 +57,8 @@ nb_program(accuracy test_accuracy.c)
 target_compile_definitions(test_accuracy PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(accuracy accuracy CASES procedural_cloud)
 nb_cases(accuracy_data accuracy CASES data_sets LABELS data)
+
+nb_program(extremes test_extremes.c)
+nb_cases(extremes extremes CASES coefficients step_counts long_sums_stay_accurate empty_and_full_grids
+         opacity_at_tiny_and_huge_tau cameras_at_the_edges tiny_and_huge_boxes lights_along_every_axis
+         small_and_odd_grids hdr_light_to_exr_and_png)

@@ -1,0 +1,359 @@
+/* test_extremes.c: every kernel at the edges of its inputs.
+ *
+ * Each row renders a small image with the double reference and with every
+ * float kernel, and asserts that no value is NaN or Inf and that the
+ * largest difference from the reference stays within the row's bound.
+ * Rows with a closed form also check the reference against it.  The
+ * program prints the table (docs/extremes.md is its output). */
+#include "ktest.h"
+
+#define PI 3.14159265358979323846
+
+typedef struct xcase {
+    const char *name;
+    int mode, steps, lsteps, w, h;
+    double sa, ss, lc, lod;       /* 0: the mode's default (lod: off)        */
+    double distance, pitch, yaw, fov; /* NAN: default (radians)             */
+    double L[3];                  /* all 0: the default light                */
+    const nb_volume *vol;
+    double bound;
+} xcase;
+
+static int finite_image(const float *px, int n)
+{
+    for (int i = 0; i < n; i++)
+        if (!isfinite(px[i]))
+            return 0;
+    return 1;
+}
+
+static void scene_of(const xcase *x, nb_scene *s)
+{
+    nb_scene_defaults(s, x->mode);
+    s->volume = x->vol;
+    s->width = x->w ? x->w : 24;
+    s->height = x->h ? x->h : 18;
+    if (x->steps) s->steps = x->steps;
+    if (x->lsteps) s->light_steps = x->lsteps;
+    for (int c = 0; c < 3; c++) {
+        if (x->sa) s->absorption[c] = x->sa;
+        if (x->ss) s->scattering[c] = x->mode == 7 ? x->ss * (c + 1) / 2 : x->ss;
+        if (x->lc) s->light_color[c] = x->lc;
+    }
+    if (x->L[0] || x->L[1] || x->L[2])
+        memcpy(s->light_dir, x->L, sizeof s->light_dir);
+    s->shadow_lod = x->lod;
+    if (!isnan(x->distance)) s->distance = x->distance;
+    if (!isnan(x->pitch)) s->pitch = x->pitch;
+    if (!isnan(x->yaw)) s->yaw = x->yaw;
+    if (!isnan(x->fov)) s->fov = x->fov;
+}
+
+/* Renders the row with every kernel; returns the reference image. */
+static float *run(const xcase *x)
+{
+    nb_scene s;
+    scene_of(x, &s);
+    int n = s.width * s.height * 4;
+    float *ref = render_image(&s, "reference", 2, 16);
+    if (!ref)
+        return NULL;
+    CHECK(finite_image(ref, n), "%s: reference: NaN or Inf", x->name);
+    const nb_kernel *k[8];
+    int nk = float_kernels(k);
+    for (int i = 0; i < nk; i++) {
+        float *f = render_image(&s, k[i]->name, 2, 16);
+        if (!f)
+            continue;
+        double maxd = 0;
+        for (int j = 0; j < n; j++)
+            maxd = fmax(maxd, fabs((double)f[j] - ref[j]));
+        int ok = finite_image(f, n);
+        printf("| %s | %s | %.2e | %.2g |\n", x->name, k[i]->name, ok ? maxd : INFINITY, x->bound);
+        CHECK(ok, "%s: %s: NaN or Inf", x->name, k[i]->name);
+        CHECK(maxd <= x->bound, "%s: %s: max difference %g > %g", x->name, k[i]->name, maxd, x->bound);
+        free(f);
+    }
+    return ref;
+}
+
+static nb_volume *vol_fill(int nx, int ny, int nz, int value, double half)
+{
+    size_t n = (size_t)nx * ny * nz;
+    uint8_t *t = malloc(n);
+    unsigned s = 4242;
+    for (size_t i = 0; i < n; i++) {
+        s = s * 1664525u + 1013904223u;
+        t[i] = value >= 0 ? (uint8_t)value : (uint8_t)(s >> 24);
+    }
+    const double lo[3] = { -half, -half * 0.7, -half * 0.9 }, hi[3] = { half, half * 0.7, half * 0.9 };
+    nb_volume *v;
+    nb_err err;
+    CHECK(nb_volume_create(nx, ny, nz, NB_U8, t, lo, hi, "grid", &v, &err) == NB_OK, "%s", err.msg);
+    free(t);
+    return v;
+}
+
+static const double B0 = 0.6;
+#define DEF NAN, NAN, NAN, NAN
+
+static void header(void)
+{
+    printf("| case | kernel | max abs diff from reference | bound |\n|---|---|---:|---:|\n");
+}
+
+static void coefficients(void)
+{
+    nb_volume *v;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    header();
+    const double sig[] = { 1e-6, 1e-3, 1, 1e3, 1e6 };
+    char name[96];
+    for (int i = 0; i < 5; i++) {
+        const int modes[] = { 4, 5, 7 };
+        for (int m = 0; m < 3; m++) {
+            snprintf(name, sizeof name, "stage %d, sigma %s %g", modes[m], m ? "s" : "a", sig[i]);
+            /* At sigma 1e6 one step's sigma dt is ~1e5: a float density's
+             * ~6e-8 absolute error then moves a step's colour x e^-x, x =
+             * sigma rho dt, by up to ~1e-3.  Conditioning, not rounding. */
+            xcase x = { name, modes[m], 0, 0, 0, 0, m ? 0 : sig[i], m ? sig[i] : 0, 0, 0, DEF,
+                        { 0 }, v, sig[i] >= 1e6 ? 2e-3 : 1.0 / 4096 };
+            free(run(&x));
+        }
+    }
+    nb_volume_destroy(v);
+}
+
+static void step_counts(void)
+{
+    nb_volume *v;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    header();
+    const int ns[][2] = { { 1, 1 }, { 1, 16 }, { 64, 1 }, { 100000, 1 }, { 64, 100000 }, { 7, 9999 } };
+    char name[96];
+    for (int i = 0; i < 6; i++) {
+        snprintf(name, sizeof name, "stage 5, N %d, M %d", ns[i][0], ns[i][1]);
+        xcase x = { name, 5, ns[i][0], ns[i][1], 8, 6, 0, 0, 0, 0, DEF, { 0 }, v, 1.0 / 4096 };
+        free(run(&x));
+        snprintf(name, sizeof name, "stage 4, N %d", ns[i][0]);
+        xcase y = { name, 4, ns[i][0], 0, 8, 6, 0, 0, 0, 0, DEF, { 0 }, v, 1.0 / 4096 };
+        free(run(&y));
+    }
+    nb_volume_destroy(v);
+}
+
+/* The constant box of test_stages with the light along +y, N from 1 to
+ * 100 000: each kernel against the discrete closed form, relative. */
+static void long_sums_stay_accurate(void)
+{
+    const float half[8] = { 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f };
+    const double lo[3] = { -1, -1, -1 }, hi[3] = { 1, 1, 1 };
+    nb_volume *v;
+    nb_err err;
+    CHECK(nb_volume_create(2, 2, 2, NB_F32, half, lo, hi, "half", &v, &err) == NB_OK, "%s", err.msg);
+    printf("| N | kernel | relative error, stage 5 on a constant box |\n|---:|---|---:|\n");
+    const int Ns[] = { 1, 10, 100, 1000, 10000, 100000 };
+    for (int n = 0; n < 6; n++) {
+        nb_scene s;
+        nb_scene_defaults(&s, 5);
+        s.volume = v;
+        s.steps = Ns[n];
+        s.light_dir[0] = 0, s.light_dir[1] = 1, s.light_dir[2] = 0;
+        s.composite = NB_COMPOSITE_PHYSICAL;
+        nb_kscene ks;
+        nb_kscene_setup(&s, &ks);
+        const double o[3] = { -3, 0.2, -0.3 }, d[3] = { 1, 0, 0 };
+        double st = 4, rho = 0.5, dt = 2.0 / Ns[n], sum = 0;
+        for (int i = 1; i <= Ns[n]; i++)
+            sum += exp(-st * rho * dt * i);
+        double want = 16 * exp(-st * rho * 0.8) * rho * 4 / (4 * PI) * dt * sum + B0 * exp(-st * rho * 2);
+        double r[4];
+        nb_ref_trace(&ks, o, d, 2, 4, 1, r);
+        printf("| %d | reference | %.1e |\n", Ns[n], fabs(r[0] - want) / want);
+        CHECK_REL(r[0], want, 1e-11, "reference, N %d", Ns[n]);
+        const nb_kernel *k[8];
+        int nk = float_kernels(k);
+        for (int i = 0; i < nk; i++) {
+            float f[4];
+            kernel_trace(k[i], &ks, o, d, 2, 4, 1, 0, f);
+            printf("| %d | %s | %.1e |\n", Ns[n], k[i]->name, fabs(f[0] - want) / want);
+            CHECK_REL(f[0], want, 1e-6, "%s, N %d", k[i]->name, Ns[n]);
+        }
+    }
+    nb_volume_destroy(v);
+}
+
+static void empty_and_full_grids(void)
+{
+    nb_volume *zero = vol_fill(6, 5, 7, 0, 1), *full = vol_fill(6, 5, 7, 255, 1);
+    header();
+    for (int mode = 3; mode <= 7; mode++) {
+        char name[64];
+        snprintf(name, sizeof name, "all-zero grid, stage %d", mode);
+        xcase x = { name, mode, 0, 0, 0, 0, 0, 0, 0, 0, DEF, { 0 }, zero, 0 };
+        float *ref = run(&x);
+        /* nothing there: exactly the background (stage 3 shows the density, 0) */
+        for (int i = 0; ref && mode >= 4 && i < 24 * 18; i++)
+            CHECK(ref[4 * i] == 0.6f && ref[4 * i + 1] == 0.8f && ref[4 * i + 2] == 1.0f,
+                  "%s: pixel %d is not the background", name, i);
+        free(ref);
+        snprintf(name, sizeof name, "all-255 grid, stage %d", mode);
+        xcase y = { name, mode, 0, 0, 0, 0, 0, 0, 0, 0, DEF, { 0 }, full, 1.0 / 4096 };
+        free(run(&y));
+    }
+    nb_volume_destroy(zero);
+    nb_volume_destroy(full);
+}
+
+/* 1 - exp(-tau): relative accuracy for tiny tau (the expm1 form), exactly
+ * 1 for huge tau; the box's chord along the centre ray is known. */
+static void opacity_at_tiny_and_huge_tau(void)
+{
+    nb_volume *v = vol_fill(4, 4, 4, 128, 1);
+    const double sas[] = { 1e-9, 1e-6, 1e6 };
+    for (int i = 0; i < 3; i++) {
+        nb_scene s;
+        nb_scene_defaults(&s, 2);
+        s.volume = v;
+        s.width = s.height = 1; /* the one ray is the centre ray */
+        s.pitch = 0, s.yaw = PI / 2;
+        for (int c = 0; c < 3; c++)
+            s.absorption[c] = sas[i];
+        double want = -expm1(-sas[i] * 2.0); /* chord 2: the box is [-1, 1] in x */
+        for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
+            float *px = render_image(&s, (*k)->name, 0, 16);
+            if (!px)
+                continue;
+            printf("  sigma_a %g %s: alpha %.9g, want %.9g\n", sas[i], (*k)->name, px[3], want);
+            CHECK_REL(px[3], want, 1e-5, "%s sigma_a %g", (*k)->name, sas[i]);
+            free(px);
+        }
+    }
+    nb_volume_destroy(v);
+}
+
+static void cameras_at_the_edges(void)
+{
+    nb_volume *v = vol_fill(9, 7, 8, -1, 1);
+    header();
+    const double e = atan(0.7); /* the edge x = -1, y = 0.7 seen from the origin */
+    const struct { const char *name; double d, p, y, f; } cams[] = {
+        { "camera inside the box", 0.3, 0.2, 0.4, PI / 2 },
+        { "camera at the centre", 0, 0.3, 1.1, PI / 2 },
+        { "camera on a face (x = -1)", 1, 0, PI / 2, PI / 2 },
+        { "camera on an edge", sqrt(1 + 0.49), e, PI / 2, PI / 2 },
+        { "camera very close to a face", 1.0001, 0, PI / 2, PI / 2 },
+        { "camera very far (1e4), narrow view", 1e4, 0.1, 0.7, 0.0002 },
+        { "axis-parallel view, odd image", 3, 0, PI / 2, PI / 2 },
+    };
+    for (int i = 0; i < 7; i++) {
+        for (int mode = 4; mode <= 7; mode += 3) {
+            char name[96];
+            snprintf(name, sizeof name, "%s, stage %d", cams[i].name, mode);
+            xcase x = { name, mode, 0, 0, 25, 19, 0, 0, 0, 0, cams[i].d, cams[i].p, cams[i].y,
+                        cams[i].f, { 0 }, v, 1.0 / 4096 };
+            free(run(&x));
+        }
+    }
+    nb_volume_destroy(v);
+}
+
+static void tiny_and_huge_boxes(void)
+{
+    header();
+    const double sizes[] = { 1e-4, 1, 1e4 };
+    for (int i = 0; i < 3; i++) {
+        nb_volume *v = vol_fill(9, 7, 8, -1, sizes[i] / 2);
+        char name[96];
+        snprintf(name, sizeof name, "box of size %g, stage 5", sizes[i]);
+        /* the same optical depths at every scale: sigma / size */
+        xcase x = { name, 5, 0, 0, 0, 0, 0, 4 / sizes[i], 0, 0, 1.25 * sizes[i], NAN, NAN, NAN,
+                    { 0 }, v, 1.0 / 4096 };
+        free(run(&x));
+        nb_volume_destroy(v);
+    }
+}
+
+static void lights_along_every_axis(void)
+{
+    nb_volume *v = vol_fill(9, 7, 8, -1, 1);
+    header();
+    const double Ls[][3] = { { 1, 0, 0 }, { -1, 0, 0 }, { 0, 1, 0 }, { 0, -1, 0 }, { 0, 0, 1 },
+                             { 0, 0, -1 }, { 1, 1e-7, 0 } };
+    for (int i = 0; i < 7; i++) {
+        char name[96];
+        snprintf(name, sizeof name, "light (%g, %g, %g), axis-parallel view", Ls[i][0], Ls[i][1], Ls[i][2]);
+        xcase x = { name, 6, 0, 0, 25, 19, 0, 0, 0, 0, 3, 0, 0, PI / 2,
+                    { Ls[i][0], Ls[i][1], Ls[i][2] }, v, 1.0 / 4096 };
+        free(run(&x));
+    }
+    nb_volume_destroy(v);
+}
+
+static void small_and_odd_grids(void)
+{
+    header();
+    const int sz[][3] = { { 1, 1, 1 }, { 1, 9, 1 }, { 5, 3, 7 }, { 2, 1, 3 } };
+    for (int i = 0; i < 4; i++) {
+        nb_volume *v = vol_fill(sz[i][0], sz[i][1], sz[i][2], -1, 1);
+        const double lods[] = { 0, 1, 1.5, 9 };
+        for (int l = 0; l < 4; l++) {
+            char name[96];
+            snprintf(name, sizeof name, "%dx%dx%d grid, shadow LOD %g", sz[i][0], sz[i][1], sz[i][2], lods[l]);
+            xcase x = { name, 5, 0, 0, 0, 0, 0, 0, 0, lods[l], DEF, { 0 }, v, 1.0 / 4096 };
+            free(run(&x));
+        }
+        nb_volume_destroy(v);
+    }
+}
+
+/* HDR light: EXR keeps values far above 1 (no overflow), PNG clamps. */
+static void hdr_light_to_exr_and_png(void)
+{
+    nb_volume *v;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    nb_scene s;
+    nb_scene_defaults(&s, 6);
+    s.volume = v;
+    s.width = 32, s.height = 24;
+    for (int c = 0; c < 3; c++)
+        s.light_color[c] = 1e4;
+    float *px = render_image(&s, NULL, 2, 16);
+    double maxv = 0;
+    for (int i = 0; px && i < 32 * 24 * 4; i++)
+        maxv = fmax(maxv, px[i]);
+    CHECK(px && finite_image(px, 32 * 24 * 4) && maxv > 10, "HDR render: max %g", maxv);
+    char path[600];
+    for (int f = 0; f < 2 && px; f++) {
+        snprintf(path, sizeof path, "%s/hdr.%s", test_dir(), f ? "png" : "exr");
+        CHECK(nb_image_write(path, 32, 24, px, &err) == NB_OK, "%s", err.msg);
+        int w, h;
+        float *in;
+        CHECK(nb_image_read(path, &w, &h, &in, &err) == NB_OK, "%s", err.msg);
+        double back = 0;
+        for (int i = 0; i < w * h * 4; i++)
+            back = fmax(back, in[i]);
+        printf("  HDR light 1e4: max value %g, read back from %s: %g\n", maxv, f ? "PNG" : "EXR", back);
+        CHECK(f ? back == 1.0 : fabs(back - maxv) <= 1e-6 * maxv, "%s: max %g", path, back);
+        free(in);
+    }
+    free(px);
+    nb_volume_destroy(v);
+}
+
+static const nb_case cases[] = {
+    { "coefficients", coefficients },
+    { "step_counts", step_counts },
+    { "long_sums_stay_accurate", long_sums_stay_accurate },
+    { "empty_and_full_grids", empty_and_full_grids },
+    { "opacity_at_tiny_and_huge_tau", opacity_at_tiny_and_huge_tau },
+    { "cameras_at_the_edges", cameras_at_the_edges },
+    { "tiny_and_huge_boxes", tiny_and_huge_boxes },
+    { "lights_along_every_axis", lights_along_every_axis },
+    { "small_and_odd_grids", small_and_odd_grids },
+    { "hdr_light_to_exr_and_png", hdr_light_to_exr_and_png },
+};
+NB_TEST_MAIN(cases)
