@@ -15,11 +15,15 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 set(NB_SANITIZE "" CACHE STRING "Sanitizers to build with: address,undefined or thread")
+option(NB_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
 
 add_compile_options(-Wall -Wextra -Werror -Wshadow -Wno-unused-parameter)
 if(NB_SANITIZE)
   add_compile_options(-fsanitize=${NB_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=${NB_SANITIZE})
+endif()
+if(NB_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link)
 endif()
 
 find_package(Threads REQUIRED)

@@ -62,3 +62,14 @@ nb_program(extremes test_extremes.c)
 nb_cases(extremes extremes CASES coefficients step_counts long_sums_stay_accurate empty_and_full_grids
          opacity_at_tiny_and_huge_tau cameras_at_the_edges tiny_and_huge_boxes lights_along_every_axis
          small_and_odd_grids hdr_light_to_exr_and_png)
+
+nb_program(alloc test_alloc.c)
+nb_cases(alloc alloc CASES procedural_run header_run)
+
+# Fuzzers (clang only): scripts/test builds them with -DNB_FUZZ=ON and runs
+# each for a bounded time.
+if(NB_FUZZ)
+  add_executable(fuzz_nhdr fuzz/fuzz_nhdr.c)
+  target_link_libraries(fuzz_nhdr PRIVATE nimbus)
+  target_link_options(fuzz_nhdr PRIVATE -fsanitize=fuzzer)
+endif()

@@ -35,12 +35,18 @@ for opt in --mode --steps --light-steps --width --height --threads --tile; do
 done
 for opt in --absorption --scattering --light-color --ambient --shadow-lod --distance \
            --pitch --yaw --fov --light-time; do
-    for v in abc "" nan NaN inf -inf 1e999 1,2 ,, 1,,2; do
+    for v in abc "" nan NaN inf -inf 1e999 1e300 -1e300 1,2 ,, 1,,2 0x1p3q; do
         expect 2 "$opt" "$v"
     done
 done
-for opt in --absorption --scattering --light-color --ambient --shadow-lod --distance; do
+for opt in --absorption --scattering --light-color --ambient --shadow-lod --distance --fov; do
     expect 2 "$opt" -1
+done
+# A missing value, for every option that takes one.
+for opt in --mode --steps --light-steps --absorption --scattering --light-color --ambient \
+           --background --shadow-lod --composite --width --height --distance --pitch --yaw --fov \
+           --light-time --light-dir --volume --kernel --threads --tile -o; do
+    expect 2 "$opt"
 done
 expect 2 --steps 0
 expect 2 --light-steps 0
@@ -72,7 +78,9 @@ rm -f out.png
 "$nimbus" render --width 4 --height 4 -q -o "$work/no/such/dir/x.png" 2>stderr
 rc=$?; checked=$((checked + 1))
 if [ $rc != 1 ] || [ -e "$work/no/such/dir/x.png" ]; then echo "FAIL: unwritable output exited $rc"; fails=$((fails + 1)); fi
-# Good runs.
+# Good runs, including values that look odd but mean something.
+expect 0 --threads 0 --pitch -30 --yaw 0 --light-time -2 --distance 0 --absorption 0
+expect 0 --mode 4 --absorption 0 --shadow-lod 0 --light-dir -1,0,0 --ambient 0
 expect 0
 expect 0 --mode 7 --scattering 1,2,3 --composite physical --light-dir 0,1,0 --kernel reference
 expect 0 --mode 5 --shadow-lod 1.5 --threads 0 --tile 3 --fov 60 --pitch -10 --yaw 45 --distance 0.5
