@@ -62,9 +62,12 @@ void nb_kscene_prepare(nb_kscene *ks);
 /* Sets the shadow level of detail's derived fields for lod. */
 void nb_kscene_lod(nb_kscene *ks, double lod);
 
-/* Samples taken, counted per worker: view samples and light samples. */
+/* Samples taken, counted per worker: view samples and light samples.  When
+ * cost is not NULL, the span adds each pixel's samples (those its lane
+ * took) to cost[i] for pixel i of the span. */
 typedef struct nb_kstats {
     uint64_t view, light;
+    uint32_t *cost;
 } nb_kstats;
 
 /* A span: up to NB_SPAN_MAX camera rays from one origin, with their box

@@ -177,7 +177,7 @@ static inline int popcount(unsigned b)
 
 /* The march of one packet: out[c] holds channel c of W pixels. */
 INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
-                  const int LOD, vf out[4], nb_kstats *st)
+                  const int LOD, vf out[4], nb_kstats *st, uint32_t *lane_samples)
 {
     const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
     const vf len = vf_max(vf_sub(pk->t1, pk->t0), zero);
@@ -193,6 +193,7 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
         out[0] = out[1] = out[2] = sample_level(&ks->level[0], p);
         out[3] = one;
         st->view += lanes;
+        *lane_samples = 1;
         return;
     }
     const int N = ks->steps;
@@ -215,6 +216,7 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
             }
             sum = vf_mul(vf_add(sum, part), dt);
             st->view += (uint64_t)lanes * N;
+            *lane_samples = (uint32_t)N;
         }
         vf a = opacity(vf_mul(sum, vf_set1(ks->fsigma_a)));
         const float rgb[3] = { 1.0f, 0.5f, 0.5f };
@@ -228,6 +230,7 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
      * the sums sun = sum e^-tauL e^-tau dt rho and sky = sum e^-tau dt rho. */
     const int nch = CHROMA ? 3 : 1, ambient = MODE >= 6;
     ksum tau[3], sun[3], sky[3];
+    int lit = 0; /* steps whose light march ran */
     for (int c = 0; c < 3; c++)
         tau[c].s = tau[c].c = sun[c].s = sun[c].c = sky[c].s = sky[c].c = zero;
     for (int i = 0; i < N; i++) {
@@ -249,8 +252,10 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
                 ksum_add(&sky[c], w);
         }
         st->light += (uint64_t)lanes * ks->light_steps;
+        lit++;
     }
     st->view += (uint64_t)lanes * N;
+    *lane_samples = (uint32_t)(N + (uint64_t)lit * ks->light_steps);
     vf color[3], tauc[3];
     for (int c = 0; c < 3; c++) {
         int k = c < nch ? c : 0;
@@ -281,9 +286,9 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
 /* One instance of march() per (stage, chromatic, shadow LOD) it can meet. */
 #define INSTANCE(M, C, L)                                                                     \
     static void SIMD_NAME(march_##M##_##C##_##L)(const nb_kscene *ks, const packet *pk,       \
-                                                 vf out[4], nb_kstats *st)                    \
+                                                 vf out[4], nb_kstats *st, uint32_t *ls)      \
     {                                                                                         \
-        march(ks, pk, M, C, L, out, st);                                                      \
+        march(ks, pk, M, C, L, out, st, ls);                                                  \
     }
 INSTANCE(1, 0, 0) INSTANCE(2, 0, 0) INSTANCE(3, 0, 0) INSTANCE(4, 0, 0)
 INSTANCE(5, 0, 0) INSTANCE(5, 0, 1) INSTANCE(5, 0, 2)
@@ -292,7 +297,7 @@ INSTANCE(7, 0, 0) INSTANCE(7, 0, 1) INSTANCE(7, 0, 2)
 INSTANCE(7, 1, 0) INSTANCE(7, 1, 1) INSTANCE(7, 1, 2)
 #undef INSTANCE
 
-typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *);
+typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *, uint32_t *);
 
 static march_fn SIMD_NAME(choose)(const nb_kscene *ks)
 {
@@ -346,7 +351,11 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
         pk.t1 = vf_load(t1);
         pk.active = vm_from_bits(bits);
         vf out[4];
-        fn(ks, &pk, out, st);
+        uint32_t lane_samples = 0;
+        fn(ks, &pk, out, st, &lane_samples);
+        if (st->cost)
+            for (int k = 0; k < live; k++)
+                st->cost[base + k] += bits >> k & 1 ? lane_samples : 0;
         float o[4][W];
         for (int c = 0; c < 4; c++)
             vf_store(o[c], out[c]);

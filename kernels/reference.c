@@ -1,6 +1,7 @@
 /* reference.c: the double-precision kernel, the oracle every faster kernel is
  * tested against.  One ray at a time; march code: march_impl.h. */
 #include <math.h>
+#include <stddef.h>
 
 #include "kernel.h"
 
@@ -29,7 +30,7 @@ double nb_sample_lod_ref(const nb_klevel *lv, int nlevels, double lod, const dou
 void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
                   double tmax, int hit, double out[4])
 {
-    nb_kstats st = { 0, 0 };
+    nb_kstats st = { 0, 0, NULL };
     ref_trace(ks, o, d, tmin, tmax, hit, out, &st);
 }
 
@@ -37,7 +38,10 @@ static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kst
 {
     for (int i = 0; i < sp->n; i++) {
         double out[4];
+        uint64_t before = st->view + st->light;
         ref_trace(ks, sp->o, sp->d[i], sp->tmin[i], sp->tmax[i], sp->hit[i], out, st);
+        if (st->cost)
+            st->cost[i] += (uint32_t)(st->view + st->light - before);
         for (int c = 0; c < 4; c++)
             rgba[4 * i + c] = (float)out[c];
     }

@@ -15,6 +15,7 @@
  */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
@@ -159,8 +160,18 @@ typedef struct frame {
     worker_stats *ws;
     nb_camera cam;
     float *rgba;
-    int width, height, tile, tiles_x;
+    int width, height, tile, tiles_x, tiles;
+    const nb_render_extras *ex;   /* NULL: no trace, cost map or progress */
+    struct timespec start;
+    atomic_int done;              /* tiles finished, for progress */
 } frame;
+
+static double us_since(const struct timespec *t0)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (t.tv_sec - t0->tv_sec) * 1e6 + (t.tv_nsec - t0->tv_nsec) / 1e3;
+}
 
 /* A span's rays and intervals: one Embree packet for the float kernels, the
  * double slab test for the reference (or when asked for, to measure). */
@@ -186,11 +197,13 @@ static void span_rays(const frame *f, int x, int y, nb_span *sp)
 
 static void render_tile(void *ctx, int task, int worker)
 {
-    const frame *f = ctx;
+    frame *f = ctx;
+    const nb_render_extras *ex = f->ex;
     worker_stats *ws = &f->ws[worker];
     const int x0 = task % f->tiles_x * f->tile, y0 = task / f->tiles_x * f->tile;
     const int x1 = x0 + f->tile < f->width ? x0 + f->tile : f->width;
     const int y1 = y0 + f->tile < f->height ? y0 + f->tile : f->height;
+    double t0 = ex && ex->trace ? us_since(&f->start) : 0;
     nb_span sp;
     for (int y = y0; y < y1; y++)
         for (int x = x0; x < x1; x += NB_SPAN_MAX) {
@@ -199,11 +212,31 @@ static void render_tile(void *ctx, int task, int worker)
             for (int i = 0; i < sp.n; i++)
                 ws->hits += sp.hit[i];
             ws->rays += (uint64_t)sp.n;
-            f->kernel->span(f->ks, &sp, f->rgba + 4 * ((size_t)y * f->width + x), &ws->k);
+            size_t at = (size_t)y * f->width + x;
+            ws->k.cost = ex && ex->cost ? ex->cost + at : NULL;
+            f->kernel->span(f->ks, &sp, f->rgba + 4 * at, &ws->k);
         }
+    if (!ex)
+        return;
+    if (ex->trace)
+        ex->trace[task] = (nb_tile_event){ task, worker, x0, y0, x1 - x0, y1 - y0, t0,
+                                           us_since(&f->start) };
+    if (ex->progress)
+        ex->progress(ex->progress_user, atomic_fetch_add(&f->done, 1) + 1, f->tiles);
+}
+
+int nb_render_tiles(const nb_renderer *r, const nb_scene *s)
+{
+    return ((s->width + r->tile - 1) / r->tile) * ((s->height + r->tile - 1) / r->tile);
 }
 
 nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err)
+{
+    return nb_render_ex(r, s, rgba, NULL, err);
+}
+
+nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_render_extras *ex,
+                       nb_err *err)
 {
     if (!s->volume)
         return nb_fail(err, NB_ERR_ARG, "the scene has no volume");
@@ -221,13 +254,17 @@ nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err)
     }
     memset(r->ws, 0, (size_t)r->nws * sizeof *r->ws);
     frame f = { .ks = ks, .kernel = r->kernel, .rayq = r->rayq, .ws = r->ws, .rgba = rgba,
-                .width = s->width, .height = s->height, .tile = r->tile };
+                .width = s->width, .height = s->height, .tile = r->tile, .ex = ex };
     nb_camera_setup(s, &f.cam);
     f.tiles_x = (s->width + r->tile - 1) / r->tile;
-    int tiles_y = (s->height + r->tile - 1) / r->tile;
+    f.tiles = nb_render_tiles(r, s);
+    atomic_init(&f.done, 0);
+    if (ex && ex->cost)
+        memset(ex->cost, 0, (size_t)s->width * s->height * sizeof *ex->cost);
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    nb_pool_run(r->pool, render_tile, &f, f.tiles_x * tiles_y);
+    f.start = t0;
+    nb_pool_run(r->pool, render_tile, &f, f.tiles);
     clock_gettime(CLOCK_MONOTONIC, &t1);
     nb_frame_stats fs = { .ms = (t1.tv_sec - t0.tv_sec) * 1e3 + (t1.tv_nsec - t0.tv_nsec) / 1e6 };
     for (int i = 0; i < r->nws; i++) {

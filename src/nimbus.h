@@ -159,6 +159,33 @@ void nb_renderer_stats(const nb_renderer *r, nb_frame_stats *st);
  * RGB already composited over the background, A the stage's opacity. */
 nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err);
 
+/* One tile of a frame, as the trace records it (microseconds from the
+ * frame's start). */
+typedef struct nb_tile_event {
+    int tile, worker, x, y, w, h;
+    double start_us, end_us;
+} nb_tile_event;
+
+/* Called from the workers after each tile: done of total tiles.  May be
+ * called from several threads at once. */
+typedef void (*nb_progress_fn)(void *user, int done, int total);
+
+/* What a frame can report beyond its image; every field may be NULL. */
+typedef struct nb_render_extras {
+    nb_tile_event *trace;    /* room for nb_render_tiles() events            */
+    uint32_t *cost;          /* width * height: samples taken per pixel
+                                (view and light, in the pixel's lane)         */
+    nb_progress_fn progress;
+    void *progress_user;
+} nb_render_extras;
+
+/* nb_render, and the extras asked for. */
+nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba,
+                       const nb_render_extras *ex, nb_err *err);
+
+/* The number of tiles a frame of s has with this renderer. */
+int nb_render_tiles(const nb_renderer *r, const nb_scene *s);
+
 /* Names --kernel takes in this build ("auto" first), NULL-terminated; a
  * name the CPU cannot run is listed but fails nb_renderer_create. */
 const char *const *nb_kernel_names(void);
