@@ -13,7 +13,7 @@ target_compile_definitions(nimbus PRIVATE NB_DATA_DIR="${NB_DATA_DIR}"
                            NB_IMAGE_MODULE="$<TARGET_FILE:nb_image_oiio>")
 add_dependencies(nimbus nb_image_oiio)
 
-add_library(nb_cli STATIC cli.c)
+add_library(nb_cli STATIC cli.c report.c)
 target_compile_definitions(nb_cli PUBLIC NB_VOLUMES_DIR="${NB_VOLUMES_DIR}")
 target_link_libraries(nb_cli PUBLIC nimbus)
 

@@ -13,6 +13,7 @@
 #include <time.h>
 
 #include "cli.h"
+#include "report.h"
 
 #define DEG (3.14159265358979323846 / 180.0)
 
@@ -57,6 +58,10 @@ static const char usage[] =
     "  --threads T          worker threads, 0 = the calling thread (default: one per core)\n"
     "  --tile S             tile edge in pixels (default 32)\n"
     "  -o, --output FILE    image to write, .png or .exr (default nimbus.png)\n"
+    "  --trace FILE         write the frame's tile timeline (which worker rendered which\n"
+    "                       tile, when) as Chrome trace-event JSON, for Perfetto or\n"
+    "                       chrome://tracing\n"
+    "  --cost-map FILE      write the samples taken per pixel as a heat map (.png/.exr)\n"
     "  -q, --quiet          print nothing on success\n"
     "  -h, --help           this text\n"
     "\n"
@@ -130,7 +135,8 @@ static int parse_rgb(const char *opt, const char *s, double lo, double hi, doubl
 
 enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
-    O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE
+    O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
+    O_TRACE, O_COST
 };
 
 static const struct option options[] = {
@@ -156,6 +162,8 @@ static const struct option options[] = {
     { "kernel", required_argument, 0, O_KERNEL },
     { "threads", required_argument, 0, O_THREADS },
     { "tile", required_argument, 0, O_TILE },
+    { "trace", required_argument, 0, O_TRACE },
+    { "cost-map", required_argument, 0, O_COST },
     { "output", required_argument, 0, 'o' },
     { "quiet", no_argument, 0, 'q' },
     { "help", no_argument, 0, 'h' },
@@ -230,6 +238,16 @@ static int parse_one(int o, const char *arg, given *g, nb_cli *c)
         if (nb_image_format_of(arg) == NB_IMAGE_NONE)
             return bad("--output", arg, "a file name ending in .png or .exr");
         c->output = arg;
+        return 0;
+    case O_TRACE:
+        if (!*arg)
+            return bad("--trace", arg, "a file name");
+        c->trace = arg;
+        return 0;
+    case O_COST:
+        if (nb_image_format_of(arg) == NB_IMAGE_NONE)
+            return bad("--cost-map", arg, "a file name ending in .png or .exr");
+        c->cost_map = arg;
         return 0;
     case 'q': c->quiet = 1; return 0;
     }
@@ -337,6 +355,7 @@ int nb_cli_render(int argc, char **argv)
     nb_volume *vol = NULL;
     nb_renderer *r = NULL;
     float *rgba = NULL;
+    nb_render_extras ex = { 0 };
     nb_err err;
     if ((rc = nb_cli_load_volume(c.volume, &vol)))
         goto done;
@@ -355,15 +374,55 @@ int nb_cli_render(int argc, char **argv)
                 c.scene.height);
         goto done;
     }
+    int ntiles = nb_render_tiles(r, &c.scene);
+    if (c.trace && !(ex.trace = malloc((size_t)ntiles * sizeof *ex.trace)))
+        goto nomem;
+    if (c.cost_map &&
+        !(ex.cost = malloc((size_t)c.scene.width * c.scene.height * sizeof *ex.cost)))
+        goto nomem;
+    nb_progress bar;
+    nb_progress_start(&bar, "rendering", !c.quiet);
+    ex.progress = nb_progress_update;
+    ex.progress_user = &bar;
     double t0 = nb_cli_now_ms();
-    if (nb_render(r, &c.scene, rgba, &err) != NB_OK) {
+    nb_status rs = nb_render_ex(r, &c.scene, rgba, &ex, &err);
+    double ms = nb_cli_now_ms() - t0;
+    nb_progress_end(&bar);
+    if (rs != NB_OK) {
         fprintf(stderr, "nimbus: %s\n", err.msg);
         goto done;
     }
-    double ms = nb_cli_now_ms() - t0;
     if (nb_image_write(c.output, c.scene.width, c.scene.height, rgba, &err) != NB_OK) {
         fprintf(stderr, "nimbus: %s\n", err.msg);
         goto done;
+    }
+    if (c.trace) {
+        char title[128];
+        snprintf(title, sizeof title, "mode %d %dx%d N=%d M=%d kernel %s", c.scene.mode,
+                 c.scene.width, c.scene.height, c.scene.steps, c.scene.light_steps,
+                 nb_renderer_kernel_name(r));
+        int nw = nb_renderer_threads(r);
+        if (nb_report_trace(c.trace, ex.trace, ntiles, nw > 0 ? nw : 1, title) != 0) {
+            fprintf(stderr, "nimbus: %s: cannot write the trace\n", c.trace);
+            goto done;
+        }
+    }
+    if (c.cost_map) {
+        size_t n = (size_t)c.scene.width * c.scene.height;
+        float *v = malloc(n * sizeof *v);
+        uint32_t top = 0;
+        for (size_t i = 0; v && i < n; i++) {
+            v[i] = (float)ex.cost[i];
+            top = ex.cost[i] > top ? ex.cost[i] : top;
+        }
+        int bad_map = !v || nb_report_heatmap(c.cost_map, v, c.scene.width, c.scene.height, top, &err);
+        free(v);
+        if (bad_map) {
+            fprintf(stderr, "nimbus: %s\n", v ? err.msg : "out of memory for the cost map");
+            goto done;
+        }
+        if (!c.quiet)
+            printf("cost map: 0 .. %u samples per pixel -> %s\n", top, c.cost_map);
     }
     if (!c.quiet)
         printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms  -> %s\n",
@@ -371,7 +430,12 @@ int nb_cli_render(int argc, char **argv)
                nb_renderer_kernel_name(r), nb_renderer_threads(r), c.tile ? c.tile : NB_TILE_DEFAULT,
                ms, c.output);
     rc = 0;
+    goto done;
+nomem:
+    fprintf(stderr, "nimbus: out of memory\n");
 done:
+    free(ex.trace);
+    free(ex.cost);
     free(rgba);
     nb_renderer_destroy(r);
     nb_volume_destroy(vol);

@@ -10,6 +10,8 @@ typedef struct nb_cli {
     const char *volume;  /* procedural, a .nhdr path, or a name */
     const char *kernel;  /* NULL: the default                   */
     const char *output;
+    const char *trace;     /* NULL: no trace */
+    const char *cost_map;  /* NULL: no cost map */
     int threads, tile, quiet;
 } nb_cli;
 

@@ -73,3 +73,6 @@ if(NB_FUZZ)
   target_link_libraries(fuzz_nhdr PRIVATE nimbus)
   target_link_options(fuzz_nhdr PRIVATE -fsanitize=fuzzer)
 endif()
+add_test(NAME sweep.points_trace_and_cost_map COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/sweep_test.sh
+         $<TARGET_FILE:nimbus_cmd> $<TARGET_FILE:nimbus-sweep>)
+set_tests_properties(sweep.points_trace_and_cost_map PROPERTIES TIMEOUT 300)

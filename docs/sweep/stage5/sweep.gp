@@ -1,0 +1,14 @@
+set terminal pngcairo size 1000,700 font 'DejaVu Sans,11' noenhanced
+set output 'docs/sweep/stage5/sweep.png'
+set title 'disney_cloud, stage 5, 160x120, kernel auto; reference N=2048 M=128'
+set xlabel 'frame time (ms, median)'
+set ylabel 'RMS error against the converged reference'
+set logscale xy
+set grid
+set key top right
+set datafile separator ','
+plot 'docs/sweep/stage5/sweep.csv' every ::1 using ($3==0?$4:1/0):9 with points pt 7 ps 1.2 lc rgb '#3060c0' title 'N x M', \
+     'docs/sweep/stage5/sweep.csv' every ::1 using ($3==0?$4:1/0):9:(sprintf('%d/%d', int($1), int($2))) with labels offset 0.6,0.6 font ',8' notitle, \
+     'docs/sweep/stage5/pareto.csv' using 1:2 with lines lw 2 lc rgb '#d04020' title 'Pareto front', \
+     'docs/sweep/stage5/sweep.csv' every ::1 using ($3>0?$4:1/0):9 with points pt 5 ps 1.4 lc rgb '#20a040' title 'shadow LOD (64/16)', \
+     'docs/sweep/stage5/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %g', $3)) with labels offset 0.6,-0.6 font ',8' notitle

@@ -1,0 +1,462 @@
+/* sweep.c: nimbus-sweep, the speed/accuracy trade, measured.
+ *
+ * For one volume, stage, camera and image size:
+ * 1. A converged reference.  The step counts come from a search: N doubles
+ *    (M fixed) until the image changes by less than --tol (max abs, over
+ *    RGB) between N and 2N; then M the same way.  The search uses the fast
+ *    float kernel, which stays within 2e-7 of the double reference at any
+ *    N (docs/extremes.md); the reference image itself is then rendered
+ *    once with the double kernel at the counts found.  --ref-n / --ref-m
+ *    skip the search.
+ * 2. A sweep over N x M (and over --lod settings at the default N and M):
+ *    per point, ms per frame (median, min, max of --runs), samples per
+ *    second, max abs error, RMS error and PSNR against the reference.
+ * 3. sweep.csv, sweep.gp and sweep.png (gnuplot: RMS error against frame
+ *    time, each point labelled N/M, the Pareto front drawn), and
+ *    heatmap.png, the error image of the --heatmap point.
+ * With --scaling it prints instead how cost grows: frame time against
+ * pixels, N and M (each with the least-squares line ms = a + b x and its
+ * R^2), and one against two threads.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <getopt.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "cli.h"
+#include "report.h"
+
+static const char usage[] =
+    "usage: nimbus-sweep [options]\n"
+    "  --volume V       procedural (default), disney_cloud, a .nhdr file, ...\n"
+    "  --mode K         stage (default 5)\n"
+    "  --size WxH       image size (default 320x240)\n"
+    "  --kernel K       kernel to measure (default auto)\n"
+    "  --threads T      worker threads (default: one per core)\n"
+    "  --runs R         frames per point; the median is reported (default 5)\n"
+    "  --n LIST         view steps to sweep (default 8,16,32,64,128,256)\n"
+    "  --m LIST         light steps to sweep (default 4,8,16,32)\n"
+    "  --lod LIST       shadow levels of detail to sweep at N=64 M=16 (default 0,1,2)\n"
+    "  --tol T          convergence: max abs change between N and 2N (default 1e-3)\n"
+    "  --ref-n N, --ref-m M   the reference's step counts (skips the search)\n"
+    "  --heatmap N/M    the point whose error image is drawn (default 64/16)\n"
+    "  --out DIR        where sweep.csv, sweep.png and heatmap.png go (default .)\n"
+    "  --scaling        print cost growth tables instead of sweeping\n";
+
+typedef struct sweep {
+    nb_volume *vol;
+    nb_scene base;
+    const char *kernel;
+    int threads, runs;
+    float *ref, *img;
+} sweep;
+
+static int parse_list(const char *s, int *out, int max)
+{
+    int n = 0;
+    for (char *end; *s && n < max; s = *end ? end + 1 : end) {
+        long v = strtol(s, &end, 10);
+        if (end == s || v < 0 || (*end && *end != ','))
+            return -1;
+        out[n++] = (int)v;
+    }
+    return n;
+}
+
+static int parse_dlist(const char *s, double *out, int max)
+{
+    int n = 0;
+    for (char *end; *s && n < max; s = *end ? end + 1 : end) {
+        double v = strtod(s, &end);
+        if (end == s || !(v >= 0) || (*end && *end != ','))
+            return -1;
+        out[n++] = v;
+    }
+    return n;
+}
+
+static int cmp(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* Renders sc with kernel; times[] gets `runs` frame times.  0 on success. */
+static int frame(const sweep *sw, const nb_scene *sc, const char *kernel, int threads, int runs,
+                 float *px, double *times, nb_frame_stats *fs)
+{
+    nb_renderer_desc d = { .threads = threads, .kernel = kernel };
+    nb_renderer *r;
+    nb_err err;
+    if (nb_renderer_create(&d, &r, &err) != NB_OK) {
+        fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
+        return -1;
+    }
+    nb_progress bar;
+    nb_progress_start(&bar, kernel, 1);
+    nb_render_extras ex = { .progress = nb_progress_update, .progress_user = &bar };
+    for (int i = 0; i < runs; i++) {
+        if (nb_render_ex(r, sc, px, &ex, &err) != NB_OK) {
+            fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
+            nb_renderer_destroy(r);
+            return -1;
+        }
+        nb_renderer_stats(r, fs);
+        if (times)
+            times[i] = fs->ms;
+    }
+    nb_progress_end(&bar);
+    nb_renderer_destroy(r);
+    (void)sw;
+    return 0;
+}
+
+typedef struct errors {
+    double max, rms, psnr;
+} errors;
+
+/* Against the reference, over the RGB of every pixel. */
+static errors compare(const float *a, const float *ref, int npx, float *heat)
+{
+    errors e = { 0, 0, 0 };
+    double sq = 0;
+    for (int i = 0; i < npx; i++) {
+        double m = 0;
+        for (int c = 0; c < 3; c++) {
+            double d = fabs((double)a[4 * i + c] - ref[4 * i + c]);
+            sq += d * d;
+            m = d > m ? d : m;
+        }
+        e.max = m > e.max ? m : e.max;
+        if (heat)
+            heat[i] = (float)m;
+    }
+    e.rms = sqrt(sq / (3.0 * npx));
+    e.psnr = e.rms > 0 ? 20 * log10(1.0 / e.rms) : INFINITY;
+    return e;
+}
+
+static double max_change(const float *a, const float *b, int npx)
+{
+    return compare(a, b, npx, NULL).max;
+}
+
+/* Doubles the step count *n (N or M) until the image changes by < tol. */
+static int converge(sweep *sw, nb_scene *sc, int *n, int cap, double tol, const char *what)
+{
+    int npx = sc->width * sc->height;
+    nb_frame_stats fs;
+    if (frame(sw, sc, sw->kernel, sw->threads, 1, sw->img, NULL, &fs))
+        return -1;
+    for (;;) {
+        memcpy(sw->ref, sw->img, (size_t)npx * 4 * sizeof *sw->img);
+        int was = *n;
+        *n *= 2;
+        if (frame(sw, sc, sw->kernel, sw->threads, 1, sw->img, NULL, &fs))
+            return -1;
+        double ch = max_change(sw->img, sw->ref, npx);
+        printf("  %s %6d -> %6d: max change %.2e\n", what, was, *n, ch);
+        if (ch < tol) {
+            *n = was;
+            return 0;
+        }
+        if (*n >= cap) {
+            printf("  %s: not converged by %d; using it\n", what, *n);
+            return 0;
+        }
+    }
+}
+
+typedef struct point {
+    int n, m;
+    double lod, ms, ms_min, ms_max, gsps;
+    errors e;
+    int pareto;
+} point;
+
+static int measure(sweep *sw, int n, int m, double lod, point *p)
+{
+    nb_scene sc = sw->base;
+    sc.steps = n, sc.light_steps = m, sc.shadow_lod = lod;
+    double t[64];
+    nb_frame_stats fs;
+    if (frame(sw, &sc, sw->kernel, sw->threads, sw->runs, sw->img, t, &fs))
+        return -1;
+    qsort(t, (size_t)sw->runs, sizeof t[0], cmp);
+    *p = (point){ n, m, lod, t[sw->runs / 2], t[0], t[sw->runs - 1],
+                  (fs.view_samples + fs.light_samples) / (t[sw->runs / 2] * 1e6),
+                  compare(sw->img, sw->ref, sc.width * sc.height, NULL), 0 };
+    return 0;
+}
+
+static void mark_pareto(point *p, int n)
+{
+    for (int i = 0; i < n; i++) {
+        p[i].pareto = 1;
+        for (int j = 0; j < n; j++)
+            if (j != i && p[j].ms <= p[i].ms && p[j].e.rms <= p[i].e.rms &&
+                (p[j].ms < p[i].ms || p[j].e.rms < p[i].e.rms))
+                p[i].pareto = 0;
+    }
+}
+
+static int write_plot(const char *dir, const point *p, int n, const char *title)
+{
+    char path[1100];
+    snprintf(path, sizeof path, "%s/sweep.gp", dir);
+    FILE *f = fopen(path, "w");
+    if (!f)
+        return -1;
+    fprintf(f, "set terminal pngcairo size 1000,700 font 'DejaVu Sans,11' noenhanced\n"
+               "set output '%s/sweep.png'\n"
+               "set title '%s'\nset xlabel 'frame time (ms, median)'\n"
+               "set ylabel 'RMS error against the converged reference'\n"
+               "set logscale xy\nset grid\nset key top right\n"
+               "set datafile separator ','\n", dir, title);
+    /* The Pareto front: its points sorted by time, in a file of its own. */
+    char front[1100];
+    snprintf(front, sizeof front, "%s/pareto.csv", dir);
+    FILE *pf = fopen(front, "w");
+    if (!pf) {
+        fclose(f);
+        return -1;
+    }
+    int order[256], k = 0;
+    for (int i = 0; i < n && k < 256; i++)
+        if (p[i].pareto)
+            order[k++] = i;
+    for (int a = 1; a < k; a++)
+        for (int b = a; b > 0 && p[order[b]].ms < p[order[b - 1]].ms; b--) {
+            int t = order[b];
+            order[b] = order[b - 1];
+            order[b - 1] = t;
+        }
+    for (int i = 0; i < k; i++)
+        fprintf(pf, "%.4f,%.6g\n", p[order[i]].ms, p[order[i]].e.rms);
+    fclose(pf);
+    fprintf(f, "plot '%s/sweep.csv' every ::1 using ($3==0?$4:1/0):9 with points pt 7 ps 1.2 "
+               "lc rgb '#3060c0' title 'N x M', \\\n"
+               "     '%s/sweep.csv' every ::1 using ($3==0?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($2))) "
+               "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
+               "     '%s' using 1:2 with lines lw 2 lc rgb '#d04020' title 'Pareto front', \\\n"
+               "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9 with points pt 5 ps 1.4 "
+               "lc rgb '#20a040' title 'shadow LOD (64/16)', \\\n"
+               "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %%g', $3)) "
+               "with labels offset 0.6,-0.6 font ',8' notitle\n", dir, dir, front, dir, dir);
+    fclose(f);
+    char cmd[1200];
+    snprintf(cmd, sizeof cmd, "gnuplot '%s' 2>&1", path);
+    return system(cmd);
+}
+
+/* Least squares y = a + b x; prints a, b and R^2 (1: a straight line). */
+static void fit(const char *what, const char *unit, double scale, const double *x,
+                const double *y, int n)
+{
+    double sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0;
+    for (int i = 0; i < n; i++) {
+        double u = x[i] / scale;
+        sx += u, sy += y[i], sxx += u * u, sxy += u * y[i], syy += y[i] * y[i];
+    }
+    double b = (n * sxy - sx * sy) / (n * sxx - sx * sx), a = (sy - b * sx) / n;
+    double ss = 0, st = 0;
+    for (int i = 0; i < n; i++) {
+        double u = x[i] / scale, e = y[i] - (a + b * u), m = y[i] - sy / n;
+        ss += e * e, st += m * m;
+    }
+    printf("\nfit: ms = %.2f + %.3f per %s of %s  (R^2 = %.4f)\n", a, b, unit, what, 1 - ss / st);
+}
+
+static double median_ms(sweep *sw, const nb_scene *sc, int threads)
+{
+    double t[64];
+    nb_frame_stats fs;
+    if (frame(sw, sc, sw->kernel, threads, sw->runs, sw->img, t, &fs))
+        return NAN;
+    qsort(t, (size_t)sw->runs, sizeof t[0], cmp);
+    return t[sw->runs / 2];
+}
+
+static int scaling(sweep *sw)
+{
+    const int sizes[][2] = { { 320, 240 }, { 640, 480 }, { 1280, 720 }, { 1920, 1080 } };
+    double x[8], y[8];
+    printf("\n| pixels | ms |\n|---:|---:|\n");
+    for (int i = 0; i < 4; i++) {
+        nb_scene sc = sw->base;
+        sc.width = sizes[i][0], sc.height = sizes[i][1];
+        x[i] = sc.width * sc.height;
+        y[i] = median_ms(sw, &sc, sw->threads);
+        printf("| %dx%d | %.1f |\n", sc.width, sc.height, y[i]);
+    }
+    fit("pixels", "megapixel", 1e6, x, y, 4);
+    const int steps[] = { 16, 32, 64, 128, 256 };
+    printf("\n| N (M = %d) | ms |\n|---:|---:|\n", sw->base.light_steps);
+    for (int i = 0; i < 5; i++) {
+        nb_scene sc = sw->base;
+        sc.steps = steps[i];
+        x[i] = steps[i];
+        y[i] = median_ms(sw, &sc, sw->threads);
+        printf("| %d | %.1f |\n", steps[i], y[i]);
+    }
+    fit("N", "step", 1, x, y, 5);
+    const int lsteps[] = { 4, 8, 16, 32, 64 };
+    printf("\n| M (N = %d) | ms |\n|---:|---:|\n", sw->base.steps);
+    for (int i = 0; i < 5; i++) {
+        nb_scene sc = sw->base;
+        sc.light_steps = lsteps[i];
+        x[i] = lsteps[i];
+        y[i] = median_ms(sw, &sc, sw->threads);
+        printf("| %d | %.1f |\n", lsteps[i], y[i]);
+    }
+    fit("M", "light step", 1, x, y, 5);
+    printf("\n| size | 1 thread ms | 2 threads ms | ratio |\n|---|---:|---:|---:|\n");
+    for (int i = 0; i < 3; i++) {
+        nb_scene sc = sw->base;
+        sc.width = sizes[i][0], sc.height = sizes[i][1];
+        double a = median_ms(sw, &sc, 1), b = median_ms(sw, &sc, 2);
+        printf("| %dx%d | %.1f | %.1f | %.2f |\n", sc.width, sc.height, a, b, a / b);
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    const char *volume = "procedural", *out = ".";
+    int mode = 5, w = 320, h = 240, ns[16] = { 8, 16, 32, 64, 128, 256 }, nn = 6;
+    int ms[16] = { 4, 8, 16, 32 }, nm = 4, ref_n = 0, ref_m = 0, hn = 64, hm = 16, do_scaling = 0;
+    double lods[8] = { 0, 1, 2 }, tol = 1e-3;
+    int nl = 3;
+    sweep sw = { .kernel = "auto", .threads = -1, .runs = 5 };
+    static const struct option opts[] = {
+        { "volume", 1, 0, 'v' }, { "mode", 1, 0, 'k' }, { "size", 1, 0, 's' },
+        { "kernel", 1, 0, 'K' }, { "threads", 1, 0, 't' }, { "runs", 1, 0, 'r' },
+        { "n", 1, 0, 'n' }, { "m", 1, 0, 'm' }, { "lod", 1, 0, 'l' }, { "tol", 1, 0, 'T' },
+        { "ref-n", 1, 0, 'N' }, { "ref-m", 1, 0, 'M' }, { "heatmap", 1, 0, 'H' },
+        { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
+    };
+    for (int o; (o = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
+        int ok = 1;
+        switch (o) {
+        case 'v': volume = optarg; break;
+        case 'k': mode = atoi(optarg); ok = mode >= 1 && mode <= 7; break;
+        case 's': ok = sscanf(optarg, "%dx%d", &w, &h) == 2 && w > 0 && h > 0; break;
+        case 'K': sw.kernel = optarg; break;
+        case 't': sw.threads = atoi(optarg); break;
+        case 'r': sw.runs = atoi(optarg); ok = sw.runs >= 1 && sw.runs <= 64; break;
+        case 'n': ok = (nn = parse_list(optarg, ns, 16)) > 0; break;
+        case 'm': ok = (nm = parse_list(optarg, ms, 16)) > 0; break;
+        case 'l': ok = (nl = parse_dlist(optarg, lods, 8)) >= 0; break;
+        case 'T': tol = atof(optarg); ok = tol > 0; break;
+        case 'N': ref_n = atoi(optarg); ok = ref_n > 0; break;
+        case 'M': ref_m = atoi(optarg); ok = ref_m > 0; break;
+        case 'H': ok = sscanf(optarg, "%d/%d", &hn, &hm) == 2; break;
+        case 'o': out = optarg; break;
+        case 'S': do_scaling = 1; break;
+        case 'h': fputs(usage, stdout); return 0;
+        default: ok = 0;
+        }
+        if (!ok) {
+            fprintf(stderr, "nimbus-sweep: bad option or value\n%s", usage);
+            return 2;
+        }
+    }
+    if (nb_cli_load_volume(volume, &sw.vol))
+        return 1;
+    nb_scene_defaults(&sw.base, mode);
+    sw.base.volume = sw.vol;
+    sw.base.width = w, sw.base.height = h;
+    /* --scaling renders up to 1920 x 1080 whatever --size says */
+    size_t px = do_scaling ? (size_t)1920 * 1080 : (size_t)w * h;
+    sw.ref = malloc(px * 4 * sizeof(float));
+    sw.img = malloc(px * 4 * sizeof(float));
+    if (!sw.ref || !sw.img) {
+        fprintf(stderr, "nimbus-sweep: out of memory\n");
+        return 1;
+    }
+    printf("nimbus-sweep: volume %s, stage %d, %dx%d, kernel %s\n", volume, mode, w, h, sw.kernel);
+    if (do_scaling)
+        return scaling(&sw);
+    mkdir(out, 0777);
+
+    /* 1. the converged reference */
+    nb_scene rs = sw.base;
+    if (ref_n && ref_m) {
+        rs.steps = ref_n, rs.light_steps = ref_m;
+    } else {
+        printf("searching for the converged step counts (tol %.1e, kernel %s):\n", tol, sw.kernel);
+        rs.steps = 64, rs.light_steps = 16;
+        if (converge(&sw, &rs, &rs.steps, 16384, tol, "N") ||
+            (mode >= 5 && converge(&sw, &rs, &rs.light_steps, 4096, tol, "M")))
+            return 1;
+    }
+    printf("reference: N=%d M=%d, double-precision kernel\n", rs.steps, rs.light_steps);
+    nb_frame_stats fs;
+    if (frame(&sw, &rs, "reference", sw.threads, 1, sw.ref, NULL, &fs))
+        return 1;
+
+    /* 2. the sweep */
+    int np = 0;
+    point *pts = calloc((size_t)(nn * nm + nl), sizeof *pts);
+    for (int i = 0; i < nn; i++)
+        for (int j = 0; j < (mode >= 5 ? nm : 1); j++)
+            if (measure(&sw, ns[i], mode >= 5 ? ms[j] : 16, 0, &pts[np++]))
+                return 1;
+    int nsweep = np;
+    for (int i = 0; i < nl && mode >= 5; i++)
+        if (lods[i] > 0 && measure(&sw, 64, 16, lods[i], &pts[np++]))
+            return 1;
+    mark_pareto(pts, nsweep);
+
+    /* 3. the outputs */
+    char path[1100];
+    snprintf(path, sizeof path, "%s/sweep.csv", out);
+    FILE *csv = fopen(path, "w");
+    if (!csv) {
+        fprintf(stderr, "nimbus-sweep: cannot write %s\n", path);
+        return 1;
+    }
+    fprintf(csv, "N,M,lod,ms_median,ms_min,ms_max,gsamples_per_s,max_abs_error,rms_error,psnr_db,pareto\n");
+    printf("\n| N | M | LOD | ms (median) | min | max | G samples/s | max abs error | RMS error | PSNR dB | Pareto |\n"
+           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n");
+    for (int i = 0; i < np; i++) {
+        const point *p = &pts[i];
+        fprintf(csv, "%d,%d,%g,%.3f,%.3f,%.3f,%.4f,%.6g,%.6g,%.2f,%d\n", p->n, p->m, p->lod, p->ms,
+                p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr, p->pareto);
+        printf("| %d | %d | %g | %.2f | %.2f | %.2f | %.3f | %.2e | %.2e | %.1f | %s |\n", p->n, p->m,
+               p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
+               p->pareto ? "*" : "");
+    }
+    fclose(csv);
+    char title[256];
+    snprintf(title, sizeof title, "%s, stage %d, %dx%d, kernel %s; reference N=%d M=%d", volume,
+             mode, w, h, sw.kernel, rs.steps, rs.light_steps);
+    if (system("command -v gnuplot >/dev/null 2>&1") == 0) {
+        if (write_plot(out, pts, np, title) != 0)
+            fprintf(stderr, "nimbus-sweep: gnuplot failed; the CSV is in %s\n", out);
+        else
+            printf("\nplot: %s/sweep.png\n", out);
+    } else {
+        printf("\nno gnuplot: no plot (apt-get install gnuplot-nox); the CSV is in %s\n", out);
+    }
+    point hp;
+    float *heat = malloc((size_t)w * h * sizeof *heat);
+    if (measure(&sw, hn, hm, 0, &hp) == 0) {
+        compare(sw.img, sw.ref, w * h, heat);
+        nb_err err;
+        snprintf(path, sizeof path, "%s/heatmap.png", out);
+        if (nb_report_heatmap(path, heat, w, h, hp.e.max, &err) == 0)
+            printf("error image of N=%d M=%d (0 .. %.3g): %s\n", hn, hm, hp.e.max, path);
+        else
+            fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
+    }
+    free(heat);
+    free(pts);
+    free(sw.ref);
+    free(sw.img);
+    nb_volume_destroy(sw.vol);
+    return 0;
+}

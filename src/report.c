@@ -1,0 +1,162 @@
+/* report.c: what the command line and perf/ write besides frames: a
+ * frame's tile trace as Chrome trace-event JSON (Perfetto and
+ * chrome://tracing open it), heat maps with a labelled colour scale, and a
+ * progress bar.  Clients of nimbus.h; any thread may call the progress
+ * function, everything else is for one thread. */
+#define _POSIX_C_SOURCE 200809L
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "report.h"
+
+int nb_report_trace(const char *path, const nb_tile_event *ev, int n, int workers,
+                    const char *title)
+{
+    char tmp[4200];
+    snprintf(tmp, sizeof tmp, "%s.tmp%d", path, (int)getpid());
+    FILE *f = fopen(tmp, "w");
+    if (!f)
+        return -1;
+    fprintf(f, "{\"displayTimeUnit\": \"ms\", \"otherData\": {\"frame\": \"%s\"},\n"
+               "\"traceEvents\": [\n", title);
+    fprintf(f, "{\"name\": \"process_name\", \"ph\": \"M\", \"pid\": 1, \"tid\": 0, "
+               "\"args\": {\"name\": \"nimbus frame\"}}");
+    for (int w = 0; w < workers; w++)
+        fprintf(f, ",\n{\"name\": \"thread_name\", \"ph\": \"M\", \"pid\": 1, \"tid\": %d, "
+                   "\"args\": {\"name\": \"nb-worker-%d\"}}", w, w);
+    for (int i = 0; i < n; i++)
+        fprintf(f, ",\n{\"name\": \"tile %d\", \"cat\": \"tile\", \"ph\": \"X\", \"pid\": 1, "
+                   "\"tid\": %d, \"ts\": %.3f, \"dur\": %.3f, "
+                   "\"args\": {\"x\": %d, \"y\": %d, \"w\": %d, \"h\": %d}}",
+                ev[i].tile, ev[i].worker, ev[i].start_us, ev[i].end_us - ev[i].start_us, ev[i].x,
+                ev[i].y, ev[i].w, ev[i].h);
+    fprintf(f, "\n]}\n");
+    int bad = ferror(f);
+    bad |= fclose(f) != 0;
+    if (bad || rename(tmp, path) != 0) {
+        remove(tmp);
+        return -1;
+    }
+    return 0;
+}
+
+/* A perceptual ramp (after matplotlib's "inferno"), 0..1. */
+static void ramp(double t, float rgb[3])
+{
+    static const float k[5][3] = { { 0.001f, 0.000f, 0.014f }, { 0.258f, 0.039f, 0.406f },
+                                   { 0.578f, 0.148f, 0.404f }, { 0.865f, 0.317f, 0.226f },
+                                   { 0.988f, 0.998f, 0.645f } };
+    t = t < 0 || isnan(t) ? 0 : t > 1 ? 1 : t;
+    int i = t >= 1 ? 3 : (int)(t * 4);
+    double w = t * 4 - i;
+    for (int c = 0; c < 3; c++)
+        rgb[c] = (float)(k[i][c] + w * (k[i + 1][c] - k[i][c]));
+}
+
+/* A 3x5 font for the scale's numbers. */
+static const char *glyph(char ch)
+{
+    static const char *const g[] = {
+        "111101101101111", "010110010010111", "111001111100111", "111001111001111",
+        "101101111001001", "111100111001111", "111100111101111", "111001001001001",
+        "111101111101111", "111101111001111", "000000000000010", "000000111000000",
+        "000010111010000", "111100111100111",
+    };
+    const char *set = "0123456789.-+e";
+    const char *p = strchr(set, ch);
+    return p && ch ? g[p - set] : NULL;
+}
+
+static void text(float *img, int w, int h, int x, int y, const char *s, int scale)
+{
+    for (; *s; s++, x += 4 * scale) {
+        const char *gl = glyph(*s);
+        for (int r = 0; gl && r < 5; r++)
+            for (int c = 0; c < 3; c++)
+                if (gl[r * 3 + c] == '1')
+                    for (int dy = 0; dy < scale; dy++)
+                        for (int dx = 0; dx < scale; dx++) {
+                            int px = x + c * scale + dx, py = y + r * scale + dy;
+                            if (px >= 0 && px < w && py >= 0 && py < h)
+                                for (int ch = 0; ch < 3; ch++)
+                                    img[4 * ((size_t)py * w + px) + ch] = 1.0f;
+                        }
+    }
+}
+
+int nb_report_heatmap(const char *path, const float *v, int w, int h, double vmax, nb_err *err)
+{
+    const int bar = 14, margin = 6, labels = 4 * 3 * 9, W = w + margin + bar + margin + labels;
+    const int H = h > 64 ? h : 64;
+    float *img = calloc((size_t)W * H * 4, sizeof *img);
+    if (!img) {
+        snprintf(err->msg, sizeof err->msg, "%s: out of memory", path);
+        return -1;
+    }
+    for (size_t i = 0; i < (size_t)W * H; i++)
+        img[4 * i + 3] = 1.0f;
+    double top = vmax > 0 ? vmax : 1;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++)
+            ramp(v[(size_t)y * w + x] / top, img + 4 * ((size_t)y * W + x));
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < bar; x++)
+            ramp(1.0 - (double)y / (H - 1), img + 4 * ((size_t)y * W + w + margin + x));
+    char num[32];
+    snprintf(num, sizeof num, "%.3g", top);
+    text(img, W, H, w + margin + bar + margin, 0, num, 3);
+    text(img, W, H, w + margin + bar + margin, H - 15, "0", 3);
+    nb_status s = nb_image_write(path, W, H, img, err);
+    free(img);
+    return s == NB_OK ? 0 : -1;
+}
+
+/* ---- progress ---------------------------------------------------------- */
+
+static double now_s(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec + t.tv_nsec * 1e-9;
+}
+
+void nb_progress_start(nb_progress *p, const char *what, int enabled)
+{
+    memset(p, 0, sizeof *p);
+    pthread_mutex_init(&p->lock, NULL);
+    snprintf(p->what, sizeof p->what, "%s", what);
+    p->enabled = enabled && isatty(STDERR_FILENO);
+    p->start = p->last = now_s();
+}
+
+void nb_progress_update(void *user, int done, int total)
+{
+    nb_progress *p = user;
+    if (!p->enabled)
+        return;
+    double t = now_s();
+    pthread_mutex_lock(&p->lock);
+    /* Only work that takes more than a second shows a bar; ten updates a
+     * second at most. */
+    if (t - p->start > 1.0 && (t - p->last > 0.1 || done == total)) {
+        int filled = total > 0 ? 30 * done / total : 0;
+        fprintf(stderr, "\r%s [%.*s%*s] %3d%%  %.1f s", p->what, filled,
+                "==============================", 30 - filled, "",
+                total > 0 ? 100 * done / total : 0, t - p->start);
+        p->last = t;
+        p->shown = 1;
+    }
+    pthread_mutex_unlock(&p->lock);
+}
+
+void nb_progress_end(nb_progress *p)
+{
+    if (p->shown)
+        fputc('\n', stderr);
+    pthread_mutex_destroy(&p->lock);
+}

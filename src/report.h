@@ -1,0 +1,32 @@
+/* report.h: traces, heat maps and a progress bar for the command line and
+ * perf/ (report.c).  Uses only nimbus.h. */
+#ifndef NB_REPORT_H
+#define NB_REPORT_H
+
+#include <pthread.h>
+
+#include "nimbus.h"
+
+/* The tile events of one frame as Chrome trace-event JSON: one track per
+ * worker.  Written to a temporary file and renamed.  0, or -1 on failure. */
+int nb_report_trace(const char *path, const nb_tile_event *ev, int n, int workers,
+                    const char *title);
+
+/* v (w * h values, row 0 at the top) as an image: a perceptual colour ramp
+ * from 0 to vmax, with the scale and its labels at the right. */
+int nb_report_heatmap(const char *path, const float *v, int w, int h, double vmax, nb_err *err);
+
+/* A progress bar on stderr, for work that takes more than a second, when
+ * stderr is a terminal.  nb_progress_update is an nb_progress_fn. */
+typedef struct nb_progress {
+    pthread_mutex_t lock;
+    char what[64];
+    int enabled, shown;
+    double start, last;
+} nb_progress;
+
+void nb_progress_start(nb_progress *p, const char *what, int enabled);
+void nb_progress_update(void *user, int done, int total);
+void nb_progress_end(nb_progress *p);
+
+#endif
