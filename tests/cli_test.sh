@@ -71,6 +71,8 @@ expect 2 --frobnicate
 expect 2 --steps                        # missing value
 expect 2 extra-argument
 expect 2 -o out.tiff
+expect 2 --cost-map cost.tiff
+expect 2 --trace ''
 # Load and write failures: exit 1, no file.
 expect 1 --volume no_such_volume
 expect 1 --volume /nonexistent/x.nhdr
@@ -91,7 +93,7 @@ checked=$((checked + 1))
 if ! "$nimbus" render --help >help.txt; then echo "FAIL: --help exit code"; fails=$((fails + 1)); fi
 for opt in mode steps light-steps absorption scattering light-color ambient background shadow-lod \
            composite width height distance pitch yaw fov light-time light-dir volume kernel \
-           threads tile output quiet help; do
+           threads tile output quiet help trace cost-map; do
     grep -q -- "--$opt" help.txt || { echo "FAIL: --help does not mention --$opt"; fails=$((fails + 1)); }
 done
 "$nimbus" >/dev/null 2>&1; [ $? = 2 ] || { echo "FAIL: no command should exit 2"; fails=$((fails + 1)); }
