@@ -46,6 +46,11 @@ set(NB_VOLUMES_DIR "${CMAKE_SOURCE_DIR}/volumes")
 
 add_subdirectory(kernels)
 add_subdirectory(src)
+add_subdirectory(viewer)
+if(NB_HAVE_VIEWER)
+  target_link_libraries(nimbus_cmd PRIVATE nb_viewer)
+  target_compile_definitions(nimbus_cmd PRIVATE NB_HAVE_VIEWER=1)
+endif()
 
 include(CTest)
 if(BUILD_TESTING)

@@ -3,6 +3,9 @@
 #include <string.h>
 
 #include "cli.h"
+#if NB_HAVE_VIEWER
+#include "viewer.h"
+#endif
 
 static const char usage[] =
     "usage: nimbus COMMAND [options]\n"
@@ -11,6 +14,8 @@ static const char usage[] =
     "\n"
     "commands:\n"
     "  render     render one frame to a PNG or OpenEXR file (nimbus render --help)\n"
+    "  view       an interactive window on the same scene options (nimbus view --help;\n"
+    "             keys: H in the window)\n"
     "  help       this text\n";
 
 int main(int argc, char **argv)
@@ -22,6 +27,14 @@ int main(int argc, char **argv)
     }
     if (!strcmp(argv[1], "render"))
         return nb_cli_render(argc - 1, argv + 1);
+    if (!strcmp(argv[1], "view")) {
+#if NB_HAVE_VIEWER
+        return nb_viewer_main(argc - 1, argv + 1);
+#else
+        fprintf(stderr, "nimbus: this build has no viewer (GLFW was not found)\n");
+        return 1;
+#endif
+    }
     fprintf(stderr, "nimbus: unknown command '%s' (see nimbus --help)\n", argv[1]);
     return 2;
 }

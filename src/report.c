@@ -58,18 +58,30 @@ static void ramp(double t, float rgb[3])
         rgb[c] = (float)(k[i][c] + w * (k[i + 1][c] - k[i][c]));
 }
 
-/* A 3x5 font for the scale's numbers. */
+/* A 3x5 font: digits, capitals and a little punctuation (rows top to
+ * bottom, 3 bits each), for scales and the viewer's overlay. */
 static const char *glyph(char ch)
 {
+    static const char set[] = "0123456789.-+eABCDEFGHIJKLMNOPQRSTUVWXYZ /:=()%,";
     static const char *const g[] = {
         "111101101101111", "010110010010111", "111001111100111", "111001111001111",
         "101101111001001", "111100111001111", "111100111101111", "111001001001001",
         "111101111101111", "111101111001111", "000000000000010", "000000111000000",
         "000010111010000", "111100111100111",
+        "010101111101101", "110101110101110", "011100100100011", "110101101101110",
+        "111100110100111", "111100110100100", "011100101101011", "101101111101101",
+        "111010010010111", "001001001101010", "101101110101101", "100100100100111",
+        "101111101101101", "111101101101101", "010101101101010", "110101110100100",
+        "010101101110011", "110101110101101", "011100010001110", "111010010010010",
+        "101101101101111", "101101101101010", "101101101111101", "101101010101101",
+        "101101010010010", "111001010100111", "000000000000000", "001001010100100",
+        "000010000010000", "000111000111000", "010100100100010", "010001001001010",
+        "101001010100101", "000000000010100",
     };
-    const char *set = "0123456789.-+e";
-    const char *p = strchr(set, ch);
-    return p && ch ? g[p - set] : NULL;
+    if (ch >= 'a' && ch <= 'z')
+        ch = (char)(ch - 'a' + 'A');
+    const char *p = ch ? strchr(set, ch) : NULL;
+    return p ? g[p - set] : NULL;
 }
 
 static void text(float *img, int w, int h, int x, int y, const char *s, int scale)
@@ -85,6 +97,29 @@ static void text(float *img, int w, int h, int x, int y, const char *s, int scal
                             if (px >= 0 && px < w && py >= 0 && py < h)
                                 for (int ch = 0; ch < 3; ch++)
                                     img[4 * ((size_t)py * w + px) + ch] = 1.0f;
+                        }
+    }
+}
+
+void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, int scale)
+{
+    /* a dark band behind the text keeps it legible on any image */
+    int len = (int)strlen(s), x1 = x + 4 * scale * len, y1 = y + 6 * scale;
+    for (int py = y - scale; py < y1; py++)
+        for (int px = x - scale; px < x1; px++)
+            if (px >= 0 && px < w && py >= 0 && py < h)
+                for (int c = 0; c < 3; c++)
+                    rgba[4 * ((size_t)py * w + px) + c] /= 3;
+    for (; *s; s++, x += 4 * scale) {
+        const char *gl = glyph(*s);
+        for (int r = 0; gl && r < 5; r++)
+            for (int c = 0; c < 3; c++)
+                if (gl[r * 3 + c] == '1')
+                    for (int dy = 0; dy < scale; dy++)
+                        for (int dx = 0; dx < scale; dx++) {
+                            int px = x + c * scale + dx, py = y + r * scale + dy;
+                            if (px >= 0 && px < w && py >= 0 && py < h)
+                                memset(rgba + 4 * ((size_t)py * w + px), 255, 3);
                         }
     }
 }

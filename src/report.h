@@ -4,6 +4,7 @@
 #define NB_REPORT_H
 
 #include <pthread.h>
+#include <stdint.h>
 
 #include "nimbus.h"
 
@@ -15,6 +16,10 @@ int nb_report_trace(const char *path, const nb_tile_event *ev, int n, int worker
 /* v (w * h values, row 0 at the top) as an image: a perceptual colour ramp
  * from 0 to vmax, with the scale and its labels at the right. */
 int nb_report_heatmap(const char *path, const float *v, int w, int h, double vmax, nb_err *err);
+
+/* Text in a 3x5 font (digits, letters, a little punctuation) scaled by
+ * `scale`, white on a darkened band, into an 8-bit RGBA image. */
+void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, int scale);
 
 /* A progress bar on stderr, for work that takes more than a second, when
  * stderr is a terminal.  nb_progress_update is an nb_progress_fn. */

@@ -76,3 +76,12 @@ endif()
 add_test(NAME sweep.points_trace_and_cost_map COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/sweep_test.sh
          $<TARGET_FILE:nimbus_cmd> $<TARGET_FILE:nimbus-sweep>)
 set_tests_properties(sweep.points_trace_and_cost_map PROPERTIES TIMEOUT 300)
+
+if(NB_HAVE_VIEWER)
+  add_test(NAME viewer.screenshots_match_render COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/viewer_test.sh
+           $<TARGET_FILE:nimbus_cmd>)
+  # GLFW and Mesa keep allocations until exit that LeakSanitizer would
+  # report as leaks; AddressSanitizer itself stays on.
+  set_tests_properties(viewer.screenshots_match_render PROPERTIES TIMEOUT 600
+                       ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
+endif()

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# viewer_test.sh NIMBUS: `nimbus view` under Xvfb (started here by
+# xvfb-run).  Scripted runs take screenshots of the window (glReadPixels)
+# that must equal `nimbus render`'s image of the same view byte for byte;
+# resizing to 1x1 and back does not crash; with no display it fails with a
+# clear message.
+set -u
+nimbus=$1
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+fails=0
+fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
+command -v xvfb-run >/dev/null || { echo "FAIL: no xvfb-run (scripts/deps installs xvfb)"; exit 1; }
+view() { timeout 120 xvfb-run -a -s "-screen 0 1024x768x24" "$nimbus" view "$@"; }
+
+# The default view, then stage 7 by its key and a moved camera.
+view --width 96 --height 72 --script "pause;overlay=off;wait;screenshot=$work/v1.png;quit" \
+    >"$work/out1" 2>&1 || fail "view exited $?: $(tail -2 "$work/out1")"
+"$nimbus" render --width 96 --height 72 -q -o "$work/r1.png"
+cmp -s "$work/v1.png" "$work/r1.png" || fail "default view: the screenshot differs from nimbus render"
+
+view --width 96 --height 72 --script "pause;overlay=off;key=55;yaw=30;pitch=-10;distance=3;wait;screenshot=$work/v2.png;quit" \
+    >"$work/out2" 2>&1 || fail "view exited $?: $(tail -2 "$work/out2")"
+"$nimbus" render --width 96 --height 72 --mode 7 --yaw 30 --pitch -10 --distance 3 -q -o "$work/r2.png"
+cmp -s "$work/v2.png" "$work/r2.png" || fail "stage 7, moved camera: the screenshot differs from nimbus render"
+
+# Resize to 1x1 and back; the frame afterwards is still the render's.
+view --width 96 --height 72 --script "pause;overlay=off;wait;resize=1x1;wait;resize=96x72;wait;screenshot=$work/v3.png;quit" \
+    >"$work/out3" 2>&1 || fail "resize to 1x1 and back: exited $?: $(tail -2 "$work/out3")"
+cmp -s "$work/v3.png" "$work/r1.png" || fail "after resizing back: the screenshot differs"
+
+# No display: a clear failure.
+env -u DISPLAY -u WAYLAND_DISPLAY "$nimbus" view --width 32 --height 24 >"$work/out4" 2>&1
+rc=$?
+[ $rc = 1 ] || fail "no display: exit $rc, want 1"
+grep -q "cannot open a window" "$work/out4" || fail "no display: message '$(cat "$work/out4")'"
+
+[ $fails = 0 ] && echo "1 passed, 0 failed" || echo "0 passed, 1 failed"
+[ $fails = 0 ]

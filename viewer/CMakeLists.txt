@@ -1,0 +1,12 @@
+# The interactive viewer: GLFW + OpenGL, a client of nimbus.h.
+find_package(glfw3 3.3)
+find_package(OpenGL)
+if(glfw3_FOUND AND OPENGL_FOUND)
+  add_library(nb_viewer STATIC viewer.c)
+  target_include_directories(nb_viewer PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(nb_viewer PUBLIC nb_cli glfw OpenGL::GL Threads::Threads m)
+  set(NB_HAVE_VIEWER 1 PARENT_SCOPE)
+else()
+  message(STATUS "GLFW or OpenGL not found: nimbus view is not built")
+  set(NB_HAVE_VIEWER 0 PARENT_SCOPE)
+endif()

@@ -1,0 +1,503 @@
+/* viewer.c: `nimbus view`, a GLFW window showing the tile renderer's frames.
+ *
+ * DESIGN
+ * - Two threads.  The main thread owns the window: it handles input, moves
+ *   the camera and the light, and blits the newest finished frame
+ *   (glDrawPixels, the cheapest blit on llvmpipe).  A render thread owns
+ *   the renderer and calls nb_render, whose pool runs one worker per core.
+ *   The main thread sleeps in glfwWaitEventsTimeout between frames, so the
+ *   workers have the cores; input never waits for a frame.
+ * - They meet in `shared` under one mutex: the main thread posts the scene
+ *   it wants (and whether things are moving); the render thread takes the
+ *   newest request, renders, and publishes the image with its size and the
+ *   scene it shows.
+ * - Refinement: while the camera or the light moves (input or animation in
+ *   the last 150 ms), frames render at 1/s of the size, s = 1, 2 or 4
+ *   chosen from the last full frame's time so that a preview takes about
+ *   30 ms; once still, the full frame is rendered with exactly the scene
+ *   `nimbus render` would use, so the image is the same.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <GLFW/glfw3.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "cli.h"
+#include "report.h"
+#include "viewer.h"
+
+#define PI 3.14159265358979323846
+
+typedef struct shared {
+    pthread_mutex_t lock;
+    pthread_cond_t wake;
+    nb_scene want;        /* the newest request                            */
+    int want_scale;       /* 1: full; 2 or 4: a preview at 1/s of the size */
+    unsigned long want_gen, done_gen;
+    int quit;
+    float *img;           /* the newest finished frame, img_w x img_h      */
+    size_t img_cap;       /* floats img has room for                       */
+    int img_w, img_h, img_scale;
+    unsigned long img_gen;
+    double img_ms, full_ms;
+    nb_scene img_scene;
+} shared;
+
+typedef struct viewer {
+    nb_cli c;
+    nb_volume *vol;
+    nb_renderer *r;
+    GLFWwindow *win;
+    shared sh;
+    pthread_t thread;
+    double yaw, pitch, distance, light_t;
+    int paused, overlay, help, mode, steps, lsteps;
+    double last_input, drag_x, drag_y;
+    int dragging, saves;
+    uint8_t *px8;         /* the blitted frame, window-sized, bottom row first */
+    int px_w, px_h;
+    double fps_t, fps;
+    unsigned long shown_gen;
+    const char *script;   /* see nb_viewer_main */
+    int script_wait;
+    double orbit_until, orbit_start; /* orbit=SECONDS: a measured camera turn */
+    int orbit_frames, orbit_scale;
+} viewer;
+
+static double now_s(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec + t.tv_nsec * 1e-9;
+}
+
+/* ---- the render thread ---------------------------------------------------- */
+
+static void *render_main(void *arg)
+{
+    viewer *v = arg;
+    shared *sh = &v->sh;
+    float *buf = NULL;
+    size_t cap = 0;
+    pthread_mutex_lock(&sh->lock);
+    for (;;) {
+        while (sh->want_gen == sh->done_gen && !sh->quit)
+            pthread_cond_wait(&sh->wake, &sh->lock);
+        if (sh->quit)
+            break;
+        nb_scene s = sh->want;
+        int scale = sh->want_scale;
+        unsigned long gen = sh->want_gen;
+        pthread_mutex_unlock(&sh->lock);
+        s.width = s.width / scale > 0 ? s.width / scale : 1;
+        s.height = s.height / scale > 0 ? s.height / scale : 1;
+        size_t need = (size_t)s.width * s.height * 4;
+        if (need > cap) {
+            free(buf);
+            buf = malloc(need * sizeof *buf);
+            cap = buf ? need : 0;
+        }
+        nb_err err;
+        double t0 = now_s();
+        nb_status st = buf ? nb_render(v->r, &s, buf, &err) : NB_ERR_NOMEM;
+        double ms = (now_s() - t0) * 1e3;
+        pthread_mutex_lock(&sh->lock);
+        sh->done_gen = gen;
+        if (st == NB_OK) {
+            float *t = sh->img; /* swap the buffers, with their capacities */
+            size_t tc = sh->img_cap;
+            sh->img = buf, sh->img_cap = cap;
+            buf = t, cap = tc;
+            sh->img_w = s.width, sh->img_h = s.height, sh->img_scale = scale;
+            sh->img_ms = ms;
+            sh->img_scene = s;
+            if (scale == 1)
+                sh->full_ms = ms;
+            sh->img_gen++;
+            glfwPostEmptyEvent();
+        } else {
+            fprintf(stderr, "nimbus view: %s\n", err.msg);
+        }
+    }
+    pthread_mutex_unlock(&sh->lock);
+    free(buf);
+    return NULL;
+}
+
+/* ---- input ------------------------------------------------------------------ */
+
+static void save_frame(viewer *v)
+{
+    shared *sh = &v->sh;
+    pthread_mutex_lock(&sh->lock);
+    int ok = sh->img && sh->img_scale == 1;
+    char path[64];
+    snprintf(path, sizeof path, "nimbus-view-%03d.png", v->saves);
+    nb_err err;
+    nb_status s = ok ? nb_image_write(path, sh->img_w, sh->img_h, sh->img, &err) : NB_ERR_ARG;
+    pthread_mutex_unlock(&sh->lock);
+    if (s == NB_OK) {
+        printf("saved %s\n", path);
+        v->saves++;
+    } else {
+        fprintf(stderr, "nimbus view: %s\n", ok ? err.msg : "no full frame yet: wait a moment");
+    }
+}
+
+static void on_key(GLFWwindow *w, int key, int scancode, int action, int mods)
+{
+    viewer *v = glfwGetWindowUserPointer(w);
+    if (action != GLFW_PRESS)
+        return;
+    v->last_input = now_s();
+    if (key >= GLFW_KEY_1 && key <= GLFW_KEY_7)
+        v->mode = key - GLFW_KEY_0;
+    switch (key) {
+    case GLFW_KEY_ESCAPE: glfwSetWindowShouldClose(w, 1); break;
+    case GLFW_KEY_SPACE: v->paused = !v->paused; break;
+    case GLFW_KEY_LEFT_BRACKET: v->steps = v->steps > 1 ? v->steps / 2 : 1; break;
+    case GLFW_KEY_RIGHT_BRACKET: v->steps = v->steps < 65536 ? v->steps * 2 : v->steps; break;
+    case GLFW_KEY_COMMA: v->lsteps = v->lsteps > 1 ? v->lsteps / 2 : 1; break;
+    case GLFW_KEY_PERIOD: v->lsteps = v->lsteps < 65536 ? v->lsteps * 2 : v->lsteps; break;
+    case GLFW_KEY_P: save_frame(v); break;
+    case GLFW_KEY_O: v->overlay = !v->overlay; break;
+    case GLFW_KEY_H: v->help = !v->help; break;
+    }
+}
+
+static void on_button(GLFWwindow *w, int button, int action, int mods)
+{
+    viewer *v = glfwGetWindowUserPointer(w);
+    if (button == GLFW_MOUSE_BUTTON_LEFT) {
+        v->dragging = action == GLFW_PRESS;
+        glfwGetCursorPos(w, &v->drag_x, &v->drag_y);
+    }
+}
+
+static void on_cursor(GLFWwindow *w, double x, double y)
+{
+    viewer *v = glfwGetWindowUserPointer(w);
+    if (!v->dragging)
+        return;
+    v->yaw += (x - v->drag_x) * 0.01;
+    v->pitch += (y - v->drag_y) * 0.01;
+    v->drag_x = x, v->drag_y = y;
+    v->last_input = now_s();
+}
+
+static void on_scroll(GLFWwindow *w, double dx, double dy)
+{
+    viewer *v = glfwGetWindowUserPointer(w);
+    v->distance = fmax(0.0, v->distance * pow(0.9, dy));
+    v->last_input = now_s();
+}
+
+/* The practice's held keys: per second, Up/Down distance -/+3, A/D yaw
+ * -/+2, W/S pitch -/+2. */
+static void held_keys(viewer *v, double dt)
+{
+    GLFWwindow *w = v->win;
+    double d0 = v->distance, y0 = v->yaw, p0 = v->pitch;
+    if (glfwGetKey(w, GLFW_KEY_UP) == GLFW_PRESS) v->distance -= 3 * dt;
+    if (glfwGetKey(w, GLFW_KEY_DOWN) == GLFW_PRESS) v->distance += 3 * dt;
+    if (glfwGetKey(w, GLFW_KEY_A) == GLFW_PRESS) v->yaw -= 2 * dt;
+    if (glfwGetKey(w, GLFW_KEY_D) == GLFW_PRESS) v->yaw += 2 * dt;
+    if (glfwGetKey(w, GLFW_KEY_W) == GLFW_PRESS) v->pitch -= 2 * dt;
+    if (glfwGetKey(w, GLFW_KEY_S) == GLFW_PRESS) v->pitch += 2 * dt;
+    v->distance = fmax(0.0, v->distance);
+    if (v->distance != d0 || v->yaw != y0 || v->pitch != p0)
+        v->last_input = now_s();
+}
+
+/* ---- the script (tests) ------------------------------------------------------ */
+
+/* Runs the script's commands up to the next wait; returns 1 to quit. */
+static int script_step(viewer *v, int full_frame_shown)
+{
+    if (!v->script || v->orbit_until > 0 || (v->script_wait && !full_frame_shown))
+        return 0;
+    v->script_wait = 0;
+    while (*v->script) {
+        char cmd[256];
+        size_t n = strcspn(v->script, ";");
+        snprintf(cmd, sizeof cmd, "%.*s", (int)(n < 255 ? n : 255), v->script);
+        v->script += n + (v->script[n] == ';');
+        double x;
+        int a, b;
+        char path[200];
+        if (sscanf(cmd, "orbit=%lf", &x) == 1) {
+            v->orbit_start = now_s();
+            v->orbit_until = v->orbit_start + x;
+            v->orbit_frames = 0;
+            return 0;
+        } else if (!strcmp(cmd, "wait")) {
+            v->script_wait = 1; /* until a full frame of the current state is shown */
+            return 0;
+        } else if (!strcmp(cmd, "quit")) {
+            return 1;
+        } else if (!strcmp(cmd, "pause")) {
+            v->paused = 1;
+        } else if (!strcmp(cmd, "overlay=off")) {
+            v->overlay = 0;
+        } else if (sscanf(cmd, "key=%d", &a) == 1) {
+            on_key(v->win, a, 0, GLFW_PRESS, 0);
+        } else if (sscanf(cmd, "yaw=%lf", &x) == 1) {
+            v->yaw = x * PI / 180;
+        } else if (sscanf(cmd, "pitch=%lf", &x) == 1) {
+            v->pitch = x * PI / 180;
+        } else if (sscanf(cmd, "distance=%lf", &x) == 1) {
+            v->distance = x;
+        } else if (sscanf(cmd, "resize=%dx%d", &a, &b) == 2) {
+            glfwSetWindowSize(v->win, a, b);
+        } else if (!strcmp(cmd, "report")) {
+            printf("still: full frame %dx%d in %.1f ms (%.1f fps)\n", v->sh.img_w, v->sh.img_h,
+                   v->sh.full_ms, 1000 / v->sh.full_ms);
+        } else if (sscanf(cmd, "screenshot=%199s", path) == 1) {
+            /* what the window shows: read back from GL */
+            int w = v->px_w, h = v->px_h;
+            uint8_t *g = malloc((size_t)w * h * 4);
+            float *f = malloc((size_t)w * h * 4 * sizeof *f);
+            glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, g);
+            for (int y = 0; y < h; y++)
+                for (int i = 0; i < w * 4; i++)
+                    f[(size_t)(h - 1 - y) * w * 4 + i] = g[(size_t)y * w * 4 + i] / 255.0f;
+            nb_err err;
+            if (nb_image_write(path, w, h, f, &err) != NB_OK)
+                fprintf(stderr, "nimbus view: %s\n", err.msg);
+            else
+                printf("screenshot %s (%dx%d)\n", path, w, h);
+            free(g);
+            free(f);
+        } else {
+            fprintf(stderr, "nimbus view: unknown script command '%s'\n", cmd);
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* ---- the frame ------------------------------------------------------------------ */
+
+static void scene_now(const viewer *v, int w, int h, nb_scene *s)
+{
+    *s = v->c.scene;
+    nb_scene d;
+    nb_scene_defaults(&d, v->mode);
+    if (v->mode != v->c.scene.mode) { /* a stage key: that stage's coefficients */
+        memcpy(s->absorption, d.absorption, sizeof d.absorption);
+        memcpy(s->scattering, d.scattering, sizeof d.scattering);
+    }
+    s->volume = v->vol;
+    s->mode = v->mode;
+    s->steps = v->steps, s->light_steps = v->lsteps;
+    s->width = w, s->height = h;
+    s->yaw = v->yaw, s->pitch = v->pitch, s->distance = v->distance;
+    if (v->light_t != 0)
+        nb_light_dir_at(v->light_t, s->light_dir);
+}
+
+static void blit(viewer *v, int fw, int fh)
+{
+    shared *sh = &v->sh;
+    if (fw < 1 || fh < 1)
+        return;
+    if (fw != v->px_w || fh != v->px_h) {
+        free(v->px8);
+        v->px8 = calloc((size_t)fw * fh, 4);
+        v->px_w = fw, v->px_h = fh;
+    }
+    if (!v->px8)
+        return;
+    pthread_mutex_lock(&sh->lock);
+    int iw = sh->img_w, ih = sh->img_h;
+    /* nearest-neighbour scaling of a preview; the full frame maps 1:1 */
+    for (int y = 0; sh->img && y < fh; y++) {
+        int sy = (int)((long)y * ih / fh);
+        uint8_t *row = v->px8 + (size_t)y * fw * 4;
+        for (int x = 0; x < fw; x++) {
+            int sx = (int)((long)x * iw / fw);
+            const float *p = sh->img + 4 * ((size_t)sy * iw + sx);
+            for (int c = 0; c < 3; c++) {
+                float f = p[c] > 0 ? (p[c] < 1 ? p[c] : 1) : 0;
+                row[4 * x + c] = (uint8_t)lroundf(f * 255);
+            }
+            row[4 * x + 3] = 255;
+        }
+    }
+    double ms = sh->img_ms;
+    int scale = sh->img_scale;
+    v->shown_gen = sh->img_gen;
+    pthread_mutex_unlock(&sh->lock);
+    if (v->overlay || v->help) {
+        char line[200];
+        snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  %s  %d THREADS%s",
+                 ms, v->fps, v->mode, v->steps, v->lsteps, nb_renderer_kernel_name(v->r),
+                 nb_renderer_threads(v->r), scale > 1 ? scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "");
+        nb_report_text8(v->px8, fw, fh, 6, 6, line, 2);
+        if (v->help) {
+            static const char *const lines[] = {
+                "UP/DOWN ZOOM   A/D YAW   W/S PITCH   DRAG ORBIT   WHEEL ZOOM",
+                "1-7 STAGE   [ ] HALVE/DOUBLE N   , . HALVE/DOUBLE M",
+                "SPACE PAUSE LIGHT   P SAVE PNG   O OVERLAY   H HELP   ESC QUIT",
+            };
+            for (int i = 0; i < 3; i++)
+                nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2);
+        }
+    }
+    /* GL's origin is bottom-left: draw with the rows flipped */
+    glViewport(0, 0, fw, fh);
+    glRasterPos2f(-1, 1);
+    glPixelZoom(1, -1);
+    glDrawPixels(fw, fh, GL_RGBA, GL_UNSIGNED_BYTE, v->px8);
+}
+
+static void post(viewer *v, const nb_scene *s, int scale)
+{
+    shared *sh = &v->sh;
+    pthread_mutex_lock(&sh->lock);
+    if (memcmp(&sh->want, s, sizeof *s) || sh->want_scale != scale) {
+        sh->want = *s;
+        sh->want_scale = scale;
+        sh->want_gen++;
+        pthread_cond_signal(&sh->wake);
+    }
+    pthread_mutex_unlock(&sh->lock);
+}
+
+int nb_viewer_main(int argc, char **argv)
+{
+    viewer *v = calloc(1, sizeof *v);
+    if (!v)
+        return 1;
+    /* the viewer's own option, then render's scene options */
+    char **args = calloc((size_t)argc + 1, sizeof *args);
+    int n = 0;
+    for (int i = 0; i < argc; i++) {
+        if (!strcmp(argv[i], "--script") && i + 1 < argc)
+            v->script = argv[++i];
+        else
+            args[n++] = argv[i];
+    }
+    int rc = nb_cli_parse(n, args, &v->c);
+    free(args);
+    if (rc) {
+        free(v);
+        return rc < 0 ? 0 : rc;
+    }
+    if ((rc = nb_cli_load_volume(v->c.volume, &v->vol))) {
+        free(v);
+        return rc;
+    }
+    nb_err err;
+    nb_renderer_desc rd = { .threads = v->c.threads, .tile = v->c.tile, .kernel = v->c.kernel };
+    if (nb_renderer_create(&rd, &v->r, &err) != NB_OK) {
+        fprintf(stderr, "nimbus view: %s\n", err.msg);
+        nb_volume_destroy(v->vol);
+        free(v);
+        return 2;
+    }
+    if (!glfwInit()) {
+        const char *msg = NULL;
+        glfwGetError(&msg);
+        fprintf(stderr, "nimbus view: cannot open a window (%s); is DISPLAY set? "
+                "Under no display, try xvfb-run\n", msg ? msg : "no display");
+        nb_renderer_destroy(v->r);
+        nb_volume_destroy(v->vol);
+        free(v);
+        return 1;
+    }
+    v->win = glfwCreateWindow(v->c.scene.width, v->c.scene.height, "nimbus", NULL, NULL);
+    if (!v->win) {
+        fprintf(stderr, "nimbus view: cannot create an OpenGL window\n");
+        glfwTerminate();
+        nb_renderer_destroy(v->r);
+        nb_volume_destroy(v->vol);
+        free(v);
+        return 1;
+    }
+    glfwMakeContextCurrent(v->win);
+    glfwSwapInterval(0);
+    glfwSetWindowUserPointer(v->win, v);
+    glfwSetKeyCallback(v->win, on_key);
+    glfwSetMouseButtonCallback(v->win, on_button);
+    glfwSetCursorPosCallback(v->win, on_cursor);
+    glfwSetScrollCallback(v->win, on_scroll);
+    v->yaw = v->c.scene.yaw, v->pitch = v->c.scene.pitch, v->distance = v->c.scene.distance;
+    v->mode = v->c.scene.mode, v->steps = v->c.scene.steps, v->lsteps = v->c.scene.light_steps;
+    v->overlay = 1;
+    pthread_mutex_init(&v->sh.lock, NULL);
+    pthread_cond_init(&v->sh.wake, NULL);
+    pthread_create(&v->thread, NULL, render_main, v);
+    int quit = script_step(v, 0); /* the script's set-up runs before the light moves */
+    double last = now_s();
+    unsigned long full_gen_seen = 0;
+    while (!glfwWindowShouldClose(v->win) && !quit) {
+        glfwWaitEventsTimeout(1.0 / 120);
+        double t = now_s(), dt = t - last;
+        last = t;
+        held_keys(v, dt);
+        if (v->orbit_until > 0) { /* the script's measured turn, as if D were held */
+            if (t < v->orbit_until) {
+                v->yaw += 2 * dt;
+                v->last_input = t;
+            } else {
+                double secs = t - v->orbit_start;
+                printf("moving: %d frames in %.2f s = %.1f fps shown, preview 1/%d, last full "
+                       "frame %.1f ms\n", v->orbit_frames, secs, v->orbit_frames / secs,
+                       v->orbit_scale, v->sh.full_ms);
+                v->orbit_until = 0;
+                v->script_wait = 1;
+            }
+        }
+        if (!v->paused)
+            v->light_t += dt;
+        int moving = t - v->last_input < 0.15 || !v->paused;
+        int fw, fh;
+        glfwGetFramebufferSize(v->win, &fw, &fh);
+        nb_scene s;
+        scene_now(v, fw > 0 ? fw : 1, fh > 0 ? fh : 1, &s);
+        /* a preview's scale: about 30 ms at the last full frame's cost */
+        double full = v->sh.full_ms;
+        int scale = !moving ? 1 : full > 120 ? 4 : full > 30 ? 2 : 1;
+        post(v, &s, scale);
+        pthread_mutex_lock(&v->sh.lock);
+        int fresh = v->sh.img_gen != v->shown_gen;
+        /* the full frame of exactly the current state is on hand */
+        int full_now = v->sh.img && v->sh.img_scale == 1 && !memcmp(&v->sh.img_scene, &s, sizeof s);
+        pthread_mutex_unlock(&v->sh.lock);
+        if (fresh || full_now) {
+            if (fresh) {
+                double ft = now_s();
+                v->orbit_frames++;
+                v->orbit_scale = v->sh.img_scale;
+                v->fps = v->fps_t > 0 ? 1.0 / fmax(ft - v->fps_t, 1e-6) : 0;
+                v->fps_t = ft;
+            }
+            blit(v, fw, fh);
+            int shown_full = full_now && v->sh.img_gen != full_gen_seen;
+            if (full_now)
+                full_gen_seen = v->sh.img_gen;
+            quit = script_step(v, shown_full || (full_now && v->script_wait));
+            glfwSwapBuffers(v->win);
+        } else if (!v->script_wait) {
+            quit = script_step(v, 0);
+        }
+    }
+    pthread_mutex_lock(&v->sh.lock);
+    v->sh.quit = 1;
+    pthread_cond_signal(&v->sh.wake);
+    pthread_mutex_unlock(&v->sh.lock);
+    pthread_join(v->thread, NULL);
+    glfwDestroyWindow(v->win);
+    glfwTerminate();
+    free(v->sh.img);
+    free(v->px8);
+    nb_renderer_destroy(v->r);
+    nb_volume_destroy(v->vol);
+    free(v);
+    return 0;
+}
