@@ -62,7 +62,7 @@ static void ramp(double t, float rgb[3])
  * bottom, 3 bits each), for scales and the viewer's overlay. */
 static const char *glyph(char ch)
 {
-    static const char set[] = "0123456789.-+eABCDEFGHIJKLMNOPQRSTUVWXYZ /:=()%,";
+    static const char set[] = "0123456789.-+eABCDEFGHIJKLMNOPQRSTUVWXYZ /:=()%,[]";
     static const char *const g[] = {
         "111101101101111", "010110010010111", "111001111100111", "111001111001111",
         "101101111001001", "111100111001111", "111100111101111", "111001001001001",
@@ -76,7 +76,7 @@ static const char *glyph(char ch)
         "101101101101111", "101101101101010", "101101101111101", "101101010101101",
         "101101010010010", "111001010100111", "000000000000000", "001001010100100",
         "000010000010000", "000111000111000", "010100100100010", "010001001001010",
-        "101001010100101", "000000000010100",
+        "101001010100101", "000000000010100", "110100100100110", "011001001001011",
     };
     if (ch >= 'a' && ch <= 'z')
         ch = (char)(ch - 'a' + 'A');
@@ -101,7 +101,8 @@ static void text(float *img, int w, int h, int x, int y, const char *s, int scal
     }
 }
 
-void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, int scale)
+void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, int scale,
+                     int bottom_up)
 {
     /* a dark band behind the text keeps it legible on any image */
     int len = (int)strlen(s), x1 = x + 4 * scale * len, y1 = y + 6 * scale;
@@ -109,7 +110,7 @@ void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, i
         for (int px = x - scale; px < x1; px++)
             if (px >= 0 && px < w && py >= 0 && py < h)
                 for (int c = 0; c < 3; c++)
-                    rgba[4 * ((size_t)py * w + px) + c] /= 3;
+                    rgba[4 * ((size_t)(bottom_up ? h - 1 - py : py) * w + px) + c] /= 3;
     for (; *s; s++, x += 4 * scale) {
         const char *gl = glyph(*s);
         for (int r = 0; gl && r < 5; r++)
@@ -119,7 +120,8 @@ void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, i
                         for (int dx = 0; dx < scale; dx++) {
                             int px = x + c * scale + dx, py = y + r * scale + dy;
                             if (px >= 0 && px < w && py >= 0 && py < h)
-                                memset(rgba + 4 * ((size_t)py * w + px), 255, 3);
+                                memset(rgba + 4 * ((size_t)(bottom_up ? h - 1 - py : py) * w + px),
+                                       255, 3);
                         }
     }
 }

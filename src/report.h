@@ -18,8 +18,10 @@ int nb_report_trace(const char *path, const nb_tile_event *ev, int n, int worker
 int nb_report_heatmap(const char *path, const float *v, int w, int h, double vmax, nb_err *err);
 
 /* Text in a 3x5 font (digits, letters, a little punctuation) scaled by
- * `scale`, white on a darkened band, into an 8-bit RGBA image. */
-void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, int scale);
+ * `scale`, white on a darkened band, into an 8-bit RGBA image; (x, y) from
+ * the top-left, the image's rows stored bottom row first if bottom_up. */
+void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, int scale,
+                     int bottom_up);
 
 /* A progress bar on stderr, for work that takes more than a second, when
  * stderr is a terminal.  nb_progress_update is an nb_progress_fn. */

@@ -58,14 +58,16 @@ typedef struct viewer {
     int paused, overlay, help, mode, steps, lsteps;
     double last_input, drag_x, drag_y;
     int dragging, saves;
-    uint8_t *px8;         /* the blitted frame, window-sized, bottom row first */
+    uint8_t *px8;         /* the blitted frame, window-sized, bottom row first (GL's) */
     int px_w, px_h;
+    int *xmap, map_iw, map_fw; /* preview column of each window column */
     double fps_t, fps;
     unsigned long shown_gen;
     const char *script;   /* see nb_viewer_main */
     int script_wait;
     double orbit_until, orbit_start; /* orbit=SECONDS: a measured camera turn */
     int orbit_frames, orbit_scale;
+    double orbit_blit_s;  /* main-thread time in blit() during the turn */
 } viewer;
 
 static double now_s(void)
@@ -233,6 +235,7 @@ static int script_step(viewer *v, int full_frame_shown)
             v->orbit_start = now_s();
             v->orbit_until = v->orbit_start + x;
             v->orbit_frames = 0;
+            v->orbit_blit_s = 0;
             return 0;
         } else if (!strcmp(cmd, "wait")) {
             v->script_wait = 1; /* until a full frame of the current state is shown */
@@ -314,16 +317,24 @@ static void blit(viewer *v, int fw, int fh)
         return;
     pthread_mutex_lock(&sh->lock);
     int iw = sh->img_w, ih = sh->img_h;
-    /* nearest-neighbour scaling of a preview; the full frame maps 1:1 */
-    for (int y = 0; sh->img && y < fh; y++) {
-        int sy = (int)((long)y * ih / fh);
-        uint8_t *row = v->px8 + (size_t)y * fw * 4;
+    /* Clamp and round as the PNG writer does: for v in [0, 1],
+     * (int)(v * 255 + 0.5) is lround(v * 255).  A preview is scaled up by
+     * nearest neighbour through a column map made once per size. */
+    if (sh->img && (iw != v->map_iw || fw != v->map_fw)) {
+        free(v->xmap);
+        v->xmap = malloc((size_t)fw * sizeof *v->xmap);
+        for (int x = 0; v->xmap && x < fw; x++)
+            v->xmap[x] = (int)((long)x * iw / fw);
+        v->map_iw = iw, v->map_fw = fw;
+    }
+    for (int y = 0; sh->img && v->xmap && y < fh; y++) {
+        const float *src = sh->img + 4 * (size_t)((long)y * ih / fh) * iw;
+        uint8_t *row = v->px8 + (size_t)(fh - 1 - y) * fw * 4; /* GL: bottom row first */
         for (int x = 0; x < fw; x++) {
-            int sx = (int)((long)x * iw / fw);
-            const float *p = sh->img + 4 * ((size_t)sy * iw + sx);
+            const float *p = src + 4 * (iw == fw ? x : v->xmap[x]);
             for (int c = 0; c < 3; c++) {
                 float f = p[c] > 0 ? (p[c] < 1 ? p[c] : 1) : 0;
-                row[4 * x + c] = (uint8_t)lroundf(f * 255);
+                row[4 * x + c] = (uint8_t)(int)(f * 255.0f + 0.5f);
             }
             row[4 * x + 3] = 255;
         }
@@ -337,7 +348,7 @@ static void blit(viewer *v, int fw, int fh)
         snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  %s  %d THREADS%s",
                  ms, v->fps, v->mode, v->steps, v->lsteps, nb_renderer_kernel_name(v->r),
                  nb_renderer_threads(v->r), scale > 1 ? scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "");
-        nb_report_text8(v->px8, fw, fh, 6, 6, line, 2);
+        nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 1);
         if (v->help) {
             static const char *const lines[] = {
                 "UP/DOWN ZOOM   A/D YAW   W/S PITCH   DRAG ORBIT   WHEEL ZOOM",
@@ -345,13 +356,12 @@ static void blit(viewer *v, int fw, int fh)
                 "SPACE PAUSE LIGHT   P SAVE PNG   O OVERLAY   H HELP   ESC QUIT",
             };
             for (int i = 0; i < 3; i++)
-                nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2);
+                nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2, 1);
         }
     }
-    /* GL's origin is bottom-left: draw with the rows flipped */
+    /* rows are bottom first, as GL's origin is bottom-left: a plain blit */
     glViewport(0, 0, fw, fh);
-    glRasterPos2f(-1, 1);
-    glPixelZoom(1, -1);
+    glRasterPos2f(-1, -1);
     glDrawPixels(fw, fh, GL_RGBA, GL_UNSIGNED_BYTE, v->px8);
 }
 
@@ -434,9 +444,10 @@ int nb_viewer_main(int argc, char **argv)
     pthread_create(&v->thread, NULL, render_main, v);
     int quit = script_step(v, 0); /* the script's set-up runs before the light moves */
     double last = now_s();
-    unsigned long full_gen_seen = 0;
+    int idle = 0;
     while (!glfwWindowShouldClose(v->win) && !quit) {
-        glfwWaitEventsTimeout(1.0 / 120);
+        /* still: sleep until input (a finished frame posts an empty event) */
+        glfwWaitEventsTimeout(idle ? 0.5 : 1.0 / 120);
         double t = now_s(), dt = t - last;
         last = t;
         held_keys(v, dt);
@@ -447,8 +458,10 @@ int nb_viewer_main(int argc, char **argv)
             } else {
                 double secs = t - v->orbit_start;
                 printf("moving: %d frames in %.2f s = %.1f fps shown, preview 1/%d, last full "
-                       "frame %.1f ms\n", v->orbit_frames, secs, v->orbit_frames / secs,
-                       v->orbit_scale, v->sh.full_ms);
+                       "frame %.1f ms; main thread blitting %.1f ms a frame (%.0f%% of one core)\n",
+                       v->orbit_frames, secs, v->orbit_frames / secs, v->orbit_scale, v->sh.full_ms,
+                       1e3 * v->orbit_blit_s / (v->orbit_frames ? v->orbit_frames : 1),
+                       100 * v->orbit_blit_s / secs);
                 v->orbit_until = 0;
                 v->script_wait = 1;
             }
@@ -469,7 +482,10 @@ int nb_viewer_main(int argc, char **argv)
         /* the full frame of exactly the current state is on hand */
         int full_now = v->sh.img && v->sh.img_scale == 1 && !memcmp(&v->sh.img_scene, &s, sizeof s);
         pthread_mutex_unlock(&v->sh.lock);
-        if (fresh || full_now) {
+        /* Blit only a new frame, or the current one again when the script
+         * waits for it (a screenshot reads the frame just drawn). */
+        int screenshot_due = full_now && v->script_wait;
+        if (fresh || screenshot_due) {
             if (fresh) {
                 double ft = now_s();
                 v->orbit_frames++;
@@ -477,15 +493,17 @@ int nb_viewer_main(int argc, char **argv)
                 v->fps = v->fps_t > 0 ? 1.0 / fmax(ft - v->fps_t, 1e-6) : 0;
                 v->fps_t = ft;
             }
+            double b0 = now_s();
             blit(v, fw, fh);
-            int shown_full = full_now && v->sh.img_gen != full_gen_seen;
-            if (full_now)
-                full_gen_seen = v->sh.img_gen;
-            quit = script_step(v, shown_full || (full_now && v->script_wait));
+            glFinish();
+            if (v->orbit_until > 0)
+                v->orbit_blit_s += now_s() - b0;
+            quit = script_step(v, full_now);
             glfwSwapBuffers(v->win);
         } else if (!v->script_wait) {
             quit = script_step(v, 0);
         }
+        idle = !moving && !fresh && !v->script;
     }
     pthread_mutex_lock(&v->sh.lock);
     v->sh.quit = 1;
@@ -496,6 +514,7 @@ int nb_viewer_main(int argc, char **argv)
     glfwTerminate();
     free(v->sh.img);
     free(v->px8);
+    free(v->xmap);
     nb_renderer_destroy(v->r);
     nb_volume_destroy(v->vol);
     free(v);
