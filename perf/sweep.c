@@ -293,26 +293,21 @@ static int scaling(sweep *sw)
         printf("| %dx%d | %.1f |\n", sc.width, sc.height, y[i]);
     }
     fit("pixels", "megapixel", 1e6, x, y, 4);
-    const int steps[] = { 16, 32, 64, 128, 256 };
-    printf("\n| N (M = %d) | ms |\n|---:|---:|\n", sw->base.light_steps);
-    for (int i = 0; i < 5; i++) {
-        nb_scene sc = sw->base;
-        sc.steps = steps[i];
-        x[i] = steps[i];
-        y[i] = median_ms(sw, &sc, sw->threads);
-        printf("| %d | %.1f |\n", steps[i], y[i]);
+    const int counts[2][5] = { { 16, 32, 64, 128, 256 }, { 4, 8, 16, 32, 64 } };
+    for (int which = 0; which < 2; which++) {
+        if (which == 0)
+            printf("\n| N (M = %d) | ms |\n|---:|---:|\n", sw->base.light_steps);
+        else
+            printf("\n| M (N = %d) | ms |\n|---:|---:|\n", sw->base.steps);
+        for (int i = 0; i < 5; i++) {
+            nb_scene sc = sw->base;
+            *(which ? &sc.light_steps : &sc.steps) = counts[which][i];
+            x[i] = counts[which][i];
+            y[i] = median_ms(sw, &sc, sw->threads);
+            printf("| %d | %.1f |\n", counts[which][i], y[i]);
+        }
+        fit(which ? "M" : "N", which ? "light step" : "step", 1, x, y, 5);
     }
-    fit("N", "step", 1, x, y, 5);
-    const int lsteps[] = { 4, 8, 16, 32, 64 };
-    printf("\n| M (N = %d) | ms |\n|---:|---:|\n", sw->base.steps);
-    for (int i = 0; i < 5; i++) {
-        nb_scene sc = sw->base;
-        sc.light_steps = lsteps[i];
-        x[i] = lsteps[i];
-        y[i] = median_ms(sw, &sc, sw->threads);
-        printf("| %d | %.1f |\n", lsteps[i], y[i]);
-    }
-    fit("M", "light step", 1, x, y, 5);
     printf("\n| size | 1 thread ms | 2 threads ms | ratio |\n|---|---:|---:|---:|\n");
     for (int i = 0; i < 3; i++) {
         nb_scene sc = sw->base;

@@ -84,7 +84,8 @@ static const char *glyph(char ch)
     return p ? g[p - set] : NULL;
 }
 
-static void text(float *img, int w, int h, int x, int y, const char *s, int scale)
+/* Calls put(ctx, x, y) for every lit pixel of s drawn at (x, y), scaled. */
+static void paint(const char *s, int x, int y, int scale, void (*put)(void *, int, int), void *ctx)
 {
     for (; *s; s++, x += 4 * scale) {
         const char *gl = glyph(*s);
@@ -92,13 +93,33 @@ static void text(float *img, int w, int h, int x, int y, const char *s, int scal
             for (int c = 0; c < 3; c++)
                 if (gl[r * 3 + c] == '1')
                     for (int dy = 0; dy < scale; dy++)
-                        for (int dx = 0; dx < scale; dx++) {
-                            int px = x + c * scale + dx, py = y + r * scale + dy;
-                            if (px >= 0 && px < w && py >= 0 && py < h)
-                                for (int ch = 0; ch < 3; ch++)
-                                    img[4 * ((size_t)py * w + px) + ch] = 1.0f;
-                        }
+                        for (int dx = 0; dx < scale; dx++)
+                            put(ctx, x + c * scale + dx, y + r * scale + dy);
     }
+}
+
+typedef struct canvas {
+    float *f;      /* float RGBA, top row first, or */
+    uint8_t *b;    /* 8-bit RGBA, bottom row first if bottom_up */
+    int w, h, bottom_up;
+} canvas;
+
+static void put_pixel(void *ctx, int x, int y)
+{
+    const canvas *c = ctx;
+    if (x < 0 || x >= c->w || y < 0 || y >= c->h)
+        return;
+    size_t i = 4 * ((size_t)(c->bottom_up ? c->h - 1 - y : y) * c->w + x);
+    if (c->f)
+        c->f[i] = c->f[i + 1] = c->f[i + 2] = 1.0f;
+    else
+        memset(c->b + i, 255, 3);
+}
+
+static void text(float *img, int w, int h, int x, int y, const char *s, int scale)
+{
+    canvas c = { img, NULL, w, h, 0 };
+    paint(s, x, y, scale, put_pixel, &c);
 }
 
 void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, int scale,
@@ -111,19 +132,8 @@ void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, i
             if (px >= 0 && px < w && py >= 0 && py < h)
                 for (int c = 0; c < 3; c++)
                     rgba[4 * ((size_t)(bottom_up ? h - 1 - py : py) * w + px) + c] /= 3;
-    for (; *s; s++, x += 4 * scale) {
-        const char *gl = glyph(*s);
-        for (int r = 0; gl && r < 5; r++)
-            for (int c = 0; c < 3; c++)
-                if (gl[r * 3 + c] == '1')
-                    for (int dy = 0; dy < scale; dy++)
-                        for (int dx = 0; dx < scale; dx++) {
-                            int px = x + c * scale + dx, py = y + r * scale + dy;
-                            if (px >= 0 && px < w && py >= 0 && py < h)
-                                memset(rgba + 4 * ((size_t)(bottom_up ? h - 1 - py : py) * w + px),
-                                       255, 3);
-                        }
-    }
+    canvas c = { NULL, rgba, w, h, bottom_up };
+    paint(s, x, y, scale, put_pixel, &c);
 }
 
 int nb_report_heatmap(const char *path, const float *v, int w, int h, double vmax, nb_err *err)
