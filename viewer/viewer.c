@@ -132,13 +132,14 @@ static void *render_main(void *arg)
 
 /* ---- input ------------------------------------------------------------------ */
 
-static void save_frame(viewer *v)
+/* The full frame on hand, through OpenImageIO: ext "png" or "exr". */
+static void save_frame(viewer *v, const char *ext)
 {
     shared *sh = &v->sh;
     pthread_mutex_lock(&sh->lock);
     int ok = sh->img && sh->img_scale == 1;
     char path[64];
-    snprintf(path, sizeof path, "nimbus-view-%03d.png", v->saves);
+    snprintf(path, sizeof path, "nimbus-view-%03d.%s", v->saves, ext);
     nb_err err;
     nb_status s = ok ? nb_image_write(path, sh->img_w, sh->img_h, sh->img, &err) : NB_ERR_ARG;
     pthread_mutex_unlock(&sh->lock);
@@ -165,7 +166,8 @@ static void on_key(GLFWwindow *w, int key, int scancode, int action, int mods)
     case GLFW_KEY_RIGHT_BRACKET: v->steps = v->steps < 65536 ? v->steps * 2 : v->steps; break;
     case GLFW_KEY_COMMA: v->lsteps = v->lsteps > 1 ? v->lsteps / 2 : 1; break;
     case GLFW_KEY_PERIOD: v->lsteps = v->lsteps < 65536 ? v->lsteps * 2 : v->lsteps; break;
-    case GLFW_KEY_P: save_frame(v); break;
+    case GLFW_KEY_P: save_frame(v, "png"); break;
+    case GLFW_KEY_E: save_frame(v, "exr"); break;
     case GLFW_KEY_O: v->overlay = !v->overlay; break;
     case GLFW_KEY_H: v->help = !v->help; break;
     }
@@ -353,7 +355,7 @@ static void blit(viewer *v, int fw, int fh)
             static const char *const lines[] = {
                 "UP/DOWN ZOOM   A/D YAW   W/S PITCH   DRAG ORBIT   WHEEL ZOOM",
                 "1-7 STAGE   [ ] HALVE/DOUBLE N   , . HALVE/DOUBLE M",
-                "SPACE PAUSE LIGHT   P SAVE PNG   O OVERLAY   H HELP   ESC QUIT",
+                "SPACE PAUSE LIGHT   P/E SAVE PNG/EXR   O OVERLAY   H HELP   ESC QUIT",
             };
             for (int i = 0; i < 3; i++)
                 nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2, 1);
