@@ -389,6 +389,16 @@ int nb_viewer_main(int argc, char **argv)
     char **args = calloc((size_t)argc + 1, sizeof *args);
     int n = 0;
     for (int i = 0; i < argc; i++) {
+        if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h"))
+            fputs("usage: nimbus view [render's scene options] [--script CMDS]\n"
+                  "\n"
+                  "An interactive window on the scene; H in the window lists the keys.\n"
+                  "  --script CMDS   commands for tests and measurements, ';'-separated:\n"
+                  "                  pause, overlay=off, key=GLFW_KEY, yaw=DEG, pitch=DEG,\n"
+                  "                  distance=D, resize=WxH, wait (for the full frame),\n"
+                  "                  screenshot=FILE.png, orbit=SECONDS, report, quit\n"
+                  "\nThe scene options, as for nimbus render (-o, --trace and --cost-map do\n"
+                  "nothing here):\n\n", stdout);
         if (!strcmp(argv[i], "--script") && i + 1 < argc)
             v->script = argv[++i];
         else
