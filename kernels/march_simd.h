@@ -5,8 +5,9 @@
  * It mirrors the reference (march_impl.h), SPEC.md's definitions, in
  * float: the texel-centre rule and clamping (sample_level), mip blending
  * (sample_lod), the light ray's exit (light_depth), the stages and the
- * compositing (march).  tests/test_kernels.c ties every width to the
- * reference, lane by lane.
+ * compositing (march).  tests/test_stages.c, test_sample.c,
+ * test_accuracy.c and test_extremes.c tie every width to the reference,
+ * lane by lane.
  *
  * A packet is W neighbouring pixels of a span.  Lanes past the span's end
  * or whose ray misses the box are inactive: they march harmless values

@@ -5,10 +5,6 @@
 
 #include "kernel.h"
 
-#define REAL double
-#define FN(name) ref_##name
-#define R_EXP exp
-#define R_EXPM1 expm1
 #include "march_impl.h"
 
 int nb_slab_ref(const double o[3], const double d[3], const double bmin[3], const double bmax[3],

@@ -85,7 +85,7 @@ static int cmp(const void *a, const void *b)
 }
 
 /* Renders sc with kernel; times[] gets `runs` frame times.  0 on success. */
-static int frame(const sweep *sw, const nb_scene *sc, const char *kernel, int threads, int runs,
+static int frame(const nb_scene *sc, const char *kernel, int threads, int runs,
                  float *px, double *times, nb_frame_stats *fs)
 {
     nb_renderer_desc d = { .threads = threads, .kernel = kernel };
@@ -110,7 +110,6 @@ static int frame(const sweep *sw, const nb_scene *sc, const char *kernel, int th
     }
     nb_progress_end(&bar);
     nb_renderer_destroy(r);
-    (void)sw;
     return 0;
 }
 
@@ -149,13 +148,13 @@ static int converge(sweep *sw, nb_scene *sc, int *n, int cap, double tol, const 
 {
     int npx = sc->width * sc->height;
     nb_frame_stats fs;
-    if (frame(sw, sc, sw->kernel, sw->threads, 1, sw->img, NULL, &fs))
+    if (frame(sc, sw->kernel, sw->threads, 1, sw->img, NULL, &fs))
         return -1;
     for (;;) {
         memcpy(sw->ref, sw->img, (size_t)npx * 4 * sizeof *sw->img);
         int was = *n;
         *n *= 2;
-        if (frame(sw, sc, sw->kernel, sw->threads, 1, sw->img, NULL, &fs))
+        if (frame(sc, sw->kernel, sw->threads, 1, sw->img, NULL, &fs))
             return -1;
         double ch = max_change(sw->img, sw->ref, npx);
         printf("  %s %6d -> %6d: max change %.2e\n", what, was, *n, ch);
@@ -183,7 +182,7 @@ static int measure(sweep *sw, int n, int m, double lod, point *p)
     sc.steps = n, sc.light_steps = m, sc.shadow_lod = lod;
     double t[64];
     nb_frame_stats fs;
-    if (frame(sw, &sc, sw->kernel, sw->threads, sw->runs, sw->img, t, &fs))
+    if (frame(&sc, sw->kernel, sw->threads, sw->runs, sw->img, t, &fs))
         return -1;
     qsort(t, (size_t)sw->runs, sizeof t[0], cmp);
     *p = (point){ n, m, lod, t[sw->runs / 2], t[0], t[sw->runs - 1],
@@ -274,7 +273,7 @@ static double median_ms(sweep *sw, const nb_scene *sc, int threads)
 {
     double t[64];
     nb_frame_stats fs;
-    if (frame(sw, sc, sw->kernel, threads, sw->runs, sw->img, t, &fs))
+    if (frame(sc, sw->kernel, threads, sw->runs, sw->img, t, &fs))
         return NAN;
     qsort(t, (size_t)sw->runs, sizeof t[0], cmp);
     return t[sw->runs / 2];
@@ -390,7 +389,7 @@ int main(int argc, char **argv)
     }
     printf("reference: N=%d M=%d, double-precision kernel\n", rs.steps, rs.light_steps);
     nb_frame_stats fs;
-    if (frame(&sw, &rs, "reference", sw.threads, 1, sw.ref, NULL, &fs))
+    if (frame(&rs, "reference", sw.threads, 1, sw.ref, NULL, &fs))
         return 1;
 
     /* 2. the sweep */
