@@ -46,6 +46,7 @@ set(NB_VOLUMES_DIR "${CMAKE_SOURCE_DIR}/volumes")
 
 add_subdirectory(kernels)
 add_subdirectory(src)
+add_subdirectory(app)
 add_subdirectory(viewer)
 if(NB_HAVE_VIEWER)
   target_link_libraries(nimbus_cmd PRIVATE nb_viewer)

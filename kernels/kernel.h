@@ -23,7 +23,7 @@ typedef struct nb_klevel {
                                (b & 1, b >> 1 & 1, b >> 2), steps clamped    */
     double vscale;          /* 1/255 for 8-bit texels, 1 for float ones      */
     double scale[3];        /* texel coordinate x = p * scale + offset; the  */
-    double offset[3];       /* texel-centre rule is in march_impl.h          */
+    double offset[3];       /* texel-centre rule is in reference.c           */
     float fscale[3], foffset[3], fvscale;
     float fnmax[3];         /* n - 1: the last texel centre                   */
     int32_t imax[3];        /* the largest lower corner: max(n - 2, 0)        */
@@ -108,7 +108,7 @@ void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
                   double tmin, double tmax, int hit, double out[4]);
 
 /* The slab test and the texel-centre sampler, double instances (the
- * definitions every kernel mirrors; see march_impl.h). */
+ * definitions every kernel mirrors; see reference.c). */
 int nb_slab_ref(const double o[3], const double d[3], const double bmin[3],
                 const double bmax[3], double *tmin, double *tmax);
 double nb_sample_level_ref(const nb_klevel *lv, const double p[3]);

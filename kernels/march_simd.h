@@ -2,7 +2,7 @@
  * vocabulary (simd_scalar.h, simd_avx2.h, simd_avx512.h) and compiled once
  * per ISA: march_w1.c, march_avx2.c, march_avx512.c.
  *
- * It mirrors the reference (march_impl.h), SPEC.md's definitions, in
+ * It mirrors the reference (reference.c), SPEC.md's definitions, in
  * float: the texel-centre rule and clamping (sample_level), mip blending
  * (sample_lod), the light ray's exit (light_depth), the stages and the
  * compositing (march).  tests/test_stages.c, test_sample.c,
@@ -227,7 +227,7 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
         return;
     }
 
-    /* Stages 5..7: as march_impl.h, a grey medium marches one channel with
+    /* Stages 5..7: as reference.c, a grey medium marches one channel with
      * the sums sun = sum e^-tauL e^-tau dt rho and sky = sum e^-tau dt rho. */
     const int nch = CHROMA ? 3 : 1, ambient = MODE >= 6;
     ksum tau[3], sun[3], sky[3];

@@ -17,6 +17,31 @@ void *nb_malloc(size_t n);
 void *nb_calloc(size_t count, size_t n);
 void nb_free(void *p);
 
+/* ---- grids (volume.c), for the readers ---- */
+
+/* Zeroed bytes after an 8-bit grid: the SIMD fetch reads texel pairs. */
+enum { NB_GRID_PAD = 8 };
+
+/* The texel count of an nx x ny x nz grid within the limits (nimbus.h), or
+ * 0 when a size is out of them. */
+int nb_grid_count(int nx, int ny, int nz, long long *count);
+size_t nb_grid_type_size(nb_voxel_type t);
+/* bmin < bmax on every axis, finite, with a finite extent. */
+nb_status nb_grid_check_box(const double bmin[3], const double bmax[3], const char *name,
+                            nb_err *err);
+/* Float texels must be densities: finite and not negative. */
+nb_status nb_grid_check_densities(const float *f, long long count, const int n[3],
+                                  const char *name, nb_err *err);
+/* Makes a volume of level-0 texels `data` (nb_malloc'd, NB_GRID_PAD zero
+ * bytes past the end): the pack and the mip pyramid.  Takes ownership of
+ * data on success and on failure. */
+nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
+                         const double bmin[3], const double bmax[3], const char *name,
+                         nb_volume **out, nb_err *err);
+
+/* A reader takes a file whose first bytes `head` (n of them) it knows. */
+int nb_nrrd_sniff(const char *head, size_t n);
+
 /* The volume's mip levels in the kernels' form (volume.c). */
 const nb_klevel *nb_volume_levels(const nb_volume *v, int *nlevels);
 

@@ -16,6 +16,28 @@
 extern "C" {
 #endif
 
+/* ---- limits -------------------------------------------------------------- */
+
+/* What every entry point accepts: nb_scene_validate, the volume readers,
+ * nb_renderer_create, the command line and the viewer check against these,
+ * and docs/spec.md quotes them.  Beyond them a frame takes hours, or values
+ * leave float range for no visible change. */
+enum {
+    NB_MODE_MIN = 1, NB_MODE_MAX = 7,   /* SPEC's stages                          */
+    NB_SIZE_MAX = 16384,                /* image width and height, pixels         */
+    NB_STEPS_MAX = 1000000,             /* N and M                                */
+    NB_LOD_MAX = 24,                    /* shadow level of detail                 */
+    NB_THREADS_MAX = 256,
+    NB_TILE_MAX = 4096, NB_TILE_DEFAULT = 32, /* tile edge, pixels                */
+    NB_GRID_SIDE_MAX = 65536            /* texels along one axis                  */
+};
+#define NB_GRID_TEXELS_MAX (1LL << 31) /* texels in a grid: indices fit 32 bits  */
+#define NB_SIGMA_MAX 1e9               /* absorption and scattering, per unit     */
+#define NB_VALUE_MAX 1e30              /* light colour, ambient, background, and
+                                  each component of the light direction    */
+#define NB_DISTANCE_MAX 1e7            /* camera distance, world units            */
+#define NB_ANGLE_MAX 1e6               /* |pitch| and |yaw|, radians              */
+
 /* ---- status ----------------------------------------------------------- */
 
 typedef enum nb_status {
@@ -35,7 +57,7 @@ typedef struct nb_err {
 
 const char *nb_status_string(nb_status s);
 
-/* ---- volumes (src/volume.c) -------------------------------------------- */
+/* ---- volumes (src/volume.c; readers src/nrrd.c, src/procedural.c) ------- */
 
 typedef struct nb_volume nb_volume;
 
@@ -55,6 +77,11 @@ typedef struct nb_volume_info {
  * environment variable NIMBUS_DATA_PATH (':'-separated), then in the
  * practice's data directory that the build was configured with. */
 nb_status nb_volume_load(const char *nhdr_path, nb_volume **out, nb_err *err);
+
+/* Opens a volume file, the reader chosen by the file's first bytes (today
+ * NRRD's "NRRD000n"); a file no reader takes is NB_ERR_UNSUPPORTED.  A
+ * second format is one more reader in nb_volume_open's table. */
+nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err);
 
 /* Parses a header held in memory (the fuzzers' and tests' entry point).
  * header_dir is where a relative data file is looked for first. */
@@ -83,8 +110,6 @@ double nb_volume_texel(const nb_volume *v, int level, int i, int j, int k);
 void nb_volume_level_size(const nb_volume *v, int level, int size[3]);
 
 /* ---- scene ------------------------------------------------------------- */
-
-enum { NB_MODE_MIN = 1, NB_MODE_MAX = 7, NB_LOD_MAX = 24 };
 
 typedef enum nb_composite { NB_COMPOSITE_COURSE = 0, NB_COMPOSITE_PHYSICAL = 1 } nb_composite;
 
@@ -146,8 +171,6 @@ typedef struct nb_frame_stats {
     uint64_t view_samples;    /* density samples along camera rays           */
     uint64_t light_samples;   /* density samples along light rays            */
 } nb_frame_stats;
-
-enum { NB_TILE_DEFAULT = 32, NB_THREADS_MAX = 256, NB_TILE_MAX = 4096 };
 
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err);
 void nb_renderer_destroy(nb_renderer *r); /* accepts NULL */

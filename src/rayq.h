@@ -4,7 +4,7 @@
  * callback returns the entry distance (as tfar) and the exit (in hit.u),
  * so one packet query gives every ray's [tmin, tmax].  The callback's slab
  * test is a float mirror of the one definition (nb_slab_ref in
- * kernels/march_impl.h); tests/test_interval.c ties the two.  Set the
+ * kernels/reference.c); tests/test_interval.c ties the two.  Set the
  * boxes from one thread; query from any number.
  */
 #ifndef NB_RAYQ_H

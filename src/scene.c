@@ -9,12 +9,6 @@
 
 #define PI 3.14159265358979323846
 
-/* Largest accepted step counts and coefficients: beyond them a frame takes
- * hours or the optical depths leave float range for no visible change. */
-#define NB_MAX_STEPS 1000000
-#define NB_MAX_SIGMA 1e9
-#define NB_MAX_SIZE 16384
-
 void nb_scene_defaults(nb_scene *s, int mode)
 {
     memset(s, 0, sizeof *s);
@@ -123,20 +117,20 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
 {
     nb_status st;
     if (s->mode < NB_MODE_MIN || s->mode > NB_MODE_MAX)
-        return nb_fail(err, NB_ERR_ARG, "mode must be 1..7 (got %d)", s->mode);
-    if (s->width < 1 || s->width > NB_MAX_SIZE || s->height < 1 || s->height > NB_MAX_SIZE)
+        return nb_fail(err, NB_ERR_ARG, "mode must be %d..%d (got %d)", NB_MODE_MIN, NB_MODE_MAX, s->mode);
+    if (s->width < 1 || s->width > NB_SIZE_MAX || s->height < 1 || s->height > NB_SIZE_MAX)
         return nb_fail(err, NB_ERR_ARG, "width and height must be 1..%d (got %d x %d)",
-                       NB_MAX_SIZE, s->width, s->height);
-    if (s->steps < 1 || s->steps > NB_MAX_STEPS || s->light_steps < 1 ||
-        s->light_steps > NB_MAX_STEPS)
+                       NB_SIZE_MAX, s->width, s->height);
+    if (s->steps < 1 || s->steps > NB_STEPS_MAX || s->light_steps < 1 ||
+        s->light_steps > NB_STEPS_MAX)
         return nb_fail(err, NB_ERR_ARG, "steps and light steps must be 1..%d (got %d, %d)",
-                       NB_MAX_STEPS, s->steps, s->light_steps);
-    if ((st = check3(s->absorption, 0, NB_MAX_SIGMA, "absorption", err)) ||
-        (st = check3(s->scattering, 0, NB_MAX_SIGMA, "scattering", err)) ||
-        (st = check3(s->light_color, 0, 1e30, "light colour", err)) ||
-        (st = check3(s->ambient, 0, 1e30, "ambient", err)) ||
-        (st = check3(s->background, 0, 1e30, "background", err)) ||
-        (st = check3(s->light_dir, -1e30, 1e30, "light direction", err)))
+                       NB_STEPS_MAX, s->steps, s->light_steps);
+    if ((st = check3(s->absorption, 0, NB_SIGMA_MAX, "absorption", err)) ||
+        (st = check3(s->scattering, 0, NB_SIGMA_MAX, "scattering", err)) ||
+        (st = check3(s->light_color, 0, NB_VALUE_MAX, "light colour", err)) ||
+        (st = check3(s->ambient, 0, NB_VALUE_MAX, "ambient", err)) ||
+        (st = check3(s->background, 0, NB_VALUE_MAX, "background", err)) ||
+        (st = check3(s->light_dir, -NB_VALUE_MAX, NB_VALUE_MAX, "light direction", err)))
         return st;
     double l2 = s->light_dir[0] * s->light_dir[0] + s->light_dir[1] * s->light_dir[1] +
                 s->light_dir[2] * s->light_dir[2];
@@ -149,9 +143,10 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
                        s->shadow_lod);
     if (s->composite != NB_COMPOSITE_COURSE && s->composite != NB_COMPOSITE_PHYSICAL)
         return nb_fail(err, NB_ERR_ARG, "unknown compositing rule %d", (int)s->composite);
-    if (!finite_in(s->distance, 0, 1e7))
-        return nb_fail(err, NB_ERR_ARG, "distance must be finite, 0..1e7 (got %g)", s->distance);
-    if (!finite_in(s->pitch, -1e6, 1e6) || !finite_in(s->yaw, -1e6, 1e6))
+    if (!finite_in(s->distance, 0, NB_DISTANCE_MAX))
+        return nb_fail(err, NB_ERR_ARG, "distance must be finite, 0..%g (got %g)", NB_DISTANCE_MAX,
+                       s->distance);
+    if (!finite_in(s->pitch, -NB_ANGLE_MAX, NB_ANGLE_MAX) || !finite_in(s->yaw, -NB_ANGLE_MAX, NB_ANGLE_MAX))
         return nb_fail(err, NB_ERR_ARG, "pitch and yaw must be finite (got %g, %g)", s->pitch,
                        s->yaw);
     if (!(s->fov > 0 && s->fov < PI))

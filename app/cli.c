@@ -181,13 +181,13 @@ typedef struct given {
 
 static int parse_one(int o, const char *arg, given *g, nb_cli *c)
 {
-    const double big = 1e9, huge = 1e30;
+    const double big = NB_SIGMA_MAX, huge = NB_VALUE_MAX;
     nb_scene *v = &g->v;
     g->set |= o >= O_MODE ? 1u << (o - O_MODE) : 0;
     switch (o) {
-    case O_MODE: return parse_int("--mode", arg, 1, 7, &v->mode);
-    case O_STEPS: return parse_int("--steps", arg, 1, 1000000, &v->steps);
-    case O_LSTEPS: return parse_int("--light-steps", arg, 1, 1000000, &v->light_steps);
+    case O_MODE: return parse_int("--mode", arg, NB_MODE_MIN, NB_MODE_MAX, &v->mode);
+    case O_STEPS: return parse_int("--steps", arg, 1, NB_STEPS_MAX, &v->steps);
+    case O_LSTEPS: return parse_int("--light-steps", arg, 1, NB_STEPS_MAX, &v->light_steps);
     case O_ABS: return parse_rgb("--absorption", arg, 0, big, v->absorption, 1);
     case O_SCAT: return parse_rgb("--scattering", arg, 0, big, v->scattering, 1);
     case O_LCOL: return parse_rgb("--light-color", arg, 0, huge, v->light_color, 1);
@@ -202,11 +202,11 @@ static int parse_one(int o, const char *arg, given *g, nb_cli *c)
         else
             return bad("--composite", arg, "course or physical");
         return 0;
-    case O_W: return parse_int("--width", arg, 1, 16384, &v->width);
-    case O_H: return parse_int("--height", arg, 1, 16384, &v->height);
-    case O_DIST: return parse_real("--distance", arg, 0, 1e7, &v->distance);
-    case O_PITCH: return parse_real("--pitch", arg, -1e6, 1e6, &v->pitch);
-    case O_YAW: return parse_real("--yaw", arg, -1e6, 1e6, &v->yaw);
+    case O_W: return parse_int("--width", arg, 1, NB_SIZE_MAX, &v->width);
+    case O_H: return parse_int("--height", arg, 1, NB_SIZE_MAX, &v->height);
+    case O_DIST: return parse_real("--distance", arg, 0, NB_DISTANCE_MAX, &v->distance);
+    case O_PITCH: return parse_real("--pitch", arg, -NB_ANGLE_MAX, NB_ANGLE_MAX, &v->pitch);
+    case O_YAW: return parse_real("--yaw", arg, -NB_ANGLE_MAX, NB_ANGLE_MAX, &v->yaw);
     case O_FOV:
         if (parse_real("--fov", arg, 0, 180, &v->fov))
             return 2;
@@ -315,19 +315,20 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
     return 0;
 }
 
-/* procedural, a path to a header, or a header's name in volumes/. */
+/* procedural, a volume file (a path, or a name with an extension), or a
+ * header's name in volumes/. */
 int nb_cli_load_volume(const char *spec, nb_volume **out)
 {
     nb_err err;
     nb_status s;
     if (!strcmp(spec, "procedural")) {
         s = nb_volume_procedural(out, &err);
-    } else if (strchr(spec, '/') || strstr(spec, ".nhdr")) {
-        s = nb_volume_load(spec, out, &err);
+    } else if (strchr(spec, '/') || strchr(spec, '.')) {
+        s = nb_volume_open(spec, out, &err);
     } else {
         char path[4096];
         snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, spec);
-        s = nb_volume_load(path, out, &err);
+        s = nb_volume_open(path, out, &err);
         if (s == NB_ERR_IO)
             snprintf(err.msg, sizeof err.msg, "no volume '%s': not a file, and no %s/%s.nhdr",
                      spec, NB_VOLUMES_DIR, spec);
