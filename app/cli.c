@@ -10,7 +10,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 #include "cli.h"
 #include "report.h"
@@ -71,6 +70,16 @@ static int bad(const char *opt, const char *val, const char *want)
 {
     fprintf(stderr, "nimbus: %s: '%s' is not %s\n", opt, val, want);
     return 2;
+}
+
+/* The kernels this build has, from the library's table. */
+static int bad_kernel(const char *arg)
+{
+    char list[256] = "a kernel:";
+    const char *sep = " ";
+    for (const char *const *k = nb_kernel_names(); *k; k++, sep = ", ")
+        snprintf(list + strlen(list), sizeof list - strlen(list), "%s%s", sep, *k);
+    return bad("--kernel", arg, list);
 }
 
 static int parse_int(const char *opt, const char *s, long lo, long hi, int *out)
@@ -231,7 +240,7 @@ static int parse_one(int o, const char *arg, given *g, nb_cli *c)
                 c->kernel = arg;
                 return 0;
             }
-        return bad("--kernel", arg, "a kernel: auto, avx512, avx2, scalar or reference");
+        return bad_kernel(arg);
     case O_THREADS: return parse_int("--threads", arg, 0, NB_THREADS_MAX, &c->threads);
     case O_TILE: return parse_int("--tile", arg, 1, NB_TILE_MAX, &c->tile);
     case 'o':
@@ -340,13 +349,6 @@ int nb_cli_load_volume(const char *spec, nb_volume **out)
     return 0;
 }
 
-double nb_cli_now_ms(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return t.tv_sec * 1e3 + t.tv_nsec / 1e6;
-}
-
 int nb_cli_render(int argc, char **argv)
 {
     nb_cli c;
@@ -385,9 +387,9 @@ int nb_cli_render(int argc, char **argv)
     nb_progress_start(&bar, "rendering", !c.quiet);
     ex.progress = nb_progress_update;
     ex.progress_user = &bar;
-    double t0 = nb_cli_now_ms();
     nb_status rs = nb_render_ex(r, &c.scene, rgba, &ex, &err);
-    double ms = nb_cli_now_ms() - t0;
+    nb_frame_stats fs;
+    nb_renderer_stats(r, &fs);
     nb_progress_end(&bar);
     if (rs != NB_OK) {
         fprintf(stderr, "nimbus: %s\n", err.msg);
@@ -429,7 +431,7 @@ int nb_cli_render(int argc, char **argv)
         printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms  -> %s\n",
                c.scene.mode, c.scene.width, c.scene.height, c.scene.steps, c.scene.light_steps,
                nb_renderer_kernel_name(r), nb_renderer_threads(r), c.tile ? c.tile : NB_TILE_DEFAULT,
-               ms, c.output);
+               fs.ms, c.output);
     rc = 0;
     goto done;
 nomem:

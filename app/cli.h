@@ -1,5 +1,6 @@
 /* cli.h: the command line's parts, shared by `nimbus render` and the
- * commands that come after it (view, bench).  Uses only nimbus.h. */
+ * programs that share its options: nimbus view, nimbus-frames and
+ * nimbus-sweep.  Uses only nimbus.h. */
 #ifndef NB_CLI_H
 #define NB_CLI_H
 
@@ -21,8 +22,6 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c);
 
 /* Loads --volume's value; prints the error and returns 1 on failure. */
 int nb_cli_load_volume(const char *spec, nb_volume **out);
-
-double nb_cli_now_ms(void);
 
 int nb_cli_render(int argc, char **argv);
 

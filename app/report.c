@@ -9,7 +9,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 #include <unistd.h>
 
 #include "report.h"
@@ -165,20 +164,13 @@ int nb_report_heatmap(const char *path, const float *v, int w, int h, double vma
 
 /* ---- progress ---------------------------------------------------------- */
 
-static double now_s(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return t.tv_sec + t.tv_nsec * 1e-9;
-}
-
 void nb_progress_start(nb_progress *p, const char *what, int enabled)
 {
     memset(p, 0, sizeof *p);
     pthread_mutex_init(&p->lock, NULL);
     snprintf(p->what, sizeof p->what, "%s", what);
     p->enabled = enabled && isatty(STDERR_FILENO);
-    p->start = p->last = now_s();
+    p->start = p->last = nb_clock_ms() / 1e3;
 }
 
 void nb_progress_update(void *user, int done, int total)
@@ -186,7 +178,7 @@ void nb_progress_update(void *user, int done, int total)
     nb_progress *p = user;
     if (!p->enabled)
         return;
-    double t = now_s();
+    double t = nb_clock_ms() / 1e3;
     pthread_mutex_lock(&p->lock);
     /* Only work that takes more than a second shows a bar; ten updates a
      * second at most. */

@@ -1,8 +1,10 @@
 /* dispatch.c: which kernels this build has and this CPU runs, and the
- * kernels' derived scene fields.  Called once per renderer (the choice)
- * and once per frame (nb_kscene_prepare), from the calling thread. */
+ * kernels' derived scene fields.  The choice is made per renderer, the
+ * derived fields whenever the renderer's scene changes (nb_kscene_prepare);
+ * both may be called from any thread. */
 #include <math.h>
 #include <string.h>
+#include <threads.h>
 
 #include "kernel.h"
 
@@ -20,40 +22,58 @@ static int cpu_has(const char *what)
     return 0;
 }
 
-/* Best first: the order `auto` picks in. */
-static const nb_kernel *const all[] = {
+/* Every kernel this build has, best first (the order `auto` picks in),
+ * NULL-ended.  Constant: the names the command line takes come from it. */
+static const nb_kernel *const built[] = {
 #if NB_HAVE_X86
     &nb_kernel_avx512,
     &nb_kernel_avx2,
 #endif
     &nb_kernel_w1,
     &nb_kernel_reference,
+    NULL,
 };
+enum { NBUILT = sizeof built / sizeof built[0] - 1 };
 
 static int runs_here(const nb_kernel *k)
 {
     return k->width == 1 || cpu_has(k->name);
 }
 
+const nb_kernel *const *nb_kernels_built(void)
+{
+    return built;
+}
+
+/* The CPU check runs once, whichever thread asks first. */
+static const nb_kernel *available[NBUILT + 1];
+static once_flag available_once = ONCE_FLAG_INIT;
+
+static void find_available(void)
+{
+    int n = 0;
+    for (int i = 0; i < NBUILT; i++)
+        if (runs_here(built[i]))
+            available[n++] = built[i];
+    available[n] = NULL;
+}
+
 const nb_kernel *const *nb_kernels_available(void)
 {
-    static const nb_kernel *list[sizeof all / sizeof all[0] + 1];
-    int n = 0;
-    for (unsigned i = 0; i < sizeof all / sizeof all[0]; i++)
-        if (runs_here(all[i]))
-            list[n++] = all[i];
-    list[n] = NULL;
-    return list;
+    call_once(&available_once, find_available);
+    return available;
 }
 
 const nb_kernel *nb_kernel_find(const char *name, const char **why)
 {
+    const nb_kernel *const *ok = nb_kernels_available();
     if (!strcmp(name, "auto"))
-        return nb_kernels_available()[0];
-    for (unsigned i = 0; i < sizeof all / sizeof all[0]; i++)
-        if (!strcmp(name, all[i]->name)) {
-            if (runs_here(all[i]))
-                return all[i];
+        return ok[0];
+    for (; *ok; ok++)
+        if (!strcmp(name, (*ok)->name))
+            return *ok;
+    for (int i = 0; i < NBUILT; i++)
+        if (!strcmp(name, built[i]->name)) {
             if (why)
                 *why = "this CPU cannot run it";
             return NULL;

@@ -96,6 +96,8 @@ extern const nb_kernel nb_kernel_w1;        /* float, one lane: the portable fal
 extern const nb_kernel nb_kernel_avx2;      /* 8 lanes, AVX2 + FMA (x86-64 builds)   */
 extern const nb_kernel nb_kernel_avx512;    /* 16 lanes, AVX-512F (x86-64 builds)    */
 
+/* The kernels this build has, best first, NULL-ended (a constant table). */
+const nb_kernel *const *nb_kernels_built(void);
 /* The kernels this build has and this CPU runs, best first, NULL-ended. */
 const nb_kernel *const *nb_kernels_available(void);
 /* A kernel by name ("auto": the best available); NULL if unknown or the CPU

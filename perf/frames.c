@@ -164,15 +164,14 @@ int main(int argc, char **argv)
             sc.volume = vol;
             sc.width = cfg[c].width, sc.height = cfg[c].height;
             sc.steps = steps, sc.light_steps = lsteps;
-            double t0 = nb_cli_now_ms();
             if (nb_render(cfg[c].r, &sc, px, &err) != NB_OK) {
                 fprintf(stderr, "nimbus-frames: %s\n", err.msg);
                 return 1;
             }
-            cfg[c].ms[run] = nb_cli_now_ms() - t0;
+            nb_frame_stats fs;
+            nb_renderer_stats(cfg[c].r, &fs);
+            cfg[c].ms[run] = fs.ms;
             if (run == 0) {
-                nb_frame_stats fs;
-                nb_renderer_stats(cfg[c].r, &fs);
                 cfg[c].samples = fs.view_samples + fs.light_samples;
                 cfg[c].hash = hash_image(px, (size_t)sc.width * sc.height * 4);
             }

@@ -5,7 +5,9 @@
  * atomic, so the hook also works while a frame renders on several threads.
  */
 #include <stdatomic.h>
+#include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "internal.h"
 #include "nimbus_test.h"
@@ -35,6 +37,17 @@ void *nb_malloc(size_t n)
 void *nb_calloc(size_t count, size_t n)
 {
     return should_fail() ? NULL : calloc(count ? count : 1, n ? n : 1);
+}
+
+void *nb_calloc64(size_t count, size_t n)
+{
+    if (n && count > (SIZE_MAX - 63) / n)
+        return NULL;
+    size_t bytes = (count * n + 63) & ~(size_t)63;
+    void *p = should_fail() ? NULL : aligned_alloc(64, bytes ? bytes : 64);
+    if (p)
+        memset(p, 0, bytes);
+    return p;
 }
 
 void nb_free(void *p)

@@ -1,62 +1,126 @@
-/* frame.c: the renderer: frame set-up, tiles, and the kernel table.
+/* frame.c: the renderer: what it keeps between frames, frame set-up, and
+ * the tiles its workers render.
  *
  * DESIGN
- * - Set-up (calling thread): check the scene, fill the kernels' nb_kscene
- *   and the camera once per frame.
+ * - Set-up (calling thread): check the scene, bring the cache up to date
+ *   (below), set up the camera once.
  * - Execution (pool workers): a task is one tile, S x S pixels in scanline
  *   order of tiles; per row of the tile, spans of up to NB_SPAN_MAX pixels
- *   get their rays and box intervals here (one Embree packet of 16, or
- *   the double slab test for the reference kernel) and go to the kernel.
- * - Counters live in each worker's own worker_stats and are summed after
- *   the frame; no atomics on the hot path.
+ *   get their rays and box intervals here (one Embree packet of 16, or the
+ *   double slab test for the reference kernel) and go to the kernel chosen
+ *   at create time (kernels/dispatch.c).
+ * - Each worker writes only its own nb_worker (counters, scratch), which
+ *   are summed after the frame: no atomics on the hot path.
  * - Each pixel is a function of the scene and its own coordinates only, and
  *   each is written by exactly one task: the image cannot depend on the
  *   thread count, the tile size or the order tiles are taken in.
+ *
+ * THE CACHE: what outlives a frame, and what invalidates it
+ * Each entry is made from some of the scene's inputs and kept with their
+ * key; a frame whose key differs rebuilds the entry, one whose key is the
+ * same reuses it.  Nothing else invalidates an entry.
+ *
+ *   entry    key                                   holds
+ *   boxes    the volume (its serial number)        Embree's scene of the box
+ *   kscene   the volume, and every scene field     the kernels' scene: mip
+ *            but the camera and the image size     levels, medium, light
+ *
+ * Entries to come key the same way: a light volume on (volume, light
+ * direction, M, shadow level); an occupancy map on the volume; an
+ * accumulation buffer on the whole scene, camera and size included.
+ * Keys use the volume's serial number, not its address, so a volume freed
+ * and another made at the same address is a miss.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
+#include <threads.h>
 #include <unistd.h>
 
 #include "internal.h"
+#include "nimbus_test.h"
 #include "pool.h"
 #include "rayq.h"
 
 _Static_assert((int)NB_LOD_MAX <= (int)NB_MAX_LEVELS, "shadow LOD range within the mip levels");
-
-/* A worker's counters, on a cache line of its own; summed after a frame. */
-typedef struct worker_stats {
-    nb_kstats k;
-    uint64_t rays, hits;
-    char pad[64 - 2 * sizeof(uint64_t)];
-} worker_stats;
 
 struct nb_renderer {
     nb_pool *pool;
     const nb_kernel *kernel;
     nb_rayq *rayq;          /* NULL for the reference, which uses the slab test */
     int tile;
-    worker_stats *ws;       /* one per worker (at least one) */
-    int nws;
+    nb_worker *workers;     /* one per pool thread (at least one), 64-aligned   */
+    int nworkers;
+    nb_cached boxes;        /* rayq's box: see THE CACHE                         */
+    nb_cached kscene;
+    nb_kscene *ks;          /* kscene's value                                    */
     nb_frame_stats last;
 };
 
+/* ---- keys -------------------------------------------------------------- */
+
+void nb_key_add(nb_key *k, const double *v, int n)
+{
+    for (int i = 0; i < n && k->n < NB_KEY_MAX; i++)
+        k->v[k->n++] = v[i];
+}
+
+int nb_cached_stale(nb_cached *c, const nb_key *k)
+{
+    if (c->valid && c->key.n == k->n && !memcmp(c->key.v, k->v, (size_t)k->n * sizeof *k->v))
+        return 0;
+    c->key = *k;
+    c->valid = 1;
+    c->builds++;
+    return 1;
+}
+
+void nb_cached_drop(nb_cached *c)
+{
+    c->valid = 0;
+}
+
+static void key_volume(nb_key *k, const nb_scene *s)
+{
+    double serial = (double)nb_volume_serial(s->volume);
+    nb_key_add(k, &serial, 1);
+}
+
+/* Every field the kernels' scene is made from (nb_kscene_setup). */
+static void key_kscene(nb_key *k, const nb_scene *s)
+{
+    key_volume(k, s);
+    const double ints[4] = { s->mode, s->steps, s->light_steps, s->composite };
+    nb_key_add(k, ints, 4);
+    nb_key_add(k, s->absorption, 3);
+    nb_key_add(k, s->scattering, 3);
+    nb_key_add(k, s->light_color, 3);
+    nb_key_add(k, s->ambient, 3);
+    nb_key_add(k, s->background, 3);
+    nb_key_add(k, s->light_dir, 3);
+    nb_key_add(k, &s->shadow_lod, 1);
+}
+
+/* ---- the renderer ---------------------------------------------------------- */
+
+/* "auto", then every kernel of the build (dispatch.c's table), filled once. */
+static const char *kernel_names[8];
+static once_flag kernel_names_once = ONCE_FLAG_INIT;
+
+static void fill_kernel_names(void)
+{
+    int n = 0;
+    kernel_names[n++] = "auto";
+    for (const nb_kernel *const *k = nb_kernels_built(); *k && n < 7; k++)
+        kernel_names[n++] = (*k)->name;
+}
+
 const char *const *nb_kernel_names(void)
 {
-    static const char *names[8];
-    if (!names[0]) {
-        static const char *const all[] = { "auto", "scalar", "avx2", "avx512", "reference" };
-        int n = 0;
-        for (unsigned i = 0; i < sizeof all / sizeof all[0]; i++) {
-            const char *why = NULL;
-            if (nb_kernel_find(all[i], &why) || (why && strcmp(why, "no such kernel in this build")))
-                names[n++] = all[i];
-        }
-    }
-    return names;
+    call_once(&kernel_names_once, fill_kernel_names);
+    return kernel_names;
 }
 
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err)
@@ -67,6 +131,9 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
         long n = sysconf(_SC_NPROCESSORS_ONLN);
         threads = n < 1 ? 1 : n > NB_THREADS_MAX ? NB_THREADS_MAX : (int)n;
     }
+    if (threads > NB_THREADS_MAX)
+        return nb_fail(err, NB_ERR_ARG, "threads must be -1..%d (got %d)", NB_THREADS_MAX,
+                       d->threads);
     int tile = d->tile ? d->tile : NB_TILE_DEFAULT;
     if (tile < 1 || tile > NB_TILE_MAX)
         return nb_fail(err, NB_ERR_ARG, "tile must be 1..%d (got %d)", NB_TILE_MAX, d->tile);
@@ -82,10 +149,15 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the renderer");
     r->kernel = k;
     r->tile = tile;
-    r->nws = threads > 0 ? threads : 1;
+    r->nworkers = threads > 0 ? threads : 1;
     nb_status s = NB_OK;
-    if (!(r->ws = nb_calloc((size_t)r->nws, sizeof *r->ws)))
+    if (!(r->workers = nb_calloc64((size_t)r->nworkers, sizeof *r->workers)) ||
+        !(r->ks = nb_malloc(sizeof *r->ks)))
         s = nb_fail(err, NB_ERR_NOMEM, "out of memory for the renderer");
+    for (int i = 0; s == NB_OK && i < r->nworkers; i++) {
+        r->workers[i].index = i;
+        r->workers[i].rng = 0x9e3779b97f4a7c15ull * (uint64_t)(i + 1);
+    }
     if (s == NB_OK && k != &nb_kernel_reference && !d->slab_intervals)
         s = nb_rayq_create(&r->rayq, err);
     if (s == NB_OK)
@@ -104,7 +176,8 @@ void nb_renderer_destroy(nb_renderer *r)
         return;
     nb_pool_destroy(r->pool);
     nb_rayq_destroy(r->rayq);
-    nb_free(r->ws);
+    nb_free(r->workers);
+    nb_free(r->ks);
     nb_free(r);
 }
 
@@ -121,6 +194,18 @@ int nb_renderer_threads(const nb_renderer *r)
 void nb_renderer_stats(const nb_renderer *r, nb_frame_stats *st)
 {
     *st = r->last;
+}
+
+void nb_renderer_cache_counts(const nb_renderer *r, nb_cache_counts *c)
+{
+    c->boxes = r->boxes.builds;
+    c->kscene = r->kscene.builds;
+}
+
+const void *nb_renderer_worker_at(const nb_renderer *r, int i, size_t *size)
+{
+    *size = sizeof *r->workers;
+    return i >= 0 && i < r->nworkers ? &r->workers[i] : NULL;
 }
 
 void nb_kscene_setup(const nb_scene *s, nb_kscene *ks)
@@ -153,25 +238,40 @@ void nb_kscene_setup(const nb_scene *s, nb_kscene *ks)
     nb_kscene_prepare(ks);
 }
 
+/* Brings every cache entry up to date for scene s (see THE CACHE). */
+static nb_status update_cache(nb_renderer *r, const nb_scene *s, nb_err *err)
+{
+    nb_key k = { 0 };
+    key_kscene(&k, s);
+    if (nb_cached_stale(&r->kscene, &k))
+        nb_kscene_setup(s, r->ks);
+    if (!r->rayq)
+        return NB_OK;
+    k.n = 0;
+    key_volume(&k, s);
+    if (!nb_cached_stale(&r->boxes, &k))
+        return NB_OK;
+    nb_status st = nb_rayq_set_boxes(r->rayq, 1, (const double(*)[3])r->ks->bmin,
+                                     (const double(*)[3])r->ks->bmax, err);
+    if (st != NB_OK)
+        nb_cached_drop(&r->boxes);
+    return st;
+}
+
+/* ---- one frame ------------------------------------------------------------- */
+
 typedef struct frame {
     const nb_kscene *ks;
     const nb_kernel *kernel;
     const nb_rayq *rayq;
-    worker_stats *ws;
+    nb_worker *workers;
     nb_camera cam;
     float *rgba;
     int width, height, tile, tiles_x, tiles;
     const nb_render_extras *ex;   /* NULL: no trace, cost map or progress */
-    struct timespec start;
-    atomic_int done;              /* tiles finished, for progress */
+    double start_ms;              /* the frame's start, for the trace    */
+    atomic_int done;              /* tiles finished, for progress        */
 } frame;
-
-static double us_since(const struct timespec *t0)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (t.tv_sec - t0->tv_sec) * 1e6 + (t.tv_nsec - t0->tv_nsec) / 1e3;
-}
 
 /* A span's rays and intervals: one Embree packet for the float kernels, the
  * double slab test for the reference (or when asked for, to measure). */
@@ -199,28 +299,28 @@ static void render_tile(void *ctx, int task, int worker)
 {
     frame *f = ctx;
     const nb_render_extras *ex = f->ex;
-    worker_stats *ws = &f->ws[worker];
+    nb_worker *w = &f->workers[worker];
+    nb_span *sp = &w->span;
     const int x0 = task % f->tiles_x * f->tile, y0 = task / f->tiles_x * f->tile;
     const int x1 = x0 + f->tile < f->width ? x0 + f->tile : f->width;
     const int y1 = y0 + f->tile < f->height ? y0 + f->tile : f->height;
-    double t0 = ex && ex->trace ? us_since(&f->start) : 0;
-    nb_span sp;
+    double t0 = ex && ex->trace ? nb_clock_ms() - f->start_ms : 0;
     for (int y = y0; y < y1; y++)
         for (int x = x0; x < x1; x += NB_SPAN_MAX) {
-            sp.n = x1 - x < NB_SPAN_MAX ? x1 - x : NB_SPAN_MAX;
-            span_rays(f, x, y, &sp);
-            for (int i = 0; i < sp.n; i++)
-                ws->hits += sp.hit[i];
-            ws->rays += (uint64_t)sp.n;
+            sp->n = x1 - x < NB_SPAN_MAX ? x1 - x : NB_SPAN_MAX;
+            span_rays(f, x, y, sp);
+            for (int i = 0; i < sp->n; i++)
+                w->hits += sp->hit[i];
+            w->rays += (uint64_t)sp->n;
             size_t at = (size_t)y * f->width + x;
-            ws->k.cost = ex && ex->cost ? ex->cost + at : NULL;
-            f->kernel->span(f->ks, &sp, f->rgba + 4 * at, &ws->k);
+            w->k.cost = ex && ex->cost ? ex->cost + at : NULL;
+            f->kernel->span(f->ks, sp, f->rgba + 4 * at, &w->k);
         }
     if (!ex)
         return;
     if (ex->trace)
-        ex->trace[task] = (nb_tile_event){ task, worker, x0, y0, x1 - x0, y1 - y0, t0,
-                                           us_since(&f->start) };
+        ex->trace[task] = (nb_tile_event){ task, worker, x0, y0, x1 - x0, y1 - y0, t0 * 1e3,
+                                           (nb_clock_ms() - f->start_ms) * 1e3 };
     if (ex->progress)
         ex->progress(ex->progress_user, atomic_fetch_add(&f->done, 1) + 1, f->tiles);
 }
@@ -235,45 +335,47 @@ nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err)
     return nb_render_ex(r, s, rgba, NULL, err);
 }
 
+/* The frame's counters: the workers' sums. */
+static void sum_workers(const nb_renderer *r, nb_frame_stats *fs)
+{
+    for (int i = 0; i < r->nworkers; i++) {
+        const nb_worker *w = &r->workers[i];
+        fs->view_samples += w->k.view;
+        fs->light_samples += w->k.light;
+        fs->rays += w->rays;
+        fs->hits += w->hits;
+    }
+}
+
 nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_render_extras *ex,
                        nb_err *err)
 {
+    const double start = nb_clock_ms();
     if (!s->volume)
         return nb_fail(err, NB_ERR_ARG, "the scene has no volume");
     nb_status st = nb_scene_validate(s, err);
+    if (st == NB_OK)
+        st = update_cache(r, s, err);
     if (st != NB_OK)
         return st;
-    nb_kscene *ks = nb_malloc(sizeof *ks);
-    if (!ks)
-        return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frame");
-    nb_kscene_setup(s, ks);
-    if (r->rayq && (st = nb_rayq_set_boxes(r->rayq, 1, (const double(*)[3])ks->bmin,
-                                           (const double(*)[3])ks->bmax, err)) != NB_OK) {
-        nb_free(ks);
-        return st;
+    for (int i = 0; i < r->nworkers; i++) {
+        nb_worker *w = &r->workers[i];
+        w->rays = w->hits = 0;
+        w->k = (nb_kstats){ 0, 0, NULL };
     }
-    memset(r->ws, 0, (size_t)r->nws * sizeof *r->ws);
-    frame f = { .ks = ks, .kernel = r->kernel, .rayq = r->rayq, .ws = r->ws, .rgba = rgba,
-                .width = s->width, .height = s->height, .tile = r->tile, .ex = ex };
+    frame f = { .ks = r->ks, .kernel = r->kernel, .rayq = r->rayq, .workers = r->workers,
+                .rgba = rgba, .width = s->width, .height = s->height, .tile = r->tile,
+                .ex = ex, .start_ms = start };
     nb_camera_setup(s, &f.cam);
     f.tiles_x = (s->width + r->tile - 1) / r->tile;
     f.tiles = nb_render_tiles(r, s);
     atomic_init(&f.done, 0);
     if (ex && ex->cost)
         memset(ex->cost, 0, (size_t)s->width * s->height * sizeof *ex->cost);
-    struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    f.start = t0;
     nb_pool_run(r->pool, render_tile, &f, f.tiles);
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    nb_frame_stats fs = { .ms = (t1.tv_sec - t0.tv_sec) * 1e3 + (t1.tv_nsec - t0.tv_nsec) / 1e6 };
-    for (int i = 0; i < r->nws; i++) {
-        fs.view_samples += r->ws[i].k.view;
-        fs.light_samples += r->ws[i].k.light;
-        fs.rays += r->ws[i].rays;
-        fs.hits += r->ws[i].hits;
-    }
+    nb_frame_stats fs = { 0 };
+    sum_workers(r, &fs);
+    fs.ms = nb_clock_ms() - start;
     r->last = fs;
-    nb_free(ks);
     return NB_OK;
 }

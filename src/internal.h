@@ -3,6 +3,7 @@
 #define NB_INTERNAL_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #include "kernel.h"
 #include "nimbus.h"
@@ -45,8 +46,53 @@ int nb_nrrd_sniff(const char *head, size_t n);
 /* The volume's mip levels in the kernels' form (volume.c). */
 const nb_klevel *nb_volume_levels(const nb_volume *v, int *nlevels);
 
+/* A volume's serial number: unique among the volumes of this process, so
+ * a cache keyed on it cannot mistake a new volume at a freed one's address
+ * for the old one (volume.c). */
+uint64_t nb_volume_serial(const nb_volume *v);
+
 /* The kernels' view of a checked scene (frame.c). */
 void nb_kscene_setup(const nb_scene *s, nb_kscene *ks);
+
+/* ---- what a renderer keeps between frames (frame.c) ---- */
+
+/* The inputs a derived thing was made from, as a list of numbers (ints,
+ * serials and doubles are all exact as doubles).  Two keys are equal when
+ * every number is the same bit for bit, so -0 and 0 differ: a rebuild too
+ * many, never one too few. */
+enum { NB_KEY_MAX = 32 };
+typedef struct nb_key {
+    int n;
+    double v[NB_KEY_MAX];
+} nb_key;
+void nb_key_add(nb_key *k, const double *v, int n);
+
+/* One cached thing: the key it was made from, and how often it was made
+ * (the tests read that).  nb_cached_stale says whether it must be made for
+ * key k, and if so takes k; a failed build calls nb_cached_drop. */
+typedef struct nb_cached {
+    nb_key key;
+    int valid;
+    unsigned builds;
+} nb_cached;
+int nb_cached_stale(nb_cached *c, const nb_key *k);
+void nb_cached_drop(nb_cached *c);
+
+/* A worker's own state, on cache lines of its own (no false sharing):
+ * written during a frame only by the thread that runs worker `index`'s
+ * tasks, read by the renderer between frames. */
+typedef struct nb_worker {
+    _Alignas(64) int index;  /* 0..workers-1                                   */
+    uint64_t rays, hits;     /* camera rays, and those that hit the box        */
+    nb_kstats k;             /* samples taken; k.cost points into a cost map   */
+    uint64_t rng;            /* splitmix64 state, seeded from index; not for   */
+                             /* pixel samples, which must not depend on threads */
+    nb_span span;            /* scratch: the span being marched                */
+} nb_worker;
+_Static_assert(sizeof(nb_worker) % 64 == 0, "workers start on cache lines of their own");
+
+/* 64-byte-aligned allocation (count * n bytes, zeroed), freed with nb_free. */
+void *nb_calloc64(size_t count, size_t n);
 
 /* The camera of a frame, set up once (scene.c): nb_camera_ray is
  * nb_camera_setup followed by nb_camera_ray_at. */

@@ -57,6 +57,10 @@ typedef struct nb_err {
 
 const char *nb_status_string(nb_status s);
 
+/* Milliseconds on a monotonic clock from an arbitrary origin: the one clock
+ * of the library, the command line, the viewer and perf/. */
+double nb_clock_ms(void);
+
 /* ---- volumes (src/volume.c; readers src/nrrd.c, src/procedural.c) ------- */
 
 typedef struct nb_volume nb_volume;
@@ -166,7 +170,9 @@ typedef struct nb_renderer_desc {
 
 /* What the last frame did (nb_renderer_stats). */
 typedef struct nb_frame_stats {
-    double ms;                /* wall time of the frame's tiles              */
+    double ms;                /* the frame time: nb_render_ex from call to
+                                 return, set-up and cache rebuilds included;
+                                 what every nimbus program reports as ms    */
     uint64_t rays, hits;      /* camera rays, and those that hit the box     */
     uint64_t view_samples;    /* density samples along camera rays           */
     uint64_t light_samples;   /* density samples along light rays            */

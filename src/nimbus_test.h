@@ -2,7 +2,21 @@
 #ifndef NIMBUS_TEST_H
 #define NIMBUS_TEST_H
 
+#include <stddef.h>
+
+#include "nimbus.h"
+
 /* Makes the n-th library allocation from now fail (n >= 1); 0: off. */
 void nb_alloc_fail_at(long n);
+
+/* How often a renderer has made each of its cache entries (src/frame.c,
+ * THE CACHE). */
+typedef struct nb_cache_counts {
+    unsigned boxes, kscene;
+} nb_cache_counts;
+void nb_renderer_cache_counts(const nb_renderer *r, nb_cache_counts *c);
+
+/* Worker i of a renderer (NULL past the last) and the size of one. */
+const void *nb_renderer_worker_at(const nb_renderer *r, int i, size_t *size);
 
 #endif

@@ -122,9 +122,6 @@ nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const do
 {
     if (n < 1 || n > MAX_BOXES)
         return nb_fail(err, NB_ERR_ARG, "1..%d boxes (got %d)", MAX_BOXES, n);
-    if (q->scene && n == q->nboxes && !memcmp(q->bmin, bmin, n * sizeof *bmin) &&
-        !memcmp(q->bmax, bmax, n * sizeof *bmax))
-        return NB_OK;
     if (q->scene)
         rtcReleaseScene(q->scene);
     q->scene = NULL;

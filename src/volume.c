@@ -10,6 +10,7 @@
  */
 #include <errno.h>
 #include <math.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -18,6 +19,7 @@
 
 struct nb_volume {
     nb_volume_info info;
+    uint64_t serial;           /* nb_volume_serial */
     int nlevels;
     nb_klevel lv[NB_MAX_LEVELS];
     void *data[NB_MAX_LEVELS]; /* owned texel arrays */
@@ -139,6 +141,8 @@ nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
         nb_free(data);
         return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory", name);
     }
+    static atomic_uint_fast64_t serials;
+    v->serial = atomic_fetch_add(&serials, 1) + 1;
     snprintf(v->info.name, sizeof v->info.name, "%s", name);
     v->info.nx = nx, v->info.ny = ny, v->info.nz = nz;
     v->info.type = type;
@@ -235,6 +239,11 @@ void nb_volume_destroy(nb_volume *v)
 void nb_volume_get_info(const nb_volume *v, nb_volume_info *info)
 {
     *info = v->info;
+}
+
+uint64_t nb_volume_serial(const nb_volume *v)
+{
+    return v->serial;
 }
 
 const nb_klevel *nb_volume_levels(const nb_volume *v, int *nlevels)

@@ -1,7 +1,10 @@
 /* test_render.c: whole frames: the camera convention, the invariance of
  * the image under threads and tiles, the procedural cloud's determinism,
  * and the float kernel against the double one. */
+#include <stdint.h>
+
 #include "ktest.h"
+#include "nimbus_test.h"
 
 #define PI 3.14159265358979323846
 
@@ -177,6 +180,101 @@ static void a_renderer_renders_many_frames(void)
     nb_volume_destroy(v);
 }
 
+/* frame.c's cache rule: an entry is rebuilt exactly when its key changes,
+ * and a cached frame is the frame a fresh renderer makes. */
+static void cache_rebuilds_only_what_changed(void)
+{
+    nb_volume *v = procedural();
+    nb_renderer_desc d = { .threads = 2, .tile = 16 };
+    nb_renderer *r;
+    nb_err err;
+    CHECK(nb_renderer_create(&d, &r, &err) == NB_OK, "%s", err.msg);
+    nb_scene s;
+    nb_scene_defaults(&s, 5);
+    s.volume = v;
+    s.width = 37, s.height = 23, s.steps = 16, s.light_steps = 4;
+    float *px = malloc(64 * 48 * 4 * sizeof *px);
+    /* each step: what changes, then the builds expected of boxes and kscene */
+    static const struct { const char *what; unsigned boxes, kscene; } steps[] = {
+        { "first frame", 1, 1 },     { "same scene", 1, 1 },      { "camera and size", 1, 1 },
+        { "light direction", 1, 2 }, { "N", 1, 3 },               { "shadow LOD", 1, 4 },
+        { "another volume", 2, 5 },  { "same again", 2, 5 },      { "a volume at a freed one's address", 3, 6 },
+    };
+    nb_volume *other = NULL;
+    for (size_t i = 0; i < sizeof steps / sizeof steps[0]; i++) {
+        switch (i) {
+        case 2: s.yaw += 0.3, s.distance = 3, s.width = 64, s.height = 48; break;
+        case 3: nb_light_dir_at(0.7, s.light_dir); break;
+        case 4: s.steps = 24; break;
+        case 5: s.shadow_lod = 1; break;
+        case 6: other = procedural(), s.volume = other; break;
+        case 8:
+            nb_volume_destroy(other);
+            other = procedural(); /* may well reuse the address */
+            s.volume = other;
+            break;
+        }
+        CHECK(nb_render(r, &s, px, &err) == NB_OK, "%s", err.msg);
+        nb_cache_counts c;
+        nb_renderer_cache_counts(r, &c);
+        CHECK(c.boxes == steps[i].boxes && c.kscene == steps[i].kscene,
+              "%s: built boxes %u, kscene %u times; want %u, %u", steps[i].what, c.boxes,
+              c.kscene, steps[i].boxes, steps[i].kscene);
+        float *fresh = render_image(&s, NULL, 1, 32);
+        CHECK(same(px, fresh, (size_t)s.width * s.height * 4), "%s: the cached frame differs "
+              "from a fresh renderer's", steps[i].what);
+        free(fresh);
+    }
+    /* a failed frame leaves the cache usable */
+    s.steps = 0;
+    CHECK(nb_render(r, &s, px, &err) == NB_ERR_ARG, "0 steps");
+    s.steps = 24;
+    CHECK(nb_render(r, &s, px, &err) == NB_OK, "%s", err.msg);
+    free(px);
+    nb_renderer_destroy(r);
+    nb_volume_destroy(other);
+    nb_volume_destroy(v);
+}
+
+/* Workers: one per thread, each on cache lines of its own, and the
+ * frame's counters are their sums. */
+static void workers_own_their_cache_lines(void)
+{
+    nb_volume *v = procedural();
+    nb_renderer_desc d = { .threads = 3, .tile = 8 };
+    nb_renderer *r;
+    nb_err err;
+    CHECK(nb_renderer_create(&d, &r, &err) == NB_OK, "%s", err.msg);
+    size_t size = 0;
+    const char *prev = NULL;
+    for (int i = 0; i < 3; i++) {
+        const char *w = nb_renderer_worker_at(r, i, &size);
+        CHECK(w && (uintptr_t)w % 64 == 0, "worker %d at %p is not on a cache line", i, (void *)w);
+        CHECK(size % 64 == 0 && size >= 64, "a worker is %zu bytes", size);
+        CHECK(!prev || w - prev == (ptrdiff_t)size, "workers %d and %d overlap", i - 1, i);
+        prev = w;
+    }
+    CHECK(nb_renderer_worker_at(r, 3, &size) == NULL, "a fourth worker");
+    nb_scene s;
+    nb_scene_defaults(&s, 4);
+    s.volume = v;
+    s.width = 45, s.height = 31, s.steps = 10;
+    float *px = malloc(45 * 31 * 4 * sizeof *px);
+    for (int frame = 0; frame < 2; frame++) { /* counters restart each frame */
+        CHECK(nb_render(r, &s, px, &err) == NB_OK, "%s", err.msg);
+        nb_frame_stats fs;
+        nb_renderer_stats(r, &fs);
+        CHECK(fs.rays == 45 * 31, "frame %d: %llu rays", frame, (unsigned long long)fs.rays);
+        CHECK(fs.hits > 0 && fs.hits <= fs.rays, "%llu hits", (unsigned long long)fs.hits);
+        CHECK(fs.view_samples == fs.hits * 10 && fs.light_samples == 0,
+              "frame %d: %llu view samples for %llu hits at N = 10", frame,
+              (unsigned long long)fs.view_samples, (unsigned long long)fs.hits);
+    }
+    free(px);
+    nb_renderer_destroy(r);
+    nb_volume_destroy(v);
+}
+
 static void procedural_cloud_is_deterministic(void)
 {
     nb_volume *v = procedural();
@@ -264,6 +362,8 @@ static const nb_case cases[] = {
     { "a_renderer_renders_many_frames", a_renderer_renders_many_frames },
     { "procedural_cloud_is_deterministic", procedural_cloud_is_deterministic },
     { "kernels_match_reference", kernels_match_reference },
+    { "cache_rebuilds_only_what_changed", cache_rebuilds_only_what_changed },
+    { "workers_own_their_cache_lines", workers_own_their_cache_lines },
     { "bad_requests_are_refused", bad_requests_are_refused },
 };
 NB_TEST_MAIN(cases)

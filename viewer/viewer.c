@@ -24,7 +24,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 #include "cli.h"
 #include "report.h"
@@ -72,9 +71,7 @@ typedef struct viewer {
 
 static double now_s(void)
 {
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return t.tv_sec + t.tv_nsec * 1e-9;
+    return nb_clock_ms() / 1e3;
 }
 
 /* ---- the render thread ---------------------------------------------------- */
@@ -103,10 +100,11 @@ static void *render_main(void *arg)
             buf = malloc(need * sizeof *buf);
             cap = buf ? need : 0;
         }
-        nb_err err;
-        double t0 = now_s();
+        nb_err err = { "out of memory for a frame" };
         nb_status st = buf ? nb_render(v->r, &s, buf, &err) : NB_ERR_NOMEM;
-        double ms = (now_s() - t0) * 1e3;
+        nb_frame_stats fs;
+        nb_renderer_stats(v->r, &fs);
+        double ms = fs.ms;
         pthread_mutex_lock(&sh->lock);
         sh->done_gen = gen;
         if (st == NB_OK) {

@@ -1,6 +1,8 @@
-/* status.c: the library's status codes and error messages. */
+/* base.c: what every module uses: status codes, error messages, the clock. */
+#define _POSIX_C_SOURCE 200809L
 #include <stdarg.h>
 #include <stdio.h>
+#include <time.h>
 
 #include "internal.h"
 
@@ -27,4 +29,11 @@ const char *nb_status_string(nb_status s)
     case NB_ERR_NOMEM: return "out of memory";
     }
     return "unknown status";
+}
+
+double nb_clock_ms(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec * 1e3 + t.tv_nsec / 1e6;
 }
