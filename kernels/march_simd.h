@@ -171,150 +171,210 @@ INLINE void point_at(const packet *pk, vf t, vf p[3])
         p[a] = vf_fma(t, pk->d[a], pk->o[a]);
 }
 
-static inline int popcount(unsigned b)
+/* ---- the march, in phases ----------------------------------------------
+ *
+ *   setup      the step length and the lanes that march   march_setup
+ *   stages 1, 3  no loop: the chord, the midpoint sample   chord, midpoint
+ *   absorption stages 2 and 4: optical depth alone         absorb
+ *   scattering stages 5..7, one view step at a time        scatter_step
+ *   compositing the sums to pixels                         composite
+ *
+ * The lanes that march are a mask, `live`: a lane leaves it (is frozen)
+ * when it has nothing more to add, and every increment of a frozen lane is
+ * selected to 0, which leaves its sums exactly as they were (see ksum).
+ * Today lanes leave only by being inactive from the start; skipping empty
+ * space and stopping early will take lanes out of `live` mid-march. */
+typedef struct march_state {
+    vm live;              /* lanes still marching                            */
+    vf dt;                /* view step length per lane, world units          */
+    int lanes;            /* active lanes, for the sample counts             */
+    int lit;              /* view steps whose light march ran                */
+    ksum tau[3], sun[3], sky[3]; /* per channel: optical depth, and the sums
+                                    sun = sum e^-tauL e^-tau rho dt and
+                                    sky = sum e^-tau rho dt                  */
+} march_state;
+
+INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
 {
-    return __builtin_popcount(b);
+    const vf zero = vf_set1(0.0f);
+    m->live = pk->active;
+    m->lanes = __builtin_popcount(vm_bits(pk->active));
+    m->dt = vf_div(vf_max(vf_sub(pk->t1, pk->t0), zero), vf_set1((float)ks->steps));
+    m->lit = 0;
+    for (int c = 0; c < 3; c++)
+        m->tau[c].s = m->tau[c].c = m->sun[c].s = m->sun[c].c = m->sky[c].s = m->sky[c].c = zero;
 }
 
-/* The march of one packet: out[c] holds channel c of W pixels. */
-INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
-                  const int LOD, vf out[4], nb_kstats *st, uint32_t *lane_samples)
+/* Stage 1: the chord over 4. */
+INLINE void chord(const packet *pk, vf out[4])
+{
+    const vf len = vf_max(vf_sub(pk->t1, pk->t0), vf_set1(0.0f));
+    out[0] = out[1] = out[2] = vf_mul(len, vf_set1(0.25f));
+    out[3] = vf_set1(1.0f);
+}
+
+/* Stage 3: the density at the chord's midpoint. */
+INLINE void midpoint(const nb_kscene *ks, const packet *pk, vf out[4])
+{
+    vf p[3];
+    point_at(pk, vf_mul(vf_add(pk->t0, pk->t1), vf_set1(0.5f)), p);
+    out[0] = out[1] = out[2] = sample_level(&ks->level[0], p);
+    out[3] = vf_set1(1.0f);
+}
+
+/* Stages 2 and 4: the optical depth in units of sigma_a (the chord, or N
+ * midpoint samples in a two-level sum), composited over the background in
+ * the practice's colour. */
+INLINE void absorb(const nb_kscene *ks, const packet *pk, const march_state *m, const int MODE,
+                   vf out[4])
 {
     const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
-    const vf len = vf_max(vf_sub(pk->t1, pk->t0), zero);
-    const int lanes = popcount(vm_bits(pk->active));
-    if (MODE == 1) {
-        out[0] = out[1] = out[2] = vf_mul(len, vf_set1(0.25f));
-        out[3] = one;
-        return;
-    }
-    if (MODE == 3) {
-        vf p[3];
-        point_at(pk, vf_mul(vf_add(pk->t0, pk->t1), vf_set1(0.5f)), p);
-        out[0] = out[1] = out[2] = sample_level(&ks->level[0], p);
-        out[3] = one;
-        st->view += lanes;
-        *lane_samples = 1;
-        return;
-    }
-    const int N = ks->steps;
-    const vf dt = vf_div(len, vf_set1((float)N));
-    if (MODE == 2 || MODE == 4) {
-        vf sum;
-        if (MODE == 2) {
-            sum = len;
-        } else {
-            sum = zero;
-            vf part = zero;
-            for (int i = 0; i < N; i++) {
-                vf p[3];
-                point_at(pk, vf_fma(vf_set1((float)i + 0.5f), dt, pk->t0), p);
-                part = vf_add(part, sample_level(&ks->level[0], p));
-                if ((i & (BLOCK - 1)) == BLOCK - 1) {
-                    sum = vf_add(sum, part);
-                    part = zero;
-                }
+    vf sum;
+    if (MODE == 2) {
+        sum = vf_max(vf_sub(pk->t1, pk->t0), zero);
+    } else {
+        vf part = sum = zero;
+        for (int i = 0; i < ks->steps; i++) {
+            vf p[3];
+            point_at(pk, vf_fma(vf_set1((float)i + 0.5f), m->dt, pk->t0), p);
+            part = vf_add(part, vf_select(m->live, sample_level(&ks->level[0], p), zero));
+            if ((i & (BLOCK - 1)) == BLOCK - 1) { /* two-level sum: see BLOCK */
+                sum = vf_add(sum, part);
+                part = zero;
             }
-            sum = vf_mul(vf_add(sum, part), dt);
-            st->view += (uint64_t)lanes * N;
-            *lane_samples = (uint32_t)N;
         }
-        vf a = opacity(vf_mul(sum, vf_set1(ks->fsigma_a)));
-        const float rgb[3] = { 1.0f, 0.5f, 0.5f };
-        for (int c = 0; c < 3; c++)
-            out[c] = vf_fma(vf_set1(rgb[c]), a, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, a)));
-        out[3] = a;
-        return;
+        sum = vf_mul(vf_add(sum, part), m->dt);
     }
-
-    /* Stages 5..7: as reference.c, a grey medium marches one channel with
-     * the sums sun = sum e^-tauL e^-tau dt rho and sky = sum e^-tau dt rho. */
-    const int nch = CHROMA ? 3 : 1, ambient = MODE >= 6;
-    ksum tau[3], sun[3], sky[3];
-    int lit = 0; /* steps whose light march ran */
+    vf a = opacity(vf_mul(sum, vf_set1(ks->fsigma_a)));
+    const float rgb[3] = { 1.0f, 0.5f, 0.5f };
     for (int c = 0; c < 3; c++)
-        tau[c].s = tau[c].c = sun[c].s = sun[c].c = sky[c].s = sky[c].c = zero;
-    for (int i = 0; i < N; i++) {
-        vf p[3];
-        point_at(pk, vf_fma(vf_set1((float)i + 0.5f), dt, pk->t0), p);
-        vf rho = sample_level(&ks->level[0], p);
-        vm dense = vm_and(vm_gt(rho, zero), pk->active);
-        if (!vm_any(dense))
-            continue; /* every active lane adds exactly nothing */
-        vf rdt = vf_mul(rho, dt);
-        for (int c = 0; c < nch; c++)
-            ksum_add(&tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
-        vf depth = light_depth(ks, LOD, p);
-        for (int c = 0; c < nch; c++) {
-            vf w = vf_mul(vf_exp(vf_sub(zero, ksum_value(&tau[c]))), rdt);
-            vf tl = vf_mul(vf_set1(ks->fsigma_t[c]), depth);
-            ksum_add(&sun[c], vf_mul(vf_exp(vf_sub(zero, tl)), w));
-            if (ambient)
-                ksum_add(&sky[c], w);
-        }
-        st->light += (uint64_t)lanes * ks->light_steps;
-        lit++;
+        out[c] = vf_fma(vf_set1(rgb[c]), a, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, a)));
+    out[3] = a;
+}
+
+/* Stages 5..7, view step i: the density; where no live lane has any, the
+ * step adds exactly nothing and its light march is skipped (returns 0).
+ * Otherwise the optical depth first, then the light's optical depth at the
+ * sample, then the sums, as reference.c: a grey medium marches channel 0
+ * only (CHROMA 0), the ambient sum only from stage 6. */
+INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, int i,
+                        const int MODE, const int CHROMA, const int LOD)
+{
+    const vf zero = vf_set1(0.0f);
+    const int nch = CHROMA ? 3 : 1;
+    vf p[3];
+    point_at(pk, vf_fma(vf_set1((float)i + 0.5f), m->dt, pk->t0), p);
+    vf rho = sample_level(&ks->level[0], p);
+    if (!vm_any(vm_and(vm_gt(rho, zero), m->live)))
+        return 0;
+    vf rdt = vf_select(m->live, vf_mul(rho, m->dt), zero);
+    for (int c = 0; c < nch; c++)
+        ksum_add(&m->tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
+    vf depth = light_depth(ks, LOD, p);
+    for (int c = 0; c < nch; c++) {
+        vf w = vf_mul(vf_exp(vf_sub(zero, ksum_value(&m->tau[c]))), rdt);
+        vf tl = vf_mul(vf_set1(ks->fsigma_t[c]), depth);
+        ksum_add(&m->sun[c], vf_mul(vf_exp(vf_sub(zero, tl)), w));
+        if (MODE >= 6)
+            ksum_add(&m->sky[c], w);
     }
-    st->view += (uint64_t)lanes * N;
-    *lane_samples = (uint32_t)(N + (uint64_t)lit * ks->light_steps);
-    vf color[3], tauc[3];
+    return 1;
+}
+
+/* Stages 5..7: color = sigma_s / 4pi (Lc sun + La sky) per channel, then
+ * SPEC.md's compositing: physical, course, or stage 7's by hand. */
+INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE,
+                      const int CHROMA, vf out[4])
+{
+    const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
+    vf color[3], tau[3];
     for (int c = 0; c < 3; c++) {
-        int k = c < nch ? c : 0;
-        tauc[c] = ksum_value(&tau[k]);
-        vf cc = vf_mul(vf_set1(ks->flight_color[c]), ksum_value(&sun[k]));
-        if (ambient)
-            cc = vf_fma(vf_set1(ks->fambient[c]), ksum_value(&sky[k]), cc);
+        int k = CHROMA ? c : 0;
+        tau[c] = ksum_value(&m->tau[k]);
+        vf cc = vf_mul(vf_set1(ks->flight_color[c]), ksum_value(&m->sun[k]));
+        if (MODE >= 6)
+            cc = vf_fma(vf_set1(ks->fambient[c]), ksum_value(&m->sky[k]), cc);
         color[c] = vf_mul(cc, vf_set1(ks->fsigma_s4pi[c]));
     }
     if (ks->physical) {
         for (int c = 0; c < 3; c++)
-            out[c] = vf_fma(vf_set1(ks->fbackground[c]), vf_exp(vf_sub(zero, tauc[c])), color[c]);
-        out[3] = MODE == 7 ? one : opacity(tauc[0]);
+            out[c] = vf_fma(vf_set1(ks->fbackground[c]), vf_exp(vf_sub(zero, tau[c])), color[c]);
+        out[3] = MODE == 7 ? one : opacity(tau[0]);
     } else if (MODE == 7) {
         for (int c = 0; c < 3; c++) {
-            vf op = opacity(tauc[c]);
+            vf op = opacity(tau[c]);
             out[c] = vf_fma(color[c], op, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, op)));
         }
         out[3] = one;
     } else {
-        vf a = opacity(tauc[0]);
+        vf a = opacity(tau[0]);
         for (int c = 0; c < 3; c++)
             out[c] = vf_fma(color[c], a, vf_mul(vf_set1(ks->fbackground[c]), vf_sub(one, a)));
         out[3] = a;
     }
 }
 
-/* One instance of march() per (stage, chromatic, shadow LOD) it can meet. */
+/* The march of one packet: out[c] holds channel c of W pixels; the samples
+ * each live lane took go to *lane_samples (all lanes take the same). */
+INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
+                  const int LOD, vf out[4], nb_kstats *st, uint32_t *lane_samples)
+{
+    march_state m;
+    march_setup(ks, pk, &m);
+    const int N = ks->steps;
+    if (MODE == 1) {
+        chord(pk, out);
+        return;
+    }
+    if (MODE == 3) {
+        midpoint(ks, pk, out);
+        st->view += (uint64_t)m.lanes;
+        *lane_samples = 1;
+        return;
+    }
+    if (MODE == 2 || MODE == 4) {
+        absorb(ks, pk, &m, MODE, out);
+        if (MODE == 4) {
+            st->view += (uint64_t)m.lanes * N;
+            *lane_samples = (uint32_t)N;
+        }
+        return;
+    }
+    for (int i = 0; i < N; i++)
+        m.lit += scatter_step(ks, pk, &m, i, MODE, CHROMA, LOD);
+    composite(ks, &m, MODE, CHROMA, out);
+    st->view += (uint64_t)m.lanes * N;
+    st->light += (uint64_t)m.lanes * ks->light_steps * (uint64_t)m.lit;
+    *lane_samples = (uint32_t)(N + (uint64_t)m.lit * ks->light_steps);
+}
+
+/* One instance of march() per (stage, chromatic, shadow LOD) it can meet,
+ * and the table that picks it: CHROMA only in stage 7, LOD (0 level 0,
+ * 1 one level, 2 a blend: nb_kscene_lod) only in stages 5..7. */
+#define VARIANTS(X)                                                                           \
+    X(1, 0, 0) X(2, 0, 0) X(3, 0, 0) X(4, 0, 0)                                               \
+    X(5, 0, 0) X(5, 0, 1) X(5, 0, 2) X(6, 0, 0) X(6, 0, 1) X(6, 0, 2)                         \
+    X(7, 0, 0) X(7, 0, 1) X(7, 0, 2) X(7, 1, 0) X(7, 1, 1) X(7, 1, 2)
 #define INSTANCE(M, C, L)                                                                     \
     static void SIMD_NAME(march_##M##_##C##_##L)(const nb_kscene *ks, const packet *pk,       \
                                                  vf out[4], nb_kstats *st, uint32_t *ls)      \
     {                                                                                         \
         march(ks, pk, M, C, L, out, st, ls);                                                  \
     }
-INSTANCE(1, 0, 0) INSTANCE(2, 0, 0) INSTANCE(3, 0, 0) INSTANCE(4, 0, 0)
-INSTANCE(5, 0, 0) INSTANCE(5, 0, 1) INSTANCE(5, 0, 2)
-INSTANCE(6, 0, 0) INSTANCE(6, 0, 1) INSTANCE(6, 0, 2)
-INSTANCE(7, 0, 0) INSTANCE(7, 0, 1) INSTANCE(7, 0, 2)
-INSTANCE(7, 1, 0) INSTANCE(7, 1, 1) INSTANCE(7, 1, 2)
+VARIANTS(INSTANCE)
 #undef INSTANCE
 
 typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *, uint32_t *);
 
+#define ENTRY(M, C, L) [M][C][L] = SIMD_NAME(march_##M##_##C##_##L),
+static const march_fn SIMD_NAME(variants)[8][2][3] = { VARIANTS(ENTRY) };
+#undef ENTRY
+#undef VARIANTS
+
 static march_fn SIMD_NAME(choose)(const nb_kscene *ks)
 {
-#define PICK(M, C)                                                                            \
-    (ks->lod_mode == 0 ? SIMD_NAME(march_##M##_##C##_0)                                       \
-     : ks->lod_mode == 1 ? SIMD_NAME(march_##M##_##C##_1) : SIMD_NAME(march_##M##_##C##_2))
-    switch (ks->mode) {
-    case 1: return SIMD_NAME(march_1_0_0);
-    case 2: return SIMD_NAME(march_2_0_0);
-    case 3: return SIMD_NAME(march_3_0_0);
-    case 4: return SIMD_NAME(march_4_0_0);
-    case 5: return PICK(5, 0);
-    case 6: return PICK(6, 0);
-    default: return ks->chromatic ? PICK(7, 1) : PICK(7, 0);
-    }
-#undef PICK
+    const int mode = ks->mode, scatters = mode >= 5;
+    return SIMD_NAME(variants)[mode][mode == 7 && ks->chromatic][scatters ? ks->lod_mode : 0];
 }
 
 static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st)
