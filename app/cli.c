@@ -6,6 +6,7 @@
 #define _POSIX_C_SOURCE 200809L
 #include <errno.h>
 #include <getopt.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -322,6 +323,67 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
         return 2;
     }
     return 0;
+}
+
+int nb_cli_int_list(const char *s, int *out, int max)
+{
+    int n = 0;
+    while (*s) {
+        char *end;
+        errno = 0;
+        long a = strtol(s, &end, 10), b = a;
+        if (end == s || a < 0 || errno)
+            return -1;
+        if (*end == '-') {
+            const char *from = end + 1;
+            b = strtol(from, &end, 10);
+            if (end == from || b < a || errno)
+                return -1;
+        }
+        if (*end && *end != ',')
+            return -1;
+        for (long v = a; v <= b; v++) {
+            if (n == max || v > INT_MAX)
+                return -1;
+            out[n++] = (int)v;
+        }
+        s = *end ? end + 1 : end;
+    }
+    return n > 0 ? n : -1;
+}
+
+int nb_cli_real_list(const char *s, double *out, int max)
+{
+    int n = 0;
+    while (*s) {
+        char *end;
+        double v = strtod(s, &end);
+        if (end == s || !(v >= 0) || !isfinite(v) || (*end && *end != ',') || n == max)
+            return -1;
+        out[n++] = v;
+        s = *end ? end + 1 : end;
+    }
+    return n > 0 ? n : -1;
+}
+
+int nb_cli_size_list(const char *s, int (*out)[2], int max)
+{
+    int n = 0;
+    while (*s) {
+        char *end;
+        long w = strtol(s, &end, 10), h = 0;
+        if (end == s || *end != 'x')
+            return -1;
+        const char *hs = end + 1;
+        h = strtol(hs, &end, 10);
+        if (end == hs || (*end && *end != ',') || n == max || w < 1 || h < 1 ||
+            w > NB_SIZE_MAX || h > NB_SIZE_MAX)
+            return -1;
+        out[n][0] = (int)w, out[n][1] = (int)h;
+        n++;
+        s = *end ? end + 1 : end;
+    }
+    return n > 0 ? n : -1;
 }
 
 /* procedural, a volume file (a path, or a name with an extension), or a

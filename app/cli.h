@@ -25,4 +25,11 @@ int nb_cli_load_volume(const char *spec, nb_volume **out);
 
 int nb_cli_render(int argc, char **argv);
 
+/* The lists perf/'s options take, e.g. "1,2,5-7", "0,0.5,1", "640x480,1280x720":
+ * whole numbers >= 0 (with a-b ranges), reals >= 0, image sizes within the
+ * limits.  The count, or -1 when s is empty, malformed or longer than max. */
+int nb_cli_int_list(const char *s, int *out, int max);
+int nb_cli_real_list(const char *s, double *out, int max);
+int nb_cli_size_list(const char *s, int (*out)[2], int max);
+
 #endif

@@ -30,40 +30,29 @@ static const char usage[] =
     "  --intervals I   embree (default) or slab: where camera rays' box intervals\n"
     "                  come from (the reference kernel always uses the slab)\n";
 
-static int parse_list(const char *s, int *out, int max)
-{
-    int n = 0;
-    while (*s && n < max) {
-        char *end;
-        long a = strtol(s, &end, 10), b = a;
-        if (end == s)
-            return -1;
-        if (*end == '-') {
-            s = end + 1;
-            b = strtol(s, &end, 10);
-            if (end == s)
-                return -1;
-        }
-        for (long v = a; v <= b && n < max; v++)
-            out[n++] = (int)v;
-        s = *end == ',' ? end + 1 : end;
-        if (*end && *end != ',')
-            return -1;
-    }
-    return n;
-}
-
 static int cmp_double(const void *a, const void *b)
 {
     double x = *(const double *)a, y = *(const double *)b;
     return (x > y) - (x < y);
 }
 
+enum { MAX_LIST = 8, MAX_RUNS = 64 };
+
+typedef struct options {
+    const char *volume;
+    int sizes[MAX_LIST][2], nsizes;
+    int modes[MAX_LIST], nmodes, threads[MAX_LIST], nthreads, tiles[MAX_LIST], ntiles;
+    const char *kernels[MAX_LIST];
+    int nkernels;
+    char kbuf[256];
+    int steps, lsteps, runs, slab;
+} options;
+
 typedef struct config {
     int mode, threads, tile, width, height;
     const char *kernel;
     nb_renderer *r;
-    double ms[64];
+    double ms[MAX_RUNS];
     uint64_t hash, samples;
 } config;
 
@@ -76,97 +65,95 @@ static uint64_t hash_image(const float *px, size_t n)
     return h;
 }
 
-int main(int argc, char **argv)
+/* 0 to go on, 1 after --help, 2 after a usage message. */
+static int parse(int argc, char **argv, options *o)
 {
-    const char *volume = "procedural";
-    int widths[8] = { 640 }, heights[8] = { 480 }, nsizes = 1, steps = 64, lsteps = 16, runs = 5;
-    int modes[8] = { 1, 2, 3, 4, 5, 6, 7 }, nmodes = 7, threads[8] = { 1, 2 }, nthreads = 2;
-    int tiles[8] = { 32 }, ntiles = 1, slab = 0;
-    const char *kernels[4] = { "scalar", "reference" };
-    int nkernels = 2;
+    *o = (options){ .volume = "procedural", .sizes = { { 640, 480 } }, .nsizes = 1,
+                    .modes = { 1, 2, 3, 4, 5, 6, 7 }, .nmodes = 7, .threads = { 1, 2 },
+                    .nthreads = 2, .tiles = { NB_TILE_DEFAULT }, .ntiles = 1,
+                    .kernels = { "scalar", "reference" }, .nkernels = 2, .steps = 64,
+                    .lsteps = 16, .runs = 5 };
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "sizes", 1, 0, 's' },
         { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' }, { "threads", 1, 0, 't' },
         { "tiles", 1, 0, 'T' }, { "steps", 1, 0, 'n' }, { "light-steps", 1, 0, 'l' },
         { "runs", 1, 0, 'r' }, { "intervals", 1, 0, 'i' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
-    char kbuf[256];
-    for (int o; (o = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
-        switch (o) {
-        case 'v': volume = optarg; break;
-        case 's':
-            nsizes = 0;
-            for (char *p = optarg; *p && nsizes < 8;) {
-                char *end;
-                widths[nsizes] = (int)strtol(p, &end, 10);
-                if (*end != 'x')
-                    return fputs(usage, stderr), 2;
-                heights[nsizes++] = (int)strtol(end + 1, &end, 10);
-                p = *end == ',' ? end + 1 : end;
-            }
+    int one[1];
+    for (int c; (c = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
+        int ok = 1;
+        switch (c) {
+        case 'v': o->volume = optarg; break;
+        case 's': ok = (o->nsizes = nb_cli_size_list(optarg, o->sizes, MAX_LIST)) > 0; break;
+        case 'n': ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->steps = one[0]) > 0; break;
+        case 'l': ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->lsteps = one[0]) > 0; break;
+        case 'r':
+            ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->runs = one[0]) >= 1 &&
+                 o->runs <= MAX_RUNS;
             break;
-        case 'n': steps = atoi(optarg); break;
-        case 'l': lsteps = atoi(optarg); break;
-        case 'r': runs = atoi(optarg); break;
         case 'i':
-            if (strcmp(optarg, "embree") && strcmp(optarg, "slab"))
-                return fputs(usage, stderr), 2;
-            slab = !strcmp(optarg, "slab");
+            ok = !strcmp(optarg, "embree") || !strcmp(optarg, "slab");
+            o->slab = !strcmp(optarg, "slab");
             break;
-        case 'm': nmodes = parse_list(optarg, modes, 8); break;
-        case 't': nthreads = parse_list(optarg, threads, 8); break;
-        case 'T': ntiles = parse_list(optarg, tiles, 8); break;
+        case 'm': ok = (o->nmodes = nb_cli_int_list(optarg, o->modes, MAX_LIST)) > 0; break;
+        case 't': ok = (o->nthreads = nb_cli_int_list(optarg, o->threads, MAX_LIST)) > 0; break;
+        case 'T': ok = (o->ntiles = nb_cli_int_list(optarg, o->tiles, MAX_LIST)) > 0; break;
         case 'k':
-            snprintf(kbuf, sizeof kbuf, "%s", optarg);
-            nkernels = 0;
-            for (char *s = strtok(kbuf, ","); s && nkernels < 4; s = strtok(NULL, ","))
-                kernels[nkernels++] = s;
+            snprintf(o->kbuf, sizeof o->kbuf, "%s", optarg);
+            o->nkernels = 0;
+            for (char *k = strtok(o->kbuf, ","); k && o->nkernels < MAX_LIST; k = strtok(NULL, ","))
+                o->kernels[o->nkernels++] = k;
+            ok = o->nkernels > 0;
             break;
-        case 'h': fputs(usage, stdout); return 0;
-        default: fputs(usage, stderr); return 2;
+        case 'h': fputs(usage, stdout); return 1;
+        default: ok = 0;
+        }
+        if (!ok) {
+            fprintf(stderr, "nimbus-frames: bad option or value\n%s", usage);
+            return 2;
         }
     }
-    int maxpx = 0;
-    for (int i = 0; i < nsizes; i++)
-        maxpx = widths[i] * heights[i] > maxpx ? widths[i] * heights[i] : maxpx;
-    if (nmodes <= 0 || nthreads <= 0 || ntiles <= 0 || runs < 1 || runs > 64 || maxpx < 1) {
-        fputs(usage, stderr);
-        return 2;
-    }
-    nb_volume *vol;
-    if (nb_cli_load_volume(volume, &vol))
-        return 1;
-    int ncfg = nsizes * nmodes * nkernels * nthreads * ntiles;
-    config *cfg = calloc((size_t)ncfg, sizeof *cfg);
-    float *px = malloc((size_t)maxpx * 4 * sizeof *px);
-    nb_err err;
+    return 0;
+}
+
+/* Every combination of the lists, each with its own renderer. */
+static int make_configs(const options *o, config *cfg)
+{
     int c = 0;
-    for (int z = 0; z < nsizes; z++)
-    for (int m = 0; m < nmodes; m++)
-        for (int k = 0; k < nkernels; k++)
-            for (int t = 0; t < nthreads; t++)
-                for (int s = 0; s < ntiles; s++, c++) {
-                    cfg[c] = (config){ .mode = modes[m], .kernel = kernels[k], .threads = threads[t],
-                                       .tile = tiles[s], .width = widths[z], .height = heights[z] };
-                    nb_renderer_desc d = { .threads = threads[t], .tile = tiles[s], .kernel = kernels[k],
-                                           .slab_intervals = slab };
-                    if (nb_renderer_create(&d, &cfg[c].r, &err) != NB_OK) {
-                        fprintf(stderr, "nimbus-frames: %s\n", err.msg);
-                        return 1;
+    nb_err err;
+    for (int z = 0; z < o->nsizes; z++)
+        for (int m = 0; m < o->nmodes; m++)
+            for (int k = 0; k < o->nkernels; k++)
+                for (int t = 0; t < o->nthreads; t++)
+                    for (int s = 0; s < o->ntiles; s++, c++) {
+                        cfg[c] = (config){ .mode = o->modes[m], .kernel = o->kernels[k],
+                                           .threads = o->threads[t], .tile = o->tiles[s],
+                                           .width = o->sizes[z][0], .height = o->sizes[z][1] };
+                        nb_renderer_desc d = { .threads = o->threads[t], .tile = o->tiles[s],
+                                               .kernel = o->kernels[k], .slab_intervals = o->slab };
+                        if (nb_renderer_create(&d, &cfg[c].r, &err) != NB_OK) {
+                            fprintf(stderr, "nimbus-frames: %s\n", err.msg);
+                            return -1;
+                        }
                     }
-                }
-    printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n", volume, steps,
-           lsteps, slab ? "the slab test" : "Embree", runs);
-    for (int run = 0; run < runs; run++)
-        for (c = 0; c < ncfg; c++) {
+    return 0;
+}
+
+/* Every configuration once per run, interleaved; the frame time is the
+ * renderer's (nb_frame_stats.ms). */
+static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, float *px)
+{
+    nb_err err;
+    for (int run = 0; run < o->runs; run++)
+        for (int c = 0; c < ncfg; c++) {
             nb_scene sc;
             nb_scene_defaults(&sc, cfg[c].mode);
             sc.volume = vol;
             sc.width = cfg[c].width, sc.height = cfg[c].height;
-            sc.steps = steps, sc.light_steps = lsteps;
+            sc.steps = o->steps, sc.light_steps = o->lsteps;
             if (nb_render(cfg[c].r, &sc, px, &err) != NB_OK) {
                 fprintf(stderr, "nimbus-frames: %s\n", err.msg);
-                return 1;
+                return -1;
             }
             nb_frame_stats fs;
             nb_renderer_stats(cfg[c].r, &fs);
@@ -176,17 +163,23 @@ int main(int argc, char **argv)
                 cfg[c].hash = hash_image(px, (size_t)sc.width * sc.height * 4);
             }
         }
-    for (c = 0; c < ncfg; c++)
+    return 0;
+}
+
+static void print_table(config *cfg, int ncfg, int runs)
+{
+    for (int c = 0; c < ncfg; c++)
         qsort(cfg[c].ms, (size_t)runs, sizeof cfg[c].ms[0], cmp_double);
     printf("| size | mode | kernel | threads | tile | median ms | min | max | G samples/s | "
            "vs scalar | vs 1 thread | image hash |\n");
     printf("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
-    for (c = 0; c < ncfg; c++) {
+    for (int c = 0; c < ncfg; c++) {
         const config *x = &cfg[c];
         double med = x->ms[runs / 2], vs_scalar = 0, vs_one = 0;
         for (int o = 0; o < ncfg; o++) {
             const config *y = &cfg[o];
-            if (y->mode != x->mode || y->width != x->width || y->tile != x->tile)
+            if (y->mode != x->mode || y->width != x->width || y->height != x->height ||
+                y->tile != x->tile)
                 continue;
             if (!strcmp(y->kernel, "scalar") && y->threads == x->threads)
                 vs_scalar = y->ms[runs / 2] / med;
@@ -199,10 +192,37 @@ int main(int argc, char **argv)
         if (vs_scalar > 0) printf("%.2f | ", vs_scalar); else printf("- | ");
         if (vs_one > 0) printf("%.2f | ", vs_one); else printf("- | ");
         printf("%016llx |\n", (unsigned long long)x->hash);
-        nb_renderer_destroy(x->r);
     }
+}
+
+int main(int argc, char **argv)
+{
+    options o;
+    int rc = parse(argc, argv, &o);
+    if (rc)
+        return rc == 1 ? 0 : rc;
+    int maxpx = 0;
+    for (int i = 0; i < o.nsizes; i++)
+        maxpx = o.sizes[i][0] * o.sizes[i][1] > maxpx ? o.sizes[i][0] * o.sizes[i][1] : maxpx;
+    int ncfg = o.nsizes * o.nmodes * o.nkernels * o.nthreads * o.ntiles;
+    nb_volume *vol = NULL;
+    config *cfg = calloc((size_t)ncfg, sizeof *cfg);
+    float *px = malloc((size_t)maxpx * 4 * sizeof *px);
+    rc = 1;
+    if (!cfg || !px)
+        fprintf(stderr, "nimbus-frames: out of memory\n");
+    else if (nb_cli_load_volume(o.volume, &vol) == 0 && make_configs(&o, cfg) == 0) {
+        printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n",
+               o.volume, o.steps, o.lsteps, o.slab ? "the slab test" : "Embree", o.runs);
+        if (run_all(&o, vol, cfg, ncfg, px) == 0) {
+            print_table(cfg, ncfg, o.runs);
+            rc = 0;
+        }
+    }
+    for (int c = 0; cfg && c < ncfg; c++)
+        nb_renderer_destroy(cfg[c].r);
     free(cfg);
     free(px);
     nb_volume_destroy(vol);
-    return 0;
+    return rc;
 }

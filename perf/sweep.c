@@ -54,30 +54,6 @@ typedef struct sweep {
     float *ref, *img;
 } sweep;
 
-static int parse_list(const char *s, int *out, int max)
-{
-    int n = 0;
-    for (char *end; *s && n < max; s = *end ? end + 1 : end) {
-        long v = strtol(s, &end, 10);
-        if (end == s || v < 0 || (*end && *end != ','))
-            return -1;
-        out[n++] = (int)v;
-    }
-    return n;
-}
-
-static int parse_dlist(const char *s, double *out, int max)
-{
-    int n = 0;
-    for (char *end; *s && n < max; s = *end ? end + 1 : end) {
-        double v = strtod(s, &end);
-        if (end == s || !(v >= 0) || (*end && *end != ','))
-            return -1;
-        out[n++] = v;
-    }
-    return n;
-}
-
 static int cmp(const void *a, const void *b)
 {
     double x = *(const double *)a, y = *(const double *)b;
@@ -317,14 +293,19 @@ static int scaling(sweep *sw)
     return 0;
 }
 
-int main(int argc, char **argv)
+typedef struct options {
+    const char *volume, *out;
+    int mode, w, h, ns[16], nn, ms[16], nm, ref_n, ref_m, hn, hm, scaling;
+    double lods[8], tol;
+    int nl;
+} options;
+
+/* 0 to go on, 1 after --help, 2 after a usage message. */
+static int parse(int argc, char **argv, options *o, sweep *sw)
 {
-    const char *volume = "procedural", *out = ".";
-    int mode = 5, w = 320, h = 240, ns[16] = { 8, 16, 32, 64, 128, 256 }, nn = 6;
-    int ms[16] = { 4, 8, 16, 32 }, nm = 4, ref_n = 0, ref_m = 0, hn = 64, hm = 16, do_scaling = 0;
-    double lods[8] = { 0, 1, 2 }, tol = 1e-3;
-    int nl = 3;
-    sweep sw = { .kernel = "auto", .threads = -1, .runs = 5 };
+    *o = (options){ .volume = "procedural", .out = ".", .mode = 5, .w = 320, .h = 240,
+                    .ns = { 8, 16, 32, 64, 128, 256 }, .nn = 6, .ms = { 4, 8, 16, 32 }, .nm = 4,
+                    .hn = 64, .hm = 16, .lods = { 0, 1, 2 }, .nl = 3, .tol = 1e-3 };
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "mode", 1, 0, 'k' }, { "size", 1, 0, 's' },
         { "kernel", 1, 0, 'K' }, { "threads", 1, 0, 't' }, { "runs", 1, 0, 'r' },
@@ -332,25 +313,38 @@ int main(int argc, char **argv)
         { "ref-n", 1, 0, 'N' }, { "ref-m", 1, 0, 'M' }, { "heatmap", 1, 0, 'H' },
         { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
-    for (int o; (o = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
+    int one[1], size[1][2];
+    double tol[1];
+    for (int c; (c = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
         int ok = 1;
-        switch (o) {
-        case 'v': volume = optarg; break;
-        case 'k': mode = atoi(optarg); ok = mode >= 1 && mode <= 7; break;
-        case 's': ok = sscanf(optarg, "%dx%d", &w, &h) == 2 && w > 0 && h > 0; break;
-        case 'K': sw.kernel = optarg; break;
-        case 't': sw.threads = atoi(optarg); break;
-        case 'r': sw.runs = atoi(optarg); ok = sw.runs >= 1 && sw.runs <= 64; break;
-        case 'n': ok = (nn = parse_list(optarg, ns, 16)) > 0; break;
-        case 'm': ok = (nm = parse_list(optarg, ms, 16)) > 0; break;
-        case 'l': ok = (nl = parse_dlist(optarg, lods, 8)) >= 0; break;
-        case 'T': tol = atof(optarg); ok = tol > 0; break;
-        case 'N': ref_n = atoi(optarg); ok = ref_n > 0; break;
-        case 'M': ref_m = atoi(optarg); ok = ref_m > 0; break;
-        case 'H': ok = sscanf(optarg, "%d/%d", &hn, &hm) == 2; break;
-        case 'o': out = optarg; break;
-        case 'S': do_scaling = 1; break;
-        case 'h': fputs(usage, stdout); return 0;
+        switch (c) {
+        case 'v': o->volume = optarg; break;
+        case 'k':
+            ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->mode = one[0]) >= NB_MODE_MIN &&
+                 o->mode <= NB_MODE_MAX;
+            break;
+        case 's':
+            ok = nb_cli_size_list(optarg, size, 1) == 1;
+            o->w = size[0][0], o->h = size[0][1];
+            break;
+        case 'K': sw->kernel = optarg; break;
+        case 't':
+            ok = nb_cli_int_list(optarg, one, 1) == 1 && one[0] <= NB_THREADS_MAX;
+            sw->threads = one[0];
+            break;
+        case 'r':
+            ok = nb_cli_int_list(optarg, one, 1) == 1 && (sw->runs = one[0]) >= 1 && sw->runs <= 64;
+            break;
+        case 'n': ok = (o->nn = nb_cli_int_list(optarg, o->ns, 16)) > 0; break;
+        case 'm': ok = (o->nm = nb_cli_int_list(optarg, o->ms, 16)) > 0; break;
+        case 'l': ok = (o->nl = nb_cli_real_list(optarg, o->lods, 8)) > 0; break;
+        case 'T': ok = nb_cli_real_list(optarg, tol, 1) == 1 && (o->tol = tol[0]) > 0; break;
+        case 'N': ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->ref_n = one[0]) > 0; break;
+        case 'M': ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->ref_m = one[0]) > 0; break;
+        case 'H': ok = sscanf(optarg, "%d/%d", &o->hn, &o->hm) == 2 && o->hn > 0 && o->hm > 0; break;
+        case 'o': o->out = optarg; break;
+        case 'S': o->scaling = 1; break;
+        case 'h': fputs(usage, stdout); return 1;
         default: ok = 0;
         }
         if (!ok) {
@@ -358,60 +352,53 @@ int main(int argc, char **argv)
             return 2;
         }
     }
-    if (nb_cli_load_volume(volume, &sw.vol))
-        return 1;
-    nb_scene_defaults(&sw.base, mode);
-    sw.base.volume = sw.vol;
-    sw.base.width = w, sw.base.height = h;
-    /* --scaling renders up to 1920 x 1080 whatever --size says */
-    size_t px = do_scaling ? (size_t)1920 * 1080 : (size_t)w * h;
-    sw.ref = malloc(px * 4 * sizeof(float));
-    sw.img = malloc(px * 4 * sizeof(float));
-    if (!sw.ref || !sw.img) {
-        fprintf(stderr, "nimbus-sweep: out of memory\n");
-        return 1;
-    }
-    printf("nimbus-sweep: volume %s, stage %d, %dx%d, kernel %s\n", volume, mode, w, h, sw.kernel);
-    if (do_scaling)
-        return scaling(&sw);
-    mkdir(out, 0777);
+    return 0;
+}
 
-    /* 1. the converged reference */
-    nb_scene rs = sw.base;
-    if (ref_n && ref_m) {
-        rs.steps = ref_n, rs.light_steps = ref_m;
+/* 1. The converged reference into sw->ref; rs gets its step counts. */
+static int reference(sweep *sw, const options *o, nb_scene *rs)
+{
+    *rs = sw->base;
+    if (o->ref_n && o->ref_m) {
+        rs->steps = o->ref_n, rs->light_steps = o->ref_m;
     } else {
-        printf("searching for the converged step counts (tol %.1e, kernel %s):\n", tol, sw.kernel);
-        rs.steps = 64, rs.light_steps = 16;
-        if (converge(&sw, &rs, &rs.steps, 16384, tol, "N") ||
-            (mode >= 5 && converge(&sw, &rs, &rs.light_steps, 4096, tol, "M")))
-            return 1;
+        printf("searching for the converged step counts (tol %.1e, kernel %s):\n", o->tol,
+               sw->kernel);
+        rs->steps = 64, rs->light_steps = 16;
+        if (converge(sw, rs, &rs->steps, 16384, o->tol, "N") ||
+            (o->mode >= 5 && converge(sw, rs, &rs->light_steps, 4096, o->tol, "M")))
+            return -1;
     }
-    printf("reference: N=%d M=%d, double-precision kernel\n", rs.steps, rs.light_steps);
+    printf("reference: N=%d M=%d, double-precision kernel\n", rs->steps, rs->light_steps);
     nb_frame_stats fs;
-    if (frame(&rs, "reference", sw.threads, 1, sw.ref, NULL, &fs))
-        return 1;
+    return frame(rs, "reference", sw->threads, 1, sw->ref, NULL, &fs);
+}
 
-    /* 2. the sweep */
+/* 2. The sweep over N x M, then the shadow LODs at 64/16; the count. */
+static int sweep_points(sweep *sw, const options *o, point *pts)
+{
     int np = 0;
-    point *pts = calloc((size_t)(nn * nm + nl), sizeof *pts);
-    for (int i = 0; i < nn; i++)
-        for (int j = 0; j < (mode >= 5 ? nm : 1); j++)
-            if (measure(&sw, ns[i], mode >= 5 ? ms[j] : 16, 0, &pts[np++]))
-                return 1;
-    int nsweep = np;
-    for (int i = 0; i < nl && mode >= 5; i++)
-        if (lods[i] > 0 && measure(&sw, 64, 16, lods[i], &pts[np++]))
-            return 1;
-    mark_pareto(pts, nsweep);
+    for (int i = 0; i < o->nn; i++)
+        for (int j = 0; j < (o->mode >= 5 ? o->nm : 1); j++)
+            if (measure(sw, o->ns[i], o->mode >= 5 ? o->ms[j] : 16, 0, &pts[np++]))
+                return -1;
+    mark_pareto(pts, np);
+    for (int i = 0; i < o->nl && o->mode >= 5; i++)
+        if (o->lods[i] > 0 && measure(sw, 64, 16, o->lods[i], &pts[np++]))
+            return -1;
+    return np;
+}
 
-    /* 3. the outputs */
+/* 3. The CSV, the table, the plot. */
+static int write_points(const options *o, const point *pts, int np, const nb_scene *rs,
+                        const char *kernel)
+{
     char path[1100];
-    snprintf(path, sizeof path, "%s/sweep.csv", out);
+    snprintf(path, sizeof path, "%s/sweep.csv", o->out);
     FILE *csv = fopen(path, "w");
     if (!csv) {
         fprintf(stderr, "nimbus-sweep: cannot write %s\n", path);
-        return 1;
+        return -1;
     }
     fprintf(csv, "N,M,lod,ms_median,ms_min,ms_max,gsamples_per_s,max_abs_error,rms_error,psnr_db,pareto\n");
     printf("\n| N | M | LOD | ms (median) | min | max | G samples/s | max abs error | RMS error | PSNR dB | Pareto |\n"
@@ -424,33 +411,84 @@ int main(int argc, char **argv)
                p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
                p->pareto ? "*" : "");
     }
-    fclose(csv);
+    if (fclose(csv) != 0) {
+        fprintf(stderr, "nimbus-sweep: cannot write %s\n", path);
+        return -1;
+    }
     char title[256];
-    snprintf(title, sizeof title, "%s, stage %d, %dx%d, kernel %s; reference N=%d M=%d", volume,
-             mode, w, h, sw.kernel, rs.steps, rs.light_steps);
-    if (system("command -v gnuplot >/dev/null 2>&1") == 0) {
-        if (write_plot(out, pts, np, title) != 0)
-            fprintf(stderr, "nimbus-sweep: gnuplot failed; the CSV is in %s\n", out);
-        else
-            printf("\nplot: %s/sweep.png\n", out);
-    } else {
-        printf("\nno gnuplot: no plot (apt-get install gnuplot-nox); the CSV is in %s\n", out);
-    }
+    snprintf(title, sizeof title, "%s, stage %d, %dx%d, kernel %s; reference N=%d M=%d", o->volume,
+             o->mode, o->w, o->h, kernel, rs->steps, rs->light_steps);
+    if (system("command -v gnuplot >/dev/null 2>&1") != 0)
+        printf("\nno gnuplot: no plot (apt-get install gnuplot-nox); the CSV is in %s\n", o->out);
+    else if (write_plot(o->out, pts, np, title) != 0)
+        fprintf(stderr, "nimbus-sweep: gnuplot failed; the CSV is in %s\n", o->out);
+    else
+        printf("\nplot: %s/sweep.png\n", o->out);
+    return 0;
+}
+
+/* The error image of the --heatmap point. */
+static int heatmap(sweep *sw, const options *o)
+{
     point hp;
-    float *heat = malloc((size_t)w * h * sizeof *heat);
-    if (measure(&sw, hn, hm, 0, &hp) == 0) {
-        compare(sw.img, sw.ref, w * h, heat);
-        nb_err err;
-        snprintf(path, sizeof path, "%s/heatmap.png", out);
-        if (nb_report_heatmap(path, heat, w, h, hp.e.max, &err) == 0)
-            printf("error image of N=%d M=%d (0 .. %.3g): %s\n", hn, hm, hp.e.max, path);
-        else
-            fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
+    float *heat = malloc((size_t)o->w * o->h * sizeof *heat);
+    if (!heat || measure(sw, o->hn, o->hm, 0, &hp) != 0) {
+        free(heat);
+        return -1;
     }
+    compare(sw->img, sw->ref, o->w * o->h, heat);
+    nb_err err;
+    char path[1100];
+    snprintf(path, sizeof path, "%s/heatmap.png", o->out);
+    int rc = nb_report_heatmap(path, heat, o->w, o->h, hp.e.max, &err);
+    if (rc == 0)
+        printf("error image of N=%d M=%d (0 .. %.3g): %s\n", o->hn, o->hm, hp.e.max, path);
+    else
+        fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
     free(heat);
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    options o;
+    sweep sw = { .kernel = "auto", .threads = -1, .runs = 5 };
+    int rc = parse(argc, argv, &o, &sw);
+    if (rc)
+        return rc == 1 ? 0 : rc;
+    /* --scaling renders up to 1920 x 1080 whatever --size says */
+    size_t px = o.scaling ? (size_t)1920 * 1080 : (size_t)o.w * o.h;
+    sw.ref = malloc(px * 4 * sizeof(float));
+    sw.img = malloc(px * 4 * sizeof(float));
+    point *pts = calloc((size_t)(o.nn * o.nm + o.nl), sizeof *pts);
+    rc = 1;
+    if (!sw.ref || !sw.img || !pts) {
+        fprintf(stderr, "nimbus-sweep: out of memory\n");
+        goto done;
+    }
+    if (nb_cli_load_volume(o.volume, &sw.vol))
+        goto done;
+    nb_scene_defaults(&sw.base, o.mode);
+    sw.base.volume = sw.vol;
+    sw.base.width = o.w, sw.base.height = o.h;
+    printf("nimbus-sweep: volume %s, stage %d, %dx%d, kernel %s\n", o.volume, o.mode, o.w, o.h,
+           sw.kernel);
+    if (o.scaling) {
+        rc = scaling(&sw);
+        goto done;
+    }
+    mkdir(o.out, 0777);
+    nb_scene rs;
+    int np;
+    if (reference(&sw, &o, &rs) != 0 || (np = sweep_points(&sw, &o, pts)) < 0 ||
+        write_points(&o, pts, np, &rs, sw.kernel) != 0)
+        goto done;
+    heatmap(&sw, &o); /* a missing error image is said, not fatal */
+    rc = 0;
+done:
     free(pts);
     free(sw.ref);
     free(sw.img);
     nb_volume_destroy(sw.vol);
-    return 0;
+    return rc;
 }

@@ -138,6 +138,10 @@ typedef struct nb_scene {
 /* Fills s with SPEC.md's defaults for `mode` (coefficients depend on it). */
 void nb_scene_defaults(nb_scene *s, int mode);
 
+/* 1 when every field of a and b is equal (not memcmp: nb_scene has padding).
+ * A field added to nb_scene must be added here. */
+int nb_scene_equal(const nb_scene *a, const nb_scene *b);
+
 /* L = normalize(cos t, 1, sin t). */
 void nb_light_dir_at(double t, double dir[3]);
 

@@ -153,3 +153,20 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
         return nb_fail(err, NB_ERR_ARG, "field of view must be between 0 and 180 degrees");
     return NB_OK;
 }
+
+static int same3(const double a[3], const double b[3])
+{
+    return a[0] == b[0] && a[1] == b[1] && a[2] == b[2];
+}
+
+int nb_scene_equal(const nb_scene *a, const nb_scene *b)
+{
+    return a->volume == b->volume && a->mode == b->mode && a->width == b->width &&
+           a->height == b->height && a->steps == b->steps && a->light_steps == b->light_steps &&
+           same3(a->absorption, b->absorption) && same3(a->scattering, b->scattering) &&
+           same3(a->light_color, b->light_color) && same3(a->ambient, b->ambient) &&
+           same3(a->background, b->background) && same3(a->light_dir, b->light_dir) &&
+           a->shadow_lod == b->shadow_lod && a->composite == b->composite &&
+           a->distance == b->distance && a->pitch == b->pitch && a->yaw == b->yaw &&
+           a->fov == b->fov;
+}

@@ -57,6 +57,7 @@ typedef struct viewer {
     int paused, overlay, help, mode, steps, lsteps;
     double last_input, drag_x, drag_y;
     int dragging, saves;
+    int glfw, sync, running; /* what open_viewer got to: for close_viewer */
     uint8_t *px8;         /* the blitted frame, window-sized, bottom row first (GL's) */
     int px_w, px_h;
     int *xmap, map_iw, map_fw; /* preview column of each window column */
@@ -369,7 +370,7 @@ static void post(viewer *v, const nb_scene *s, int scale)
 {
     shared *sh = &v->sh;
     pthread_mutex_lock(&sh->lock);
-    if (memcmp(&sh->want, s, sizeof *s) || sh->want_scale != scale) {
+    if (!nb_scene_equal(&sh->want, s) || sh->want_scale != scale) {
         sh->want = *s;
         sh->want_scale = scale;
         sh->want_gen++;
@@ -378,25 +379,27 @@ static void post(viewer *v, const nb_scene *s, int scale)
     pthread_mutex_unlock(&sh->lock);
 }
 
-int nb_viewer_main(int argc, char **argv)
+static const char view_usage[] =
+    "usage: nimbus view [render's scene options] [--script CMDS]\n"
+    "\n"
+    "An interactive window on the scene; H in the window lists the keys.\n"
+    "  --script CMDS   commands for tests and measurements, ';'-separated:\n"
+    "                  pause, overlay=off, key=GLFW_KEY, yaw=DEG, pitch=DEG,\n"
+    "                  distance=D, resize=WxH, wait (for the full frame),\n"
+    "                  screenshot=FILE.png, orbit=SECONDS, report, quit\n"
+    "\nThe scene options, as for nimbus render (-o, --trace and --cost-map do\n"
+    "nothing here):\n\n";
+
+/* The viewer's own option, then render's scene options: as nb_cli_parse. */
+static int parse_args(viewer *v, int argc, char **argv)
 {
-    viewer *v = calloc(1, sizeof *v);
-    if (!v)
-        return 1;
-    /* the viewer's own option, then render's scene options */
     char **args = calloc((size_t)argc + 1, sizeof *args);
+    if (!args)
+        return 1;
     int n = 0;
     for (int i = 0; i < argc; i++) {
         if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h"))
-            fputs("usage: nimbus view [render's scene options] [--script CMDS]\n"
-                  "\n"
-                  "An interactive window on the scene; H in the window lists the keys.\n"
-                  "  --script CMDS   commands for tests and measurements, ';'-separated:\n"
-                  "                  pause, overlay=off, key=GLFW_KEY, yaw=DEG, pitch=DEG,\n"
-                  "                  distance=D, resize=WxH, wait (for the full frame),\n"
-                  "                  screenshot=FILE.png, orbit=SECONDS, report, quit\n"
-                  "\nThe scene options, as for nimbus render (-o, --trace and --cost-map do\n"
-                  "nothing here):\n\n", stdout);
+            fputs(view_usage, stdout);
         if (!strcmp(argv[i], "--script") && i + 1 < argc)
             v->script = argv[++i];
         else
@@ -404,20 +407,19 @@ int nb_viewer_main(int argc, char **argv)
     }
     int rc = nb_cli_parse(n, args, &v->c);
     free(args);
-    if (rc) {
-        free(v);
-        return rc < 0 ? 0 : rc;
-    }
-    if ((rc = nb_cli_load_volume(v->c.volume, &v->vol))) {
-        free(v);
+    return rc;
+}
+
+/* The volume, the renderer, the window and its callbacks. */
+static int open_viewer(viewer *v)
+{
+    int rc = nb_cli_load_volume(v->c.volume, &v->vol);
+    if (rc)
         return rc;
-    }
     nb_err err;
     nb_renderer_desc rd = { .threads = v->c.threads, .tile = v->c.tile, .kernel = v->c.kernel };
     if (nb_renderer_create(&rd, &v->r, &err) != NB_OK) {
         fprintf(stderr, "nimbus view: %s\n", err.msg);
-        nb_volume_destroy(v->vol);
-        free(v);
         return 2;
     }
     if (!glfwInit()) {
@@ -425,18 +427,12 @@ int nb_viewer_main(int argc, char **argv)
         glfwGetError(&msg);
         fprintf(stderr, "nimbus view: cannot open a window (%s); is DISPLAY set? "
                 "Under no display, try xvfb-run\n", msg ? msg : "no display");
-        nb_renderer_destroy(v->r);
-        nb_volume_destroy(v->vol);
-        free(v);
         return 1;
     }
+    v->glfw = 1;
     v->win = glfwCreateWindow(v->c.scene.width, v->c.scene.height, "nimbus", NULL, NULL);
     if (!v->win) {
         fprintf(stderr, "nimbus view: cannot create an OpenGL window\n");
-        glfwTerminate();
-        nb_renderer_destroy(v->r);
-        nb_volume_destroy(v->vol);
-        free(v);
         return 1;
     }
     glfwMakeContextCurrent(v->win);
@@ -451,7 +447,67 @@ int nb_viewer_main(int argc, char **argv)
     v->overlay = 1;
     pthread_mutex_init(&v->sh.lock, NULL);
     pthread_cond_init(&v->sh.wake, NULL);
-    pthread_create(&v->thread, NULL, render_main, v);
+    v->sync = 1;
+    if (pthread_create(&v->thread, NULL, render_main, v) != 0) {
+        fprintf(stderr, "nimbus view: cannot start the render thread\n");
+        return 1;
+    }
+    v->running = 1;
+    return 0;
+}
+
+/* The script's measured turn (orbit=SECONDS), as if D were held. */
+static void orbit(viewer *v, double t, double dt)
+{
+    if (v->orbit_until <= 0)
+        return;
+    if (t < v->orbit_until) {
+        v->yaw += 2 * dt;
+        v->last_input = t;
+        return;
+    }
+    double secs = t - v->orbit_start;
+    printf("moving: %d frames in %.2f s = %.1f fps shown, preview 1/%d, last full "
+           "frame %.1f ms; main thread blitting %.1f ms a frame (%.0f%% of one core)\n",
+           v->orbit_frames, secs, v->orbit_frames / secs, v->orbit_scale, v->sh.full_ms,
+           1e3 * v->orbit_blit_s / (v->orbit_frames ? v->orbit_frames : 1),
+           100 * v->orbit_blit_s / secs);
+    v->orbit_until = 0;
+    v->script_wait = 1;
+}
+
+/* Shows the newest frame if there is one (or the current one again when
+ * the script waits for it: a screenshot reads the frame just drawn) and
+ * runs the script.  Returns 1 to quit; *fresh says a new frame was shown. */
+static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
+{
+    pthread_mutex_lock(&v->sh.lock);
+    *fresh = v->sh.img_gen != v->shown_gen;
+    /* the full frame of exactly the current state is on hand */
+    int full_now = v->sh.img && v->sh.img_scale == 1 && nb_scene_equal(&v->sh.img_scene, s);
+    pthread_mutex_unlock(&v->sh.lock);
+    if (!*fresh && !(full_now && v->script_wait))
+        return v->script_wait ? 0 : script_step(v, 0);
+    if (*fresh) {
+        double ft = now_s();
+        v->orbit_frames++;
+        v->orbit_scale = v->sh.img_scale;
+        v->fps = v->fps_t > 0 ? 1.0 / fmax(ft - v->fps_t, 1e-6) : 0;
+        v->fps_t = ft;
+    }
+    double b0 = now_s();
+    blit(v, fw, fh);
+    glFinish();
+    if (v->orbit_until > 0)
+        v->orbit_blit_s += now_s() - b0;
+    int quit = script_step(v, full_now);
+    glfwSwapBuffers(v->win);
+    return quit;
+}
+
+/* The main thread's loop: input, camera and light, requests, blits. */
+static void run(viewer *v)
+{
     int quit = script_step(v, 0); /* the script's set-up runs before the light moves */
     double last = now_s();
     int idle = 0;
@@ -461,21 +517,7 @@ int nb_viewer_main(int argc, char **argv)
         double t = now_s(), dt = t - last;
         last = t;
         held_keys(v, dt);
-        if (v->orbit_until > 0) { /* the script's measured turn, as if D were held */
-            if (t < v->orbit_until) {
-                v->yaw += 2 * dt;
-                v->last_input = t;
-            } else {
-                double secs = t - v->orbit_start;
-                printf("moving: %d frames in %.2f s = %.1f fps shown, preview 1/%d, last full "
-                       "frame %.1f ms; main thread blitting %.1f ms a frame (%.0f%% of one core)\n",
-                       v->orbit_frames, secs, v->orbit_frames / secs, v->orbit_scale, v->sh.full_ms,
-                       1e3 * v->orbit_blit_s / (v->orbit_frames ? v->orbit_frames : 1),
-                       100 * v->orbit_blit_s / secs);
-                v->orbit_until = 0;
-                v->script_wait = 1;
-            }
-        }
+        orbit(v, t, dt);
         if (!v->paused)
             v->light_t += dt;
         int moving = t - v->last_input < 0.15 || !v->paused;
@@ -485,48 +527,47 @@ int nb_viewer_main(int argc, char **argv)
         scene_now(v, fw > 0 ? fw : 1, fh > 0 ? fh : 1, &s);
         /* a preview's scale: about 30 ms at the last full frame's cost */
         double full = v->sh.full_ms;
-        int scale = !moving ? 1 : full > 120 ? 4 : full > 30 ? 2 : 1;
-        post(v, &s, scale);
-        pthread_mutex_lock(&v->sh.lock);
-        int fresh = v->sh.img_gen != v->shown_gen;
-        /* the full frame of exactly the current state is on hand */
-        int full_now = v->sh.img && v->sh.img_scale == 1 && !memcmp(&v->sh.img_scene, &s, sizeof s);
-        pthread_mutex_unlock(&v->sh.lock);
-        /* Blit only a new frame, or the current one again when the script
-         * waits for it (a screenshot reads the frame just drawn). */
-        int screenshot_due = full_now && v->script_wait;
-        if (fresh || screenshot_due) {
-            if (fresh) {
-                double ft = now_s();
-                v->orbit_frames++;
-                v->orbit_scale = v->sh.img_scale;
-                v->fps = v->fps_t > 0 ? 1.0 / fmax(ft - v->fps_t, 1e-6) : 0;
-                v->fps_t = ft;
-            }
-            double b0 = now_s();
-            blit(v, fw, fh);
-            glFinish();
-            if (v->orbit_until > 0)
-                v->orbit_blit_s += now_s() - b0;
-            quit = script_step(v, full_now);
-            glfwSwapBuffers(v->win);
-        } else if (!v->script_wait) {
-            quit = script_step(v, 0);
-        }
+        post(v, &s, !moving ? 1 : full > 120 ? 4 : full > 30 ? 2 : 1);
+        int fresh;
+        quit = show(v, &s, fw, fh, &fresh);
         idle = !moving && !fresh && !v->script;
     }
-    pthread_mutex_lock(&v->sh.lock);
-    v->sh.quit = 1;
-    pthread_cond_signal(&v->sh.wake);
-    pthread_mutex_unlock(&v->sh.lock);
-    pthread_join(v->thread, NULL);
-    glfwDestroyWindow(v->win);
-    glfwTerminate();
+}
+
+/* Undoes what open_viewer did, however far it got. */
+static void close_viewer(viewer *v)
+{
+    if (v->running) {
+        pthread_mutex_lock(&v->sh.lock);
+        v->sh.quit = 1;
+        pthread_cond_signal(&v->sh.wake);
+        pthread_mutex_unlock(&v->sh.lock);
+        pthread_join(v->thread, NULL);
+    }
+    if (v->sync) {
+        pthread_cond_destroy(&v->sh.wake);
+        pthread_mutex_destroy(&v->sh.lock);
+    }
+    if (v->win)
+        glfwDestroyWindow(v->win);
+    if (v->glfw)
+        glfwTerminate();
     free(v->sh.img);
     free(v->px8);
     free(v->xmap);
     nb_renderer_destroy(v->r);
     nb_volume_destroy(v->vol);
     free(v);
-    return 0;
+}
+
+int nb_viewer_main(int argc, char **argv)
+{
+    viewer *v = calloc(1, sizeof *v);
+    if (!v)
+        return 1;
+    int rc = parse_args(v, argc, argv);
+    if (rc == 0 && (rc = open_viewer(v)) == 0)
+        run(v);
+    close_viewer(v);
+    return rc < 0 ? 0 : rc;
 }
