@@ -22,7 +22,7 @@ static const char usage[] =
     "\n"
     "Renders one frame of a volume and writes it as PNG or OpenEXR.\n"
     "\n"
-    "Stage and medium (defaults are SPEC.md's, by mode):\n"
+    "Stage and medium (defaults are docs/spec.md's, by mode):\n"
     "  --mode K             stage 1..7: 1 thickness, 2 constant absorption, 3 mid-point\n"
     "                       sample, 4 absorption march, 5 single scattering, 6 + ambient,\n"
     "                       7 chromatic (default 5)\n"
@@ -480,10 +480,12 @@ int nb_cli_render(int argc, char **argv)
             v[i] = (float)ex.cost[i];
             top = ex.cost[i] > top ? ex.cost[i] : top;
         }
+        if (!v)
+            snprintf(err.msg, sizeof err.msg, "out of memory for the cost map");
         int bad_map = !v || nb_report_heatmap(c.cost_map, v, c.scene.width, c.scene.height, top, &err);
         free(v);
         if (bad_map) {
-            fprintf(stderr, "nimbus: %s\n", v ? err.msg : "out of memory for the cost map");
+            fprintf(stderr, "nimbus: %s\n", err.msg);
             goto done;
         }
         if (!c.quiet)

@@ -2,7 +2,7 @@
  * vocabulary (simd_scalar.h, simd_avx2.h, simd_avx512.h) and compiled once
  * per ISA: march_w1.c, march_avx2.c, march_avx512.c.
  *
- * It mirrors the reference (reference.c), SPEC.md's definitions, in
+ * It mirrors the reference (reference.c), docs/spec.md's definitions, in
  * float: the texel-centre rule and clamping (sample_level), mip blending
  * (sample_lod), the light ray's exit (light_depth), the stages and the
  * compositing (march).  tests/test_stages.c, test_sample.c,
@@ -85,7 +85,7 @@ INLINE vf sample_level(const nb_klevel *l, const vf p[3])
     if (l->u8) {
         /* x and x+1 are neighbouring bytes: one 16-bit load gives both.
          * Scalar loads packed into vectors: as fast as hardware gathers or
-         * faster here (shared/FACTS.md, and measured again for this
+         * faster here (docs/measurements.md, and measured again for this
          * kernel); at width 8 as fast as the 8-byte pack, which costs 8
          * bytes a texel, so the pack is read at width 16 only. */
         int32_t id[W], w[4][W];
@@ -282,7 +282,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
 }
 
 /* Stages 5..7: color = sigma_s / 4pi (Lc sun + La sky) per channel, then
- * SPEC.md's compositing: physical, course, or stage 7's by hand. */
+ * docs/spec.md's compositing: physical, course, or stage 7's by hand. */
 INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE,
                       const int CHROMA, vf out[4])
 {

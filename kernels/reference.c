@@ -1,7 +1,7 @@
 /* reference.c: the double-precision kernel, the oracle every faster kernel is
  * tested against, one ray at a time.
  *
- * It defines SPEC.md's conventions once (docs/spec.md): the slab test
+ * It defines docs/spec.md's conventions once (docs/spec.md): the slab test
  * (ref_slab), the texel-centre rule (ref_sample_level), mip blending
  * (ref_sample_lod) and the stages with their compositing (ref_trace).  The
  * SIMD march (march_simd.h) mirrors these definitions in float;
@@ -13,7 +13,7 @@
 
 #include "kernel.h"
 
-/* SPEC.md's intersect_bbox with tmin clamped to 0.  A zero direction
+/* docs/spec.md's intersect_bbox with tmin clamped to 0.  A zero direction
  * component has no slab crossing: the ray is inside that slab for every t,
  * or for none (o on a face counts as inside).  Never produces NaN for
  * finite inputs.  Returns whether the interval is non-empty. */
@@ -104,7 +104,7 @@ static inline double ref_opacity(double tau)
     return -expm1(-tau);
 }
 
-/* Optical depth toward the light from p (SPEC.md stage 5): M midpoint
+/* Optical depth toward the light from p (docs/spec.md stage 5): M midpoint
  * samples over the part of the light ray inside the box, per channel. */
 static void ref_light_depth(const nb_kscene *ks, const double p[3], int nch, double tauL[3])
 {
@@ -130,7 +130,7 @@ static void ref_light_depth(const nb_kscene *ks, const double p[3], int nch, dou
         tauL[c] = ks->sigma_t[c] * sum * ds;
 }
 
-/* The march of one camera ray: SPEC.md's stages 1..7 and compositing. */
+/* The march of one camera ray: docs/spec.md's stages 1..7 and compositing. */
 static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
                       double tmax, int hit, double out[4], nb_kstats *st)
 {

@@ -1,6 +1,6 @@
 /* nimbus.h: the library's public interface.
  *
- * What an image means is defined by SPEC.md (shared/), stage by stage; this
+ * What an image means is defined by docs/spec.md (shared/), stage by stage; this
  * header is the way in for the command line, the viewer, the tests and perf/.
  * Volumes are loaded once and are read-only afterwards; a renderer owns a
  * worker pool and renders one frame at a time.  Every function may be called
@@ -23,7 +23,7 @@ extern "C" {
  * and docs/spec.md quotes them.  Beyond them a frame takes hours, or values
  * leave float range for no visible change. */
 enum {
-    NB_MODE_MIN = 1, NB_MODE_MAX = 7,   /* SPEC's stages                          */
+    NB_MODE_MIN = 1, NB_MODE_MAX = 7,   /* docs/spec.md's stages                  */
     NB_SIZE_MAX = 16384,                /* image width and height, pixels         */
     NB_STEPS_MAX = 1000000,             /* N and M                                */
     NB_LOD_MAX = 24,                    /* shadow level of detail                 */
@@ -104,7 +104,7 @@ nb_status nb_volume_procedural(nb_volume **out, nb_err *err);
 void nb_volume_destroy(nb_volume *v); /* accepts NULL */
 void nb_volume_get_info(const nb_volume *v, nb_volume_info *info);
 
-/* Density at world point p, sampled as SPEC.md says (trilinear over texel
+/* Density at world point p, sampled as docs/spec.md says (trilinear over texel
  * centres, clamp to edge) at mip level lod (fractional levels blend the two
  * nearest).  Double precision: the reference sampler. */
 double nb_volume_sample(const nb_volume *v, double lod, const double p[3]);
@@ -119,7 +119,7 @@ typedef enum nb_composite { NB_COMPOSITE_COURSE = 0, NB_COMPOSITE_PHYSICAL = 1 }
 
 typedef struct nb_scene {
     const nb_volume *volume;
-    int mode;               /* 1..7, SPEC.md's stages                         */
+    int mode;               /* 1..7, docs/spec.md's stages                         */
     int width, height;      /* pixels                                         */
     int steps;              /* N: view steps                                  */
     int light_steps;        /* M: light steps per view step                   */
@@ -135,7 +135,7 @@ typedef struct nb_scene {
     double fov;             /* vertical field of view, radians                */
 } nb_scene;
 
-/* Fills s with SPEC.md's defaults for `mode` (coefficients depend on it). */
+/* Fills s with docs/spec.md's defaults for `mode` (coefficients depend on it). */
 void nb_scene_defaults(nb_scene *s, int mode);
 
 /* 1 when every field of a and b is equal (not memcmp: nb_scene has padding).
@@ -152,7 +152,7 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err);
  * origin o and unit direction d in world space.  The one definition. */
 void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double d[3]);
 
-/* The slab test of SPEC.md: [tmin, tmax] of the ray o + t d in the box,
+/* The slab test of docs/spec.md: [tmin, tmax] of the ray o + t d in the box,
  * tmin clamped to 0.  Returns 0 when the ray misses (tmin >= tmax). */
 int nb_ray_box(const double o[3], const double d[3], const double bmin[3],
                const double bmax[3], double *tmin, double *tmax);

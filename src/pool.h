@@ -2,8 +2,8 @@
  *
  * The caller of nb_pool_run hands out `ntasks` task indices; every worker
  * takes the next one with one atomic add until none is left, and the call
- * returns when all are done.  One nb_pool_run at a time per pool (the
- * renderer's frame lock).  Workers run with flush-to-zero and
+ * returns when all are done.  One nb_pool_run at a time per pool (its
+ * renderer renders one frame at a time).  Workers run with flush-to-zero and
  * denormals-are-zero set; with 0 threads the tasks run on the calling
  * thread under the same floating-point mode, so the thread count cannot
  * change a result.

@@ -38,7 +38,7 @@ static void box_bounds(const struct RTCBoundsFunctionArguments *args)
 enum { F_OX, F_OY, F_OZ, F_TNEAR, F_DX, F_DY, F_DZ, F_TIME, F_TFAR, F_MASK, F_ID, F_FLAGS,
        F_NGX, F_NGY, F_NGZ, F_U, F_V, F_PRIM, F_GEOM };
 
-/* SPEC.md's slab test in float, mirroring nb_slab_ref (kernels/reference.c): a
+/* docs/spec.md's slab test in float, mirroring nb_slab_ref (kernels/reference.c): a
  * zero component has no crossing; tmin is clamped to 0.  The rays are
  * float already; test_interval.table_embree ties this to the table. */
 static inline int slab_f(const float o[3], const float d[3], const float lo[3], const float hi[3],

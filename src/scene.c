@@ -1,4 +1,4 @@
-/* scene.c: SPEC.md's scene conventions: defaults, the camera's ray through
+/* scene.c: docs/spec.md's scene conventions: defaults, the camera's ray through
  * a pixel, the light direction, and the checks of a scene's values.
  * Pure functions of their arguments; callable from any thread.
  */

@@ -4,7 +4,7 @@
  * A volume is built once (load or create) and read-only afterwards, so any
  * number of render threads may sample it.  Level 0 keeps the texels as they
  * came (uint8 or float); every further level is float in the same raw units,
- * made as SPEC.md says: each dimension max(1, floor(n / 2)), each texel the
+ * made as docs/spec.md says: each dimension max(1, floor(n / 2)), each texel the
  * mean of the 2x2x2 block 2j, 2j+1 of the level below (the last index
  * clamped).
  */
@@ -32,7 +32,7 @@ struct nb_volume {
 
 /* For every texel, its 2x2x2 neighbourhood (upper neighbours clamped to
  * the grid) in one 64-bit word: one load fetches a trilinear sample's
- * eight corners (the AVX-512 kernel reads it; shared/FACTS.md). */
+ * eight corners (the AVX-512 kernel reads it; docs/measurements.md). */
 static uint64_t *make_pack(const nb_klevel *l)
 {
     const int nx = l->n[0], ny = l->n[1], nz = l->n[2];

@@ -1,4 +1,4 @@
-/* test_image.c: PNG and EXR as SPEC.md says, read back through
+/* test_image.c: PNG and EXR as docs/spec.md says, read back through
  * OpenImageIO; failed writes leave nothing behind. */
 #define _GNU_SOURCE
 #include <dirent.h>

@@ -1,4 +1,4 @@
-/* test_interval.c: the slab test (SPEC.md's intersect_bbox, tmin clamped
+/* test_interval.c: the slab test (docs/spec.md's intersect_bbox, tmin clamped
  * to 0) against chord lengths worked out by hand, in double and float. */
 #include "check.h"
 #include "internal.h"

@@ -60,7 +60,7 @@ static void invert(const double m[16], double inv[16])
             inv[4 * i + j] = a[i][j + 4];
 }
 
-/* SPEC.md: view = T(0, 0, -distance) . Rx(pitch) . Ry(yaw); camera at
+/* docs/spec.md: view = T(0, 0, -distance) . Rx(pitch) . Ry(yaw); camera at
  * inverse(view) . (0, 0, 0, 1); pixel directions through inverse(view). */
 static void spec_camera(const nb_scene *s, double px, double py, double o[3], double d[3])
 {

@@ -1,4 +1,4 @@
-/* test_stages.c: SPEC.md's stages against their closed forms, through the
+/* test_stages.c: docs/spec.md's stages against their closed forms, through the
  * double reference march and the scalar float one. */
 #include "ktest.h"
 
