@@ -2,7 +2,9 @@
  *
  * kernel_trace puts the ray in lane `lane` of a span whose other lanes
  * hold other rays (garbage for this ray), runs the kernel, checks that no
- * pixel past the span was written, and returns the ray's pixel. */
+ * pixel past the span was written, and that the other lanes' pixels are
+ * untouched by this ray (the same bits when the lane holds another ray
+ * instead), and returns the ray's pixel. */
 #ifndef NB_KTEST_H
 #define NB_KTEST_H
 
@@ -69,6 +71,20 @@ static inline void kernel_trace(const nb_kernel *k, const nb_kscene *ks, const d
     k->span(ks, &sp, px, &st);
     for (int i = sp.n * 4; i < (NB_SPAN_MAX + 2) * 4; i++)
         CHECK(px[i] == -12345.0f, "%s wrote past the span (float %d)", k->name, i);
+    /* the same span with another ray in the lane: its neighbours must not change */
+    nb_span other = sp;
+    const double od[3] = { -d[1], d[0] + 0.3, d[2] - 0.2 };
+    double n2 = od[0] * od[0] + od[1] * od[1] + od[2] * od[2];
+    for (int a = 0; a < 3; a++)
+        other.d[lane][a] = n2 > 0 ? od[a] / sqrt(n2) : (a == 0);
+    other.hit[lane] = (uint8_t)nb_slab_ref(other.o, other.d[lane], ks->bmin, ks->bmax,
+                                           &other.tmin[lane], &other.tmax[lane]);
+    float px2[NB_SPAN_MAX * 4];
+    k->span(ks, &other, px2, &st);
+    for (int i = 0; i < sp.n; i++)
+        if (i != lane)
+            CHECK(!memcmp(px + 4 * i, px2 + 4 * i, 4 * sizeof *px), "%s: lane %d's pixel "
+                  "changed with the ray in lane %d", k->name, i, lane);
     memcpy(out, px + 4 * lane, 4 * sizeof *out);
 }
 

@@ -30,17 +30,27 @@ static double ramp_x(const double u[3]) { return 0.25 + 0.5 * u[0]; }
 static double ramp_xz(const double u[3]) { return u[0] * u[2]; } /* exact in float for n = 16 */
 static double wavy(const double u[3]) { return 0.5 + 0.5 * sin(12 * u[0]) * cos(9 * u[2]); }
 
-static void setup(nb_kscene *ks, const nb_volume *v, int mode, int steps, void (*tweak)(nb_scene *))
+/* A stage's default scene over v with N steps; a case sets other fields
+ * on it, then takes the kernels' view with kscene(). */
+static nb_scene scene(const nb_volume *v, int mode, int steps)
 {
     nb_scene s;
     nb_scene_defaults(&s, mode);
     s.volume = v;
     s.steps = steps;
-    if (tweak)
-        tweak(&s);
+    return s;
+}
+
+static void grey(double v[3], double x)
+{
+    v[0] = v[1] = v[2] = x;
+}
+
+static void kscene(const nb_scene *s, nb_kscene *ks)
+{
     nb_err err;
-    CHECK(nb_scene_validate(&s, &err) == NB_OK, "%s", err.msg);
-    nb_kscene_setup(&s, ks);
+    CHECK(nb_scene_validate(s, &err) == NB_OK, "%s", err.msg);
+    nb_kscene_setup(s, ks);
 }
 
 /* The reference along one ray (the interval from the slab test), and every
@@ -72,37 +82,50 @@ static void trace2(const nb_kscene *ks, const double o[3], const double d[3], do
 
 static const double ox[3] = { -3, 0.2, -0.3 }, dx[3] = { 1, 0, 0 }; /* chord 2 */
 
+
 static void stage1_is_the_chord_over_4(void)
 {
     nb_volume *v = grid(4, c_half);
+    nb_scene s = scene(v, 1, 64);
     nb_kscene ks;
-    setup(&ks, v, 1, 64, NULL);
-    double r[4];
-    float f[4];
-    trace2(&ks, ox, dx, r, f);
-    CHECK_NEAR(r[0], 0.5, 1e-15, "axis chord");
-    CHECK_NEAR(f[0], 0.5, 1e-6, "float axis chord");
-    CHECK(r[3] == 1, "alpha %g", r[3]);
-    const double o[3] = { 0, 0, 0 }, d[3] = { 0.6, 0.8, 0 }; /* inside: exit at y = 1, t = 1.25 */
-    trace2(&ks, o, d, r, f);
-    CHECK_NEAR(r[1], 1.25 / 4, 1e-15, "from inside");
-    const double om[3] = { -3, 2, 0 };
-    trace2(&ks, om, dx, r, f);
-    CHECK(r[0] == B[0] && r[1] == B[1] && r[2] == B[2] && r[3] == 0, "a miss is the background");
+    kscene(&s, &ks);
+    /* rows: a ray, and its chord (0: a miss) */
+    static const struct { const char *what; double o[3], d[3], chord; } rows[] = {
+        { "across, along x", { -3, 0.2, -0.3 }, { 1, 0, 0 }, 2 },
+        { "from inside: exits at y = 1", { 0, 0, 0 }, { 0.6, 0.8, 0 }, 1.25 },
+        { "from a face, inward", { -1, 0.5, 0.5 }, { 1, 0, 0 }, 2 },
+        { "a miss above the box", { -3, 2, 0 }, { 1, 0, 0 }, 0 },
+        { "a miss behind the camera", { 3, 0, 0 }, { 1, 0, 0 }, 0 },
+    };
+    for (unsigned i = 0; i < sizeof rows / sizeof rows[0]; i++) {
+        double r[4];
+        float f[4];
+        trace2(&ks, rows[i].o, rows[i].d, r, f);
+        if (rows[i].chord > 0) {
+            for (int c = 0; c < 3; c++) {
+                CHECK_NEAR(r[c], rows[i].chord / 4, 1e-15, "%s, channel %d", rows[i].what, c);
+                CHECK_NEAR(f[c], rows[i].chord / 4, 1e-6, "float: %s, channel %d", rows[i].what, c);
+            }
+            CHECK(r[3] == 1 && f[3] == 1, "%s: alpha %g, float %g", rows[i].what, r[3], f[3]);
+        } else {
+            for (int c = 0; c < 3; c++)
+                CHECK(r[c] == B[c] && f[c] == (float)B[c], "%s: channel %d is %g, float %g, not "
+                      "the background", rows[i].what, c, r[c], f[c]);
+            CHECK(r[3] == 0 && f[3] == 0, "%s: alpha %g, float %g", rows[i].what, r[3], f[3]);
+        }
+    }
     nb_volume_destroy(v);
 }
-
-static double sa_value;
-static void set_sa(nb_scene *s) { s->absorption[0] = s->absorption[1] = s->absorption[2] = sa_value; }
 
 static void stage2_is_one_minus_exp(void)
 {
     nb_volume *v = grid(4, c_half);
     const double sas[] = { 1e-6, 0.1, 1, 7, 300 };
     for (unsigned i = 0; i < sizeof sas / sizeof sas[0]; i++) {
-        sa_value = sas[i];
+        nb_scene s = scene(v, 2, 64);
+        grey(s.absorption, sas[i]);
         nb_kscene ks;
-        setup(&ks, v, 2, 64, set_sa);
+        kscene(&s, &ks);
         double r[4];
         float f[4];
         trace2(&ks, ox, dx, r, f);
@@ -120,10 +143,12 @@ static void stage4_on_a_constant_grid_is_stage2(void)
     nb_volume *v = grid(4, c_one);
     const int steps[] = { 1, 7, 64, 1000 };
     for (unsigned i = 0; i < 4; i++) {
+        nb_scene s2 = scene(v, 2, steps[i]), s4 = scene(v, 4, steps[i]);
+        grey(s2.absorption, 1.7);
+        grey(s4.absorption, 1.7);
         nb_kscene k2, k4;
-        sa_value = 1.7;
-        setup(&k2, v, 2, steps[i], set_sa);
-        setup(&k4, v, 4, steps[i], set_sa);
+        kscene(&s2, &k2);
+        kscene(&s4, &k4);
         const double o[3] = { -2, -1.5, 0.4 }, d[3] = { 0.8, 0.6, 0 };
         double r2[4], r4[4];
         float f2[4], f4[4];
@@ -169,8 +194,9 @@ static void stage4_is_exact_on_a_linear_ramp(void)
     nb_volume *v = grid(16, ramp_x);
     const int steps[] = { 1, 3, 64 };
     for (int i = 0; i < 3; i++) {
+        nb_scene s = scene(v, 4, steps[i]);
         nb_kscene ks;
-        setup(&ks, v, 4, steps[i], NULL);
+        kscene(&s, &ks);
         double want = integral_x(ro, rd, rt0, rt1);
         CHECK_REL(tau_of(&ks, ro, rd, rt0, rt1), want, 1e-7, "N = %d", steps[i]);
     }
@@ -182,8 +208,9 @@ static void stage4_converges_at_second_order(void)
     nb_volume *v = grid(16, ramp_xz);
     double want = integral_xz(ro, rd, rt0, rt1), prev = 0;
     for (int n = 2; n <= 256; n *= 2) {
+        nb_scene s = scene(v, 4, n);
         nb_kscene ks;
-        setup(&ks, v, 4, n, NULL);
+        kscene(&s, &ks);
         double err = fabs(tau_of(&ks, ro, rd, rt0, rt1) - want);
         if (prev > 0) {
             printf("  N %4d  error %.3e  ratio %.4f\n", n, err, prev / err);
@@ -209,20 +236,20 @@ static const box_case box_cases[] = {
     { { 0, 0, -1 }, { 0.1, -3, 0.5 }, { 0, 1, 0 }, 1.5 },
 };
 
-static double lc_value = 16, ss_value = 4, sa5_value = 0.3;
-static int ms_value = 16;
-static nb_composite comp_value;
-static const double *light_value;
-static void set_box(nb_scene *s)
+/* The box's medium and light: Lc, sigma_s, sigma_a. */
+static const double lc_value = 16, ss_value = 4, sa5_value = 0.3;
+
+static nb_scene box_scene(const nb_volume *v, int mode, int steps, const box_case *bc,
+                          nb_composite comp)
 {
-    for (int c = 0; c < 3; c++) {
-        s->light_color[c] = lc_value;
-        s->scattering[c] = ss_value;
-        s->absorption[c] = sa5_value;
-        s->light_dir[c] = light_value[c];
-    }
-    s->light_steps = ms_value;
-    s->composite = comp_value;
+    nb_scene s = scene(v, mode, steps);
+    grey(s.light_color, lc_value);
+    grey(s.scattering, ss_value);
+    grey(s.absorption, sa5_value);
+    memcpy(s.light_dir, bc->L, sizeof s.light_dir);
+    s.light_steps = 16;
+    s.composite = comp;
+    return s;
 }
 
 static void stage5_constant_box_closed_form(void)
@@ -233,11 +260,10 @@ static void stage5_constant_box_closed_form(void)
         for (int mode = 5; mode <= 6; mode++)
             for (int phys = 0; phys < 2; phys++) {
                 const box_case *bc = &box_cases[b];
-                light_value = bc->L;
-                comp_value = phys ? NB_COMPOSITE_PHYSICAL : NB_COMPOSITE_COURSE;
                 const int N = 37;
+                nb_scene s = box_scene(v, mode, N, bc, phys ? NB_COMPOSITE_PHYSICAL : NB_COMPOSITE_COURSE);
                 nb_kscene ks;
-                setup(&ks, v, mode, N, set_box);
+                kscene(&s, &ks);
                 double st = sa5_value + ss_value, dt = chord / N, tauL = st * rho * bc->h, sum = 0;
                 for (int i = 1; i <= N; i++)
                     sum += exp(-st * rho * dt * i);
@@ -267,14 +293,13 @@ static void stage5_tends_to_the_integral(void)
     const double rho = 0.5, chord = 2, st = sa5_value + ss_value;
     nb_volume *v = grid(4, c_half);
     const box_case *bc = &box_cases[0];
-    light_value = bc->L;
-    comp_value = NB_COMPOSITE_PHYSICAL;
     double want = lc_value * exp(-st * rho * bc->h) * ss_value / (4 * PI * st) *
                   -expm1(-st * rho * chord);
     double prev = 0;
     for (int n = 64; n <= 65536; n *= 4) {
+        nb_scene s = box_scene(v, 5, n, bc, NB_COMPOSITE_PHYSICAL);
         nb_kscene ks;
-        setup(&ks, v, 5, n, set_box);
+        kscene(&s, &ks);
         double r[4];
         float f[4];
         trace2(&ks, bc->o, bc->d, r, f);
@@ -290,23 +315,22 @@ static void stage5_tends_to_the_integral(void)
 
 /* Mode 7 is mode 6 per channel: channel c of mode 7 with sigma_s = (2, 4, 8)
  * equals mode 6 with the grey sigma_s of that channel. */
-static double ss6;
-static void set_ss6(nb_scene *s) { s->scattering[0] = s->scattering[1] = s->scattering[2] = ss6; }
-
 static void stage7_is_stage6_per_channel(void)
 {
     nb_volume *v = grid(8, ramp_xz);
+    nb_scene s7 = scene(v, 7, 64);
     nb_kscene k7;
-    setup(&k7, v, 7, 64, NULL);
+    kscene(&s7, &k7);
     const double o[3] = { -2.5, 0.3, -1.1 }, d[3] = { 0.8, 0.0, 0.6 };
     double r7[4];
     float f7[4];
     trace2(&k7, o, d, r7, f7);
     const double ss[3] = { 2, 4, 8 };
     for (int c = 0; c < 3; c++) {
-        ss6 = ss[c];
+        nb_scene s6 = scene(v, 6, 64);
+        grey(s6.scattering, ss[c]);
         nb_kscene k6;
-        setup(&k6, v, 6, 64, set_ss6);
+        kscene(&s6, &k6);
         double r6[4];
         float f6[4];
         trace2(&k6, o, d, r6, f6);
@@ -320,8 +344,9 @@ static void stage7_is_stage6_per_channel(void)
 static void stage3_samples_the_midpoint(void)
 {
     nb_volume *v = grid(8, ramp_xz);
+    nb_scene s = scene(v, 3, 64);
     nb_kscene ks;
-    setup(&ks, v, 3, 64, NULL);
+    kscene(&s, &ks);
     const double o[3] = { -2.5, 0.3, -1.1 }, d[3] = { 0.8, 0.0, 0.6 };
     double t0, t1, r[4];
     float f[4];
@@ -333,26 +358,29 @@ static void stage3_samples_the_midpoint(void)
     nb_volume_destroy(v);
 }
 
-static double lod_value;
-static void set_lod(nb_scene *s) { s->shadow_lod = lod_value; }
-
 /* A constant grid's mips are the same constant: the shadow level of detail
- * changes nothing; on a varying grid it does change the image. */
+ * changes nothing; on a varying grid it does change the image.  Every float
+ * kernel reads the same levels as the reference. */
 static void shadow_lod_reads_coarser_levels(void)
 {
     nb_volume *c = grid(16, c_half), *r = grid(16, wavy);
     const double o[3] = { -2.5, 0.3, -1.1 }, d[3] = { 0.8, 0.0, 0.6 };
     double base_c[4] = { 0 }, base_r[4] = { 0 };
-    for (int i = 0; i < 4; i++) {
-        const double lods[] = { 0, 1, 1.5, 3 };
-        lod_value = lods[i];
+    const double lods[] = { 0, 1, 1.5, 3, 9 };
+    for (int i = 0; i < 5; i++) {
+        nb_scene sc = scene(c, 5, 32), sr = scene(r, 5, 32);
+        sc.shadow_lod = sr.shadow_lod = lods[i];
         nb_kscene kc, kr;
-        setup(&kc, c, 5, 32, set_lod);
-        setup(&kr, r, 5, 32, set_lod);
+        kscene(&sc, &kc);
+        kscene(&sr, &kr);
         double oc[4], orr[4];
-        float f[4];
-        trace2(&kc, o, d, oc, f);
-        trace2(&kr, o, d, orr, f);
+        float fc[4], fr[4];
+        trace2(&kc, o, d, oc, fc);
+        trace2(&kr, o, d, orr, fr);
+        for (int ch = 0; ch < 4; ch++) {
+            CHECK_NEAR(fc[ch], oc[ch], 2e-6, "float, constant grid, lod %g, channel %d", lods[i], ch);
+            CHECK_NEAR(fr[ch], orr[ch], 2e-6, "float, wavy grid, lod %g, channel %d", lods[i], ch);
+        }
         if (i == 0) {
             memcpy(base_c, oc, sizeof oc);
             memcpy(base_r, orr, sizeof orr);
