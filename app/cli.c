@@ -325,6 +325,12 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
     return 0;
 }
 
+int nb_cli_usage_error(const char *program, const char *usage_text)
+{
+    fprintf(stderr, "%s: bad option or value\n%s", program, usage_text);
+    return 2;
+}
+
 int nb_cli_int_list(const char *s, int *out, int max)
 {
     int n = 0;

@@ -32,4 +32,7 @@ int nb_cli_int_list(const char *s, int *out, int max);
 int nb_cli_real_list(const char *s, double *out, int max);
 int nb_cli_size_list(const char *s, int (*out)[2], int max);
 
+/* perf/'s answer to a bad option: the usage on stderr; returns 2. */
+int nb_cli_usage_error(const char *program, const char *usage_text);
+
 #endif

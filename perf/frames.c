@@ -108,10 +108,8 @@ static int parse(int argc, char **argv, options *o)
         case 'h': fputs(usage, stdout); return 1;
         default: ok = 0;
         }
-        if (!ok) {
-            fprintf(stderr, "nimbus-frames: bad option or value\n%s", usage);
-            return 2;
-        }
+        if (!ok)
+            return nb_cli_usage_error("nimbus-frames", usage);
     }
     return 0;
 }

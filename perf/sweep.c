@@ -347,10 +347,8 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
         case 'h': fputs(usage, stdout); return 1;
         default: ok = 0;
         }
-        if (!ok) {
-            fprintf(stderr, "nimbus-sweep: bad option or value\n%s", usage);
-            return 2;
-        }
+        if (!ok)
+            return nb_cli_usage_error("nimbus-sweep", usage);
     }
     return 0;
 }

@@ -21,9 +21,8 @@ static inline int float_kernels(const nb_kernel **out)
     return n;
 }
 
-/* A whole frame of s with the named kernel; NULL (and a failed check) on
- * error.  The caller frees it. */
-static inline float *render_image(const nb_scene *s, const char *kernel, int threads, int tile)
+/* A renderer; NULL (and a failed check) on error. */
+static inline nb_renderer *test_renderer(const char *kernel, int threads, int tile)
 {
     nb_renderer_desc d = { .threads = threads, .tile = tile, .kernel = kernel };
     nb_renderer *r;
@@ -32,6 +31,17 @@ static inline float *render_image(const nb_scene *s, const char *kernel, int thr
         CHECK(0, "%s", err.msg);
         return NULL;
     }
+    return r;
+}
+
+/* A whole frame of s with the named kernel; NULL (and a failed check) on
+ * error.  The caller frees it. */
+static inline float *render_image(const nb_scene *s, const char *kernel, int threads, int tile)
+{
+    nb_renderer *r = test_renderer(kernel, threads, tile);
+    if (!r)
+        return NULL;
+    nb_err err;
     float *px = malloc((size_t)s->width * s->height * 4 * sizeof *px);
     CHECK(nb_render(r, s, px, &err) == NB_OK, "%s", err.msg);
     nb_renderer_destroy(r);

@@ -164,10 +164,8 @@ static void a_renderer_renders_many_frames(void)
     nb_scene_defaults(&s, 4);
     s.volume = v;
     s.width = 40, s.height = 30;
-    nb_renderer_desc d = { .threads = 2, .tile = 8 };
-    nb_renderer *r;
+    nb_renderer *r = test_renderer(NULL, 2, 8);
     nb_err err;
-    CHECK(nb_renderer_create(&d, &r, &err) == NB_OK, "%s", err.msg);
     float *a = malloc(40 * 30 * 4 * sizeof *a), *b = malloc(40 * 30 * 4 * sizeof *b);
     CHECK(nb_render(r, &s, a, &err) == NB_OK, "%s", err.msg);
     for (int i = 0; i < 50; i++) {
@@ -184,14 +182,12 @@ static void a_renderer_renders_many_frames(void)
  * and a cached frame is the frame a fresh renderer makes. */
 static void cache_rebuilds_only_what_changed(void)
 {
-    nb_volume *v = procedural();
-    nb_renderer_desc d = { .threads = 2, .tile = 16 };
-    nb_renderer *r;
-    nb_err err;
-    CHECK(nb_renderer_create(&d, &r, &err) == NB_OK, "%s", err.msg);
     nb_scene s;
     nb_scene_defaults(&s, 5);
+    nb_volume *v = procedural();
     s.volume = v;
+    nb_renderer *r = test_renderer(NULL, 2, 16);
+    nb_err err;
     s.width = 37, s.height = 23, s.steps = 16, s.light_steps = 4;
     float *px = malloc(64 * 48 * 4 * sizeof *px);
     /* each step: what changes, then the builds expected of boxes and kscene */
@@ -241,10 +237,8 @@ static void cache_rebuilds_only_what_changed(void)
 static void workers_own_their_cache_lines(void)
 {
     nb_volume *v = procedural();
-    nb_renderer_desc d = { .threads = 3, .tile = 8 };
-    nb_renderer *r;
+    nb_renderer *r = test_renderer(NULL, 3, 8);
     nb_err err;
-    CHECK(nb_renderer_create(&d, &r, &err) == NB_OK, "%s", err.msg);
     size_t size = 0;
     const char *prev = NULL;
     for (int i = 0; i < 3; i++) {

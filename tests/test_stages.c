@@ -53,6 +53,28 @@ static void kscene(const nb_scene *s, nb_kscene *ks)
     nb_kscene_setup(s, ks);
 }
 
+/* The kernels' view of a stage's default scene. */
+static void default_kscene(const nb_volume *v, int mode, int steps, nb_kscene *ks)
+{
+    nb_scene s = scene(v, mode, steps);
+    kscene(&s, ks);
+}
+
+static void trace2(const nb_kscene *ks, const double o[3], const double d[3], double ref[4],
+                   float f32[4]);
+
+/* trace2 on scene s. */
+static void trace_scene(const nb_scene *s, const double o[3], const double d[3], double ref[4],
+                        float f32[4])
+{
+    nb_kscene ks;
+    kscene(s, &ks);
+    trace2(&ks, o, d, ref, f32);
+}
+
+/* An oblique ray through the box, for the varying grids. */
+static const double mo[3] = { -2.5, 0.3, -1.1 }, md[3] = { 0.8, 0.0, 0.6 };
+
 /* The reference along one ray (the interval from the slab test), and every
  * float kernel along it, in lanes 0, 3 and 13: f32 gets the one that
  * strays furthest from the reference. */
@@ -86,9 +108,8 @@ static const double ox[3] = { -3, 0.2, -0.3 }, dx[3] = { 1, 0, 0 }; /* chord 2 *
 static void stage1_is_the_chord_over_4(void)
 {
     nb_volume *v = grid(4, c_half);
-    nb_scene s = scene(v, 1, 64);
     nb_kscene ks;
-    kscene(&s, &ks);
+    default_kscene(v, 1, 64, &ks);
     /* rows: a ray, and its chord (0: a miss) */
     static const struct { const char *what; double o[3], d[3], chord; } rows[] = {
         { "across, along x", { -3, 0.2, -0.3 }, { 1, 0, 0 }, 2 },
@@ -124,11 +145,9 @@ static void stage2_is_one_minus_exp(void)
     for (unsigned i = 0; i < sizeof sas / sizeof sas[0]; i++) {
         nb_scene s = scene(v, 2, 64);
         grey(s.absorption, sas[i]);
-        nb_kscene ks;
-        kscene(&s, &ks);
         double r[4];
         float f[4];
-        trace2(&ks, ox, dx, r, f);
+        trace_scene(&s, ox, dx, r, f);
         double a = -expm1(-2 * sas[i]);
         CHECK_REL(r[3], a, 1e-14, "sigma_a %g", sas[i]);
         CHECK_REL(f[3], a, 1e-6, "float, sigma_a %g", sas[i]);
@@ -146,14 +165,11 @@ static void stage4_on_a_constant_grid_is_stage2(void)
         nb_scene s2 = scene(v, 2, steps[i]), s4 = scene(v, 4, steps[i]);
         grey(s2.absorption, 1.7);
         grey(s4.absorption, 1.7);
-        nb_kscene k2, k4;
-        kscene(&s2, &k2);
-        kscene(&s4, &k4);
         const double o[3] = { -2, -1.5, 0.4 }, d[3] = { 0.8, 0.6, 0 };
         double r2[4], r4[4];
         float f2[4], f4[4];
-        trace2(&k2, o, d, r2, f2);
-        trace2(&k4, o, d, r4, f4);
+        trace_scene(&s2, o, d, r2, f2);
+        trace_scene(&s4, o, d, r4, f4);
         for (int c = 0; c < 4; c++) {
             CHECK_NEAR(r4[c], r2[c], 1e-13, "N = %d, channel %d", steps[i], c);
             CHECK_NEAR(f4[c], f2[c], 2e-6, "float, N = %d, channel %d", steps[i], c);
@@ -194,9 +210,8 @@ static void stage4_is_exact_on_a_linear_ramp(void)
     nb_volume *v = grid(16, ramp_x);
     const int steps[] = { 1, 3, 64 };
     for (int i = 0; i < 3; i++) {
-        nb_scene s = scene(v, 4, steps[i]);
         nb_kscene ks;
-        kscene(&s, &ks);
+        default_kscene(v, 4, steps[i], &ks);
         double want = integral_x(ro, rd, rt0, rt1);
         CHECK_REL(tau_of(&ks, ro, rd, rt0, rt1), want, 1e-7, "N = %d", steps[i]);
     }
@@ -208,9 +223,8 @@ static void stage4_converges_at_second_order(void)
     nb_volume *v = grid(16, ramp_xz);
     double want = integral_xz(ro, rd, rt0, rt1), prev = 0;
     for (int n = 2; n <= 256; n *= 2) {
-        nb_scene s = scene(v, 4, n);
         nb_kscene ks;
-        kscene(&s, &ks);
+        default_kscene(v, 4, n, &ks);
         double err = fabs(tau_of(&ks, ro, rd, rt0, rt1) - want);
         if (prev > 0) {
             printf("  N %4d  error %.3e  ratio %.4f\n", n, err, prev / err);
@@ -318,22 +332,18 @@ static void stage5_tends_to_the_integral(void)
 static void stage7_is_stage6_per_channel(void)
 {
     nb_volume *v = grid(8, ramp_xz);
-    nb_scene s7 = scene(v, 7, 64);
     nb_kscene k7;
-    kscene(&s7, &k7);
-    const double o[3] = { -2.5, 0.3, -1.1 }, d[3] = { 0.8, 0.0, 0.6 };
+    default_kscene(v, 7, 64, &k7);
     double r7[4];
     float f7[4];
-    trace2(&k7, o, d, r7, f7);
+    trace2(&k7, mo, md, r7, f7);
     const double ss[3] = { 2, 4, 8 };
     for (int c = 0; c < 3; c++) {
         nb_scene s6 = scene(v, 6, 64);
         grey(s6.scattering, ss[c]);
-        nb_kscene k6;
-        kscene(&s6, &k6);
         double r6[4];
         float f6[4];
-        trace2(&k6, o, d, r6, f6);
+        trace_scene(&s6, mo, md, r6, f6);
         CHECK_NEAR(r7[c], r6[c], 1e-14, "channel %d", c);
         CHECK_NEAR(f7[c], f6[c], 1e-6, "float channel %d", c);
     }
@@ -344,10 +354,9 @@ static void stage7_is_stage6_per_channel(void)
 static void stage3_samples_the_midpoint(void)
 {
     nb_volume *v = grid(8, ramp_xz);
-    nb_scene s = scene(v, 3, 64);
     nb_kscene ks;
-    kscene(&s, &ks);
-    const double o[3] = { -2.5, 0.3, -1.1 }, d[3] = { 0.8, 0.0, 0.6 };
+    default_kscene(v, 3, 64, &ks);
+    const double *o = mo, *d = md;
     double t0, t1, r[4];
     float f[4];
     CHECK(nb_ray_box(o, d, ks.bmin, ks.bmax, &t0, &t1), "hits");
@@ -363,34 +372,30 @@ static void stage3_samples_the_midpoint(void)
  * kernel reads the same levels as the reference. */
 static void shadow_lod_reads_coarser_levels(void)
 {
-    nb_volume *c = grid(16, c_half), *r = grid(16, wavy);
-    const double o[3] = { -2.5, 0.3, -1.1 }, d[3] = { 0.8, 0.0, 0.6 };
-    double base_c[4] = { 0 }, base_r[4] = { 0 };
+    nb_volume *grids[2] = { grid(16, c_half), grid(16, wavy) };
+    const char *names[2] = { "constant", "wavy" };
+    double base[2][4] = { { 0 } };
     const double lods[] = { 0, 1, 1.5, 3, 9 };
-    for (int i = 0; i < 5; i++) {
-        nb_scene sc = scene(c, 5, 32), sr = scene(r, 5, 32);
-        sc.shadow_lod = sr.shadow_lod = lods[i];
-        nb_kscene kc, kr;
-        kscene(&sc, &kc);
-        kscene(&sr, &kr);
-        double oc[4], orr[4];
-        float fc[4], fr[4];
-        trace2(&kc, o, d, oc, fc);
-        trace2(&kr, o, d, orr, fr);
-        for (int ch = 0; ch < 4; ch++) {
-            CHECK_NEAR(fc[ch], oc[ch], 2e-6, "float, constant grid, lod %g, channel %d", lods[i], ch);
-            CHECK_NEAR(fr[ch], orr[ch], 2e-6, "float, wavy grid, lod %g, channel %d", lods[i], ch);
+    for (int i = 0; i < 5; i++)
+        for (int g = 0; g < 2; g++) {
+            nb_scene s = scene(grids[g], 5, 32);
+            s.shadow_lod = lods[i];
+            double r[4];
+            float f[4];
+            trace_scene(&s, mo, md, r, f);
+            for (int ch = 0; ch < 4; ch++)
+                CHECK_NEAR(f[ch], r[ch], 2e-6, "float, %s grid, lod %g, channel %d", names[g],
+                           lods[i], ch);
+            if (i == 0)
+                memcpy(base[g], r, sizeof r);
+            else if (g == 0)
+                CHECK_NEAR(r[0], base[g][0], 1e-6, "constant grid, lod %g", lods[i]);
+            else
+                CHECK(fabs(r[0] - base[g][0]) > 1e-4, "wavy grid, lod %g: no change (%g)",
+                      lods[i], r[0]);
         }
-        if (i == 0) {
-            memcpy(base_c, oc, sizeof oc);
-            memcpy(base_r, orr, sizeof orr);
-            continue;
-        }
-        CHECK_NEAR(oc[0], base_c[0], 1e-6, "constant grid, lod %g", lods[i]);
-        CHECK(fabs(orr[0] - base_r[0]) > 1e-4, "wavy grid, lod %g: no change (%g)", lods[i], orr[0]);
-    }
-    nb_volume_destroy(c);
-    nb_volume_destroy(r);
+    nb_volume_destroy(grids[0]);
+    nb_volume_destroy(grids[1]);
 }
 
 static const nb_case cases[] = {
