@@ -43,7 +43,8 @@ nb_cases(pool render CASES threads_and_tiles_change_no_pixel a_renderer_renders_
 nb_program(volume test_volume.c)
 target_compile_definitions(test_volume PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(volume volume CASES a_good_header_loads float_grids_load_in_either_byte_order
-         lying_headers_are_clear_errors the_search_path_finds_data create_checks_its_arguments)
+         lying_headers_are_clear_errors the_search_path_finds_data create_checks_its_arguments
+         open_picks_the_reader)
 nb_cases(data volume CASES the_practices_data_sets_load LABELS data)
 
 nb_program(image test_image.c)

@@ -255,7 +255,42 @@ static void create_checks_its_arguments(void)
     CHECK(nb_volume_create(2, 2, 2, (nb_voxel_type)9, t, lo, hi, "x", &v, &err) == NB_ERR_ARG, "type");
 }
 
+/* nb_volume_open picks the reader from the file's first bytes, whatever
+ * its name; a file no reader takes is refused, naming it. */
+static void open_picks_the_reader(void)
+{
+    make_dir();
+    uint8_t t[8] = { 0, 50, 100, 150, 200, 250, 255, 1 };
+    write_file("o.raw", t, sizeof t);
+    const char *h = HEAD "sizes: 2 2 2\n" BOX2 "data file: o.raw\n";
+    write_file("named.weird", h, strlen(h));
+    write_file("junk.nhdr", "P6\n2 2\n255\n", 11);
+    write_file("empty.nhdr", "", 0);
+    static const struct { const char *file; nb_status want; const char *says; } rows[] = {
+        { "named.weird", NB_OK, "" },
+        { "junk.nhdr", NB_ERR_UNSUPPORTED, "not a volume nimbus reads" },
+        { "empty.nhdr", NB_ERR_UNSUPPORTED, "not a volume nimbus reads" },
+        { "missing.nhdr", NB_ERR_IO, "cannot open" },
+    };
+    for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
+        char path[512];
+        snprintf(path, sizeof path, "%s/%s", dir, rows[i].file);
+        nb_volume *v = (nb_volume *)&v;
+        nb_err err = { "" };
+        nb_status s = nb_volume_open(path, &v, &err);
+        CHECK(s == rows[i].want, "%s: %s (%s)", rows[i].file, nb_status_string(s), err.msg);
+        if (s != NB_OK) {
+            CHECK(v == NULL && strstr(err.msg, rows[i].says) && strstr(err.msg, rows[i].file),
+                  "%s: '%s'", rows[i].file, err.msg);
+            continue;
+        }
+        CHECK_NEAR(nb_volume_texel(v, 0, 1, 1, 1), 1 / 255.0, 1e-15, "%s: texel (1,1,1)", rows[i].file);
+        nb_volume_destroy(v);
+    }
+}
+
 static const nb_case cases[] = {
+    { "open_picks_the_reader", open_picks_the_reader },
     { "a_good_header_loads", a_good_header_loads },
     { "float_grids_load_in_either_byte_order", float_grids_load_in_either_byte_order },
     { "lying_headers_are_clear_errors", lying_headers_are_clear_errors },

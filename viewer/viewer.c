@@ -162,9 +162,9 @@ static void on_key(GLFWwindow *w, int key, int scancode, int action, int mods)
     case GLFW_KEY_ESCAPE: glfwSetWindowShouldClose(w, 1); break;
     case GLFW_KEY_SPACE: v->paused = !v->paused; break;
     case GLFW_KEY_LEFT_BRACKET: v->steps = v->steps > 1 ? v->steps / 2 : 1; break;
-    case GLFW_KEY_RIGHT_BRACKET: v->steps = v->steps < 65536 ? v->steps * 2 : v->steps; break;
+    case GLFW_KEY_RIGHT_BRACKET: v->steps = v->steps <= NB_STEPS_MAX / 2 ? v->steps * 2 : v->steps; break;
     case GLFW_KEY_COMMA: v->lsteps = v->lsteps > 1 ? v->lsteps / 2 : 1; break;
-    case GLFW_KEY_PERIOD: v->lsteps = v->lsteps < 65536 ? v->lsteps * 2 : v->lsteps; break;
+    case GLFW_KEY_PERIOD: v->lsteps = v->lsteps <= NB_STEPS_MAX / 2 ? v->lsteps * 2 : v->lsteps; break;
     case GLFW_KEY_P: save_frame(v, "png"); break;
     case GLFW_KEY_E: save_frame(v, "exr"); break;
     case GLFW_KEY_O: v->overlay = !v->overlay; break;
