@@ -63,13 +63,19 @@ struct nb_renderer {
 
 void nb_key_add(nb_key *k, const double *v, int n)
 {
-    for (int i = 0; i < n && k->n < NB_KEY_MAX; i++)
+    for (int i = 0; i < n; i++) {
+        if (k->n >= NB_KEY_MAX) { /* too long to hold: it will match nothing */
+            k->n = NB_KEY_MAX + 1;
+            return;
+        }
         k->v[k->n++] = v[i];
+    }
 }
 
 int nb_cached_stale(nb_cached *c, const nb_key *k)
 {
-    if (c->valid && c->key.n == k->n && !memcmp(c->key.v, k->v, (size_t)k->n * sizeof *k->v))
+    if (c->valid && k->n <= NB_KEY_MAX && c->key.n == k->n &&
+        !memcmp(c->key.v, k->v, (size_t)k->n * sizeof *k->v))
         return 0;
     c->key = *k;
     c->valid = 1;

@@ -59,7 +59,8 @@ void nb_kscene_setup(const nb_scene *s, nb_kscene *ks);
 /* The inputs a derived thing was made from, as a list of numbers (ints,
  * serials and doubles are all exact as doubles).  Two keys are equal when
  * every number is the same bit for bit, so -0 and 0 differ: a rebuild too
- * many, never one too few. */
+ * many, never one too few; so is a key with more than NB_KEY_MAX numbers,
+ * which matches nothing. */
 enum { NB_KEY_MAX = 32 };
 typedef struct nb_key {
     int n;
