@@ -1,10 +1,12 @@
 # libnimbus: volumes and their readers, scene, renderer, frames and tiles,
 # images.  app/, viewer/ and perf/ are clients of its public header (nimbus.h).
 add_library(nimbus STATIC alloc.c base.c volume.c nrrd.c procedural.c scene.c pool.c rayq.c
-            frame.c image.c)
+            frame.c image.c png.c exr.c)
 target_include_directories(nimbus PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 find_package(embree 3 REQUIRED)
-target_link_libraries(nimbus PUBLIC nb_kernels Threads::Threads m ${CMAKE_DL_LIBS} PRIVATE embree)
+find_package(PNG REQUIRED)
+find_package(OpenEXR 3 CONFIG REQUIRED)
+target_link_libraries(nimbus PUBLIC nb_kernels Threads::Threads m ${CMAKE_DL_LIBS} PRIVATE embree PNG::PNG OpenEXR::OpenEXRCore)
 
 # OpenImageIO lives in a module that image.c loads on first use (see image.cpp).
 add_library(nb_image_oiio MODULE image.cpp)

@@ -223,16 +223,23 @@ int nb_render_tiles(const nb_renderer *r, const nb_scene *s);
  * name the CPU cannot run is listed but fails nb_renderer_create. */
 const char *const *nb_kernel_names(void);
 
-/* ---- images (src/image.cpp, behind a C interface) ------------------------ */
+/* ---- images (src/image.c; png.c, exr.c, and image.cpp behind a C interface) */
 
-typedef enum nb_image_format { NB_IMAGE_NONE = 0, NB_IMAGE_PNG, NB_IMAGE_EXR } nb_image_format;
+/* PNG and OpenEXR are written by libpng and OpenEXR's C API; the other
+ * formats (.tif, .tiff, .hdr float; .jpg, .jpeg, .bmp, .tga, .ppm, .webp
+ * 8-bit) and every read go through OpenImageIO, loaded on first use. */
+typedef enum nb_image_format {
+    NB_IMAGE_NONE = 0, NB_IMAGE_PNG, NB_IMAGE_EXR, NB_IMAGE_OTHER
+} nb_image_format;
 
 /* The format a file name asks for by its extension (case-insensitive). */
 nb_image_format nb_image_format_of(const char *path);
 
-/* Writes rgba (as nb_render fills it): PNG as 8-bit RGB, clamped and
- * rounded, no sRGB curve; EXR as 32-bit float RGBA, unclamped.  Writes a
- * temporary file beside `path` and renames it: no partial file is left. */
+/* Writes rgba (as nb_render fills it): 8-bit formats as RGB, clamped and
+ * rounded, no sRGB curve; EXR as 32-bit float RGBA, unclamped; TIFF float
+ * RGBA, HDR float RGB.  Writes a hidden temporary beside `path` and renames
+ * it over path only when every write succeeded: no partial file is left,
+ * and a failure leaves an old file as it was. */
 nb_status nb_image_write(const char *path, int width, int height, const float *rgba,
                          nb_err *err);
 

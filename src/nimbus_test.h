@@ -19,4 +19,9 @@ void nb_renderer_cache_counts(const nb_renderer *r, nb_cache_counts *c);
 /* Worker i of a renderer (NULL past the last) and the size of one. */
 const void *nb_renderer_worker_at(const nb_renderer *r, int i, size_t *size);
 
+/* nb_image_write through OpenImageIO whatever the format: the same pixels
+ * as the direct PNG and EXR writers give. */
+nb_status nb_image_write_oiio(const char *path, int width, int height, const float *rgba,
+                              nb_err *err);
+
 #endif

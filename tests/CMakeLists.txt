@@ -49,7 +49,8 @@ nb_cases(data volume CASES the_practices_data_sets_load LABELS data)
 
 nb_program(image test_image.c)
 nb_cases(image image CASES png_clamps_and_rounds_to_8_bits exr_keeps_floats_and_alpha
-         failed_writes_leave_no_file)
+         failed_writes_leave_no_file direct_writers_match_openimageio
+         other_formats_go_through_openimageio rewrites_keep_the_mode)
 
 add_test(NAME cli.bad_values_exit_2_and_write_nothing COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:nimbus_cmd>)
 set_tests_properties(cli.bad_values_exit_2_and_write_nothing PROPERTIES TIMEOUT 300)

@@ -70,8 +70,8 @@ expect 2 --mode 4 --absorption 1,2,3
 expect 2 --frobnicate
 expect 2 --steps                        # missing value
 expect 2 extra-argument
-expect 2 -o out.tiff
-expect 2 --cost-map cost.tiff
+expect 2 -o out.xyz
+expect 2 --cost-map cost.xyz
 expect 2 --trace ''
 # Load and write failures: exit 1, no file.
 expect 1 --volume no_such_volume
