@@ -16,11 +16,17 @@
 #include "report.h"
 
 #define DEG (3.14159265358979323846 / 180.0)
+#define IMAGE_TYPES ".png, .exr, .tif, .hdr, .jpg, ..."
 
 static const char usage[] =
     "usage: nimbus render [options]\n"
     "\n"
-    "Renders one frame of a volume and writes it as PNG or OpenEXR.\n"
+    "Renders a frame of a volume, or a sequence of frames, and writes each as an image.\n"
+    "\n"
+    "Every numeric option of the scene below also takes a range START:STOP:COUNT: COUNT\n"
+    "frames with the value START + i (STOP - START) / COUNT in frame i (whole-number\n"
+    "options rounded), e.g. --yaw 0:360:36 for a turntable.  Ranges of one run share\n"
+    "COUNT, and -o then needs one %d for the frame number (-o frame_%04d.png).\n"
     "\n"
     "Stage and medium (defaults are docs/spec.md's, by mode):\n"
     "  --mode K             stage 1..7: 1 thickness, 2 constant absorption, 3 mid-point\n"
@@ -58,11 +64,15 @@ static const char usage[] =
     "                       $NIMBUS_KERNEL sets the default\n"
     "  --threads T          worker threads, 0 = the calling thread (default: one per core)\n"
     "  --tile S             tile edge in pixels (default 32)\n"
-    "  -o, --output FILE    image to write, .png or .exr (default nimbus.png)\n"
+    "  -o, --output FILE    image to write: .png (8-bit RGB) or .exr (float RGBA); through\n"
+    "                       OpenImageIO .tif, .tiff, .hdr (float), .jpg, .jpeg, .bmp, .tga,\n"
+    "                       .ppm, .webp (8-bit) (default nimbus.png)\n"
     "  --trace FILE         write the frame's tile timeline (which worker rendered which\n"
     "                       tile, when) as Chrome trace-event JSON, for Perfetto or\n"
     "                       chrome://tracing\n"
     "  --cost-map FILE      write the samples taken per pixel as a heat map (.png/.exr)\n"
+    "  --timings            print where the run's time went (volume, renderer, frames,\n"
+    "                       images) on stderr\n"
     "  -q, --quiet          print nothing on success\n"
     "  -h, --help           this text\n"
     "\n"
@@ -147,8 +157,9 @@ static int parse_rgb(const char *opt, const char *s, double lo, double hi, doubl
 enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
-    O_TRACE, O_COST
+    O_TRACE, O_COST, O_TIMINGS
 };
+_Static_assert(O_TIMINGS - O_MODE < 32, "an option's bit in nb_cli_given.set");
 
 static const struct option options[] = {
     { "mode", required_argument, 0, O_MODE },
@@ -175,60 +186,163 @@ static const struct option options[] = {
     { "tile", required_argument, 0, O_TILE },
     { "trace", required_argument, 0, O_TRACE },
     { "cost-map", required_argument, 0, O_COST },
+    { "timings", no_argument, 0, O_TIMINGS },
     { "output", required_argument, 0, 'o' },
     { "quiet", no_argument, 0, 'q' },
     { "help", no_argument, 0, 'h' },
     { 0, 0, 0, 0 },
 };
 
-/* Values given on the command line, applied over the mode's defaults. */
-typedef struct given {
-    unsigned set; /* bit (option - O_MODE) */
-    nb_scene v;
-    double light_time;
-} given;
+/* The scene's numeric options: each takes one value in [lo, hi] (kind 'i'
+ * a whole number, 'r' a real, '3' a real or r,g,b), or a range
+ * START:STOP:COUNT for a sequence of frames (the one-value form). */
+static const struct numeric {
+    int opt;
+    const char *name;
+    double lo, hi;
+    char kind;
+} numerics[] = {
+    { O_MODE, "--mode", NB_MODE_MIN, NB_MODE_MAX, 'i' },
+    { O_STEPS, "--steps", 1, NB_STEPS_MAX, 'i' },
+    { O_LSTEPS, "--light-steps", 1, NB_STEPS_MAX, 'i' },
+    { O_ABS, "--absorption", 0, NB_SIGMA_MAX, '3' },
+    { O_SCAT, "--scattering", 0, NB_SIGMA_MAX, '3' },
+    { O_LCOL, "--light-color", 0, NB_VALUE_MAX, '3' },
+    { O_AMB, "--ambient", 0, NB_VALUE_MAX, '3' },
+    { O_BG, "--background", 0, NB_VALUE_MAX, '3' },
+    { O_LOD, "--shadow-lod", 0, NB_LOD_MAX, 'r' },
+    { O_W, "--width", 1, NB_SIZE_MAX, 'i' },
+    { O_H, "--height", 1, NB_SIZE_MAX, 'i' },
+    { O_DIST, "--distance", 0, NB_DISTANCE_MAX, 'r' },
+    { O_PITCH, "--pitch", -NB_ANGLE_MAX, NB_ANGLE_MAX, 'r' },
+    { O_YAW, "--yaw", -NB_ANGLE_MAX, NB_ANGLE_MAX, 'r' },
+    { O_FOV, "--fov", 0, 180, 'r' },
+    { O_LTIME, "--light-time", -1e9, 1e9, 'r' },
+};
+
+static const struct numeric *numeric_of(int o)
+{
+    for (size_t i = 0; i < sizeof numerics / sizeof numerics[0]; i++)
+        if (numerics[i].opt == o)
+            return &numerics[i];
+    return NULL;
+}
 
 #define SET(g, o) ((g)->set & (1u << ((o)-O_MODE)))
 
-static int parse_one(int o, const char *arg, given *g, nb_cli *c)
+/* Option o's value x into the given values (degrees stay degrees here). */
+static void set_number(nb_cli_given *g, int o, double x)
 {
-    const double big = NB_SIGMA_MAX, huge = NB_VALUE_MAX;
     nb_scene *v = &g->v;
-    g->set |= o >= O_MODE ? 1u << (o - O_MODE) : 0;
+    int i = (int)lround(x);
     switch (o) {
-    case O_MODE: return parse_int("--mode", arg, NB_MODE_MIN, NB_MODE_MAX, &v->mode);
-    case O_STEPS: return parse_int("--steps", arg, 1, NB_STEPS_MAX, &v->steps);
-    case O_LSTEPS: return parse_int("--light-steps", arg, 1, NB_STEPS_MAX, &v->light_steps);
-    case O_ABS: return parse_rgb("--absorption", arg, 0, big, v->absorption, 1);
-    case O_SCAT: return parse_rgb("--scattering", arg, 0, big, v->scattering, 1);
-    case O_LCOL: return parse_rgb("--light-color", arg, 0, huge, v->light_color, 1);
-    case O_AMB: return parse_rgb("--ambient", arg, 0, huge, v->ambient, 1);
-    case O_BG: return parse_rgb("--background", arg, 0, huge, v->background, 1);
-    case O_LOD: return parse_real("--shadow-lod", arg, 0, NB_LOD_MAX, &v->shadow_lod);
+    case O_MODE: v->mode = i; break;
+    case O_STEPS: v->steps = i; break;
+    case O_LSTEPS: v->light_steps = i; break;
+    case O_ABS: v->absorption[0] = v->absorption[1] = v->absorption[2] = x; break;
+    case O_SCAT: v->scattering[0] = v->scattering[1] = v->scattering[2] = x; break;
+    case O_LCOL: v->light_color[0] = v->light_color[1] = v->light_color[2] = x; break;
+    case O_AMB: v->ambient[0] = v->ambient[1] = v->ambient[2] = x; break;
+    case O_BG: v->background[0] = v->background[1] = v->background[2] = x; break;
+    case O_LOD: v->shadow_lod = x; break;
+    case O_W: v->width = i; break;
+    case O_H: v->height = i; break;
+    case O_DIST: v->distance = x; break;
+    case O_PITCH: v->pitch = x; break;
+    case O_YAW: v->yaw = x; break;
+    case O_FOV: v->fov = x; break;
+    case O_LTIME: g->light_time = x; break;
+    }
+}
+
+/* One number of option n: whole where n wants it, within its range. */
+static int parse_number(const struct numeric *n, const char *s, double *x)
+{
+    if (n->kind != 'i')
+        return parse_real(n->name, s, n->lo, n->hi, x);
+    int v;
+    int rc = parse_int(n->name, s, (long)n->lo, (long)n->hi, &v);
+    *x = v;
+    return rc;
+}
+
+/* START:STOP:COUNT: both ends valid values, COUNT frames of them. */
+static int parse_range(const struct numeric *n, const char *arg, nb_cli *c)
+{
+    char buf[256];
+    snprintf(buf, sizeof buf, "%s", arg);
+    char *a = buf, *b = strchr(a, ':'), *k = b ? strchr(b + 1, ':') : NULL;
+    if (!b || !k || strchr(k + 1, ':'))
+        return bad(n->name, arg, "a value or a range START:STOP:COUNT");
+    *b++ = '\0', *k++ = '\0';
+    double start, stop;
+    int count;
+    if (parse_number(n, a, &start) || parse_number(n, b, &stop) ||
+        parse_int(n->name, k, 1, NB_CLI_FRAMES_MAX, &count))
+        return 2;
+    for (int i = 0; i < c->nranges; i++) /* a second range of one option replaces the first */
+        if (c->ranges[i].opt == n->opt)
+            c->ranges[i] = c->ranges[--c->nranges];
+    if (c->nranges && count != c->frames) {
+        fprintf(stderr, "nimbus: %s: %d frames, but another range has %d\n", n->name, count,
+                c->frames);
+        return 2;
+    }
+    if (c->nranges == NB_CLI_RANGES_MAX)
+        return bad(n->name, arg, "one range too many");
+    c->ranges[c->nranges++] = (nb_cli_range){ n->opt, start, stop };
+    c->frames = count;
+    return 0;
+}
+
+static int parse_scene_number(const struct numeric *n, const char *arg, nb_cli *c)
+{
+    nb_cli_given *g = &c->given;
+    if (strchr(arg, ':'))
+        return parse_range(n, arg, c);
+    for (int i = 0; i < c->nranges; i++) /* the last value given wins, as for any option */
+        if (c->ranges[i].opt == n->opt)
+            c->ranges[i] = c->ranges[--c->nranges];
+    if (!c->nranges)
+        c->frames = 0;
+    if (n->kind == '3') {
+        double rgb[3];
+        if (parse_rgb(n->name, arg, n->lo, n->hi, rgb, 1))
+            return 2;
+        set_number(g, n->opt, rgb[0]);
+        double *dst = n->opt == O_ABS ? g->v.absorption : n->opt == O_SCAT ? g->v.scattering
+                    : n->opt == O_LCOL ? g->v.light_color : n->opt == O_AMB ? g->v.ambient
+                    : g->v.background;
+        memcpy(dst, rgb, sizeof rgb);
+        return 0;
+    }
+    double x;
+    if (parse_number(n, arg, &x))
+        return 2;
+    set_number(g, n->opt, x);
+    return 0;
+}
+
+static int parse_one(int o, const char *arg, nb_cli *c)
+{
+    nb_cli_given *g = &c->given;
+    g->set |= o >= O_MODE ? 1u << (o - O_MODE) : 0;
+    const struct numeric *n = numeric_of(o);
+    if (n)
+        return parse_scene_number(n, arg, c);
+    switch (o) {
     case O_COMP:
         if (!strcmp(arg, "course"))
-            v->composite = NB_COMPOSITE_COURSE;
+            g->v.composite = NB_COMPOSITE_COURSE;
         else if (!strcmp(arg, "physical"))
-            v->composite = NB_COMPOSITE_PHYSICAL;
+            g->v.composite = NB_COMPOSITE_PHYSICAL;
         else
             return bad("--composite", arg, "course or physical");
         return 0;
-    case O_W: return parse_int("--width", arg, 1, NB_SIZE_MAX, &v->width);
-    case O_H: return parse_int("--height", arg, 1, NB_SIZE_MAX, &v->height);
-    case O_DIST: return parse_real("--distance", arg, 0, NB_DISTANCE_MAX, &v->distance);
-    case O_PITCH: return parse_real("--pitch", arg, -NB_ANGLE_MAX, NB_ANGLE_MAX, &v->pitch);
-    case O_YAW: return parse_real("--yaw", arg, -NB_ANGLE_MAX, NB_ANGLE_MAX, &v->yaw);
-    case O_FOV:
-        if (parse_real("--fov", arg, 0, 180, &v->fov))
-            return 2;
-        if (v->fov <= 0 || v->fov >= 180)
-            return bad("--fov", arg, "an angle between 0 and 180 degrees");
-        return 0;
-    case O_LTIME: return parse_real("--light-time", arg, -1e9, 1e9, &g->light_time);
     case O_LDIR:
-        if (parse_rgb("--light-dir", arg, -huge, huge, v->light_dir, 0))
+        if (parse_rgb("--light-dir", arg, -NB_VALUE_MAX, NB_VALUE_MAX, g->v.light_dir, 0))
             return 2;
-        if (v->light_dir[0] == 0 && v->light_dir[1] == 0 && v->light_dir[2] == 0)
+        if (g->v.light_dir[0] == 0 && g->v.light_dir[1] == 0 && g->v.light_dir[2] == 0)
             return bad("--light-dir", arg, "a non-zero direction");
         return 0;
     case O_VOL:
@@ -247,7 +361,7 @@ static int parse_one(int o, const char *arg, given *g, nb_cli *c)
     case O_TILE: return parse_int("--tile", arg, 1, NB_TILE_MAX, &c->tile);
     case 'o':
         if (nb_image_format_of(arg) == NB_IMAGE_NONE)
-            return bad("--output", arg, "a file name ending in .png or .exr");
+            return bad("--output", arg, "a file name ending in an image type (" IMAGE_TYPES ")");
         c->output = arg;
         return 0;
     case O_TRACE:
@@ -257,48 +371,22 @@ static int parse_one(int o, const char *arg, given *g, nb_cli *c)
         return 0;
     case O_COST:
         if (nb_image_format_of(arg) == NB_IMAGE_NONE)
-            return bad("--cost-map", arg, "a file name ending in .png or .exr");
+            return bad("--cost-map", arg, "a file name ending in an image type (" IMAGE_TYPES ")");
         c->cost_map = arg;
         return 0;
+    case O_TIMINGS: c->timings = 1; return 0;
     case 'q': c->quiet = 1; return 0;
     }
     return 2;
 }
 
-int nb_cli_parse(int argc, char **argv, nb_cli *c)
+void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s)
 {
-    memset(c, 0, sizeof *c);
-    c->threads = -1;
-    c->volume = "procedural";
-    c->output = "nimbus.png";
-    given g = { 0 };
-    optind = 1;
-    opterr = 0;
-    int o;
-    while ((o = getopt_long(argc, argv, ":o:qh", options, NULL)) != -1) {
-        if (o == 'h') {
-            fputs(usage, stdout);
-            return -1;
-        }
-        if (o == '?') {
-            fprintf(stderr, "nimbus: unknown option '%s' (see nimbus render --help)\n",
-                    argv[optind - 1]);
-            return 2;
-        }
-        if (o == ':') {
-            fprintf(stderr, "nimbus: option '%s' needs a value\n", argv[optind - 1]);
-            return 2;
-        }
-        int rc = parse_one(o, optarg, &g, c);
-        if (rc)
-            return rc;
+    nb_cli_given g = c->given;
+    for (int i = 0; i < c->nranges; i++) {
+        const nb_cli_range *r = &c->ranges[i];
+        set_number(&g, r->opt, r->start + frame * (r->stop - r->start) / c->frames);
     }
-    if (optind < argc) {
-        fprintf(stderr, "nimbus: unexpected argument '%s' (see nimbus render --help)\n",
-                argv[optind]);
-        return 2;
-    }
-    nb_scene *s = &c->scene;
     nb_scene_defaults(s, SET(&g, O_MODE) ? g.v.mode : 5);
     if (SET(&g, O_STEPS)) s->steps = g.v.steps;
     if (SET(&g, O_LSTEPS)) s->light_steps = g.v.light_steps;
@@ -317,13 +405,102 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
     if (SET(&g, O_FOV)) s->fov = g.v.fov * DEG;
     if (SET(&g, O_LTIME)) nb_light_dir_at(g.light_time, s->light_dir);
     if (SET(&g, O_LDIR)) memcpy(s->light_dir, g.v.light_dir, sizeof s->light_dir);
-    /* Per-channel media need mode 7: say so before anything is loaded. */
-    nb_err err;
-    if (nb_scene_validate(s, &err) != NB_OK) {
-        fprintf(stderr, "nimbus: %s\n", err.msg);
-        return 2;
+    s->volume = c->scene.volume;
+}
+
+/* A sequence writes to a name with one %d (%04d, ...) for the frame. */
+static int frame_pattern_ok(const char *p)
+{
+    const char *pc = strchr(p, '%');
+    if (!pc)
+        return 0;
+    const char *q = pc + 1;
+    while (*q >= '0' && *q <= '9')
+        q++;
+    return *q == 'd' && !strchr(q, '%');
+}
+
+int nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap)
+{
+    if (c->frames <= 1) {
+        snprintf(out, cap, "%s", c->output);
+    } else {
+        /* frame_pattern_ok checked: one integer conversion, nothing else */
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wformat-nonliteral"
+        snprintf(out, cap, c->output, frame);
+#pragma GCC diagnostic pop
     }
     return 0;
+}
+
+/* Every frame's scene is checked before anything is loaded. */
+static int check_frames(nb_cli *c)
+{
+    if (c->frames < 1)
+        c->frames = 1;
+    if (c->frames > 1 && !frame_pattern_ok(c->output)) {
+        fprintf(stderr, "nimbus: -o %s: a sequence of %d frames needs a file name with one %%d "
+                "for the frame number (e.g. frame_%%04d.png)\n", c->output, c->frames);
+        return 2;
+    }
+    if (c->frames > 1 && (c->trace || c->cost_map)) {
+        fprintf(stderr, "nimbus: --trace and --cost-map take a single frame, not a sequence\n");
+        return 2;
+    }
+    nb_err err;
+    for (int i = 0; i < c->frames; i++) {
+        nb_scene s;
+        nb_cli_scene_at(c, i, &s);
+        if (i == 0)
+            c->scene = s;
+        /* e.g. per-channel media need mode 7: say so before anything is loaded */
+        if (nb_scene_validate(&s, &err) != NB_OK) {
+            if (c->frames > 1)
+                fprintf(stderr, "nimbus: frame %d: %s\n", i, err.msg);
+            else
+                fprintf(stderr, "nimbus: %s\n", err.msg);
+            return 2;
+        }
+        c->max_pixels = (size_t)s.width * s.height > c->max_pixels ? (size_t)s.width * s.height
+                                                                    : c->max_pixels;
+    }
+    return 0;
+}
+
+int nb_cli_parse(int argc, char **argv, nb_cli *c)
+{
+    memset(c, 0, sizeof *c);
+    c->threads = -1;
+    c->volume = "procedural";
+    c->output = "nimbus.png";
+    optind = 1;
+    opterr = 0;
+    int o;
+    while ((o = getopt_long(argc, argv, ":o:qh", options, NULL)) != -1) {
+        if (o == 'h') {
+            fputs(usage, stdout);
+            return -1;
+        }
+        if (o == '?') {
+            fprintf(stderr, "nimbus: unknown option '%s' (see nimbus render --help)\n",
+                    argv[optind - 1]);
+            return 2;
+        }
+        if (o == ':') {
+            fprintf(stderr, "nimbus: option '%s' needs a value\n", argv[optind - 1]);
+            return 2;
+        }
+        int rc = parse_one(o, optarg, c);
+        if (rc)
+            return rc;
+    }
+    if (optind < argc) {
+        fprintf(stderr, "nimbus: unexpected argument '%s' (see nimbus render --help)\n",
+                argv[optind]);
+        return 2;
+    }
+    return check_frames(c);
 }
 
 int nb_cli_usage_error(const char *program, const char *usage_text)
@@ -418,8 +595,123 @@ int nb_cli_load_volume(const char *spec, nb_volume **out)
     return 0;
 }
 
+/* --trace and --cost-map of a single frame. */
+static int write_extras(const nb_cli *c, nb_renderer *r, const nb_render_extras *ex, int ntiles)
+{
+    if (c->trace) {
+        char title[128];
+        snprintf(title, sizeof title, "mode %d %dx%d N=%d M=%d kernel %s", c->scene.mode,
+                 c->scene.width, c->scene.height, c->scene.steps, c->scene.light_steps,
+                 nb_renderer_kernel_name(r));
+        int nw = nb_renderer_threads(r);
+        if (nb_report_trace(c->trace, ex->trace, ntiles, nw > 0 ? nw : 1, title) != 0) {
+            fprintf(stderr, "nimbus: %s: cannot write the trace\n", c->trace);
+            return 1;
+        }
+    }
+    if (!c->cost_map)
+        return 0;
+    nb_err err;
+    size_t n = (size_t)c->scene.width * c->scene.height;
+    float *v = malloc(n * sizeof *v);
+    uint32_t top = 0;
+    for (size_t i = 0; v && i < n; i++) {
+        v[i] = (float)ex->cost[i];
+        top = ex->cost[i] > top ? ex->cost[i] : top;
+    }
+    if (!v)
+        snprintf(err.msg, sizeof err.msg, "out of memory for the cost map");
+    int bad_map = !v || nb_report_heatmap(c->cost_map, v, c->scene.width, c->scene.height, top, &err);
+    free(v);
+    if (bad_map) {
+        fprintf(stderr, "nimbus: %s\n", err.msg);
+        return 1;
+    }
+    if (!c->quiet)
+        printf("cost map: 0 .. %u samples per pixel -> %s\n", top, c->cost_map);
+    return 0;
+}
+
+/* Where a run's time went, for --timings. */
+typedef struct timings {
+    double start, volume, renderer, frames, images;
+} timings;
+
+static void print_timings(const timings *t, const nb_renderer *r, int frames)
+{
+    double total = nb_clock_ms() - t->start;
+    fprintf(stderr, "timings: volume %.1f ms, renderer %.1f ms (Embree device, %d threads), "
+            "%d frame%s %.1f ms, image%s %.1f ms, the rest %.1f ms; %.1f ms in all after the "
+            "program's start-up\n", t->volume, t->renderer, nb_renderer_threads(r), frames,
+            frames > 1 ? "s" : "", t->frames, frames > 1 ? "s" : "", t->images,
+            total - t->volume - t->renderer - t->frames - t->images, total);
+}
+
+static int cmp_ms(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* Every frame of c: render, write; the summary line. */
+static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex,
+                         timings *t)
+{
+    nb_err err;
+    double *ms = malloc((size_t)c->frames * sizeof *ms);
+    if (!ms) {
+        fprintf(stderr, "nimbus: out of memory\n");
+        return 1;
+    }
+    nb_progress bar;
+    nb_progress_start(&bar, c->frames > 1 ? "frames" : "rendering", !c->quiet);
+    if (c->frames == 1) {
+        ex->progress = nb_progress_update;
+        ex->progress_user = &bar;
+    }
+    char path[4096];
+    int rc = 0;
+    for (int i = 0; i < c->frames && !rc; i++) {
+        nb_scene s;
+        nb_cli_scene_at(c, i, &s);
+        nb_frame_stats fs;
+        if (nb_render_ex(r, &s, rgba, ex, &err) != NB_OK) {
+            fprintf(stderr, "nimbus: %s\n", err.msg);
+            rc = 1;
+            break;
+        }
+        nb_renderer_stats(r, &fs);
+        t->frames += ms[i] = fs.ms;
+        nb_cli_output_name(c, i, path, sizeof path);
+        double w0 = nb_clock_ms();
+        if (nb_image_write(path, s.width, s.height, rgba, &err) != NB_OK) {
+            fprintf(stderr, "nimbus: %s\n", err.msg);
+            rc = 1;
+        }
+        t->images += nb_clock_ms() - w0;
+        if (c->frames > 1)
+            nb_progress_update(&bar, i + 1, c->frames);
+    }
+    nb_progress_end(&bar);
+    const nb_scene *s = &c->scene;
+    if (!rc && !c->quiet && c->frames == 1)
+        printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms  -> %s\n",
+               s->mode, s->width, s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r),
+               nb_renderer_threads(r), c->tile ? c->tile : NB_TILE_DEFAULT, ms[0], c->output);
+    if (!rc && !c->quiet && c->frames > 1) {
+        double secs = (nb_clock_ms() - t->start - t->volume - t->renderer) / 1e3;
+        qsort(ms, (size_t)c->frames, sizeof *ms, cmp_ms);
+        printf("%d frames  kernel %s  threads %d  %.2f s: %.1f frames/s (frame median %.1f ms, "
+               "images included)  -> %s\n", c->frames, nb_renderer_kernel_name(r),
+               nb_renderer_threads(r), secs, c->frames / secs, ms[c->frames / 2], c->output);
+    }
+    free(ms);
+    return rc;
+}
+
 int nb_cli_render(int argc, char **argv)
 {
+    timings t = { .start = nb_clock_ms() };
     nb_cli c;
     int rc = nb_cli_parse(argc, argv, &c);
     if (rc)
@@ -429,9 +721,12 @@ int nb_cli_render(int argc, char **argv)
     float *rgba = NULL;
     nb_render_extras ex = { 0 };
     nb_err err;
+    double t0 = nb_clock_ms();
     if ((rc = nb_cli_load_volume(c.volume, &vol)))
         goto done;
     c.scene.volume = vol;
+    t.volume = nb_clock_ms() - t0;
+    t0 = nb_clock_ms();
     nb_renderer_desc rd = { .threads = c.threads, .tile = c.tile, .kernel = c.kernel };
     nb_status st = nb_renderer_create(&rd, &r, &err);
     if (st != NB_OK) {
@@ -439,74 +734,20 @@ int nb_cli_render(int argc, char **argv)
         rc = st == NB_ERR_ARG ? 2 : 1; /* e.g. a kernel this CPU cannot run */
         goto done;
     }
+    t.renderer = nb_clock_ms() - t0;
     rc = 1;
-    rgba = malloc((size_t)c.scene.width * c.scene.height * 4 * sizeof *rgba);
-    if (!rgba) {
+    int ntiles = nb_render_tiles(r, &c.scene);
+    if (!(rgba = malloc(c.max_pixels * 4 * sizeof *rgba)) ||
+        (c.trace && !(ex.trace = malloc((size_t)ntiles * sizeof *ex.trace))) ||
+        (c.cost_map && !(ex.cost = malloc(c.max_pixels * sizeof *ex.cost)))) {
         fprintf(stderr, "nimbus: out of memory for a %d x %d image\n", c.scene.width,
                 c.scene.height);
         goto done;
     }
-    int ntiles = nb_render_tiles(r, &c.scene);
-    if (c.trace && !(ex.trace = malloc((size_t)ntiles * sizeof *ex.trace)))
-        goto nomem;
-    if (c.cost_map &&
-        !(ex.cost = malloc((size_t)c.scene.width * c.scene.height * sizeof *ex.cost)))
-        goto nomem;
-    nb_progress bar;
-    nb_progress_start(&bar, "rendering", !c.quiet);
-    ex.progress = nb_progress_update;
-    ex.progress_user = &bar;
-    nb_status rs = nb_render_ex(r, &c.scene, rgba, &ex, &err);
-    nb_frame_stats fs;
-    nb_renderer_stats(r, &fs);
-    nb_progress_end(&bar);
-    if (rs != NB_OK) {
-        fprintf(stderr, "nimbus: %s\n", err.msg);
-        goto done;
-    }
-    if (nb_image_write(c.output, c.scene.width, c.scene.height, rgba, &err) != NB_OK) {
-        fprintf(stderr, "nimbus: %s\n", err.msg);
-        goto done;
-    }
-    if (c.trace) {
-        char title[128];
-        snprintf(title, sizeof title, "mode %d %dx%d N=%d M=%d kernel %s", c.scene.mode,
-                 c.scene.width, c.scene.height, c.scene.steps, c.scene.light_steps,
-                 nb_renderer_kernel_name(r));
-        int nw = nb_renderer_threads(r);
-        if (nb_report_trace(c.trace, ex.trace, ntiles, nw > 0 ? nw : 1, title) != 0) {
-            fprintf(stderr, "nimbus: %s: cannot write the trace\n", c.trace);
-            goto done;
-        }
-    }
-    if (c.cost_map) {
-        size_t n = (size_t)c.scene.width * c.scene.height;
-        float *v = malloc(n * sizeof *v);
-        uint32_t top = 0;
-        for (size_t i = 0; v && i < n; i++) {
-            v[i] = (float)ex.cost[i];
-            top = ex.cost[i] > top ? ex.cost[i] : top;
-        }
-        if (!v)
-            snprintf(err.msg, sizeof err.msg, "out of memory for the cost map");
-        int bad_map = !v || nb_report_heatmap(c.cost_map, v, c.scene.width, c.scene.height, top, &err);
-        free(v);
-        if (bad_map) {
-            fprintf(stderr, "nimbus: %s\n", err.msg);
-            goto done;
-        }
-        if (!c.quiet)
-            printf("cost map: 0 .. %u samples per pixel -> %s\n", top, c.cost_map);
-    }
-    if (!c.quiet)
-        printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms  -> %s\n",
-               c.scene.mode, c.scene.width, c.scene.height, c.scene.steps, c.scene.light_steps,
-               nb_renderer_kernel_name(r), nb_renderer_threads(r), c.tile ? c.tile : NB_TILE_DEFAULT,
-               fs.ms, c.output);
-    rc = 0;
-    goto done;
-nomem:
-    fprintf(stderr, "nimbus: out of memory\n");
+    if (render_frames(&c, r, rgba, &ex, &t) == 0 && write_extras(&c, r, &ex, ntiles) == 0)
+        rc = 0;
+    if (c.timings)
+        print_timings(&t, r, c.frames);
 done:
     free(ex.trace);
     free(ex.cost);

@@ -6,19 +6,45 @@
 
 #include "nimbus.h"
 
+/* The scene values given on the command line, applied over the chosen
+ * mode's defaults (pitch, yaw and fov in degrees). */
+typedef struct nb_cli_given {
+    unsigned set;        /* bit (option - the first scene option) */
+    nb_scene v;
+    double light_time;
+} nb_cli_given;
+
+/* A scene option that runs START + i (STOP - START) / frames, i < frames. */
+typedef struct nb_cli_range {
+    int opt;
+    double start, stop;
+} nb_cli_range;
+
+enum { NB_CLI_RANGES_MAX = 16, NB_CLI_FRAMES_MAX = 100000 };
+
 typedef struct nb_cli {
-    nb_scene scene;      /* volume not yet loaded               */
+    nb_scene scene;      /* frame 0; volume not yet loaded      */
+    nb_cli_given given;
+    nb_cli_range ranges[NB_CLI_RANGES_MAX];
+    int nranges, frames; /* frames >= 1; > 1 with ranges         */
+    size_t max_pixels;   /* the largest frame's width * height  */
     const char *volume;  /* procedural, a .nhdr path, or a name */
     const char *kernel;  /* NULL: the default                   */
     const char *output;
     const char *trace;     /* NULL: no trace */
     const char *cost_map;  /* NULL: no cost map */
-    int threads, tile, quiet;
+    int threads, tile, quiet, timings;
 } nb_cli;
 
 /* Parses `render`'s options.  Returns 0 to go on, -1 when --help was
  * printed, 2 after printing a one-line error. */
 int nb_cli_parse(int argc, char **argv, nb_cli *c);
+
+/* Frame i's scene (0 <= i < c->frames), with c->scene's volume. */
+void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s);
+
+/* Frame i's output file name: -o itself, or its %d filled in. */
+int nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
 
 /* Loads --volume's value; prints the error and returns 1 on failure. */
 int nb_cli_load_volume(const char *spec, nb_volume **out);
