@@ -87,6 +87,7 @@ typedef struct nb_span {
 typedef struct nb_kernel {
     const char *name;
     int width;
+    int reads_pack;     /* 1: fetches 8-bit level 0 through nb_klevel.pack  */
     void (*span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st);
     void (*sample)(const nb_kscene *ks, float lod, int n, const float (*p)[3], float *out);
 } nb_kernel;

@@ -452,4 +452,12 @@ static void SIMD_NAME(sample)(const nb_kscene *ks, float lod, int n, const float
     }
 }
 
-const nb_kernel SIMD_NAME(nb_kernel) = { KERNEL_NAME, W, SIMD_NAME(span), SIMD_NAME(sample) };
+#ifdef SIMD_FETCH_PACK
+#define READS_PACK 1
+#else
+#define READS_PACK 0
+#endif
+const nb_kernel SIMD_NAME(nb_kernel) = {
+    .name = KERNEL_NAME, .width = W, .reads_pack = READS_PACK,
+    .span = SIMD_NAME(span), .sample = SIMD_NAME(sample),
+};

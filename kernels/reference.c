@@ -272,4 +272,6 @@ static void ref_sample(const nb_kscene *ks, float lod, int n, const float (*p)[3
     }
 }
 
-const nb_kernel nb_kernel_reference = { "reference", 1, ref_span, ref_sample };
+const nb_kernel nb_kernel_reference = {
+    .name = "reference", .width = 1, .reads_pack = 0, .span = ref_span, .sample = ref_sample
+};

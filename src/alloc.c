@@ -4,7 +4,9 @@
  * every later one succeed; n = 0 turns the hook off.  The counter is
  * atomic, so the hook also works while a frame renders on several threads.
  */
+#define _DEFAULT_SOURCE
 #include <stdatomic.h>
+#include <sys/mman.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -47,6 +49,20 @@ void *nb_calloc64(size_t count, size_t n)
     void *p = should_fail() ? NULL : aligned_alloc(64, bytes ? bytes : 64);
     if (p)
         memset(p, 0, bytes);
+    return p;
+}
+
+void *nb_malloc_large(size_t n)
+{
+    enum { HUGE = 2u << 20 };
+    if (n < 4 * (size_t)HUGE)
+        return nb_malloc(n);
+    if (should_fail() || n > SIZE_MAX - HUGE)
+        return NULL;
+    size_t bytes = (n + HUGE - 1) & ~(size_t)(HUGE - 1);
+    void *p = aligned_alloc(HUGE, bytes);
+    if (p)
+        madvise(p, bytes, MADV_HUGEPAGE); /* a hint: fewer page faults if the kernel agrees */
     return p;
 }
 

@@ -56,6 +56,8 @@ struct nb_renderer {
     nb_cached boxes;        /* rayq's box: see THE CACHE                         */
     nb_cached kscene;
     nb_kscene *ks;          /* kscene's value                                    */
+    int pack;               /* level 0 through the texel pack (the kernel reads
+                               it, and $NIMBUS_NO_PACK is not set)               */
     nb_frame_stats last;
 };
 
@@ -155,6 +157,8 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the renderer");
     r->kernel = k;
     r->tile = tile;
+    const char *no_pack = getenv("NIMBUS_NO_PACK");
+    r->pack = k->reads_pack && !(no_pack && *no_pack && strcmp(no_pack, "0"));
     r->nworkers = threads > 0 ? threads : 1;
     nb_status s = NB_OK;
     if (!(r->workers = nb_calloc64((size_t)r->nworkers, sizeof *r->workers)) ||
@@ -214,7 +218,7 @@ const void *nb_renderer_worker_at(const nb_renderer *r, int i, size_t *size)
     return i >= 0 && i < r->nworkers ? &r->workers[i] : NULL;
 }
 
-void nb_kscene_setup(const nb_scene *s, nb_kscene *ks)
+nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_err *err)
 {
     memset(ks, 0, sizeof *ks);
     nb_volume_info vi;
@@ -241,7 +245,9 @@ void nb_kscene_setup(const nb_scene *s, nb_kscene *ks)
     ks->shadow_lod = s->shadow_lod;
     const nb_klevel *lv = nb_volume_levels(s->volume, &ks->nlevels);
     memcpy(ks->level, lv, (size_t)ks->nlevels * sizeof *lv);
+    ks->level[0].pack = NULL;
     nb_kscene_prepare(ks);
+    return with_pack ? nb_volume_pack(s->volume, &ks->level[0].pack, err) : NB_OK;
 }
 
 /* Brings every cache entry up to date for scene s (see THE CACHE). */
@@ -249,15 +255,19 @@ static nb_status update_cache(nb_renderer *r, const nb_scene *s, nb_err *err)
 {
     nb_key k = { 0 };
     key_kscene(&k, s);
-    if (nb_cached_stale(&r->kscene, &k))
-        nb_kscene_setup(s, r->ks);
+    nb_status st;
+    if (nb_cached_stale(&r->kscene, &k) &&
+        (st = nb_kscene_setup(s, r->ks, r->pack, err)) != NB_OK) {
+        nb_cached_drop(&r->kscene);
+        return st;
+    }
     if (!r->rayq)
         return NB_OK;
     k.n = 0;
     key_volume(&k, s);
     if (!nb_cached_stale(&r->boxes, &k))
         return NB_OK;
-    nb_status st = nb_rayq_set_boxes(r->rayq, 1, (const double(*)[3])r->ks->bmin,
+    st = nb_rayq_set_boxes(r->rayq, 1, (const double(*)[3])r->ks->bmin,
                                      (const double(*)[3])r->ks->bmax, err);
     if (st != NB_OK)
         nb_cached_drop(&r->boxes);

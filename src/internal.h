@@ -17,6 +17,9 @@ nb_status nb_fail(nb_err *err, nb_status s, const char *fmt, ...)
 void *nb_malloc(size_t n);
 void *nb_calloc(size_t count, size_t n);
 void nb_free(void *p);
+/* For grids: from 8 MiB on, 2 MiB-aligned with a hint for huge pages
+ * (a 512 MiB texel pack took 0.9 s of page faults in 4 KiB pages). */
+void *nb_malloc_large(size_t n);
 
 /* ---- grids (volume.c), for the readers ---- */
 
@@ -51,8 +54,13 @@ const nb_klevel *nb_volume_levels(const nb_volume *v, int *nlevels);
  * for the old one (volume.c). */
 uint64_t nb_volume_serial(const nb_volume *v);
 
-/* The kernels' view of a checked scene (frame.c). */
-void nb_kscene_setup(const nb_scene *s, nb_kscene *ks);
+/* Level 0's 8-byte neighbourhood pack, built on the first call (any
+ * thread); *pack is NULL for float grids and grids past the pack's limit. */
+nb_status nb_volume_pack(const nb_volume *v, const uint64_t **pack, nb_err *err);
+
+/* The kernels' view of a checked scene (frame.c); with_pack: level 0
+ * carries the volume's pack (nb_volume_pack) when it has one. */
+nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_err *err);
 
 /* ---- what a renderer keeps between frames (frame.c) ---- */
 

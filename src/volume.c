@@ -10,6 +10,7 @@
  */
 #include <errno.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -23,11 +24,15 @@ struct nb_volume {
     int nlevels;
     nb_klevel lv[NB_MAX_LEVELS];
     void *data[NB_MAX_LEVELS]; /* owned texel arrays */
+    pthread_mutex_t pack_lock; /* guards pack, built on first request */
     uint64_t *pack;            /* owned: level 0's packed neighbourhoods, or NULL */
 };
 
-/* Grids up to this many texels also get the 8-byte neighbourhood pack
- * (8 bytes a texel: 512 MiB at the limit). */
+/* 8-bit grids up to this many texels may have the 8-byte neighbourhood
+ * pack (8 bytes a texel: 512 MiB at the limit).  It pays only in the
+ * AVX-512 kernel (docs/measurements.md: 1.9 against 1.1 G samples/s), so
+ * it is built when a renderer with that kernel first renders the volume
+ * (nb_volume_pack), not at load. */
 #define PACK_MAX_TEXELS (1LL << 26)
 
 /* For every texel, its 2x2x2 neighbourhood (upper neighbours clamped to
@@ -36,22 +41,25 @@ struct nb_volume {
 static uint64_t *make_pack(const nb_klevel *l)
 {
     const int nx = l->n[0], ny = l->n[1], nz = l->n[2];
-    uint64_t *pk = nb_malloc((size_t)nx * ny * nz * sizeof *pk);
+    uint64_t *pk = nb_malloc_large((size_t)nx * ny * nz * sizeof *pk);
     if (!pk)
         return NULL;
     for (int k = 0; k < nz; k++)
-        for (int j = 0; j < ny; j++)
+        for (int j = 0; j < ny; j++) {
+            /* the four rows of the neighbourhood: (j, k), (j+1, k), (j, k+1), (j+1, k+1) */
+            const int j1 = j + 1 < ny ? j + 1 : ny - 1, k1 = k + 1 < nz ? k + 1 : nz - 1;
+            const uint8_t *r0 = l->u8 + (size_t)nx * (j + (size_t)ny * k);
+            const uint8_t *r1 = l->u8 + (size_t)nx * (j1 + (size_t)ny * k);
+            const uint8_t *r2 = l->u8 + (size_t)nx * (j + (size_t)ny * k1);
+            const uint8_t *r3 = l->u8 + (size_t)nx * (j1 + (size_t)ny * k1);
+            uint64_t *out = pk + (size_t)nx * (j + (size_t)ny * k);
             for (int i = 0; i < nx; i++) {
-                uint64_t w = 0;
-                for (int b = 0; b < 8; b++) {
-                    int x = i + (b & 1), y = j + (b >> 1 & 1), z = k + (b >> 2);
-                    x = x < nx ? x : nx - 1;
-                    y = y < ny ? y : ny - 1;
-                    z = z < nz ? z : nz - 1;
-                    w |= (uint64_t)l->u8[x + (long)nx * (y + (long)ny * z)] << (8 * b);
-                }
-                pk[i + (long)nx * (j + (long)ny * k)] = w;
+                const int i1 = i + 1 < nx ? i + 1 : nx - 1;
+                out[i] = (uint64_t)r0[i] | (uint64_t)r0[i1] << 8 | (uint64_t)r1[i] << 16 |
+                         (uint64_t)r1[i1] << 24 | (uint64_t)r2[i] << 32 | (uint64_t)r2[i1] << 40 |
+                         (uint64_t)r3[i] << 48 | (uint64_t)r3[i1] << 56;
             }
+        }
     return pk;
 }
 
@@ -160,14 +168,8 @@ nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
     level_transform(l, bmin, bmax);
     v->data[0] = data;
     v->nlevels = 1;
-    nb_status s = NB_OK;
-    if (type == NB_U8 && (long long)nx * ny * nz <= PACK_MAX_TEXELS) {
-        if (!(v->pack = make_pack(l)))
-            s = nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the texel pack", name);
-        l->pack = v->pack;
-    }
-    if (s == NB_OK)
-        s = build_levels(v, err);
+    pthread_mutex_init(&v->pack_lock, NULL);
+    nb_status s = build_levels(v, err);
     if (s != NB_OK) {
         nb_volume_destroy(v);
         return s;
@@ -233,12 +235,29 @@ void nb_volume_destroy(nb_volume *v)
     for (int i = 0; i < v->nlevels; i++)
         nb_free(v->data[i]);
     nb_free(v->pack);
+    pthread_mutex_destroy(&v->pack_lock);
     nb_free(v);
 }
 
 void nb_volume_get_info(const nb_volume *v, nb_volume_info *info)
 {
     *info = v->info;
+}
+
+nb_status nb_volume_pack(const nb_volume *cv, const uint64_t **pack, nb_err *err)
+{
+    nb_volume *v = (nb_volume *)cv; /* the pack is derived: built once, under the lock */
+    const nb_klevel *l = &v->lv[0];
+    *pack = NULL;
+    if (!l->u8 || (long long)l->n[0] * l->n[1] * l->n[2] > PACK_MAX_TEXELS)
+        return NB_OK;
+    pthread_mutex_lock(&v->pack_lock);
+    if (!v->pack)
+        v->pack = make_pack(l);
+    *pack = v->pack;
+    pthread_mutex_unlock(&v->pack_lock);
+    return *pack ? NB_OK
+                 : nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the texel pack", v->info.name);
 }
 
 uint64_t nb_volume_serial(const nb_volume *v)

@@ -163,7 +163,7 @@ static void long_sums_stay_accurate(void)
         s.light_dir[0] = 0, s.light_dir[1] = 1, s.light_dir[2] = 0;
         s.composite = NB_COMPOSITE_PHYSICAL;
         nb_kscene ks;
-        nb_kscene_setup(&s, &ks);
+        CHECK(nb_kscene_setup(&s, &ks, 1, NULL) == NB_OK, "kernels' scene");
         const double o[3] = { -3, 0.2, -0.3 }, d[3] = { 1, 0, 0 };
         double st = 4, rho = 0.5, dt = 2.0 / Ns[n], sum = 0;
         for (int i = 1; i <= Ns[n]; i++)

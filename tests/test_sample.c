@@ -58,7 +58,7 @@ static double sample_f(const nb_volume *v, double lod, const double p[3])
     nb_scene_defaults(&s, 5);
     s.volume = v;
     nb_kscene *ks = malloc(sizeof *ks);
-    nb_kscene_setup(&s, ks);
+    CHECK(nb_kscene_setup(&s, ks, 1, NULL) == NB_OK, "kernels' scene");
     float pts[7][3];
     for (int i = 0; i < 7; i++)
         for (int a = 0; a < 3; a++)

@@ -50,7 +50,7 @@ static void kscene(const nb_scene *s, nb_kscene *ks)
 {
     nb_err err;
     CHECK(nb_scene_validate(s, &err) == NB_OK, "%s", err.msg);
-    nb_kscene_setup(s, ks);
+    CHECK(nb_kscene_setup(s, ks, 1, NULL) == NB_OK, "kernels' scene");
 }
 
 /* The kernels' view of a stage's default scene. */
