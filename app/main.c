@@ -16,7 +16,22 @@ static const char usage[] =
     "  render     render one frame to a PNG or OpenEXR file (nimbus render --help)\n"
     "  view       an interactive window on the same scene options (nimbus view --help;\n"
     "             keys: H in the window)\n"
+    "  version    the version, the kernels this CPU runs, the libraries (also --version)\n"
     "  help       this text\n";
+
+static int version(void)
+{
+    printf("nimbus %s\nkernels this CPU runs:", nb_version());
+    for (const char *const *k = nb_kernel_names() + 1; *k; k++) /* [0] is "auto" */
+        if (nb_kernel_runs_here(*k))
+            printf(" %s", *k);
+    printf(" (auto: %s)\nbuilt with %s", nb_kernel_auto(), nb_built_with());
+#if NB_HAVE_VIEWER
+    printf("; the viewer with GLFW %s", nb_viewer_glfw_version());
+#endif
+    printf("\n");
+    return 0;
+}
 
 int main(int argc, char **argv)
 {
@@ -25,6 +40,8 @@ int main(int argc, char **argv)
         fputs(usage, argc < 2 ? stderr : stdout);
         return argc < 2 ? 2 : 0;
     }
+    if (!strcmp(argv[1], "version") || !strcmp(argv[1], "--version"))
+        return version();
     if (!strcmp(argv[1], "render"))
         return nb_cli_render(argc - 1, argv + 1);
     if (!strcmp(argv[1], "view")) {

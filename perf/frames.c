@@ -22,7 +22,8 @@ static const char usage[] =
     "  --volume V      procedural (default), disney_cloud, a .nhdr file, ...\n"
     "  --sizes LIST    image sizes, e.g. 640x480,1280x720 (default 640x480)\n"
     "  --modes LIST    stages, e.g. 1,2,5 or 1-7 (default 1-7)\n"
-    "  --kernels LIST  e.g. scalar,reference (default scalar,reference)\n"
+    "  --kernels LIST  e.g. avx2,scalar,reference (default: the SIMD kernels this CPU\n"
+    "                  runs, or scalar where it runs none)\n"
     "  --threads LIST  e.g. 1,2 (default 1,2)\n"
     "  --tiles LIST    tile edges, e.g. 8,16,32 (default 32)\n"
     "  --steps N, --light-steps M   (default 64, 16)\n"
@@ -71,7 +72,7 @@ static int parse(int argc, char **argv, options *o)
     *o = (options){ .volume = "procedural", .sizes = { { 640, 480 } }, .nsizes = 1,
                     .modes = { 1, 2, 3, 4, 5, 6, 7 }, .nmodes = 7, .threads = { 1, 2 },
                     .nthreads = 2, .tiles = { NB_TILE_DEFAULT }, .ntiles = 1,
-                    .kernels = { "scalar", "reference" }, .nkernels = 2, .steps = 64,
+                    .steps = 64,
                     .lsteps = 16, .runs = 5 };
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "sizes", 1, 0, 's' },
@@ -111,6 +112,12 @@ static int parse(int argc, char **argv, options *o)
         if (!ok)
             return nb_cli_usage_error("nimbus-frames", usage);
     }
+    if (o->nkernels == 0) /* the fast kernels: every SIMD one this CPU runs, else scalar */
+        for (const char *const *k = nb_kernel_names() + 1; *k && o->nkernels < MAX_LIST; k++)
+            if (strcmp(*k, "scalar") && strcmp(*k, "reference") && nb_kernel_runs_here(*k))
+                o->kernels[o->nkernels++] = *k;
+    if (o->nkernels == 0)
+        o->kernels[o->nkernels++] = "scalar";
     return 0;
 }
 

@@ -12,6 +12,13 @@ target_link_libraries(nimbus PUBLIC nb_kernels Threads::Threads m ${CMAKE_DL_LIB
 add_library(nb_image_oiio MODULE image.cpp)
 set_target_properties(nb_image_oiio PROPERTIES PREFIX "lib" LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 target_link_libraries(nb_image_oiio PRIVATE OpenImageIO::OpenImageIO)
+# What `nimbus --version` says the library was built with.
+set(_nb_built_with "Embree ${embree_VERSION}, libpng ${PNG_VERSION_STRING}, OpenEXR ${OpenEXR_VERSION}")
+if(NB_SLEEF_VERSION)
+  string(APPEND _nb_built_with ", ${NB_SLEEF_VERSION}")
+endif()
+string(APPEND _nb_built_with ", OpenImageIO ${OpenImageIO_VERSION} (loaded for other image formats and reads)")
+target_compile_definitions(nimbus PRIVATE NB_VERSION="${PROJECT_VERSION}" NB_BUILT_WITH="${_nb_built_with}")
 target_compile_definitions(nimbus PRIVATE NB_DATA_DIR="${NB_DATA_DIR}"
                            NB_IMAGE_MODULE="$<TARGET_FILE:nb_image_oiio>")
 add_dependencies(nimbus nb_image_oiio)

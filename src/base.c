@@ -31,6 +31,16 @@ const char *nb_status_string(nb_status s)
     return "unknown status";
 }
 
+const char *nb_version(void)
+{
+    return NB_VERSION;
+}
+
+const char *nb_built_with(void)
+{
+    return NB_BUILT_WITH;
+}
+
 double nb_clock_ms(void)
 {
     struct timespec t;

@@ -131,6 +131,16 @@ const char *const *nb_kernel_names(void)
     return kernel_names;
 }
 
+int nb_kernel_runs_here(const char *name)
+{
+    return nb_kernel_find(name, NULL) != NULL;
+}
+
+const char *nb_kernel_auto(void)
+{
+    return nb_kernel_find("auto", NULL)->name;
+}
+
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err)
 {
     *out = NULL;

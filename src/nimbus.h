@@ -57,6 +57,10 @@ typedef struct nb_err {
 
 const char *nb_status_string(nb_status s);
 
+/* nimbus's version ("0.1"), and the libraries it was built with, as text. */
+const char *nb_version(void);
+const char *nb_built_with(void);
+
 /* Milliseconds on a monotonic clock from an arbitrary origin: the one clock
  * of the library, the command line, the viewer and perf/. */
 double nb_clock_ms(void);
@@ -78,8 +82,10 @@ typedef struct nb_volume_info {
 
 /* Loads a detached NRRD header (.nhdr) and its raw data file.  The data file
  * is looked for beside the header, then in each directory of the
- * environment variable NIMBUS_DATA_PATH (':'-separated), then in the
- * practice's data directory that the build was configured with. */
+ * environment variable NIMBUS_DATA_PATH (':'-separated), then in
+ * ${XDG_DATA_HOME:-~/.local/share}/nimbus/volumes (scripts/get-data's
+ * default), then in the practice's data directory that the build was
+ * configured with. */
 nb_status nb_volume_load(const char *nhdr_path, nb_volume **out, nb_err *err);
 
 /* Opens a volume file, the reader chosen by the file's first bytes (today
@@ -222,6 +228,11 @@ int nb_render_tiles(const nb_renderer *r, const nb_scene *s);
 /* Names --kernel takes in this build ("auto" first), NULL-terminated; a
  * name the CPU cannot run is listed but fails nb_renderer_create. */
 const char *const *nb_kernel_names(void);
+
+/* 1 if this CPU runs the named kernel ("auto" names the widest it runs:
+ * nb_kernel_auto). */
+int nb_kernel_runs_here(const char *name);
+const char *nb_kernel_auto(void);
 
 /* ---- images (src/image.c; png.c, exr.c, and image.cpp behind a C interface) */
 

@@ -2,7 +2,8 @@
  *
  * The header's fields give the grid (type, sizes, byte order, byte skip) and
  * its box; the data file is looked for beside the header, on
- * NIMBUS_DATA_PATH, then in the practice's data directory.  A lying header
+ * NIMBUS_DATA_PATH, in the user's data directory (where scripts/get-data
+ * puts it), then in the practice's data directory of the build.  A lying header
  * is one error naming the file and the fault.  The grid itself is built by
  * volume.c (nb_volume_wrap).
  */
@@ -262,12 +263,29 @@ static FILE *open_in(const char *dir, size_t dirlen, const char *file, char *pat
     return fopen(path, "rb");
 }
 
-/* Finds the data file: beside the header, on NIMBUS_DATA_PATH, then in the
- * configured data directory.  path receives the name that opened. */
+/* Where scripts/get-data puts the practice's volumes by default:
+ * ${XDG_DATA_HOME:-$HOME/.local/share}/nimbus/volumes.  Empty if neither
+ * variable is set. */
+static void user_data_dir(char *out, size_t cap)
+{
+    const char *xdg = getenv("XDG_DATA_HOME"), *home = getenv("HOME");
+    if (xdg && *xdg)
+        snprintf(out, cap, "%s/nimbus/volumes", xdg);
+    else if (home && *home)
+        snprintf(out, cap, "%s/.local/share/nimbus/volumes", home);
+    else
+        out[0] = '\0';
+}
+
+/* Finds the data file: beside the header, on NIMBUS_DATA_PATH, in the
+ * user's data directory, then in the configured data directory.  path
+ * receives the name that opened. */
 static FILE *find_data(const header *h, const char *header_dir, char *path, size_t cap,
                        nb_err *err)
 {
     FILE *f;
+    char user[1024];
+    user_data_dir(user, sizeof user);
     if (h->data_file[0] == '/') {
         snprintf(path, cap, "%s", h->data_file);
         if ((f = fopen(path, "rb")))
@@ -283,13 +301,16 @@ static FILE *find_data(const header *h, const char *header_dir, char *path, size
                 return f;
             p += n + (colon != NULL);
         }
+        if (user[0] && (f = open_in(user, strlen(user), h->data_file, path, cap)))
+            return f;
         if ((f = open_in(NB_DATA_DIR, strlen(NB_DATA_DIR), h->data_file, path, cap)))
             return f;
     }
     nb_fail(err, NB_ERR_NOT_FOUND, "%s: data file '%s' not found (looked in '%s', "
-            "$NIMBUS_DATA_PATH, '%s'); the practice's volumes come from its course "
-            "repository: see the README's 'Data' section", h->name, h->data_file,
-            header_dir[0] ? header_dir : ".", NB_DATA_DIR);
+            "$NIMBUS_DATA_PATH, '%s', '%s'); scripts/get-data downloads the practice's "
+            "volumes (the README's 'Data' section)", h->name, h->data_file,
+            header_dir[0] ? header_dir : ".", user[0] ? user : "~/.local/share/nimbus/volumes",
+            NB_DATA_DIR);
     return NULL;
 }
 

@@ -75,6 +75,10 @@ if(NB_FUZZ)
   target_link_libraries(fuzz_nhdr PRIVATE nimbus)
   target_link_options(fuzz_nhdr PRIVATE -fsanitize=fuzzer)
 endif()
+add_test(NAME data.get_data_fetches_and_checks COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/get_data_test.sh
+         ${CMAKE_SOURCE_DIR}/scripts/get-data $<TARGET_FILE:nimbus_cmd> ${NB_DATA_DIR})
+set_tests_properties(data.get_data_fetches_and_checks PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300
+                     LABELS data)
 add_test(NAME sweep.points_trace_and_cost_map COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/sweep_test.sh
          $<TARGET_FILE:nimbus_cmd> $<TARGET_FILE:nimbus-sweep>)
 set_tests_properties(sweep.points_trace_and_cost_map PROPERTIES TIMEOUT 300)

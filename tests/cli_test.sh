@@ -4,6 +4,7 @@
 # 1 and leave no file; --help tells the truth about the options.
 set -u
 nimbus=$1
+readme=$(cd "$(dirname "$0")/.." && pwd)/README.md
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 cd "$work" || exit 1
@@ -95,6 +96,50 @@ for opt in mode steps light-steps absorption scattering light-color ambient back
            composite width height distance pitch yaw fov light-time light-dir volume kernel \
            threads tile output quiet help trace cost-map; do
     grep -q -- "--$opt" help.txt || { echo "FAIL: --help does not mention --$opt"; fails=$((fails + 1)); }
+done
+grep -q -- "--timings" help.txt || { echo "FAIL: --help does not mention --timings"; fails=$((fails + 1)); }
+# The README's copy of --help is the program's.
+checked=$((checked + 1))
+awk '/^<!-- nimbus render --help -->$/ { on = 1; next } on == 1 && /^```$/ { on = 2; next }
+     on == 2 && /^```$/ { exit } on == 2' "$readme" >readme_help.txt
+if ! cmp -s help.txt readme_help.txt; then
+    echo "FAIL: the README's copy of render --help differs from the program's:"
+    diff help.txt readme_help.txt | head -10; fails=$((fails + 1))
+fi
+# --version: the version, the kernels, the libraries.
+checked=$((checked + 1))
+"$nimbus" --version >version.txt 2>&1 && grep -q "^nimbus [0-9]" version.txt &&
+    grep -q "kernels this CPU runs:.* scalar" version.txt && grep -q "Embree" version.txt ||
+    { echo "FAIL: --version: $(cat version.txt)"; fails=$((fails + 1)); }
+# Sequences: bad ranges exit 2 and write nothing; each frame is its single render.
+seq_expect() { # seq_expect CODE ARGS...: like expect, for -o f_%02d.png
+    local want=$1; shift
+    rm -f f_*.png
+    "$nimbus" render --width 8 --height 6 -q -o f_%02d.png "$@" >stdout 2>stderr
+    local rc=$?
+    checked=$((checked + 1))
+    if [ "$rc" != "$want" ]; then
+        echo "FAIL: render -o f_%02d.png $* exited $rc, want $want: $(head -c 300 stderr)"; fails=$((fails + 1))
+    elif [ "$want" != 0 ] && { ls f_*.png >/dev/null 2>&1 || [ "$(wc -l <stderr)" != 1 ]; }; then
+        echo "FAIL: render -o f_%02d.png $*: files written or not one line"; fails=$((fails + 1))
+    fi
+}
+for v in 0:1 0:1:0 0:1:x a:1:3 0:b:3 0:1:3:4 0:1:100001 ::; do seq_expect 2 --yaw "$v"; done
+seq_expect 2 --steps 0:64:4             # frame 0 has 0 steps
+seq_expect 2 --mode 1:9:4               # past the last stage
+seq_expect 2 --yaw 0:90:3 --pitch 0:9:4 # two counts
+seq_expect 2 --yaw 0:90:3 --trace t.json
+expect 2 --yaw 0:90:3                   # -o without %d
+seq_expect 0 --yaw 0:90:3 --steps 8:40:3 --light-time 0:1:3
+checked=$((checked + 1))
+[ -s f_00.png ] && [ -s f_01.png ] && [ -s f_02.png ] && [ ! -e f_03.png ] ||
+    { echo "FAIL: a 3-frame sequence wrote $(ls f_*.png 2>/dev/null | wc -l) files"; fails=$((fails + 1)); }
+for f in 0 2; do # frame i has yaw 30 i, steps 8 + 32 i / 3 (rounded), light time i / 3
+    checked=$((checked + 1))
+    yaw=$((30 * f)); steps=$(python3 -c "print(round(8 + 32 * $f / 3))")
+    lt=$(python3 -c "print(repr($f / 3))")
+    "$nimbus" render --width 8 --height 6 -q -o one.png --yaw "$yaw" --steps "$steps" --light-time "$lt"
+    cmp -s one.png "f_0$f.png" || { echo "FAIL: frame $f differs from its single render"; fails=$((fails + 1)); }
 done
 "$nimbus" >/dev/null 2>&1; [ $? = 2 ] || { echo "FAIL: no command should exit 2"; fails=$((fails + 1)); }
 "$nimbus" paint >/dev/null 2>&1; [ $? = 2 ] || { echo "FAIL: unknown command should exit 2"; fails=$((fails + 1)); }

@@ -134,7 +134,7 @@ static void lying_headers_are_clear_errors(void)
         { "two sizes", HEAD "sizes: 2 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
         { "sizes overflow", HEAD "sizes: 65536 65536 65536\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "2^31" },
         { "size past 2^16", HEAD "sizes: 99999999999 1 1\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
-        { "no data file", HEAD "sizes: 2 2 2\n" BOX2 "data file: missing.raw\n", NB_ERR_NOT_FOUND, "README" },
+        { "no data file", HEAD "sizes: 2 2 2\n" BOX2 "data file: missing.raw\n", NB_ERR_NOT_FOUND, "scripts/get-data" },
         { "not NRRD", "P6\n2 2\n255\n", NB_ERR_FORMAT, "not a NRRD header" },
         { "empty", "", NB_ERR_FORMAT, "empty" },
         { "gzip", "NRRD0004\ntype: uint8\nencoding: gzip\n", NB_ERR_UNSUPPORTED, "encoding 'gzip'" },

@@ -560,6 +560,11 @@ static void close_viewer(viewer *v)
     free(v);
 }
 
+const char *nb_viewer_glfw_version(void)
+{
+    return glfwGetVersionString();
+}
+
 int nb_viewer_main(int argc, char **argv)
 {
     viewer *v = calloc(1, sizeof *v);

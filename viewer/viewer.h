@@ -10,4 +10,7 @@
  * full frame's time), quit.  Returns the exit status. */
 int nb_viewer_main(int argc, char **argv);
 
+/* The GLFW version the viewer runs with. */
+const char *nb_viewer_glfw_version(void);
+
 #endif
