@@ -43,6 +43,9 @@ static const char usage[] =
     "  --shadow-lod L       read shadow samples from mip level L, fractional levels\n"
     "                       blend (default 0: full resolution)\n"
     "  --composite RULE     course (the practice's look, default) or physical\n"
+    "  --spp K              passes per pixel, averaged: 1 (default) samples the midpoints\n"
+    "                       of the steps; K > 1 samples elsewhere in every view and light\n"
+    "                       step each pass (a stratified sequence), and converges\n"
     "\n"
     "Camera and light:\n"
     "  --width W, --height H   image size in pixels (default 640 x 480)\n"
@@ -157,9 +160,9 @@ static int parse_rgb(const char *opt, const char *s, double lo, double hi, doubl
 enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
-    O_TRACE, O_COST, O_TIMINGS
+    O_TRACE, O_COST, O_TIMINGS, O_SPP
 };
-_Static_assert(O_TIMINGS - O_MODE < 32, "an option's bit in nb_cli_given.set");
+_Static_assert(O_SPP - O_MODE < 32, "an option's bit in nb_cli_given.set");
 
 static const struct option options[] = {
     { "mode", required_argument, 0, O_MODE },
@@ -187,6 +190,7 @@ static const struct option options[] = {
     { "trace", required_argument, 0, O_TRACE },
     { "cost-map", required_argument, 0, O_COST },
     { "timings", no_argument, 0, O_TIMINGS },
+    { "spp", required_argument, 0, O_SPP },
     { "output", required_argument, 0, 'o' },
     { "quiet", no_argument, 0, 'q' },
     { "help", no_argument, 0, 'h' },
@@ -218,6 +222,7 @@ static const struct numeric {
     { O_YAW, "--yaw", -NB_ANGLE_MAX, NB_ANGLE_MAX, 'r' },
     { O_FOV, "--fov", 0, 180, 'r' },
     { O_LTIME, "--light-time", -1e9, 1e9, 'r' },
+    { O_SPP, "--spp", 1, NB_SPP_MAX, 'i' },
 };
 
 static const struct numeric *numeric_of(int o)
@@ -252,6 +257,7 @@ static void set_number(nb_cli_given *g, int o, double x)
     case O_YAW: v->yaw = x; break;
     case O_FOV: v->fov = x; break;
     case O_LTIME: g->light_time = x; break;
+    case O_SPP: v->spp = i; break;
     }
 }
 
@@ -405,6 +411,7 @@ void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s)
     if (SET(&g, O_FOV)) s->fov = g.v.fov * DEG;
     if (SET(&g, O_LTIME)) nb_light_dir_at(g.light_time, s->light_dir);
     if (SET(&g, O_LDIR)) memcpy(s->light_dir, g.v.light_dir, sizeof s->light_dir);
+    if (SET(&g, O_SPP)) s->spp = g.v.spp;
     s->volume = c->scene.volume;
 }
 

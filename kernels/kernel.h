@@ -71,13 +71,17 @@ typedef struct nb_kstats {
 } nb_kstats;
 
 /* A span: up to NB_SPAN_MAX camera rays from one origin, with their box
- * intervals (tmin >= 0; hit[i] == 0 where the ray misses the box). */
+ * intervals (tmin >= 0; hit[i] == 0 where the ray misses the box), and
+ * where in each step ray i samples: view step j at (j + view[i]) dt, light
+ * step j at (j + light[i]) ds, offsets in [0, 1]; 0.5 is docs/spec.md's
+ * midpoints (one pass), others are a pass of the progressive sequence. */
 enum { NB_SPAN_MAX = 16 };
 typedef struct nb_span {
     int n;                            /* rays in this span, 1..NB_SPAN_MAX   */
     double o[3];
     double d[NB_SPAN_MAX][3];         /* unit directions                     */
     double tmin[NB_SPAN_MAX], tmax[NB_SPAN_MAX];
+    float view[NB_SPAN_MAX], light[NB_SPAN_MAX]; /* sample offsets in a step */
     uint8_t hit[NB_SPAN_MAX];
 } nb_span;
 
@@ -106,9 +110,13 @@ const nb_kernel *const *nb_kernels_available(void);
 const nb_kernel *nb_kernel_find(const char *name, const char **why);
 
 /* The double-precision march of one ray over [tmin, tmax] (hit or not):
- * out = final RGB (composited) and alpha.  Tests call it directly. */
+ * out = final RGB (composited) and alpha, sampling the midpoints of the
+ * steps (nb_ref_trace) or at offsets view and light within them (_at).
+ * Tests call them directly. */
 void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
                   double tmin, double tmax, int hit, double out[4]);
+void nb_ref_trace_at(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
+                     double tmax, int hit, double view, double light, double out[4]);
 
 /* The slab test and the texel-centre sampler, double instances (the
  * definitions every kernel mirrors; see reference.c). */

@@ -30,6 +30,7 @@
 
 typedef struct packet {
     vf o[3], d[3], t0, t1;
+    vf view, light;       /* where in a step the lanes sample: nb_span */
     vm active;
 } packet;
 
@@ -138,7 +139,7 @@ INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
 
 /* Optical depth toward the light from p, in units of sigma_t: the exit of
  * the ray p + s L is the nearest face ahead on each lit axis. */
-INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3])
+INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset)
 {
     vf sL = vf_set1(INFINITY);
     for (int a = 0; a < 3; a++)
@@ -148,7 +149,7 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3])
     const vf ds = vf_div(sL, vf_set1((float)ks->light_steps));
     vf sum = vf_set1(0.0f), part = sum;
     for (int j = 0; j < ks->light_steps; j++) {
-        vf s = vf_mul(vf_set1((float)j + 0.5f), ds), q[3];
+        vf s = vf_mul(vf_add(vf_set1((float)j), offset), ds), q[3];
         for (int a = 0; a < 3; a++)
             q[a] = vf_fma(s, vf_set1(ks->flight[a]), p[a]);
         part = vf_add(part, sample_lod(ks, LOD, q));
@@ -236,7 +237,7 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, const march_state *m, 
         vf part = sum = zero;
         for (int i = 0; i < ks->steps; i++) {
             vf p[3];
-            point_at(pk, vf_fma(vf_set1((float)i + 0.5f), m->dt, pk->t0), p);
+            point_at(pk, vf_fma(vf_add(vf_set1((float)i), pk->view), m->dt, pk->t0), p);
             part = vf_add(part, vf_select(m->live, sample_level(&ks->level[0], p), zero));
             if ((i & (BLOCK - 1)) == BLOCK - 1) { /* two-level sum: see BLOCK */
                 sum = vf_add(sum, part);
@@ -263,14 +264,14 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     const vf zero = vf_set1(0.0f);
     const int nch = CHROMA ? 3 : 1;
     vf p[3];
-    point_at(pk, vf_fma(vf_set1((float)i + 0.5f), m->dt, pk->t0), p);
+    point_at(pk, vf_fma(vf_add(vf_set1((float)i), pk->view), m->dt, pk->t0), p);
     vf rho = sample_level(&ks->level[0], p);
     if (!vm_any(vm_and(vm_gt(rho, zero), m->live)))
         return 0;
     vf rdt = vf_select(m->live, vf_mul(rho, m->dt), zero);
     for (int c = 0; c < nch; c++)
         ksum_add(&m->tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
-    vf depth = light_depth(ks, LOD, p);
+    vf depth = light_depth(ks, LOD, p, pk->light);
     for (int c = 0; c < nch; c++) {
         vf w = vf_mul(vf_exp(vf_sub(zero, ksum_value(&m->tau[c]))), rdt);
         vf tl = vf_mul(vf_set1(ks->fsigma_t[c]), depth);
@@ -384,7 +385,7 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
         /* Each lane marches from its entry into the box, computed in double:
          * positions o + t d lose precision in float when o and t are large
          * (a camera 1e4 away); entry + s d, s in [0, tmax - tmin], do not. */
-        float e[3][W], d[3][W], t1[W];
+        float e[3][W], d[3][W], t1[W], vo[W], lo[W];
         unsigned bits = 0;
         for (int k = 0; k < W; k++) {
             int i = base + k < sp->n ? base + k : base; /* lanes past the end copy a live one */
@@ -394,6 +395,8 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
                 e[a][k] = (float)(sp->o[a] + sp->tmin[i] * sp->d[i][a]);
             }
             t1[k] = on ? (float)(sp->tmax[i] - sp->tmin[i]) : 0.0f; /* inactive: empty */
+            vo[k] = sp->view[i];
+            lo[k] = sp->light[i];
             bits |= (unsigned)on << k;
         }
         const int live = sp->n - base < W ? sp->n - base : W;
@@ -410,6 +413,8 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
         }
         pk.t0 = vf_set1(0.0f);
         pk.t1 = vf_load(t1);
+        pk.view = vf_load(vo);
+        pk.light = vf_load(lo);
         pk.active = vm_from_bits(bits);
         vf out[4];
         uint32_t lane_samples = 0;

@@ -106,7 +106,8 @@ static inline double ref_opacity(double tau)
 
 /* Optical depth toward the light from p (docs/spec.md stage 5): M midpoint
  * samples over the part of the light ray inside the box, per channel. */
-static void ref_light_depth(const nb_kscene *ks, const double p[3], int nch, double tauL[3])
+static void ref_light_depth(const nb_kscene *ks, const double p[3], double offset, int nch,
+                            double tauL[3])
 {
     double L[3], bmin[3], bmax[3], t0, t1;
     for (int a = 0; a < 3; a++) {
@@ -123,7 +124,7 @@ static void ref_light_depth(const nb_kscene *ks, const double p[3], int nch, dou
     double ds = sL / ks->light_steps, sum = 0;
     double lod = ks->shadow_lod;
     for (int j = 0; j < ks->light_steps; j++) {
-        double s = (j + 0.5) * ds, q[3] = { p[0] + s * L[0], p[1] + s * L[1], p[2] + s * L[2] };
+        double s = (j + offset) * ds, q[3] = { p[0] + s * L[0], p[1] + s * L[1], p[2] + s * L[2] };
         sum += ref_sample_lod(ks->level, ks->nlevels, lod, q);
     }
     for (int c = 0; c < nch; c++)
@@ -132,7 +133,8 @@ static void ref_light_depth(const nb_kscene *ks, const double p[3], int nch, dou
 
 /* The march of one camera ray: docs/spec.md's stages 1..7 and compositing. */
 static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
-                      double tmax, int hit, double out[4], nb_kstats *st)
+                      double tmax, int hit, double view, double light, double out[4],
+                      nb_kstats *st)
 {
     const double B[3] = { ks->background[0], ks->background[1], ks->background[2] };
     if (!hit || !(tmin < tmax)) {
@@ -162,7 +164,7 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
         } else {
             sum = 0;
             for (int i = 0; i < N; i++) {
-                double t = tmin + (i + 0.5) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
+                double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
                 sum += ref_sample_level(&ks->level[0], p);
             }
             sum *= dt;
@@ -187,14 +189,14 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
     for (int c = 0; c < 3; c++)
         sig_t[c] = ks->sigma_t[c];
     for (int i = 0; i < N; i++) {
-        double t = tmin + (i + 0.5) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
+        double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
         double rho = ref_sample_level(&ks->level[0], p);
         if (rho == 0)
             continue; /* adds nothing to tau or color: exact to skip */
         double tauL[3];
         for (int c = 0; c < nch; c++)
             tau[c] += sig_t[c] * rho * dt;
-        ref_light_depth(ks, p, nch, tauL);
+        ref_light_depth(ks, p, light, nch, tauL);
         st->light += (uint64_t)ks->light_steps;
         for (int c = 0; c < nch; c++) {
             double w = exp(-tau[c]) * dt * rho;
@@ -247,8 +249,14 @@ double nb_sample_lod_ref(const nb_klevel *lv, int nlevels, double lod, const dou
 void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
                   double tmax, int hit, double out[4])
 {
+    nb_ref_trace_at(ks, o, d, tmin, tmax, hit, 0.5, 0.5, out);
+}
+
+void nb_ref_trace_at(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
+                     double tmax, int hit, double view, double light, double out[4])
+{
     nb_kstats st = { 0, 0, NULL };
-    ref_trace(ks, o, d, tmin, tmax, hit, out, &st);
+    ref_trace(ks, o, d, tmin, tmax, hit, view, light, out, &st);
 }
 
 static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st)
@@ -256,7 +264,8 @@ static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kst
     for (int i = 0; i < sp->n; i++) {
         double out[4];
         uint64_t before = st->view + st->light;
-        ref_trace(ks, sp->o, sp->d[i], sp->tmin[i], sp->tmax[i], sp->hit[i], out, st);
+        ref_trace(ks, sp->o, sp->d[i], sp->tmin[i], sp->tmax[i], sp->hit[i], sp->view[i],
+                  sp->light[i], out, st);
         if (st->cost)
             st->cost[i] += (uint32_t)(st->view + st->light - before);
         for (int c = 0; c < 4; c++)

@@ -23,11 +23,13 @@
  *   entry    key                                   holds
  *   boxes    the volume (its serial number)        Embree's scene of the box
  *   kscene   the volume, and every scene field     the kernels' scene: mip
- *            but the camera and the image size     levels, medium, light
+ *            but the camera, the size and spp      levels, medium, light
+ *   accum    every scene field but spp             the sum of the passes so
+ *                                                  far (nb_render_extras
+ *                                                  .accumulate), their count
  *
  * Entries to come key the same way: a light volume on (volume, light
- * direction, M, shadow level); an occupancy map on the volume; an
- * accumulation buffer on the whole scene, camera and size included.
+ * direction, M, shadow level); an occupancy map on the volume.
  * Keys use the volume's serial number, not its address, so a volume freed
  * and another made at the same address is a miss.
  */
@@ -58,6 +60,11 @@ struct nb_renderer {
     nb_kscene *ks;          /* kscene's value                                    */
     int pack;               /* level 0 through the texel pack (the kernel reads
                                it, and $NIMBUS_NO_PACK is not set)               */
+    nb_sequence sequence;   /* the progressive sequence ($NIMBUS_SEQUENCE)       */
+    nb_cached accum;        /* the accumulated passes: see THE CACHE             */
+    double *accum_sum;      /* width * height * 4 sums                           */
+    size_t accum_cap;       /* doubles accum_sum has room for                    */
+    int accum_passes;       /* passes in accum_sum                               */
     nb_frame_stats last;
 };
 
@@ -109,6 +116,14 @@ static void key_kscene(nb_key *k, const nb_scene *s)
     nb_key_add(k, s->background, 3);
     nb_key_add(k, s->light_dir, 3);
     nb_key_add(k, &s->shadow_lod, 1);
+}
+
+/* Every field of the scene but spp: what an accumulated pass depends on. */
+static void key_accum(nb_key *k, const nb_scene *s)
+{
+    key_kscene(k, s);
+    const double cam[6] = { s->width, s->height, s->distance, s->pitch, s->yaw, s->fov };
+    nb_key_add(k, cam, 6);
 }
 
 /* ---- the renderer ---------------------------------------------------------- */
@@ -167,6 +182,11 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the renderer");
     r->kernel = k;
     r->tile = tile;
+    if ((r->sequence = nb_sequence_from_env()) == NB_SEQ_UNKNOWN) {
+        nb_free(r);
+        return nb_fail(err, NB_ERR_ARG, "NIMBUS_SEQUENCE='%s': use antithetic, halton, golden "
+                       "or random", getenv("NIMBUS_SEQUENCE"));
+    }
     const char *no_pack = getenv("NIMBUS_NO_PACK");
     r->pack = k->reads_pack && !(no_pack && *no_pack && strcmp(no_pack, "0"));
     r->nworkers = threads > 0 ? threads : 1;
@@ -198,6 +218,7 @@ void nb_renderer_destroy(nb_renderer *r)
     nb_rayq_destroy(r->rayq);
     nb_free(r->workers);
     nb_free(r->ks);
+    nb_free(r->accum_sum);
     nb_free(r);
 }
 
@@ -290,6 +311,11 @@ typedef struct frame {
     const nb_kscene *ks;
     const nb_kernel *kernel;
     const nb_rayq *rayq;
+    nb_sequence sequence;
+    int passes;                   /* per pixel in this call: 1, or spp   */
+    int first_pass;               /* the sequence's index of the first   */
+    double *accum;                /* NULL, or the accumulated sums       */
+    int accumulated;              /* passes in accum after this frame    */
     nb_worker *workers;
     nb_camera cam;
     float *rgba;
@@ -321,6 +347,37 @@ static void span_rays(const frame *f, int x, int y, nb_span *sp)
     }
 }
 
+/* The span at pixel (x, y): the midpoints (one pass), or the mean of the
+ * passes, each a pass of the sequence added up in double in pass order;
+ * accumulating, the one new pass joins the sums in sum (then the mean of
+ * them all).  Both add the same floats in the same order, so K calls that
+ * accumulate give the image of one call with spp = K, bit for bit. */
+static void march_span(const frame *f, nb_worker *w, int x, int y, float *out, double *sum)
+{
+    nb_span *sp = &w->span;
+    const int n4 = 4 * sp->n;
+    if (f->passes == 1 && !sum) {
+        for (int i = 0; i < sp->n; i++)
+            sp->view[i] = sp->light[i] = 0.5f;
+        f->kernel->span(f->ks, sp, out, &w->k);
+        return;
+    }
+    if (!sum) {
+        sum = w->sum;
+        memset(sum, 0, (size_t)n4 * sizeof *sum);
+    }
+    for (int k = f->first_pass; k < f->first_pass + f->passes; k++) {
+        for (int i = 0; i < sp->n; i++)
+            nb_pass_offsets(f->sequence, k, x + i, y, &sp->view[i], &sp->light[i]);
+        f->kernel->span(f->ks, sp, w->pass, &w->k);
+        for (int j = 0; j < n4; j++)
+            sum[j] += w->pass[j];
+    }
+    const int total = f->accum ? f->accumulated : f->passes;
+    for (int j = 0; j < n4; j++)
+        out[j] = (float)(sum[j] / total);
+}
+
 static void render_tile(void *ctx, int task, int worker)
 {
     frame *f = ctx;
@@ -340,7 +397,7 @@ static void render_tile(void *ctx, int task, int worker)
             w->rays += (uint64_t)sp->n;
             size_t at = (size_t)y * f->width + x;
             w->k.cost = ex && ex->cost ? ex->cost + at : NULL;
-            f->kernel->span(f->ks, sp, f->rgba + 4 * at, &w->k);
+            march_span(f, w, x, y, f->rgba + 4 * at, f->accum ? f->accum + 4 * at : NULL);
         }
     if (!ex)
         return;
@@ -373,6 +430,28 @@ static void sum_workers(const nb_renderer *r, nb_frame_stats *fs)
     }
 }
 
+/* The accumulation for s: its sums (restarted when s changed), one more pass. */
+static nb_status accum_ready(nb_renderer *r, const nb_scene *s, nb_err *err)
+{
+    nb_key k = { 0 };
+    key_accum(&k, s);
+    if (!nb_cached_stale(&r->accum, &k))
+        return NB_OK;
+    size_t n = (size_t)s->width * s->height * 4;
+    if (n > r->accum_cap) {
+        nb_free(r->accum_sum);
+        r->accum_cap = 0;
+        if (!(r->accum_sum = nb_malloc(n * sizeof *r->accum_sum))) {
+            nb_cached_drop(&r->accum);
+            return nb_fail(err, NB_ERR_NOMEM, "out of memory for the accumulated passes");
+        }
+        r->accum_cap = n;
+    }
+    memset(r->accum_sum, 0, n * sizeof *r->accum_sum);
+    r->accum_passes = 0;
+    return NB_OK;
+}
+
 nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_render_extras *ex,
                        nb_err *err)
 {
@@ -382,6 +461,9 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     nb_status st = nb_scene_validate(s, err);
     if (st == NB_OK)
         st = update_cache(r, s, err);
+    const int accumulate = ex && ex->accumulate;
+    if (st == NB_OK && accumulate)
+        st = accum_ready(r, s, err);
     if (st != NB_OK)
         return st;
     for (int i = 0; i < r->nworkers; i++) {
@@ -389,9 +471,11 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
         w->rays = w->hits = 0;
         w->k = (nb_kstats){ 0, 0, NULL };
     }
-    frame f = { .ks = r->ks, .kernel = r->kernel, .rayq = r->rayq, .workers = r->workers,
-                .rgba = rgba, .width = s->width, .height = s->height, .tile = r->tile,
-                .ex = ex, .start_ms = start };
+    frame f = { .ks = r->ks, .kernel = r->kernel, .rayq = r->rayq, .sequence = r->sequence,
+                .passes = accumulate ? 1 : s->spp, .first_pass = accumulate ? r->accum_passes : 0,
+                .accum = accumulate ? r->accum_sum : NULL, .accumulated = r->accum_passes + 1,
+                .workers = r->workers, .rgba = rgba, .width = s->width, .height = s->height,
+                .tile = r->tile, .ex = ex, .start_ms = start };
     nb_camera_setup(s, &f.cam);
     f.tiles_x = (s->width + r->tile - 1) / r->tile;
     f.tiles = nb_render_tiles(r, s);
@@ -399,7 +483,7 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     if (ex && ex->cost)
         memset(ex->cost, 0, (size_t)s->width * s->height * sizeof *ex->cost);
     nb_pool_run(r->pool, render_tile, &f, f.tiles);
-    nb_frame_stats fs = { 0 };
+    nb_frame_stats fs = { .passes = accumulate ? ++r->accum_passes : s->spp };
     sum_workers(r, &fs);
     fs.ms = nb_clock_ms() - start;
     r->last = fs;

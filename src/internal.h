@@ -97,8 +97,23 @@ typedef struct nb_worker {
     uint64_t rng;            /* splitmix64 state, seeded from index; not for   */
                              /* pixel samples, which must not depend on threads */
     nb_span span;            /* scratch: the span being marched                */
+    float pass[NB_SPAN_MAX * 4];  /* scratch: one pass of the span            */
+    double sum[NB_SPAN_MAX * 4];  /* scratch: the span's passes, added up     */
 } nb_worker;
 _Static_assert(sizeof(nb_worker) % 64 == 0, "workers start on cache lines of their own");
+
+/* ---- the progressive sequence (passes.c) ---- */
+
+typedef enum nb_sequence {
+    NB_SEQ_ANTITHETIC, NB_SEQ_HALTON, NB_SEQ_GOLDEN, NB_SEQ_RANDOM, NB_SEQ_UNKNOWN
+} nb_sequence;
+
+/* $NIMBUS_SEQUENCE (antithetic, the default; halton, golden, random). */
+nb_sequence nb_sequence_from_env(void);
+
+/* Where pass k (k >= 0, of a run of more than one) of pixel (x, y) samples
+ * within a view step and a light step, each in [0, 1]. */
+void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *light);
 
 /* 64-byte-aligned allocation (count * n bytes, zeroed), freed with nb_free. */
 void *nb_calloc64(size_t count, size_t n);

@@ -28,6 +28,7 @@ enum {
     NB_STEPS_MAX = 1000000,             /* N and M                                */
     NB_LOD_MAX = 24,                    /* shadow level of detail                 */
     NB_THREADS_MAX = 256,
+    NB_SPP_MAX = 65536,                 /* passes per pixel                       */
     NB_TILE_MAX = 4096, NB_TILE_DEFAULT = 32, /* tile edge, pixels                */
     NB_GRID_SIDE_MAX = 65536            /* texels along one axis                  */
 };
@@ -139,6 +140,11 @@ typedef struct nb_scene {
     nb_composite composite;
     double distance, pitch, yaw; /* camera, world units and radians           */
     double fov;             /* vertical field of view, radians                */
+    int spp;                /* passes averaged per pixel, 1..NB_SPP_MAX: 1 is
+                               the midpoints of docs/spec.md; K > 1 the first
+                               K passes of the progressive sequence, each
+                               sampling elsewhere in every view and light step
+                               (docs/conventions.md, "Passes")                */
 } nb_scene;
 
 /* Fills s with docs/spec.md's defaults for `mode` (coefficients depend on it). */
@@ -186,6 +192,8 @@ typedef struct nb_frame_stats {
     uint64_t rays, hits;      /* camera rays, and those that hit the box     */
     uint64_t view_samples;    /* density samples along camera rays           */
     uint64_t light_samples;   /* density samples along light rays            */
+    int passes;               /* passes averaged in the image: the scene's
+                                 spp, or those accumulated so far           */
 } nb_frame_stats;
 
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err);
@@ -209,13 +217,20 @@ typedef struct nb_tile_event {
  * called from several threads at once. */
 typedef void (*nb_progress_fn)(void *user, int done, int total);
 
-/* What a frame can report beyond its image; every field may be NULL. */
+/* What a frame can report beyond its image; every field may be NULL (or 0). */
 typedef struct nb_render_extras {
     nb_tile_event *trace;    /* room for nb_render_tiles() events            */
     uint32_t *cost;          /* width * height: samples taken per pixel
                                 (view and light, in the pixel's lane)         */
     nb_progress_fn progress;
     void *progress_user;
+    int accumulate;          /* 1: render the next pass of the progressive
+                                sequence (the scene's spp aside) and return
+                                the mean of all passes so far of this very
+                                scene; the renderer keeps their sum, and any
+                                change of scene, camera or size starts again.
+                                After K calls the image is nb_render's with
+                                spp = K, bit for bit (K >= 2).               */
 } nb_render_extras;
 
 /* nb_render, and the extras asked for. */

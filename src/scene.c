@@ -39,6 +39,7 @@ void nb_scene_defaults(nb_scene *s, int mode)
     s->pitch = PI / 12;
     s->yaw = PI / 2;
     s->fov = PI / 2;
+    s->spp = 1;
 }
 
 void nb_light_dir_at(double t, double dir[3])
@@ -149,6 +150,9 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
     if (!finite_in(s->pitch, -NB_ANGLE_MAX, NB_ANGLE_MAX) || !finite_in(s->yaw, -NB_ANGLE_MAX, NB_ANGLE_MAX))
         return nb_fail(err, NB_ERR_ARG, "pitch and yaw must be finite (got %g, %g)", s->pitch,
                        s->yaw);
+    if (s->spp < 1 || s->spp > NB_SPP_MAX)
+        return nb_fail(err, NB_ERR_ARG, "passes per pixel must be 1..%d (got %d)", NB_SPP_MAX,
+                       s->spp);
     if (!(s->fov > 0 && s->fov < PI))
         return nb_fail(err, NB_ERR_ARG, "field of view must be between 0 and 180 degrees");
     return NB_OK;
@@ -168,5 +172,5 @@ int nb_scene_equal(const nb_scene *a, const nb_scene *b)
            same3(a->background, b->background) && same3(a->light_dir, b->light_dir) &&
            a->shadow_lod == b->shadow_lod && a->composite == b->composite &&
            a->distance == b->distance && a->pitch == b->pitch && a->yaw == b->yaw &&
-           a->fov == b->fov;
+           a->fov == b->fov && a->spp == b->spp;
 }

@@ -57,6 +57,8 @@ static inline void kernel_trace(const nb_kernel *k, const nb_kscene *ks, const d
     sp.n = lane + 1 + (lane % 3); /* the ray is not always the last lane */
     if (sp.n > NB_SPAN_MAX)
         sp.n = NB_SPAN_MAX;
+    for (int i = 0; i < NB_SPAN_MAX; i++) /* the midpoints; other offsets: kernel_trace_at */
+        sp.view[i] = sp.light[i] = 0.5f;
     memcpy(sp.o, o, sizeof sp.o);
     unsigned s = 99u + (unsigned)lane;
     for (int i = 0; i < sp.n; i++) {
