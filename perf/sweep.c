@@ -40,6 +40,9 @@ static const char usage[] =
     "  --n LIST         view steps to sweep (default 8,16,32,64,128,256)\n"
     "  --m LIST         light steps to sweep (default 4,8,16,32)\n"
     "  --lod LIST       shadow levels of detail to sweep at N=64 M=16 (default 0,1,2)\n"
+    "  --spp LIST       passes per pixel: the N x M sweep again for each (default 1)\n"
+    "  --composite R    course (default) or physical; physical stages 5-6 also get the\n"
+    "                   scattered light's mean relative error and share within 2%\n"
     "  --tol T          convergence: max abs change between N and 2N (default 1e-3)\n"
     "  --ref-n N, --ref-m M   the reference's step counts (skips the search)\n"
     "  --heatmap N/M    the point whose error image is drawn (default 64/16)\n"
@@ -91,12 +94,47 @@ static int frame(const nb_scene *sc, const char *kernel, int threads, int runs,
 
 typedef struct errors {
     double max, rms, psnr;
+    double mre, within2;  /* stages 5-6, physical: the scattered light's mean
+                             relative error over the cloud's pixels, and the
+                             share of them within 2% (NAN otherwise)         */
 } errors;
+
+/* The scattered light of a physical stage 5 or 6 pixel: RGB less the
+ * background seen through, B (1 - alpha), summed over the channels. */
+static double scattered(const float *px, const double B[3])
+{
+    double l = 0;
+    for (int c = 0; c < 3; c++)
+        l += px[c] - B[c] * (1 - px[3]);
+    return l;
+}
+
+/* The cloud's pixels: those where the reference scatters light. */
+static void scattered_errors(const nb_scene *sc, const float *a, const float *ref, int npx,
+                             errors *e)
+{
+    e->mre = e->within2 = NAN;
+    if (sc->composite != NB_COMPOSITE_PHYSICAL || sc->mode < 5 || sc->mode > 6)
+        return;
+    double sum = 0;
+    long n = 0, close = 0;
+    for (int i = 0; i < npx; i++) {
+        double want = scattered(ref + 4 * i, sc->background);
+        if (!(want > 1e-3))
+            continue;
+        double rel = fabs(scattered(a + 4 * i, sc->background) - want) / want;
+        sum += rel;
+        close += rel <= 0.02;
+        n++;
+    }
+    if (n)
+        e->mre = sum / n, e->within2 = (double)close / n;
+}
 
 /* Against the reference, over the RGB of every pixel. */
 static errors compare(const float *a, const float *ref, int npx, float *heat)
 {
-    errors e = { 0, 0, 0 };
+    errors e = { 0, 0, 0, NAN, NAN };
     double sq = 0;
     for (int i = 0; i < npx; i++) {
         double m = 0;
@@ -146,24 +184,25 @@ static int converge(sweep *sw, nb_scene *sc, int *n, int cap, double tol, const 
 }
 
 typedef struct point {
-    int n, m;
+    int n, m, spp;
     double lod, ms, ms_min, ms_max, gsps;
     errors e;
     int pareto;
 } point;
 
-static int measure(sweep *sw, int n, int m, double lod, point *p)
+static int measure(sweep *sw, int n, int m, double lod, int spp, point *p)
 {
     nb_scene sc = sw->base;
-    sc.steps = n, sc.light_steps = m, sc.shadow_lod = lod;
+    sc.steps = n, sc.light_steps = m, sc.shadow_lod = lod, sc.spp = spp;
     double t[64];
     nb_frame_stats fs;
     if (frame(&sc, sw->kernel, sw->threads, sw->runs, sw->img, t, &fs))
         return -1;
     qsort(t, (size_t)sw->runs, sizeof t[0], cmp);
-    *p = (point){ n, m, lod, t[sw->runs / 2], t[0], t[sw->runs - 1],
+    *p = (point){ n, m, spp, lod, t[sw->runs / 2], t[0], t[sw->runs - 1],
                   (fs.view_samples + fs.light_samples) / (t[sw->runs / 2] * 1e6),
                   compare(sw->img, sw->ref, sc.width * sc.height, NULL), 0 };
+    scattered_errors(&sc, sw->img, sw->ref, sc.width * sc.height, &p->e);
     return 0;
 }
 
@@ -212,15 +251,19 @@ static int write_plot(const char *dir, const point *p, int n, const char *title)
     for (int i = 0; i < k; i++)
         fprintf(pf, "%.4f,%.6g\n", p[order[i]].ms, p[order[i]].e.rms);
     fclose(pf);
-    fprintf(f, "plot '%s/sweep.csv' every ::1 using ($3==0?$4:1/0):9 with points pt 7 ps 1.2 "
+    fprintf(f, "plot '%s/sweep.csv' every ::1 using ($3==0&&$12==1?$4:1/0):9 with points pt 7 ps 1.2 "
                "lc rgb '#3060c0' title 'N x M', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($3==0?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($2))) "
+               "     '%s/sweep.csv' every ::1 using ($3==0&&$12==1?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($2))) "
+               "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
+               "     '%s/sweep.csv' every ::1 using ($12>1?$4:1/0):9 with points pt 9 ps 1.3 "
+               "lc rgb '#a030a0' title 'N x M x K passes', \\\n"
+               "     '%s/sweep.csv' every ::1 using ($12>1?$4:1/0):9:(sprintf('%%d/%%d/%%d', int($1), int($2), int($12))) "
                "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
                "     '%s' using 1:2 with lines lw 2 lc rgb '#d04020' title 'Pareto front', \\\n"
                "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9 with points pt 5 ps 1.4 "
                "lc rgb '#20a040' title 'shadow LOD (64/16)', \\\n"
                "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %%g', $3)) "
-               "with labels offset 0.6,-0.6 font ',8' notitle\n", dir, dir, front, dir, dir);
+               "with labels offset 0.6,-0.6 font ',8' notitle\n", dir, dir, dir, dir, front, dir, dir);
     fclose(f);
     char cmd[1200];
     snprintf(cmd, sizeof cmd, "gnuplot '%s' 2>&1", path);
@@ -297,7 +340,7 @@ typedef struct options {
     const char *volume, *out;
     int mode, w, h, ns[16], nn, ms[16], nm, ref_n, ref_m, hn, hm, scaling;
     double lods[8], tol;
-    int nl;
+    int nl, spps[8], nspp, physical;
 } options;
 
 /* 0 to go on, 1 after --help, 2 after a usage message. */
@@ -305,13 +348,15 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
 {
     *o = (options){ .volume = "procedural", .out = ".", .mode = 5, .w = 320, .h = 240,
                     .ns = { 8, 16, 32, 64, 128, 256 }, .nn = 6, .ms = { 4, 8, 16, 32 }, .nm = 4,
-                    .hn = 64, .hm = 16, .lods = { 0, 1, 2 }, .nl = 3, .tol = 1e-3 };
+                    .hn = 64, .hm = 16, .lods = { 0, 1, 2 }, .nl = 3, .tol = 1e-3,
+                    .spps = { 1 }, .nspp = 1 };
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "mode", 1, 0, 'k' }, { "size", 1, 0, 's' },
         { "kernel", 1, 0, 'K' }, { "threads", 1, 0, 't' }, { "runs", 1, 0, 'r' },
         { "n", 1, 0, 'n' }, { "m", 1, 0, 'm' }, { "lod", 1, 0, 'l' }, { "tol", 1, 0, 'T' },
         { "ref-n", 1, 0, 'N' }, { "ref-m", 1, 0, 'M' }, { "heatmap", 1, 0, 'H' },
-        { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
+        { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "spp", 1, 0, 'P' },
+        { "composite", 1, 0, 'C' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
     int one[1], size[1][2];
     double tol[1];
@@ -344,6 +389,15 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
         case 'H': ok = sscanf(optarg, "%d/%d", &o->hn, &o->hm) == 2 && o->hn > 0 && o->hm > 0; break;
         case 'o': o->out = optarg; break;
         case 'S': o->scaling = 1; break;
+        case 'P':
+            ok = (o->nspp = nb_cli_int_list(optarg, o->spps, 8)) > 0;
+            for (int i = 0; ok && i < o->nspp; i++)
+                ok = o->spps[i] >= 1 && o->spps[i] <= NB_SPP_MAX;
+            break;
+        case 'C':
+            ok = !strcmp(optarg, "course") || !strcmp(optarg, "physical");
+            o->physical = !strcmp(optarg, "physical");
+            break;
         case 'h': fputs(usage, stdout); return 1;
         default: ok = 0;
         }
@@ -376,13 +430,14 @@ static int reference(sweep *sw, const options *o, nb_scene *rs)
 static int sweep_points(sweep *sw, const options *o, point *pts)
 {
     int np = 0;
-    for (int i = 0; i < o->nn; i++)
-        for (int j = 0; j < (o->mode >= 5 ? o->nm : 1); j++)
-            if (measure(sw, o->ns[i], o->mode >= 5 ? o->ms[j] : 16, 0, &pts[np++]))
-                return -1;
+    for (int k = 0; k < o->nspp; k++)
+        for (int i = 0; i < o->nn; i++)
+            for (int j = 0; j < (o->mode >= 5 ? o->nm : 1); j++)
+                if (measure(sw, o->ns[i], o->mode >= 5 ? o->ms[j] : 16, 0, o->spps[k], &pts[np++]))
+                    return -1;
     mark_pareto(pts, np);
     for (int i = 0; i < o->nl && o->mode >= 5; i++)
-        if (o->lods[i] > 0 && measure(sw, 64, 16, o->lods[i], &pts[np++]))
+        if (o->lods[i] > 0 && measure(sw, 64, 16, o->lods[i], 1, &pts[np++]))
             return -1;
     return np;
 }
@@ -398,16 +453,23 @@ static int write_points(const options *o, const point *pts, int np, const nb_sce
         fprintf(stderr, "nimbus-sweep: cannot write %s\n", path);
         return -1;
     }
-    fprintf(csv, "N,M,lod,ms_median,ms_min,ms_max,gsamples_per_s,max_abs_error,rms_error,psnr_db,pareto\n");
-    printf("\n| N | M | LOD | ms (median) | min | max | G samples/s | max abs error | RMS error | PSNR dB | Pareto |\n"
-           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n");
+    fprintf(csv, "N,M,lod,ms_median,ms_min,ms_max,gsamples_per_s,max_abs_error,rms_error,psnr_db,"
+                 "pareto,spp,scattered_mean_rel_error,scattered_within_2pct\n");
+    printf("\n| N | M | K | LOD | ms (median) | min | max | G samples/s | max abs error | RMS error | "
+           "PSNR dB | scattered: mean rel. error | within 2%% | Pareto |\n"
+           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n");
     for (int i = 0; i < np; i++) {
         const point *p = &pts[i];
-        fprintf(csv, "%d,%d,%g,%.3f,%.3f,%.3f,%.4f,%.6g,%.6g,%.2f,%d\n", p->n, p->m, p->lod, p->ms,
-                p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr, p->pareto);
-        printf("| %d | %d | %g | %.2f | %.2f | %.2f | %.3f | %.2e | %.2e | %.1f | %s |\n", p->n, p->m,
-               p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
-               p->pareto ? "*" : "");
+        fprintf(csv, "%d,%d,%g,%.3f,%.3f,%.3f,%.4f,%.6g,%.6g,%.2f,%d,%d,%.6g,%.4f\n", p->n, p->m,
+                p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
+                p->pareto, p->spp, p->e.mre, p->e.within2);
+        printf("| %d | %d | %d | %g | %.2f | %.2f | %.2f | %.3f | %.2e | %.2e | %.1f | ", p->n, p->m,
+               p->spp, p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr);
+        if (isnan(p->e.mre))
+            printf("- | - | %s |\n", p->pareto ? "*" : "");
+        else
+            printf("%.2f%% | %.1f%% | %s |\n", 100 * p->e.mre, 100 * p->e.within2,
+                   p->pareto ? "*" : "");
     }
     if (fclose(csv) != 0) {
         fprintf(stderr, "nimbus-sweep: cannot write %s\n", path);
@@ -430,7 +492,7 @@ static int heatmap(sweep *sw, const options *o)
 {
     point hp;
     float *heat = malloc((size_t)o->w * o->h * sizeof *heat);
-    if (!heat || measure(sw, o->hn, o->hm, 0, &hp) != 0) {
+    if (!heat || measure(sw, o->hn, o->hm, 0, 1, &hp) != 0) {
         free(heat);
         return -1;
     }
@@ -458,7 +520,7 @@ int main(int argc, char **argv)
     size_t px = o.scaling ? (size_t)1920 * 1080 : (size_t)o.w * o.h;
     sw.ref = malloc(px * 4 * sizeof(float));
     sw.img = malloc(px * 4 * sizeof(float));
-    point *pts = calloc((size_t)(o.nn * o.nm + o.nl), sizeof *pts);
+    point *pts = calloc((size_t)(o.nn * o.nm * o.nspp + o.nl), sizeof *pts);
     rc = 1;
     if (!sw.ref || !sw.img || !pts) {
         fprintf(stderr, "nimbus-sweep: out of memory\n");
@@ -467,6 +529,7 @@ int main(int argc, char **argv)
     if (nb_cli_load_volume(o.volume, &sw.vol))
         goto done;
     nb_scene_defaults(&sw.base, o.mode);
+    sw.base.composite = o.physical ? NB_COMPOSITE_PHYSICAL : NB_COMPOSITE_COURSE;
     sw.base.volume = sw.vol;
     sw.base.width = o.w, sw.base.height = o.h;
     printf("nimbus-sweep: volume %s, stage %d, %dx%d, kernel %s\n", o.volume, o.mode, o.w, o.h,

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # viewer_test.sh NIMBUS: `nimbus view` under Xvfb (started here by
 # xvfb-run).  Scripted runs take screenshots of the window (glReadPixels)
-# that must equal `nimbus render`'s image of the same view byte for byte;
+# that must equal `nimbus render`'s image of the same view byte for byte,
+# and once refined, `nimbus render --spp K`'s;
 # resizing to 1x1 and back does not crash; with no display it fails with a
 # clear message.
 set -u
@@ -23,6 +24,18 @@ view --width 96 --height 72 --script "pause;overlay=off;key=55;yaw=30;pitch=-10;
     >"$work/out2" 2>&1 || fail "view exited $?: $(tail -2 "$work/out2")"
 "$nimbus" render --width 96 --height 72 --mode 7 --yaw 30 --pitch -10 --distance 3 -q -o "$work/r2.png"
 cmp -s "$work/v2.png" "$work/r2.png" || fail "stage 7, moved camera: the screenshot differs from nimbus render"
+
+# Still, the frame refines: after K passes it is render --spp K's (stage 6 by its key,
+# a moved camera).
+view --width 96 --height 72 --passes 4 --script "pause;overlay=off;key=54;yaw=20;wait-passes;screenshot=$work/v5.png;quit" \
+    >"$work/out5" 2>&1 || fail "view --passes 4 exited $?: $(tail -2 "$work/out5")"
+"$nimbus" render --width 96 --height 72 --mode 6 --yaw 20 --spp 4 -q -o "$work/r5.png"
+cmp -s "$work/v5.png" "$work/r5.png" || fail "after 4 passes: the screenshot differs from render --spp 4"
+cmp -s "$work/v5.png" "$work/r1.png" && fail "4 passes gave the one-pass image"
+view --width 96 --height 72 --script "pause;overlay=off;key=54;yaw=20;passes=3;wait-passes;screenshot=$work/v6.png;quit" \
+    >"$work/out6" 2>&1 || fail "passes=3 exited $?: $(tail -2 "$work/out6")"
+"$nimbus" render --width 96 --height 72 --mode 6 --yaw 20 --spp 3 -q -o "$work/r6.png"
+cmp -s "$work/v6.png" "$work/r6.png" || fail "after 3 passes: the screenshot differs from render --spp 3"
 
 # Resize to 1x1 and back; the frame afterwards is still the render's.
 view --width 96 --height 72 --script "pause;overlay=off;wait;resize=1x1;wait;resize=96x72;wait;screenshot=$work/v3.png;quit" \

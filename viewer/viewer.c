@@ -16,6 +16,12 @@
  *   chosen from the last full frame's time so that a preview takes about
  *   30 ms; once still, the full frame is rendered with exactly the scene
  *   `nimbus render` would use, so the image is the same.
+ * - Accumulation: once that full frame is on screen, the render thread
+ *   adds passes of the progressive sequence (nb_render_extras.accumulate)
+ *   while nothing changes, up to --passes, each shown as it lands from the
+ *   second on: after K passes the image is `nimbus render --spp K`'s.  A new
+ *   request always goes first; the renderer restarts the sums itself when
+ *   the scene changes.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <GLFW/glfw3.h>
@@ -41,9 +47,11 @@ typedef struct shared {
     float *img;           /* the newest finished frame, img_w x img_h      */
     size_t img_cap;       /* floats img has room for                       */
     int img_w, img_h, img_scale;
-    unsigned long img_gen;
+    unsigned long img_gen, shown_gen; /* published; and blitted by the main thread */
     double img_ms, full_ms;
     nb_scene img_scene;
+    int img_passes;       /* passes in img: its scene's spp, or accumulated  */
+    int max_passes;       /* accumulate up to this many (1: not at all)      */
 } shared;
 
 typedef struct viewer {
@@ -62,7 +70,6 @@ typedef struct viewer {
     int px_w, px_h;
     int *xmap, map_iw, map_fw; /* preview column of each window column */
     double fps_t, fps;
-    unsigned long shown_gen;
     const char *script;   /* see nb_viewer_main */
     int script_wait;
     double orbit_until, orbit_start; /* orbit=SECONDS: a measured camera turn */
@@ -77,6 +84,15 @@ static double now_s(void)
 
 /* ---- the render thread ---------------------------------------------------- */
 
+/* A pass is due when the newest image is the still full frame of what the
+ * main thread asks for, it is on screen, and passes remain (lock held). */
+static int refine_due(const shared *sh)
+{
+    return sh->img && sh->img_scale == 1 && sh->want_scale == 1 && sh->img_scene.spp == 1 &&
+           nb_scene_equal(&sh->img_scene, &sh->want) && sh->shown_gen == sh->img_gen &&
+           sh->max_passes >= 2 && sh->img_passes < sh->max_passes;
+}
+
 static void *render_main(void *arg)
 {
     viewer *v = arg;
@@ -85,12 +101,13 @@ static void *render_main(void *arg)
     size_t cap = 0;
     pthread_mutex_lock(&sh->lock);
     for (;;) {
-        while (sh->want_gen == sh->done_gen && !sh->quit)
+        while (sh->want_gen == sh->done_gen && !sh->quit && !refine_due(sh))
             pthread_cond_wait(&sh->wake, &sh->lock);
         if (sh->quit)
             break;
-        nb_scene s = sh->want;
-        int scale = sh->want_scale;
+        const int refine = sh->want_gen == sh->done_gen; /* no request waits: a pass */
+        nb_scene s = refine ? sh->img_scene : sh->want;
+        int scale = refine ? 1 : sh->want_scale;
         unsigned long gen = sh->want_gen;
         pthread_mutex_unlock(&sh->lock);
         s.width = s.width / scale > 0 ? s.width / scale : 1;
@@ -102,13 +119,17 @@ static void *render_main(void *arg)
             cap = buf ? need : 0;
         }
         nb_err err = { "out of memory for a frame" };
-        nb_status st = buf ? nb_render(v->r, &s, buf, &err) : NB_ERR_NOMEM;
+        nb_render_extras ex = { .accumulate = refine };
+        nb_status st = buf ? nb_render_ex(v->r, &s, buf, &ex, &err) : NB_ERR_NOMEM;
         nb_frame_stats fs;
         nb_renderer_stats(v->r, &fs);
         double ms = fs.ms;
         pthread_mutex_lock(&sh->lock);
-        sh->done_gen = gen;
-        if (st == NB_OK) {
+        if (!refine)
+            sh->done_gen = gen;
+        if (st == NB_OK && refine && fs.passes < 2) {
+            sh->img_passes = fs.passes; /* one pass alone is not shown: the full frame stays */
+        } else if (st == NB_OK) {
             float *t = sh->img; /* swap the buffers, with their capacities */
             size_t tc = sh->img_cap;
             sh->img = buf, sh->img_cap = cap;
@@ -116,7 +137,8 @@ static void *render_main(void *arg)
             sh->img_w = s.width, sh->img_h = s.height, sh->img_scale = scale;
             sh->img_ms = ms;
             sh->img_scene = s;
-            if (scale == 1)
+            sh->img_passes = fs.passes;
+            if (scale == 1 && !refine)
                 sh->full_ms = ms;
             sh->img_gen++;
             glfwPostEmptyEvent();
@@ -241,6 +263,14 @@ static int script_step(viewer *v, int full_frame_shown)
         } else if (!strcmp(cmd, "wait")) {
             v->script_wait = 1; /* until a full frame of the current state is shown */
             return 0;
+        } else if (!strcmp(cmd, "wait-passes")) {
+            v->script_wait = 2; /* until it is shown with --passes passes */
+            return 0;
+        } else if (sscanf(cmd, "passes=%d", &a) == 1 && a >= 1 && a <= NB_SPP_MAX) {
+            pthread_mutex_lock(&v->sh.lock);
+            v->sh.max_passes = a;
+            pthread_cond_signal(&v->sh.wake);
+            pthread_mutex_unlock(&v->sh.lock);
         } else if (!strcmp(cmd, "quit")) {
             return 1;
         } else if (!strcmp(cmd, "pause")) {
@@ -341,14 +371,19 @@ static void blit(viewer *v, int fw, int fh)
         }
     }
     double ms = sh->img_ms;
-    int scale = sh->img_scale;
-    v->shown_gen = sh->img_gen;
+    int scale = sh->img_scale, passes = sh->img_passes, max_passes = sh->max_passes;
+    sh->shown_gen = sh->img_gen;
+    pthread_cond_signal(&sh->wake); /* the render thread may wait for this to refine */
     pthread_mutex_unlock(&sh->lock);
     if (v->overlay || v->help) {
         char line[200];
-        snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  %s  %d THREADS%s",
+        char pass[32] = "";
+        if (passes > 1 || (scale == 1 && max_passes > 1))
+            snprintf(pass, sizeof pass, "  PASS %d/%d", passes, max_passes > passes ? max_passes : passes);
+        snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  %s  %d THREADS%s%s",
                  ms, v->fps, v->mode, v->steps, v->lsteps, nb_renderer_kernel_name(v->r),
-                 nb_renderer_threads(v->r), scale > 1 ? scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "");
+                 nb_renderer_threads(v->r), scale > 1 ? scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "",
+                 pass);
         nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 1);
         if (v->help) {
             static const char *const lines[] = {
@@ -380,13 +415,17 @@ static void post(viewer *v, const nb_scene *s, int scale)
 }
 
 static const char view_usage[] =
-    "usage: nimbus view [render's scene options] [--script CMDS]\n"
+    "usage: nimbus view [render's scene options] [--passes K] [--script CMDS]\n"
     "\n"
     "An interactive window on the scene; H in the window lists the keys.\n"
+    "  --passes K      once still, refine the frame with up to K passes of the\n"
+    "                  progressive sequence (default 64; 1: no refinement); after\n"
+    "                  K passes the frame is nimbus render --spp K's\n"
     "  --script CMDS   commands for tests and measurements, ';'-separated:\n"
     "                  pause, overlay=off, key=GLFW_KEY, yaw=DEG, pitch=DEG,\n"
     "                  distance=D, resize=WxH, wait (for the full frame),\n"
-    "                  screenshot=FILE.png, orbit=SECONDS, report, quit\n"
+    "                  screenshot=FILE.png, orbit=SECONDS, report, passes=K,\n"
+    "                  wait-passes (for the full frame with K passes), quit\n"
     "\nThe scene options, as for nimbus render (-o, --trace and --cost-map do\n"
     "nothing here):\n\n";
 
@@ -400,10 +439,20 @@ static int parse_args(viewer *v, int argc, char **argv)
     for (int i = 0; i < argc; i++) {
         if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h"))
             fputs(view_usage, stdout);
-        if (!strcmp(argv[i], "--script") && i + 1 < argc)
+        if (!strcmp(argv[i], "--script") && i + 1 < argc) {
             v->script = argv[++i];
-        else
+        } else if (!strcmp(argv[i], "--passes") && i + 1 < argc) {
+            char *end;
+            long k = strtol(argv[++i], &end, 10);
+            if (*end || end == argv[i] || k < 1 || k > NB_SPP_MAX) {
+                fprintf(stderr, "nimbus view: --passes: '%s' is not 1..%d\n", argv[i], NB_SPP_MAX);
+                free(args);
+                return 2;
+            }
+            v->sh.max_passes = (int)k;
+        } else {
             args[n++] = argv[i];
+        }
     }
     int rc = nb_cli_parse(n, args, &v->c);
     free(args);
@@ -482,9 +531,11 @@ static void orbit(viewer *v, double t, double dt)
 static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
 {
     pthread_mutex_lock(&v->sh.lock);
-    *fresh = v->sh.img_gen != v->shown_gen;
-    /* the full frame of exactly the current state is on hand */
-    int full_now = v->sh.img && v->sh.img_scale == 1 && nb_scene_equal(&v->sh.img_scene, s);
+    *fresh = v->sh.img_gen != v->sh.shown_gen;
+    /* the full frame of exactly the current state is on hand (wait-passes:
+     * with every pass asked for) */
+    int full_now = v->sh.img && v->sh.img_scale == 1 && nb_scene_equal(&v->sh.img_scene, s) &&
+                   (v->script_wait != 2 || v->sh.img_passes >= v->sh.max_passes);
     pthread_mutex_unlock(&v->sh.lock);
     if (!*fresh && !(full_now && v->script_wait))
         return v->script_wait ? 0 : script_step(v, 0);
@@ -570,6 +621,7 @@ int nb_viewer_main(int argc, char **argv)
     viewer *v = calloc(1, sizeof *v);
     if (!v)
         return 1;
+    v->sh.max_passes = 64;
     int rc = parse_args(v, argc, argv);
     if (rc == 0 && (rc = open_viewer(v)) == 0)
         run(v);
