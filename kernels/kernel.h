@@ -44,6 +44,11 @@ typedef struct nb_kscene {
     double light_dir[3];              /* unit, toward the light              */
     double light_color[3], ambient[3], background[3];
     double shadow_lod;                /* >= 0; 0 reads level 0               */
+    int step_integral;                /* stages 5-7: 0 weighs step i by
+                                         e^-tau_i, tau_i including the step's
+                                         own depth (docs/spec.md); 1 by the
+                                         step's integral of e^-tau, (e^-tau_{i-1}
+                                         - e^-tau_i) / sigma_t (passes: K > 1) */
     int nlevels;
     nb_klevel level[NB_MAX_LEVELS];
     /* derived */

@@ -268,16 +268,25 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     vf rho = sample_level(&ks->level[0], p);
     if (!vm_any(vm_and(vm_gt(rho, zero), m->live)))
         return 0;
-    vf rdt = vf_select(m->live, vf_mul(rho, m->dt), zero);
+    vf rdt = vf_select(m->live, vf_mul(rho, m->dt), zero), w[3];
+    if (ks->step_integral) /* e^-tau over the step, from the optical depth before it */
+        for (int c = 0; c < nch; c++) {
+            vf t0 = vf_exp(vf_sub(zero, ksum_value(&m->tau[c])));
+            w[c] = ks->fsigma_t[c] > 0.0f
+                       ? vf_mul(t0, vf_mul(opacity(vf_mul(vf_set1(ks->fsigma_t[c]), rdt)),
+                                           vf_set1(1.0f / ks->fsigma_t[c])))
+                       : vf_mul(t0, rdt);
+        }
     for (int c = 0; c < nch; c++)
         ksum_add(&m->tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
     vf depth = light_depth(ks, LOD, p, pk->light);
     for (int c = 0; c < nch; c++) {
-        vf w = vf_mul(vf_exp(vf_sub(zero, ksum_value(&m->tau[c]))), rdt);
+        if (!ks->step_integral) /* docs/spec.md: e^-tau with the step's own depth in it */
+            w[c] = vf_mul(vf_exp(vf_sub(zero, ksum_value(&m->tau[c]))), rdt);
         vf tl = vf_mul(vf_set1(ks->fsigma_t[c]), depth);
-        ksum_add(&m->sun[c], vf_mul(vf_exp(vf_sub(zero, tl)), w));
+        ksum_add(&m->sun[c], vf_mul(vf_exp(vf_sub(zero, tl)), w[c]));
         if (MODE >= 6)
-            ksum_add(&m->sky[c], w);
+            ksum_add(&m->sky[c], w[c]);
     }
     return 1;
 }

@@ -193,16 +193,21 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
         double rho = ref_sample_level(&ks->level[0], p);
         if (rho == 0)
             continue; /* adds nothing to tau or color: exact to skip */
-        double tauL[3];
+        double tauL[3], w[3];
+        for (int c = 0; c < nch; c++) /* the step's integral of e^-tau: see nb_kscene */
+            w[c] = !ks->step_integral ? 0
+                 : sig_t[c] > 0       ? exp(-tau[c]) * -expm1(-sig_t[c] * rho * dt) / sig_t[c]
+                                      : exp(-tau[c]) * rho * dt;
         for (int c = 0; c < nch; c++)
             tau[c] += sig_t[c] * rho * dt;
         ref_light_depth(ks, p, light, nch, tauL);
         st->light += (uint64_t)ks->light_steps;
         for (int c = 0; c < nch; c++) {
-            double w = exp(-tau[c]) * dt * rho;
-            sun[c] += exp(-tauL[c]) * w;
+            if (!ks->step_integral)
+                w[c] = exp(-tau[c]) * dt * rho;
+            sun[c] += exp(-tauL[c]) * w[c];
             if (ambient)
-                sky[c] += w;
+                sky[c] += w[c];
         }
     }
     st->view += (uint64_t)N;

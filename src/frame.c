@@ -103,12 +103,18 @@ static void key_volume(nb_key *k, const nb_scene *s)
     nb_key_add(k, &serial, 1);
 }
 
-/* Every field the kernels' scene is made from (nb_kscene_setup). */
-static void key_kscene(nb_key *k, const nb_scene *s)
+int nb_scene_passes(const nb_scene *s, const nb_render_extras *ex)
+{
+    return s->spp > 1 || (ex && ex->accumulate);
+}
+
+/* Every field the kernels' scene is made from (nb_kscene_setup), and
+ * whether passes are averaged. */
+static void key_kscene(nb_key *k, const nb_scene *s, int passes)
 {
     key_volume(k, s);
-    const double ints[4] = { s->mode, s->steps, s->light_steps, s->composite };
-    nb_key_add(k, ints, 4);
+    const double ints[5] = { s->mode, s->steps, s->light_steps, s->composite, passes };
+    nb_key_add(k, ints, 5);
     nb_key_add(k, s->absorption, 3);
     nb_key_add(k, s->scattering, 3);
     nb_key_add(k, s->light_color, 3);
@@ -121,7 +127,7 @@ static void key_kscene(nb_key *k, const nb_scene *s)
 /* Every field of the scene but spp: what an accumulated pass depends on. */
 static void key_accum(nb_key *k, const nb_scene *s)
 {
-    key_kscene(k, s);
+    key_kscene(k, s, 1);
     const double cam[6] = { s->width, s->height, s->distance, s->pitch, s->yaw, s->fov };
     nb_key_add(k, cam, 6);
 }
@@ -282,15 +288,17 @@ nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_er
 }
 
 /* Brings every cache entry up to date for scene s (see THE CACHE). */
-static nb_status update_cache(nb_renderer *r, const nb_scene *s, nb_err *err)
+static nb_status update_cache(nb_renderer *r, const nb_scene *s, int passes, nb_err *err)
 {
     nb_key k = { 0 };
-    key_kscene(&k, s);
+    key_kscene(&k, s, passes);
     nb_status st;
-    if (nb_cached_stale(&r->kscene, &k) &&
-        (st = nb_kscene_setup(s, r->ks, r->pack, err)) != NB_OK) {
-        nb_cached_drop(&r->kscene);
-        return st;
+    if (nb_cached_stale(&r->kscene, &k)) {
+        if ((st = nb_kscene_setup(s, r->ks, r->pack, err)) != NB_OK) {
+            nb_cached_drop(&r->kscene);
+            return st;
+        }
+        r->ks->step_integral = passes;
     }
     if (!r->rayq)
         return NB_OK;
@@ -459,9 +467,9 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     if (!s->volume)
         return nb_fail(err, NB_ERR_ARG, "the scene has no volume");
     nb_status st = nb_scene_validate(s, err);
-    if (st == NB_OK)
-        st = update_cache(r, s, err);
     const int accumulate = ex && ex->accumulate;
+    if (st == NB_OK)
+        st = update_cache(r, s, nb_scene_passes(s, ex), err);
     if (st == NB_OK && accumulate)
         st = accum_ready(r, s, err);
     if (st != NB_OK)

@@ -61,6 +61,9 @@ nb_status nb_volume_pack(const nb_volume *v, const uint64_t **pack, nb_err *err)
 /* The kernels' view of a checked scene (frame.c); with_pack: level 0
  * carries the volume's pack (nb_volume_pack) when it has one. */
 nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_err *err);
+/* Whether frames of s with these extras average passes (the step integral
+ * of nb_kscene follows it). */
+int nb_scene_passes(const nb_scene *s, const nb_render_extras *ex);
 
 /* ---- what a renderer keeps between frames (frame.c) ---- */
 
