@@ -28,6 +28,7 @@ static const char usage[] =
     "  --tiles LIST    tile edges, e.g. 8,16,32 (default 32)\n"
     "  --steps N, --light-steps M   (default 64, 16)\n"
     "  --runs R        runs per configuration (default 5)\n"
+    "  --spp LIST      passes per pixel, e.g. 1,4,16 (default 1)\n"
     "  --intervals I   embree (default) or slab: where camera rays' box intervals\n"
     "                  come from (the reference kernel always uses the slab)\n";
 
@@ -43,6 +44,7 @@ typedef struct options {
     const char *volume;
     int sizes[MAX_LIST][2], nsizes;
     int modes[MAX_LIST], nmodes, threads[MAX_LIST], nthreads, tiles[MAX_LIST], ntiles;
+    int spps[MAX_LIST], nspp;
     const char *kernels[MAX_LIST];
     int nkernels;
     char kbuf[256];
@@ -50,7 +52,7 @@ typedef struct options {
 } options;
 
 typedef struct config {
-    int mode, threads, tile, width, height;
+    int mode, threads, tile, width, height, spp;
     const char *kernel;
     nb_renderer *r;
     double ms[MAX_RUNS];
@@ -72,13 +74,14 @@ static int parse(int argc, char **argv, options *o)
     *o = (options){ .volume = "procedural", .sizes = { { 640, 480 } }, .nsizes = 1,
                     .modes = { 1, 2, 3, 4, 5, 6, 7 }, .nmodes = 7, .threads = { 1, 2 },
                     .nthreads = 2, .tiles = { NB_TILE_DEFAULT }, .ntiles = 1,
-                    .steps = 64,
+                    .spps = { 1 }, .nspp = 1, .steps = 64,
                     .lsteps = 16, .runs = 5 };
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "sizes", 1, 0, 's' },
         { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' }, { "threads", 1, 0, 't' },
         { "tiles", 1, 0, 'T' }, { "steps", 1, 0, 'n' }, { "light-steps", 1, 0, 'l' },
-        { "runs", 1, 0, 'r' }, { "intervals", 1, 0, 'i' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
+        { "runs", 1, 0, 'r' }, { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' },
+        { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
     int one[1];
     for (int c; (c = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
@@ -99,6 +102,7 @@ static int parse(int argc, char **argv, options *o)
         case 'm': ok = (o->nmodes = nb_cli_int_list(optarg, o->modes, MAX_LIST)) > 0; break;
         case 't': ok = (o->nthreads = nb_cli_int_list(optarg, o->threads, MAX_LIST)) > 0; break;
         case 'T': ok = (o->ntiles = nb_cli_int_list(optarg, o->tiles, MAX_LIST)) > 0; break;
+        case 'p': ok = (o->nspp = nb_cli_int_list(optarg, o->spps, MAX_LIST)) > 0; break;
         case 'k':
             snprintf(o->kbuf, sizeof o->kbuf, "%s", optarg);
             o->nkernels = 0;
@@ -127,13 +131,15 @@ static int make_configs(const options *o, config *cfg)
     int c = 0;
     nb_err err;
     for (int z = 0; z < o->nsizes; z++)
+      for (int p = 0; p < o->nspp; p++)
         for (int m = 0; m < o->nmodes; m++)
             for (int k = 0; k < o->nkernels; k++)
                 for (int t = 0; t < o->nthreads; t++)
                     for (int s = 0; s < o->ntiles; s++, c++) {
                         cfg[c] = (config){ .mode = o->modes[m], .kernel = o->kernels[k],
                                            .threads = o->threads[t], .tile = o->tiles[s],
-                                           .width = o->sizes[z][0], .height = o->sizes[z][1] };
+                                           .width = o->sizes[z][0], .height = o->sizes[z][1],
+                                           .spp = o->spps[p] };
                         nb_renderer_desc d = { .threads = o->threads[t], .tile = o->tiles[s],
                                                .kernel = o->kernels[k], .slab_intervals = o->slab };
                         if (nb_renderer_create(&d, &cfg[c].r, &err) != NB_OK) {
@@ -155,7 +161,7 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
             nb_scene_defaults(&sc, cfg[c].mode);
             sc.volume = vol;
             sc.width = cfg[c].width, sc.height = cfg[c].height;
-            sc.steps = o->steps, sc.light_steps = o->lsteps;
+            sc.steps = o->steps, sc.light_steps = o->lsteps, sc.spp = cfg[c].spp;
             if (nb_render(cfg[c].r, &sc, px, &err) != NB_OK) {
                 fprintf(stderr, "nimbus-frames: %s\n", err.msg);
                 return -1;
@@ -175,24 +181,24 @@ static void print_table(config *cfg, int ncfg, int runs)
 {
     for (int c = 0; c < ncfg; c++)
         qsort(cfg[c].ms, (size_t)runs, sizeof cfg[c].ms[0], cmp_double);
-    printf("| size | mode | kernel | threads | tile | median ms | min | max | G samples/s | "
+    printf("| size | mode | K | kernel | threads | tile | median ms | min | max | G samples/s | "
            "vs scalar | vs 1 thread | image hash |\n");
-    printf("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
+    printf("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
     for (int c = 0; c < ncfg; c++) {
         const config *x = &cfg[c];
         double med = x->ms[runs / 2], vs_scalar = 0, vs_one = 0;
         for (int o = 0; o < ncfg; o++) {
             const config *y = &cfg[o];
             if (y->mode != x->mode || y->width != x->width || y->height != x->height ||
-                y->tile != x->tile)
+                y->tile != x->tile || y->spp != x->spp)
                 continue;
             if (!strcmp(y->kernel, "scalar") && y->threads == x->threads)
                 vs_scalar = y->ms[runs / 2] / med;
             if (!strcmp(y->kernel, x->kernel) && y->threads == 1)
                 vs_one = y->ms[runs / 2] / med;
         }
-        printf("| %dx%d | %d | %s | %d | %d | %.1f | %.1f | %.1f | %.3f | ", x->width, x->height,
-               x->mode, x->kernel, x->threads, x->tile, med, x->ms[0], x->ms[runs - 1],
+        printf("| %dx%d | %d | %d | %s | %d | %d | %.1f | %.1f | %.1f | %.3f | ", x->width, x->height,
+               x->mode, x->spp, x->kernel, x->threads, x->tile, med, x->ms[0], x->ms[runs - 1],
                x->samples / (med * 1e6));
         if (vs_scalar > 0) printf("%.2f | ", vs_scalar); else printf("- | ");
         if (vs_one > 0) printf("%.2f | ", vs_one); else printf("- | ");
@@ -209,7 +215,7 @@ int main(int argc, char **argv)
     int maxpx = 0;
     for (int i = 0; i < o.nsizes; i++)
         maxpx = o.sizes[i][0] * o.sizes[i][1] > maxpx ? o.sizes[i][0] * o.sizes[i][1] : maxpx;
-    int ncfg = o.nsizes * o.nmodes * o.nkernels * o.nthreads * o.ntiles;
+    int ncfg = o.nsizes * o.nspp * o.nmodes * o.nkernels * o.nthreads * o.ntiles;
     nb_volume *vol = NULL;
     config *cfg = calloc((size_t)ncfg, sizeof *cfg);
     float *px = malloc((size_t)maxpx * 4 * sizeof *px);

@@ -40,6 +40,12 @@ nb_cases(render render CASES camera_matches_the_matrix_inverse procedural_cloud_
 nb_cases(pool render CASES threads_and_tiles_change_no_pixel a_renderer_renders_many_frames
          cache_rebuilds_only_what_changed workers_own_their_cache_lines LABELS pool)
 
+nb_program(passes test_passes.c)
+nb_cases(passes passes CASES stage4_converges_with_passes stage5_constant_box_is_exact_at_any_offset
+         offsets_are_the_pixels_own)
+nb_cases(pool passes CASES passes_follow_the_reference_whatever_the_threads
+         accumulated_passes_equal_spp LABELS pool)
+
 nb_program(volume test_volume.c)
 target_compile_definitions(test_volume PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(volume volume CASES a_good_header_loads float_grids_load_in_either_byte_order

@@ -1,0 +1,257 @@
+/* test_passes.c: passes of the progressive sequence (src/passes.c): their
+ * mean converges as the stratification predicts, the float kernels follow
+ * the reference at any K, threads and tiles change no pixel, and passes
+ * accumulated one call at a time give the image of one call with spp = K. */
+#include <stdint.h>
+
+#include "ktest.h"
+#include "nimbus_test.h"
+
+static nb_volume *grid(int n, double (*f)(const double u[3]))
+{
+    float *t = malloc((size_t)n * n * n * sizeof *t);
+    for (int k = 0; k < n; k++)
+        for (int j = 0; j < n; j++)
+            for (int i = 0; i < n; i++) {
+                const double u[3] = { (i + 0.5) / n, (j + 0.5) / n, (k + 0.5) / n };
+                t[i + n * (j + n * k)] = (float)f(u);
+            }
+    const double lo[3] = { -1, -1, -1 }, hi[3] = { 1, 1, 1 };
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_create(n, n, n, NB_F32, t, lo, hi, "grid", &v, &err) == NB_OK, "%s", err.msg);
+    free(t);
+    return v;
+}
+
+static double c_half(const double u[3]) { (void)u; return 0.5; }
+static double wavy(const double u[3]) { return 0.5 + 0.5 * sin(12 * u[0]) * cos(9 * u[2]); }
+
+static nb_kscene *kscene_of(const nb_scene *s, int step_integral)
+{
+    nb_kscene *ks = malloc(sizeof *ks);
+    nb_err err;
+    CHECK(nb_kscene_setup(s, ks, 1, &err) == NB_OK, "%s", err.msg);
+    ks->step_integral = step_integral;
+    return ks;
+}
+
+/* The mean over passes 0..K-1 of pixel (x, y), as the renderer takes it. */
+static void mean_of_passes(const nb_kscene *ks, const double o[3], const double d[3], int K,
+                           int x, int y, double out[4])
+{
+    double t0, t1, sum[4] = { 0, 0, 0, 0 };
+    int hit = nb_ray_box(o, d, ks->bmin, ks->bmax, &t0, &t1);
+    for (int k = 0; k < K; k++) {
+        float v, l;
+        nb_pass_offsets(NB_SEQ_ANTITHETIC, k, x, y, &v, &l);
+        double px[4];
+        nb_ref_trace_at(ks, o, d, t0, t1, hit, v, l, px);
+        for (int c = 0; c < 4; c++)
+            sum[c] += px[c];
+    }
+    for (int c = 0; c < 4; c++)
+        out[c] = sum[c] / K;
+}
+
+/* Stage 4 on a wavy grid, N = 16: the mean over K passes of each pass's
+ * optical depth against the converged march (N = 65536), averaged over 64
+ * pixels' rotations.  (The depth, not the pixel: a pixel is 1 - e^-tau,
+ * and the mean of that tends to E[1 - e^-tau_pass], a hair off, 6e-5
+ * here.)  K = 1 is the midpoint rule, already second order: 4 passes beat
+ * it, and from there each 4x more passes cut the error at least 8x (a
+ * symmetric stratified rule on 4x finer strata: about 16x; measured 40x
+ * and 86x). */
+static void stage4_converges_with_passes(void)
+{
+    nb_volume *v = grid(16, wavy);
+    nb_scene s;
+    nb_scene_defaults(&s, 4);
+    s.volume = v;
+    s.steps = 16;
+    nb_kscene *ks = kscene_of(&s, 0);
+    s.steps = 65536;
+    nb_kscene *ref = kscene_of(&s, 0);
+    const double o[3] = { -2.5, 0.3, -1.1 }, d[3] = { 0.8, 0.0, 0.6 };
+    double t0, t1, want[4];
+    CHECK(nb_ray_box(o, d, ks->bmin, ks->bmax, &t0, &t1), "the ray hits");
+    nb_ref_trace(ref, o, d, t0, t1, 1, want);
+    const double tau = -log1p(-want[3]);
+    const int Ks[] = { 1, 4, 16, 64 };
+    double err[4];
+    for (int i = 0; i < 4; i++) {
+        double e = 0;
+        for (int p = 0; p < 64; p++) {
+            double out[4];
+            double got = 0;
+            for (int k = 0; k < Ks[i]; k++) {
+                float vo = 0.5f, lo = 0.5f; /* one pass: the midpoints */
+                if (Ks[i] > 1)
+                    nb_pass_offsets(NB_SEQ_ANTITHETIC, k, p % 8, p / 8, &vo, &lo);
+                nb_ref_trace_at(ks, o, d, t0, t1, 1, vo, lo, out);
+                got += -log1p(-out[3]) / Ks[i];
+            }
+            e += fabs(got - tau);
+        }
+        err[i] = e / 64;
+        printf("  K %2d: mean |tau error| %.3e\n", Ks[i], err[i]);
+    }
+    CHECK(err[1] < err[0], "K 4: error %g, not below the midpoints' %g", err[1], err[0]);
+    for (int i = 2; i < 4; i++)
+        CHECK(err[i] < err[i - 1] / 8, "K %d: error %g, not 8x below K %d's %g", Ks[i], err[i],
+              Ks[i - 1], err[i - 1]);
+    free(ks);
+    free(ref);
+    nb_volume_destroy(v);
+}
+
+/* Stage 5 on a constant box, the light along an axis: with the step
+ * integral, each pass is exact whatever its offsets, so the mean is the
+ * closed form (physical compositing) at every K. */
+static void stage5_constant_box_is_exact_at_any_offset(void)
+{
+    nb_volume *v = grid(4, c_half);
+    nb_scene s;
+    nb_scene_defaults(&s, 5);
+    s.volume = v;
+    s.steps = 37;
+    s.composite = NB_COMPOSITE_PHYSICAL;
+    s.absorption[0] = s.absorption[1] = s.absorption[2] = 0.3;
+    s.light_dir[0] = 0, s.light_dir[1] = 1, s.light_dir[2] = 0;
+    nb_kscene *ks = kscene_of(&s, 1);
+    const double o[3] = { -3, 0.2, -0.3 }, d[3] = { 1, 0, 0 }; /* chord 2, 0.8 below the lit face */
+    const double rho = 0.5, st = 4.3, B = 0.6;
+    double want = 16 * exp(-st * rho * 0.8) * 4 / (4 * 3.14159265358979323846 * st) *
+                  -expm1(-st * rho * 2) + B * exp(-st * rho * 2);
+    const int Ks[] = { 2, 3, 16, 64 };
+    for (int i = 0; i < 4; i++)
+        for (int p = 0; p < 8; p++) {
+            double out[4];
+            mean_of_passes(ks, o, d, Ks[i], p, 3 * p, out);
+            CHECK_REL(out[0], want, 1e-12, "K %d, pixel %d", Ks[i], p);
+        }
+    free(ks);
+    nb_volume_destroy(v);
+}
+
+static int same(const float *a, const float *b, size_t n)
+{
+    return a && b && !memcmp(a, b, n * sizeof *a);
+}
+
+static float *render(const nb_scene *s, const char *kernel, int threads, int tile)
+{
+    return render_image(s, kernel, threads, tile);
+}
+
+/* Every float kernel within 1/4096 of the reference at K = 3; threads and
+ * tiles change no pixel at K = 3. */
+static void passes_follow_the_reference_whatever_the_threads(void)
+{
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    const int modes[] = { 4, 5, 7 };
+    for (int m = 0; m < 3; m++) {
+        nb_scene s;
+        nb_scene_defaults(&s, modes[m]);
+        s.volume = v;
+        s.width = 45, s.height = 29, s.steps = 24, s.light_steps = 6, s.spp = 3;
+        float *ref = render(&s, "reference", 2, 16);
+        for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
+            if (*k == &nb_kernel_reference)
+                continue;
+            float *base = render(&s, (*k)->name, 0, 16);
+            double worst = 0;
+            for (int i = 0; ref && base && i < 45 * 29 * 4; i++)
+                worst = fmax(worst, fabs((double)base[i] - ref[i]));
+            CHECK(base && ref && worst < 1.0 / 4096, "%s stage %d K 3: %g from the reference",
+                  (*k)->name, modes[m], worst);
+            const int threads[] = { 1, 3 }, tiles[] = { 1, 7, 64 };
+            for (int t = 0; t < 2; t++)
+                for (int i = 0; i < 3; i++) {
+                    float *img = render(&s, (*k)->name, threads[t], tiles[i]);
+                    CHECK(same(base, img, 45 * 29 * 4), "%s stage %d K 3: %d threads, tile %d "
+                          "differs", (*k)->name, modes[m], threads[t], tiles[i]);
+                    free(img);
+                }
+            free(base);
+        }
+        free(ref);
+    }
+    nb_volume_destroy(v);
+}
+
+/* K calls that accumulate give one call's spp = K image, bit for bit; a
+ * change of camera starts again. */
+static void accumulated_passes_equal_spp(void)
+{
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    nb_scene s;
+    nb_scene_defaults(&s, 6);
+    s.volume = v;
+    s.width = 37, s.height = 21, s.steps = 16, s.light_steps = 4;
+    nb_renderer *r = test_renderer(NULL, 2, 8);
+    float *acc = malloc(37 * 21 * 4 * sizeof *acc);
+    nb_render_extras ex = { .accumulate = 1 };
+    for (int k = 1; k <= 5; k++) {
+        CHECK(nb_render_ex(r, &s, acc, &ex, &err) == NB_OK, "%s", err.msg);
+        nb_frame_stats fs;
+        nb_renderer_stats(r, &fs);
+        CHECK(fs.passes == k, "after %d calls %d passes", k, fs.passes);
+        if (k >= 2) {
+            nb_scene one = s;
+            one.spp = k;
+            float *img = render(&one, NULL, 1, 32);
+            CHECK(same(acc, img, 37 * 21 * 4), "%d accumulated passes differ from spp %d", k, k);
+            free(img);
+        }
+    }
+    s.yaw += 0.1;
+    CHECK(nb_render_ex(r, &s, acc, &ex, &err) == NB_OK, "%s", err.msg);
+    nb_frame_stats fs;
+    nb_renderer_stats(r, &fs);
+    CHECK(fs.passes == 1, "a moved camera kept %d passes", fs.passes);
+    free(acc);
+    nb_renderer_destroy(r);
+    nb_volume_destroy(v);
+}
+
+/* A pixel's offsets depend on its coordinates and the pass only, and lie
+ * in [0, 1]; the even prefixes of the default sequence are symmetric. */
+static void offsets_are_the_pixels_own(void)
+{
+    for (int k = 0; k < 64; k++)
+        for (int p = 0; p < 50; p++) {
+            float v, l, v2, l2;
+            nb_pass_offsets(NB_SEQ_ANTITHETIC, k, p * 37, p * 11, &v, &l);
+            nb_pass_offsets(NB_SEQ_ANTITHETIC, k, p * 37, p * 11, &v2, &l2);
+            CHECK(v == v2 && l == l2 && v >= 0 && v <= 1 && l >= 0 && l <= 1, "pass %d pixel %d", k, p);
+            if (k & 1) {
+                float a, b;
+                nb_pass_offsets(NB_SEQ_ANTITHETIC, k - 1, p * 37, p * 11, &a, &b);
+                CHECK(fabsf(a + v - 1) < 1e-6f && fabsf(b + l - 1) < 1e-6f, "pass %d mirrors %d", k,
+                      k - 1);
+            }
+        }
+    /* 16 even passes are one in each of 16 strata of the step */
+    int seen[16] = { 0 };
+    for (int k = 0; k < 32; k += 2) {
+        float v, l;
+        nb_pass_offsets(NB_SEQ_ANTITHETIC, k, 5, 9, &v, &l);
+        seen[(int)(v * 16) & 15]++;
+    }
+    for (int i = 0; i < 16; i++)
+        CHECK(seen[i] == 1, "stratum %d holds %d of the first 16 even passes", i, seen[i]);
+}
+
+static const nb_case cases[] = {
+    { "stage4_converges_with_passes", stage4_converges_with_passes },
+    { "stage5_constant_box_is_exact_at_any_offset", stage5_constant_box_is_exact_at_any_offset },
+    { "passes_follow_the_reference_whatever_the_threads", passes_follow_the_reference_whatever_the_threads },
+    { "accumulated_passes_equal_spp", accumulated_passes_equal_spp },
+    { "offsets_are_the_pixels_own", offsets_are_the_pixels_own },
+};
+NB_TEST_MAIN(cases)
