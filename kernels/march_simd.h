@@ -268,7 +268,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     vf rho = sample_level(&ks->level[0], p);
     if (!vm_any(vm_and(vm_gt(rho, zero), m->live)))
         return 0;
-    vf rdt = vf_select(m->live, vf_mul(rho, m->dt), zero), w[3];
+    vf rdt = vf_select(m->live, vf_mul(rho, m->dt), zero), w[3] = { zero, zero, zero };
     if (ks->step_integral) /* e^-tau over the step, from the optical depth before it */
         for (int c = 0; c < nch; c++) {
             vf t0 = vf_exp(vf_sub(zero, ksum_value(&m->tau[c])));
