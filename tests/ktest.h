@@ -21,6 +21,34 @@ static inline int float_kernels(const nb_kernel **out)
     return n;
 }
 
+/* A float grid in [-1, 1]^3 of n^3 texels, value f(u) at texel centres. */
+static inline nb_volume *test_grid(int n, double (*f)(const double u[3]))
+{
+    float *t = malloc((size_t)n * n * n * sizeof *t);
+    for (int k = 0; k < n; k++)
+        for (int j = 0; j < n; j++)
+            for (int i = 0; i < n; i++) {
+                const double u[3] = { (i + 0.5) / n, (j + 0.5) / n, (k + 0.5) / n };
+                t[i + n * (j + n * k)] = (float)f(u);
+            }
+    const double lo[3] = { -1, -1, -1 }, hi[3] = { 1, 1, 1 };
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_create(n, n, n, NB_F32, t, lo, hi, "grid", &v, &err) == NB_OK, "%s", err.msg);
+    free(t);
+    return v;
+}
+
+/* A stage's default scene over v with N steps. */
+static inline nb_scene test_scene(const nb_volume *v, int mode, int steps)
+{
+    nb_scene s;
+    nb_scene_defaults(&s, mode);
+    s.volume = v;
+    s.steps = steps;
+    return s;
+}
+
 /* A renderer; NULL (and a failed check) on error. */
 static inline nb_renderer *test_renderer(const char *kernel, int threads, int tile)
 {

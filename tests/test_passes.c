@@ -7,25 +7,12 @@
 #include "ktest.h"
 #include "nimbus_test.h"
 
-static nb_volume *grid(int n, double (*f)(const double u[3]))
-{
-    float *t = malloc((size_t)n * n * n * sizeof *t);
-    for (int k = 0; k < n; k++)
-        for (int j = 0; j < n; j++)
-            for (int i = 0; i < n; i++) {
-                const double u[3] = { (i + 0.5) / n, (j + 0.5) / n, (k + 0.5) / n };
-                t[i + n * (j + n * k)] = (float)f(u);
-            }
-    const double lo[3] = { -1, -1, -1 }, hi[3] = { 1, 1, 1 };
-    nb_volume *v = NULL;
-    nb_err err;
-    CHECK(nb_volume_create(n, n, n, NB_F32, t, lo, hi, "grid", &v, &err) == NB_OK, "%s", err.msg);
-    free(t);
-    return v;
-}
+#define grid test_grid
 
 static double c_half(const double u[3]) { (void)u; return 0.5; }
 static double wavy(const double u[3]) { return 0.5 + 0.5 * sin(12 * u[0]) * cos(9 * u[2]); }
+
+#define scene_of test_scene
 
 static nb_kscene *kscene_of(const nb_scene *s, int step_integral)
 {
@@ -65,10 +52,7 @@ static void mean_of_passes(const nb_kscene *ks, const double o[3], const double 
 static void stage4_converges_with_passes(void)
 {
     nb_volume *v = grid(16, wavy);
-    nb_scene s;
-    nb_scene_defaults(&s, 4);
-    s.volume = v;
-    s.steps = 16;
+    nb_scene s = scene_of(v, 4, 16);
     nb_kscene *ks = kscene_of(&s, 0);
     s.steps = 65536;
     nb_kscene *ref = kscene_of(&s, 0);
@@ -111,10 +95,7 @@ static void stage4_converges_with_passes(void)
 static void stage5_constant_box_is_exact_at_any_offset(void)
 {
     nb_volume *v = grid(4, c_half);
-    nb_scene s;
-    nb_scene_defaults(&s, 5);
-    s.volume = v;
-    s.steps = 37;
+    nb_scene s = scene_of(v, 5, 37);
     s.composite = NB_COMPOSITE_PHYSICAL;
     s.absorption[0] = s.absorption[1] = s.absorption[2] = 0.3;
     s.light_dir[0] = 0, s.light_dir[1] = 1, s.light_dir[2] = 0;

@@ -5,24 +5,7 @@
 #define PI 3.14159265358979323846
 static const double B[3] = { 0.6, 0.8, 1.0 };
 
-/* A float grid in [-1, 1]^3 of n^3 texels, value f(u) at texel centres. */
-static nb_volume *grid(int n, double (*f)(const double u[3]))
-{
-    float *t = malloc((size_t)n * n * n * sizeof *t);
-    for (int k = 0; k < n; k++)
-        for (int j = 0; j < n; j++)
-            for (int i = 0; i < n; i++) {
-                const double u[3] = { (i + 0.5) / n, (j + 0.5) / n, (k + 0.5) / n };
-                t[i + n * (j + n * k)] = (float)f(u);
-            }
-    const double lo[3] = { -1, -1, -1 }, hi[3] = { 1, 1, 1 };
-    nb_volume *v;
-    nb_err err;
-    nb_status s = nb_volume_create(n, n, n, NB_F32, t, lo, hi, "grid", &v, &err);
-    CHECK(s == NB_OK, "%s", err.msg);
-    free(t);
-    return v;
-}
+#define grid test_grid
 
 static double c_half(const double u[3]) { (void)u; return 0.5; }
 static double c_one(const double u[3]) { (void)u; return 1.0; }
@@ -30,16 +13,9 @@ static double ramp_x(const double u[3]) { return 0.25 + 0.5 * u[0]; }
 static double ramp_xz(const double u[3]) { return u[0] * u[2]; } /* exact in float for n = 16 */
 static double wavy(const double u[3]) { return 0.5 + 0.5 * sin(12 * u[0]) * cos(9 * u[2]); }
 
-/* A stage's default scene over v with N steps; a case sets other fields
- * on it, then takes the kernels' view with kscene(). */
-static nb_scene scene(const nb_volume *v, int mode, int steps)
-{
-    nb_scene s;
-    nb_scene_defaults(&s, mode);
-    s.volume = v;
-    s.steps = steps;
-    return s;
-}
+/* A stage's default scene (ktest.h); a case sets other fields on it, then
+ * takes the kernels' view with kscene(). */
+#define scene test_scene
 
 static void grey(double v[3], double x)
 {
