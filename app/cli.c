@@ -329,6 +329,15 @@ static int parse_scene_number(const struct numeric *n, const char *arg, nb_cli *
     return 0;
 }
 
+/* A file name whose extension names an image type. */
+static int image_path(const char *opt, const char *arg, const char **out)
+{
+    if (nb_image_format_of(arg) == NB_IMAGE_NONE)
+        return bad(opt, arg, "a file name ending in an image type (" IMAGE_TYPES ")");
+    *out = arg;
+    return 0;
+}
+
 static int parse_one(int o, const char *arg, nb_cli *c)
 {
     nb_cli_given *g = &c->given;
@@ -365,21 +374,13 @@ static int parse_one(int o, const char *arg, nb_cli *c)
         return bad_kernel(arg);
     case O_THREADS: return parse_int("--threads", arg, 0, NB_THREADS_MAX, &c->threads);
     case O_TILE: return parse_int("--tile", arg, 1, NB_TILE_MAX, &c->tile);
-    case 'o':
-        if (nb_image_format_of(arg) == NB_IMAGE_NONE)
-            return bad("--output", arg, "a file name ending in an image type (" IMAGE_TYPES ")");
-        c->output = arg;
-        return 0;
+    case 'o': return image_path("--output", arg, &c->output);
     case O_TRACE:
         if (!*arg)
             return bad("--trace", arg, "a file name");
         c->trace = arg;
         return 0;
-    case O_COST:
-        if (nb_image_format_of(arg) == NB_IMAGE_NONE)
-            return bad("--cost-map", arg, "a file name ending in an image type (" IMAGE_TYPES ")");
-        c->cost_map = arg;
-        return 0;
+    case O_COST: return image_path("--cost-map", arg, &c->cost_map);
     case O_TIMINGS: c->timings = 1; return 0;
     case 'q': c->quiet = 1; return 0;
     }
@@ -427,7 +428,7 @@ static int frame_pattern_ok(const char *p)
     return *q == 'd' && !strchr(q, '%');
 }
 
-int nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap)
+void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap)
 {
     if (c->frames <= 1) {
         snprintf(out, cap, "%s", c->output);
@@ -438,7 +439,6 @@ int nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap)
         snprintf(out, cap, c->output, frame);
 #pragma GCC diagnostic pop
     }
-    return 0;
 }
 
 /* Every frame's scene is checked before anything is loaded. */

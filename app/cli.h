@@ -44,7 +44,7 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c);
 void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s);
 
 /* Frame i's output file name: -o itself, or its %d filled in. */
-int nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
+void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
 
 /* Loads --volume's value; prints the error and returns 1 on failure. */
 int nb_cli_load_volume(const char *spec, nb_volume **out);
