@@ -108,6 +108,12 @@ void nb_kscene_prepare(nb_kscene *ks)
             l->foffset[a] = (float)l->offset[a];
             l->fnmax[a] = (float)(l->n[a] - 1);
             l->imax[a] = l->n[a] > 1 ? l->n[a] - 2 : 0;
+            /* A coordinate x = p scale + offset, p = o + t d, carries a few
+             * float roundings of p scale, offset and x: 2^-20 of their sizes
+             * (8 ulps) bounds them, with a sixty-fourth of a texel on top. */
+            double big = fmax(fabs(ks->bmin[a]), fabs(ks->bmax[a])) * fabs(l->scale[a]) +
+                         fabs(l->offset[a]) + l->n[a];
+            l->fmargin[a] = (float)(1.0 / 64 + big * 0x1p-20);
         }
         l->fvscale = (float)l->vscale;
         l->sx = l->n[0] > 1;

@@ -28,6 +28,16 @@ typedef struct nb_klevel {
     float fnmax[3];         /* n - 1: the last texel centre                   */
     int32_t imax[3];        /* the largest lower corner: max(n - 2, 0)        */
     int32_t sx, sy, sz;     /* index steps to the upper corner (0 if n = 1)   */
+    /* Occupancy, for skipping empty space: bricks of B^3 lower corners
+     * (B = 1 << oshift), brick (bx, by, bz) holding the corners bx B ..
+     * bx B + B - 1 and so on; occ[bx + onb[0] (by + onb[1] bz)] is 0 when
+     * every texel a fetch with its lower corner there reads is 0, so such a
+     * fetch is exactly 0 and need not be made.  NULL: never skip. */
+    const uint8_t *occ;
+    int32_t oshift, onb[3];
+    float fmargin[3];       /* derived: how far inside a brick's faces a jump
+                               over empty steps stops, in texels: more than
+                               the float error of a sample's coordinate     */
 } nb_klevel;
 
 enum { NB_MAX_LEVELS = 24 };
@@ -67,11 +77,13 @@ void nb_kscene_prepare(nb_kscene *ks);
 /* Sets the shadow level of detail's derived fields for lod. */
 void nb_kscene_lod(nb_kscene *ks, double lod);
 
-/* Samples taken, counted per worker: view samples and light samples.  When
- * cost is not NULL, the span adds each pixel's samples (those its lane
- * took) to cost[i] for pixel i of the span. */
+/* Samples, counted per worker: the view and light samples of the integral,
+ * and how many of them were not fetched (skipped: their fetches could
+ * only read zeros).  When cost is not NULL, the span adds each pixel's
+ * fetched samples (those its lane fetched) to cost[i] for pixel i of the
+ * span. */
 typedef struct nb_kstats {
-    uint64_t view, light;
+    uint64_t view, light, skipped;
     uint32_t *cost;
 } nb_kstats;
 

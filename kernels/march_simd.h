@@ -63,18 +63,77 @@ INLINE vf ksum_value(const ksum *k)
     return vf_add(k->s, k->c);
 }
 
-/* Trilinear density on one level at W points: GL_LINEAR, CLAMP_TO_EDGE. */
-INLINE vf sample_level(const nb_klevel *l, const vf p[3])
+/* ---- samples, and the empty space between them ---------------------------
+ *
+ * A sample is a trilinear fetch at texel coordinates.  A level's occupancy
+ * map (kernel.h) says for each brick of lower corners whether a fetch there
+ * can read a non-zero texel; when no lane that needs a sample can, the
+ * fetch would give exactly 0 on those lanes, so it is not made, and the
+ * march may jump ahead as long as every such lane stays inside its empty
+ * brick: a skipped step and a step that fetched zeros add the same +0 to
+ * every sum, so skipping changes no bit of any image. */
+
+/* The texel coordinates of W points on a level: raw (x = p scale +
+ * offset), clamped to the texel centres, the lower corners i and the
+ * fractions f. */
+INLINE void coords(const nb_klevel *l, const vf p[3], vf raw[3], vi i[3], vf f[3])
 {
-    vf f[3];
-    vi i[3];
     for (int a = 0; a < 3; a++) {
+        raw[a] = vf_fma(p[a], vf_set1(l->fscale[a]), vf_set1(l->foffset[a]));
         /* max(x, 0) first: it also turns NaN into 0. */
-        vf x = vf_min(vf_max(vf_fma(p[a], vf_set1(l->fscale[a]), vf_set1(l->foffset[a])),
-                             vf_set1(0.0f)), vf_set1(l->fnmax[a]));
+        vf x = vf_min(vf_max(raw[a], vf_set1(0.0f)), vf_set1(l->fnmax[a]));
         i[a] = vi_min(vi_trunc(x), vi_set1(l->imax[a]));
         f[a] = vf_sub(x, vf_from_vi(i[a]));
     }
+}
+
+/* Whether the fetch at lower corners i of any lane in mask (bit k: lane
+ * k) can read a non-zero texel. */
+INLINE int occupied(const nb_klevel *l, const vi i[3], unsigned mask)
+{
+    const int sh = l->oshift;
+    vi b = vi_add(vi_srl(i[0], sh),
+                  vi_mul(vi_add(vi_srl(i[1], sh), vi_mul(vi_srl(i[2], sh), vi_set1(l->onb[1]))),
+                         vi_set1(l->onb[0])));
+    int32_t id[W];
+    vi_store(id, b);
+    unsigned any = 0;
+    for (int k = 0; k < W; k++)
+        any |= (unsigned)l->occ[id[k]] & mask >> k;
+    return (any & 1) != 0;
+}
+
+/* After an empty fetch: how many steps, beyond the current one, every lane
+ * in mask stays inside its empty brick, moving 1 / inv[a] texels a step
+ * along axis a (lane by lane; inv 0: not moving along a).  The bricks' faces are taken fmargin inside,
+ * so a coordinate's float error cannot carry a skipped sample into the next
+ * brick; the first and last brick of an axis extend to infinity (the clamp
+ * keeps fetches beyond the grid in them).  0 when unsure (NaN). */
+INLINE float empty_steps(const nb_klevel *l, const vf raw[3], const vi i[3], const vf inv[3],
+                         unsigned mask)
+{
+    const vf inf = vf_set1(INFINITY), zero = vf_set1(0.0f);
+    const float B = (float)(1 << l->oshift);
+    vf e = inf;
+    for (int a = 0; a < 3; a++) {
+        vf lo = vf_mul(vf_from_vi(vi_srl(i[a], l->oshift)), vf_set1(B));
+        vf hi = vf_select(vm_lt(lo, vf_set1(B * (float)(l->onb[a] - 1) - 0.5f)),
+                          vf_sub(vf_add(lo, vf_set1(B)), vf_set1(l->fmargin[a])), inf);
+        lo = vf_select(vm_gt(lo, vf_set1(0.5f)), vf_add(lo, vf_set1(l->fmargin[a])),
+                       vf_set1(-INFINITY));
+        const vf r = inv[a];
+        vf up = vf_mul(vf_sub(hi, raw[a]), r), down = vf_mul(vf_sub(lo, raw[a]), r);
+        e = vf_min(e, vf_select(vm_gt(r, zero), up, vf_select(vm_lt(r, zero), down, inf)));
+    }
+    if (mask & ~vm_bits(vm_gt(e, vf_set1(-1.0f)))) /* NaN, or far behind */
+        return 0.0f;
+    float m = vf_hmin(vf_select(vm_from_bits(mask), e, inf));
+    return m > 0.0f ? m : 0.0f;
+}
+
+/* The trilinear fetch at lower corners i, fractions f: GL_LINEAR. */
+INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
+{
     vi idx = vi_add(i[0], vi_mul(vi_add(i[1], vi_mul(i[2], vi_set1(l->n[1]))), vi_set1(l->n[0])));
     const int32_t sy = l->sy, sz = l->sz;
     vf c[8];
@@ -124,6 +183,15 @@ INLINE vf sample_level(const nb_klevel *l, const vf p[3])
     return vf_mul(vf_fma(f[2], vf_sub(y1, y0), y0), vf_set1(l->fvscale));
 }
 
+/* Trilinear density on one level at W points: GL_LINEAR, CLAMP_TO_EDGE. */
+INLINE vf sample_level(const nb_klevel *l, const vf p[3])
+{
+    vf raw[3], f[3];
+    vi i[3];
+    coords(l, p, raw, i, f);
+    return fetch(l, i, f);
+}
+
 /* Shadow samples: LOD 0 level 0; 1 the one level lod_k0; 2 a blend of
  * lod_k0 and lod_k0 + 1 by lod_w (GL_LINEAR_MIPMAP_LINEAR). */
 INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
@@ -137,26 +205,95 @@ INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
     return vf_fma(vf_set1(ks->lod_w), vf_sub(b, a), a);
 }
 
+/* A march's sample on level l: the fetch, counted in *fetched, unless no
+ * lane in mask needs it; then 0, and *ahead is raised to the steps the
+ * march may skip after this one (empty_steps, at most `left`). */
+typedef struct stepping {
+    vf inv[3];      /* steps per texel along each axis, lane by lane          */
+    int jumps;      /* 0: steps are too long for a jump within a brick to pay */
+} stepping;
+
+/* The stepping on level l for directions d[a] (lane by lane) and step
+ * lengths dt: whether any lane's step is under half a brick on every axis
+ * (else no jump would be longer than a step), and the inverse rates. */
+INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask, stepping *st)
+{
+    const vf zero = vf_set1(0.0f);
+    vf longest = zero;
+    for (int a = 0; a < 3; a++) {
+        vf r = vf_mul(vf_mul(d[a], vf_set1(l->fscale[a])), dt);
+        vf mag = vf_max(r, vf_sub(zero, r));
+        longest = vf_max(longest, mag);
+        st->inv[a] = vf_select(vm_gt(mag, zero), vf_div(vf_set1(1.0f), r), zero);
+    }
+    st->jumps = l->occ && (vm_bits(vm_lt(longest, vf_set1(0.5f * (float)(1 << l->oshift)))) &
+                           mask) != 0;
+}
+
+INLINE vf march_sample(const nb_klevel *l, const vf p[3], const stepping *st, unsigned mask,
+                       int left, unsigned *fetched, int *ahead)
+{
+    vf raw[3], f[3];
+    vi i[3];
+    coords(l, p, raw, i, f);
+    if (l->occ && !occupied(l, i, mask)) {
+        float e = st->jumps ? empty_steps(l, raw, i, st->inv, mask) : 0.0f;
+        *ahead = e < (float)left ? (int)e : left;
+        return vf_set1(0.0f);
+    }
+    ++*fetched;
+    *ahead = 0;
+    return fetch(l, i, f);
+}
+
 /* Optical depth toward the light from p, in units of sigma_t: the exit of
- * the ray p + s L is the nearest face ahead on each lit axis. */
-INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset)
+ * the ray p + s L is the nearest face ahead on each lit axis.  Only the
+ * lanes in mask need it (the others may get any finite value); fetches
+ * are counted in *fetched. */
+INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset,
+                      unsigned mask, unsigned *fetched)
 {
     vf sL = vf_set1(INFINITY);
     for (int a = 0; a < 3; a++)
         if (ks->light_inv[a] != 0.0f)
             sL = vf_min(sL, vf_mul(vf_sub(vf_set1(ks->light_face[a]), p[a]), vf_set1(ks->light_inv[a])));
     sL = vf_max(sL, vf_set1(0.0f)); /* p just past a face: no light path inside */
-    const vf ds = vf_div(sL, vf_set1((float)ks->light_steps));
+    const int M = ks->light_steps;
+    const vf ds = vf_div(sL, vf_set1((float)M));
+    const vf L[3] = { vf_set1(ks->flight[0]), vf_set1(ks->flight[1]), vf_set1(ks->flight[2]) };
+    const nb_klevel *l0 = &ks->level[LOD ? ks->lod_k0 : 0], *l1 = &ks->level[ks->lod_k0 + 1];
+    stepping st0, st1;
+    stepping_on(l0, L, ds, mask, &st0);
+    if (LOD == 2)
+        stepping_on(l1, L, ds, mask, &st1);
     vf sum = vf_set1(0.0f), part = sum;
-    for (int j = 0; j < ks->light_steps; j++) {
+    for (int j = 0; j < M;) {
         vf s = vf_mul(vf_add(vf_set1((float)j), offset), ds), q[3];
         for (int a = 0; a < 3; a++)
-            q[a] = vf_fma(s, vf_set1(ks->flight[a]), p[a]);
-        part = vf_add(part, sample_lod(ks, LOD, q));
-        if ((j & (BLOCK - 1)) == BLOCK - 1) { /* two-level sum: see BLOCK */
-            sum = vf_add(sum, part);
-            part = vf_set1(0.0f);
+            q[a] = vf_fma(s, L[a], p[a]);
+        int ahead;
+        if (LOD == 2) { /* a blend: fetched when either level is, skipped when both are */
+            unsigned fa = 0, fb = 0;
+            int ahead1;
+            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead);
+            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1);
+            ahead = ahead < ahead1 ? ahead : ahead1;
+            *fetched += fa | fb;
+            if (fa | fb)
+                part = vf_add(part, vf_fma(vf_set1(ks->lod_w), vf_sub(b, a), a));
+        } else {
+            unsigned f = 0;
+            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &f, &ahead);
+            *fetched += f;
+            if (f)
+                part = vf_add(part, v);
         }
+        const int next = j + 1 + ahead;
+        if ((j / BLOCK) != (next / BLOCK)) { /* two-level sum: see BLOCK; a jump  */
+            sum = vf_add(sum, part);         /* over block ends flushes once, as */
+            part = vf_set1(0.0f);            /* the zeros it skipped would have  */
+        }
+        j = next;
     }
     return vf_mul(vf_add(sum, part), ds);
 }
@@ -188,8 +325,12 @@ INLINE void point_at(const packet *pk, vf t, vf p[3])
 typedef struct march_state {
     vm live;              /* lanes still marching                            */
     vf dt;                /* view step length per lane, world units          */
+    stepping step;        /* level 0's texels per view step (march_sample)   */
+    unsigned mask;        /* live, as bits                                   */
     int lanes;            /* active lanes, for the sample counts             */
     int lit;              /* view steps whose light march ran                */
+    unsigned fetched_view, fetched_light; /* fetches made (the others were
+                                    skipped: empty bricks everywhere)        */
     ksum tau[3], sun[3], sky[3]; /* per channel: optical depth, and the sums
                                     sun = sum e^-tauL e^-tau rho dt and
                                     sky = sum e^-tau rho dt                  */
@@ -201,7 +342,10 @@ INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
     m->live = pk->active;
     m->lanes = __builtin_popcount(vm_bits(pk->active));
     m->dt = vf_div(vf_max(vf_sub(pk->t1, pk->t0), zero), vf_set1((float)ks->steps));
+    m->mask = vm_bits(m->live);
+    stepping_on(&ks->level[0], pk->d, m->dt, m->mask, &m->step);
     m->lit = 0;
+    m->fetched_view = m->fetched_light = 0;
     for (int c = 0; c < 3; c++)
         m->tau[c].s = m->tau[c].c = m->sun[c].s = m->sun[c].c = m->sky[c].s = m->sky[c].c = zero;
 }
@@ -226,7 +370,7 @@ INLINE void midpoint(const nb_kscene *ks, const packet *pk, vf out[4])
 /* Stages 2 and 4: the optical depth in units of sigma_a (the chord, or N
  * midpoint samples in a two-level sum), composited over the background in
  * the practice's colour. */
-INLINE void absorb(const nb_kscene *ks, const packet *pk, const march_state *m, const int MODE,
+INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const int MODE,
                    vf out[4])
 {
     const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
@@ -235,14 +379,22 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, const march_state *m, 
         sum = vf_max(vf_sub(pk->t1, pk->t0), zero);
     } else {
         vf part = sum = zero;
-        for (int i = 0; i < ks->steps; i++) {
+        const int N = ks->steps;
+        for (int i = 0; i < N;) {
             vf p[3];
             point_at(pk, vf_fma(vf_add(vf_set1((float)i), pk->view), m->dt, pk->t0), p);
-            part = vf_add(part, vf_select(m->live, sample_level(&ks->level[0], p), zero));
-            if ((i & (BLOCK - 1)) == BLOCK - 1) { /* two-level sum: see BLOCK */
+            unsigned f = 0;
+            int ahead;
+            vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &f, &ahead);
+            m->fetched_view += f;
+            if (f)
+                part = vf_add(part, vf_select(m->live, rho, zero));
+            const int next = i + 1 + ahead;
+            if (i / BLOCK != next / BLOCK) { /* two-level sum: see BLOCK and light_depth */
                 sum = vf_add(sum, part);
                 part = zero;
             }
+            i = next;
         }
         sum = vf_mul(vf_add(sum, part), m->dt);
     }
@@ -254,19 +406,23 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, const march_state *m, 
 }
 
 /* Stages 5..7, view step i: the density; where no live lane has any, the
- * step adds exactly nothing and its light march is skipped (returns 0).
+ * step adds exactly nothing and its light march is skipped (returns 0);
+ * where no live lane's fetch could read any, *ahead says how many more
+ * steps are as empty (march_sample).
  * Otherwise the optical depth first, then the light's optical depth at the
  * sample, then the sums, as reference.c: a grey medium marches channel 0
  * only (CHROMA 0), the ambient sum only from stage 6. */
 INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, int i,
-                        const int MODE, const int CHROMA, const int LOD)
+                        int *ahead, const int MODE, const int CHROMA, const int LOD)
 {
     const vf zero = vf_set1(0.0f);
     const int nch = CHROMA ? 3 : 1;
     vf p[3];
     point_at(pk, vf_fma(vf_add(vf_set1((float)i), pk->view), m->dt, pk->t0), p);
-    vf rho = sample_level(&ks->level[0], p);
-    if (!vm_any(vm_and(vm_gt(rho, zero), m->live)))
+    vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, ks->steps - 1 - i,
+                          &m->fetched_view, ahead);
+    const unsigned dense = vm_bits(vm_and(vm_gt(rho, zero), m->live));
+    if (!dense)
         return 0;
     vf rdt = vf_select(m->live, vf_mul(rho, m->dt), zero), w[3] = { zero, zero, zero };
     if (ks->step_integral) /* e^-tau over the step, from the optical depth before it */
@@ -279,7 +435,8 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         }
     for (int c = 0; c < nch; c++)
         ksum_add(&m->tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
-    vf depth = light_depth(ks, LOD, p, pk->light);
+    /* the light only where it is needed: a lane of zero density adds 0 */
+    vf depth = light_depth(ks, LOD, p, pk->light, dense, &m->fetched_light);
     for (int c = 0; c < nch; c++) {
         if (!ks->step_integral) /* docs/spec.md: e^-tau with the step's own depth in it */
             w[c] = vf_mul(vf_exp(vf_sub(zero, ksum_value(&m->tau[c]))), rdt);
@@ -325,7 +482,7 @@ INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE,
 }
 
 /* The march of one packet: out[c] holds channel c of W pixels; the samples
- * each live lane took go to *lane_samples (all lanes take the same). */
+ * each live lane fetched go to *lane_samples (all lanes fetch the same). */
 INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
                   const int LOD, vf out[4], nb_kstats *st, uint32_t *lane_samples)
 {
@@ -346,16 +503,19 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
         absorb(ks, pk, &m, MODE, out);
         if (MODE == 4) {
             st->view += (uint64_t)m.lanes * N;
-            *lane_samples = (uint32_t)N;
+            st->skipped += (uint64_t)m.lanes * (N - m.fetched_view);
+            *lane_samples = m.fetched_view;
         }
         return;
     }
-    for (int i = 0; i < N; i++)
-        m.lit += scatter_step(ks, pk, &m, i, MODE, CHROMA, LOD);
+    for (int i = 0, ahead; i < N; i += 1 + ahead)
+        m.lit += scatter_step(ks, pk, &m, i, &ahead, MODE, CHROMA, LOD);
     composite(ks, &m, MODE, CHROMA, out);
+    const uint64_t light = (uint64_t)ks->light_steps * (uint64_t)m.lit;
     st->view += (uint64_t)m.lanes * N;
-    st->light += (uint64_t)m.lanes * ks->light_steps * (uint64_t)m.lit;
-    *lane_samples = (uint32_t)(N + (uint64_t)m.lit * ks->light_steps);
+    st->light += (uint64_t)m.lanes * light;
+    st->skipped += (uint64_t)m.lanes * (N - m.fetched_view + light - m.fetched_light);
+    *lane_samples = m.fetched_view + m.fetched_light;
 }
 
 /* One instance of march() per (stage, chromatic, shadow LOD) it can meet,

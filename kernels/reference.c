@@ -260,7 +260,7 @@ void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3], dou
 void nb_ref_trace_at(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
                      double tmax, int hit, double view, double light, double out[4])
 {
-    nb_kstats st = { 0, 0, NULL };
+    nb_kstats st = { 0 };
     ref_trace(ks, o, d, tmin, tmax, hit, view, light, out, &st);
 }
 

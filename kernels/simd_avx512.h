@@ -38,6 +38,7 @@ static inline vm vm_from_bits(unsigned bits) { return (vm)bits; }
 static inline int vm_any(vm m) { return m != 0; }
 static inline unsigned vm_bits(vm m) { return m; }
 static inline vf vf_select(vm m, vf a, vf b) { return _mm512_mask_blend_ps(m, b, a); }
+static inline float vf_hmin(vf a) { return _mm512_reduce_min_ps(a); } /* the least lane (no NaN) */
 
 static inline vi vi_set1(int32_t a) { return _mm512_set1_epi32(a); }
 static inline vi vi_load(const int32_t *p) { return _mm512_loadu_si512(p); }

@@ -35,6 +35,7 @@ static inline vm vm_from_bits(unsigned bits) { return (int)(bits & 1u); }
 static inline int vm_any(vm m) { return m != 0; }
 static inline unsigned vm_bits(vm m) { return (unsigned)m; }
 static inline vf vf_select(vm m, vf a, vf b) { return m ? a : b; }
+static inline float vf_hmin(vf a) { return a; } /* the least lane (no NaN) */
 
 static inline vi vi_set1(int32_t a) { return a; }
 static inline vi vi_load(const int32_t *p) { return *p; }

@@ -1,7 +1,8 @@
 /* frames.c: nimbus-frames, frame times per image size, stage, kernel,
  * thread count and tile size, as a table: the median, min and max ms, the
- * samples taken per second (view and light samples, counted by the
- * kernels), the speed-up over the scalar kernel and over one thread.
+ * samples per second (the integral's view and light samples, counted by
+ * the kernels), the share of them skipped (not fetched: empty bricks),
+ * the speed-up over the scalar kernel and over one thread.
  *
  * Runs are interleaved (every configuration once, then again, ...) so that
  * a noisy machine's drift spreads over all of them; the table gives the
@@ -30,7 +31,9 @@ static const char usage[] =
     "  --runs R        runs per configuration (default 5)\n"
     "  --spp LIST      passes per pixel, e.g. 1,4,16 (default 1)\n"
     "  --intervals I   embree (default) or slab: where camera rays' box intervals\n"
-    "                  come from (the reference kernel always uses the slab)\n";
+    "                  come from (the reference kernel always uses the slab)\n"
+    "  --skip LIST     on (default), off, or on,off: skip the fetches of empty\n"
+    "                  bricks, or fetch every sample (the same image)\n";
 
 static int cmp_double(const void *a, const void *b)
 {
@@ -45,6 +48,7 @@ typedef struct options {
     int sizes[MAX_LIST][2], nsizes;
     int modes[MAX_LIST], nmodes, threads[MAX_LIST], nthreads, tiles[MAX_LIST], ntiles;
     int spps[MAX_LIST], nspp;
+    int skips[2], nskip;
     const char *kernels[MAX_LIST];
     int nkernels;
     char kbuf[256];
@@ -52,11 +56,11 @@ typedef struct options {
 } options;
 
 typedef struct config {
-    int mode, threads, tile, width, height, spp;
+    int mode, threads, tile, width, height, spp, skip;
     const char *kernel;
     nb_renderer *r;
     double ms[MAX_RUNS];
-    uint64_t hash, samples;
+    uint64_t hash, samples, skipped;
 } config;
 
 static uint64_t hash_image(const float *px, size_t n)
@@ -74,13 +78,14 @@ static int parse(int argc, char **argv, options *o)
     *o = (options){ .volume = "procedural", .sizes = { { 640, 480 } }, .nsizes = 1,
                     .modes = { 1, 2, 3, 4, 5, 6, 7 }, .nmodes = 7, .threads = { 1, 2 },
                     .nthreads = 2, .tiles = { NB_TILE_DEFAULT }, .ntiles = 1,
-                    .spps = { 1 }, .nspp = 1, .steps = 64,
+                    .spps = { 1 }, .nspp = 1, .skips = { 1 }, .nskip = 1, .steps = 64,
                     .lsteps = 16, .runs = 5 };
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "sizes", 1, 0, 's' },
         { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' }, { "threads", 1, 0, 't' },
         { "tiles", 1, 0, 'T' }, { "steps", 1, 0, 'n' }, { "light-steps", 1, 0, 'l' },
         { "runs", 1, 0, 'r' }, { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' },
+        { "skip", 1, 0, 'S' },
         { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
     int one[1];
@@ -103,6 +108,14 @@ static int parse(int argc, char **argv, options *o)
         case 't': ok = (o->nthreads = nb_cli_int_list(optarg, o->threads, MAX_LIST)) > 0; break;
         case 'T': ok = (o->ntiles = nb_cli_int_list(optarg, o->tiles, MAX_LIST)) > 0; break;
         case 'p': ok = (o->nspp = nb_cli_int_list(optarg, o->spps, MAX_LIST)) > 0; break;
+        case 'S':
+            o->nskip = 0;
+            if (!strcmp(optarg, "on") || !strcmp(optarg, "off"))
+                o->skips[o->nskip++] = !strcmp(optarg, "on");
+            else if (!strcmp(optarg, "on,off") || !strcmp(optarg, "off,on"))
+                o->skips[0] = optarg[1] == 'n', o->skips[1] = !o->skips[0], o->nskip = 2;
+            ok = o->nskip > 0;
+            break;
         case 'k':
             snprintf(o->kbuf, sizeof o->kbuf, "%s", optarg);
             o->nkernels = 0;
@@ -135,13 +148,15 @@ static int make_configs(const options *o, config *cfg)
         for (int m = 0; m < o->nmodes; m++)
             for (int k = 0; k < o->nkernels; k++)
                 for (int t = 0; t < o->nthreads; t++)
-                    for (int s = 0; s < o->ntiles; s++, c++) {
+                    for (int s = 0; s < o->ntiles; s++)
+                      for (int q = 0; q < o->nskip; q++, c++) {
                         cfg[c] = (config){ .mode = o->modes[m], .kernel = o->kernels[k],
                                            .threads = o->threads[t], .tile = o->tiles[s],
                                            .width = o->sizes[z][0], .height = o->sizes[z][1],
-                                           .spp = o->spps[p] };
+                                           .spp = o->spps[p], .skip = o->skips[q] };
                         nb_renderer_desc d = { .threads = o->threads[t], .tile = o->tiles[s],
-                                               .kernel = o->kernels[k], .slab_intervals = o->slab };
+                                               .kernel = o->kernels[k], .slab_intervals = o->slab,
+                                               .no_skip = !o->skips[q] };
                         if (nb_renderer_create(&d, &cfg[c].r, &err) != NB_OK) {
                             fprintf(stderr, "nimbus-frames: %s\n", err.msg);
                             return -1;
@@ -171,6 +186,7 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
             cfg[c].ms[run] = fs.ms;
             if (run == 0) {
                 cfg[c].samples = fs.view_samples + fs.light_samples;
+                cfg[c].skipped = fs.skipped_samples;
                 cfg[c].hash = hash_image(px, (size_t)sc.width * sc.height * 4);
             }
         }
@@ -181,25 +197,26 @@ static void print_table(config *cfg, int ncfg, int runs)
 {
     for (int c = 0; c < ncfg; c++)
         qsort(cfg[c].ms, (size_t)runs, sizeof cfg[c].ms[0], cmp_double);
-    printf("| size | mode | K | kernel | threads | tile | median ms | min | max | G samples/s | "
-           "vs scalar | vs 1 thread | image hash |\n");
-    printf("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
+    printf("| size | mode | K | kernel | threads | tile | skip | median ms | min | max | "
+           "G samples/s | skipped | vs scalar | vs 1 thread | image hash |\n");
+    printf("|---|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|\n");
     for (int c = 0; c < ncfg; c++) {
         const config *x = &cfg[c];
         double med = x->ms[runs / 2], vs_scalar = 0, vs_one = 0;
         for (int o = 0; o < ncfg; o++) {
             const config *y = &cfg[o];
             if (y->mode != x->mode || y->width != x->width || y->height != x->height ||
-                y->tile != x->tile || y->spp != x->spp)
+                y->tile != x->tile || y->spp != x->spp || y->skip != x->skip)
                 continue;
             if (!strcmp(y->kernel, "scalar") && y->threads == x->threads)
                 vs_scalar = y->ms[runs / 2] / med;
             if (!strcmp(y->kernel, x->kernel) && y->threads == 1)
                 vs_one = y->ms[runs / 2] / med;
         }
-        printf("| %dx%d | %d | %d | %s | %d | %d | %.1f | %.1f | %.1f | %.3f | ", x->width, x->height,
-               x->mode, x->spp, x->kernel, x->threads, x->tile, med, x->ms[0], x->ms[runs - 1],
-               x->samples / (med * 1e6));
+        printf("| %dx%d | %d | %d | %s | %d | %d | %s | %.1f | %.1f | %.1f | %.3f | %.1f%% | ",
+               x->width, x->height, x->mode, x->spp, x->kernel, x->threads, x->tile,
+               x->skip ? "on" : "off", med, x->ms[0], x->ms[runs - 1], x->samples / (med * 1e6),
+               x->samples ? 100.0 * x->skipped / x->samples : 0.0);
         if (vs_scalar > 0) printf("%.2f | ", vs_scalar); else printf("- | ");
         if (vs_one > 0) printf("%.2f | ", vs_one); else printf("- | ");
         printf("%016llx |\n", (unsigned long long)x->hash);
@@ -215,7 +232,7 @@ int main(int argc, char **argv)
     int maxpx = 0;
     for (int i = 0; i < o.nsizes; i++)
         maxpx = o.sizes[i][0] * o.sizes[i][1] > maxpx ? o.sizes[i][0] * o.sizes[i][1] : maxpx;
-    int ncfg = o.nsizes * o.nspp * o.nmodes * o.nkernels * o.nthreads * o.ntiles;
+    int ncfg = o.nsizes * o.nspp * o.nmodes * o.nkernels * o.nthreads * o.ntiles * o.nskip;
     nb_volume *vol = NULL;
     config *cfg = calloc((size_t)ncfg, sizeof *cfg);
     float *px = malloc((size_t)maxpx * 4 * sizeof *px);

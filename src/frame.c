@@ -60,6 +60,7 @@ struct nb_renderer {
     nb_kscene *ks;          /* kscene's value                                    */
     int pack;               /* level 0 through the texel pack (the kernel reads
                                it, and $NIMBUS_NO_PACK is not set)               */
+    int skip;               /* skip empty bricks ($NIMBUS_NO_SKIP is not set)    */
     nb_sequence sequence;   /* the progressive sequence ($NIMBUS_SEQUENCE)       */
     nb_cached accum;        /* the accumulated passes: see THE CACHE             */
     double *accum_sum;      /* width * height * 4 sums                           */
@@ -162,6 +163,13 @@ const char *nb_kernel_auto(void)
     return nb_kernel_find("auto", NULL)->name;
 }
 
+/* A debug switch: set, and not "0". */
+static int env_set(const char *name)
+{
+    const char *v = getenv(name);
+    return v && *v && strcmp(v, "0");
+}
+
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err)
 {
     *out = NULL;
@@ -193,8 +201,8 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
         return nb_fail(err, NB_ERR_ARG, "NIMBUS_SEQUENCE='%s': use antithetic, halton, golden "
                        "or random", getenv("NIMBUS_SEQUENCE"));
     }
-    const char *no_pack = getenv("NIMBUS_NO_PACK");
-    r->pack = k->reads_pack && !(no_pack && *no_pack && strcmp(no_pack, "0"));
+    r->pack = k->reads_pack && !env_set("NIMBUS_NO_PACK");
+    r->skip = !d->no_skip && !env_set("NIMBUS_NO_SKIP");
     r->nworkers = threads > 0 ? threads : 1;
     nb_status s = NB_OK;
     if (!(r->workers = nb_calloc64((size_t)r->nworkers, sizeof *r->workers)) ||
@@ -299,6 +307,9 @@ static nb_status update_cache(nb_renderer *r, const nb_scene *s, int passes, nb_
             return st;
         }
         r->ks->step_integral = passes;
+        if (!r->skip)
+            for (int i = 0; i < r->ks->nlevels; i++)
+                r->ks->level[i].occ = NULL;
     }
     if (!r->rayq)
         return NB_OK;
@@ -433,6 +444,7 @@ static void sum_workers(const nb_renderer *r, nb_frame_stats *fs)
         const nb_worker *w = &r->workers[i];
         fs->view_samples += w->k.view;
         fs->light_samples += w->k.light;
+        fs->skipped_samples += w->k.skipped;
         fs->rays += w->rays;
         fs->hits += w->hits;
     }
@@ -477,7 +489,7 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     for (int i = 0; i < r->nworkers; i++) {
         nb_worker *w = &r->workers[i];
         w->rays = w->hits = 0;
-        w->k = (nb_kstats){ 0, 0, NULL };
+        w->k = (nb_kstats){ 0 };
     }
     frame f = { .ks = r->ks, .kernel = r->kernel, .rayq = r->rayq, .sequence = r->sequence,
                 .passes = accumulate ? 1 : s->spp, .first_pass = accumulate ? r->accum_passes : 0,

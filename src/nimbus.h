@@ -78,6 +78,9 @@ typedef struct nb_volume_info {
     double bbox_min[3];      /* world units                                   */
     double bbox_max[3];
     int levels;              /* mip levels, level 0 included                  */
+    int brick;               /* occupancy bricks: brick^3 lower corners       */
+    long long bricks;        /* level 0's bricks, and those where every fetch */
+    long long empty_bricks;  /* reads zeros (skipped: the occupancy map)      */
     char name[128];          /* for messages: the header's file name          */
 } nb_volume_info;
 
@@ -182,6 +185,9 @@ typedef struct nb_renderer_desc {
     int slab_intervals;     /* 1: camera rays' box intervals from the plain
                                slab test instead of Embree (for measuring);
                                the reference kernel always uses the slab     */
+    int no_skip;            /* 1: fetch every sample, empty bricks too (for
+                               measuring; the image is the same); 0: skip
+                               them unless $NIMBUS_NO_SKIP is set            */
 } nb_renderer_desc;
 
 /* What the last frame did (nb_renderer_stats). */
@@ -192,6 +198,9 @@ typedef struct nb_frame_stats {
     uint64_t rays, hits;      /* camera rays, and those that hit the box     */
     uint64_t view_samples;    /* density samples along camera rays           */
     uint64_t light_samples;   /* density samples along light rays            */
+    uint64_t skipped_samples; /* of those, the ones not fetched: every texel
+                                 they would read is 0 (empty bricks; off with
+                                 $NIMBUS_NO_SKIP=1)                           */
     int passes;               /* passes averaged in the image: the scene's
                                  spp, or those accumulated so far           */
 } nb_frame_stats;

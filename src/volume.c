@@ -24,6 +24,7 @@ struct nb_volume {
     int nlevels;
     nb_klevel lv[NB_MAX_LEVELS];
     void *data[NB_MAX_LEVELS]; /* owned texel arrays */
+    uint8_t *occ[NB_MAX_LEVELS]; /* owned occupancy maps (make_occupancy) */
     pthread_mutex_t pack_lock; /* guards pack, built on first request */
     uint64_t *pack;            /* owned: level 0's packed neighbourhoods, or NULL */
 };
@@ -61,6 +62,71 @@ static uint64_t *make_pack(const nb_klevel *l)
             }
         }
     return pk;
+}
+
+/* ---- occupancy ---------------------------------------------------------- */
+
+/* Bricks of 2^OCC_SHIFT lower corners per axis: chosen by measurement
+ * (docs/measurements.md, 'Empty space'). */
+#ifndef NB_OCC_SHIFT
+#define NB_OCC_SHIFT 4
+#endif
+
+/* The occupancy map of a level (kernel.h): a texel t is read by the fetches
+ * whose lower corner is t - 1 or t on each axis (within 0 .. imax), so a
+ * non-zero texel marks the bricks of those corners. */
+static uint8_t *make_occupancy(nb_klevel *l)
+{
+    int nc[3];
+    for (int a = 0; a < 3; a++) {
+        nc[a] = l->n[a] > 1 ? l->n[a] - 1 : 1; /* lower corners: 0 .. imax */
+        l->onb[a] = ((nc[a] - 1) >> NB_OCC_SHIFT) + 1;
+    }
+    l->oshift = NB_OCC_SHIFT;
+    uint8_t *occ = nb_calloc((size_t)l->onb[0] * l->onb[1] * l->onb[2], 1);
+    if (!occ)
+        return NULL;
+    const int nx = l->n[0], ny = l->n[1], nz = l->n[2];
+    for (int z = 0; z < nz; z++)
+        for (int y = 0; y < ny; y++) {
+            const size_t row = (size_t)nx * (y + (size_t)ny * z);
+            int b[3][2];
+            const int yz[2] = { y, z };
+            for (int a = 1; a < 3; a++) {
+                int t = yz[a - 1];
+                b[a][0] = (t > 0 ? t - 1 : 0) >> NB_OCC_SHIFT;
+                b[a][1] = (t < nc[a] ? t : nc[a] - 1) >> NB_OCC_SHIFT;
+            }
+            for (int x = 0; x < nx; x++) {
+                if (l->u8 ? l->u8[row + x] == 0 : l->f[row + x] == 0.0f)
+                    continue;
+                b[0][0] = (x > 0 ? x - 1 : 0) >> NB_OCC_SHIFT;
+                b[0][1] = (x < nc[0] ? x : nc[0] - 1) >> NB_OCC_SHIFT;
+                for (int k = b[2][0]; k <= b[2][1]; k++)
+                    for (int j = b[1][0]; j <= b[1][1]; j++)
+                        for (int i = b[0][0]; i <= b[0][1]; i++)
+                            occ[i + (size_t)l->onb[0] * (j + (size_t)l->onb[1] * k)] = 1;
+            }
+        }
+    return occ;
+}
+
+static nb_status build_occupancy(nb_volume *v, nb_err *err)
+{
+    for (int k = 0; k < v->nlevels; k++) {
+        if (!(v->occ[k] = make_occupancy(&v->lv[k])))
+            return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the occupancy of level %d",
+                           v->info.name, k);
+        v->lv[k].occ = v->occ[k];
+    }
+    const nb_klevel *l = &v->lv[0];
+    long long bricks = (long long)l->onb[0] * l->onb[1] * l->onb[2], full = 0;
+    for (long long i = 0; i < bricks; i++)
+        full += l->occ[i];
+    v->info.bricks = bricks;
+    v->info.empty_bricks = bricks - full;
+    v->info.brick = 1 << l->oshift;
+    return NB_OK;
 }
 
 /* ---- the mip pyramid ---------------------------------------------------- */
@@ -170,6 +236,8 @@ nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
     v->nlevels = 1;
     pthread_mutex_init(&v->pack_lock, NULL);
     nb_status s = build_levels(v, err);
+    if (s == NB_OK)
+        s = build_occupancy(v, err);
     if (s != NB_OK) {
         nb_volume_destroy(v);
         return s;
@@ -232,8 +300,10 @@ void nb_volume_destroy(nb_volume *v)
 {
     if (!v)
         return;
-    for (int i = 0; i < v->nlevels; i++)
+    for (int i = 0; i < v->nlevels; i++) {
         nb_free(v->data[i]);
+        nb_free(v->occ[i]);
+    }
     nb_free(v->pack);
     pthread_mutex_destroy(&v->pack_lock);
     nb_free(v);

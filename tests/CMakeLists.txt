@@ -46,6 +46,12 @@ nb_cases(passes passes CASES stage4_converges_with_passes stage5_constant_box_is
 nb_cases(pool passes CASES passes_follow_the_reference_whatever_the_threads
          accumulated_passes_equal_spp LABELS pool)
 
+nb_program(skip test_skip.c)
+target_compile_definitions(test_skip PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
+nb_cases(skip skip CASES occupancy_marks_exactly_what_fetches_read long_jumps_over_a_sparse_grid)
+nb_cases(pool skip CASES frames_are_the_same_on_the_procedural_cloud LABELS pool)
+nb_cases(data skip CASES frames_are_the_same_on_the_data_sets LABELS data)
+
 nb_program(volume test_volume.c)
 target_compile_definitions(test_volume PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(volume volume CASES a_good_header_loads float_grids_load_in_either_byte_order

@@ -107,7 +107,7 @@ static inline void kernel_trace(const nb_kernel *k, const nb_kscene *ks, const d
     float px[(NB_SPAN_MAX + 2) * 4];
     for (int i = 0; i < (NB_SPAN_MAX + 2) * 4; i++)
         px[i] = -12345.0f;
-    nb_kstats st = { 0, 0, NULL };
+    nb_kstats st = { 0 };
     k->span(ks, &sp, px, &st);
     for (int i = sp.n * 4; i < (NB_SPAN_MAX + 2) * 4; i++)
         CHECK(px[i] == -12345.0f, "%s wrote past the span (float %d)", k->name, i);
