@@ -46,6 +46,14 @@ static const char usage[] =
     "  --spp K              passes per pixel, averaged: 1 (default) samples the midpoints\n"
     "                       of the steps; K > 1 samples elsewhere in every view and light\n"
     "                       step each pass (a stratified sequence), and converges\n"
+    "  --light PATH         stages 5-7, how the light's optical depth is found: march\n"
+    "                       (default: M samples toward the light at every view sample,\n"
+    "                       the practice's) or volume (the same light rays from the\n"
+    "                       grid's texel centres, baked once, read trilinearly: two\n"
+    "                       fetches a step instead of 1 + M)\n"
+    "  --min-transmittance T  stop a view ray once its transmittance is below T (default\n"
+    "                       0: never); adds at most T times what the rest of the ray\n"
+    "                       could still add (docs/conventions.md)\n"
     "\n"
     "Camera and light:\n"
     "  --width W, --height H   image size in pixels (default 640 x 480)\n"
@@ -160,9 +168,9 @@ static int parse_rgb(const char *opt, const char *s, double lo, double hi, doubl
 enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
-    O_TRACE, O_COST, O_TIMINGS, O_SPP
+    O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT
 };
-_Static_assert(O_SPP - O_MODE < 32, "an option's bit in nb_cli_given.set");
+_Static_assert(O_MINT - O_MODE < 32, "an option's bit in nb_cli_given.set");
 
 static const struct option options[] = {
     { "mode", required_argument, 0, O_MODE },
@@ -191,6 +199,8 @@ static const struct option options[] = {
     { "cost-map", required_argument, 0, O_COST },
     { "timings", no_argument, 0, O_TIMINGS },
     { "spp", required_argument, 0, O_SPP },
+    { "light", required_argument, 0, O_LIGHT },
+    { "min-transmittance", required_argument, 0, O_MINT },
     { "output", required_argument, 0, 'o' },
     { "quiet", no_argument, 0, 'q' },
     { "help", no_argument, 0, 'h' },
@@ -223,6 +233,7 @@ static const struct numeric {
     { O_FOV, "--fov", 0, 180, 'r' },
     { O_LTIME, "--light-time", -1e9, 1e9, 'r' },
     { O_SPP, "--spp", 1, NB_SPP_MAX, 'i' },
+    { O_MINT, "--min-transmittance", 0, 1, 'r' },
 };
 
 static const struct numeric *numeric_of(int o)
@@ -258,6 +269,7 @@ static void set_number(nb_cli_given *g, int o, double x)
     case O_FOV: v->fov = x; break;
     case O_LTIME: g->light_time = x; break;
     case O_SPP: v->spp = i; break;
+    case O_MINT: v->min_transmittance = x; break;
     }
 }
 
@@ -354,6 +366,14 @@ static int parse_one(int o, const char *arg, nb_cli *c)
         else
             return bad("--composite", arg, "course or physical");
         return 0;
+    case O_LIGHT:
+        if (!strcmp(arg, "march"))
+            g->v.light = NB_LIGHT_MARCH;
+        else if (!strcmp(arg, "volume"))
+            g->v.light = NB_LIGHT_VOLUME;
+        else
+            return bad("--light", arg, "march or volume");
+        return 0;
     case O_LDIR:
         if (parse_rgb("--light-dir", arg, -NB_VALUE_MAX, NB_VALUE_MAX, g->v.light_dir, 0))
             return 2;
@@ -413,6 +433,8 @@ void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s)
     if (SET(&g, O_LTIME)) nb_light_dir_at(g.light_time, s->light_dir);
     if (SET(&g, O_LDIR)) memcpy(s->light_dir, g.v.light_dir, sizeof s->light_dir);
     if (SET(&g, O_SPP)) s->spp = g.v.spp;
+    if (SET(&g, O_LIGHT)) s->light = g.v.light;
+    if (SET(&g, O_MINT)) s->min_transmittance = g.v.min_transmittance;
     s->volume = c->scene.volume;
 }
 

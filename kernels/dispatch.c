@@ -134,4 +134,7 @@ void nb_kscene_prepare(nb_kscene *ks)
         ks->fbackground[c] = (float)ks->background[c];
     }
     ks->fsigma_a = (float)ks->sigma_a[0];
+    ks->stops = ks->min_transmittance > 0;
+    ks->stop_tau = ks->stops ? -log(ks->min_transmittance) : INFINITY;
+    ks->fstop_tau = (float)ks->stop_tau;
 }

@@ -59,6 +59,16 @@ typedef struct nb_kscene {
                                          own depth (docs/spec.md); 1 by the
                                          step's integral of e^-tau, (e^-tau_{i-1}
                                          - e^-tau_i) / sigma_t (passes: K > 1) */
+    int light_grid;                   /* stages 5-7: 0 marches M samples toward
+                                         the light (docs/spec.md); 1 reads the
+                                         light's optical depth, in units of
+                                         sigma_t, from `light` at the view
+                                         sample (a light volume on level 0's
+                                         texel centres: same n and transform) */
+    nb_klevel light;                  /* float texels (f), when light_grid    */
+    double min_transmittance;         /* stages 4-7: a view ray stops once its
+                                         transmittance is below this on every
+                                         channel (0: never)                  */
     int nlevels;
     nb_klevel level[NB_MAX_LEVELS];
     /* derived */
@@ -69,6 +79,9 @@ typedef struct nb_kscene {
     float light_inv[3];               /* 1 / L per axis, 0 where L is 0      */
     float light_face[3];              /* the box face each lit axis exits by */
     float fsigma_a, fsigma_t[3], fsigma_s4pi[3];
+    int stops;                        /* min_transmittance > 0, and then     */
+    double stop_tau;                  /* -ln(min_transmittance): the optical */
+    float fstop_tau;                  /* depth where a ray stops             */
     float flight_color[3], fambient[3], fbackground[3];
 } nb_kscene;
 
@@ -111,6 +124,10 @@ typedef struct nb_kernel {
     int reads_pack;     /* 1: fetches 8-bit level 0 through nb_klevel.pack  */
     void (*span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st);
     void (*sample)(const nb_kscene *ks, float lod, int n, const float (*p)[3], float *out);
+    /* The light's optical depth (units of sigma_t) at n points, marched as
+     * the view samples of stages 5-7 march it: M midpoint samples to the
+     * box's exit, at the shadow level of detail; for light volumes. */
+    void (*light_bake)(const nb_kscene *ks, int n, const float (*p)[3], float *depth);
 } nb_kernel;
 
 extern const nb_kernel nb_kernel_reference; /* double precision: the oracle  */

@@ -207,7 +207,8 @@ INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
 
 /* A march's sample on level l: the fetch, counted in *fetched, unless no
  * lane in mask needs it; then 0, and *ahead is raised to the steps the
- * march may skip after this one (empty_steps, at most `left`). */
+ * march may skip after this one (empty_steps, at most `left`).  i and f
+ * get the sample's lower corners and fractions. */
 typedef struct stepping {
     vf inv[3];      /* steps per texel along each axis, lane by lane          */
     int jumps;      /* 0: steps are too long for a jump within a brick to pay */
@@ -231,10 +232,9 @@ INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask,
 }
 
 INLINE vf march_sample(const nb_klevel *l, const vf p[3], const stepping *st, unsigned mask,
-                       int left, unsigned *fetched, int *ahead)
+                       int left, unsigned *fetched, int *ahead, vi i[3], vf f[3])
 {
-    vf raw[3], f[3];
-    vi i[3];
+    vf raw[3];
     coords(l, p, raw, i, f);
     if (l->occ && !occupied(l, i, mask)) {
         float e = st->jumps ? empty_steps(l, raw, i, st->inv, mask) : 0.0f;
@@ -272,20 +272,22 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         for (int a = 0; a < 3; a++)
             q[a] = vf_fma(s, L[a], p[a]);
         int ahead;
+        vi i[3];
+        vf f[3];
         if (LOD == 2) { /* a blend: fetched when either level is, skipped when both are */
             unsigned fa = 0, fb = 0;
             int ahead1;
-            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead);
-            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1);
+            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead, i, f);
+            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1, i, f);
             ahead = ahead < ahead1 ? ahead : ahead1;
             *fetched += fa | fb;
             if (fa | fb)
                 part = vf_add(part, vf_fma(vf_set1(ks->lod_w), vf_sub(b, a), a));
         } else {
-            unsigned f = 0;
-            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &f, &ahead);
-            *fetched += f;
-            if (f)
+            unsigned got = 0;
+            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &got, &ahead, i, f);
+            *fetched += got;
+            if (got)
                 part = vf_add(part, v);
         }
         const int next = j + 1 + ahead;
@@ -329,6 +331,7 @@ typedef struct march_state {
     unsigned mask;        /* live, as bits                                   */
     int lanes;            /* active lanes, for the sample counts             */
     int lit;              /* view steps whose light march ran                */
+    int steps_run;        /* view steps marched (fewer when every lane stopped) */
     unsigned fetched_view, fetched_light; /* fetches made (the others were
                                     skipped: empty bricks everywhere)        */
     ksum tau[3], sun[3], sky[3]; /* per channel: optical depth, and the sums
@@ -345,9 +348,21 @@ INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
     m->mask = vm_bits(m->live);
     stepping_on(&ks->level[0], pk->d, m->dt, m->mask, &m->step);
     m->lit = 0;
+    m->steps_run = ks->steps;
     m->fetched_view = m->fetched_light = 0;
     for (int c = 0; c < 3; c++)
         m->tau[c].s = m->tau[c].c = m->sun[c].s = m->sun[c].c = m->sky[c].s = m->sky[c].c = zero;
+}
+
+/* Early termination: the lanes whose optical depth is past ks->stop_tau
+ * on every channel leave `live` (their later steps add exact zeros). */
+INLINE void stop_lanes(const nb_kscene *ks, march_state *m, int nch)
+{
+    vf least = ksum_value(&m->tau[0]);
+    for (int c = 1; c < nch; c++)
+        least = vf_min(least, ksum_value(&m->tau[c]));
+    m->live = vm_and(m->live, vm_lt(least, vf_set1(ks->fstop_tau)));
+    m->mask = vm_bits(m->live);
 }
 
 /* Stage 1: the chord over 4. */
@@ -380,14 +395,18 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const 
     } else {
         vf part = sum = zero;
         const int N = ks->steps;
-        for (int i = 0; i < N;) {
+        int i = 0;
+        while (i < N) {
             vf p[3];
             point_at(pk, vf_fma(vf_add(vf_set1((float)i), pk->view), m->dt, pk->t0), p);
-            unsigned f = 0;
+            unsigned got = 0;
             int ahead;
-            vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &f, &ahead);
-            m->fetched_view += f;
-            if (f)
+            vi ic[3];
+            vf fc[3];
+            vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &got, &ahead,
+                                  ic, fc);
+            m->fetched_view += got;
+            if (got)
                 part = vf_add(part, vf_select(m->live, rho, zero));
             const int next = i + 1 + ahead;
             if (i / BLOCK != next / BLOCK) { /* two-level sum: see BLOCK and light_depth */
@@ -395,7 +414,14 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const 
                 part = zero;
             }
             i = next;
+            if (ks->stops && got) { /* early termination, as stop_lanes */
+                vf tau = vf_mul(vf_mul(vf_add(sum, part), m->dt), vf_set1(ks->fsigma_a));
+                m->live = vm_and(m->live, vm_lt(tau, vf_set1(ks->fstop_tau)));
+                if (!(m->mask = vm_bits(m->live)))
+                    break;
+            }
         }
+        m->steps_run = i < N ? i : N;
         sum = vf_mul(vf_add(sum, part), m->dt);
     }
     vf a = opacity(vf_mul(sum, vf_set1(ks->fsigma_a)));
@@ -413,14 +439,17 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const 
  * sample, then the sums, as reference.c: a grey medium marches channel 0
  * only (CHROMA 0), the ambient sum only from stage 6. */
 INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, int i,
-                        int *ahead, const int MODE, const int CHROMA, const int LOD)
+                        int *ahead, const int MODE, const int CHROMA, const int LOD,
+                        const int GRID)
 {
     const vf zero = vf_set1(0.0f);
     const int nch = CHROMA ? 3 : 1;
     vf p[3];
     point_at(pk, vf_fma(vf_add(vf_set1((float)i), pk->view), m->dt, pk->t0), p);
+    vi ic[3];
+    vf fc[3];
     vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, ks->steps - 1 - i,
-                          &m->fetched_view, ahead);
+                          &m->fetched_view, ahead, ic, fc);
     const unsigned dense = vm_bits(vm_and(vm_gt(rho, zero), m->live));
     if (!dense)
         return 0;
@@ -435,8 +464,16 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         }
     for (int c = 0; c < nch; c++)
         ksum_add(&m->tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
-    /* the light only where it is needed: a lane of zero density adds 0 */
-    vf depth = light_depth(ks, LOD, p, pk->light, dense, &m->fetched_light);
+    /* the light only where it is needed: a lane of zero density adds 0;
+     * a light volume shares the density's texel centres, so its fetch
+     * reuses the sample's corners and fractions */
+    vf depth;
+    if (GRID) {
+        depth = fetch(&ks->light, ic, fc);
+        m->fetched_light++;
+    } else {
+        depth = light_depth(ks, LOD, p, pk->light, dense, &m->fetched_light);
+    }
     for (int c = 0; c < nch; c++) {
         if (!ks->step_integral) /* docs/spec.md: e^-tau with the step's own depth in it */
             w[c] = vf_mul(vf_exp(vf_sub(zero, ksum_value(&m->tau[c]))), rdt);
@@ -445,6 +482,8 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         if (MODE >= 6)
             ksum_add(&m->sky[c], w[c]);
     }
+    if (ks->stops) /* early termination: lanes past the depth freeze (add zeros) */
+        stop_lanes(ks, m, nch);
     return 1;
 }
 
@@ -484,7 +523,8 @@ INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE,
 /* The march of one packet: out[c] holds channel c of W pixels; the samples
  * each live lane fetched go to *lane_samples (all lanes fetch the same). */
 INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
-                  const int LOD, vf out[4], nb_kstats *st, uint32_t *lane_samples)
+                  const int LOD, const int GRID, vf out[4], nb_kstats *st,
+                  uint32_t *lane_samples)
 {
     march_state m;
     march_setup(ks, pk, &m);
@@ -502,49 +542,57 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
     if (MODE == 2 || MODE == 4) {
         absorb(ks, pk, &m, MODE, out);
         if (MODE == 4) {
-            st->view += (uint64_t)m.lanes * N;
-            st->skipped += (uint64_t)m.lanes * (N - m.fetched_view);
+            st->view += (uint64_t)m.lanes * m.steps_run;
+            st->skipped += (uint64_t)m.lanes * (m.steps_run - m.fetched_view);
             *lane_samples = m.fetched_view;
         }
         return;
     }
-    for (int i = 0, ahead; i < N; i += 1 + ahead)
-        m.lit += scatter_step(ks, pk, &m, i, &ahead, MODE, CHROMA, LOD);
+    int i = 0;
+    for (int ahead; i < N && m.mask; i += 1 + ahead)
+        m.lit += scatter_step(ks, pk, &m, i, &ahead, MODE, CHROMA, LOD, GRID);
+    m.steps_run = i < N ? i : N;
     composite(ks, &m, MODE, CHROMA, out);
-    const uint64_t light = (uint64_t)ks->light_steps * (uint64_t)m.lit;
-    st->view += (uint64_t)m.lanes * N;
+    /* a light volume: one light sample a lit step, its fetch */
+    const uint64_t light = (GRID ? 1u : (uint64_t)ks->light_steps) * (uint64_t)m.lit;
+    st->view += (uint64_t)m.lanes * m.steps_run;
     st->light += (uint64_t)m.lanes * light;
-    st->skipped += (uint64_t)m.lanes * (N - m.fetched_view + light - m.fetched_light);
+    st->skipped += (uint64_t)m.lanes * (m.steps_run - m.fetched_view + light - m.fetched_light);
     *lane_samples = m.fetched_view + m.fetched_light;
 }
 
-/* One instance of march() per (stage, chromatic, shadow LOD) it can meet,
- * and the table that picks it: CHROMA only in stage 7, LOD (0 level 0,
- * 1 one level, 2 a blend: nb_kscene_lod) only in stages 5..7. */
+/* One instance of march() per (stage, chromatic, shadow LOD, light grid)
+ * it can meet, and the table that picks it: CHROMA only in stage 7, LOD
+ * (0 level 0, 1 one level, 2 a blend: nb_kscene_lod) and GRID (a light
+ * volume, baked at its own LOD) only in stages 5..7. */
 #define VARIANTS(X)                                                                           \
-    X(1, 0, 0) X(2, 0, 0) X(3, 0, 0) X(4, 0, 0)                                               \
-    X(5, 0, 0) X(5, 0, 1) X(5, 0, 2) X(6, 0, 0) X(6, 0, 1) X(6, 0, 2)                         \
-    X(7, 0, 0) X(7, 0, 1) X(7, 0, 2) X(7, 1, 0) X(7, 1, 1) X(7, 1, 2)
-#define INSTANCE(M, C, L)                                                                     \
-    static void SIMD_NAME(march_##M##_##C##_##L)(const nb_kscene *ks, const packet *pk,       \
-                                                 vf out[4], nb_kstats *st, uint32_t *ls)      \
+    X(1, 0, 0, 0) X(2, 0, 0, 0) X(3, 0, 0, 0) X(4, 0, 0, 0)                                   \
+    X(5, 0, 0, 0) X(5, 0, 1, 0) X(5, 0, 2, 0) X(5, 0, 0, 1)                                   \
+    X(6, 0, 0, 0) X(6, 0, 1, 0) X(6, 0, 2, 0) X(6, 0, 0, 1)                                   \
+    X(7, 0, 0, 0) X(7, 0, 1, 0) X(7, 0, 2, 0) X(7, 0, 0, 1)                                   \
+    X(7, 1, 0, 0) X(7, 1, 1, 0) X(7, 1, 2, 0) X(7, 1, 0, 1)
+#define INSTANCE(M, C, L, G)                                                                  \
+    static void SIMD_NAME(march_##M##_##C##_##L##_##G)(const nb_kscene *ks, const packet *pk, \
+                                                       vf out[4], nb_kstats *st,              \
+                                                       uint32_t *ls)                          \
     {                                                                                         \
-        march(ks, pk, M, C, L, out, st, ls);                                                  \
+        march(ks, pk, M, C, L, G, out, st, ls);                                               \
     }
 VARIANTS(INSTANCE)
 #undef INSTANCE
 
 typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *, uint32_t *);
 
-#define ENTRY(M, C, L) [M][C][L] = SIMD_NAME(march_##M##_##C##_##L),
-static const march_fn SIMD_NAME(variants)[8][2][3] = { VARIANTS(ENTRY) };
+#define ENTRY(M, C, L, G) [M][C][L][G] = SIMD_NAME(march_##M##_##C##_##L##_##G),
+static const march_fn SIMD_NAME(variants)[8][2][3][2] = { VARIANTS(ENTRY) };
 #undef ENTRY
 #undef VARIANTS
 
 static march_fn SIMD_NAME(choose)(const nb_kscene *ks)
 {
-    const int mode = ks->mode, scatters = mode >= 5;
-    return SIMD_NAME(variants)[mode][mode == 7 && ks->chromatic][scatters ? ks->lod_mode : 0];
+    const int mode = ks->mode, scatters = mode >= 5, grid = scatters && ks->light_grid;
+    return SIMD_NAME(variants)[mode][mode == 7 && ks->chromatic]
+                              [scatters && !grid ? ks->lod_mode : 0][grid];
 }
 
 static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st)
@@ -626,6 +674,28 @@ static void SIMD_NAME(sample)(const nb_kscene *ks, float lod, int n, const float
     }
 }
 
+/* Light depths at n points (nb_kernel.light_bake): the march's own light
+ * rays, from the midpoints of M steps. */
+static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)[3], float *depth)
+{
+    const unsigned all = (1u << (W - 1) << 1) - 1;
+    for (int base = 0; base < n; base += W) {
+        float c[3][W];
+        for (int k = 0; k < W; k++)
+            for (int a = 0; a < 3; a++)
+                c[a][k] = pts[base + k < n ? base + k : base][a];
+        const vf p[3] = { vf_load(c[0]), vf_load(c[1]), vf_load(c[2]) }, mid = vf_set1(0.5f);
+        unsigned fetched = 0;
+        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched)
+               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched)
+                                   : light_depth(ks, 2, p, mid, all, &fetched);
+        float o[W];
+        vf_store(o, v);
+        for (int k = 0; k < W && base + k < n; k++)
+            depth[base + k] = o[k];
+    }
+}
+
 #ifdef SIMD_FETCH_PACK
 #define READS_PACK 1
 #else
@@ -633,5 +703,5 @@ static void SIMD_NAME(sample)(const nb_kscene *ks, float lod, int n, const float
 #endif
 const nb_kernel SIMD_NAME(nb_kernel) = {
     .name = KERNEL_NAME, .width = W, .reads_pack = READS_PACK,
-    .span = SIMD_NAME(span), .sample = SIMD_NAME(sample),
+    .span = SIMD_NAME(span), .sample = SIMD_NAME(sample), .light_bake = SIMD_NAME(light_bake),
 };

@@ -104,10 +104,10 @@ static inline double ref_opacity(double tau)
     return -expm1(-tau);
 }
 
-/* Optical depth toward the light from p (docs/spec.md stage 5): M midpoint
- * samples over the part of the light ray inside the box, per channel. */
-static void ref_light_depth(const nb_kscene *ks, const double p[3], double offset, int nch,
-                            double tauL[3])
+/* Optical depth toward the light from p in units of sigma_t (docs/spec.md
+ * stage 5): M midpoint samples over the part of the light ray inside the
+ * box. */
+static double ref_light_integral(const nb_kscene *ks, const double p[3], double offset)
 {
     double L[3], bmin[3], bmax[3], t0, t1;
     for (int a = 0; a < 3; a++) {
@@ -127,8 +127,7 @@ static void ref_light_depth(const nb_kscene *ks, const double p[3], double offse
         double s = (j + offset) * ds, q[3] = { p[0] + s * L[0], p[1] + s * L[1], p[2] + s * L[2] };
         sum += ref_sample_lod(ks->level, ks->nlevels, lod, q);
     }
-    for (int c = 0; c < nch; c++)
-        tauL[c] = ks->sigma_t[c] * sum * ds;
+    return sum * ds;
 }
 
 /* The march of one camera ray: docs/spec.md's stages 1..7 and compositing. */
@@ -163,12 +162,16 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
             sum = len;
         } else {
             sum = 0;
-            for (int i = 0; i < N; i++) {
+            int i = 0;
+            while (i < N) {
                 double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
                 sum += ref_sample_level(&ks->level[0], p);
+                i++;
+                if (ks->stops && sum * dt * ks->sigma_a[0] >= ks->stop_tau)
+                    break; /* early termination (kernel.h) */
             }
             sum *= dt;
-            st->view += (uint64_t)N;
+            st->view += (uint64_t)i;
         }
         double a = ref_opacity(sum * ks->sigma_a[0]);
         const double rgb[3] = { 1, 0.5, 0.5 };
@@ -188,7 +191,15 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
     double tau[3] = { 0, 0, 0 }, sun[3] = { 0, 0, 0 }, sky[3] = { 0, 0, 0 }, sig_t[3], color[3];
     for (int c = 0; c < 3; c++)
         sig_t[c] = ks->sigma_t[c];
-    for (int i = 0; i < N; i++) {
+    int i = 0;
+    for (; i < N; i++) {
+        if (ks->stops) { /* early termination (kernel.h): past the depth on every channel */
+            double least = tau[0];
+            for (int c = 1; c < nch; c++)
+                least = tau[c] < least ? tau[c] : least;
+            if (least >= ks->stop_tau)
+                break;
+        }
         double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
         double rho = ref_sample_level(&ks->level[0], p);
         if (rho == 0)
@@ -200,8 +211,12 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
                                       : exp(-tau[c]) * rho * dt;
         for (int c = 0; c < nch; c++)
             tau[c] += sig_t[c] * rho * dt;
-        ref_light_depth(ks, p, light, nch, tauL);
-        st->light += (uint64_t)ks->light_steps;
+        /* a light volume: its grid, on level 0's texel centres (kernel.h) */
+        const double depth = ks->light_grid ? ref_sample_level(&ks->light, p)
+                                            : ref_light_integral(ks, p, light);
+        for (int c = 0; c < nch; c++)
+            tauL[c] = sig_t[c] * depth;
+        st->light += ks->light_grid ? 1u : (uint64_t)ks->light_steps;
         for (int c = 0; c < nch; c++) {
             if (!ks->step_integral)
                 w[c] = exp(-tau[c]) * dt * rho;
@@ -210,7 +225,7 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
                 sky[c] += w[c];
         }
     }
-    st->view += (uint64_t)N;
+    st->view += (uint64_t)i;
     for (int c = 0; c < 3; c++) {
         int k = c < nch ? c : 0;
         tau[c] = tau[k];
@@ -286,6 +301,15 @@ static void ref_sample(const nb_kscene *ks, float lod, int n, const float (*p)[3
     }
 }
 
+static void ref_light_bake(const nb_kscene *ks, int n, const float (*p)[3], float *depth)
+{
+    for (int i = 0; i < n; i++) {
+        const double q[3] = { p[i][0], p[i][1], p[i][2] };
+        depth[i] = (float)ref_light_integral(ks, q, 0.5);
+    }
+}
+
 const nb_kernel nb_kernel_reference = {
-    .name = "reference", .width = 1, .reads_pack = 0, .span = ref_span, .sample = ref_sample
+    .name = "reference", .width = 1, .reads_pack = 0, .span = ref_span, .sample = ref_sample,
+    .light_bake = ref_light_bake,
 };

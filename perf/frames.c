@@ -33,7 +33,8 @@ static const char usage[] =
     "  --intervals I   embree (default) or slab: where camera rays' box intervals\n"
     "                  come from (the reference kernel always uses the slab)\n"
     "  --skip LIST     on (default), off, or on,off: skip the fetches of empty\n"
-    "                  bricks, or fetch every sample (the same image)\n";
+    "                  bricks, or fetch every sample (the same image)\n"
+    "  --light LIST    light paths, e.g. march,volume (default march)\n";
 
 static int cmp_double(const void *a, const void *b)
 {
@@ -49,6 +50,8 @@ typedef struct options {
     int modes[MAX_LIST], nmodes, threads[MAX_LIST], nthreads, tiles[MAX_LIST], ntiles;
     int spps[MAX_LIST], nspp;
     int skips[2], nskip;
+    nb_light_path lights[2];
+    int nlight;
     const char *kernels[MAX_LIST];
     int nkernels;
     char kbuf[256];
@@ -57,6 +60,8 @@ typedef struct options {
 
 typedef struct config {
     int mode, threads, tile, width, height, spp, skip;
+    nb_light_path light;
+    double light_ms;                   /* the light volume's build, first run */
     const char *kernel;
     nb_renderer *r;
     double ms[MAX_RUNS];
@@ -78,14 +83,14 @@ static int parse(int argc, char **argv, options *o)
     *o = (options){ .volume = "procedural", .sizes = { { 640, 480 } }, .nsizes = 1,
                     .modes = { 1, 2, 3, 4, 5, 6, 7 }, .nmodes = 7, .threads = { 1, 2 },
                     .nthreads = 2, .tiles = { NB_TILE_DEFAULT }, .ntiles = 1,
-                    .spps = { 1 }, .nspp = 1, .skips = { 1 }, .nskip = 1, .steps = 64,
+                    .spps = { 1 }, .nspp = 1, .skips = { 1 }, .nskip = 1, .nlight = 1, .steps = 64,
                     .lsteps = 16, .runs = 5 };
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "sizes", 1, 0, 's' },
         { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' }, { "threads", 1, 0, 't' },
         { "tiles", 1, 0, 'T' }, { "steps", 1, 0, 'n' }, { "light-steps", 1, 0, 'l' },
         { "runs", 1, 0, 'r' }, { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' },
-        { "skip", 1, 0, 'S' },
+        { "skip", 1, 0, 'S' }, { "light", 1, 0, 'L' },
         { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
     int one[1];
@@ -116,6 +121,18 @@ static int parse(int argc, char **argv, options *o)
                 o->skips[0] = optarg[1] == 'n', o->skips[1] = !o->skips[0], o->nskip = 2;
             ok = o->nskip > 0;
             break;
+        case 'L': {
+            char buf[64];
+            snprintf(buf, sizeof buf, "%s", optarg);
+            o->nlight = 0;
+            for (char *t = strtok(buf, ","); t && ok; t = strtok(NULL, ",")) {
+                ok = o->nlight < 2 && (!strcmp(t, "march") || !strcmp(t, "volume"));
+                if (ok)
+                    o->lights[o->nlight++] = !strcmp(t, "volume") ? NB_LIGHT_VOLUME : NB_LIGHT_MARCH;
+            }
+            ok = ok && o->nlight > 0;
+            break;
+        }
         case 'k':
             snprintf(o->kbuf, sizeof o->kbuf, "%s", optarg);
             o->nkernels = 0;
@@ -149,11 +166,13 @@ static int make_configs(const options *o, config *cfg)
             for (int k = 0; k < o->nkernels; k++)
                 for (int t = 0; t < o->nthreads; t++)
                     for (int s = 0; s < o->ntiles; s++)
-                      for (int q = 0; q < o->nskip; q++, c++) {
+                      for (int q = 0; q < o->nskip; q++)
+                      for (int g = 0; g < o->nlight; g++, c++) {
                         cfg[c] = (config){ .mode = o->modes[m], .kernel = o->kernels[k],
                                            .threads = o->threads[t], .tile = o->tiles[s],
                                            .width = o->sizes[z][0], .height = o->sizes[z][1],
-                                           .spp = o->spps[p], .skip = o->skips[q] };
+                                           .spp = o->spps[p], .skip = o->skips[q],
+                                           .light = o->lights[g] };
                         nb_renderer_desc d = { .threads = o->threads[t], .tile = o->tiles[s],
                                                .kernel = o->kernels[k], .slab_intervals = o->slab,
                                                .no_skip = !o->skips[q] };
@@ -177,6 +196,7 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
             sc.volume = vol;
             sc.width = cfg[c].width, sc.height = cfg[c].height;
             sc.steps = o->steps, sc.light_steps = o->lsteps, sc.spp = cfg[c].spp;
+            sc.light = cfg[c].light;
             if (nb_render(cfg[c].r, &sc, px, &err) != NB_OK) {
                 fprintf(stderr, "nimbus-frames: %s\n", err.msg);
                 return -1;
@@ -187,6 +207,7 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
             if (run == 0) {
                 cfg[c].samples = fs.view_samples + fs.light_samples;
                 cfg[c].skipped = fs.skipped_samples;
+                cfg[c].light_ms = fs.light_ms;
                 cfg[c].hash = hash_image(px, (size_t)sc.width * sc.height * 4);
             }
         }
@@ -197,25 +218,29 @@ static void print_table(config *cfg, int ncfg, int runs)
 {
     for (int c = 0; c < ncfg; c++)
         qsort(cfg[c].ms, (size_t)runs, sizeof cfg[c].ms[0], cmp_double);
-    printf("| size | mode | K | kernel | threads | tile | skip | median ms | min | max | "
+    printf("| size | mode | K | kernel | threads | tile | skip | light | median ms | min | max | "
            "G samples/s | skipped | vs scalar | vs 1 thread | image hash |\n");
-    printf("|---|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|\n");
+    printf("|---|---:|---:|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---|\n");
     for (int c = 0; c < ncfg; c++) {
         const config *x = &cfg[c];
         double med = x->ms[runs / 2], vs_scalar = 0, vs_one = 0;
         for (int o = 0; o < ncfg; o++) {
             const config *y = &cfg[o];
             if (y->mode != x->mode || y->width != x->width || y->height != x->height ||
-                y->tile != x->tile || y->spp != x->spp || y->skip != x->skip)
+                y->tile != x->tile || y->spp != x->spp || y->skip != x->skip ||
+                y->light != x->light)
                 continue;
             if (!strcmp(y->kernel, "scalar") && y->threads == x->threads)
                 vs_scalar = y->ms[runs / 2] / med;
             if (!strcmp(y->kernel, x->kernel) && y->threads == 1)
                 vs_one = y->ms[runs / 2] / med;
         }
-        printf("| %dx%d | %d | %d | %s | %d | %d | %s | %.1f | %.1f | %.1f | %.3f | %.1f%% | ",
+        char light[32] = "march";
+        if (x->light == NB_LIGHT_VOLUME)
+            snprintf(light, sizeof light, "volume (%.1f ms)", x->light_ms);
+        printf("| %dx%d | %d | %d | %s | %d | %d | %s | %s | %.1f | %.1f | %.1f | %.3f | %.1f%% | ",
                x->width, x->height, x->mode, x->spp, x->kernel, x->threads, x->tile,
-               x->skip ? "on" : "off", med, x->ms[0], x->ms[runs - 1], x->samples / (med * 1e6),
+               x->skip ? "on" : "off", light, med, x->ms[0], x->ms[runs - 1], x->samples / (med * 1e6),
                x->samples ? 100.0 * x->skipped / x->samples : 0.0);
         if (vs_scalar > 0) printf("%.2f | ", vs_scalar); else printf("- | ");
         if (vs_one > 0) printf("%.2f | ", vs_one); else printf("- | ");
@@ -232,7 +257,8 @@ int main(int argc, char **argv)
     int maxpx = 0;
     for (int i = 0; i < o.nsizes; i++)
         maxpx = o.sizes[i][0] * o.sizes[i][1] > maxpx ? o.sizes[i][0] * o.sizes[i][1] : maxpx;
-    int ncfg = o.nsizes * o.nspp * o.nmodes * o.nkernels * o.nthreads * o.ntiles * o.nskip;
+    int ncfg = o.nsizes * o.nspp * o.nmodes * o.nkernels * o.nthreads * o.ntiles * o.nskip *
+               o.nlight;
     nb_volume *vol = NULL;
     config *cfg = calloc((size_t)ncfg, sizeof *cfg);
     float *px = malloc((size_t)maxpx * 4 * sizeof *px);

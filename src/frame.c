@@ -27,9 +27,12 @@
  *   accum    every scene field but spp             the sum of the passes so
  *                                                  far (nb_render_extras
  *                                                  .accumulate), their count
+ *   light    the volume, the light direction, M    the light volume: the
+ *            and the shadow level (not the         light's optical depth
+ *            medium: depths are in units of        from level 0's texel
+ *            sigma_t; not the camera)              centres (--light volume)
  *
- * Entries to come key the same way: a light volume on (volume, light
- * direction, M, shadow level); an occupancy map on the volume.
+ * The occupancy map is the volume's own (volume.c), made at load.
  * Keys use the volume's serial number, not its address, so a volume freed
  * and another made at the same address is a miss.
  */
@@ -63,6 +66,9 @@ struct nb_renderer {
     int skip;               /* skip empty bricks ($NIMBUS_NO_SKIP is not set)    */
     nb_sequence sequence;   /* the progressive sequence ($NIMBUS_SEQUENCE)       */
     nb_cached accum;        /* the accumulated passes: see THE CACHE             */
+    nb_cached light;        /* the light volume: see THE CACHE                   */
+    float *light_grid;      /* its depths, level 0's texel count                 */
+    size_t light_cap;       /* floats light_grid has room for                    */
     double *accum_sum;      /* width * height * 4 sums                           */
     size_t accum_cap;       /* doubles accum_sum has room for                    */
     int accum_passes;       /* passes in accum_sum                               */
@@ -116,6 +122,7 @@ static void key_kscene(nb_key *k, const nb_scene *s, int passes)
     key_volume(k, s);
     const double ints[5] = { s->mode, s->steps, s->light_steps, s->composite, passes };
     nb_key_add(k, ints, 5);
+    nb_key_add(k, &s->min_transmittance, 1);
     nb_key_add(k, s->absorption, 3);
     nb_key_add(k, s->scattering, 3);
     nb_key_add(k, s->light_color, 3);
@@ -233,6 +240,7 @@ void nb_renderer_destroy(nb_renderer *r)
     nb_free(r->workers);
     nb_free(r->ks);
     nb_free(r->accum_sum);
+    nb_free(r->light_grid);
     nb_free(r);
 }
 
@@ -255,6 +263,7 @@ void nb_renderer_cache_counts(const nb_renderer *r, nb_cache_counts *c)
 {
     c->boxes = r->boxes.builds;
     c->kscene = r->kscene.builds;
+    c->light = r->light.builds;
 }
 
 const void *nb_renderer_worker_at(const nb_renderer *r, int i, size_t *size)
@@ -288,11 +297,128 @@ nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_er
     ks->chromatic = ks->sigma_t[0] != ks->sigma_t[1] || ks->sigma_t[1] != ks->sigma_t[2] ||
                     ks->sigma_s[0] != ks->sigma_s[1] || ks->sigma_s[1] != ks->sigma_s[2];
     ks->shadow_lod = s->shadow_lod;
+    ks->min_transmittance = s->min_transmittance;
     const nb_klevel *lv = nb_volume_levels(s->volume, &ks->nlevels);
     memcpy(ks->level, lv, (size_t)ks->nlevels * sizeof *lv);
     ks->level[0].pack = NULL;
     nb_kscene_prepare(ks);
     return with_pack ? nb_volume_pack(s->volume, &ks->level[0].pack, err) : NB_OK;
+}
+
+/* ---- the light volume ------------------------------------------------------ */
+
+static void key_light(nb_key *k, const nb_scene *s)
+{
+    key_volume(k, s);
+    const double m = s->light_steps;
+    nb_key_add(k, &m, 1);
+    nb_key_add(k, s->light_dir, 3);
+    nb_key_add(k, &s->shadow_lod, 1);
+}
+
+typedef struct light_bake {
+    const nb_kscene *ks;
+    const nb_kernel *kernel;
+    const nb_klevel *occ;   /* level 0 of the volume, with its occupancy map */
+    float *grid;
+} light_bake;
+
+enum { BAKE_BATCH = 64 };
+
+/* Task k: slice z = k of the light volume.  A texel centre needs a depth
+ * only where a fetch that reads it can see density: when a brick of the
+ * lower corners t - 1 or t (each axis) is occupied; the others get 0, which
+ * no view sample of non-zero density reads. */
+static void bake_slice(void *ctx, int z, int worker)
+{
+    (void)worker;
+    const light_bake *b = ctx;
+    const nb_klevel *l = b->occ;
+    const int nx = l->n[0], ny = l->n[1], sh = l->oshift;
+    int imax[3], lo[3][2];
+    for (int a = 0; a < 3; a++) /* the largest lower corner (kernel.h) */
+        imax[a] = l->n[a] > 1 ? l->n[a] - 2 : 0;
+    const int t[3] = { 0, 0, z };
+    for (int a = 2; a < 3; a++) {
+        lo[a][0] = (t[a] > 0 ? t[a] - 1 : 0) >> sh;
+        lo[a][1] = (t[a] < imax[a] ? t[a] : imax[a]) >> sh;
+    }
+    float pts[BAKE_BATCH][3], depth[BAKE_BATCH];
+    size_t at[BAKE_BATCH];
+    int n = 0;
+    for (int y = 0; y < ny; y++) {
+        lo[1][0] = (y > 0 ? y - 1 : 0) >> sh;
+        lo[1][1] = (y < imax[1] ? y : imax[1]) >> sh;
+        const size_t row = (size_t)nx * (y + (size_t)ny * z);
+        for (int x = 0; x < nx; x++) {
+            lo[0][0] = (x > 0 ? x - 1 : 0) >> sh;
+            lo[0][1] = (x < imax[0] ? x : imax[0]) >> sh;
+            int need = 0;
+            for (int k = lo[2][0]; k <= lo[2][1] && !need; k++)
+                for (int j = lo[1][0]; j <= lo[1][1] && !need; j++)
+                    for (int i = lo[0][0]; i <= lo[0][1] && !need; i++)
+                        need = l->occ[i + (size_t)l->onb[0] * (j + (size_t)l->onb[1] * k)];
+            b->grid[row + x] = 0.0f;
+            if (!need)
+                continue;
+            const int c[3] = { x, y, z };
+            for (int a = 0; a < 3; a++) /* the texel centre: x = p scale + offset */
+                pts[n][a] = (float)((c[a] - l->offset[a]) / l->scale[a]);
+            at[n++] = row + x;
+            if (n == BAKE_BATCH) {
+                b->kernel->light_bake(b->ks, n, (const float(*)[3])pts, depth);
+                for (int i = 0; i < n; i++)
+                    b->grid[at[i]] = depth[i];
+                n = 0;
+            }
+        }
+    }
+    if (n) {
+        b->kernel->light_bake(b->ks, n, (const float(*)[3])pts, depth);
+        for (int i = 0; i < n; i++)
+            b->grid[at[i]] = depth[i];
+    }
+}
+
+/* The light volume for s (rebuilt when its key changed), attached to the
+ * kernels' scene; *ms gets the build time, 0 when the kept one served. */
+static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_err *err)
+{
+    *ms = 0;
+    nb_kscene *ks = r->ks;
+    ks->light_grid = 0;
+    if (s->light != NB_LIGHT_VOLUME || s->mode < 5)
+        return NB_OK;
+    int nl;
+    const nb_klevel *l0 = nb_volume_levels(s->volume, &nl);
+    nb_key k = { 0 };
+    key_light(&k, s);
+    if (nb_cached_stale(&r->light, &k)) {
+        const double t0 = nb_clock_ms();
+        const size_t n = (size_t)l0->n[0] * l0->n[1] * l0->n[2];
+        if (n > r->light_cap) {
+            nb_free(r->light_grid);
+            r->light_cap = 0;
+            if (!(r->light_grid = nb_malloc_large(n * sizeof *r->light_grid))) {
+                nb_cached_drop(&r->light);
+                return nb_fail(err, NB_ERR_NOMEM, "out of memory for the light volume (%zu MiB)",
+                               (n * sizeof(float)) >> 20);
+            }
+            r->light_cap = n;
+        }
+        light_bake b = { .ks = ks, .kernel = r->kernel, .occ = l0, .grid = r->light_grid };
+        nb_pool_run(r->pool, bake_slice, &b, l0->n[2]);
+        *ms = nb_clock_ms() - t0;
+    }
+    ks->light = ks->level[0];
+    ks->light.u8 = NULL;
+    ks->light.pack = NULL;
+    ks->light.occ = NULL;
+    ks->light.f = r->light_grid;
+    ks->light.vscale = 1.0;
+    ks->light.fvscale = 1.0f;
+    ks->light_grid = 1;
+    return NB_OK;
 }
 
 /* Brings every cache entry up to date for scene s (see THE CACHE). */
@@ -337,6 +463,9 @@ typedef struct frame {
     int accumulated;              /* passes in accum after this frame    */
     nb_worker *workers;
     nb_camera cam;
+    int rect[4];                  /* the box's footprint on screen: pixels
+                                     x0 <= x < x1, y0 <= y < y1; the rays of
+                                     the others miss it (footprint())    */
     float *rgba;
     int width, height, tile, tiles_x, tiles;
     const nb_render_extras *ex;   /* NULL: no trace, cost map or progress */
@@ -397,6 +526,49 @@ static void march_span(const frame *f, nb_worker *w, int x, int y, float *out, d
         out[j] = (float)(sum[j] / total);
 }
 
+/* det(a, b, c) */
+static double det3(const double a[3], const double b[3], const double c[3])
+{
+    return a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) +
+           a[2] * (b[0] * c[1] - b[1] * c[0]);
+}
+
+/* The pixels whose rays can meet the box: the bounding rectangle of its
+ * corners' projections, a pixel wider each way; the whole image when a
+ * corner is not in front of the eye (the eye in the box, or beside it).
+ * A corner X projects where the ray base + u ax + v ay points at X - eye:
+ * X - eye = c (base + u ax + v ay), solved by Cramer's rule. */
+static void footprint(const nb_camera *cam, const double bmin[3], const double bmax[3], int w,
+                      int h, int rect[4])
+{
+    rect[0] = rect[1] = 0, rect[2] = w, rect[3] = h;
+    const double D = det3(cam->ax, cam->ay, cam->base);
+    double lo[2] = { INFINITY, INFINITY }, hi[2] = { -INFINITY, -INFINITY };
+    for (int k = 0; k < 8; k++) {
+        double v[3], len = 0;
+        for (int a = 0; a < 3; a++) {
+            v[a] = (k >> a & 1 ? bmax[a] : bmin[a]) - cam->eye[a];
+            len += fabs(v[a]);
+        }
+        const double c = det3(cam->ax, cam->ay, v) / D;
+        if (!(c > 1e-6 * len)) /* behind, beside, or at the eye */
+            return;
+        const double uv[2] = { det3(v, cam->ay, cam->base) / D / c,
+                               det3(cam->ax, v, cam->base) / D / c };
+        for (int i = 0; i < 2; i++) {
+            lo[i] = uv[i] < lo[i] ? uv[i] : lo[i];
+            hi[i] = uv[i] > hi[i] ? uv[i] : hi[i];
+        }
+    }
+    /* pixel x's ray is at u = x + 1/2 */
+    const int size[2] = { w, h };
+    for (int i = 0; i < 2; i++) {
+        double a = floor(lo[i] - 0.5) - 1, b = ceil(hi[i] - 0.5) + 2;
+        rect[i] = a < 0 ? 0 : a > size[i] ? size[i] : (int)a;
+        rect[i + 2] = b < 0 ? 0 : b > size[i] ? size[i] : (int)b;
+    }
+}
+
 static void render_tile(void *ctx, int task, int worker)
 {
     frame *f = ctx;
@@ -410,10 +582,14 @@ static void render_tile(void *ctx, int task, int worker)
     for (int y = y0; y < y1; y++)
         for (int x = x0; x < x1; x += NB_SPAN_MAX) {
             sp->n = x1 - x < NB_SPAN_MAX ? x1 - x : NB_SPAN_MAX;
-            span_rays(f, x, y, sp);
-            for (int i = 0; i < sp->n; i++)
-                w->hits += sp->hit[i];
-            w->rays += (uint64_t)sp->n;
+            if (y < f->rect[1] || y >= f->rect[3] || x + sp->n <= f->rect[0] || x >= f->rect[2]) {
+                memset(sp->hit, 0, sizeof sp->hit); /* off the box: no rays */
+            } else {
+                span_rays(f, x, y, sp);
+                for (int i = 0; i < sp->n; i++)
+                    w->hits += sp->hit[i];
+                w->rays += (uint64_t)sp->n;
+            }
             size_t at = (size_t)y * f->width + x;
             w->k.cost = ex && ex->cost ? ex->cost + at : NULL;
             march_span(f, w, x, y, f->rgba + 4 * at, f->accum ? f->accum + 4 * at : NULL);
@@ -482,6 +658,9 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     const int accumulate = ex && ex->accumulate;
     if (st == NB_OK)
         st = update_cache(r, s, nb_scene_passes(s, ex), err);
+    double light_ms = 0;
+    if (st == NB_OK)
+        st = light_ready(r, s, &light_ms, err);
     if (st == NB_OK && accumulate)
         st = accum_ready(r, s, err);
     if (st != NB_OK)
@@ -497,13 +676,17 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
                 .workers = r->workers, .rgba = rgba, .width = s->width, .height = s->height,
                 .tile = r->tile, .ex = ex, .start_ms = start };
     nb_camera_setup(s, &f.cam);
+    f.rect[0] = f.rect[1] = 0, f.rect[2] = s->width, f.rect[3] = s->height;
+    if (r->skip)
+        footprint(&f.cam, r->ks->bmin, r->ks->bmax, s->width, s->height, f.rect);
     f.tiles_x = (s->width + r->tile - 1) / r->tile;
     f.tiles = nb_render_tiles(r, s);
     atomic_init(&f.done, 0);
     if (ex && ex->cost)
         memset(ex->cost, 0, (size_t)s->width * s->height * sizeof *ex->cost);
     nb_pool_run(r->pool, render_tile, &f, f.tiles);
-    nb_frame_stats fs = { .passes = accumulate ? ++r->accum_passes : s->spp };
+    nb_frame_stats fs = { .passes = accumulate ? ++r->accum_passes : s->spp,
+                          .light_ms = light_ms };
     sum_workers(r, &fs);
     fs.ms = nb_clock_ms() - start;
     r->last = fs;

@@ -127,6 +127,15 @@ void nb_volume_level_size(const nb_volume *v, int level, int size[3]);
 
 typedef enum nb_composite { NB_COMPOSITE_COURSE = 0, NB_COMPOSITE_PHYSICAL = 1 } nb_composite;
 
+/* How stages 5-7 find the light's optical depth at a view sample
+ * (docs/conventions.md, "Light paths"). */
+typedef enum nb_light_path {
+    NB_LIGHT_MARCH = 0,  /* M samples toward the light at every view sample:
+                            docs/spec.md, exact                              */
+    NB_LIGHT_VOLUME = 1, /* the same light rays from level 0's texel centres,
+                            baked once into a grid and read trilinearly      */
+} nb_light_path;
+
 typedef struct nb_scene {
     const nb_volume *volume;
     int mode;               /* 1..7, docs/spec.md's stages                         */
@@ -140,6 +149,9 @@ typedef struct nb_scene {
     double background[3];   /* B                                              */
     double light_dir[3];    /* toward the light; normalised by the renderer   */
     double shadow_lod;      /* mip level of the shadow samples (0 = off)      */
+    nb_light_path light;    /* stages 5-7: the light's path (default march)   */
+    double min_transmittance; /* stages 4-7: a view ray stops once e^-tau is
+                               below it (0, the default: never); 0..1        */
     nb_composite composite;
     double distance, pitch, yaw; /* camera, world units and radians           */
     double fov;             /* vertical field of view, radians                */
@@ -185,9 +197,12 @@ typedef struct nb_renderer_desc {
     int slab_intervals;     /* 1: camera rays' box intervals from the plain
                                slab test instead of Embree (for measuring);
                                the reference kernel always uses the slab     */
-    int no_skip;            /* 1: fetch every sample, empty bricks too (for
-                               measuring; the image is the same); 0: skip
-                               them unless $NIMBUS_NO_SKIP is set            */
+    int no_skip;            /* 1: do the work empty space needs none of:
+                               fetch every sample, empty bricks too, and
+                               trace every pixel's ray, those off the box's
+                               footprint on screen too (for measuring; the
+                               image is the same); 0: skip it unless
+                               $NIMBUS_NO_SKIP is set                        */
 } nb_renderer_desc;
 
 /* What the last frame did (nb_renderer_stats). */
@@ -195,9 +210,13 @@ typedef struct nb_frame_stats {
     double ms;                /* the frame time: nb_render_ex from call to
                                  return, set-up and cache rebuilds included;
                                  what every nimbus program reports as ms    */
-    uint64_t rays, hits;      /* camera rays, and those that hit the box     */
+    uint64_t rays, hits;      /* camera rays traced (not those of pixels off
+                                 the box's footprint on screen), and those
+                                 that hit the box                            */
     uint64_t view_samples;    /* density samples along camera rays           */
     uint64_t light_samples;   /* density samples along light rays            */
+    double light_ms;          /* of ms, building the light volume (0 when the
+                                 one kept from an earlier frame served)      */
     uint64_t skipped_samples; /* of those, the ones not fetched: every texel
                                  they would read is 0 (empty bricks; off with
                                  $NIMBUS_NO_SKIP=1)                           */

@@ -12,7 +12,7 @@ void nb_alloc_fail_at(long n);
 /* How often a renderer has made each of its cache entries (src/frame.c,
  * THE CACHE). */
 typedef struct nb_cache_counts {
-    unsigned boxes, kscene;
+    unsigned boxes, kscene, light;
 } nb_cache_counts;
 void nb_renderer_cache_counts(const nb_renderer *r, nb_cache_counts *c);
 

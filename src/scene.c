@@ -34,6 +34,7 @@ void nb_scene_defaults(nb_scene *s, int mode)
     }
     nb_light_dir_at(0.0, s->light_dir);
     s->shadow_lod = 0.0;
+    s->light = NB_LIGHT_MARCH;
     s->composite = NB_COMPOSITE_COURSE;
     s->distance = 2.5;
     s->pitch = PI / 12;
@@ -142,6 +143,11 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
     if (!finite_in(s->shadow_lod, 0, NB_LOD_MAX))
         return nb_fail(err, NB_ERR_ARG, "shadow LOD must be 0..%d (got %g)", NB_LOD_MAX,
                        s->shadow_lod);
+    if (!finite_in(s->min_transmittance, 0, 1))
+        return nb_fail(err, NB_ERR_ARG, "min transmittance must be 0..1 (got %g)",
+                       s->min_transmittance);
+    if (s->light != NB_LIGHT_MARCH && s->light != NB_LIGHT_VOLUME)
+        return nb_fail(err, NB_ERR_ARG, "unknown light path %d", (int)s->light);
     if (s->composite != NB_COMPOSITE_COURSE && s->composite != NB_COMPOSITE_PHYSICAL)
         return nb_fail(err, NB_ERR_ARG, "unknown compositing rule %d", (int)s->composite);
     if (!finite_in(s->distance, 0, NB_DISTANCE_MAX))
@@ -172,5 +178,6 @@ int nb_scene_equal(const nb_scene *a, const nb_scene *b)
            same3(a->background, b->background) && same3(a->light_dir, b->light_dir) &&
            a->shadow_lod == b->shadow_lod && a->composite == b->composite &&
            a->distance == b->distance && a->pitch == b->pitch && a->yaw == b->yaw &&
-           a->fov == b->fov && a->spp == b->spp;
+           a->fov == b->fov && a->spp == b->spp && a->light == b->light &&
+           a->min_transmittance == b->min_transmittance;
 }

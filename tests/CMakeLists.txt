@@ -52,6 +52,12 @@ nb_cases(skip skip CASES occupancy_marks_exactly_what_fetches_read long_jumps_ov
 nb_cases(pool skip CASES frames_are_the_same_on_the_procedural_cloud LABELS pool)
 nb_cases(data skip CASES frames_are_the_same_on_the_data_sets LABELS data)
 
+nb_program(paths test_paths.c)
+nb_cases(paths paths CASES early_termination_stays_within_its_bound
+         light_volume_matches_the_light_rays light_volume_kernels_match_the_reference
+         footprint_drops_only_pixels_that_miss)
+nb_cases(pool paths CASES light_volume_is_kept_across_frames LABELS pool)
+
 nb_program(volume test_volume.c)
 target_compile_definitions(test_volume PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(volume volume CASES a_good_header_loads float_grids_load_in_either_byte_order
@@ -75,7 +81,7 @@ nb_cases(accuracy_data accuracy CASES data_sets LABELS data)
 nb_program(extremes test_extremes.c)
 nb_cases(extremes extremes CASES coefficients step_counts long_sums_stay_accurate empty_and_full_grids
          opacity_at_tiny_and_huge_tau cameras_at_the_edges tiny_and_huge_boxes lights_along_every_axis
-         small_and_odd_grids hdr_light_to_exr_and_png)
+         small_and_odd_grids light_paths_and_stopping hdr_light_to_exr_and_png)
 
 nb_program(alloc test_alloc.c)
 nb_cases(alloc alloc CASES procedural_run header_run)

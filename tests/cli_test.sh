@@ -46,7 +46,8 @@ done
 # A missing value, for every option that takes one.
 for opt in --mode --steps --light-steps --absorption --scattering --light-color --ambient \
            --background --shadow-lod --composite --width --height --distance --pitch --yaw --fov \
-           --light-time --light-dir --volume --kernel --threads --tile -o; do
+           --light-time --light-dir --volume --kernel --threads --tile -o --light \
+           --min-transmittance; do
     expect 2 "$opt"
 done
 expect 2 --steps 0
@@ -64,6 +65,11 @@ expect 2 --light-dir 0,0,0
 expect 2 --light-dir 1,2
 expect 2 --background 1,2,3,4
 expect 2 --composite nice
+expect 2 --light deep-fried
+expect 2 --light ""
+expect 2 --min-transmittance -0.1
+expect 2 --min-transmittance 1.5
+expect 2 --min-transmittance nan
 expect 2 --kernel avx9
 expect 2 --volume ""
 expect 2 --scattering 1,2,3            # per-channel needs mode 7
@@ -87,6 +93,8 @@ expect 0 --mode 4 --absorption 0 --shadow-lod 0 --light-dir -1,0,0 --ambient 0
 expect 0
 expect 0 --mode 7 --scattering 1,2,3 --composite physical --light-dir 0,1,0 --kernel reference
 expect 0 --mode 5 --shadow-lod 1.5 --threads 0 --tile 3 --fov 60 --pitch -10 --yaw 45 --distance 0.5
+expect 0 --mode 6 --light volume --min-transmittance 0.01 --width 8 --height 6
+expect 0 --mode 7 --light volume --scattering 1,2,3 --min-transmittance 1 --width 8 --height 6
 expect 0 --mode 1 -o out.png
 [ -s out.png ] || { echo "FAIL: no image"; fails=$((fails + 1)); }
 # --help: exit 0, and it names every long option the parser takes.
@@ -94,7 +102,7 @@ checked=$((checked + 1))
 if ! "$nimbus" render --help >help.txt; then echo "FAIL: --help exit code"; fails=$((fails + 1)); fi
 for opt in mode steps light-steps absorption scattering light-color ambient background shadow-lod \
            composite width height distance pitch yaw fov light-time light-dir volume kernel \
-           threads tile output quiet help trace cost-map; do
+           threads tile output quiet help trace cost-map light min-transmittance; do
     grep -q -- "--$opt" help.txt || { echo "FAIL: --help does not mention --$opt"; fails=$((fails + 1)); }
 done
 grep -q -- "--timings" help.txt || { echo "FAIL: --help does not mention --timings"; fails=$((fails + 1)); }

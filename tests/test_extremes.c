@@ -17,6 +17,8 @@ typedef struct xcase {
     double L[3];                  /* all 0: the default light                */
     const nb_volume *vol;
     double bound;
+    nb_light_path light;          /* 0: march                                */
+    double T;                     /* min transmittance (0: off)              */
 } xcase;
 
 static int finite_image(const float *px, int n)
@@ -43,6 +45,8 @@ static void scene_of(const xcase *x, nb_scene *s)
     if (x->L[0] || x->L[1] || x->L[2])
         memcpy(s->light_dir, x->L, sizeof s->light_dir);
     s->shadow_lod = x->lod;
+    s->light = x->light;
+    s->min_transmittance = x->T;
     if (!isnan(x->distance)) s->distance = x->distance;
     if (!isnan(x->pitch)) s->pitch = x->pitch;
     if (!isnan(x->yaw)) s->yaw = x->yaw;
@@ -118,7 +122,7 @@ static void coefficients(void)
              * ~6e-8 absolute error then moves a step's colour x e^-x, x =
              * sigma rho dt, by up to ~1e-3.  Conditioning, not rounding. */
             xcase x = { name, modes[m], 0, 0, 0, 0, m ? 0 : sig[i], m ? sig[i] : 0, 0, 0, DEF,
-                        { 0 }, v, sig[i] >= 1e6 ? 2e-3 : 1.0 / 4096 };
+                        { 0 }, v, sig[i] >= 1e6 ? 2e-3 : 1.0 / 4096, NB_LIGHT_MARCH, 0 };
             free(run(&x));
         }
     }
@@ -135,10 +139,10 @@ static void step_counts(void)
     char name[96];
     for (int i = 0; i < 6; i++) {
         snprintf(name, sizeof name, "stage 5, N %d, M %d", ns[i][0], ns[i][1]);
-        xcase x = { name, 5, ns[i][0], ns[i][1], 8, 6, 0, 0, 0, 0, DEF, { 0 }, v, 1.0 / 4096 };
+        xcase x = { name, 5, ns[i][0], ns[i][1], 8, 6, 0, 0, 0, 0, DEF, { 0 }, v, 1.0 / 4096, NB_LIGHT_MARCH, 0 };
         free(run(&x));
         snprintf(name, sizeof name, "stage 4, N %d", ns[i][0]);
-        xcase y = { name, 4, ns[i][0], 0, 8, 6, 0, 0, 0, 0, DEF, { 0 }, v, 1.0 / 4096 };
+        xcase y = { name, 4, ns[i][0], 0, 8, 6, 0, 0, 0, 0, DEF, { 0 }, v, 1.0 / 4096, NB_LIGHT_MARCH, 0 };
         free(run(&y));
     }
     nb_volume_destroy(v);
@@ -192,7 +196,7 @@ static void empty_and_full_grids(void)
     for (int mode = 3; mode <= 7; mode++) {
         char name[64];
         snprintf(name, sizeof name, "all-zero grid, stage %d", mode);
-        xcase x = { name, mode, 0, 0, 0, 0, 0, 0, 0, 0, DEF, { 0 }, zero, 0 };
+        xcase x = { name, mode, 0, 0, 0, 0, 0, 0, 0, 0, DEF, { 0 }, zero, 0, NB_LIGHT_MARCH, 0 };
         float *ref = run(&x);
         /* nothing there: exactly the background (stage 3 shows the density, 0) */
         for (int i = 0; ref && mode >= 4 && i < 24 * 18; i++)
@@ -200,7 +204,7 @@ static void empty_and_full_grids(void)
                   "%s: pixel %d is not the background", name, i);
         free(ref);
         snprintf(name, sizeof name, "all-255 grid, stage %d", mode);
-        xcase y = { name, mode, 0, 0, 0, 0, 0, 0, 0, 0, DEF, { 0 }, full, 1.0 / 4096 };
+        xcase y = { name, mode, 0, 0, 0, 0, 0, 0, 0, 0, DEF, { 0 }, full, 1.0 / 4096, NB_LIGHT_MARCH, 0 };
         free(run(&y));
     }
     nb_volume_destroy(zero);
@@ -253,7 +257,7 @@ static void cameras_at_the_edges(void)
             char name[96];
             snprintf(name, sizeof name, "%s, stage %d", cams[i].name, mode);
             xcase x = { name, mode, 0, 0, 25, 19, 0, 0, 0, 0, cams[i].d, cams[i].p, cams[i].y,
-                        cams[i].f, { 0 }, v, 1.0 / 4096 };
+                        cams[i].f, { 0 }, v, 1.0 / 4096, NB_LIGHT_MARCH, 0 };
             free(run(&x));
         }
     }
@@ -270,7 +274,7 @@ static void tiny_and_huge_boxes(void)
         snprintf(name, sizeof name, "box of size %g, stage 5", sizes[i]);
         /* the same optical depths at every scale: sigma / size */
         xcase x = { name, 5, 0, 0, 0, 0, 0, 4 / sizes[i], 0, 0, 1.25 * sizes[i], NAN, NAN, NAN,
-                    { 0 }, v, 1.0 / 4096 };
+                    { 0 }, v, 1.0 / 4096, NB_LIGHT_MARCH, 0 };
         free(run(&x));
         nb_volume_destroy(v);
     }
@@ -286,7 +290,7 @@ static void lights_along_every_axis(void)
         char name[96];
         snprintf(name, sizeof name, "light (%g, %g, %g), axis-parallel view", Ls[i][0], Ls[i][1], Ls[i][2]);
         xcase x = { name, 6, 0, 0, 25, 19, 0, 0, 0, 0, 3, 0, 0, PI / 2,
-                    { Ls[i][0], Ls[i][1], Ls[i][2] }, v, 1.0 / 4096 };
+                    { Ls[i][0], Ls[i][1], Ls[i][2] }, v, 1.0 / 4096, NB_LIGHT_MARCH, 0 };
         free(run(&x));
     }
     nb_volume_destroy(v);
@@ -302,7 +306,7 @@ static void small_and_odd_grids(void)
         for (int l = 0; l < 4; l++) {
             char name[96];
             snprintf(name, sizeof name, "%dx%dx%d grid, shadow LOD %g", sz[i][0], sz[i][1], sz[i][2], lods[l]);
-            xcase x = { name, 5, 0, 0, 0, 0, 0, 0, 0, lods[l], DEF, { 0 }, v, 1.0 / 4096 };
+            xcase x = { name, 5, 0, 0, 0, 0, 0, 0, 0, lods[l], DEF, { 0 }, v, 1.0 / 4096, NB_LIGHT_MARCH, 0 };
             free(run(&x));
         }
         nb_volume_destroy(v);
@@ -310,6 +314,47 @@ static void small_and_odd_grids(void)
 }
 
 /* HDR light: EXR keeps values far above 1 (no overflow), PNG clamps. */
+/* The light volume on the smallest grids and along every axis, and early
+ * termination at its extremes, against the reference taking the same path. */
+static void light_paths_and_stopping(void)
+{
+    header();
+    const int sz[][3] = { { 1, 1, 1 }, { 2, 1, 3 }, { 5, 3, 7 }, { 33, 20, 9 } };
+    const double Ls[][3] = { { 1, 0, 0 }, { -1, 0, 0 }, { 0, 1, 0 }, { 0, -1, 0 }, { 0, 0, 1 },
+                             { 0, 0, -1 }, { 1, 1e-6, 0 } };
+    for (int i = 0; i < 4; i++) {
+        nb_volume *v = vol_fill(sz[i][0], sz[i][1], sz[i][2], -1, 1);
+        for (int l = 0; l < 7; l++) {
+            char name[128];
+            snprintf(name, sizeof name, "light volume, %dx%dx%d grid, light (%g, %g, %g)", sz[i][0],
+                     sz[i][1], sz[i][2], Ls[l][0], Ls[l][1], Ls[l][2]);
+            xcase x = { name, 6, 0, 0, 0, 0, 0, 0, 0, 0, DEF, { Ls[l][0], Ls[l][1], Ls[l][2] },
+                        v, 1.0 / 4096, NB_LIGHT_VOLUME, 0 };
+            free(run(&x));
+        }
+        xcase x = { "light volume, shadow LOD 1.5", 7, 0, 0, 0, 0, 0, 0, 0, 1.5, DEF, { 0 }, v,
+                    1.0 / 4096, NB_LIGHT_VOLUME, 0 };
+        free(run(&x));
+        nb_volume_destroy(v);
+    }
+    nb_volume *v = vol_fill(24, 17, 21, -1, 1);
+    const double Ts[] = { 1e-30, 0.999 };
+    for (int t = 0; t < 2; t++)
+        for (int mode = 4; mode <= 7; mode++) {
+            const double sigmas[] = { 0, 1e-6, 1e5 };
+            for (int g = 0; g < 3; g++) {
+                char name[96];
+                snprintf(name, sizeof name, "min transmittance %g, stage %d, sigma %g", Ts[t], mode,
+                         sigmas[g]);
+                xcase x = { name, mode, 0, 0, 0, 0, mode == 4 ? sigmas[g] : 0,
+                            mode > 4 ? sigmas[g] : 0, 0, 0, DEF, { 0 }, v, 1.0 / 4096,
+                            NB_LIGHT_MARCH, Ts[t] };
+                free(run(&x));
+            }
+        }
+    nb_volume_destroy(v);
+}
+
 static void hdr_light_to_exr_and_png(void)
 {
     nb_volume *v;
@@ -354,6 +399,7 @@ static const nb_case cases[] = {
     { "tiny_and_huge_boxes", tiny_and_huge_boxes },
     { "lights_along_every_axis", lights_along_every_axis },
     { "small_and_odd_grids", small_and_odd_grids },
+    { "light_paths_and_stopping", light_paths_and_stopping },
     { "hdr_light_to_exr_and_png", hdr_light_to_exr_and_png },
 };
 NB_TEST_MAIN(cases)
