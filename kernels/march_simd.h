@@ -251,7 +251,7 @@ INLINE vf march_sample(const nb_klevel *l, const vf p[3], const stepping *st, un
  * lanes in mask need it (the others may get any finite value); fetches
  * are counted in *fetched. */
 INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset,
-                      unsigned mask, unsigned *fetched)
+                      unsigned mask, unsigned *fetched, const vf *rho)
 {
     vf sL = vf_set1(INFINITY);
     for (int a = 0; a < 3; a++)
@@ -297,7 +297,24 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         }
         j = next;
     }
-    return vf_mul(vf_add(sum, part), ds);
+    vf depth = vf_mul(vf_add(sum, part), ds);
+    if (ks->step_integral) {
+        /* Passes: M samples at offset u in each step err by ds (u - 1/2)
+         * (f(sL) - f(0)) to first order (Euler-Maclaurin), a random error of
+         * one step's depth whose e^-sigma x is too bright on average (Jensen);
+         * take it off.  What is left is second order, and u = 1/2 (the
+         * midpoints) is unchanged.  f(0) at level 0 is the view sample's
+         * density rho.  (The one or two fetches are not counted: the
+         * samples of the integral are the M.) */
+        vf qe[3];
+        for (int a = 0; a < 3; a++)
+            qe[a] = vf_fma(sL, L[a], p[a]);
+        const vf f0 = LOD == 0 && rho ? *rho : sample_lod(ks, LOD, p);
+        const vf fL = sample_lod(ks, LOD, qe);
+        depth = vf_fma(vf_mul(ds, vf_sub(offset, vf_set1(0.5f))), vf_sub(f0, fL), depth);
+        depth = vf_max(depth, vf_set1(0.0f));
+    }
+    return depth;
 }
 
 INLINE vf opacity(vf tau)
@@ -472,7 +489,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         depth = fetch(&ks->light, ic, fc);
         m->fetched_light++;
     } else {
-        depth = light_depth(ks, LOD, p, pk->light, dense, &m->fetched_light);
+        depth = light_depth(ks, LOD, p, pk->light, dense, &m->fetched_light, &rho);
     }
     for (int c = 0; c < nch; c++) {
         if (!ks->step_integral) /* docs/spec.md: e^-tau with the step's own depth in it */
@@ -686,9 +703,9 @@ static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)
                 c[a][k] = pts[base + k < n ? base + k : base][a];
         const vf p[3] = { vf_load(c[0]), vf_load(c[1]), vf_load(c[2]) }, mid = vf_set1(0.5f);
         unsigned fetched = 0;
-        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched)
-               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched)
-                                   : light_depth(ks, 2, p, mid, all, &fetched);
+        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched, NULL)
+               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched, NULL)
+                                   : light_depth(ks, 2, p, mid, all, &fetched, NULL);
         float o[W];
         vf_store(o, v);
         for (int k = 0; k < W && base + k < n; k++)

@@ -127,7 +127,14 @@ static double ref_light_integral(const nb_kscene *ks, const double p[3], double 
         double s = (j + offset) * ds, q[3] = { p[0] + s * L[0], p[1] + s * L[1], p[2] + s * L[2] };
         sum += ref_sample_lod(ks->level, ks->nlevels, lod, q);
     }
-    return sum * ds;
+    if (!ks->step_integral)
+        return sum * ds;
+    /* passes: less the offset rule's first-order error (march_simd.h) */
+    const double qe[3] = { p[0] + sL * L[0], p[1] + sL * L[1], p[2] + sL * L[2] };
+    const double f0 = ref_sample_lod(ks->level, ks->nlevels, lod, p);
+    const double fL = ref_sample_lod(ks->level, ks->nlevels, lod, qe);
+    const double depth = sum * ds + ds * (offset - 0.5) * (f0 - fL);
+    return depth > 0 ? depth : 0;
 }
 
 /* The march of one camera ray: docs/spec.md's stages 1..7 and compositing. */
