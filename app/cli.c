@@ -50,7 +50,9 @@ static const char usage[] =
     "                       (default: M samples toward the light at every view sample,\n"
     "                       the practice's) or volume (the same light rays from the\n"
     "                       grid's texel centres, baked once, read trilinearly: two\n"
-    "                       fetches a step instead of 1 + M)\n"
+    "                       fetches a step instead of 1 + M) or deep (a deep shadow\n"
+    "                       map: one ray per light-aligned texel column, a sample a\n"
+    "                       texel: the converged light, whatever M)\n"
     "  --min-transmittance T  stop a view ray once its transmittance is below T (default\n"
     "                       0: never); adds at most T times what the rest of the ray\n"
     "                       could still add (docs/conventions.md)\n"
@@ -371,8 +373,10 @@ static int parse_one(int o, const char *arg, nb_cli *c)
             g->v.light = NB_LIGHT_MARCH;
         else if (!strcmp(arg, "volume"))
             g->v.light = NB_LIGHT_VOLUME;
+        else if (!strcmp(arg, "deep"))
+            g->v.light = NB_LIGHT_DEEP;
         else
-            return bad("--light", arg, "march or volume");
+            return bad("--light", arg, "march, volume or deep");
         return 0;
     case O_LDIR:
         if (parse_rgb("--light-dir", arg, -NB_VALUE_MAX, NB_VALUE_MAX, g->v.light_dir, 0))

@@ -99,15 +99,26 @@ void nb_kscene_lod(nb_kscene *ks, double lod)
     }
 }
 
+void nb_klevel_prepare(nb_klevel *l)
+{
+    for (int a = 0; a < 3; a++) {
+        l->fscale[a] = (float)l->scale[a];
+        l->foffset[a] = (float)l->offset[a];
+        l->fnmax[a] = (float)(l->n[a] - 1);
+        l->imax[a] = l->n[a] > 1 ? l->n[a] - 2 : 0;
+    }
+    l->fvscale = (float)l->vscale;
+    l->sx = l->n[0] > 1;
+    l->sy = l->n[1] > 1 ? l->n[0] : 0;
+    l->sz = l->n[2] > 1 ? l->n[0] * l->n[1] : 0;
+}
+
 void nb_kscene_prepare(nb_kscene *ks)
 {
     for (int i = 0; i < ks->nlevels; i++) {
         nb_klevel *l = &ks->level[i];
+        nb_klevel_prepare(l);
         for (int a = 0; a < 3; a++) {
-            l->fscale[a] = (float)l->scale[a];
-            l->foffset[a] = (float)l->offset[a];
-            l->fnmax[a] = (float)(l->n[a] - 1);
-            l->imax[a] = l->n[a] > 1 ? l->n[a] - 2 : 0;
             /* A coordinate x = p scale + offset, p = o + t d, carries a few
              * float roundings of p scale, offset and x: 2^-20 of their sizes
              * (8 ulps) bounds them, with a sixty-fourth of a texel on top. */
@@ -115,10 +126,6 @@ void nb_kscene_prepare(nb_kscene *ks)
                          fabs(l->offset[a]) + l->n[a];
             l->fmargin[a] = (float)(1.0 / 64 + big * 0x1p-20);
         }
-        l->fvscale = (float)l->vscale;
-        l->sx = l->n[0] > 1;
-        l->sy = l->n[1] > 1 ? l->n[0] : 0;
-        l->sz = l->n[2] > 1 ? l->n[0] * l->n[1] : 0;
     }
     nb_kscene_lod(ks, ks->shadow_lod);
     const double inv4pi = 1.0 / (4.0 * 3.14159265358979323846);
@@ -134,6 +141,9 @@ void nb_kscene_prepare(nb_kscene *ks)
         ks->fbackground[c] = (float)ks->background[c];
     }
     ks->fsigma_a = (float)ks->sigma_a[0];
+    for (int k = 0; k < 3; k++)
+        for (int a = 0; a < 4; a++)
+            ks->flight_xf[k][a] = (float)ks->light_xf[k][a];
     ks->stops = ks->min_transmittance > 0;
     ks->stop_tau = ks->stops ? -log(ks->min_transmittance) : INFINITY;
     ks->fstop_tau = (float)ks->stop_tau;

@@ -64,8 +64,14 @@ typedef struct nb_kscene {
                                          light's optical depth, in units of
                                          sigma_t, from `light` at the view
                                          sample (a light volume on level 0's
-                                         texel centres: same n and transform) */
-    nb_klevel light;                  /* float texels (f), when light_grid    */
+                                         texel centres: same n and transform);
+                                         2 from `light` at light_xf p (a deep
+                                         shadow map, aligned with the light) */
+    nb_klevel light;                  /* float texels (f), when light_grid;
+                                         for 2 its scale is 1, offset 0     */
+    double light_xf[3][4];            /* 2: texel coordinate k of world point
+                                         p: sum_a xf[k][a] p[a] + xf[k][3]   */
+    float flight_xf[3][4];
     double min_transmittance;         /* stages 4-7: a view ray stops once its
                                          transmittance is below this on every
                                          channel (0: never)                  */
@@ -87,6 +93,8 @@ typedef struct nb_kscene {
 
 /* Fills the derived fields; call after the others are set. */
 void nb_kscene_prepare(nb_kscene *ks);
+/* The same for one level (all but fmargin). */
+void nb_klevel_prepare(nb_klevel *l);
 /* Sets the shadow level of detail's derived fields for lod. */
 void nb_kscene_lod(nb_kscene *ks, double lod);
 

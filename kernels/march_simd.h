@@ -485,8 +485,19 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
      * a light volume shares the density's texel centres, so its fetch
      * reuses the sample's corners and fractions */
     vf depth;
-    if (GRID) {
+    if (GRID == 1) {
         depth = fetch(&ks->light, ic, fc);
+        m->fetched_light++;
+    } else if (GRID == 2) { /* the deep shadow map: its own, light-aligned texels */
+        vf q[3], raw[3], f[3];
+        vi li[3];
+        for (int k = 0; k < 3; k++)
+            q[k] = vf_fma(p[0], vf_set1(ks->flight_xf[k][0]),
+                          vf_fma(p[1], vf_set1(ks->flight_xf[k][1]),
+                                 vf_fma(p[2], vf_set1(ks->flight_xf[k][2]),
+                                        vf_set1(ks->flight_xf[k][3]))));
+        coords(&ks->light, q, raw, li, f);
+        depth = fetch(&ks->light, li, f);
         m->fetched_light++;
     } else {
         depth = light_depth(ks, LOD, p, pk->light, dense, &m->fetched_light, &rho);
@@ -580,14 +591,15 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
 
 /* One instance of march() per (stage, chromatic, shadow LOD, light grid)
  * it can meet, and the table that picks it: CHROMA only in stage 7, LOD
- * (0 level 0, 1 one level, 2 a blend: nb_kscene_lod) and GRID (a light
- * volume, baked at its own LOD) only in stages 5..7. */
+ * (0 level 0, 1 one level, 2 a blend: nb_kscene_lod) and GRID (1 a light
+ * volume, 2 a deep shadow map, each baked at its own LOD) only in stages
+ * 5..7. */
 #define VARIANTS(X)                                                                           \
     X(1, 0, 0, 0) X(2, 0, 0, 0) X(3, 0, 0, 0) X(4, 0, 0, 0)                                   \
-    X(5, 0, 0, 0) X(5, 0, 1, 0) X(5, 0, 2, 0) X(5, 0, 0, 1)                                   \
-    X(6, 0, 0, 0) X(6, 0, 1, 0) X(6, 0, 2, 0) X(6, 0, 0, 1)                                   \
-    X(7, 0, 0, 0) X(7, 0, 1, 0) X(7, 0, 2, 0) X(7, 0, 0, 1)                                   \
-    X(7, 1, 0, 0) X(7, 1, 1, 0) X(7, 1, 2, 0) X(7, 1, 0, 1)
+    X(5, 0, 0, 0) X(5, 0, 1, 0) X(5, 0, 2, 0) X(5, 0, 0, 1) X(5, 0, 0, 2)                     \
+    X(6, 0, 0, 0) X(6, 0, 1, 0) X(6, 0, 2, 0) X(6, 0, 0, 1) X(6, 0, 0, 2)                     \
+    X(7, 0, 0, 0) X(7, 0, 1, 0) X(7, 0, 2, 0) X(7, 0, 0, 1) X(7, 0, 0, 2)                     \
+    X(7, 1, 0, 0) X(7, 1, 1, 0) X(7, 1, 2, 0) X(7, 1, 0, 1) X(7, 1, 0, 2)
 #define INSTANCE(M, C, L, G)                                                                  \
     static void SIMD_NAME(march_##M##_##C##_##L##_##G)(const nb_kscene *ks, const packet *pk, \
                                                        vf out[4], nb_kstats *st,              \
@@ -601,13 +613,13 @@ VARIANTS(INSTANCE)
 typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *, uint32_t *);
 
 #define ENTRY(M, C, L, G) [M][C][L][G] = SIMD_NAME(march_##M##_##C##_##L##_##G),
-static const march_fn SIMD_NAME(variants)[8][2][3][2] = { VARIANTS(ENTRY) };
+static const march_fn SIMD_NAME(variants)[8][2][3][3] = { VARIANTS(ENTRY) };
 #undef ENTRY
 #undef VARIANTS
 
 static march_fn SIMD_NAME(choose)(const nb_kscene *ks)
 {
-    const int mode = ks->mode, scatters = mode >= 5, grid = scatters && ks->light_grid;
+    const int mode = ks->mode, scatters = mode >= 5, grid = scatters ? ks->light_grid : 0;
     return SIMD_NAME(variants)[mode][mode == 7 && ks->chromatic]
                               [scatters && !grid ? ks->lod_mode : 0][grid];
 }

@@ -219,8 +219,17 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
         for (int c = 0; c < nch; c++)
             tau[c] += sig_t[c] * rho * dt;
         /* a light volume: its grid, on level 0's texel centres (kernel.h) */
-        const double depth = ks->light_grid ? ref_sample_level(&ks->light, p)
-                                            : ref_light_integral(ks, p, light);
+        double depth;
+        if (ks->light_grid == 2) { /* a deep shadow map: light-aligned texels */
+            double q[3];
+            for (int k = 0; k < 3; k++)
+                q[k] = ks->light_xf[k][0] * p[0] + ks->light_xf[k][1] * p[1] +
+                       ks->light_xf[k][2] * p[2] + ks->light_xf[k][3];
+            depth = ref_sample_level(&ks->light, q);
+        } else {
+            depth = ks->light_grid ? ref_sample_level(&ks->light, p)
+                                   : ref_light_integral(ks, p, light);
+        }
         for (int c = 0; c < nch; c++)
             tauL[c] = sig_t[c] * depth;
         st->light += ks->light_grid ? 1u : (uint64_t)ks->light_steps;

@@ -34,7 +34,7 @@ static const char usage[] =
     "                  come from (the reference kernel always uses the slab)\n"
     "  --skip LIST     on (default), off, or on,off: skip the fetches of empty\n"
     "                  bricks, or fetch every sample (the same image)\n"
-    "  --light LIST    light paths, e.g. march,volume (default march)\n";
+    "  --light LIST    light paths, e.g. march,volume,deep (default march)\n";
 
 static int cmp_double(const void *a, const void *b)
 {
@@ -50,7 +50,7 @@ typedef struct options {
     int modes[MAX_LIST], nmodes, threads[MAX_LIST], nthreads, tiles[MAX_LIST], ntiles;
     int spps[MAX_LIST], nspp;
     int skips[2], nskip;
-    nb_light_path lights[2];
+    nb_light_path lights[3];
     int nlight;
     const char *kernels[MAX_LIST];
     int nkernels;
@@ -126,9 +126,11 @@ static int parse(int argc, char **argv, options *o)
             snprintf(buf, sizeof buf, "%s", optarg);
             o->nlight = 0;
             for (char *t = strtok(buf, ","); t && ok; t = strtok(NULL, ",")) {
-                ok = o->nlight < 2 && (!strcmp(t, "march") || !strcmp(t, "volume"));
+                ok = o->nlight < 3 && (!strcmp(t, "march") || !strcmp(t, "volume") ||
+                                       !strcmp(t, "deep"));
                 if (ok)
-                    o->lights[o->nlight++] = !strcmp(t, "volume") ? NB_LIGHT_VOLUME : NB_LIGHT_MARCH;
+                    o->lights[o->nlight++] = !strcmp(t, "volume") ? NB_LIGHT_VOLUME
+                                             : !strcmp(t, "deep") ? NB_LIGHT_DEEP : NB_LIGHT_MARCH;
             }
             ok = ok && o->nlight > 0;
             break;
@@ -236,8 +238,9 @@ static void print_table(config *cfg, int ncfg, int runs)
                 vs_one = y->ms[runs / 2] / med;
         }
         char light[32] = "march";
-        if (x->light == NB_LIGHT_VOLUME)
-            snprintf(light, sizeof light, "volume (%.1f ms)", x->light_ms);
+        if (x->light != NB_LIGHT_MARCH)
+            snprintf(light, sizeof light, "%s (%.1f ms)",
+                     x->light == NB_LIGHT_VOLUME ? "volume" : "deep", x->light_ms);
         printf("| %dx%d | %d | %d | %s | %d | %d | %s | %s | %.1f | %.1f | %.1f | %.3f | %.1f%% | ",
                x->width, x->height, x->mode, x->spp, x->kernel, x->threads, x->tile,
                x->skip ? "on" : "off", light, med, x->ms[0], x->ms[runs - 1], x->samples / (med * 1e6),

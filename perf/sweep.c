@@ -41,6 +41,8 @@ static const char usage[] =
     "  --m LIST         light steps to sweep (default 4,8,16,32)\n"
     "  --lod LIST       shadow levels of detail to sweep at N=64 M=16 (default 0,1,2)\n"
     "  --spp LIST       passes per pixel: the N x M sweep again for each (default 1)\n"
+    "  --light LIST     stages 5-7: light paths, e.g. march,volume,deep (default march):\n"
+    "                   the sweep again for each (deep: the N sweep, one M)\n"
     "  --composite R    course (default) or physical; physical stages 5-6 also get the\n"
     "                   scattered light's mean relative error and share within 2%\n"
     "  --tol T          convergence: max abs change between N and 2N (default 1e-3)\n"
@@ -185,21 +187,22 @@ static int converge(sweep *sw, nb_scene *sc, int *n, int cap, double tol, const 
 
 typedef struct point {
     int n, m, spp;
+    nb_light_path light;
     double lod, ms, ms_min, ms_max, gsps;
     errors e;
     int pareto;
 } point;
 
-static int measure(sweep *sw, int n, int m, double lod, int spp, point *p)
+static int measure(sweep *sw, int n, int m, double lod, int spp, nb_light_path light, point *p)
 {
     nb_scene sc = sw->base;
-    sc.steps = n, sc.light_steps = m, sc.shadow_lod = lod, sc.spp = spp;
+    sc.steps = n, sc.light_steps = m, sc.shadow_lod = lod, sc.spp = spp, sc.light = light;
     double t[64];
     nb_frame_stats fs;
     if (frame(&sc, sw->kernel, sw->threads, sw->runs, sw->img, t, &fs))
         return -1;
     qsort(t, (size_t)sw->runs, sizeof t[0], cmp);
-    *p = (point){ n, m, spp, lod, t[sw->runs / 2], t[0], t[sw->runs - 1],
+    *p = (point){ n, m, spp, light, lod, t[sw->runs / 2], t[0], t[sw->runs - 1],
                   (fs.view_samples + fs.light_samples) / (t[sw->runs / 2] * 1e6),
                   compare(sw->img, sw->ref, sc.width * sc.height, NULL), 0 };
     scattered_errors(&sc, sw->img, sw->ref, sc.width * sc.height, &p->e);
@@ -251,19 +254,29 @@ static int write_plot(const char *dir, const point *p, int n, const char *title)
     for (int i = 0; i < k; i++)
         fprintf(pf, "%.4f,%.6g\n", p[order[i]].ms, p[order[i]].e.rms);
     fclose(pf);
-    fprintf(f, "plot '%s/sweep.csv' every ::1 using ($3==0&&$12==1?$4:1/0):9 with points pt 7 ps 1.2 "
+    /* column 15, the light path: 0 march, 1 volume, 2 deep */
+    fprintf(f, "plot '%s/sweep.csv' every ::1 using ($3==0&&$12==1&&$15==0?$4:1/0):9 with points pt 7 ps 1.2 "
                "lc rgb '#3060c0' title 'N x M', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($3==0&&$12==1?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($2))) "
+               "     '%s/sweep.csv' every ::1 using ($3==0&&$12==1&&$15==0?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($2))) "
                "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
-               "     '%s/sweep.csv' every ::1 using ($12>1?$4:1/0):9 with points pt 9 ps 1.3 "
+               "     '%s/sweep.csv' every ::1 using ($12>1&&$15==0?$4:1/0):9 with points pt 9 ps 1.3 "
                "lc rgb '#a030a0' title 'N x M x K passes', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($12>1?$4:1/0):9:(sprintf('%%d/%%d/%%d', int($1), int($2), int($12))) "
+               "     '%s/sweep.csv' every ::1 using ($12>1&&$15==0?$4:1/0):9:(sprintf('%%d/%%d/%%d', int($1), int($2), int($12))) "
                "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
+               "     '%s/sweep.csv' every ::1 using ($15==1?$4:1/0):9 with points pt 13 ps 1.3 "
+               "lc rgb '#c08000' title 'light volume', \\\n"
+               "     '%s/sweep.csv' every ::1 using ($15==1?$4:1/0):9:(sprintf('%%d/%%d/%%d', int($1), int($2), int($12))) "
+               "with labels offset 0.6,-0.6 font ',8' notitle, \\\n"
+               "     '%s/sweep.csv' every ::1 using ($15==2?$4:1/0):9 with points pt 11 ps 1.3 "
+               "lc rgb '#008080' title 'deep shadow map', \\\n"
+               "     '%s/sweep.csv' every ::1 using ($15==2?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($12))) "
+               "with labels offset 0.6,-0.6 font ',8' notitle, \\\n"
                "     '%s' using 1:2 with lines lw 2 lc rgb '#d04020' title 'Pareto front', \\\n"
                "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9 with points pt 5 ps 1.4 "
                "lc rgb '#20a040' title 'shadow LOD (64/16)', \\\n"
                "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %%g', $3)) "
-               "with labels offset 0.6,-0.6 font ',8' notitle\n", dir, dir, dir, dir, front, dir, dir);
+               "with labels offset 0.6,-0.6 font ',8' notitle\n", dir, dir, dir, dir, dir, dir, dir, dir,
+            front, dir, dir);
     fclose(f);
     char cmd[1200];
     snprintf(cmd, sizeof cmd, "gnuplot '%s' 2>&1", path);
@@ -341,6 +354,8 @@ typedef struct options {
     int mode, w, h, ns[16], nn, ms[16], nm, ref_n, ref_m, hn, hm, scaling;
     double lods[8], tol;
     int nl, spps[8], nspp, physical;
+    nb_light_path lights[3];
+    int nlight;
 } options;
 
 /* 0 to go on, 1 after --help, 2 after a usage message. */
@@ -349,14 +364,15 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
     *o = (options){ .volume = "procedural", .out = ".", .mode = 5, .w = 320, .h = 240,
                     .ns = { 8, 16, 32, 64, 128, 256 }, .nn = 6, .ms = { 4, 8, 16, 32 }, .nm = 4,
                     .hn = 64, .hm = 16, .lods = { 0, 1, 2 }, .nl = 3, .tol = 1e-3,
-                    .spps = { 1 }, .nspp = 1 };
+                    .spps = { 1 }, .nspp = 1, .nlight = 1 };
     static const struct option opts[] = {
         { "volume", 1, 0, 'v' }, { "mode", 1, 0, 'k' }, { "size", 1, 0, 's' },
         { "kernel", 1, 0, 'K' }, { "threads", 1, 0, 't' }, { "runs", 1, 0, 'r' },
         { "n", 1, 0, 'n' }, { "m", 1, 0, 'm' }, { "lod", 1, 0, 'l' }, { "tol", 1, 0, 'T' },
         { "ref-n", 1, 0, 'N' }, { "ref-m", 1, 0, 'M' }, { "heatmap", 1, 0, 'H' },
         { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "spp", 1, 0, 'P' },
-        { "composite", 1, 0, 'C' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
+        { "composite", 1, 0, 'C' }, { "light", 1, 0, 'L' }, { "help", 0, 0, 'h' },
+        { 0, 0, 0, 0 },
     };
     int one[1], size[1][2];
     double tol[1];
@@ -394,6 +410,20 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
             for (int i = 0; ok && i < o->nspp; i++)
                 ok = o->spps[i] >= 1 && o->spps[i] <= NB_SPP_MAX;
             break;
+        case 'L': {
+            char buf[64];
+            snprintf(buf, sizeof buf, "%s", optarg);
+            o->nlight = 0;
+            for (char *t = strtok(buf, ","); t && ok; t = strtok(NULL, ",")) {
+                ok = o->nlight < 3 && (!strcmp(t, "march") || !strcmp(t, "volume") ||
+                                       !strcmp(t, "deep"));
+                if (ok)
+                    o->lights[o->nlight++] = !strcmp(t, "volume") ? NB_LIGHT_VOLUME
+                                             : !strcmp(t, "deep") ? NB_LIGHT_DEEP : NB_LIGHT_MARCH;
+            }
+            ok = ok && o->nlight > 0;
+            break;
+        }
         case 'C':
             ok = !strcmp(optarg, "course") || !strcmp(optarg, "physical");
             o->physical = !strcmp(optarg, "physical");
@@ -430,14 +460,20 @@ static int reference(sweep *sw, const options *o, nb_scene *rs)
 static int sweep_points(sweep *sw, const options *o, point *pts)
 {
     int np = 0;
-    for (int k = 0; k < o->nspp; k++)
-        for (int i = 0; i < o->nn; i++)
-            for (int j = 0; j < (o->mode >= 5 ? o->nm : 1); j++)
-                if (measure(sw, o->ns[i], o->mode >= 5 ? o->ms[j] : 16, 0, o->spps[k], &pts[np++]))
-                    return -1;
+    for (int g = 0; g < (o->mode >= 5 ? o->nlight : 1); g++)
+        for (int k = 0; k < o->nspp; k++)
+            for (int i = 0; i < o->nn; i++)
+                for (int j = 0; j < (o->mode >= 5 ? o->nm : 1); j++) {
+                    /* a deep shadow map's light does not depend on M: one M */
+                    if (o->lights[g] == NB_LIGHT_DEEP && j > 0)
+                        continue;
+                    if (measure(sw, o->ns[i], o->mode >= 5 ? o->ms[j] : 16, 0, o->spps[k],
+                                o->mode >= 5 ? o->lights[g] : NB_LIGHT_MARCH, &pts[np++]))
+                        return -1;
+                }
     mark_pareto(pts, np);
     for (int i = 0; i < o->nl && o->mode >= 5; i++)
-        if (o->lods[i] > 0 && measure(sw, 64, 16, o->lods[i], 1, &pts[np++]))
+        if (o->lods[i] > 0 && measure(sw, 64, 16, o->lods[i], 1, NB_LIGHT_MARCH, &pts[np++]))
             return -1;
     return np;
 }
@@ -454,17 +490,19 @@ static int write_points(const options *o, const point *pts, int np, const nb_sce
         return -1;
     }
     fprintf(csv, "N,M,lod,ms_median,ms_min,ms_max,gsamples_per_s,max_abs_error,rms_error,psnr_db,"
-                 "pareto,spp,scattered_mean_rel_error,scattered_within_2pct\n");
-    printf("\n| N | M | K | LOD | ms (median) | min | max | G samples/s | max abs error | RMS error | "
-           "PSNR dB | scattered: mean rel. error | within 2%% | Pareto |\n"
-           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n");
+                 "pareto,spp,scattered_mean_rel_error,scattered_within_2pct,light\n");
+    printf("\n| N | M | K | LOD | light | ms (median) | min | max | G samples/s | max abs error | "
+           "RMS error | PSNR dB | scattered: mean rel. error | within 2%% | Pareto |\n"
+           "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n");
+    static const char *const lights[] = { "march", "volume", "deep" };
     for (int i = 0; i < np; i++) {
         const point *p = &pts[i];
-        fprintf(csv, "%d,%d,%g,%.3f,%.3f,%.3f,%.4f,%.6g,%.6g,%.2f,%d,%d,%.6g,%.4f\n", p->n, p->m,
-                p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
-                p->pareto, p->spp, p->e.mre, p->e.within2);
-        printf("| %d | %d | %d | %g | %.2f | %.2f | %.2f | %.3f | %.2e | %.2e | %.1f | ", p->n, p->m,
-               p->spp, p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr);
+        fprintf(csv, "%d,%d,%g,%.3f,%.3f,%.3f,%.4f,%.6g,%.6g,%.2f,%d,%d,%.6g,%.4f,%d\n", p->n,
+                p->m, p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
+                p->pareto, p->spp, p->e.mre, p->e.within2, (int)p->light);
+        printf("| %d | %d | %d | %g | %s | %.2f | %.2f | %.2f | %.3f | %.2e | %.2e | %.1f | ", p->n,
+               p->m, p->spp, p->lod, lights[p->light], p->ms, p->ms_min, p->ms_max, p->gsps,
+               p->e.max, p->e.rms, p->e.psnr);
         if (isnan(p->e.mre))
             printf("- | - | %s |\n", p->pareto ? "*" : "");
         else
@@ -492,7 +530,7 @@ static int heatmap(sweep *sw, const options *o)
 {
     point hp;
     float *heat = malloc((size_t)o->w * o->h * sizeof *heat);
-    if (!heat || measure(sw, o->hn, o->hm, 0, 1, &hp) != 0) {
+    if (!heat || measure(sw, o->hn, o->hm, 0, 1, NB_LIGHT_MARCH, &hp) != 0) {
         free(heat);
         return -1;
     }
@@ -520,7 +558,7 @@ int main(int argc, char **argv)
     size_t px = o.scaling ? (size_t)1920 * 1080 : (size_t)o.w * o.h;
     sw.ref = malloc(px * 4 * sizeof(float));
     sw.img = malloc(px * 4 * sizeof(float));
-    point *pts = calloc((size_t)(o.nn * o.nm * o.nspp + o.nl), sizeof *pts);
+    point *pts = calloc((size_t)(o.nn * o.nm * o.nspp * o.nlight + o.nl), sizeof *pts);
     rc = 1;
     if (!sw.ref || !sw.img || !pts) {
         fprintf(stderr, "nimbus-sweep: out of memory\n");

@@ -380,6 +380,109 @@ static void bake_slice(void *ctx, int z, int worker)
     }
 }
 
+/* ---- the deep shadow map ---------------------------------------------------
+
+ * A grid aligned with the light: axes e1, e2 across it and L along it,
+ * texels h apart (level 0's finest spacing), over the box's extent in those
+ * axes.  Each column (one light ray) is marched once from the light's side,
+ * a sample a texel, and each texel keeps the running optical depth from it
+ * to the box's exit (trapezoids between samples; 0 outside the box).  The
+ * depths come from one ray each, never resampled from slice to slice, so
+ * nothing blurs along the light. */
+typedef struct deep_bake {
+    const nb_kscene *ks;
+    const nb_kernel *kernel;
+    float *grid;
+    int n[3];
+    double h, e[3][3], lo[3]; /* e[0], e[1] across, e[2] = L; lo: the grid's origin */
+} deep_bake;
+
+enum { DEEP_BATCH = 256, DEEP_TEXELS_MAX = 1 << 27 };
+
+/* Task j: the columns (i, j), i = 0 .. n[0] - 1. */
+static void bake_deep_row(void *ctx, int j, int worker)
+{
+    (void)worker;
+    const deep_bake *b = ctx;
+    const nb_kscene *ks = b->ks;
+    const int nc = b->n[2];
+    const size_t plane = (size_t)b->n[0] * b->n[1];
+    float pts[DEEP_BATCH][3], rho[DEEP_BATCH];
+    for (int i = 0; i < b->n[0]; i++) {
+        float *col = b->grid + i + (size_t)b->n[0] * j; /* texel k at col[k * plane] */
+        double o[3], t0, t1;
+        for (int a = 0; a < 3; a++)
+            o[a] = (b->lo[0] + i * b->h) * b->e[0][a] + (b->lo[1] + j * b->h) * b->e[1][a] +
+                   b->lo[2] * b->e[2][a];
+        /* the column's part in the box: texels k with t0 <= k h <= t1 */
+        int inside = nb_slab_ref(o, b->e[2], ks->bmin, ks->bmax, &t0, &t1);
+        int k0 = inside ? (int)ceil(t0 / b->h) : nc, k1 = inside ? (int)floor(t1 / b->h) : -1;
+        k0 = k0 < 0 ? 0 : k0;
+        k1 = k1 > nc - 1 ? nc - 1 : k1;
+        double depth = 0, prev = 0; /* from the top down: the exit is depth 0 */
+        for (int k = nc - 1; k > k1; k--)
+            col[k * plane] = 0.0f;
+        for (int top = k1; top >= k0; top -= DEEP_BATCH) {
+            int n = top - k0 + 1 < DEEP_BATCH ? top - k0 + 1 : DEEP_BATCH;
+            for (int q = 0; q < n; q++)
+                for (int a = 0; a < 3; a++)
+                    pts[q][a] = (float)(o[a] + (top - q) * b->h * b->e[2][a]);
+            b->kernel->sample(ks, (float)ks->shadow_lod, n, (const float(*)[3])pts, rho);
+            for (int q = 0; q < n; q++) {
+                depth += b->h * 0.5 * (prev + rho[q]);
+                prev = rho[q];
+                col[(size_t)(top - q) * plane] = (float)depth;
+            }
+        }
+        depth += b->h * 0.5 * prev; /* out of the box, the density is 0 */
+        for (int k = k0 - 1; k >= 0; k--)
+            col[k * plane] = (float)depth;
+    }
+}
+
+/* The deep map's axes, extent and size for the box and light of ks. */
+static void deep_layout(const nb_kscene *ks, const nb_klevel *l0, deep_bake *b)
+{
+    const double *L = ks->light_dir;
+    int least = 0; /* the axis L leans on least: a helper for e1 */
+    for (int a = 1; a < 3; a++)
+        least = fabs(L[a]) < fabs(L[least]) ? a : least;
+    double u[3] = { 0, 0, 0 }, e1[3], n1 = 0;
+    u[least] = 1;
+    for (int a = 0; a < 3; a++) {
+        e1[a] = L[(a + 1) % 3] * u[(a + 2) % 3] - L[(a + 2) % 3] * u[(a + 1) % 3];
+        n1 += e1[a] * e1[a];
+    }
+    for (int a = 0; a < 3; a++) {
+        b->e[0][a] = e1[a] / sqrt(n1);
+        b->e[2][a] = L[a];
+    }
+    for (int a = 0; a < 3; a++)
+        b->e[1][a] = L[(a + 1) % 3] * b->e[0][(a + 2) % 3] - L[(a + 2) % 3] * b->e[0][(a + 1) % 3];
+    b->h = INFINITY;
+    for (int a = 0; a < 3; a++)
+        b->h = fmin(b->h, (ks->bmax[a] - ks->bmin[a]) / l0->n[a]);
+    double lo[3] = { INFINITY, INFINITY, INFINITY }, hi[3] = { -INFINITY, -INFINITY, -INFINITY };
+    for (int c = 0; c < 8; c++)
+        for (int k = 0; k < 3; k++) {
+            double x = 0;
+            for (int a = 0; a < 3; a++)
+                x += (c >> a & 1 ? ks->bmax[a] : ks->bmin[a]) * b->e[k][a];
+            lo[k] = fmin(lo[k], x), hi[k] = fmax(hi[k], x);
+        }
+    for (;;) { /* coarser when the map would be too large */
+        double count = 1;
+        for (int k = 0; k < 3; k++) {
+            b->n[k] = (int)ceil((hi[k] - lo[k]) / b->h) + 1;
+            count *= b->n[k];
+        }
+        if (count <= DEEP_TEXELS_MAX)
+            break;
+        b->h *= 1.25;
+    }
+    memcpy(b->lo, lo, sizeof lo);
+}
+
 /* The light volume for s (rebuilt when its key changed), attached to the
  * kernels' scene; *ms gets the build time, 0 when the kept one served. */
 static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_err *err)
@@ -387,15 +490,22 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
     *ms = 0;
     nb_kscene *ks = r->ks;
     ks->light_grid = 0;
-    if (s->light != NB_LIGHT_VOLUME || s->mode < 5)
+    if (s->light == NB_LIGHT_MARCH || s->mode < 5)
         return NB_OK;
     int nl;
     const nb_klevel *l0 = nb_volume_levels(s->volume, &nl);
+    const int deep = s->light == NB_LIGHT_DEEP;
+    deep_bake db = { .ks = ks, .kernel = r->kernel };
+    if (deep)
+        deep_layout(ks, l0, &db);
     nb_key k = { 0 };
     key_light(&k, s);
+    const double path = s->light;
+    nb_key_add(&k, &path, 1);
     if (nb_cached_stale(&r->light, &k)) {
         const double t0 = nb_clock_ms();
-        const size_t n = (size_t)l0->n[0] * l0->n[1] * l0->n[2];
+        const size_t n = deep ? (size_t)db.n[0] * db.n[1] * db.n[2]
+                              : (size_t)l0->n[0] * l0->n[1] * l0->n[2];
         if (n > r->light_cap) {
             nb_free(r->light_grid);
             r->light_cap = 0;
@@ -406,9 +516,33 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
             }
             r->light_cap = n;
         }
-        light_bake b = { .ks = ks, .kernel = r->kernel, .occ = l0, .grid = r->light_grid };
-        nb_pool_run(r->pool, bake_slice, &b, l0->n[2]);
+        if (deep) {
+            db.grid = r->light_grid;
+            nb_pool_run(r->pool, bake_deep_row, &db, db.n[1]);
+        } else {
+            light_bake b = { .ks = ks, .kernel = r->kernel, .occ = l0, .grid = r->light_grid };
+            nb_pool_run(r->pool, bake_slice, &b, l0->n[2]);
+        }
         *ms = nb_clock_ms() - t0;
+    }
+    if (deep) {
+        nb_klevel *l = &ks->light;
+        memset(l, 0, sizeof *l);
+        for (int a = 0; a < 3; a++) {
+            l->n[a] = db.n[a];
+            l->scale[a] = 1;
+            for (int c = 0; c < 3; c++)
+                ks->light_xf[a][c] = db.e[a][c] / db.h;
+            ks->light_xf[a][3] = -db.lo[a] / db.h;
+        }
+        l->vscale = 1.0;
+        l->f = r->light_grid;
+        nb_klevel_prepare(l);
+        for (int a = 0; a < 3; a++)
+            for (int c = 0; c < 4; c++)
+                ks->flight_xf[a][c] = (float)ks->light_xf[a][c];
+        ks->light_grid = 2;
+        return NB_OK;
     }
     ks->light = ks->level[0];
     ks->light.u8 = NULL;

@@ -134,6 +134,9 @@ typedef enum nb_light_path {
                             docs/spec.md, exact                              */
     NB_LIGHT_VOLUME = 1, /* the same light rays from level 0's texel centres,
                             baked once into a grid and read trilinearly      */
+    NB_LIGHT_DEEP = 2,   /* a deep shadow map: one ray per light-aligned
+                            texel column, a sample a texel: the converged
+                            light, at a cost that does not depend on M       */
 } nb_light_path;
 
 typedef struct nb_scene {

@@ -146,7 +146,7 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
     if (!finite_in(s->min_transmittance, 0, 1))
         return nb_fail(err, NB_ERR_ARG, "min transmittance must be 0..1 (got %g)",
                        s->min_transmittance);
-    if (s->light != NB_LIGHT_MARCH && s->light != NB_LIGHT_VOLUME)
+    if (s->light != NB_LIGHT_MARCH && s->light != NB_LIGHT_VOLUME && s->light != NB_LIGHT_DEEP)
         return nb_fail(err, NB_ERR_ARG, "unknown light path %d", (int)s->light);
     if (s->composite != NB_COMPOSITE_COURSE && s->composite != NB_COMPOSITE_PHYSICAL)
         return nb_fail(err, NB_ERR_ARG, "unknown compositing rule %d", (int)s->composite);
