@@ -393,13 +393,17 @@ typedef struct deep_bake {
     const nb_kscene *ks;
     const nb_kernel *kernel;
     float *grid;
+    uint8_t *hit;             /* per column: it crosses the box               */
     int n[3];
     double h, e[3][3], lo[3]; /* e[0], e[1] across, e[2] = L; lo: the grid's origin */
 } deep_bake;
 
 enum { DEEP_BATCH = 256, DEEP_TEXELS_MAX = 1 << 27 };
 
-/* Task j: the columns (i, j), i = 0 .. n[0] - 1. */
+/* Task j: the columns (i, j), i = 0 .. n[0] - 1.  Samples k h along a
+ * column inside the box's interval [t0, t1]; the depth at the top sample
+ * is its density times the distance to t1, trapezoids between samples,
+ * and below the last one the depth grows by its density to t0 and stays. */
 static void bake_deep_row(void *ctx, int j, int worker)
 {
     (void)worker;
@@ -414,14 +418,25 @@ static void bake_deep_row(void *ctx, int j, int worker)
         for (int a = 0; a < 3; a++)
             o[a] = (b->lo[0] + i * b->h) * b->e[0][a] + (b->lo[1] + j * b->h) * b->e[1][a] +
                    b->lo[2] * b->e[2][a];
-        /* the column's part in the box: texels k with t0 <= k h <= t1 */
-        int inside = nb_slab_ref(o, b->e[2], ks->bmin, ks->bmax, &t0, &t1);
-        int k0 = inside ? (int)ceil(t0 / b->h) : nc, k1 = inside ? (int)floor(t1 / b->h) : -1;
+        const int inside = nb_slab_ref(o, b->e[2], ks->bmin, ks->bmax, &t0, &t1) && t0 < t1;
+        b->hit[i + (size_t)b->n[0] * j] = (uint8_t)inside;
+        if (!inside) {
+            for (int k = 0; k < nc; k++)
+                col[k * plane] = 0.0f;
+            continue;
+        }
+        int k0 = (int)ceil(t0 / b->h), k1 = (int)floor(t1 / b->h);
         k0 = k0 < 0 ? 0 : k0;
         k1 = k1 > nc - 1 ? nc - 1 : k1;
-        double depth = 0, prev = 0; /* from the top down: the exit is depth 0 */
-        for (int k = nc - 1; k > k1; k--)
+        for (int k = nc - 1; k > k1; k--) /* toward the light from the exit: 0 */
             col[k * plane] = 0.0f;
+        double depth = 0, prev = 0, at = t1; /* the last sample's density and place */
+        if (k0 > k1) { /* a chord shorter than a texel: its midpoint */
+            for (int a = 0; a < 3; a++)
+                pts[0][a] = (float)(o[a] + 0.5 * (t0 + t1) * b->e[2][a]);
+            b->kernel->sample(ks, (float)ks->shadow_lod, 1, (const float(*)[3])pts, rho);
+            prev = rho[0], at = t1;
+        }
         for (int top = k1; top >= k0; top -= DEEP_BATCH) {
             int n = top - k0 + 1 < DEEP_BATCH ? top - k0 + 1 : DEEP_BATCH;
             for (int q = 0; q < n; q++)
@@ -429,14 +444,42 @@ static void bake_deep_row(void *ctx, int j, int worker)
                     pts[q][a] = (float)(o[a] + (top - q) * b->h * b->e[2][a]);
             b->kernel->sample(ks, (float)ks->shadow_lod, n, (const float(*)[3])pts, rho);
             for (int q = 0; q < n; q++) {
-                depth += b->h * 0.5 * (prev + rho[q]);
-                prev = rho[q];
+                const double t = (top - q) * b->h;
+                depth += at == t1 && top == k1 && q == 0 ? (t1 - t) * rho[q]
+                                                         : 0.5 * (at - t) * (prev + rho[q]);
+                prev = rho[q], at = t;
                 col[(size_t)(top - q) * plane] = (float)depth;
             }
         }
-        depth += b->h * 0.5 * prev; /* out of the box, the density is 0 */
-        for (int k = k0 - 1; k >= 0; k--)
+        depth += (at - t0) * prev; /* from the last sample to the entry */
+        for (int k = (k0 < k1 + 1 ? k0 : k1 + 1) - 1; k >= 0; k--)
             col[k * plane] = (float)depth;
+    }
+}
+
+/* Task j: columns (i, j) that miss the box take a neighbour's that hits,
+ * so that view samples by a side of the box interpolate between depths,
+ * not toward 0. */
+static void dilate_deep_row(void *ctx, int j, int worker)
+{
+    (void)worker;
+    const deep_bake *b = ctx;
+    const size_t plane = (size_t)b->n[0] * b->n[1];
+    for (int i = 0; i < b->n[0]; i++) {
+        if (b->hit[i + (size_t)b->n[0] * j])
+            continue;
+        for (int d = 0; d < 8; d++) {
+            const int di = (int[]){ -1, 1, 0, 0, -1, -1, 1, 1 }[d];
+            const int dj = (int[]){ 0, 0, -1, 1, -1, 1, -1, 1 }[d];
+            const int x = i + di, y = j + dj;
+            if (x < 0 || y < 0 || x >= b->n[0] || y >= b->n[1] || !b->hit[x + (size_t)b->n[0] * y])
+                continue;
+            const float *from = b->grid + x + (size_t)b->n[0] * y;
+            float *to = b->grid + i + (size_t)b->n[0] * j;
+            for (int k = 0; k < b->n[2]; k++)
+                to[k * plane] = from[k * plane];
+            break;
+        }
     }
 }
 
@@ -518,7 +561,13 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
         }
         if (deep) {
             db.grid = r->light_grid;
+            if (!(db.hit = nb_malloc((size_t)db.n[0] * db.n[1]))) {
+                nb_cached_drop(&r->light);
+                return nb_fail(err, NB_ERR_NOMEM, "out of memory for the deep shadow map");
+            }
             nb_pool_run(r->pool, bake_deep_row, &db, db.n[1]);
+            nb_pool_run(r->pool, dilate_deep_row, &db, db.n[1]);
+            nb_free(db.hit);
         } else {
             light_bake b = { .ks = ks, .kernel = r->kernel, .occ = l0, .grid = r->light_grid };
             nb_pool_run(r->pool, bake_slice, &b, l0->n[2]);

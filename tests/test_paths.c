@@ -145,25 +145,95 @@ static void light_volume_matches_the_light_rays(void)
     nb_volume_destroy(v);
 }
 
-/* The float kernels read the light volume as the reference does. */
+/* The deep shadow map against the exact light: on a constant box, where
+ * the depth is rho times the distance to the box's exit, within a texel's
+ * depth of the exact light rays at any direction (exact along an axis); on
+ * lumps, converging at second order in the texel size. */
+static void deep_shadow_map_converges(void)
+{
+    nb_volume *box = test_grid(32, constant);
+    const double lights[][3] = { { 0, 1, 0 }, { 0.3, 0.9, -0.2 }, { -1, -1, 1 }, { 1, 1e-3, 0 } };
+    for (int l = 0; l < 4; l++) {
+        nb_scene s = test_scene(box, 5, 48);
+        s.light_steps = 8; /* exact on a constant density */
+        s.width = 24, s.height = 18;
+        memcpy(s.light_dir, lights[l], sizeof s.light_dir);
+        nb_renderer *r = test_renderer(NULL, 2, 16);
+        float *exact = frame(r, &s, NULL);
+        s.light = NB_LIGHT_DEEP;
+        float *deep = frame(r, &s, NULL);
+        /* along an axis the depth is linear on the map's columns: exact; else
+         * within sigma_t S times a texel's depth (S: stop_bound's radiance) */
+        const double S = s.light_color[0] / (4 * PI), tol = l == 0 ? 1e-5 : 4 * S * (2.0 / 32);
+        double worst = 0;
+        for (int i = 0; i < s.width * s.height * 4; i++)
+            worst = fmax(worst, fabs(deep[i] - exact[i]));
+        printf("constant box, light (%g, %g, %g): deep map off by %.2e (tolerance %.2e)\n",
+               lights[l][0], lights[l][1], lights[l][2], worst, tol);
+        CHECK(worst <= tol, "light %d: the deep map is %g off the exact light on a constant box",
+              l, worst);
+        free(exact);
+        free(deep);
+        nb_renderer_destroy(r);
+    }
+    /* on lumps: the map's error (against M = 512 on the same grid) falls
+     * as the grid's texels shrink, at second order (interpolation across
+     * the light's columns and trapezoids along them) */
+    for (int l = 0; l < 3; l++) {
+        double prev = 0;
+        for (int g = 0; g < 3; g++) {
+            nb_volume *v = test_grid(20 << g, lumps);
+            nb_scene s = test_scene(v, 5, 96);
+            s.width = 32, s.height = 24, s.distance = 2.2, s.composite = NB_COMPOSITE_PHYSICAL;
+            memcpy(s.light_dir, lights[l], sizeof s.light_dir);
+            nb_renderer *r = test_renderer(NULL, 2, 16);
+            s.light_steps = 512;
+            float *conv = frame(r, &s, NULL);
+            s.light = NB_LIGHT_DEEP;
+            float *deep = frame(r, &s, NULL);
+            double e = 0;
+            for (int i = 0; i < s.width * s.height * 4; i++)
+                e += fabs(deep[i] - conv[i]);
+            e /= s.width * s.height * 4;
+            printf("lumps on %d^3, light (%g, %g, %g): the deep map's mean error %.2e\n", 20 << g,
+                   lights[l][0], lights[l][1], lights[l][2], e);
+            if (g > 0)
+                CHECK(e < prev / 2.5, "light %d, %d^3: the deep map's error %g fell only from %g",
+                      l, 20 << g, e, prev);
+            prev = e;
+            free(conv);
+            free(deep);
+            nb_renderer_destroy(r);
+            nb_volume_destroy(v);
+        }
+    }
+    nb_volume_destroy(box);
+}
+
+/* The float kernels read the light volume and the deep map as the
+ * reference does. */
 static void light_volume_kernels_match_the_reference(void)
 {
     nb_volume *v = test_grid(40, lumps);
     nb_scene s = test_scene(v, 6, 64);
     s.light = NB_LIGHT_VOLUME;
     s.width = 32, s.height = 24, s.distance = 2.2;
-    float *ref = render_image(&s, "reference", 2, 16);
-    const nb_kernel *ks[8];
-    const int nk = float_kernels(ks);
-    for (int k = 0; k < nk; k++) {
-        float *img = render_image(&s, ks[k]->name, 2, 16);
-        double worst = 0;
-        for (int i = 0; i < s.width * s.height * 4; i++)
-            worst = fmax(worst, fabs(img[i] - ref[i]));
-        CHECK(worst <= 1.0 / 4096, "%s: %g from the reference's light volume", ks[k]->name, worst);
-        free(img);
+    for (int path = NB_LIGHT_VOLUME; path <= NB_LIGHT_DEEP; path++) {
+        s.light = path;
+        float *ref = render_image(&s, "reference", 2, 16);
+        const nb_kernel *ks[8];
+        const int nk = float_kernels(ks);
+        for (int k = 0; k < nk; k++) {
+            float *img = render_image(&s, ks[k]->name, 2, 16);
+            double worst = 0;
+            for (int i = 0; i < s.width * s.height * 4; i++)
+                worst = fmax(worst, fabs(img[i] - ref[i]));
+            CHECK(worst <= 1.0 / 4096, "%s: %g from the reference's %s", ks[k]->name, worst,
+                  path == NB_LIGHT_DEEP ? "deep map" : "light volume");
+            free(img);
+        }
+        free(ref);
     }
-    free(ref);
     nb_volume_destroy(v);
 }
 
@@ -181,8 +251,8 @@ static void light_volume_is_kept_across_frames(void)
         unsigned builds;
     } steps[] = { { "first", 1 }, { "yaw", 1 }, { "scattering", 1 }, { "stage 6", 1 },
                   { "light", 2 }, { "light steps", 3 }, { "shadow lod", 4 }, { "march", 4 },
-                  { "volume again", 4 } };
-    for (int i = 0; i < 9; i++) {
+                  { "volume again", 4 }, { "deep", 5 }, { "deep, pitch", 5 } };
+    for (int i = 0; i < 11; i++) {
         switch (i) {
         case 1: s.yaw += 0.3; break;
         case 2: s.scattering[0] = s.scattering[1] = s.scattering[2] = 7; break;
@@ -192,6 +262,8 @@ static void light_volume_is_kept_across_frames(void)
         case 6: s.shadow_lod = 1; break;
         case 7: s.light = NB_LIGHT_MARCH; break;
         case 8: s.light = NB_LIGHT_VOLUME; break;
+        case 9: s.light = NB_LIGHT_DEEP; break;
+        case 10: s.pitch += 0.2; break;
         }
         nb_frame_stats fs;
         free(frame(r, &s, &fs));
@@ -255,6 +327,7 @@ static const nb_case cases[] = {
     { "early_termination_stays_within_its_bound", early_termination_stays_within_its_bound },
     { "light_volume_matches_the_light_rays", light_volume_matches_the_light_rays },
     { "light_volume_kernels_match_the_reference", light_volume_kernels_match_the_reference },
+    { "deep_shadow_map_converges", deep_shadow_map_converges },
     { "light_volume_is_kept_across_frames", light_volume_is_kept_across_frames },
     { "footprint_drops_only_pixels_that_miss", footprint_drops_only_pixels_that_miss },
 };
