@@ -25,6 +25,15 @@ view --width 96 --height 72 --script "pause;overlay=off;key=55;yaw=30;pitch=-10;
 "$nimbus" render --width 96 --height 72 --mode 7 --yaw 30 --pitch -10 --distance 3 -q -o "$work/r2.png"
 cmp -s "$work/v2.png" "$work/r2.png" || fail "stage 7, moved camera: the screenshot differs from nimbus render"
 
+# The light paths by their key (L = 76): volume, then deep; each frame is render --light's.
+view --width 96 --height 72 --passes 1 --script "pause;overlay=off;key=76;wait;screenshot=$work/v3.png;key=76;wait;screenshot=$work/v4.png;quit" \
+    >"$work/out3" 2>&1 || fail "view, key L exited $?: $(tail -2 "$work/out3")"
+"$nimbus" render --width 96 --height 72 --light volume -q -o "$work/r3.png"
+"$nimbus" render --width 96 --height 72 --light deep -q -o "$work/r4.png"
+cmp -s "$work/v3.png" "$work/r3.png" || fail "key L once: the screenshot differs from render --light volume"
+cmp -s "$work/v4.png" "$work/r4.png" || fail "key L twice: the screenshot differs from render --light deep"
+cmp -s "$work/r3.png" "$work/r1.png" && fail "the light volume gave the march's image"
+
 # Still, the frame refines: after K passes it is render --spp K's (stage 6 by its key,
 # a moved camera).
 view --width 96 --height 72 --passes 4 --script "pause;overlay=off;key=54;yaw=20;wait-passes;screenshot=$work/v5.png;quit" \

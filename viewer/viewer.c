@@ -63,6 +63,7 @@ typedef struct viewer {
     pthread_t thread;
     double yaw, pitch, distance, light_t;
     int paused, overlay, help, mode, steps, lsteps;
+    nb_light_path light;  /* L cycles march, volume, deep */
     double last_input, drag_x, drag_y;
     int dragging, saves;
     int glfw, sync, running; /* what open_viewer got to: for close_viewer */
@@ -191,6 +192,7 @@ static void on_key(GLFWwindow *w, int key, int scancode, int action, int mods)
     case GLFW_KEY_E: save_frame(v, "exr"); break;
     case GLFW_KEY_O: v->overlay = !v->overlay; break;
     case GLFW_KEY_H: v->help = !v->help; break;
+    case GLFW_KEY_L: v->light = (nb_light_path)((v->light + 1) % 3); break;
     }
 }
 
@@ -328,6 +330,7 @@ static void scene_now(const viewer *v, int w, int h, nb_scene *s)
     s->volume = v->vol;
     s->mode = v->mode;
     s->steps = v->steps, s->light_steps = v->lsteps;
+    s->light = v->light;
     s->width = w, s->height = h;
     s->yaw = v->yaw, s->pitch = v->pitch, s->distance = v->distance;
     if (v->light_t != 0)
@@ -380,15 +383,17 @@ static void blit(viewer *v, int fw, int fh)
         char pass[32] = "";
         if (passes > 1 || (scale == 1 && max_passes > 1))
             snprintf(pass, sizeof pass, "  PASS %d/%d", passes, max_passes > passes ? max_passes : passes);
-        snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  %s  %d THREADS%s%s",
-                 ms, v->fps, v->mode, v->steps, v->lsteps, nb_renderer_kernel_name(v->r),
+        static const char *const paths[] = { "MARCH", "VOLUME", "DEEP" };
+        snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  LIGHT %s  %s  "
+                 "%d THREADS%s%s", ms, v->fps, v->mode, v->steps, v->lsteps, paths[v->light],
+                 nb_renderer_kernel_name(v->r),
                  nb_renderer_threads(v->r), scale > 1 ? scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "",
                  pass);
         nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 1);
         if (v->help) {
             static const char *const lines[] = {
                 "UP/DOWN ZOOM   A/D YAW   W/S PITCH   DRAG ORBIT   WHEEL ZOOM",
-                "1-7 STAGE   [ ] HALVE/DOUBLE N   , . HALVE/DOUBLE M",
+                "1-7 STAGE   [ ] HALVE/DOUBLE N   , . HALVE/DOUBLE M   L LIGHT PATH",
                 "SPACE PAUSE LIGHT   P/E SAVE PNG/EXR   O OVERLAY   H HELP   ESC QUIT",
             };
             for (int i = 0; i < 3; i++)
@@ -493,6 +498,7 @@ static int open_viewer(viewer *v)
     glfwSetScrollCallback(v->win, on_scroll);
     v->yaw = v->c.scene.yaw, v->pitch = v->c.scene.pitch, v->distance = v->c.scene.distance;
     v->mode = v->c.scene.mode, v->steps = v->c.scene.steps, v->lsteps = v->c.scene.light_steps;
+    v->light = v->c.scene.light;
     v->overlay = 1;
     pthread_mutex_init(&v->sh.lock, NULL);
     pthread_cond_init(&v->sh.wake, NULL);
