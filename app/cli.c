@@ -53,6 +53,11 @@ static const char usage[] =
     "                       fetches a step instead of 1 + M) or deep (a deep shadow\n"
     "                       map: one ray per light-aligned texel column, a sample a\n"
     "                       texel: the converged light, whatever M)\n"
+    "  --ambient-occlusion A  stages 6-7: the ambient light times an occlusion grid: a\n"
+    "                       volume as for --volume (disney_cloud_ao: values / 255, over\n"
+    "                       its own box), or compute (nimbus's: the mean transmittance\n"
+    "                       toward 32 directions at the grid's texel centres; default\n"
+    "                       none, the practice's stage 6)\n"
     "  --min-transmittance T  stop a view ray once its transmittance is below T (default\n"
     "                       0: never); adds at most T times what the rest of the ray\n"
     "                       could still add (docs/conventions.md)\n"
@@ -170,9 +175,9 @@ static int parse_rgb(const char *opt, const char *s, double lo, double hi, doubl
 enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
-    O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT
+    O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO
 };
-_Static_assert(O_MINT - O_MODE < 32, "an option's bit in nb_cli_given.set");
+_Static_assert(O_AO - O_MODE < 32, "an option's bit in nb_cli_given.set");
 
 static const struct option options[] = {
     { "mode", required_argument, 0, O_MODE },
@@ -203,6 +208,7 @@ static const struct option options[] = {
     { "spp", required_argument, 0, O_SPP },
     { "light", required_argument, 0, O_LIGHT },
     { "min-transmittance", required_argument, 0, O_MINT },
+    { "ambient-occlusion", required_argument, 0, O_AO },
     { "output", required_argument, 0, 'o' },
     { "quiet", no_argument, 0, 'q' },
     { "help", no_argument, 0, 'h' },
@@ -378,6 +384,12 @@ static int parse_one(int o, const char *arg, nb_cli *c)
         else
             return bad("--light", arg, "march, volume or deep");
         return 0;
+    case O_AO:
+        if (!*arg)
+            return bad("--ambient-occlusion", arg, "compute, or a volume name or file");
+        c->ao = arg;
+        g->v.ambient_occlusion = !strcmp(arg, "compute") ? NB_AO_COMPUTE : NB_AO_GRID;
+        return 0;
     case O_LDIR:
         if (parse_rgb("--light-dir", arg, -NB_VALUE_MAX, NB_VALUE_MAX, g->v.light_dir, 0))
             return 2;
@@ -439,7 +451,9 @@ void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s)
     if (SET(&g, O_SPP)) s->spp = g.v.spp;
     if (SET(&g, O_LIGHT)) s->light = g.v.light;
     if (SET(&g, O_MINT)) s->min_transmittance = g.v.min_transmittance;
+    if (SET(&g, O_AO)) s->ambient_occlusion = g.v.ambient_occlusion;
     s->volume = c->scene.volume;
+    s->ao_volume = c->scene.ao_volume;
 }
 
 /* A sequence writes to a name with one %d (%04d, ...) for the frame. */
@@ -628,6 +642,16 @@ int nb_cli_load_volume(const char *spec, nb_volume **out)
     return 0;
 }
 
+int nb_cli_load_ao(nb_cli *c, nb_volume **out)
+{
+    *out = NULL;
+    if (!c->ao || !strcmp(c->ao, "compute"))
+        return 0;
+    int rc = nb_cli_load_volume(c->ao, out);
+    c->scene.ao_volume = *out;
+    return rc;
+}
+
 /* --trace and --cost-map of a single frame. */
 static int write_extras(const nb_cli *c, nb_renderer *r, const nb_render_extras *ex, int ntiles)
 {
@@ -749,13 +773,13 @@ int nb_cli_render(int argc, char **argv)
     int rc = nb_cli_parse(argc, argv, &c);
     if (rc)
         return rc < 0 ? 0 : rc;
-    nb_volume *vol = NULL;
+    nb_volume *vol = NULL, *ao = NULL;
     nb_renderer *r = NULL;
     float *rgba = NULL;
     nb_render_extras ex = { 0 };
     nb_err err;
     double t0 = nb_clock_ms();
-    if ((rc = nb_cli_load_volume(c.volume, &vol)))
+    if ((rc = nb_cli_load_volume(c.volume, &vol)) || (rc = nb_cli_load_ao(&c, &ao)))
         goto done;
     c.scene.volume = vol;
     t.volume = nb_clock_ms() - t0;
@@ -787,5 +811,6 @@ done:
     free(rgba);
     nb_renderer_destroy(r);
     nb_volume_destroy(vol);
+    nb_volume_destroy(ao);
     return rc;
 }

@@ -29,6 +29,8 @@ typedef struct nb_cli {
     int nranges, frames; /* frames >= 1; > 1 with ranges         */
     size_t max_pixels;   /* the largest frame's width * height  */
     const char *volume;  /* procedural, a .nhdr path, or a name */
+    const char *ao;      /* --ambient-occlusion: NULL, "compute", or a volume as
+                            for --volume (loaded into scene.ao_volume)     */
     const char *kernel;  /* NULL: the default                   */
     const char *output;
     const char *trace;     /* NULL: no trace */
@@ -48,6 +50,9 @@ void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
 
 /* Loads --volume's value; prints the error and returns 1 on failure. */
 int nb_cli_load_volume(const char *spec, nb_volume **out);
+/* Loads --ambient-occlusion's volume, if it names one, into *out and
+ * c->scene.ao_volume; prints the error and returns 1 on failure. */
+int nb_cli_load_ao(nb_cli *c, nb_volume **out);
 
 int nb_cli_render(int argc, char **argv);
 

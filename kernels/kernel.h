@@ -72,6 +72,9 @@ typedef struct nb_kscene {
     double light_xf[3][4];            /* 2: texel coordinate k of world point
                                          p: sum_a xf[k][a] p[a] + xf[k][3]   */
     float flight_xf[3][4];
+    int ao;                           /* stages 6-7: the ambient light times
+                                         ao_level's value at the view sample */
+    nb_klevel ao_level;               /* its own n and transform; u8 or f    */
     double min_transmittance;         /* stages 4-7: a view ray stops once its
                                          transmittance is below this on every
                                          channel (0: never)                  */
@@ -136,6 +139,10 @@ typedef struct nb_kernel {
      * the view samples of stages 5-7 march it: M midpoint samples to the
      * box's exit, at the shadow level of detail; for light volumes. */
     void (*light_bake)(const nb_kscene *ks, int n, const float (*p)[3], float *depth);
+    /* Densities at the shadow level of detail at the n points o + k step,
+     * k = 0 .. n - 1, of a line; for deep shadow maps. */
+    void (*sample_line)(const nb_kscene *ks, int n, const double o[3], const double step[3],
+                        float *out);
 } nb_kernel;
 
 extern const nb_kernel nb_kernel_reference; /* double precision: the oracle  */

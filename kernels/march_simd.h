@@ -484,6 +484,9 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     /* the light only where it is needed: a lane of zero density adds 0;
      * a light volume shares the density's texel centres, so its fetch
      * reuses the sample's corners and fractions */
+    /* ambient occlusion (stages 6-7): its own grid and transform */
+    const int occlusion = MODE >= 6 && ks->ao;
+    const vf ao = occlusion ? sample_level(&ks->ao_level, p) : zero;
     vf depth;
     if (GRID == 1) {
         depth = fetch(&ks->light, ic, fc);
@@ -508,7 +511,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         vf tl = vf_mul(vf_set1(ks->fsigma_t[c]), depth);
         ksum_add(&m->sun[c], vf_mul(vf_exp(vf_sub(zero, tl)), w[c]));
         if (MODE >= 6)
-            ksum_add(&m->sky[c], w[c]);
+            ksum_add(&m->sky[c], occlusion ? vf_mul(w[c], ao) : w[c]);
     }
     if (ks->stops) /* early termination: lanes past the depth freeze (add zeros) */
         stop_lanes(ks, m, nch);
@@ -703,6 +706,36 @@ static void SIMD_NAME(sample)(const nb_kscene *ks, float lod, int n, const float
     }
 }
 
+/* Densities at the shadow level of detail at n points o + k step of a
+ * line (nb_kernel.sample_line), W at a time; a block that every lane
+ * finds empty (the occupancy map) is 0 without fetching. */
+static void SIMD_NAME(sample_line)(const nb_kscene *ks, int n, const double o[3],
+                                   const double step[3], float *out)
+{
+    const unsigned all = (1u << (W - 1) << 1) - 1;
+    const vf k0 = vf_lanes();
+    const nb_klevel *l0 = &ks->level[ks->lod_mode ? ks->lod_k0 : 0], *l1 = &ks->level[ks->lod_k0 + 1];
+    for (int base = 0; base < n; base += W) {
+        vf p[3], raw[3], f[3];
+        vi i[3];
+        const vf k = vf_add(k0, vf_set1((float)base));
+        for (int a = 0; a < 3; a++) /* from the line's origin in double: no drift */
+            p[a] = vf_fma(k, vf_set1((float)step[a]), vf_set1((float)o[a]));
+        vf v;
+        if (ks->lod_mode == 2) {
+            v = sample_lod(ks, 2, p);
+        } else {
+            coords(l0, p, raw, i, f);
+            v = l0->occ && !occupied(l0, i, all) ? vf_set1(0.0f) : fetch(l0, i, f);
+        }
+        float w[W];
+        vf_store(w, v);
+        for (int q = 0; q < W && base + q < n; q++)
+            out[base + q] = w[q];
+    }
+    (void)l1;
+}
+
 /* Light depths at n points (nb_kernel.light_bake): the march's own light
  * rays, from the midpoints of M steps. */
 static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)[3], float *depth)
@@ -733,4 +766,5 @@ static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)
 const nb_kernel SIMD_NAME(nb_kernel) = {
     .name = KERNEL_NAME, .width = W, .reads_pack = READS_PACK,
     .span = SIMD_NAME(span), .sample = SIMD_NAME(sample), .light_bake = SIMD_NAME(light_bake),
+    .sample_line = SIMD_NAME(sample_line),
 };

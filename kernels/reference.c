@@ -237,8 +237,8 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
             if (!ks->step_integral)
                 w[c] = exp(-tau[c]) * dt * rho;
             sun[c] += exp(-tauL[c]) * w[c];
-            if (ambient)
-                sky[c] += w[c];
+            if (ambient) /* ambient occlusion: its own grid (kernel.h) */
+                sky[c] += ks->ao ? w[c] * ref_sample_level(&ks->ao_level, p) : w[c];
         }
     }
     st->view += (uint64_t)i;
@@ -325,7 +325,16 @@ static void ref_light_bake(const nb_kscene *ks, int n, const float (*p)[3], floa
     }
 }
 
+static void ref_sample_line(const nb_kscene *ks, int n, const double o[3], const double step[3],
+                            float *out)
+{
+    for (int k = 0; k < n; k++) {
+        const double q[3] = { o[0] + k * step[0], o[1] + k * step[1], o[2] + k * step[2] };
+        out[k] = (float)ref_sample_lod(ks->level, ks->nlevels, ks->shadow_lod, q);
+    }
+}
+
 const nb_kernel nb_kernel_reference = {
     .name = "reference", .width = 1, .reads_pack = 0, .span = ref_span, .sample = ref_sample,
-    .light_bake = ref_light_bake,
+    .light_bake = ref_light_bake, .sample_line = ref_sample_line,
 };

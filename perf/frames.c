@@ -34,7 +34,9 @@ static const char usage[] =
     "                  come from (the reference kernel always uses the slab)\n"
     "  --skip LIST     on (default), off, or on,off: skip the fetches of empty\n"
     "                  bricks, or fetch every sample (the same image)\n"
-    "  --light LIST    light paths, e.g. march,volume,deep (default march)\n";
+    "  --light LIST    light paths, e.g. march,volume,deep (default march)\n"
+    "  --move-light    turn the light a little every run, as the viewer's animated\n"
+    "                  light does: light volumes are rebuilt in every frame\n";
 
 static int cmp_double(const void *a, const void *b)
 {
@@ -55,13 +57,14 @@ typedef struct options {
     const char *kernels[MAX_LIST];
     int nkernels;
     char kbuf[256];
-    int steps, lsteps, runs, slab;
+    int steps, lsteps, runs, slab, move_light;
 } options;
 
 typedef struct config {
     int mode, threads, tile, width, height, spp, skip;
     nb_light_path light;
-    double light_ms;                   /* the light volume's build, first run */
+    double light_ms[MAX_RUNS];         /* the light volume's build per run   */
+    double first_light_ms;             /* ... in the first run (a new renderer) */
     const char *kernel;
     nb_renderer *r;
     double ms[MAX_RUNS];
@@ -90,7 +93,7 @@ static int parse(int argc, char **argv, options *o)
         { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' }, { "threads", 1, 0, 't' },
         { "tiles", 1, 0, 'T' }, { "steps", 1, 0, 'n' }, { "light-steps", 1, 0, 'l' },
         { "runs", 1, 0, 'r' }, { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' },
-        { "skip", 1, 0, 'S' }, { "light", 1, 0, 'L' },
+        { "skip", 1, 0, 'S' }, { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' },
         { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
     int one[1];
@@ -142,6 +145,7 @@ static int parse(int argc, char **argv, options *o)
                 o->kernels[o->nkernels++] = k;
             ok = o->nkernels > 0;
             break;
+        case 'g': o->move_light = 1; break;
         case 'h': fputs(usage, stdout); return 1;
         default: ok = 0;
         }
@@ -199,6 +203,8 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
             sc.width = cfg[c].width, sc.height = cfg[c].height;
             sc.steps = o->steps, sc.light_steps = o->lsteps, sc.spp = cfg[c].spp;
             sc.light = cfg[c].light;
+            if (o->move_light)
+                nb_light_dir_at(0.05 * run, sc.light_dir);
             if (nb_render(cfg[c].r, &sc, px, &err) != NB_OK) {
                 fprintf(stderr, "nimbus-frames: %s\n", err.msg);
                 return -1;
@@ -206,10 +212,13 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
             nb_frame_stats fs;
             nb_renderer_stats(cfg[c].r, &fs);
             cfg[c].ms[run] = fs.ms;
+            cfg[c].light_ms[run] = fs.light_ms;
+            if (run == 0)
+                cfg[c].first_light_ms = fs.light_ms;
             if (run == 0) {
                 cfg[c].samples = fs.view_samples + fs.light_samples;
                 cfg[c].skipped = fs.skipped_samples;
-                cfg[c].light_ms = fs.light_ms;
+
                 cfg[c].hash = hash_image(px, (size_t)sc.width * sc.height * 4);
             }
         }
@@ -218,8 +227,10 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
 
 static void print_table(config *cfg, int ncfg, int runs)
 {
-    for (int c = 0; c < ncfg; c++)
+    for (int c = 0; c < ncfg; c++) {
         qsort(cfg[c].ms, (size_t)runs, sizeof cfg[c].ms[0], cmp_double);
+        qsort(cfg[c].light_ms, (size_t)runs, sizeof cfg[c].light_ms[0], cmp_double);
+    }
     printf("| size | mode | K | kernel | threads | tile | skip | light | median ms | min | max | "
            "G samples/s | skipped | vs scalar | vs 1 thread | image hash |\n");
     printf("|---|---:|---:|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---|\n");
@@ -238,9 +249,10 @@ static void print_table(config *cfg, int ncfg, int runs)
                 vs_one = y->ms[runs / 2] / med;
         }
         char light[32] = "march";
-        if (x->light != NB_LIGHT_MARCH)
-            snprintf(light, sizeof light, "%s (%.1f ms)",
-                     x->light == NB_LIGHT_VOLUME ? "volume" : "deep", x->light_ms);
+        if (x->light != NB_LIGHT_MARCH) /* its first build, and the median of all */
+            snprintf(light, sizeof light, "%s (%.1f ms, median %.1f)",
+                     x->light == NB_LIGHT_VOLUME ? "volume" : "deep",
+                     x->first_light_ms, x->light_ms[runs / 2]);
         printf("| %dx%d | %d | %d | %s | %d | %d | %s | %s | %.1f | %.1f | %.1f | %.3f | %.1f%% | ",
                x->width, x->height, x->mode, x->spp, x->kernel, x->threads, x->tile,
                x->skip ? "on" : "off", light, med, x->ms[0], x->ms[runs - 1], x->samples / (med * 1e6),

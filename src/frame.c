@@ -27,6 +27,8 @@
  *   accum    every scene field but spp             the sum of the passes so
  *                                                  far (nb_render_extras
  *                                                  .accumulate), their count
+ *   ao       the volume and sigma_t of channel 0   computed ambient occlusion
+ *            (--ambient-occlusion compute)         at level 0's texel centres
  *   light    the volume, the light direction, M    the light volume: the
  *            and the shadow level (not the         light's optical depth
  *            medium: depths are in units of        from level 0's texel
@@ -67,6 +69,9 @@ struct nb_renderer {
     nb_sequence sequence;   /* the progressive sequence ($NIMBUS_SEQUENCE)       */
     nb_cached accum;        /* the accumulated passes: see THE CACHE             */
     nb_cached light;        /* the light volume: see THE CACHE                   */
+    nb_cached ao;           /* computed ambient occlusion: see THE CACHE         */
+    float *ao_grid;         /* its values, level 0's texel count                 */
+    size_t ao_cap;
     float *light_grid;      /* its depths, level 0's texel count                 */
     size_t light_cap;       /* floats light_grid has room for                    */
     double *accum_sum;      /* width * height * 4 sums                           */
@@ -241,6 +246,7 @@ void nb_renderer_destroy(nb_renderer *r)
     nb_free(r->ks);
     nb_free(r->accum_sum);
     nb_free(r->light_grid);
+    nb_free(r->ao_grid);
     nb_free(r);
 }
 
@@ -319,47 +325,31 @@ static void key_light(nb_key *k, const nb_scene *s)
 typedef struct light_bake {
     const nb_kscene *ks;
     const nb_kernel *kernel;
-    const nb_klevel *occ;   /* level 0 of the volume, with its occupancy map */
+    const nb_klevel *occ;   /* level 0 of the volume                          */
+    const uint8_t *near;    /* nb_volume_near, or NULL (skipping off): all    */
     float *grid;
 } light_bake;
 
 enum { BAKE_BATCH = 64 };
 
 /* Task k: slice z = k of the light volume.  A texel centre needs a depth
- * only where a fetch that reads it can see density: when a brick of the
- * lower corners t - 1 or t (each axis) is occupied; the others get 0, which
- * no view sample of non-zero density reads. */
+ * only where a fetch of non-zero density reads it: within one texel of a
+ * non-zero texel (nb_volume_near); the others get 0, which no view sample
+ * of non-zero density reads. */
 static void bake_slice(void *ctx, int z, int worker)
 {
     (void)worker;
     const light_bake *b = ctx;
     const nb_klevel *l = b->occ;
-    const int nx = l->n[0], ny = l->n[1], sh = l->oshift;
-    int imax[3], lo[3][2];
-    for (int a = 0; a < 3; a++) /* the largest lower corner (kernel.h) */
-        imax[a] = l->n[a] > 1 ? l->n[a] - 2 : 0;
-    const int t[3] = { 0, 0, z };
-    for (int a = 2; a < 3; a++) {
-        lo[a][0] = (t[a] > 0 ? t[a] - 1 : 0) >> sh;
-        lo[a][1] = (t[a] < imax[a] ? t[a] : imax[a]) >> sh;
-    }
+    const int nx = l->n[0], ny = l->n[1];
     float pts[BAKE_BATCH][3], depth[BAKE_BATCH];
     size_t at[BAKE_BATCH];
     int n = 0;
     for (int y = 0; y < ny; y++) {
-        lo[1][0] = (y > 0 ? y - 1 : 0) >> sh;
-        lo[1][1] = (y < imax[1] ? y : imax[1]) >> sh;
         const size_t row = (size_t)nx * (y + (size_t)ny * z);
         for (int x = 0; x < nx; x++) {
-            lo[0][0] = (x > 0 ? x - 1 : 0) >> sh;
-            lo[0][1] = (x < imax[0] ? x : imax[0]) >> sh;
-            int need = 0;
-            for (int k = lo[2][0]; k <= lo[2][1] && !need; k++)
-                for (int j = lo[1][0]; j <= lo[1][1] && !need; j++)
-                    for (int i = lo[0][0]; i <= lo[0][1] && !need; i++)
-                        need = l->occ[i + (size_t)l->onb[0] * (j + (size_t)l->onb[1] * k)];
             b->grid[row + x] = 0.0f;
-            if (!need)
+            if (b->near && !b->near[row + x])
                 continue;
             const int c[3] = { x, y, z };
             for (int a = 0; a < 3; a++) /* the texel centre: x = p scale + offset */
@@ -378,6 +368,131 @@ static void bake_slice(void *ctx, int z, int worker)
         for (int i = 0; i < n; i++)
             b->grid[at[i]] = depth[i];
     }
+}
+
+/* ---- ambient occlusion ---------------------------------------------------- */
+
+typedef struct ao_bake {
+    const nb_kscene *dirs;  /* one kernels' scene per direction: its light */
+    int ndirs;
+    const nb_kernel *kernel;
+    const nb_klevel *l0;
+    const uint8_t *near;
+    float sigma;            /* sigma_t of channel 0 */
+    float *grid;
+} ao_bake;
+
+/* Task z: the mean transmittance toward every direction at slice z's texel
+ * centres that density can read (nb_volume_near; the others get 1). */
+static void ao_slice(void *ctx, int z, int worker)
+{
+    (void)worker;
+    const ao_bake *b = ctx;
+    const nb_klevel *l = b->l0;
+    const int nx = l->n[0], ny = l->n[1];
+    float pts[BAKE_BATCH][3], depth[BAKE_BATCH], sum[BAKE_BATCH];
+    size_t at[BAKE_BATCH];
+    int n = 0;
+    for (int y = 0; y < ny; y++)
+        for (int x = 0; x < nx; x++) {
+            const size_t i = x + (size_t)nx * (y + (size_t)ny * z);
+            b->grid[i] = 1.0f;
+            if (b->near[i]) {
+                const int c[3] = { x, y, z };
+                for (int a = 0; a < 3; a++)
+                    pts[n][a] = (float)((c[a] - l->offset[a]) / l->scale[a]);
+                at[n++] = i;
+            }
+            if (n == BAKE_BATCH || (n && y == ny - 1 && x == nx - 1)) {
+                for (int k = 0; k < n; k++)
+                    sum[k] = 0;
+                for (int d = 0; d < b->ndirs; d++) {
+                    b->kernel->light_bake(&b->dirs[d], n, (const float(*)[3])pts, depth);
+                    for (int k = 0; k < n; k++)
+                        sum[k] += expf(-b->sigma * depth[k]);
+                }
+                for (int k = 0; k < n; k++)
+                    b->grid[at[k]] = sum[k] / b->ndirs;
+                n = 0;
+            }
+        }
+}
+
+/* Direction k of n, a spherical Fibonacci set: even over the sphere. */
+static void ao_direction(int k, int n, double d[3])
+{
+    const double z = 1 - (2 * k + 1.0) / n, r = sqrt(1 - z * z);
+    const double phi = k * 2.39996322972865332; /* the golden angle */
+    d[0] = r * cos(phi), d[1] = r * sin(phi), d[2] = z;
+}
+
+/* Ambient occlusion for s, attached to the kernels' scene: the grid's own
+ * level, or the computed one (rebuilt when its key changed); *ms gets the
+ * compute time, 0 when the kept one served. */
+static nb_status ao_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_err *err)
+{
+    *ms = 0;
+    nb_kscene *ks = r->ks;
+    ks->ao = 0;
+    if (s->ambient_occlusion == NB_AO_OFF || s->mode < 6)
+        return NB_OK;
+    int nl;
+    if (s->ambient_occlusion == NB_AO_GRID) {
+        ks->ao_level = nb_volume_levels(s->ao_volume, &nl)[0];
+        ks->ao_level.pack = NULL;
+        ks->ao_level.occ = NULL;
+        nb_klevel_prepare(&ks->ao_level);
+        ks->ao = 1;
+        return NB_OK;
+    }
+    const nb_klevel *l0 = nb_volume_levels(s->volume, &nl);
+    nb_key k = { 0 };
+    key_volume(&k, s);
+    const double sigma = s->absorption[0] + s->scattering[0];
+    nb_key_add(&k, &sigma, 1);
+    if (nb_cached_stale(&r->ao, &k)) {
+        const double t0 = nb_clock_ms();
+        const size_t n = (size_t)l0->n[0] * l0->n[1] * l0->n[2];
+        ao_bake b = { .ndirs = NB_AO_DIRECTIONS, .kernel = r->kernel, .l0 = l0,
+                      .sigma = (float)sigma };
+        nb_kscene *dirs = NULL;
+        nb_status st = nb_volume_near(s->volume, &b.near, err);
+        if (st == NB_OK && n > r->ao_cap) {
+            nb_free(r->ao_grid);
+            r->ao_cap = 0;
+            if ((r->ao_grid = nb_malloc_large(n * sizeof *r->ao_grid)))
+                r->ao_cap = n;
+        }
+        if (st == NB_OK && (!r->ao_grid || !(dirs = nb_malloc(NB_AO_DIRECTIONS * sizeof *dirs))))
+            st = nb_fail(err, NB_ERR_NOMEM, "out of memory for ambient occlusion");
+        if (st != NB_OK) {
+            nb_free(dirs);
+            nb_cached_drop(&r->ao);
+            return st;
+        }
+        for (int d = 0; d < NB_AO_DIRECTIONS; d++) {
+            dirs[d] = *ks;
+            ao_direction(d, NB_AO_DIRECTIONS, dirs[d].light_dir);
+            dirs[d].light_steps = NB_AO_STEPS;
+            dirs[d].step_integral = 0;
+            dirs[d].shadow_lod = 0;
+            nb_kscene_prepare(&dirs[d]);
+        }
+        b.dirs = dirs;
+        b.grid = r->ao_grid;
+        nb_pool_run(r->pool, ao_slice, &b, l0->n[2]);
+        nb_free(dirs);
+        *ms = nb_clock_ms() - t0;
+    }
+    ks->ao_level = ks->level[0];
+    ks->ao_level.u8 = NULL;
+    ks->ao_level.pack = NULL;
+    ks->ao_level.occ = NULL;
+    ks->ao_level.f = r->ao_grid;
+    ks->ao_level.vscale = 1.0;
+    ks->ao_level.fvscale = 1.0f;
+    ks->ao = 1;
+    return NB_OK;
 }
 
 /* ---- the deep shadow map ---------------------------------------------------
@@ -439,10 +554,12 @@ static void bake_deep_row(void *ctx, int j, int worker)
         }
         for (int top = k1; top >= k0; top -= DEEP_BATCH) {
             int n = top - k0 + 1 < DEEP_BATCH ? top - k0 + 1 : DEEP_BATCH;
-            for (int q = 0; q < n; q++)
-                for (int a = 0; a < 3; a++)
-                    pts[q][a] = (float)(o[a] + (top - q) * b->h * b->e[2][a]);
-            b->kernel->sample(ks, (float)ks->shadow_lod, n, (const float(*)[3])pts, rho);
+            double from[3], step[3];
+            for (int a = 0; a < 3; a++) {
+                from[a] = o[a] + top * b->h * b->e[2][a];
+                step[a] = -b->h * b->e[2][a];
+            }
+            b->kernel->sample_line(ks, n, from, step, rho);
             for (int q = 0; q < n; q++) {
                 const double t = (top - q) * b->h;
                 depth += at == t1 && top == k1 && q == 0 ? (t1 - t) * rho[q]
@@ -570,6 +687,11 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
             nb_free(db.hit);
         } else {
             light_bake b = { .ks = ks, .kernel = r->kernel, .occ = l0, .grid = r->light_grid };
+            nb_status st = r->skip ? nb_volume_near(s->volume, &b.near, err) : NB_OK;
+            if (st != NB_OK) {
+                nb_cached_drop(&r->light);
+                return st;
+            }
             nb_pool_run(r->pool, bake_slice, &b, l0->n[2]);
         }
         *ms = nb_clock_ms() - t0;
@@ -837,6 +959,8 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     const double start = nb_clock_ms();
     if (!s->volume)
         return nb_fail(err, NB_ERR_ARG, "the scene has no volume");
+    if (s->ambient_occlusion == NB_AO_GRID && !s->ao_volume)
+        return nb_fail(err, NB_ERR_ARG, "ambient occlusion from a grid needs its volume");
     nb_status st = nb_scene_validate(s, err);
     const int accumulate = ex && ex->accumulate;
     if (st == NB_OK)
@@ -844,6 +968,9 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     double light_ms = 0;
     if (st == NB_OK)
         st = light_ready(r, s, &light_ms, err);
+    double ao_ms = 0;
+    if (st == NB_OK)
+        st = ao_ready(r, s, &ao_ms, err);
     if (st == NB_OK && accumulate)
         st = accum_ready(r, s, err);
     if (st != NB_OK)
@@ -869,7 +996,7 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
         memset(ex->cost, 0, (size_t)s->width * s->height * sizeof *ex->cost);
     nb_pool_run(r->pool, render_tile, &f, f.tiles);
     nb_frame_stats fs = { .passes = accumulate ? ++r->accum_passes : s->spp,
-                          .light_ms = light_ms };
+                          .light_ms = light_ms, .ao_ms = ao_ms };
     sum_workers(r, &fs);
     fs.ms = nb_clock_ms() - start;
     r->last = fs;

@@ -58,6 +58,11 @@ uint64_t nb_volume_serial(const nb_volume *v);
  * thread); *pack is NULL for float grids and grids past the pack's limit. */
 nb_status nb_volume_pack(const nb_volume *v, const uint64_t **pack, nb_err *err);
 
+/* Level 0's texels within one texel (each axis) of a non-zero one, a byte
+ * each, built on the first call: the texels a trilinear fetch of non-zero
+ * density can read (light volumes need depths there only). */
+nb_status nb_volume_near(const nb_volume *v, const uint8_t **near, nb_err *err);
+
 /* The kernels' view of a checked scene (frame.c); with_pack: level 0
  * carries the volume's pack (nb_volume_pack) when it has one. */
 nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_err *err);

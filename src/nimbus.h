@@ -139,6 +139,19 @@ typedef enum nb_light_path {
                             light, at a cost that does not depend on M       */
 } nb_light_path;
 
+/* Ambient occlusion (stages 6-7): the ambient light at a view sample times
+ * an occlusion value in 0..1 (docs/conventions.md, "Ambient occlusion"). */
+typedef enum nb_ao {
+    NB_AO_OFF = 0,       /* the practice's stage 6: none                       */
+    NB_AO_GRID = 1,      /* read from ao_volume (8-bit: texel / 255), over its
+                            own box, trilinearly                               */
+    NB_AO_COMPUTE = 2,   /* computed by nimbus at level 0's texel centres: the
+                            mean transmittance toward NB_AO_DIRECTIONS
+                            directions, NB_AO_STEPS midpoint samples each, at
+                            sigma_t of channel 0                              */
+} nb_ao;
+enum { NB_AO_DIRECTIONS = 32, NB_AO_STEPS = 16 };
+
 typedef struct nb_scene {
     const nb_volume *volume;
     int mode;               /* 1..7, docs/spec.md's stages                         */
@@ -153,6 +166,8 @@ typedef struct nb_scene {
     double light_dir[3];    /* toward the light; normalised by the renderer   */
     double shadow_lod;      /* mip level of the shadow samples (0 = off)      */
     nb_light_path light;    /* stages 5-7: the light's path (default march)   */
+    nb_ao ambient_occlusion; /* stages 6-7 (default off)                      */
+    const nb_volume *ao_volume; /* NB_AO_GRID's grid                          */
     double min_transmittance; /* stages 4-7: a view ray stops once e^-tau is
                                below it (0, the default: never); 0..1        */
     nb_composite composite;
@@ -201,9 +216,10 @@ typedef struct nb_renderer_desc {
                                slab test instead of Embree (for measuring);
                                the reference kernel always uses the slab     */
     int no_skip;            /* 1: do the work empty space needs none of:
-                               fetch every sample, empty bricks too, and
-                               trace every pixel's ray, those off the box's
-                               footprint on screen too (for measuring; the
+                               fetch every sample, empty bricks too, trace
+                               every pixel's ray, those off the box's
+                               footprint on screen too, and bake a light
+                               volume's every texel (for measuring; the
                                image is the same); 0: skip it unless
                                $NIMBUS_NO_SKIP is set                        */
 } nb_renderer_desc;
@@ -220,6 +236,8 @@ typedef struct nb_frame_stats {
     uint64_t light_samples;   /* density samples along light rays            */
     double light_ms;          /* of ms, building the light volume (0 when the
                                  one kept from an earlier frame served)      */
+    double ao_ms;             /* of ms, computing ambient occlusion (0 when
+                                 the kept one served)                        */
     uint64_t skipped_samples; /* of those, the ones not fetched: every texel
                                  they would read is 0 (empty bricks; off with
                                  $NIMBUS_NO_SKIP=1)                           */

@@ -143,6 +143,9 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
     if (!finite_in(s->shadow_lod, 0, NB_LOD_MAX))
         return nb_fail(err, NB_ERR_ARG, "shadow LOD must be 0..%d (got %g)", NB_LOD_MAX,
                        s->shadow_lod);
+    if (s->ambient_occlusion != NB_AO_OFF && s->ambient_occlusion != NB_AO_GRID &&
+        s->ambient_occlusion != NB_AO_COMPUTE)
+        return nb_fail(err, NB_ERR_ARG, "unknown ambient occlusion %d", (int)s->ambient_occlusion);
     if (!finite_in(s->min_transmittance, 0, 1))
         return nb_fail(err, NB_ERR_ARG, "min transmittance must be 0..1 (got %g)",
                        s->min_transmittance);
@@ -179,5 +182,6 @@ int nb_scene_equal(const nb_scene *a, const nb_scene *b)
            a->shadow_lod == b->shadow_lod && a->composite == b->composite &&
            a->distance == b->distance && a->pitch == b->pitch && a->yaw == b->yaw &&
            a->fov == b->fov && a->spp == b->spp && a->light == b->light &&
-           a->min_transmittance == b->min_transmittance;
+           a->min_transmittance == b->min_transmittance &&
+           a->ambient_occlusion == b->ambient_occlusion && a->ao_volume == b->ao_volume;
 }

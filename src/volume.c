@@ -27,6 +27,7 @@ struct nb_volume {
     uint8_t *occ[NB_MAX_LEVELS]; /* owned occupancy maps (make_occupancy) */
     pthread_mutex_t pack_lock; /* guards pack, built on first request */
     uint64_t *pack;            /* owned: level 0's packed neighbourhoods, or NULL */
+    uint8_t *near;             /* owned: nb_volume_near's mask, built on request */
 };
 
 /* 8-bit grids up to this many texels may have the 8-byte neighbourhood
@@ -305,6 +306,7 @@ void nb_volume_destroy(nb_volume *v)
         nb_free(v->occ[i]);
     }
     nb_free(v->pack);
+    nb_free(v->near);
     pthread_mutex_destroy(&v->pack_lock);
     nb_free(v);
 }
@@ -328,6 +330,50 @@ nb_status nb_volume_pack(const nb_volume *cv, const uint64_t **pack, nb_err *err
     pthread_mutex_unlock(&v->pack_lock);
     return *pack ? NB_OK
                  : nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the texel pack", v->info.name);
+}
+
+/* The texels within one texel (on every axis) of a non-zero one: a max
+ * filter of width 3 along x, then y, then z. */
+static uint8_t *make_near(const nb_klevel *l)
+{
+    const int nx = l->n[0], ny = l->n[1], nz = l->n[2];
+    const size_t n = (size_t)nx * ny * nz;
+    uint8_t *a = nb_malloc_large(n), *b = nb_malloc_large(n);
+    if (!a || !b) {
+        nb_free(a);
+        nb_free(b);
+        return NULL;
+    }
+    for (size_t i = 0; i < n; i++)
+        b[i] = l->u8 ? l->u8[i] != 0 : l->f[i] != 0.0f;
+    const size_t stride[3] = { 1, (size_t)nx, (size_t)nx * ny };
+    for (int axis = 0; axis < 3; axis++) {
+        const uint8_t *src = axis % 2 ? a : b;
+        uint8_t *dst = axis % 2 ? b : a;
+        const size_t st = stride[axis];
+        for (int z = 0; z < nz; z++)
+            for (int y = 0; y < ny; y++)
+                for (int x = 0; x < nx; x++) {
+                    const int t = axis == 0 ? x : axis == 1 ? y : z, end = l->n[axis] - 1;
+                    const size_t i = x + stride[1] * y + stride[2] * z;
+                    dst[i] = src[i] | (t > 0 ? src[i - st] : 0) | (t < end ? src[i + st] : 0);
+                }
+    }
+    nb_free(b); /* three passes: b, a, b -> a */
+    return a;
+}
+
+nb_status nb_volume_near(const nb_volume *cv, const uint8_t **near, nb_err *err)
+{
+    nb_volume *v = (nb_volume *)cv; /* derived: built once, under the lock */
+    pthread_mutex_lock(&v->pack_lock);
+    if (!v->near)
+        v->near = make_near(&v->lv[0]);
+    *near = v->near;
+    pthread_mutex_unlock(&v->pack_lock);
+    return *near ? NB_OK
+                 : nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the light volume's mask",
+                           v->info.name);
 }
 
 uint64_t nb_volume_serial(const nb_volume *v)

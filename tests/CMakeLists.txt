@@ -55,7 +55,7 @@ nb_cases(data skip CASES frames_are_the_same_on_the_data_sets LABELS data)
 nb_program(paths test_paths.c)
 nb_cases(paths paths CASES early_termination_stays_within_its_bound
          light_volume_matches_the_light_rays light_volume_kernels_match_the_reference
-         deep_shadow_map_converges
+         deep_shadow_map_converges ambient_occlusion_scales_the_ambient_light
          footprint_drops_only_pixels_that_miss)
 nb_cases(pool paths CASES light_volume_is_kept_across_frames LABELS pool)
 

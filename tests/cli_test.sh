@@ -47,7 +47,7 @@ done
 for opt in --mode --steps --light-steps --absorption --scattering --light-color --ambient \
            --background --shadow-lod --composite --width --height --distance --pitch --yaw --fov \
            --light-time --light-dir --volume --kernel --threads --tile -o --light \
-           --min-transmittance; do
+           --min-transmittance --ambient-occlusion; do
     expect 2 "$opt"
 done
 expect 2 --steps 0
@@ -70,6 +70,7 @@ expect 2 --light ""
 expect 2 --min-transmittance -0.1
 expect 2 --min-transmittance 1.5
 expect 2 --min-transmittance nan
+expect 2 --ambient-occlusion ""
 expect 2 --kernel avx9
 expect 2 --volume ""
 expect 2 --scattering 1,2,3            # per-channel needs mode 7
@@ -82,6 +83,7 @@ expect 2 --cost-map cost.xyz
 expect 2 --trace ''
 # Load and write failures: exit 1, no file.
 expect 1 --volume no_such_volume
+expect 1 --mode 6 --ambient-occlusion no_such_volume
 expect 1 --volume /nonexistent/x.nhdr
 rm -f out.png
 "$nimbus" render --width 4 --height 4 -q -o "$work/no/such/dir/x.png" 2>stderr
@@ -95,6 +97,8 @@ expect 0 --mode 7 --scattering 1,2,3 --composite physical --light-dir 0,1,0 --ke
 expect 0 --mode 5 --shadow-lod 1.5 --threads 0 --tile 3 --fov 60 --pitch -10 --yaw 45 --distance 0.5
 expect 0 --mode 6 --light volume --min-transmittance 0.01 --width 8 --height 6
 expect 0 --mode 7 --light volume --scattering 1,2,3 --min-transmittance 1 --width 8 --height 6
+expect 0 --mode 6 --ambient-occlusion compute --light deep --width 8 --height 6
+expect 0 --mode 5 --ambient-occlusion procedural --width 8 --height 6
 expect 0 --mode 1 -o out.png
 [ -s out.png ] || { echo "FAIL: no image"; fails=$((fails + 1)); }
 # --help: exit 0, and it names every long option the parser takes.
@@ -102,7 +106,8 @@ checked=$((checked + 1))
 if ! "$nimbus" render --help >help.txt; then echo "FAIL: --help exit code"; fails=$((fails + 1)); fi
 for opt in mode steps light-steps absorption scattering light-color ambient background shadow-lod \
            composite width height distance pitch yaw fov light-time light-dir volume kernel \
-           threads tile output quiet help trace cost-map light min-transmittance; do
+           threads tile output quiet help trace cost-map light min-transmittance \
+           ambient-occlusion; do
     grep -q -- "--$opt" help.txt || { echo "FAIL: --help does not mention --$opt"; fails=$((fails + 1)); }
 done
 grep -q -- "--timings" help.txt || { echo "FAIL: --help does not mention --timings"; fails=$((fails + 1)); }

@@ -323,11 +323,107 @@ static void footprint_drops_only_pixels_that_miss(void)
     nb_volume_destroy(v);
 }
 
+/* Ambient occlusion: a grid of ones is no occlusion, a grid of zeros no
+ * ambient light (bit for bit); a grid over its own box is read there; the
+ * computed one lies in (0, 1], darkest inside, and the float kernels read
+ * both as the reference does. */
+static nb_volume *filled(int n, uint8_t value, double half)
+{
+    uint8_t *t = malloc((size_t)n * n * n);
+    memset(t, value, (size_t)n * n * n);
+    const double lo[3] = { -half, -half, -half }, hi[3] = { half, half, half };
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_create(n, n, n, NB_U8, t, lo, hi, "ao", &v, &err) == NB_OK, "%s", err.msg);
+    free(t);
+    return v;
+}
+
+static int same_image(const float *a, const float *b, const nb_scene *s)
+{
+    return !memcmp(a, b, (size_t)s->width * s->height * 4 * sizeof *a);
+}
+
+static void ambient_occlusion_scales_the_ambient_light(void)
+{
+    nb_volume *v = test_grid(24, lumps), *ones = filled(4, 255, 1), *zeros = filled(3, 0, 1);
+    nb_volume *big = filled(2, 255, 50); /* 1 wherever the cloud is */
+    const nb_kernel *ks[8];
+    int nk = float_kernels(ks);
+    ks[nk++] = &nb_kernel_reference;
+    for (int k = 0; k < nk; k++)
+        for (int mode = 6; mode <= 7; mode++) {
+            nb_scene s = test_scene(v, mode, 40);
+            s.width = 20, s.height = 15, s.distance = 2.2;
+            nb_renderer *r = test_renderer(ks[k]->name, 2, 8);
+            float *plain = frame(r, &s, NULL);
+            s.ambient_occlusion = NB_AO_GRID, s.ao_volume = ones;
+            float *one = frame(r, &s, NULL);
+            CHECK(same_image(plain, one, &s), "%s stage %d: occlusion 1 changed the image",
+                  ks[k]->name, mode);
+            s.ao_volume = zeros;
+            float *zero = frame(r, &s, NULL);
+            s.ambient_occlusion = NB_AO_OFF;
+            s.ambient[0] = s.ambient[1] = s.ambient[2] = 0;
+            float *dark = frame(r, &s, NULL);
+            CHECK(same_image(zero, dark, &s), "%s stage %d: occlusion 0 is not ambient 0",
+                  ks[k]->name, mode);
+            CHECK(!same_image(plain, dark, &s), "%s stage %d: the ambient light did nothing",
+                  ks[k]->name, mode);
+            s = test_scene(v, mode, 40); /* occlusion 1 from a grid over its own, larger box */
+            s.width = 20, s.height = 15, s.distance = 2.2;
+            s.ambient_occlusion = NB_AO_GRID, s.ao_volume = big;
+            float *wide = frame(r, &s, NULL);
+            CHECK(same_image(plain, wide, &s), "%s stage %d: a larger box of ones changed the "
+                  "image", ks[k]->name, mode);
+            free(plain), free(one), free(zero), free(dark), free(wide);
+            nb_renderer_destroy(r);
+        }
+    /* computed: within (0, 1], below 1 inside the lumps; kernels as the reference */
+    nb_scene s = test_scene(v, 6, 48);
+    s.width = 24, s.height = 18, s.distance = 2.2, s.ambient_occlusion = NB_AO_COMPUTE;
+    float *ref = render_image(&s, "reference", 2, 16);
+    for (int k = 0; k < nk - 1; k++) {
+        nb_renderer *r = test_renderer(ks[k]->name, 2, 16);
+        nb_frame_stats fs;
+        float *img = frame(r, &s, &fs);
+        double worst = 0;
+        for (int i = 0; i < s.width * s.height * 4; i++)
+            worst = fmax(worst, fabs(img[i] - ref[i]));
+        CHECK(worst <= 1.0 / 4096, "%s: computed occlusion %g from the reference's", ks[k]->name,
+              worst);
+        CHECK(fs.ao_ms > 0, "%s: no time computing occlusion", ks[k]->name);
+        float *again = frame(r, &s, &fs);
+        CHECK(fs.ao_ms == 0 && same_image(img, again, &s), "%s: the kept occlusion was "
+              "computed again or differs", ks[k]->name);
+        free(img), free(again);
+        nb_renderer_destroy(r);
+    }
+    /* the ambient light alone: occlusion in (0, 1] darkens, never brightens */
+    s.light_color[0] = s.light_color[1] = s.light_color[2] = 0;
+    s.composite = NB_COMPOSITE_PHYSICAL;
+    float *occluded = render_image(&s, NULL, 2, 16);
+    s.ambient_occlusion = NB_AO_OFF;
+    float *open = render_image(&s, NULL, 2, 16);
+    int darker = 0;
+    for (int i = 0; i < s.width * s.height; i++)
+        for (int c = 0; c < 3; c++) {
+            const float o = occluded[4 * i + c], p = open[4 * i + c];
+            CHECK(o <= p + 1e-6f, "pixel %d: occlusion brightened %g to %g", i, p, o);
+            darker += o < p - 1e-3f; /* visibly darker */
+        }
+    CHECK(darker > 0, "computed occlusion darkened no pixel");
+    free(occluded), free(open);
+    free(ref);
+    nb_volume_destroy(v), nb_volume_destroy(ones), nb_volume_destroy(zeros), nb_volume_destroy(big);
+}
+
 static const nb_case cases[] = {
     { "early_termination_stays_within_its_bound", early_termination_stays_within_its_bound },
     { "light_volume_matches_the_light_rays", light_volume_matches_the_light_rays },
     { "light_volume_kernels_match_the_reference", light_volume_kernels_match_the_reference },
     { "deep_shadow_map_converges", deep_shadow_map_converges },
+    { "ambient_occlusion_scales_the_ambient_light", ambient_occlusion_scales_the_ambient_light },
     { "light_volume_is_kept_across_frames", light_volume_is_kept_across_frames },
     { "footprint_drops_only_pixels_that_miss", footprint_drops_only_pixels_that_miss },
 };

@@ -5,7 +5,8 @@
  * every kernel, the procedural cloud, a sparse grid where the jumps are
  * long, and the practice's data sets; step counts across the two-level
  * sums' block ends, shadow levels of detail, lights along the axes and at
- * grazing angles, a camera inside the box, passes, threads and tiles. */
+ * grazing angles, a camera inside the box, passes, threads and tiles, and
+ * the light volume baked only where density can read it. */
 #include <unistd.h>
 
 #include "ktest.h"
@@ -108,6 +109,11 @@ static void frames_over(const char *what, const nb_volume *v, int w, int h, doub
                 compare(what, &s, names[k], 2, 32);
             }
             s.shadow_lod = 0;
+            s.light = NB_LIGHT_VOLUME; /* only the texels near density baked */
+            compare(what, &s, names[k], 2, 16);
+            s.light = NB_LIGHT_DEEP;
+            compare(what, &s, names[k], 2, 16);
+            s.light = NB_LIGHT_MARCH;
             s.distance = 0.3; /* inside the box */
             compare(what, &s, names[k], 2, 16);
             s.distance = 2.5, s.spp = 3;

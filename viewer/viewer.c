@@ -56,7 +56,7 @@ typedef struct shared {
 
 typedef struct viewer {
     nb_cli c;
-    nb_volume *vol;
+    nb_volume *vol, *ao;  /* the volume, and --ambient-occlusion's grid */
     nb_renderer *r;
     GLFWwindow *win;
     shared sh;
@@ -468,6 +468,8 @@ static int parse_args(viewer *v, int argc, char **argv)
 static int open_viewer(viewer *v)
 {
     int rc = nb_cli_load_volume(v->c.volume, &v->vol);
+    if (!rc)
+        rc = nb_cli_load_ao(&v->c, &v->ao);
     if (rc)
         return rc;
     nb_err err;
@@ -614,6 +616,7 @@ static void close_viewer(viewer *v)
     free(v->xmap);
     nb_renderer_destroy(v->r);
     nb_volume_destroy(v->vol);
+    nb_volume_destroy(v->ao);
     free(v);
 }
 
