@@ -423,13 +423,10 @@ static int parse_one(int o, const char *arg, nb_cli *c)
     return 2;
 }
 
-void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s)
+/* The given values g over the defaults of their mode (5 if not given). */
+static void apply_given(const nb_cli *c, const nb_cli_given *gp, nb_scene *s)
 {
-    nb_cli_given g = c->given;
-    for (int i = 0; i < c->nranges; i++) {
-        const nb_cli_range *r = &c->ranges[i];
-        set_number(&g, r->opt, r->start + frame * (r->stop - r->start) / c->frames);
-    }
+    const nb_cli_given g = *gp;
     nb_scene_defaults(s, SET(&g, O_MODE) ? g.v.mode : 5);
     if (SET(&g, O_STEPS)) s->steps = g.v.steps;
     if (SET(&g, O_LSTEPS)) s->light_steps = g.v.light_steps;
@@ -454,6 +451,71 @@ void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s)
     if (SET(&g, O_AO)) s->ambient_occlusion = g.v.ambient_occlusion;
     s->volume = c->scene.volume;
     s->ao_volume = c->scene.ao_volume;
+}
+
+void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s)
+{
+    nb_cli_given g = c->given;
+    for (int i = 0; i < c->nranges; i++) {
+        const nb_cli_range *r = &c->ranges[i];
+        set_number(&g, r->opt, r->start + frame * (r->stop - r->start) / c->frames);
+    }
+    apply_given(c, &g, s);
+}
+
+void nb_cli_scene_mode(const nb_cli *c, int mode, nb_scene *s)
+{
+    nb_cli_given g = c->given;
+    set_number(&g, O_MODE, mode);
+    g.set |= 1u << (O_MODE - O_MODE);
+    apply_given(c, &g, s);
+}
+
+/* Whether arg is one of names (with its value after '=' or not). */
+static int named(const char *arg, const char *const *names)
+{
+    for (; names && *names; names++) {
+        size_t n = strlen(*names);
+        if (!strncmp(arg, *names, n) && (arg[n] == '\0' || arg[n] == '='))
+            return 1;
+    }
+    return 0;
+}
+
+int nb_cli_split(int argc, char **argv, const char *program, const char *const *own_valued,
+                 const char *const *own_flags, int *own_argc, char **own_argv, nb_cli *c)
+{
+    char **rest = calloc((size_t)argc + 1, sizeof *rest);
+    if (!rest) {
+        fprintf(stderr, "%s: out of memory\n", program);
+        return 2;
+    }
+    int n = 0, m = 0;
+    own_argv[m++] = argv[0];
+    rest[n++] = argv[0];
+    for (int i = 1; i < argc; i++) {
+        if (named(argv[i], own_flags)) {
+            own_argv[m++] = argv[i];
+        } else if (named(argv[i], own_valued)) {
+            own_argv[m++] = argv[i];
+            if (!strchr(argv[i], '=') && i + 1 < argc)
+                own_argv[m++] = argv[++i];
+        } else {
+            rest[n++] = argv[i];
+        }
+    }
+    own_argv[m] = NULL;
+    *own_argc = m;
+    int rc = nb_cli_parse(n, rest, c);
+    free(rest);
+    if (rc == -1) /* render's --help cannot come here: the programs take --help */
+        rc = 2;
+    if (rc == 0 && c->frames > 1) {
+        fprintf(stderr, "%s: ranges START:STOP:COUNT are for nimbus render; give lists of "
+                "the program's own options instead\n", program);
+        rc = 2;
+    }
+    return rc;
 }
 
 /* A sequence writes to a name with one %d (%04d, ...) for the frame. */

@@ -44,6 +44,17 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c);
 
 /* Frame i's scene (0 <= i < c->frames), with c->scene's volume. */
 void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s);
+/* The scene of the options given, in stage `mode` (its coefficients where
+ * none were given), with c->scene's volume. */
+void nb_cli_scene_mode(const nb_cli *c, int mode, nb_scene *s);
+
+/* perf/'s programs: their own options (own_valued take a value, own_flags
+ * none; "--name" or "--name=value") go to own_argv (argv[0] first, NULL
+ * last: room for argc + 1) for their own parser; every other argument is
+ * render's and goes to nb_cli_parse into c.  0, or 2 after a one-line
+ * error (ranges are refused: the programs take lists). */
+int nb_cli_split(int argc, char **argv, const char *program, const char *const *own_valued,
+                 const char *const *own_flags, int *own_argc, char **own_argv, nb_cli *c);
 
 /* Frame i's output file name: -o itself, or its %d filled in. */
 void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);

@@ -19,22 +19,25 @@
 #include "cli.h"
 
 static const char usage[] =
-    "usage: nimbus-frames [options]\n"
-    "  --volume V      procedural (default), disney_cloud, a .nhdr file, ...\n"
+    "usage: nimbus-frames [options] [nimbus render's scene options]\n"
+    "\n"
+    "Every scene option of nimbus render applies to every configuration (--volume,\n"
+    "--steps, --light-steps, --absorption, --yaw, --composite, --shadow-lod,\n"
+    "--min-transmittance, --ambient-occlusion, ...; see nimbus render --help), so each\n"
+    "knob is a row; the lists below make the configurations:\n"
     "  --sizes LIST    image sizes, e.g. 640x480,1280x720 (default 640x480)\n"
     "  --modes LIST    stages, e.g. 1,2,5 or 1-7 (default 1-7)\n"
     "  --kernels LIST  e.g. avx2,scalar,reference (default: the SIMD kernels this CPU\n"
     "                  runs, or scalar where it runs none)\n"
     "  --threads LIST  e.g. 1,2 (default 1,2)\n"
     "  --tiles LIST    tile edges, e.g. 8,16,32 (default 32)\n"
-    "  --steps N, --light-steps M   (default 64, 16)\n"
     "  --runs R        runs per configuration (default 5)\n"
-    "  --spp LIST      passes per pixel, e.g. 1,4,16 (default 1)\n"
+    "  --spp LIST      passes per pixel, e.g. 1,4,16 (default 1, or render's --spp)\n"
     "  --intervals I   embree (default) or slab: where camera rays' box intervals\n"
     "                  come from (the reference kernel always uses the slab)\n"
     "  --skip LIST     on (default), off, or on,off: skip the fetches of empty\n"
     "                  bricks, or fetch every sample (the same image)\n"
-    "  --light LIST    light paths, e.g. march,volume,deep (default march)\n"
+    "  --light LIST    light paths, e.g. march,volume,deep (default march, or render's)\n"
     "  --move-light    turn the light a little every run, as the viewer's animated\n"
     "                  light does: light volumes are rebuilt in every frame\n";
 
@@ -47,6 +50,7 @@ static int cmp_double(const void *a, const void *b)
 enum { MAX_LIST = 8, MAX_RUNS = 64 };
 
 typedef struct options {
+    nb_cli cli;                    /* render's options: the scene, --volume */
     const char *volume;
     int sizes[MAX_LIST][2], nsizes;
     int modes[MAX_LIST], nmodes, threads[MAX_LIST], nthreads, tiles[MAX_LIST], ntiles;
@@ -83,27 +87,48 @@ static uint64_t hash_image(const float *px, size_t n)
 /* 0 to go on, 1 after --help, 2 after a usage message. */
 static int parse(int argc, char **argv, options *o)
 {
-    *o = (options){ .volume = "procedural", .sizes = { { 640, 480 } }, .nsizes = 1,
+    *o = (options){ .sizes = { { 640, 480 } }, .nsizes = 1,
                     .modes = { 1, 2, 3, 4, 5, 6, 7 }, .nmodes = 7, .threads = { 1, 2 },
                     .nthreads = 2, .tiles = { NB_TILE_DEFAULT }, .ntiles = 1,
-                    .spps = { 1 }, .nspp = 1, .skips = { 1 }, .nskip = 1, .nlight = 1, .steps = 64,
-                    .lsteps = 16, .runs = 5 };
+                    .spps = { 1 }, .nspp = 1, .skips = { 1 }, .nskip = 1, .nlight = 1, .runs = 5 };
+    static const char *const valued[] = { "--sizes", "--modes", "--kernels", "--threads", "--tiles",
+                                          "--runs", "--intervals", "--spp", "--skip", "--light",
+                                          NULL };
+    static const char *const flags[] = { "--move-light", "--help", "-h", NULL };
+    char **own = calloc((size_t)argc + 1, sizeof *own);
+    int nown = 0;
+    if (!own)
+        return 2;
+    int rc = nb_cli_split(argc, argv, "nimbus-frames", valued, flags, &nown, own, &o->cli);
+    if (rc) {
+        free(own);
+        return rc;
+    }
+    o->volume = o->cli.volume;
+    o->steps = o->cli.scene.steps, o->lsteps = o->cli.scene.light_steps;
+    o->spps[0] = o->cli.scene.spp;
+    o->lights[0] = o->cli.scene.light;
     static const struct option opts[] = {
-        { "volume", 1, 0, 'v' }, { "sizes", 1, 0, 's' },
-        { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' }, { "threads", 1, 0, 't' },
-        { "tiles", 1, 0, 'T' }, { "steps", 1, 0, 'n' }, { "light-steps", 1, 0, 'l' },
-        { "runs", 1, 0, 'r' }, { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' },
-        { "skip", 1, 0, 'S' }, { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' },
-        { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
+        { "sizes", 1, 0, 's' }, { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' },
+        { "threads", 1, 0, 't' }, { "tiles", 1, 0, 'T' }, { "runs", 1, 0, 'r' },
+        { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' }, { "skip", 1, 0, 'S' },
+        { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' }, { "help", 0, 0, 'h' },
+        { 0, 0, 0, 0 },
     };
     int one[1];
-    for (int c; (c = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
+    optind = 1;
+    opterr = 0;
+    int at = 0;
+    for (int c; (c = getopt_long(nown, own, ":h", opts, &at)) != -1;) {
         int ok = 1;
+        const char *name = opts[at].name;
+        if (c == ':' || c == '?') {
+            fprintf(stderr, "nimbus-frames: option '%s' needs a value\n", own[optind - 1]);
+            free(own);
+            return 2;
+        }
         switch (c) {
-        case 'v': o->volume = optarg; break;
         case 's': ok = (o->nsizes = nb_cli_size_list(optarg, o->sizes, MAX_LIST)) > 0; break;
-        case 'n': ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->steps = one[0]) > 0; break;
-        case 'l': ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->lsteps = one[0]) > 0; break;
         case 'r':
             ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->runs = one[0]) >= 1 &&
                  o->runs <= MAX_RUNS;
@@ -146,12 +171,17 @@ static int parse(int argc, char **argv, options *o)
             ok = o->nkernels > 0;
             break;
         case 'g': o->move_light = 1; break;
-        case 'h': fputs(usage, stdout); return 1;
+        case 'h': fputs(usage, stdout); free(own); return 1;
         default: ok = 0;
         }
-        if (!ok)
-            return nb_cli_usage_error("nimbus-frames", usage);
+        if (!ok) {
+            fprintf(stderr, "nimbus-frames: --%s: '%s' is not a good value (see --help)\n", name,
+                    optarg ? optarg : "");
+            free(own);
+            return 2;
+        }
     }
+    free(own);
     if (o->nkernels == 0) /* the fast kernels: every SIMD one this CPU runs, else scalar */
         for (const char *const *k = nb_kernel_names() + 1; *k && o->nkernels < MAX_LIST; k++)
             if (strcmp(*k, "scalar") && strcmp(*k, "reference") && nb_kernel_runs_here(*k))
@@ -198,10 +228,10 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
     for (int run = 0; run < o->runs; run++)
         for (int c = 0; c < ncfg; c++) {
             nb_scene sc;
-            nb_scene_defaults(&sc, cfg[c].mode);
+            nb_cli_scene_mode(&o->cli, cfg[c].mode, &sc);
             sc.volume = vol;
             sc.width = cfg[c].width, sc.height = cfg[c].height;
-            sc.steps = o->steps, sc.light_steps = o->lsteps, sc.spp = cfg[c].spp;
+            sc.spp = cfg[c].spp;
             sc.light = cfg[c].light;
             if (o->move_light)
                 nb_light_dir_at(0.05 * run, sc.light_dir);
@@ -274,13 +304,14 @@ int main(int argc, char **argv)
         maxpx = o.sizes[i][0] * o.sizes[i][1] > maxpx ? o.sizes[i][0] * o.sizes[i][1] : maxpx;
     int ncfg = o.nsizes * o.nspp * o.nmodes * o.nkernels * o.nthreads * o.ntiles * o.nskip *
                o.nlight;
-    nb_volume *vol = NULL;
+    nb_volume *vol = NULL, *ao = NULL;
     config *cfg = calloc((size_t)ncfg, sizeof *cfg);
     float *px = malloc((size_t)maxpx * 4 * sizeof *px);
     rc = 1;
     if (!cfg || !px)
         fprintf(stderr, "nimbus-frames: out of memory\n");
-    else if (nb_cli_load_volume(o.volume, &vol) == 0 && make_configs(&o, cfg) == 0) {
+    else if (nb_cli_load_volume(o.volume, &vol) == 0 && nb_cli_load_ao(&o.cli, &ao) == 0 &&
+             make_configs(&o, cfg) == 0) {
         printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n",
                o.volume, o.steps, o.lsteps, o.slab ? "the slab test" : "Embree", o.runs);
         if (run_all(&o, vol, cfg, ncfg, px) == 0) {
@@ -293,5 +324,6 @@ int main(int argc, char **argv)
     free(cfg);
     free(px);
     nb_volume_destroy(vol);
+    nb_volume_destroy(ao);
     return rc;
 }

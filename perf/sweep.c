@@ -30,12 +30,14 @@
 #include "report.h"
 
 static const char usage[] =
-    "usage: nimbus-sweep [options]\n"
-    "  --volume V       procedural (default), disney_cloud, a .nhdr file, ...\n"
-    "  --mode K         stage (default 5)\n"
+    "usage: nimbus-sweep [options] [nimbus render's scene options]\n"
+    "\n"
+    "nimbus render's options set the scene every point shares (--volume, --mode,\n"
+    "--kernel, --threads, --composite, --absorption, --yaw, --min-transmittance,\n"
+    "--ambient-occlusion, ...; see nimbus render --help); physical compositing also\n"
+    "gets the scattered light's mean relative error and share within 2% (stages 5-6).\n"
+    "The sweep's own:\n"
     "  --size WxH       image size (default 320x240)\n"
-    "  --kernel K       kernel to measure (default auto)\n"
-    "  --threads T      worker threads (default: one per core)\n"
     "  --runs R         frames per point; the median is reported (default 5)\n"
     "  --n LIST         view steps to sweep (default 8,16,32,64,128,256)\n"
     "  --m LIST         light steps to sweep (default 4,8,16,32)\n"
@@ -43,8 +45,6 @@ static const char usage[] =
     "  --spp LIST       passes per pixel: the N x M sweep again for each (default 1)\n"
     "  --light LIST     stages 5-7: light paths, e.g. march,volume,deep (default march):\n"
     "                   the sweep again for each (deep: the N sweep, one M)\n"
-    "  --composite R    course (default) or physical; physical stages 5-6 also get the\n"
-    "                   scattered light's mean relative error and share within 2%\n"
     "  --tol T          convergence: max abs change between N and 2N (default 1e-3)\n"
     "  --ref-n N, --ref-m M   the reference's step counts (skips the search)\n"
     "  --heatmap N/M    the point whose error image is drawn (default 64/16)\n"
@@ -350,6 +350,7 @@ static int scaling(sweep *sw)
 }
 
 typedef struct options {
+    nb_cli cli;          /* render's options: the scene, --volume, --kernel, --threads */
     const char *volume, *out;
     int mode, w, h, ns[16], nn, ms[16], nm, ref_n, ref_m, hn, hm, scaling;
     double lods[8], tol;
@@ -361,37 +362,53 @@ typedef struct options {
 /* 0 to go on, 1 after --help, 2 after a usage message. */
 static int parse(int argc, char **argv, options *o, sweep *sw)
 {
-    *o = (options){ .volume = "procedural", .out = ".", .mode = 5, .w = 320, .h = 240,
+    *o = (options){ .out = ".", .w = 320, .h = 240,
                     .ns = { 8, 16, 32, 64, 128, 256 }, .nn = 6, .ms = { 4, 8, 16, 32 }, .nm = 4,
                     .hn = 64, .hm = 16, .lods = { 0, 1, 2 }, .nl = 3, .tol = 1e-3,
                     .spps = { 1 }, .nspp = 1, .nlight = 1 };
+    static const char *const valued[] = { "--size", "--runs", "--n", "--m", "--lod", "--tol",
+                                          "--ref-n", "--ref-m", "--heatmap", "--out", "--spp",
+                                          "--light", NULL };
+    static const char *const flags[] = { "--scaling", "--help", "-h", NULL };
+    char **own = calloc((size_t)argc + 1, sizeof *own);
+    int nown = 0;
+    if (!own)
+        return 2;
+    int rc = nb_cli_split(argc, argv, "nimbus-sweep", valued, flags, &nown, own, &o->cli);
+    if (rc) {
+        free(own);
+        return rc;
+    }
+    o->volume = o->cli.volume;
+    o->mode = o->cli.scene.mode;
+    o->physical = o->cli.scene.composite == NB_COMPOSITE_PHYSICAL;
+    o->lights[0] = o->cli.scene.light;
+    o->spps[0] = o->cli.scene.spp;
+    sw->kernel = o->cli.kernel ? o->cli.kernel : "auto";
+    sw->threads = o->cli.threads;
     static const struct option opts[] = {
-        { "volume", 1, 0, 'v' }, { "mode", 1, 0, 'k' }, { "size", 1, 0, 's' },
-        { "kernel", 1, 0, 'K' }, { "threads", 1, 0, 't' }, { "runs", 1, 0, 'r' },
+        { "size", 1, 0, 's' }, { "runs", 1, 0, 'r' },
         { "n", 1, 0, 'n' }, { "m", 1, 0, 'm' }, { "lod", 1, 0, 'l' }, { "tol", 1, 0, 'T' },
         { "ref-n", 1, 0, 'N' }, { "ref-m", 1, 0, 'M' }, { "heatmap", 1, 0, 'H' },
         { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "spp", 1, 0, 'P' },
-        { "composite", 1, 0, 'C' }, { "light", 1, 0, 'L' }, { "help", 0, 0, 'h' },
-        { 0, 0, 0, 0 },
+        { "light", 1, 0, 'L' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
     int one[1], size[1][2];
     double tol[1];
-    for (int c; (c = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
+    optind = 1;
+    opterr = 0;
+    int at = 0;
+    for (int c; (c = getopt_long(nown, own, ":h", opts, &at)) != -1;) {
         int ok = 1;
+        if (c == ':' || c == '?') {
+            fprintf(stderr, "nimbus-sweep: option '%s' needs a value\n", own[optind - 1]);
+            free(own);
+            return 2;
+        }
         switch (c) {
-        case 'v': o->volume = optarg; break;
-        case 'k':
-            ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->mode = one[0]) >= NB_MODE_MIN &&
-                 o->mode <= NB_MODE_MAX;
-            break;
         case 's':
             ok = nb_cli_size_list(optarg, size, 1) == 1;
             o->w = size[0][0], o->h = size[0][1];
-            break;
-        case 'K': sw->kernel = optarg; break;
-        case 't':
-            ok = nb_cli_int_list(optarg, one, 1) == 1 && one[0] <= NB_THREADS_MAX;
-            sw->threads = one[0];
             break;
         case 'r':
             ok = nb_cli_int_list(optarg, one, 1) == 1 && (sw->runs = one[0]) >= 1 && sw->runs <= 64;
@@ -424,16 +441,17 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
             ok = ok && o->nlight > 0;
             break;
         }
-        case 'C':
-            ok = !strcmp(optarg, "course") || !strcmp(optarg, "physical");
-            o->physical = !strcmp(optarg, "physical");
-            break;
-        case 'h': fputs(usage, stdout); return 1;
+        case 'h': fputs(usage, stdout); free(own); return 1;
         default: ok = 0;
         }
-        if (!ok)
-            return nb_cli_usage_error("nimbus-sweep", usage);
+        if (!ok) {
+            fprintf(stderr, "nimbus-sweep: --%s: '%s' is not a good value (see --help)\n",
+                    opts[at].name, optarg ? optarg : "");
+            free(own);
+            return 2;
+        }
     }
+    free(own);
     return 0;
 }
 
@@ -559,15 +577,15 @@ int main(int argc, char **argv)
     sw.ref = malloc(px * 4 * sizeof(float));
     sw.img = malloc(px * 4 * sizeof(float));
     point *pts = calloc((size_t)(o.nn * o.nm * o.nspp * o.nlight + o.nl), sizeof *pts);
+    nb_volume *ao = NULL;
     rc = 1;
     if (!sw.ref || !sw.img || !pts) {
         fprintf(stderr, "nimbus-sweep: out of memory\n");
         goto done;
     }
-    if (nb_cli_load_volume(o.volume, &sw.vol))
+    if (nb_cli_load_volume(o.volume, &sw.vol) || nb_cli_load_ao(&o.cli, &ao))
         goto done;
-    nb_scene_defaults(&sw.base, o.mode);
-    sw.base.composite = o.physical ? NB_COMPOSITE_PHYSICAL : NB_COMPOSITE_COURSE;
+    sw.base = o.cli.scene;
     sw.base.volume = sw.vol;
     sw.base.width = o.w, sw.base.height = o.h;
     printf("nimbus-sweep: volume %s, stage %d, %dx%d, kernel %s\n", o.volume, o.mode, o.w, o.h,
@@ -589,5 +607,6 @@ done:
     free(sw.ref);
     free(sw.img);
     nb_volume_destroy(sw.vol);
+    nb_volume_destroy(ao);
     return rc;
 }
