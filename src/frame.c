@@ -120,14 +120,18 @@ int nb_scene_passes(const nb_scene *s, const nb_render_extras *ex)
     return s->spp > 1 || (ex && ex->accumulate);
 }
 
-/* Every field the kernels' scene is made from (nb_kscene_setup), and
- * whether passes are averaged. */
+/* Every field the kernels' scene is made from (nb_kscene_setup), the light
+ * path and the occlusion (attached to it each frame), and whether passes
+ * are averaged. */
 static void key_kscene(nb_key *k, const nb_scene *s, int passes)
 {
     key_volume(k, s);
     const double ints[5] = { s->mode, s->steps, s->light_steps, s->composite, passes };
     nb_key_add(k, ints, 5);
     nb_key_add(k, &s->min_transmittance, 1);
+    const double paths[3] = { s->light, s->ambient_occlusion,
+                              s->ao_volume ? (double)nb_volume_serial(s->ao_volume) : 0 };
+    nb_key_add(k, paths, 3);
     nb_key_add(k, s->absorption, 3);
     nb_key_add(k, s->scattering, 3);
     nb_key_add(k, s->light_color, 3);

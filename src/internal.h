@@ -77,7 +77,7 @@ int nb_scene_passes(const nb_scene *s, const nb_render_extras *ex);
  * every number is the same bit for bit, so -0 and 0 differ: a rebuild too
  * many, never one too few; so is a key with more than NB_KEY_MAX numbers,
  * which matches nothing. */
-enum { NB_KEY_MAX = 32 };
+enum { NB_KEY_MAX = 48 };
 typedef struct nb_key {
     int n;
     double v[NB_KEY_MAX];

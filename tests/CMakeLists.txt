@@ -57,7 +57,8 @@ nb_cases(paths paths CASES early_termination_stays_within_its_bound
          light_volume_matches_the_light_rays light_volume_kernels_match_the_reference
          deep_shadow_map_converges ambient_occlusion_scales_the_ambient_light
          footprint_drops_only_pixels_that_miss)
-nb_cases(pool paths CASES light_volume_is_kept_across_frames LABELS pool)
+nb_cases(pool paths CASES light_volume_is_kept_across_frames
+         accumulation_restarts_when_a_path_changes LABELS pool)
 
 nb_program(volume test_volume.c)
 target_compile_definitions(test_volume PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")

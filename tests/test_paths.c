@@ -418,6 +418,40 @@ static void ambient_occlusion_scales_the_ambient_light(void)
     nb_volume_destroy(v), nb_volume_destroy(ones), nb_volume_destroy(zeros), nb_volume_destroy(big);
 }
 
+/* The viewer's accumulation restarts when the light path, the occlusion
+ * or the stopping changes: one pass after a change is that scene's first. */
+static void accumulation_restarts_when_a_path_changes(void)
+{
+    nb_volume *v = test_grid(20, lumps), *ones = filled(2, 200, 1);
+    nb_scene s = test_scene(v, 6, 24);
+    s.width = 16, s.height = 12;
+    nb_renderer *r = test_renderer(NULL, 2, 8);
+    nb_render_extras ex = { .accumulate = 1 };
+    float *px = malloc((size_t)s.width * s.height * 4 * sizeof *px);
+    nb_err err;
+    for (int step = 0; step < 4; step++) {
+        for (int k = 0; k < 3; k++) /* passes of the scene before the change */
+            CHECK(nb_render_ex(r, &s, px, &ex, &err) == NB_OK, "%s", err.msg);
+        if (step == 0) s.light = NB_LIGHT_VOLUME;
+        if (step == 1) s.ambient_occlusion = NB_AO_GRID, s.ao_volume = ones;
+        if (step == 2) s.min_transmittance = 0.2;
+        if (step == 3) s.light = NB_LIGHT_DEEP;
+        CHECK(nb_render_ex(r, &s, px, &ex, &err) == NB_OK, "%s", err.msg);
+        nb_frame_stats fs;
+        nb_renderer_stats(r, &fs);
+        CHECK(fs.passes == 1, "change %d: the accumulation went on (%d passes)", step, fs.passes);
+        nb_renderer *fresh = test_renderer(NULL, 1, 32);
+        float *one = malloc((size_t)s.width * s.height * 4 * sizeof *one);
+        CHECK(nb_render_ex(fresh, &s, one, &ex, &err) == NB_OK, "%s", err.msg);
+        CHECK(same_image(px, one, &s), "change %d: the first pass differs from a fresh one", step);
+        free(one);
+        nb_renderer_destroy(fresh);
+    }
+    free(px);
+    nb_renderer_destroy(r);
+    nb_volume_destroy(v), nb_volume_destroy(ones);
+}
+
 static const nb_case cases[] = {
     { "early_termination_stays_within_its_bound", early_termination_stays_within_its_bound },
     { "light_volume_matches_the_light_rays", light_volume_matches_the_light_rays },
@@ -425,6 +459,7 @@ static const nb_case cases[] = {
     { "deep_shadow_map_converges", deep_shadow_map_converges },
     { "ambient_occlusion_scales_the_ambient_light", ambient_occlusion_scales_the_ambient_light },
     { "light_volume_is_kept_across_frames", light_volume_is_kept_across_frames },
+    { "accumulation_restarts_when_a_path_changes", accumulation_restarts_when_a_path_changes },
     { "footprint_drops_only_pixels_that_miss", footprint_drops_only_pixels_that_miss },
 };
 NB_TEST_MAIN(cases)
