@@ -375,13 +375,7 @@ static int parse_one(int o, const char *arg, nb_cli *c)
             return bad("--composite", arg, "course or physical");
         return 0;
     case O_LIGHT:
-        if (!strcmp(arg, "march"))
-            g->v.light = NB_LIGHT_MARCH;
-        else if (!strcmp(arg, "volume"))
-            g->v.light = NB_LIGHT_VOLUME;
-        else if (!strcmp(arg, "deep"))
-            g->v.light = NB_LIGHT_DEEP;
-        else
+        if (nb_cli_light_list(arg, &g->v.light, 1) != 1)
             return bad("--light", arg, "march, volume or deep");
         return 0;
     case O_AO:
@@ -471,41 +465,46 @@ void nb_cli_scene_mode(const nb_cli *c, int mode, nb_scene *s)
     apply_given(c, &g, s);
 }
 
-/* Whether arg is one of names (with its value after '=' or not). */
-static int named(const char *arg, const char *const *names)
+/* The option of own that arg names ("--name" or "--name=value"; -h is
+ * help), or NULL. */
+static const struct option *own_option(const char *arg, const struct option *own)
 {
-    for (; names && *names; names++) {
-        size_t n = strlen(*names);
-        if (!strncmp(arg, *names, n) && (arg[n] == '\0' || arg[n] == '='))
-            return 1;
+    for (; own->name; own++) {
+        size_t n = strlen(own->name);
+        if ((arg[0] == '-' && arg[1] == '-' && !strncmp(arg + 2, own->name, n) &&
+             (arg[n + 2] == '\0' || arg[n + 2] == '=')) ||
+            (!strcmp(arg, "-h") && !strcmp(own->name, "help")))
+            return own;
     }
-    return 0;
+    return NULL;
 }
 
-int nb_cli_split(int argc, char **argv, const char *program, const char *const *own_valued,
-                 const char *const *own_flags, int *own_argc, char **own_argv, nb_cli *c)
+int nb_cli_split(int argc, char **argv, const char *program, const struct option *own,
+                 int *own_argc, char ***own_argv, nb_cli *c)
 {
     char **rest = calloc((size_t)argc + 1, sizeof *rest);
-    if (!rest) {
+    char **mine = calloc((size_t)argc + 1, sizeof *mine);
+    if (!rest || !mine) {
+        free(rest);
+        free(mine);
         fprintf(stderr, "%s: out of memory\n", program);
         return 2;
     }
     int n = 0, m = 0;
-    own_argv[m++] = argv[0];
+    mine[m++] = argv[0];
     rest[n++] = argv[0];
     for (int i = 1; i < argc; i++) {
-        if (named(argv[i], own_flags)) {
-            own_argv[m++] = argv[i];
-        } else if (named(argv[i], own_valued)) {
-            own_argv[m++] = argv[i];
-            if (!strchr(argv[i], '=') && i + 1 < argc)
-                own_argv[m++] = argv[++i];
-        } else {
+        const struct option *o = own_option(argv[i], own);
+        if (!o) {
             rest[n++] = argv[i];
+            continue;
         }
+        mine[m++] = argv[i];
+        if (o->has_arg == required_argument && !strchr(argv[i], '=') && i + 1 < argc)
+            mine[m++] = argv[++i];
     }
-    own_argv[m] = NULL;
     *own_argc = m;
+    *own_argv = mine;
     int rc = nb_cli_parse(n, rest, c);
     free(rest);
     if (rc == -1) /* render's --help cannot come here: the programs take --help */
@@ -610,6 +609,26 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
         return 2;
     }
     return check_frames(c);
+}
+
+/* The light paths by name, in nb_light_path's order. */
+static const char *const light_names[] = { "march", "volume", "deep" };
+
+int nb_cli_light_list(const char *s, nb_light_path *out, int max)
+{
+    char buf[128];
+    if (snprintf(buf, sizeof buf, "%s", s) >= (int)sizeof buf)
+        return -1;
+    int n = 0;
+    for (char *save = NULL, *t = strtok_r(buf, ",", &save); t; t = strtok_r(NULL, ",", &save)) {
+        int k = 0;
+        while (k < 3 && strcmp(t, light_names[k]))
+            k++;
+        if (k == 3 || n == max)
+            return -1;
+        out[n++] = (nb_light_path)k;
+    }
+    return n > 0 ? n : -1;
 }
 
 int nb_cli_usage_error(const char *program, const char *usage_text)

@@ -4,6 +4,8 @@
 #ifndef NB_CLI_H
 #define NB_CLI_H
 
+#include <getopt.h>
+
 #include "nimbus.h"
 
 /* The scene values given on the command line, applied over the chosen
@@ -48,13 +50,14 @@ void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s);
  * none were given), with c->scene's volume. */
 void nb_cli_scene_mode(const nb_cli *c, int mode, nb_scene *s);
 
-/* perf/'s programs: their own options (own_valued take a value, own_flags
- * none; "--name" or "--name=value") go to own_argv (argv[0] first, NULL
- * last: room for argc + 1) for their own parser; every other argument is
- * render's and goes to nb_cli_parse into c.  0, or 2 after a one-line
- * error (ranges are refused: the programs take lists). */
-int nb_cli_split(int argc, char **argv, const char *program, const char *const *own_valued,
-                 const char *const *own_flags, int *own_argc, char **own_argv, nb_cli *c);
+/* perf/'s programs: the arguments that name one of their own options (the
+ * getopt_long table own: "--name", "--name=value", with its value when it
+ * takes one) go to *own_argv (argv[0] first, NULL last; the caller frees
+ * it) for their own parser; every other argument is render's and goes to
+ * nb_cli_parse into c.  0, or 2 after a one-line error (ranges are
+ * refused: the programs take lists). */
+int nb_cli_split(int argc, char **argv, const char *program, const struct option *own,
+                 int *own_argc, char ***own_argv, nb_cli *c);
 
 /* Frame i's output file name: -o itself, or its %d filled in. */
 void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
@@ -73,6 +76,9 @@ int nb_cli_render(int argc, char **argv);
 int nb_cli_int_list(const char *s, int *out, int max);
 int nb_cli_real_list(const char *s, double *out, int max);
 int nb_cli_size_list(const char *s, int (*out)[2], int max);
+
+/* A list of light paths, e.g. "march,deep"; the count, or -1. */
+int nb_cli_light_list(const char *s, nb_light_path *out, int max);
 
 /* perf/'s answer to a bad option: the usage on stderr; returns 2. */
 int nb_cli_usage_error(const char *program, const char *usage_text);

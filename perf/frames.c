@@ -91,15 +91,16 @@ static int parse(int argc, char **argv, options *o)
                     .modes = { 1, 2, 3, 4, 5, 6, 7 }, .nmodes = 7, .threads = { 1, 2 },
                     .nthreads = 2, .tiles = { NB_TILE_DEFAULT }, .ntiles = 1,
                     .spps = { 1 }, .nspp = 1, .skips = { 1 }, .nskip = 1, .nlight = 1, .runs = 5 };
-    static const char *const valued[] = { "--sizes", "--modes", "--kernels", "--threads", "--tiles",
-                                          "--runs", "--intervals", "--spp", "--skip", "--light",
-                                          NULL };
-    static const char *const flags[] = { "--move-light", "--help", "-h", NULL };
-    char **own = calloc((size_t)argc + 1, sizeof *own);
+    static const struct option opts[] = {
+        { "sizes", 1, 0, 's' }, { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' },
+        { "threads", 1, 0, 't' }, { "tiles", 1, 0, 'T' }, { "runs", 1, 0, 'r' },
+        { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' }, { "skip", 1, 0, 'S' },
+        { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' }, { "help", 0, 0, 'h' },
+        { 0, 0, 0, 0 },
+    };
+    char **own = NULL;
     int nown = 0;
-    if (!own)
-        return 2;
-    int rc = nb_cli_split(argc, argv, "nimbus-frames", valued, flags, &nown, own, &o->cli);
+    int rc = nb_cli_split(argc, argv, "nimbus-frames", opts, &nown, &own, &o->cli);
     if (rc) {
         free(own);
         return rc;
@@ -108,13 +109,6 @@ static int parse(int argc, char **argv, options *o)
     o->steps = o->cli.scene.steps, o->lsteps = o->cli.scene.light_steps;
     o->spps[0] = o->cli.scene.spp;
     o->lights[0] = o->cli.scene.light;
-    static const struct option opts[] = {
-        { "sizes", 1, 0, 's' }, { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' },
-        { "threads", 1, 0, 't' }, { "tiles", 1, 0, 'T' }, { "runs", 1, 0, 'r' },
-        { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' }, { "skip", 1, 0, 'S' },
-        { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' }, { "help", 0, 0, 'h' },
-        { 0, 0, 0, 0 },
-    };
     int one[1];
     optind = 1;
     opterr = 0;
@@ -149,20 +143,7 @@ static int parse(int argc, char **argv, options *o)
                 o->skips[0] = optarg[1] == 'n', o->skips[1] = !o->skips[0], o->nskip = 2;
             ok = o->nskip > 0;
             break;
-        case 'L': {
-            char buf[64];
-            snprintf(buf, sizeof buf, "%s", optarg);
-            o->nlight = 0;
-            for (char *t = strtok(buf, ","); t && ok; t = strtok(NULL, ",")) {
-                ok = o->nlight < 3 && (!strcmp(t, "march") || !strcmp(t, "volume") ||
-                                       !strcmp(t, "deep"));
-                if (ok)
-                    o->lights[o->nlight++] = !strcmp(t, "volume") ? NB_LIGHT_VOLUME
-                                             : !strcmp(t, "deep") ? NB_LIGHT_DEEP : NB_LIGHT_MARCH;
-            }
-            ok = ok && o->nlight > 0;
-            break;
-        }
+        case 'L': ok = (o->nlight = nb_cli_light_list(optarg, o->lights, 3)) > 0; break;
         case 'k':
             snprintf(o->kbuf, sizeof o->kbuf, "%s", optarg);
             o->nkernels = 0;

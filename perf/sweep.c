@@ -366,15 +366,16 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
                     .ns = { 8, 16, 32, 64, 128, 256 }, .nn = 6, .ms = { 4, 8, 16, 32 }, .nm = 4,
                     .hn = 64, .hm = 16, .lods = { 0, 1, 2 }, .nl = 3, .tol = 1e-3,
                     .spps = { 1 }, .nspp = 1, .nlight = 1 };
-    static const char *const valued[] = { "--size", "--runs", "--n", "--m", "--lod", "--tol",
-                                          "--ref-n", "--ref-m", "--heatmap", "--out", "--spp",
-                                          "--light", NULL };
-    static const char *const flags[] = { "--scaling", "--help", "-h", NULL };
-    char **own = calloc((size_t)argc + 1, sizeof *own);
+    static const struct option opts[] = {
+        { "size", 1, 0, 's' }, { "runs", 1, 0, 'r' },
+        { "n", 1, 0, 'n' }, { "m", 1, 0, 'm' }, { "lod", 1, 0, 'l' }, { "tol", 1, 0, 'T' },
+        { "ref-n", 1, 0, 'N' }, { "ref-m", 1, 0, 'M' }, { "heatmap", 1, 0, 'H' },
+        { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "spp", 1, 0, 'P' },
+        { "light", 1, 0, 'L' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
+    };
+    char **own = NULL;
     int nown = 0;
-    if (!own)
-        return 2;
-    int rc = nb_cli_split(argc, argv, "nimbus-sweep", valued, flags, &nown, own, &o->cli);
+    int rc = nb_cli_split(argc, argv, "nimbus-sweep", opts, &nown, &own, &o->cli);
     if (rc) {
         free(own);
         return rc;
@@ -386,13 +387,6 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
     o->spps[0] = o->cli.scene.spp;
     sw->kernel = o->cli.kernel ? o->cli.kernel : "auto";
     sw->threads = o->cli.threads;
-    static const struct option opts[] = {
-        { "size", 1, 0, 's' }, { "runs", 1, 0, 'r' },
-        { "n", 1, 0, 'n' }, { "m", 1, 0, 'm' }, { "lod", 1, 0, 'l' }, { "tol", 1, 0, 'T' },
-        { "ref-n", 1, 0, 'N' }, { "ref-m", 1, 0, 'M' }, { "heatmap", 1, 0, 'H' },
-        { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "spp", 1, 0, 'P' },
-        { "light", 1, 0, 'L' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
-    };
     int one[1], size[1][2];
     double tol[1];
     optind = 1;
@@ -427,20 +421,7 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
             for (int i = 0; ok && i < o->nspp; i++)
                 ok = o->spps[i] >= 1 && o->spps[i] <= NB_SPP_MAX;
             break;
-        case 'L': {
-            char buf[64];
-            snprintf(buf, sizeof buf, "%s", optarg);
-            o->nlight = 0;
-            for (char *t = strtok(buf, ","); t && ok; t = strtok(NULL, ",")) {
-                ok = o->nlight < 3 && (!strcmp(t, "march") || !strcmp(t, "volume") ||
-                                       !strcmp(t, "deep"));
-                if (ok)
-                    o->lights[o->nlight++] = !strcmp(t, "volume") ? NB_LIGHT_VOLUME
-                                             : !strcmp(t, "deep") ? NB_LIGHT_DEEP : NB_LIGHT_MARCH;
-            }
-            ok = ok && o->nlight > 0;
-            break;
-        }
+        case 'L': ok = (o->nlight = nb_cli_light_list(optarg, o->lights, 3)) > 0; break;
         case 'h': fputs(usage, stdout); free(own); return 1;
         default: ok = 0;
         }

@@ -374,6 +374,16 @@ static void bake_slice(void *ctx, int z, int worker)
     }
 }
 
+/* A float grid f on level 0's texel centres, as a level the kernels read. */
+static nb_klevel level0_grid(const nb_kscene *ks, const float *f)
+{
+    nb_klevel l = ks->level[0];
+    l.u8 = NULL, l.pack = NULL, l.occ = NULL;
+    l.f = f;
+    l.vscale = 1.0, l.fvscale = 1.0f;
+    return l;
+}
+
 /* ---- ambient occlusion ---------------------------------------------------- */
 
 typedef struct ao_bake {
@@ -488,13 +498,7 @@ static nb_status ao_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_err 
         nb_free(dirs);
         *ms = nb_clock_ms() - t0;
     }
-    ks->ao_level = ks->level[0];
-    ks->ao_level.u8 = NULL;
-    ks->ao_level.pack = NULL;
-    ks->ao_level.occ = NULL;
-    ks->ao_level.f = r->ao_grid;
-    ks->ao_level.vscale = 1.0;
-    ks->ao_level.fvscale = 1.0f;
+    ks->ao_level = level0_grid(ks, r->ao_grid);
     ks->ao = 1;
     return NB_OK;
 }
@@ -719,13 +723,7 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
         ks->light_grid = 2;
         return NB_OK;
     }
-    ks->light = ks->level[0];
-    ks->light.u8 = NULL;
-    ks->light.pack = NULL;
-    ks->light.occ = NULL;
-    ks->light.f = r->light_grid;
-    ks->light.vscale = 1.0;
-    ks->light.fvscale = 1.0f;
+    ks->light = level0_grid(ks, r->light_grid);
     ks->light_grid = 1;
     return NB_OK;
 }

@@ -39,6 +39,47 @@ static inline nb_volume *test_grid(int n, double (*f)(const double u[3]))
     return v;
 }
 
+#ifdef NB_DATA_DIR
+#include <unistd.h>
+/* Runs fn on each of the practice's data sets (their headers in volumes/,
+ * their data in NB_DATA_DIR); skips the case when the data is absent. */
+static inline void each_data_set(void (*fn)(const char *name, const nb_volume *v))
+{
+    char probe[1024];
+    snprintf(probe, sizeof probe, "%s/disney_cloud.data", NB_DATA_DIR);
+    if (access(probe, R_OK) != 0)
+        SKIP("no %s: the practice's data is not beside the project", probe);
+    const char *names[] = { "disney_cloud", "bunny", "cloud" };
+    for (int i = 0; i < 3; i++) {
+        char path[1024];
+        snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, names[i]);
+        nb_volume *v;
+        nb_err err;
+        if (nb_volume_load(path, &v, &err) != NB_OK) {
+            CHECK(0, "%s", err.msg);
+            continue;
+        }
+        fn(names[i], v);
+        nb_volume_destroy(v);
+    }
+}
+#endif
+
+/* The largest difference of n floats, and (when mean is not NULL) the mean
+ * one. */
+static inline double max_diff(const float *a, const float *b, size_t n, double *mean)
+{
+    double worst = 0, sum = 0;
+    for (size_t i = 0; i < n; i++) {
+        const double d = fabs((double)a[i] - b[i]);
+        worst = d > worst ? d : worst;
+        sum += d;
+    }
+    if (mean)
+        *mean = n ? sum / n : 0;
+    return worst;
+}
+
 /* A stage's default scene over v with N steps. */
 static inline nb_scene test_scene(const nb_volume *v, int mode, int steps)
 {

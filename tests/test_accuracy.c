@@ -3,7 +3,6 @@
  * stage at the defaults (max |difference| below 1/4096, under one 8-bit
  * step), and N = 1 and N = 4096 for the marching stages.  Prints the max
  * absolute and RMS differences as a table. */
-#include <unistd.h>
 
 #include "ktest.h"
 
@@ -66,24 +65,8 @@ static void procedural_cloud(void)
 
 static void data_sets(void)
 {
-    char probe[1024];
-    snprintf(probe, sizeof probe, "%s/disney_cloud.data", NB_DATA_DIR);
-    if (access(probe, R_OK) != 0)
-        SKIP("no %s: the practice's data is not beside the project", probe);
     header();
-    const char *names[] = { "disney_cloud", "bunny", "cloud" };
-    for (int i = 0; i < 3; i++) {
-        char path[1024];
-        snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, names[i]);
-        nb_volume *v;
-        nb_err err;
-        if (nb_volume_load(path, &v, &err) != NB_OK) {
-            CHECK(0, "%s", err.msg);
-            continue;
-        }
-        run_volume(names[i], v);
-        nb_volume_destroy(v);
-    }
+    each_data_set(run_volume);
 }
 
 static const nb_case cases[] = {

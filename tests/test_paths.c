@@ -165,9 +165,7 @@ static void deep_shadow_map_converges(void)
         /* along an axis the depth is linear on the map's columns: exact; else
          * within sigma_t S times a texel's depth (S: stop_bound's radiance) */
         const double S = s.light_color[0] / (4 * PI), tol = l == 0 ? 1e-5 : 4 * S * (2.0 / 32);
-        double worst = 0;
-        for (int i = 0; i < s.width * s.height * 4; i++)
-            worst = fmax(worst, fabs(deep[i] - exact[i]));
+        const double worst = max_diff(deep, exact, (size_t)s.width * s.height * 4, NULL);
         printf("constant box, light (%g, %g, %g): deep map off by %.2e (tolerance %.2e)\n",
                lights[l][0], lights[l][1], lights[l][2], worst, tol);
         CHECK(worst <= tol, "light %d: the deep map is %g off the exact light on a constant box",
@@ -191,10 +189,8 @@ static void deep_shadow_map_converges(void)
             float *conv = frame(r, &s, NULL);
             s.light = NB_LIGHT_DEEP;
             float *deep = frame(r, &s, NULL);
-            double e = 0;
-            for (int i = 0; i < s.width * s.height * 4; i++)
-                e += fabs(deep[i] - conv[i]);
-            e /= s.width * s.height * 4;
+            double e;
+            max_diff(deep, conv, (size_t)s.width * s.height * 4, &e);
             printf("lumps on %d^3, light (%g, %g, %g): the deep map's mean error %.2e\n", 20 << g,
                    lights[l][0], lights[l][1], lights[l][2], e);
             if (g > 0)
@@ -225,9 +221,7 @@ static void light_volume_kernels_match_the_reference(void)
         const int nk = float_kernels(ks);
         for (int k = 0; k < nk; k++) {
             float *img = render_image(&s, ks[k]->name, 2, 16);
-            double worst = 0;
-            for (int i = 0; i < s.width * s.height * 4; i++)
-                worst = fmax(worst, fabs(img[i] - ref[i]));
+            const double worst = max_diff(img, ref, (size_t)s.width * s.height * 4, NULL);
             CHECK(worst <= 1.0 / 4096, "%s: %g from the reference's %s", ks[k]->name, worst,
                   path == NB_LIGHT_DEEP ? "deep map" : "light volume");
             free(img);
@@ -387,9 +381,7 @@ static void ambient_occlusion_scales_the_ambient_light(void)
         nb_renderer *r = test_renderer(ks[k]->name, 2, 16);
         nb_frame_stats fs;
         float *img = frame(r, &s, &fs);
-        double worst = 0;
-        for (int i = 0; i < s.width * s.height * 4; i++)
-            worst = fmax(worst, fabs(img[i] - ref[i]));
+        const double worst = max_diff(img, ref, (size_t)s.width * s.height * 4, NULL);
         CHECK(worst <= 1.0 / 4096, "%s: computed occlusion %g from the reference's", ks[k]->name,
               worst);
         CHECK(fs.ao_ms > 0, "%s: no time computing occlusion", ks[k]->name);

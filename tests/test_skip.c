@@ -7,8 +7,6 @@
  * sums' block ends, shadow levels of detail, lights along the axes and at
  * grazing angles, a camera inside the box, passes, threads and tiles, and
  * the light volume baked only where density can read it. */
-#include <unistd.h>
-
 #include "ktest.h"
 
 /* A renderer with skipping on or off. */
@@ -235,27 +233,16 @@ static void occupancy_marks_exactly_what_fetches_read(void)
     }
 }
 
+static void frames_on_a_data_set(const char *name, const nb_volume *v)
+{
+    double least;
+    frames_over(name, v, 40, 30, &least);
+    printf("%s: share skipped, stage 5 at 64/16: %.3f\n", name, least);
+}
+
 static void frames_are_the_same_on_the_data_sets(void)
 {
-    char probe[1024];
-    snprintf(probe, sizeof probe, "%s/disney_cloud.data", NB_DATA_DIR);
-    if (access(probe, R_OK) != 0)
-        SKIP("no %s: the practice's data is not beside the project", probe);
-    const char *names[] = { "disney_cloud", "bunny", "cloud" };
-    for (int i = 0; i < 3; i++) {
-        char path[1024];
-        snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, names[i]);
-        nb_volume *v;
-        nb_err err;
-        if (nb_volume_load(path, &v, &err) != NB_OK) {
-            CHECK(0, "%s", err.msg);
-            continue;
-        }
-        double least;
-        frames_over(names[i], v, 40, 30, &least);
-        printf("%s: share skipped, stage 5 at 64/16: %.3f\n", names[i], least);
-        nb_volume_destroy(v);
-    }
+    each_data_set(frames_on_a_data_set);
 }
 
 static const nb_case cases[] = {
