@@ -165,6 +165,15 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
             c[2 * q + 1] = l->sx ? vf_from_vi(vi_srl(v4[q], 8)) : c[2 * q];
         }
     } else {
+#ifdef SIMD_GATHER_FLOAT
+        /* float texels (light grids, coarse mip levels): hardware gathers,
+         * at width 16 6-8% faster than scalar loads (stage 5 with the deep
+         * map, N = 256, 640 x 480: 45 against 48 ms), at width 8 no faster */
+        const int32_t sx = l->sx;
+        const int32_t off[8] = { 0, sx, sy, sy + sx, sz, sz + sx, sz + sy, sz + sy + sx };
+        for (int q = 0; q < 8; q++)
+            c[q] = vf_gather(l->f, vi_add(idx, vi_set1(off[q])));
+#else
         int32_t id[W];
         vi_store(id, idx);
         float v[8][W];
@@ -176,6 +185,7 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
         }
         for (int q = 0; q < 8; q++)
             c[q] = vf_load(v[q]);
+#endif
     }
     vf x00 = vf_fma(f[0], vf_sub(c[1], c[0]), c[0]), x10 = vf_fma(f[0], vf_sub(c[3], c[2]), c[2]);
     vf x01 = vf_fma(f[0], vf_sub(c[5], c[4]), c[4]), x11 = vf_fma(f[0], vf_sub(c[7], c[6]), c[6]);

@@ -50,6 +50,8 @@ static inline vi vi_and(vi a, vi b) { return _mm512_and_si512(a, b); }
 static inline vi vi_srl(vi a, int n) { return _mm512_srli_epi32(a, (unsigned)n); }
 static inline vi vi_trunc(vf a) { return _mm512_cvttps_epi32(a); }
 static inline vf vf_from_vi(vi a) { return _mm512_cvtepi32_ps(a); }
+#define SIMD_GATHER_FLOAT 1 /* fetch float texels with vf_gather (march_simd.h) */
+static inline vf vf_gather(const float *base, vi idx) { return _mm512_i32gather_ps(idx, base, 4); }
 
 /* The eight corners of W trilinear samples from the 8-byte neighbourhood
  * pack (kernel.h): one 64-bit load per lane, then vpermt2b gathers byte c
