@@ -214,7 +214,7 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
     r->tile = tile;
     if ((r->sequence = nb_sequence_from_env()) == NB_SEQ_UNKNOWN) {
         nb_free(r);
-        return nb_fail(err, NB_ERR_ARG, "NIMBUS_SEQUENCE='%s': use antithetic, halton, golden "
+        return nb_fail(err, NB_ERR_ARG, "NIMBUS_SEQUENCE='%s': use halton, antithetic, golden "
                        "or random", getenv("NIMBUS_SEQUENCE"));
     }
     r->pack = k->reads_pack && !env_set("NIMBUS_NO_PACK");

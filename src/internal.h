@@ -116,7 +116,7 @@ typedef enum nb_sequence {
     NB_SEQ_ANTITHETIC, NB_SEQ_HALTON, NB_SEQ_GOLDEN, NB_SEQ_RANDOM, NB_SEQ_UNKNOWN
 } nb_sequence;
 
-/* $NIMBUS_SEQUENCE (antithetic, the default; halton, golden, random). */
+/* $NIMBUS_SEQUENCE (halton, the default; antithetic, golden, random). */
 nb_sequence nb_sequence_from_env(void);
 
 /* Where pass k (k >= 0, of a run of more than one) of pixel (x, y) samples

@@ -3,24 +3,24 @@
  *
  * One pass (spp = 1) samples the midpoints, docs/spec.md's image.  With
  * more, pass k samples view step j at (j + v_k) dt and light step j at
- * (j + l_k) ds.  The default sequence, "antithetic":
+ * (j + l_k) ds.  The default sequence, "halton":
  *
- *   m = k / 2;  b = frac(r + phi2(m)),  c = frac(s + phi3(m));
- *   (v_k, l_k) = (b, c) for even k, (1 - b, 1 - c) for odd k,
+ *   (v_k, l_k) = (frac(r + phi2(k)), frac(s + phi3(k))),
  *
- * phi2 and phi3 the base-2 and base-3 radical inverses (Halton), r and s a
- * rotation per pixel from a hash of (x, y) (Cranley-Patterson), so that
+ * phi2 and phi3 the base-2 and base-3 radical inverses, r and s a rotation
+ * per pixel from a hash of (x, y) (Cranley-Patterson), so that
  * neighbouring pixels' errors do not line up into a pattern, and nothing
- * depends on the image's size, its tiles or the thread count.
+ * depends on the image's size, its tiles or the thread count.  The first
+ * 2^n passes are one point in each of 2^n strata of a view step (and 3^n
+ * of a light step).
  *
- * Why this one: the first 2^n even passes are one point in each of 2^n
- * strata of the step (stratified, in both dimensions); the mirrored odd
- * passes make every even prefix symmetric about the step's middle, so the
- * error's first-order term cancels as it does for the midpoints (which a
- * plain rotated lattice loses: its error on a smooth integrand is first
- * order in the step, larger than the midpoints' at small K).  The
- * alternatives (NIMBUS_SEQUENCE=halton, golden, random) are here to
- * measure against (docs/accuracy.md).
+ * Why this one: measured (docs/accuracy.md).  "antithetic" (Halton of k / 2,
+ * odd passes mirrored: every even prefix symmetric about the step's middle)
+ * was the default while the light march's first-order error was left in:
+ * the mirror cancelled it.  The light march now takes it off (march_simd.h,
+ * light_depth), and then the plain lattice is ahead at every K, in stage 4
+ * too: a pair {u, u + 1/2} samples a step better than {u, 1 - u}.
+ * NIMBUS_SEQUENCE=antithetic, golden, random are here to measure against.
  */
 #include <stdint.h>
 #include <stdlib.h>
@@ -61,10 +61,10 @@ static double frac(double x)
 nb_sequence nb_sequence_from_env(void)
 {
     const char *s = getenv("NIMBUS_SEQUENCE");
-    if (!s || !*s || !strcmp(s, "antithetic"))
-        return NB_SEQ_ANTITHETIC;
-    if (!strcmp(s, "halton"))
+    if (!s || !*s || !strcmp(s, "halton"))
         return NB_SEQ_HALTON;
+    if (!strcmp(s, "antithetic"))
+        return NB_SEQ_ANTITHETIC;
     if (!strcmp(s, "golden"))
         return NB_SEQ_GOLDEN;
     if (!strcmp(s, "random"))
@@ -77,9 +77,11 @@ void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *l
     const double r = pixel_hash(x, y, 1), s = pixel_hash(x, y, 2);
     double b, c;
     switch (seq) {
-    case NB_SEQ_HALTON: /* rotated Halton (2, 3), no mirror */
-        b = frac(r + radical_inverse((unsigned)k, 2));
-        c = frac(s + radical_inverse((unsigned)k, 3));
+    case NB_SEQ_ANTITHETIC: /* rotated Halton (2, 3) of k / 2, odd passes mirrored */
+        b = frac(r + radical_inverse((unsigned)k / 2, 2));
+        c = frac(s + radical_inverse((unsigned)k / 2, 3));
+        if (k & 1)
+            b = 1 - b, c = 1 - c;
         break;
     case NB_SEQ_GOLDEN: /* rotated Kronecker sequence, the R2 constants */
         b = frac(r + k * 0.7548776662466927);
@@ -89,11 +91,9 @@ void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *l
         b = pixel_hash(x, y, 3 + 2 * (uint32_t)k);
         c = pixel_hash(x, y, 4 + 2 * (uint32_t)k);
         break;
-    default:
-        b = frac(r + radical_inverse((unsigned)k / 2, 2));
-        c = frac(s + radical_inverse((unsigned)k / 2, 3));
-        if (k & 1)
-            b = 1 - b, c = 1 - c;
+    default: /* rotated Halton (2, 3) */
+        b = frac(r + radical_inverse((unsigned)k, 2));
+        c = frac(s + radical_inverse((unsigned)k, 3));
         break;
     }
     *view = (float)b;
