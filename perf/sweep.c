@@ -24,7 +24,13 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <errno.h>
+#include <spawn.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+extern char **environ;
 
 #include "cli.h"
 #include "report.h"
@@ -220,10 +226,40 @@ static void mark_pareto(point *p, int n)
     }
 }
 
-static int write_plot(const char *dir, const point *p, int n, const char *title)
+/* s as the inside of a gnuplot single-quoted string: ' doubled. */
+static void gp_quote(const char *s, char *out, size_t cap)
 {
+    size_t n = 0;
+    for (; *s && n + 2 < cap; s++) {
+        if (*s == '\'')
+            out[n++] = '\'';
+        out[n++] = *s;
+    }
+    out[n] = '\0';
+}
+
+/* Runs gnuplot on the script at path, without a shell (the path may hold
+ * any character); 0 when it exits 0. */
+static int run_gnuplot(const char *path)
+{
+    char *const argv[] = { "gnuplot", (char *)path, NULL };
+    pid_t pid;
+    if (posix_spawnp(&pid, "gnuplot", NULL, NULL, argv, environ) != 0)
+        return -1;
+    int status;
+    while (waitpid(pid, &status, 0) < 0)
+        if (errno != EINTR)
+            return -1;
+    return WIFEXITED(status) && WEXITSTATUS(status) == 0 ? 0 : -1;
+}
+
+static int write_plot(const char *out_dir, const point *p, int n, const char *out_title)
+{
+    char dir[2200], title[600];
+    gp_quote(out_dir, dir, sizeof dir);
+    gp_quote(out_title, title, sizeof title);
     char path[1100];
-    snprintf(path, sizeof path, "%s/sweep.gp", dir);
+    snprintf(path, sizeof path, "%s/sweep.gp", out_dir);
     FILE *f = fopen(path, "w");
     if (!f)
         return -1;
@@ -234,8 +270,9 @@ static int write_plot(const char *dir, const point *p, int n, const char *title)
                "set logscale xy\nset grid\nset key top right\n"
                "set datafile separator ','\n", dir, title);
     /* The Pareto front: its points sorted by time, in a file of its own. */
-    char front[1100];
-    snprintf(front, sizeof front, "%s/pareto.csv", dir);
+    char front[1100], qfront[2200];
+    snprintf(front, sizeof front, "%s/pareto.csv", out_dir);
+    gp_quote(front, qfront, sizeof qfront);
     FILE *pf = fopen(front, "w");
     if (!pf) {
         fclose(f);
@@ -276,11 +313,10 @@ static int write_plot(const char *dir, const point *p, int n, const char *title)
                "lc rgb '#20a040' title 'shadow LOD (64/16)', \\\n"
                "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %%g', $3)) "
                "with labels offset 0.6,-0.6 font ',8' notitle\n", dir, dir, dir, dir, dir, dir, dir, dir,
-            front, dir, dir);
-    fclose(f);
-    char cmd[1200];
-    snprintf(cmd, sizeof cmd, "gnuplot '%s' 2>&1", path);
-    return system(cmd);
+            qfront, dir, dir);
+    if (fclose(f) != 0)
+        return -1;
+    return run_gnuplot(path);
 }
 
 /* Least squares y = a + b x; prints a, b and R^2 (1: a straight line). */

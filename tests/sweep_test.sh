@@ -12,6 +12,14 @@ fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
 
 "$sweep" --size 24x18 --n 4,8,16 --m 2,4 --lod 1 --runs 1 --ref-n 256 --ref-m 32 \
     --out "$work/s" >"$work/sweep.txt" 2>&1 || fail "nimbus-sweep exited $?: $(tail -3 "$work/sweep.txt")"
+# An output folder any user could name: a quote, a semicolon, a command.
+odd="$work/x'; touch PWNED; echo '"
+(cd "$work" && "$sweep" --size 24x18 --n 4,8 --m 2 --lod 0 --runs 1 --ref-n 64 --ref-m 8 \
+    --out "$odd" >"$work/odd.txt" 2>&1) || fail "nimbus-sweep --out with a quote exited $?"
+[ -e "$work/PWNED" ] && fail "the output folder's name ran as a command"
+if command -v gnuplot >/dev/null 2>&1; then
+    [ -s "$odd/sweep.png" ] || fail "no plot in a folder named with a quote: $(tail -2 "$work/odd.txt")"
+fi
 python3 - "$work/s/sweep.csv" <<'PY' || fails=$((fails + 1))
 import csv, math, sys
 rows = list(csv.DictReader(open(sys.argv[1])))
