@@ -105,10 +105,11 @@ INLINE int occupied(const nb_klevel *l, const vi i[3], unsigned mask)
 
 /* After an empty fetch: how many steps, beyond the current one, every lane
  * in mask stays inside its empty brick, moving 1 / inv[a] texels a step
- * along axis a (lane by lane; inv 0: not moving along a).  The bricks' faces are taken fmargin inside,
- * so a coordinate's float error cannot carry a skipped sample into the next
- * brick; the first and last brick of an axis extend to infinity (the clamp
- * keeps fetches beyond the grid in them).  0 when unsure (NaN). */
+ * along axis a (lane by lane; inv 0: not moving along a).  The bricks'
+ * faces are taken fmargin inside, so a coordinate's float error cannot
+ * carry a skipped sample into the next brick; the first and last brick of
+ * an axis extend to infinity (the clamp keeps fetches beyond the grid in
+ * them).  0 when unsure (NaN). */
 INLINE float empty_steps(const nb_klevel *l, const vf raw[3], const vi i[3], const vf inv[3],
                          unsigned mask)
 {
@@ -215,10 +216,6 @@ INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
     return vf_fma(vf_set1(ks->lod_w), vf_sub(b, a), a);
 }
 
-/* A march's sample on level l: the fetch, counted in *fetched, unless no
- * lane in mask needs it; then 0, and *ahead is raised to the steps the
- * march may skip after this one (empty_steps, at most `left`).  i and f
- * get the sample's lower corners and fractions. */
 typedef struct stepping {
     vf inv[3];      /* steps per texel along each axis, lane by lane          */
     int jumps;      /* 0: steps are too long for a jump within a brick to pay */
@@ -241,6 +238,10 @@ INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask,
                            mask) != 0;
 }
 
+/* A march's sample on level l: the fetch, counted in *fetched, unless no
+ * lane in mask needs it; then 0, and *ahead is raised to the steps the
+ * march may skip after this one (empty_steps, at most `left`).  i and f
+ * get the sample's lower corners and fractions. */
 INLINE vf march_sample(const nb_klevel *l, const vf p[3], const stepping *st, unsigned mask,
                        int left, unsigned *fetched, int *ahead, vi i[3], vf f[3])
 {
@@ -259,7 +260,9 @@ INLINE vf march_sample(const nb_klevel *l, const vf p[3], const stepping *st, un
 /* Optical depth toward the light from p, in units of sigma_t: the exit of
  * the ray p + s L is the nearest face ahead on each lit axis.  Only the
  * lanes in mask need it (the others may get any finite value); fetches
- * are counted in *fetched. */
+ * are counted in *fetched.  rho: the view sample's density, for the
+ * passes' correction below; NULL for a bake's midpoint rays, which need
+ * none. */
 INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset,
                       unsigned mask, unsigned *fetched, const vf *rho)
 {
@@ -308,7 +311,7 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         j = next;
     }
     vf depth = vf_mul(vf_add(sum, part), ds);
-    if (ks->step_integral) {
+    if (ks->step_integral && rho) {
         /* Passes: M samples at offset u in each step err by ds (u - 1/2)
          * (f(sL) - f(0)) to first order (Euler-Maclaurin), a random error of
          * one step's depth whose e^-sigma x is too bright on average (Jensen);
@@ -319,7 +322,7 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         vf qe[3];
         for (int a = 0; a < 3; a++)
             qe[a] = vf_fma(sL, L[a], p[a]);
-        const vf f0 = LOD == 0 && rho ? *rho : sample_lod(ks, LOD, p);
+        const vf f0 = LOD == 0 ? *rho : sample_lod(ks, LOD, p);
         const vf fL = sample_lod(ks, LOD, qe);
         depth = vf_fma(vf_mul(ds, vf_sub(offset, vf_set1(0.5f))), vf_sub(f0, fL), depth);
         depth = vf_max(depth, vf_set1(0.0f));
@@ -491,12 +494,12 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         }
     for (int c = 0; c < nch; c++)
         ksum_add(&m->tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
-    /* the light only where it is needed: a lane of zero density adds 0;
-     * a light volume shares the density's texel centres, so its fetch
-     * reuses the sample's corners and fractions */
     /* ambient occlusion (stages 6-7): its own grid and transform */
     const int occlusion = MODE >= 6 && ks->ao;
     const vf ao = occlusion ? sample_level(&ks->ao_level, p) : zero;
+    /* the light only where it is needed: a lane of zero density adds 0;
+     * a light volume shares the density's texel centres, so its fetch
+     * reuses the sample's corners and fractions */
     vf depth;
     if (GRID == 1) {
         depth = fetch(&ks->light, ic, fc);
@@ -724,12 +727,12 @@ static void SIMD_NAME(sample_line)(const nb_kscene *ks, int n, const double o[3]
 {
     const unsigned all = (1u << (W - 1) << 1) - 1;
     const vf k0 = vf_lanes();
-    const nb_klevel *l0 = &ks->level[ks->lod_mode ? ks->lod_k0 : 0], *l1 = &ks->level[ks->lod_k0 + 1];
+    const nb_klevel *l0 = &ks->level[ks->lod_mode ? ks->lod_k0 : 0];
     for (int base = 0; base < n; base += W) {
         vf p[3], raw[3], f[3];
         vi i[3];
         const vf k = vf_add(k0, vf_set1((float)base));
-        for (int a = 0; a < 3; a++) /* from the line's origin in double: no drift */
+        for (int a = 0; a < 3; a++) /* o + k step from the origin: no sum that drifts */
             p[a] = vf_fma(k, vf_set1((float)step[a]), vf_set1((float)o[a]));
         vf v;
         if (ks->lod_mode == 2) {
@@ -743,7 +746,6 @@ static void SIMD_NAME(sample_line)(const nb_kscene *ks, int n, const double o[3]
         for (int q = 0; q < W && base + q < n; q++)
             out[base + q] = w[q];
     }
-    (void)l1;
 }
 
 /* Light depths at n points (nb_kernel.light_bake): the march's own light

@@ -29,10 +29,11 @@
  *                                                  .accumulate), their count
  *   ao       the volume and sigma_t of channel 0   computed ambient occlusion
  *            (--ambient-occlusion compute)         at level 0's texel centres
- *   light    the volume, the light direction, M    the light volume: the
- *            and the shadow level (not the         light's optical depth
- *            medium: depths are in units of        from level 0's texel
- *            sigma_t; not the camera)              centres (--light volume)
+ *   light    the light path, the volume, the       the light volume (its
+ *            light direction, the shadow level     depths at level 0's texel
+ *            and, for --light volume, M (not the   centres) or the deep
+ *            medium: depths are in units of        shadow map
+ *            sigma_t; not the camera)
  *
  * The occupancy map is the volume's own (volume.c), made at load.
  * Keys use the volume's serial number, not its address, so a volume freed
@@ -317,24 +318,73 @@ nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_er
 
 /* ---- the light volume ------------------------------------------------------ */
 
+/* The light volume's inputs: the path, the volume, the light, the shadow
+ * level, and M for `volume` (a deep map does not depend on it). */
 static void key_light(nb_key *k, const nb_scene *s)
 {
     key_volume(k, s);
-    const double m = s->light_steps;
-    nb_key_add(k, &m, 1);
+    const double path[2] = { s->light, s->light == NB_LIGHT_VOLUME ? s->light_steps : 0 };
+    nb_key_add(k, path, 2);
     nb_key_add(k, s->light_dir, 3);
     nb_key_add(k, &s->shadow_lod, 1);
+}
+
+enum { BAKE_BATCH = 64 };
+
+/* A batch of level 0's texel centres: their world points, and their
+ * indices in the grid. */
+typedef struct texel_batch {
+    int n;
+    float pts[BAKE_BATCH][3];
+    size_t at[BAKE_BATCH];
+} texel_batch;
+
+/* Calls fn on slice z's texel centres where near is set (all of them when
+ * near is NULL), BAKE_BATCH at a time; every texel of the slice is first
+ * set to `rest` in grid, the value the others keep. */
+static void each_near_texel(const nb_klevel *l, const uint8_t *near, int z, float *grid,
+                            float rest, void (*fn)(const void *ctx, texel_batch *t),
+                            const void *ctx)
+{
+    const int nx = l->n[0], ny = l->n[1];
+    texel_batch t;
+    t.n = 0;
+    for (int y = 0; y < ny; y++) {
+        const size_t row = (size_t)nx * (y + (size_t)ny * z);
+        for (int x = 0; x < nx; x++) {
+            grid[row + x] = rest;
+            if (near && !near[row + x])
+                continue;
+            const int c[3] = { x, y, z };
+            for (int a = 0; a < 3; a++) /* the texel centre: x = p scale + offset */
+                t.pts[t.n][a] = (float)((c[a] - l->offset[a]) / l->scale[a]);
+            t.at[t.n++] = row + x;
+            if (t.n == BAKE_BATCH) {
+                fn(ctx, &t);
+                t.n = 0;
+            }
+        }
+    }
+    if (t.n)
+        fn(ctx, &t);
 }
 
 typedef struct light_bake {
     const nb_kscene *ks;
     const nb_kernel *kernel;
-    const nb_klevel *occ;   /* level 0 of the volume                          */
+    const nb_klevel *l0;    /* level 0 of the volume                          */
     const uint8_t *near;    /* nb_volume_near, or NULL (skipping off): all    */
     float *grid;
 } light_bake;
 
-enum { BAKE_BATCH = 64 };
+static void bake_batch(const void *ctx, texel_batch *t)
+{
+    const light_bake *b = ctx;
+    float depth[BAKE_BATCH];
+    b->kernel->light_bake(b->ks, t->n, (const float(*)[3])t->pts, depth);
+    for (int i = 0; i < t->n; i++)
+        b->grid[t->at[i]] = depth[i];
+}
 
 /* Task k: slice z = k of the light volume.  A texel centre needs a depth
  * only where a fetch of non-zero density reads it: within one texel of a
@@ -344,34 +394,7 @@ static void bake_slice(void *ctx, int z, int worker)
 {
     (void)worker;
     const light_bake *b = ctx;
-    const nb_klevel *l = b->occ;
-    const int nx = l->n[0], ny = l->n[1];
-    float pts[BAKE_BATCH][3], depth[BAKE_BATCH];
-    size_t at[BAKE_BATCH];
-    int n = 0;
-    for (int y = 0; y < ny; y++) {
-        const size_t row = (size_t)nx * (y + (size_t)ny * z);
-        for (int x = 0; x < nx; x++) {
-            b->grid[row + x] = 0.0f;
-            if (b->near && !b->near[row + x])
-                continue;
-            const int c[3] = { x, y, z };
-            for (int a = 0; a < 3; a++) /* the texel centre: x = p scale + offset */
-                pts[n][a] = (float)((c[a] - l->offset[a]) / l->scale[a]);
-            at[n++] = row + x;
-            if (n == BAKE_BATCH) {
-                b->kernel->light_bake(b->ks, n, (const float(*)[3])pts, depth);
-                for (int i = 0; i < n; i++)
-                    b->grid[at[i]] = depth[i];
-                n = 0;
-            }
-        }
-    }
-    if (n) {
-        b->kernel->light_bake(b->ks, n, (const float(*)[3])pts, depth);
-        for (int i = 0; i < n; i++)
-            b->grid[at[i]] = depth[i];
-    }
+    each_near_texel(b->l0, b->near, z, b->grid, 0.0f, bake_batch, b);
 }
 
 /* A float grid f on level 0's texel centres, as a level the kernels read. */
@@ -396,40 +419,26 @@ typedef struct ao_bake {
     float *grid;
 } ao_bake;
 
+static void ao_batch(const void *ctx, texel_batch *t)
+{
+    const ao_bake *b = ctx;
+    float depth[BAKE_BATCH], sum[BAKE_BATCH] = { 0 };
+    for (int d = 0; d < b->ndirs; d++) {
+        b->kernel->light_bake(&b->dirs[d], t->n, (const float(*)[3])t->pts, depth);
+        for (int k = 0; k < t->n; k++)
+            sum[k] += expf(-b->sigma * depth[k]);
+    }
+    for (int k = 0; k < t->n; k++)
+        b->grid[t->at[k]] = sum[k] / b->ndirs;
+}
+
 /* Task z: the mean transmittance toward every direction at slice z's texel
  * centres that density can read (nb_volume_near; the others get 1). */
 static void ao_slice(void *ctx, int z, int worker)
 {
     (void)worker;
     const ao_bake *b = ctx;
-    const nb_klevel *l = b->l0;
-    const int nx = l->n[0], ny = l->n[1];
-    float pts[BAKE_BATCH][3], depth[BAKE_BATCH], sum[BAKE_BATCH];
-    size_t at[BAKE_BATCH];
-    int n = 0;
-    for (int y = 0; y < ny; y++)
-        for (int x = 0; x < nx; x++) {
-            const size_t i = x + (size_t)nx * (y + (size_t)ny * z);
-            b->grid[i] = 1.0f;
-            if (b->near[i]) {
-                const int c[3] = { x, y, z };
-                for (int a = 0; a < 3; a++)
-                    pts[n][a] = (float)((c[a] - l->offset[a]) / l->scale[a]);
-                at[n++] = i;
-            }
-            if (n == BAKE_BATCH || (n && y == ny - 1 && x == nx - 1)) {
-                for (int k = 0; k < n; k++)
-                    sum[k] = 0;
-                for (int d = 0; d < b->ndirs; d++) {
-                    b->kernel->light_bake(&b->dirs[d], n, (const float(*)[3])pts, depth);
-                    for (int k = 0; k < n; k++)
-                        sum[k] += expf(-b->sigma * depth[k]);
-                }
-                for (int k = 0; k < n; k++)
-                    b->grid[at[k]] = sum[k] / b->ndirs;
-                n = 0;
-            }
-        }
+    each_near_texel(b->l0, b->near, z, b->grid, 1.0f, ao_batch, b);
 }
 
 /* Direction k of n, a spherical Fibonacci set: even over the sphere. */
@@ -534,7 +543,7 @@ static void bake_deep_row(void *ctx, int j, int worker)
     const nb_kscene *ks = b->ks;
     const int nc = b->n[2];
     const size_t plane = (size_t)b->n[0] * b->n[1];
-    float pts[DEEP_BATCH][3], rho[DEEP_BATCH];
+    float mid[1][3], rho[DEEP_BATCH];
     for (int i = 0; i < b->n[0]; i++) {
         float *col = b->grid + i + (size_t)b->n[0] * j; /* texel k at col[k * plane] */
         double o[3], t0, t1;
@@ -556,9 +565,9 @@ static void bake_deep_row(void *ctx, int j, int worker)
         double depth = 0, prev = 0, at = t1; /* the last sample's density and place */
         if (k0 > k1) { /* a chord shorter than a texel: its midpoint */
             for (int a = 0; a < 3; a++)
-                pts[0][a] = (float)(o[a] + 0.5 * (t0 + t1) * b->e[2][a]);
-            b->kernel->sample(ks, (float)ks->shadow_lod, 1, (const float(*)[3])pts, rho);
-            prev = rho[0], at = t1;
+                mid[0][a] = (float)(o[a] + 0.5 * (t0 + t1) * b->e[2][a]);
+            b->kernel->sample(ks, (float)ks->shadow_lod, 1, (const float(*)[3])mid, rho);
+            prev = rho[0];
         }
         for (int top = k1; top >= k0; top -= DEEP_BATCH) {
             int n = top - k0 + 1 < DEEP_BATCH ? top - k0 + 1 : DEEP_BATCH;
@@ -570,8 +579,8 @@ static void bake_deep_row(void *ctx, int j, int worker)
             b->kernel->sample_line(ks, n, from, step, rho);
             for (int q = 0; q < n; q++) {
                 const double t = (top - q) * b->h;
-                depth += at == t1 && top == k1 && q == 0 ? (t1 - t) * rho[q]
-                                                         : 0.5 * (at - t) * (prev + rho[q]);
+                depth += top == k1 && q == 0 ? (t1 - t) * rho[q] /* the top sample */
+                                             : 0.5 * (at - t) * (prev + rho[q]);
                 prev = rho[q], at = t;
                 col[(size_t)(top - q) * plane] = (float)depth;
             }
@@ -668,8 +677,6 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
         deep_layout(ks, l0, &db);
     nb_key k = { 0 };
     key_light(&k, s);
-    const double path = s->light;
-    nb_key_add(&k, &path, 1);
     if (nb_cached_stale(&r->light, &k)) {
         const double t0 = nb_clock_ms();
         const size_t n = deep ? (size_t)db.n[0] * db.n[1] * db.n[2]
@@ -694,7 +701,7 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
             nb_pool_run(r->pool, dilate_deep_row, &db, db.n[1]);
             nb_free(db.hit);
         } else {
-            light_bake b = { .ks = ks, .kernel = r->kernel, .occ = l0, .grid = r->light_grid };
+            light_bake b = { .ks = ks, .kernel = r->kernel, .l0 = l0, .grid = r->light_grid };
             nb_status st = r->skip ? nb_volume_near(s->volume, &b.near, err) : NB_OK;
             if (st != NB_OK) {
                 nb_cached_drop(&r->light);

@@ -372,8 +372,8 @@ nb_status nb_volume_near(const nb_volume *cv, const uint8_t **near, nb_err *err)
     *near = v->near;
     pthread_mutex_unlock(&v->pack_lock);
     return *near ? NB_OK
-                 : nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the light volume's mask",
-                           v->info.name);
+                 : nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the mask of texels near "
+                           "density", v->info.name);
 }
 
 uint64_t nb_volume_serial(const nb_volume *v)
