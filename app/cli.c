@@ -733,40 +733,84 @@ int nb_cli_load_ao(nb_cli *c, nb_volume **out)
     return rc;
 }
 
-/* --trace and --cost-map of a single frame. */
-static int write_extras(const nb_cli *c, nb_renderer *r, const nb_render_extras *ex, int ntiles)
+/* Every file the run will write, before anything is loaded: names,
+ * directories, permissions (exit 1), and two outputs on one file (exit 2). */
+static int check_outputs(const nb_cli *c)
 {
-    if (c->trace) {
-        char title[128];
-        snprintf(title, sizeof title, "mode %d %dx%d N=%d M=%d kernel %s", c->scene.mode,
-                 c->scene.width, c->scene.height, c->scene.steps, c->scene.light_steps,
-                 nb_renderer_kernel_name(r));
-        int nw = nb_renderer_threads(r);
-        if (nb_report_trace(c->trace, ex->trace, ntiles, nw > 0 ? nw : 1, title) != 0) {
-            fprintf(stderr, "nimbus: %s: cannot write the trace\n", c->trace);
+    nb_err err;
+    char path[4096];
+    for (int i = 0; i < c->frames; i++) {
+        nb_cli_output_name(c, i, path, sizeof path);
+        if (nb_image_check_path(path, &err) != NB_OK) {
+            fprintf(stderr, "nimbus: %s\n", err.msg);
             return 1;
         }
     }
-    if (!c->cost_map)
-        return 0;
-    nb_err err;
-    size_t n = (size_t)c->scene.width * c->scene.height;
-    float *v = malloc(n * sizeof *v);
-    uint32_t top = 0;
-    for (size_t i = 0; v && i < n; i++) {
-        v[i] = (float)ex->cost[i];
-        top = ex->cost[i] > top ? ex->cost[i] : top;
-    }
-    if (!v)
-        snprintf(err.msg, sizeof err.msg, "out of memory for the cost map");
-    int bad_map = !v || nb_report_heatmap(c->cost_map, v, c->scene.width, c->scene.height, top, &err);
-    free(v);
-    if (bad_map) {
+    if ((c->trace && nb_output_check(c->trace, &err) != NB_OK) ||
+        (c->cost_map && nb_image_check_path(c->cost_map, &err) != NB_OK)) {
         fprintf(stderr, "nimbus: %s\n", err.msg);
         return 1;
     }
-    if (!c->quiet)
-        printf("cost map: 0 .. %u samples per pixel -> %s\n", top, c->cost_map);
+    const char *name[3] = { "-o", "--trace", "--cost-map" };
+    const char *file[3] = { c->output, c->trace, c->cost_map };
+    for (int i = 0; i < 3; i++)
+        for (int j = i + 1; j < 3; j++)
+            if (file[i] && file[j] && nb_output_same(file[i], file[j])) {
+                fprintf(stderr, "nimbus: %s %s and %s %s are one file: each output needs its "
+                        "own\n", name[i], file[i], name[j], file[j]);
+                return 2;
+            }
+    return 0;
+}
+
+/* A single frame's files (the image, --trace, --cost-map): each written
+ * whole to its temporary, then all put in place, or none if any failed. */
+static int write_single(const nb_cli *c, nb_renderer *r, const float *rgba,
+                        const nb_render_extras *ex, int ntiles)
+{
+    nb_err err;
+    nb_output *out[3] = { NULL, NULL, NULL };
+    const nb_scene *s = &c->scene;
+    nb_status st = nb_output_begin(c->output, &out[0], &err);
+    if (st == NB_OK)
+        st = nb_image_write_to(out[0], s->width, s->height, rgba, &err);
+    if (st == NB_OK && c->trace) {
+        char title[128];
+        snprintf(title, sizeof title, "mode %d %dx%d N=%d M=%d kernel %s", s->mode, s->width,
+                 s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r));
+        int nw = nb_renderer_threads(r);
+        st = nb_output_begin(c->trace, &out[1], &err);
+        if (st == NB_OK && nb_report_trace(out[1], ex->trace, ntiles, nw > 0 ? nw : 1, title,
+                                           &err) != 0)
+            st = NB_ERR_IO;
+    }
+    uint64_t top = 0;
+    if (st == NB_OK && c->cost_map) {
+        size_t n = (size_t)s->width * s->height;
+        float *v = malloc(n * sizeof *v);
+        for (size_t i = 0; v && i < n; i++) {
+            v[i] = (float)ex->cost[i];
+            top = ex->cost[i] > top ? ex->cost[i] : top;
+        }
+        st = nb_output_begin(c->cost_map, &out[2], &err);
+        if (st == NB_OK && !v)
+            st = NB_ERR_NOMEM, snprintf(err.msg, sizeof err.msg, "out of memory for the cost map");
+        if (st == NB_OK && nb_report_heatmap(out[2], v, s->width, s->height, (double)top, &err))
+            st = NB_ERR_IO;
+        free(v);
+    }
+    if (st == NB_OK)
+        st = nb_output_commit_all(out, 3, &err);
+    else
+        for (int i = 0; i < 3; i++)
+            nb_output_discard(out[i]);
+    if (st != NB_OK) {
+        fprintf(stderr, "nimbus: %s\n", err.msg);
+        return 1;
+    }
+    if (c->cost_map && !c->quiet)
+        printf("cost map: 0 .. %llu samples per pixel -> %s\n", (unsigned long long)top,
+               c->cost_map);
     return 0;
 }
 
@@ -793,7 +837,7 @@ static int cmp_ms(const void *a, const void *b)
 
 /* Every frame of c: render, write; the summary line. */
 static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex,
-                         timings *t)
+                         int ntiles, timings *t)
 {
     nb_err err;
     double *ms = malloc((size_t)c->frames * sizeof *ms);
@@ -822,7 +866,9 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
         t->frames += ms[i] = fs.ms;
         nb_cli_output_name(c, i, path, sizeof path);
         double w0 = nb_clock_ms();
-        if (nb_image_write(path, s.width, s.height, rgba, &err) != NB_OK) {
+        if (c->frames == 1) {
+            rc = write_single(c, r, rgba, ex, ntiles);
+        } else if (nb_image_write(path, s.width, s.height, rgba, &err) != NB_OK) {
             fprintf(stderr, "nimbus: %s\n", err.msg);
             rc = 1;
         }
@@ -854,6 +900,9 @@ int nb_cli_render(int argc, char **argv)
     int rc = nb_cli_parse(argc, argv, &c);
     if (rc)
         return rc < 0 ? 0 : rc;
+    if ((rc = check_outputs(&c)))
+        return rc;
+    nb_output_handle_signals(); /* Ctrl-C leaves no temporary behind */
     nb_volume *vol = NULL, *ao = NULL;
     nb_renderer *r = NULL;
     float *rgba = NULL;
@@ -882,8 +931,7 @@ int nb_cli_render(int argc, char **argv)
                 c.scene.height);
         goto done;
     }
-    if (render_frames(&c, r, rgba, &ex, &t) == 0 && write_extras(&c, r, &ex, ntiles) == 0)
-        rc = 0;
+    rc = render_frames(&c, r, rgba, &ex, ntiles, &t);
     if (c.timings)
         print_timings(&t, r, c.frames);
 done:

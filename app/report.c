@@ -13,12 +13,10 @@
 
 #include "report.h"
 
-int nb_report_trace(const char *path, const nb_tile_event *ev, int n, int workers,
-                    const char *title)
+int nb_report_trace(nb_output *o, const nb_tile_event *ev, int n, int workers,
+                    const char *title, nb_err *err)
 {
-    char tmp[4200];
-    snprintf(tmp, sizeof tmp, "%s.tmp%d", path, (int)getpid());
-    FILE *f = fopen(tmp, "w");
+    FILE *f = nb_output_stream(o, err);
     if (!f)
         return -1;
     fprintf(f, "{\"displayTimeUnit\": \"ms\", \"otherData\": {\"frame\": \"%s\"},\n"
@@ -35,13 +33,7 @@ int nb_report_trace(const char *path, const nb_tile_event *ev, int n, int worker
                 ev[i].tile, ev[i].worker, ev[i].start_us, ev[i].end_us - ev[i].start_us, ev[i].x,
                 ev[i].y, ev[i].w, ev[i].h);
     fprintf(f, "\n]}\n");
-    int bad = ferror(f);
-    bad |= fclose(f) != 0;
-    if (bad || rename(tmp, path) != 0) {
-        remove(tmp);
-        return -1;
-    }
-    return 0;
+    return 0; /* nb_output_commit finds any failed write */
 }
 
 /* A perceptual ramp (after matplotlib's "inferno"), 0..1. */
@@ -135,8 +127,9 @@ void nb_report_text8(uint8_t *rgba, int w, int h, int x, int y, const char *s, i
     paint(s, x, y, scale, put_pixel, &c);
 }
 
-int nb_report_heatmap(const char *path, const float *v, int w, int h, double vmax, nb_err *err)
+int nb_report_heatmap(nb_output *o, const float *v, int w, int h, double vmax, nb_err *err)
 {
+    const char *path = nb_output_path(o);
     const int bar = 14, margin = 6, labels = 4 * 3 * 9, W = w + margin + bar + margin + labels;
     const int H = h > 64 ? h : 64;
     float *img = calloc((size_t)W * H * 4, sizeof *img);
@@ -157,7 +150,7 @@ int nb_report_heatmap(const char *path, const float *v, int w, int h, double vma
     snprintf(num, sizeof num, "%.3g", top);
     text(img, W, H, w + margin + bar + margin, 0, num, 3);
     text(img, W, H, w + margin + bar + margin, H - 15, "0", 3);
-    nb_status s = nb_image_write(path, W, H, img, err);
+    nb_status s = nb_image_write_to(o, W, H, img, err);
     free(img);
     return s == NB_OK ? 0 : -1;
 }

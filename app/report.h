@@ -8,14 +8,15 @@
 
 #include "nimbus.h"
 
-/* The tile events of one frame as Chrome trace-event JSON: one track per
- * worker.  Written to a temporary file and renamed.  0, or -1 on failure. */
-int nb_report_trace(const char *path, const nb_tile_event *ev, int n, int workers,
-                    const char *title);
+/* The tile events of one frame as Chrome trace-event JSON, one track per
+ * worker, into o (not committed).  0, or -1 with err. */
+int nb_report_trace(nb_output *o, const nb_tile_event *ev, int n, int workers,
+                    const char *title, nb_err *err);
 
-/* v (w * h values, row 0 at the top) as an image: a perceptual colour ramp
- * from 0 to vmax, with the scale and its labels at the right. */
-int nb_report_heatmap(const char *path, const float *v, int w, int h, double vmax, nb_err *err);
+/* v (w * h values, row 0 at the top) as an image into o (not committed): a
+ * perceptual colour ramp from 0 to vmax, with the scale and its labels at
+ * the right. */
+int nb_report_heatmap(nb_output *o, const float *v, int w, int h, double vmax, nb_err *err);
 
 /* Text in a 3x5 font (digits, letters, a little punctuation) scaled by
  * `scale`, white on a darkened band, into an 8-bit RGBA image; (x, y) from

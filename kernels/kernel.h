@@ -108,7 +108,7 @@ void nb_kscene_lod(nb_kscene *ks, double lod);
  * span. */
 typedef struct nb_kstats {
     uint64_t view, light, skipped;
-    uint32_t *cost;
+    uint64_t *cost;
 } nb_kstats;
 
 /* A span: up to NB_SPAN_MAX camera rays from one origin, with their box

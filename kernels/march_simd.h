@@ -362,8 +362,8 @@ typedef struct march_state {
     int lanes;            /* active lanes, for the sample counts             */
     int lit;              /* view steps whose light march ran                */
     int steps_run;        /* view steps marched (fewer when every lane stopped) */
-    unsigned fetched_view, fetched_light; /* fetches made (the others were
-                                    skipped: empty bricks everywhere)        */
+    unsigned fetched_view;  /* fetches made (the others were skipped:   */
+    uint64_t fetched_light; /* empty bricks everywhere); M N can pass 2^32 */
     ksum tau[3], sun[3], sky[3]; /* per channel: optical depth, and the sums
                                     sun = sum e^-tauL e^-tau rho dt and
                                     sky = sum e^-tau rho dt                  */
@@ -516,7 +516,9 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         depth = fetch(&ks->light, li, f);
         m->fetched_light++;
     } else {
-        depth = light_depth(ks, LOD, p, pk->light, dense, &m->fetched_light, &rho);
+        unsigned got = 0;
+        depth = light_depth(ks, LOD, p, pk->light, dense, &got, &rho);
+        m->fetched_light += got;
     }
     for (int c = 0; c < nch; c++) {
         if (!ks->step_integral) /* docs/spec.md: e^-tau with the step's own depth in it */
@@ -568,7 +570,7 @@ INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE,
  * each live lane fetched go to *lane_samples (all lanes fetch the same). */
 INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
                   const int LOD, const int GRID, vf out[4], nb_kstats *st,
-                  uint32_t *lane_samples)
+                  uint64_t *lane_samples)
 {
     march_state m;
     march_setup(ks, pk, &m);
@@ -619,14 +621,14 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
 #define INSTANCE(M, C, L, G)                                                                  \
     static void SIMD_NAME(march_##M##_##C##_##L##_##G)(const nb_kscene *ks, const packet *pk, \
                                                        vf out[4], nb_kstats *st,              \
-                                                       uint32_t *ls)                          \
+                                                       uint64_t *ls)                          \
     {                                                                                         \
         march(ks, pk, M, C, L, G, out, st, ls);                                               \
     }
 VARIANTS(INSTANCE)
 #undef INSTANCE
 
-typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *, uint32_t *);
+typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *, uint64_t *);
 
 #define ENTRY(M, C, L, G) [M][C][L][G] = SIMD_NAME(march_##M##_##C##_##L##_##G),
 static const march_fn SIMD_NAME(variants)[8][2][3][3] = { VARIANTS(ENTRY) };
@@ -679,7 +681,7 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
         pk.light = vf_load(lo);
         pk.active = vm_from_bits(bits);
         vf out[4];
-        uint32_t lane_samples = 0;
+        uint64_t lane_samples = 0;
         fn(ks, &pk, out, st, &lane_samples);
         if (st->cost)
             for (int k = 0; k < live; k++)

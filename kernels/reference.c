@@ -303,7 +303,7 @@ static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kst
         ref_trace(ks, sp->o, sp->d[i], sp->tmin[i], sp->tmax[i], sp->hit[i], sp->view[i],
                   sp->light[i], out, st);
         if (st->cost)
-            st->cost[i] += (uint32_t)(st->view + st->light - before);
+            st->cost[i] += st->view + st->light - before;
         for (int c = 0; c < 4; c++)
             rgba[4 * i + c] = (float)out[c];
     }

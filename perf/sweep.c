@@ -238,11 +238,36 @@ static void gp_quote(const char *s, char *out, size_t cap)
     out[n] = '\0';
 }
 
-/* Runs gnuplot on the script at path, without a shell (the path may hold
- * any character); 0 when it exits 0. */
-static int run_gnuplot(const char *path)
+/* Opens one of the sweep's files for writing (whole or not at all). */
+static FILE *open_out(const char *path, nb_output **o)
 {
-    char *const argv[] = { "gnuplot", (char *)path, NULL };
+    nb_err err;
+    FILE *f = nb_output_begin(path, o, &err) == NB_OK ? nb_output_stream(*o, &err) : NULL;
+    if (!f) {
+        fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
+        nb_output_discard(*o);
+        *o = NULL;
+    }
+    return f;
+}
+
+static int close_out(nb_output *o)
+{
+    nb_err err;
+    if (nb_output_commit(o, &err) == NB_OK)
+        return 0;
+    fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
+    return -1;
+}
+
+/* Runs gnuplot on the script at path, its output into the file png, without
+ * a shell (the paths may hold any character); 0 when it exits 0. */
+static int run_gnuplot(const char *path, const char *png)
+{
+    char out[2400], q[2300];
+    gp_quote(png, q, sizeof q);
+    snprintf(out, sizeof out, "out='%s'", q);
+    char *const argv[] = { "gnuplot", "-e", out, (char *)path, NULL };
     pid_t pid;
     if (posix_spawnp(&pid, "gnuplot", NULL, NULL, argv, environ) != 0)
         return -1;
@@ -253,6 +278,8 @@ static int run_gnuplot(const char *path)
     return WIFEXITED(status) && WEXITSTATUS(status) == 0 ? 0 : -1;
 }
 
+/* sweep.gp and pareto.csv, then sweep.png by gnuplot (into a temporary
+ * that is put in place when gnuplot succeeded). */
 static int write_plot(const char *out_dir, const point *p, int n, const char *out_title)
 {
     char dir[2200], title[600];
@@ -260,11 +287,13 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
     gp_quote(out_title, title, sizeof title);
     char path[1100];
     snprintf(path, sizeof path, "%s/sweep.gp", out_dir);
-    FILE *f = fopen(path, "w");
+    nb_output *go, *po;
+    FILE *f = open_out(path, &go);
     if (!f)
         return -1;
     fprintf(f, "set terminal pngcairo size 1000,700 font 'DejaVu Sans,11' noenhanced\n"
-               "set output '%s/sweep.png'\n"
+               "if (!exists('out')) out = '%s/sweep.png'\n"
+               "set output out\n"
                "set title '%s'\nset xlabel 'frame time (ms, median)'\n"
                "set ylabel 'RMS error against the converged reference'\n"
                "set logscale xy\nset grid\nset key top right\n"
@@ -273,9 +302,9 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
     char front[1100], qfront[2200];
     snprintf(front, sizeof front, "%s/pareto.csv", out_dir);
     gp_quote(front, qfront, sizeof qfront);
-    FILE *pf = fopen(front, "w");
+    FILE *pf = open_out(front, &po);
     if (!pf) {
-        fclose(f);
+        nb_output_discard(go);
         return -1;
     }
     int order[256], k = 0;
@@ -290,7 +319,10 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
         }
     for (int i = 0; i < k; i++)
         fprintf(pf, "%.4f,%.6g\n", p[order[i]].ms, p[order[i]].e.rms);
-    fclose(pf);
+    if (close_out(po) != 0) {
+        nb_output_discard(go);
+        return -1;
+    }
     /* column 15, the light path: 0 march, 1 volume, 2 deep */
     fprintf(f, "plot '%s/sweep.csv' every ::1 using ($3==0&&$12==1&&$15==0?$4:1/0):9 with points pt 7 ps 1.2 "
                "lc rgb '#3060c0' title 'N x M', \\\n"
@@ -314,9 +346,21 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
                "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %%g', $3)) "
                "with labels offset 0.6,-0.6 font ',8' notitle\n", dir, dir, dir, dir, dir, dir, dir, dir,
             qfront, dir, dir);
-    if (fclose(f) != 0)
+    if (close_out(go) != 0)
         return -1;
-    return run_gnuplot(path);
+    char png[1100];
+    snprintf(png, sizeof png, "%s/sweep.png", out_dir);
+    nb_output *img;
+    nb_err err;
+    if (nb_output_begin(png, &img, &err) != NB_OK) {
+        fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
+        return -1;
+    }
+    if (run_gnuplot(path, nb_output_temp(img)) != 0) {
+        nb_output_discard(img);
+        return -1;
+    }
+    return close_out(img);
 }
 
 /* Least squares y = a + b x; prints a, b and R^2 (1: a straight line). */
@@ -519,11 +563,10 @@ static int write_points(const options *o, const point *pts, int np, const nb_sce
 {
     char path[1100];
     snprintf(path, sizeof path, "%s/sweep.csv", o->out);
-    FILE *csv = fopen(path, "w");
-    if (!csv) {
-        fprintf(stderr, "nimbus-sweep: cannot write %s\n", path);
+    nb_output *co;
+    FILE *csv = open_out(path, &co);
+    if (!csv)
         return -1;
-    }
     fprintf(csv, "N,M,lod,ms_median,ms_min,ms_max,gsamples_per_s,max_abs_error,rms_error,psnr_db,"
                  "pareto,spp,scattered_mean_rel_error,scattered_within_2pct,light\n");
     printf("\n| N | M | K | LOD | light | ms (median) | min | max | G samples/s | max abs error | "
@@ -544,10 +587,8 @@ static int write_points(const options *o, const point *pts, int np, const nb_sce
             printf("%.2f%% | %.1f%% | %s |\n", 100 * p->e.mre, 100 * p->e.within2,
                    p->pareto ? "*" : "");
     }
-    if (fclose(csv) != 0) {
-        fprintf(stderr, "nimbus-sweep: cannot write %s\n", path);
+    if (close_out(co) != 0)
         return -1;
-    }
     char title[256];
     snprintf(title, sizeof title, "%s, stage %d, %dx%d, kernel %s; reference N=%d M=%d", o->volume,
              o->mode, o->w, o->h, kernel, rs->steps, rs->light_steps);
@@ -573,7 +614,14 @@ static int heatmap(sweep *sw, const options *o)
     nb_err err;
     char path[1100];
     snprintf(path, sizeof path, "%s/heatmap.png", o->out);
-    int rc = nb_report_heatmap(path, heat, o->w, o->h, hp.e.max, &err);
+    nb_output *out = NULL;
+    int rc = nb_output_begin(path, &out, &err) == NB_OK ? 0 : -1;
+    if (rc == 0 && nb_report_heatmap(out, heat, o->w, o->h, hp.e.max, &err) != 0) {
+        nb_output_discard(out);
+        rc = -1;
+    } else if (rc == 0 && nb_output_commit(out, &err) != NB_OK) {
+        rc = -1;
+    }
     if (rc == 0)
         printf("error image of N=%d M=%d (0 .. %.3g): %s\n", o->hn, o->hm, hp.e.max, path);
     else
@@ -589,6 +637,7 @@ int main(int argc, char **argv)
     int rc = parse(argc, argv, &o, &sw);
     if (rc)
         return rc == 1 ? 0 : rc;
+    nb_output_handle_signals(); /* Ctrl-C leaves no temporary behind */
     /* --scaling renders up to 1920 x 1080 whatever --size says */
     size_t px = o.scaling ? (size_t)1920 * 1080 : (size_t)o.w * o.h;
     sw.ref = malloc(px * 4 * sizeof(float));

@@ -10,14 +10,18 @@ typedef struct exr_failure {
     char msg[200];
 } exr_failure;
 
+/* The failure of the write in progress on this thread.  (The handler must
+ * not ask the context for its user data: OpenEXR calls it holding the
+ * context's lock, and exr_get_user_data takes it again: a full disk hung
+ * the writer forever.) */
+static _Thread_local exr_failure *current;
+
 static void on_error(exr_const_context_t ctx, exr_result_t code, const char *msg)
 {
-    void *user = NULL;
-    if (exr_get_user_data(ctx, &user) == EXR_ERR_SUCCESS && user) {
-        exr_failure *f = user;
-        if (!f->msg[0])
-            snprintf(f->msg, sizeof f->msg, "%s", msg ? msg : exr_get_default_error_message(code));
-    }
+    (void)ctx;
+    if (current && !current->msg[0])
+        snprintf(current->msg, sizeof current->msg, "%s",
+                 msg ? msg : exr_get_default_error_message(code));
 }
 
 /* Points the pipeline's channels (A, B, G, R: the file's order) at the
@@ -65,7 +69,7 @@ nb_status nb_exr_write(const char *tmp, const char *name, int width, int height,
     exr_failure failure = { "" };
     exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
     init.error_handler_fn = on_error;
-    init.user_data = &failure;
+    current = &failure;
     exr_context_t ctx = NULL;
     int part = 0;
     exr_result_t rv = exr_start_write(&ctx, tmp, EXR_WRITE_FILE_DIRECTLY, &init);
@@ -83,6 +87,7 @@ nb_status nb_exr_write(const char *tmp, const char *name, int width, int height,
     exr_result_t fin = ctx ? exr_finish(&ctx) : EXR_ERR_SUCCESS;
     if (rv == EXR_ERR_SUCCESS)
         rv = fin;
+    current = NULL;
     if (rv == EXR_ERR_SUCCESS)
         return NB_OK;
     return nb_fail(err, rv == EXR_ERR_OUT_OF_MEMORY ? NB_ERR_NOMEM : NB_ERR_IO,

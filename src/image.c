@@ -10,10 +10,9 @@
  * (NB_IMAGE_MODULE); loading happens once (pthread_once), so any thread
  * may write images.
  *
- * A file is written to a hidden temporary beside it (.NAME.XXXXXX, made
- * with O_EXCL, so the umask applies) and renamed over it only when every
- * write and the close succeeded; a failure removes the temporary and
- * leaves the old file as it was.  An existing file keeps its mode.
+ * Files are written whole or not at all through output.c: the writers
+ * fill a temporary, which is put in place only when every write
+ * succeeded.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -131,50 +130,25 @@ static nb_status module_ready(const char *path, nb_err *err)
     return NB_OK;
 }
 
-/* ---- writing whole files ------------------------------------------------- */
-
-/* A new hidden file beside path: .NAME.XXXXXX.  Returns its descriptor. */
-static int make_temp(const char *path, char *tmp, size_t cap)
-{
-    static atomic_uint serial;
-    const char *slash = strrchr(path, '/');
-    int dirlen = slash ? (int)(slash - path + 1) : 0;
-    for (int tries = 0; tries < 100; tries++) {
-        unsigned r = (unsigned)getpid() * 2654435761u ^ atomic_fetch_add(&serial, 1) * 40503u;
-        snprintf(tmp, cap, "%.*s.%s.%06x", dirlen, path, path + dirlen, r & 0xffffff);
-        int fd = open(tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
-        if (fd >= 0 || errno != EEXIST)
-            return fd;
-    }
-    return -1;
-}
+/* ---- writing ------------------------------------------------------------ */
 
 typedef enum writer { VIA_OWN, VIA_OIIO } writer;
 
-/* The file's bytes into tmp (open as fd, which this closes). */
-static nb_status write_tmp(const struct format *f, writer via, int fd, const char *tmp,
-                           const char *path, int width, int height, const float *rgba,
-                           nb_err *err)
+/* The file's bytes into o's temporary (output.c owns it and the rename). */
+static nb_status write_into(nb_output *o, const struct format *f, writer via, int width,
+                            int height, const float *rgba, nb_err *err)
 {
+    const char *path = nb_output_path(o), *tmp = nb_output_temp(o);
     uint8_t *rgb = NULL;
-    if (!f->float32 && !(rgb = nb_image_rgb8(width, height, rgba))) {
-        close(fd);
+    if (!f->float32 && !(rgb = nb_image_rgb8(width, height, rgba)))
         return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the pixels", path);
-    }
     nb_status s;
     if (via == VIA_OWN && f->fmt == NB_IMAGE_PNG) {
-        FILE *out = fdopen(fd, "wb");
-        s = out ? nb_png_write(out, path, width, height, rgb, err)
-                : nb_fail(err, NB_ERR_IO, "%s: cannot write: %s", path, strerror(errno));
-        if (!out)
-            close(fd);
-        else if (fclose(out) != 0 && s == NB_OK)
-            s = nb_fail(err, NB_ERR_IO, "%s: cannot write: %s", path, strerror(errno));
+        FILE *out = nb_output_stream(o, err);
+        s = out ? nb_png_write(out, path, width, height, rgb, err) : NB_ERR_IO;
     } else if (via == VIA_OWN && f->fmt == NB_IMAGE_EXR) {
-        close(fd);
         s = nb_exr_write(tmp, path, width, height, rgba, err);
     } else {
-        close(fd);
         float *rgb32 = NULL;
         const void *px = rgb;
         if (f->float32 && f->channels == 3) {
@@ -195,42 +169,67 @@ static nb_status write_tmp(const struct format *f, writer via, int fd, const cha
     return s;
 }
 
-static nb_status write_image(const char *path, writer via, int width, int height,
-                             const float *rgba, nb_err *err)
+/* What can be refused before any work: the name, and the size. */
+static nb_status check_image(const char *path, int width, int height, const struct format **f,
+                             nb_err *err)
 {
-    const struct format *f = format_of(path);
-    if (!f)
+    if (!(*f = format_of(path)))
         return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: unknown image type (use %s)", path,
                        FORMAT_LIST);
+    const char *base = strrchr(path, '/') ? strrchr(path, '/') + 1 : path;
+    if (strlen(base) == strlen((*f)->ext))
+        return nb_fail(err, NB_ERR_ARG, "%s: a name is needed before the extension", path);
     if (width < 1 || height < 1)
         return nb_fail(err, NB_ERR_ARG, "%s: empty image (%d x %d)", path, width, height);
-    char tmp[4096 + 32];
-    if (strlen(path) > 4096)
-        return nb_fail(err, NB_ERR_ARG, "%s: path too long", path);
-    int fd = make_temp(path, tmp, sizeof tmp);
-    if (fd < 0)
-        return nb_fail(err, NB_ERR_IO, "%s: cannot write: %s", path, strerror(errno));
-    struct stat st;
-    if (stat(path, &st) == 0 && S_ISREG(st.st_mode))
-        fchmod(fd, st.st_mode & 07777); /* best effort: the old file's mode */
-    nb_status s = write_tmp(f, via, fd, tmp, path, width, height, rgba, err);
-    if (s == NB_OK && rename(tmp, path) != 0)
-        s = nb_fail(err, NB_ERR_IO, "%s: cannot rename the finished image: %s", path,
-                    strerror(errno));
-    if (s != NB_OK)
-        unlink(tmp);
+    return NB_OK;
+}
+
+nb_status nb_image_check_path(const char *path, nb_err *err)
+{
+    const struct format *f;
+    nb_status s = check_image(path, 1, 1, &f, err);
+    return s != NB_OK ? s : nb_output_check(path, err);
+}
+
+static nb_status write_image(nb_output *o, writer via, int width, int height,
+                             const float *rgba, nb_err *err)
+{
+    const struct format *f;
+    nb_status s = check_image(nb_output_path(o), width, height, &f, err);
+    return s != NB_OK ? s : write_into(o, f, via, width, height, rgba, err);
+}
+
+nb_status nb_image_write_to(nb_output *o, int width, int height, const float *rgba,
+                            nb_err *err)
+{
+    return write_image(o, VIA_OWN, width, height, rgba, err);
+}
+
+static nb_status write_whole(const char *path, writer via, int width, int height,
+                             const float *rgba, nb_err *err)
+{
+    const struct format *f;
+    nb_status s = check_image(path, width, height, &f, err);
+    nb_output *o = NULL;
+    if (s == NB_OK)
+        s = nb_output_begin(path, &o, err);
+    if (s == NB_OK)
+        s = write_image(o, via, width, height, rgba, err);
+    if (s == NB_OK)
+        return nb_output_commit(o, err);
+    nb_output_discard(o);
     return s;
 }
 
 nb_status nb_image_write(const char *path, int width, int height, const float *rgba, nb_err *err)
 {
-    return write_image(path, VIA_OWN, width, height, rgba, err);
+    return write_whole(path, VIA_OWN, width, height, rgba, err);
 }
 
 nb_status nb_image_write_oiio(const char *path, int width, int height, const float *rgba,
                               nb_err *err)
 {
-    return write_image(path, VIA_OIIO, width, height, rgba, err);
+    return write_whole(path, VIA_OIIO, width, height, rgba, err);
 }
 
 nb_status nb_image_read(const char *path, int *width, int *height, float **rgba, nb_err *err)

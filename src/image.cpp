@@ -7,8 +7,10 @@
 // which does not need them should not pay.  Every OpenImageIO call stays
 // in this file; every exception is caught and becomes a status.  image.c
 // owns the temporary file and the rename; this writes the temporary.
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
+#include <cerrno>
 #include <cstdlib>
 #include <cstdio>
 #include <cstring>
@@ -37,10 +39,25 @@ nb_status write_file(const char *path, const char *tmp, int width, int height, i
     OIIO::ImageSpec spec(width, height, channels, type);
     if (float32)
         spec.attribute("compression", "zip");
+    // Formats that can, encode into memory, and the bytes are written here,
+    // every write checked: libjpeg's own file writer calls exit() when a
+    // write fails (a full disk ended the program, the viewer with it).
+    OIIO::Filesystem::IOVecOutput mem;
+    bool in_memory = out->supports("ioproxy") && out->set_ioproxy(&mem);
     bool ok = out->open(tmp, spec) && out->write_image(type, px);
     ok = out->close() && ok;
     if (!ok)
         return fail(err, NB_ERR_IO, std::string(path) + ": cannot write: " + out->geterror());
+    if (!in_memory)
+        return NB_OK;
+    std::FILE *f = std::fopen(tmp, "wb");
+    const std::vector<unsigned char> &bytes = mem.buffer();
+    ok = f && std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
+    int e = ok ? 0 : errno;
+    if (f && std::fclose(f) != 0 && ok)
+        ok = false, e = errno;
+    if (!ok)
+        return fail(err, NB_ERR_IO, std::string(path) + ": cannot write: " + std::strerror(e));
     return NB_OK;
 }
 

@@ -11,6 +11,7 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#include <stdio.h>
 
 #ifdef __cplusplus
 extern "C" {
@@ -51,9 +52,10 @@ typedef enum nb_status {
     NB_ERR_NOMEM        /* an allocation failed                              */
 } nb_status;
 
-/* Detail for a failed call: one line, names the file and the fault. */
+/* Detail for a failed call: one line, names the file and the fault; room
+ * for two paths of PATH_MAX and the reason. */
 typedef struct nb_err {
-    char msg[512];
+    char msg[10240];
 } nb_err;
 
 const char *nb_status_string(nb_status s);
@@ -269,7 +271,7 @@ typedef void (*nb_progress_fn)(void *user, int done, int total);
 /* What a frame can report beyond its image; every field may be NULL (or 0). */
 typedef struct nb_render_extras {
     nb_tile_event *trace;    /* room for nb_render_tiles() events            */
-    uint32_t *cost;          /* width * height: samples taken per pixel
+    uint64_t *cost;          /* width * height: samples taken per pixel
                                 (view and light, in the pixel's lane)         */
     nb_progress_fn progress;
     void *progress_user;
@@ -318,9 +320,62 @@ nb_image_format nb_image_format_of(const char *path);
 nb_status nb_image_write(const char *path, int width, int height, const float *rgba,
                          nb_err *err);
 
+/* What can be refused before rendering: an unknown extension, no name
+ * before it, and nb_output_check's faults. */
+nb_status nb_image_check_path(const char *path, nb_err *err);
+
+/* The image into an output begun with nb_output_begin, not yet committed:
+ * for runs that write several files, all or none. */
+typedef struct nb_output nb_output;
+nb_status nb_image_write_to(nb_output *o, int width, int height, const float *rgba,
+                            nb_err *err);
+
 /* Reads an image as float RGBA (alpha 1 where the file has none) into a
  * malloc'd buffer the caller frees with free(). */
 nb_status nb_image_read(const char *path, int *width, int *height, float **rgba, nb_err *err);
+
+/* ---- output files (src/output.c) ----------------------------------------
+ *
+ * Every file nimbus writes goes through these: into a hidden temporary
+ * (.NAME.XXXXXX beside the file; in $TMPDIR for a device or pipe), put in
+ * place by nb_output_commit only when every write, the flush, the sync and
+ * the close succeeded.  Symlinks are written through; a regular file keeps
+ * its mode (and, for root, its owner); a file with several hard links is
+ * written in place, so they stay one file; a device or a pipe is written
+ * into, never replaced.  A failure leaves the target as it was. */
+
+/* The faults that can be found before any work: a directory as the file,
+ * a file the user may not write, a missing or unwritable directory, a
+ * symlink loop. */
+nb_status nb_output_check(const char *path, nb_err *err);
+
+/* 1 if the two names are one file (after symlinks; hard links count),
+ * whether or not it exists yet. */
+int nb_output_same(const char *a, const char *b);
+
+/* Begins writing path (nb_output_check, then the temporary). */
+nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err);
+/* The name the caller gave, and the file a writer should fill (by name). */
+const char *nb_output_path(const nb_output *o);
+const char *nb_output_temp(const nb_output *o);
+/* A stdio stream on the temporary, owned by o (closed by commit). */
+FILE *nb_output_stream(nb_output *o, nb_err *err);
+/* Checks, syncs and puts the file in place; frees o, whatever happens. */
+nb_status nb_output_commit(nb_output *o, nb_err *err);
+/* The same for n outputs (NULLs skipped), all or none: every one is
+ * finished before any is put in place.  (A device or pipe written into
+ * cannot be taken back: those go first, so a failure there leaves the
+ * files untouched.) */
+nb_status nb_output_commit_all(nb_output *const *o, int n, nb_err *err);
+/* Removes the temporary and frees o (NULL is fine). */
+void nb_output_discard(nb_output *o);
+
+/* Removes every temporary not yet committed or discarded: async-signal-
+ * safe, for a signal handler.  nb_output_handle_signals installs one for
+ * SIGINT, SIGTERM and SIGHUP (not where they are ignored) that removes
+ * them, then dies of the signal as before. */
+void nb_output_remove_temps(void);
+void nb_output_handle_signals(void);
 
 #ifdef __cplusplus
 }

@@ -9,6 +9,12 @@
 /* Makes the n-th library allocation from now fail (n >= 1); 0: off. */
 void nb_alloc_fail_at(long n);
 
+/* Makes the n-th output begun from now fail (n >= 1; 0: off): its writes
+ * go to /dev/full (ENOSPC, as on a full disk; the writers get it as
+ * /proc/self/fd/N), or, with at_sync, its sync reports EIO after the
+ * writes succeeded. */
+void nb_output_fail_at(int n, int at_sync);
+
 /* How often a renderer has made each of its cache entries (src/frame.c,
  * THE CACHE). */
 typedef struct nb_cache_counts {

@@ -1,5 +1,6 @@
 /* png.c: PNG through libpng: 8-bit RGB, no alpha, no gamma chunk (the
  * values are the practice's framebuffer bytes: docs/conventions.md). */
+#include <errno.h>
 #include <png.h>
 #include <setjmp.h>
 #include <string.h>
@@ -14,7 +15,11 @@ typedef struct png_failure {
 static void on_error(png_structp png, png_const_charp msg)
 {
     png_failure *f = png_get_error_ptr(png);
-    snprintf(f->msg, sizeof f->msg, "%s", msg);
+    /* libpng's own "Write Error" hides why: the failed fwrite's errno says */
+    if (!strcmp(msg, "Write Error") && errno)
+        snprintf(f->msg, sizeof f->msg, "%s", strerror(errno));
+    else
+        snprintf(f->msg, sizeof f->msg, "%s", msg);
     png_longjmp(png, 1);
 }
 
@@ -39,6 +44,7 @@ nb_status nb_png_write(FILE *f, const char *name, int width, int height, const u
         return nb_fail(err, NB_ERR_IO, "%s: cannot write: %s", name, failure.msg);
     }
     png_init_io(png, f);
+    errno = 0;
     /* One filter, Sub, instead of libpng's adaptive choice per row: the
      * default 640 x 480 frame wrote in 11 ms instead of 14.5, 4% smaller. */
     png_set_filter(png, 0, PNG_FILTER_SUB);

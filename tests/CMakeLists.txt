@@ -72,8 +72,15 @@ nb_cases(image image CASES png_clamps_and_rounds_to_8_bits exr_keeps_floats_and_
          failed_writes_leave_no_file direct_writers_match_openimageio
          other_formats_go_through_openimageio rewrites_keep_the_mode)
 
+nb_program(output test_output.c)
+nb_cases(output output CASES a_full_disk_keeps_the_old_file a_real_full_disk_keeps_the_old_file
+         symlinks_are_written_through links_and_modes_stay devices_stay_devices
+         outputs_go_in_together temporaries_can_be_removed_at_once)
+
 add_test(NAME cli.bad_values_exit_2_and_write_nothing COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:nimbus_cmd>)
 set_tests_properties(cli.bad_values_exit_2_and_write_nothing PROPERTIES TIMEOUT 300)
+add_test(NAME cli.hostile_files COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile_test.sh $<TARGET_FILE:nimbus_cmd>)
+set_tests_properties(cli.hostile_files PROPERTIES TIMEOUT 300)
 
 nb_program(accuracy test_accuracy.c)
 target_compile_definitions(test_accuracy PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")

@@ -632,6 +632,7 @@ int nb_viewer_main(int argc, char **argv)
         return 1;
     v->sh.max_passes = 64;
     int rc = parse_args(v, argc, argv);
+    nb_output_handle_signals(); /* a save cut short leaves no temporary behind */
     if (rc == 0 && (rc = open_viewer(v)) == 0)
         run(v);
     close_viewer(v);
