@@ -8,6 +8,7 @@
 #include <getopt.h>
 #include <limits.h>
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -96,9 +97,23 @@ static const char usage[] =
     "\n"
     "Exit status: 0 done, 1 a failure loading, rendering or writing, 2 a bad option.\n";
 
+/* Who is speaking: nimbus render, or a program that takes its options
+ * (nb_cli_split). */
+static const char *prog = "nimbus", *help = "nimbus render --help";
+
+static void say(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static void say(const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "%s: ", prog);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+}
+
 static int bad(const char *opt, const char *val, const char *want)
 {
-    fprintf(stderr, "nimbus: %s: '%s' is not %s\n", opt, val, want);
+    say("%s: '%s' is not %s\n", opt, val, want);
     return 2;
 }
 
@@ -121,7 +136,7 @@ static int parse_int(const char *opt, const char *s, long lo, long hi, int *out)
         return bad(opt, s, "a whole number");
     }
     if (v < lo || v > hi) {
-        fprintf(stderr, "nimbus: %s: %s is out of range (%ld..%ld)\n", opt, s, lo, hi);
+        say("%s: %s is out of range (%ld..%ld)\n", opt, s, lo, hi);
         return 2;
     }
     *out = (int)v;
@@ -136,7 +151,7 @@ static int parse_real(const char *opt, const char *s, double lo, double hi, doub
     if (!*s || *end || !isfinite(v) || errno == ERANGE)
         return bad(opt, s, "a finite number");
     if (v < lo || v > hi) {
-        fprintf(stderr, "nimbus: %s: %s is out of range (%g..%g)\n", opt, s, lo, hi);
+        say("%s: %s is out of range (%g..%g)\n", opt, s, lo, hi);
         return 2;
     }
     *out = v;
@@ -286,7 +301,7 @@ static int parse_number(const struct numeric *n, const char *s, double *x)
 {
     if (n->kind != 'i')
         return parse_real(n->name, s, n->lo, n->hi, x);
-    int v;
+    int v = 0;
     int rc = parse_int(n->name, s, (long)n->lo, (long)n->hi, &v);
     *x = v;
     return rc;
@@ -310,7 +325,7 @@ static int parse_range(const struct numeric *n, const char *arg, nb_cli *c)
         if (c->ranges[i].opt == n->opt)
             c->ranges[i] = c->ranges[--c->nranges];
     if (c->nranges && count != c->frames) {
-        fprintf(stderr, "nimbus: %s: %d frames, but another range has %d\n", n->name, count,
+        say("%s: %d frames, but another range has %d\n", n->name, count,
                 c->frames);
         return 2;
     }
@@ -490,6 +505,10 @@ int nb_cli_split(int argc, char **argv, const char *program, const struct option
         fprintf(stderr, "%s: out of memory\n", program);
         return 2;
     }
+    static char hint[128];
+    snprintf(hint, sizeof hint, "%s --help", program);
+    prog = program;
+    help = hint;
     int n = 0, m = 0;
     mine[m++] = argv[0];
     rest[n++] = argv[0];
@@ -548,12 +567,12 @@ static int check_frames(nb_cli *c)
     if (c->frames < 1)
         c->frames = 1;
     if (c->frames > 1 && !frame_pattern_ok(c->output)) {
-        fprintf(stderr, "nimbus: -o %s: a sequence of %d frames needs a file name with one %%d "
+        say("-o %s: a sequence of %d frames needs a file name with one %%d "
                 "for the frame number (e.g. frame_%%04d.png)\n", c->output, c->frames);
         return 2;
     }
     if (c->frames > 1 && (c->trace || c->cost_map)) {
-        fprintf(stderr, "nimbus: --trace and --cost-map take a single frame, not a sequence\n");
+        say("--trace and --cost-map take a single frame, not a sequence\n");
         return 2;
     }
     nb_err err;
@@ -565,9 +584,9 @@ static int check_frames(nb_cli *c)
         /* e.g. per-channel media need mode 7: say so before anything is loaded */
         if (nb_scene_validate(&s, &err) != NB_OK) {
             if (c->frames > 1)
-                fprintf(stderr, "nimbus: frame %d: %s\n", i, err.msg);
+                say("frame %d: %s\n", i, err.msg);
             else
-                fprintf(stderr, "nimbus: %s\n", err.msg);
+                say("%s\n", err.msg);
             return 2;
         }
         c->max_pixels = (size_t)s.width * s.height > c->max_pixels ? (size_t)s.width * s.height
@@ -591,12 +610,11 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
             return -1;
         }
         if (o == '?') {
-            fprintf(stderr, "nimbus: unknown option '%s' (see nimbus render --help)\n",
-                    argv[optind - 1]);
+            say("unknown option '%s' (see %s)\n", argv[optind - 1], help);
             return 2;
         }
         if (o == ':') {
-            fprintf(stderr, "nimbus: option '%s' needs a value\n", argv[optind - 1]);
+            say("option '%s' needs a value\n", argv[optind - 1]);
             return 2;
         }
         int rc = parse_one(o, optarg, c);
@@ -604,8 +622,7 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
             return rc;
     }
     if (optind < argc) {
-        fprintf(stderr, "nimbus: unexpected argument '%s' (see nimbus render --help)\n",
-                argv[optind]);
+        say("unexpected argument '%s' (see %s)\n", argv[optind], help);
         return 2;
     }
     return check_frames(c);
@@ -717,7 +734,7 @@ int nb_cli_load_volume(const char *spec, nb_volume **out)
                      spec, NB_VOLUMES_DIR, spec);
     }
     if (s != NB_OK) {
-        fprintf(stderr, "nimbus: %s\n", err.msg);
+        say("%s\n", err.msg);
         return 1;
     }
     return 0;
@@ -742,13 +759,13 @@ static int check_outputs(const nb_cli *c)
     for (int i = 0; i < c->frames; i++) {
         nb_cli_output_name(c, i, path, sizeof path);
         if (nb_image_check_path(path, &err) != NB_OK) {
-            fprintf(stderr, "nimbus: %s\n", err.msg);
+            say("%s\n", err.msg);
             return 1;
         }
     }
     if ((c->trace && nb_output_check(c->trace, &err) != NB_OK) ||
         (c->cost_map && nb_image_check_path(c->cost_map, &err) != NB_OK)) {
-        fprintf(stderr, "nimbus: %s\n", err.msg);
+        say("%s\n", err.msg);
         return 1;
     }
     const char *name[3] = { "-o", "--trace", "--cost-map" };
@@ -756,7 +773,7 @@ static int check_outputs(const nb_cli *c)
     for (int i = 0; i < 3; i++)
         for (int j = i + 1; j < 3; j++)
             if (file[i] && file[j] && nb_output_same(file[i], file[j])) {
-                fprintf(stderr, "nimbus: %s %s and %s %s are one file: each output needs its "
+                say("%s %s and %s %s are one file: each output needs its "
                         "own\n", name[i], file[i], name[j], file[j]);
                 return 2;
             }
@@ -805,7 +822,7 @@ static int write_single(const nb_cli *c, nb_renderer *r, const float *rgba,
         for (int i = 0; i < 3; i++)
             nb_output_discard(out[i]);
     if (st != NB_OK) {
-        fprintf(stderr, "nimbus: %s\n", err.msg);
+        say("%s\n", err.msg);
         return 1;
     }
     if (c->cost_map && !c->quiet)
@@ -842,7 +859,7 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
     nb_err err;
     double *ms = malloc((size_t)c->frames * sizeof *ms);
     if (!ms) {
-        fprintf(stderr, "nimbus: out of memory\n");
+        say("out of memory\n");
         return 1;
     }
     nb_progress bar;
@@ -858,7 +875,7 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
         nb_cli_scene_at(c, i, &s);
         nb_frame_stats fs;
         if (nb_render_ex(r, &s, rgba, ex, &err) != NB_OK) {
-            fprintf(stderr, "nimbus: %s\n", err.msg);
+            say("%s\n", err.msg);
             rc = 1;
             break;
         }
@@ -869,7 +886,7 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
         if (c->frames == 1) {
             rc = write_single(c, r, rgba, ex, ntiles);
         } else if (nb_image_write(path, s.width, s.height, rgba, &err) != NB_OK) {
-            fprintf(stderr, "nimbus: %s\n", err.msg);
+            say("%s\n", err.msg);
             rc = 1;
         }
         t->images += nb_clock_ms() - w0;
@@ -917,7 +934,7 @@ int nb_cli_render(int argc, char **argv)
     nb_renderer_desc rd = { .threads = c.threads, .tile = c.tile, .kernel = c.kernel };
     nb_status st = nb_renderer_create(&rd, &r, &err);
     if (st != NB_OK) {
-        fprintf(stderr, "nimbus: %s\n", err.msg);
+        say("%s\n", err.msg);
         rc = st == NB_ERR_ARG ? 2 : 1; /* e.g. a kernel this CPU cannot run */
         goto done;
     }
@@ -927,7 +944,7 @@ int nb_cli_render(int argc, char **argv)
     if (!(rgba = malloc(c.max_pixels * 4 * sizeof *rgba)) ||
         (c.trace && !(ex.trace = malloc((size_t)ntiles * sizeof *ex.trace))) ||
         (c.cost_map && !(ex.cost = malloc(c.max_pixels * sizeof *ex.cost)))) {
-        fprintf(stderr, "nimbus: out of memory for a %d x %d image\n", c.scene.width,
+        say("out of memory for a %d x %d image\n", c.scene.width,
                 c.scene.height);
         goto done;
     }

@@ -9,6 +9,7 @@
 #ifndef NB_KERNEL_H
 #define NB_KERNEL_H
 
+#include <stdatomic.h>
 #include <stdint.h>
 
 /* One mip level.  Texel values are raw: densities are value * vscale.
@@ -109,7 +110,14 @@ void nb_kscene_lod(nb_kscene *ks, double lod);
 typedef struct nb_kstats {
     uint64_t view, light, skipped;
     uint64_t *cost;
+    const atomic_int *cancel; /* NULL, or non-zero: stop marching (the frame
+                                 is dropped); read once a view step       */
 } nb_kstats;
+
+static inline int nb_kstats_cancelled(const nb_kstats *st)
+{
+    return st->cancel && atomic_load_explicit(st->cancel, memory_order_relaxed);
+}
 
 /* A span: up to NB_SPAN_MAX camera rays from one origin, with their box
  * intervals (tmin >= 0; hit[i] == 0 where the ray misses the box), and

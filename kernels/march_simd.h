@@ -595,7 +595,7 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
         return;
     }
     int i = 0;
-    for (int ahead; i < N && m.mask; i += 1 + ahead)
+    for (int ahead; i < N && m.mask && !nb_kstats_cancelled(st); i += 1 + ahead)
         m.lit += scatter_step(ks, pk, &m, i, &ahead, MODE, CHROMA, LOD, GRID);
     m.steps_run = i < N ? i : N;
     composite(ks, &m, MODE, CHROMA, out);

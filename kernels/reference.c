@@ -199,7 +199,7 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
     for (int c = 0; c < 3; c++)
         sig_t[c] = ks->sigma_t[c];
     int i = 0;
-    for (; i < N; i++) {
+    for (; i < N && !nb_kstats_cancelled(st); i++) {
         if (ks->stops) { /* early termination (kernel.h): past the depth on every channel */
             double least = tau[0];
             for (int c = 1; c < nch; c++)

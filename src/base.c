@@ -1,8 +1,13 @@
 /* base.c: what every module uses: status codes, error messages, the clock. */
 #define _POSIX_C_SOURCE 200809L
+#include <errno.h>
+#include <fcntl.h>
 #include <stdarg.h>
 #include <stdio.h>
+#include <string.h>
+#include <sys/stat.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "internal.h"
 
@@ -27,6 +32,7 @@ const char *nb_status_string(nb_status s)
     case NB_ERR_NOT_FOUND: return "not found";
     case NB_ERR_UNSUPPORTED: return "not supported";
     case NB_ERR_NOMEM: return "out of memory";
+    case NB_CANCELLED: return "cancelled";
     }
     return "unknown status";
 }
@@ -46,4 +52,32 @@ double nb_clock_ms(void)
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
     return t.tv_sec * 1e3 + t.tv_nsec / 1e6;
+}
+
+FILE *nb_open_read(const char *path, const char **why)
+{
+    /* O_NONBLOCK: a FIFO with no writer would block open() forever */
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
+    struct stat st;
+    if (fd < 0 || fstat(fd, &st) != 0) {
+        *why = strerror(errno);
+        if (fd >= 0)
+            close(fd);
+        return NULL;
+    }
+    if (!S_ISREG(st.st_mode)) {
+        *why = S_ISDIR(st.st_mode)  ? "is a directory"
+             : S_ISFIFO(st.st_mode) ? "not a regular file (a FIFO)"
+                                    : "not a regular file (a device or socket)";
+        close(fd);
+        errno = S_ISDIR(st.st_mode) ? EISDIR : EINVAL;
+        return NULL;
+    }
+    int flags = fcntl(fd, F_GETFL);
+    FILE *f = flags >= 0 && fcntl(fd, F_SETFL, flags & ~O_NONBLOCK) == 0 ? fdopen(fd, "rb") : NULL;
+    if (!f) {
+        *why = strerror(errno);
+        close(fd);
+    }
+    return f;
 }

@@ -79,6 +79,7 @@ struct nb_renderer {
     size_t accum_cap;       /* doubles accum_sum has room for                    */
     int accum_passes;       /* passes in accum_sum                               */
     nb_frame_stats last;
+    atomic_int cancel;      /* nb_renderer_cancel                                */
 };
 
 /* ---- keys -------------------------------------------------------------- */
@@ -207,7 +208,8 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
     const char *why = "unknown";
     const nb_kernel *k = nb_kernel_find(name, &why);
     if (!k)
-        return nb_fail(err, NB_ERR_ARG, "kernel '%s': %s", name, why);
+        return nb_fail(err, NB_ERR_ARG, "kernel '%s'%s: %s", name,
+                       d->kernel ? "" : " (from NIMBUS_KERNEL)", why);
     nb_renderer *r = nb_calloc(1, sizeof *r);
     if (!r)
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the renderer");
@@ -292,15 +294,15 @@ nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_er
     ks->physical = s->composite == NB_COMPOSITE_PHYSICAL;
     ks->steps = s->steps;
     ks->light_steps = s->light_steps;
-    double ln = sqrt(s->light_dir[0] * s->light_dir[0] + s->light_dir[1] * s->light_dir[1] +
-                     s->light_dir[2] * s->light_dir[2]);
+    double unit_light[3];
+    nb_unit(s->light_dir, unit_light); /* nb_scene_validate: not zero */
     for (int c = 0; c < 3; c++) {
         ks->bmin[c] = vi.bbox_min[c];
         ks->bmax[c] = vi.bbox_max[c];
         ks->sigma_a[c] = s->absorption[c];
         ks->sigma_s[c] = s->scattering[c];
         ks->sigma_t[c] = s->absorption[c] + s->scattering[c];
-        ks->light_dir[c] = s->light_dir[c] / ln;
+        ks->light_dir[c] = unit_light[c];
         ks->light_color[c] = s->light_color[c];
         ks->ambient[c] = s->ambient[c];
         ks->background[c] = s->background[c];
@@ -785,6 +787,7 @@ typedef struct frame {
     const nb_render_extras *ex;   /* NULL: no trace, cost map or progress */
     double start_ms;              /* the frame's start, for the trace    */
     atomic_int done;              /* tiles finished, for progress        */
+    const atomic_int *cancel;     /* the renderer's nb_renderer_cancel   */
 } frame;
 
 /* A span's rays and intervals: one Embree packet for the float kernels, the
@@ -886,6 +889,8 @@ static void footprint(const nb_camera *cam, const double bmin[3], const double b
 static void render_tile(void *ctx, int task, int worker)
 {
     frame *f = ctx;
+    if (atomic_load_explicit(f->cancel, memory_order_relaxed))
+        return; /* the frame is dropped: its tiles are not worth rendering */
     const nb_render_extras *ex = f->ex;
     nb_worker *w = &f->workers[worker];
     nb_span *sp = &w->span;
@@ -920,6 +925,11 @@ static void render_tile(void *ctx, int task, int worker)
 int nb_render_tiles(const nb_renderer *r, const nb_scene *s)
 {
     return ((s->width + r->tile - 1) / r->tile) * ((s->height + r->tile - 1) / r->tile);
+}
+
+void nb_renderer_cancel(nb_renderer *r, int on)
+{
+    atomic_store(&r->cancel, on != 0);
 }
 
 nb_status nb_render(nb_renderer *r, const nb_scene *s, float *rgba, nb_err *err)
@@ -987,13 +997,13 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     for (int i = 0; i < r->nworkers; i++) {
         nb_worker *w = &r->workers[i];
         w->rays = w->hits = 0;
-        w->k = (nb_kstats){ 0 };
+        w->k = (nb_kstats){ .cancel = &r->cancel };
     }
     frame f = { .ks = r->ks, .kernel = r->kernel, .rayq = r->rayq, .sequence = r->sequence,
                 .passes = accumulate ? 1 : s->spp, .first_pass = accumulate ? r->accum_passes : 0,
                 .accum = accumulate ? r->accum_sum : NULL, .accumulated = r->accum_passes + 1,
                 .workers = r->workers, .rgba = rgba, .width = s->width, .height = s->height,
-                .tile = r->tile, .ex = ex, .start_ms = start };
+                .tile = r->tile, .ex = ex, .start_ms = start, .cancel = &r->cancel };
     nb_camera_setup(s, &f.cam);
     f.rect[0] = f.rect[1] = 0, f.rect[2] = s->width, f.rect[3] = s->height;
     if (r->skip)
@@ -1004,6 +1014,11 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     if (ex && ex->cost)
         memset(ex->cost, 0, (size_t)s->width * s->height * sizeof *ex->cost);
     nb_pool_run(r->pool, render_tile, &f, f.tiles);
+    if (atomic_load(&r->cancel)) {
+        if (accumulate) /* some of its pixels joined the sums: start again */
+            nb_cached_drop(&r->accum);
+        return nb_fail(err, NB_CANCELLED, "the frame was cancelled");
+    }
     nb_frame_stats fs = { .passes = accumulate ? ++r->accum_passes : s->spp,
                           .light_ms = light_ms, .ao_ms = ao_ms };
     sum_workers(r, &fs);

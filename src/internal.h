@@ -3,6 +3,7 @@
 #define NB_INTERNAL_H
 
 #include <stddef.h>
+#include <stdio.h>
 #include <stdint.h>
 
 #include "kernel.h"
@@ -11,6 +12,16 @@
 /* Formats a message into err (when not NULL) and returns s. */
 nb_status nb_fail(nb_err *err, nb_status s, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
+
+/* Opens a regular file for reading, never blocking: a directory, a FIFO
+ * or a device is refused (a FIFO with no writer would hang open()).  NULL
+ * with the reason in *why (strerror's, or "is a directory", ...) and in
+ * errno (EISDIR or EINVAL for those). */
+FILE *nb_open_read(const char *path, const char **why);
+
+/* v / |v| into out, computed without overflow or underflow; 0 when v is
+ * zero or not finite. */
+int nb_unit(const double v[3], double out[3]);
 
 /* Every allocation of the library goes through these (alloc.c), so that a
  * test can make the Nth one fail. */

@@ -49,7 +49,8 @@ typedef enum nb_status {
     NB_ERR_FORMAT,      /* a file's contents contradict its header           */
     NB_ERR_NOT_FOUND,   /* a named file is nowhere on the search path        */
     NB_ERR_UNSUPPORTED, /* a valid request nimbus does not implement         */
-    NB_ERR_NOMEM        /* an allocation failed                              */
+    NB_ERR_NOMEM,       /* an allocation failed                              */
+    NB_CANCELLED        /* nb_renderer_cancel stopped the frame              */
 } nb_status;
 
 /* Detail for a failed call: one line, names the file and the fault; room
@@ -283,6 +284,13 @@ typedef struct nb_render_extras {
                                 After K calls the image is nb_render's with
                                 spp = K, bit for bit (K >= 2).               */
 } nb_render_extras;
+
+/* While on, frames stop as soon as they see it (before each tile, and each
+ * view step of the marches: within milliseconds at the viewer's step
+ * counts) and nb_render returns NB_CANCELLED, the image undefined and any
+ * accumulation started again.  Any thread may call it, during a frame or
+ * not; the flag stays until turned off. */
+void nb_renderer_cancel(nb_renderer *r, int on);
 
 /* nb_render, and the extras asked for. */
 nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba,

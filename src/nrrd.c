@@ -254,13 +254,21 @@ static nb_status parse_header(const char *text, size_t len, header *h, nb_err *e
 
 /* ---- the data file -------------------------------------------------------- */
 
-static FILE *open_in(const char *dir, size_t dirlen, const char *file, char *path, size_t cap)
+/* Opens dir/file; a file that is there but cannot be read (a FIFO, a
+ * directory, a symlink loop, no permission) sets *why, and the search
+ * stops there rather than saying "not found". */
+static FILE *open_in(const char *dir, size_t dirlen, const char *file, char *path, size_t cap,
+                     const char **why)
 {
     if (dirlen == 0)
         snprintf(path, cap, "%s", file);
     else
         snprintf(path, cap, "%.*s/%s", (int)dirlen, dir, file);
-    return fopen(path, "rb");
+    const char *w = NULL;
+    FILE *f = nb_open_read(path, &w);
+    if (!f && errno != ENOENT && errno != ENOTDIR)
+        *why = w;
+    return f;
 }
 
 /* Where scripts/get-data puts the practice's volumes by default:
@@ -281,36 +289,39 @@ static void user_data_dir(char *out, size_t cap)
  * user's data directory, then in the configured data directory.  path
  * receives the name that opened. */
 static FILE *find_data(const header *h, const char *header_dir, char *path, size_t cap,
-                       nb_err *err)
+                       nb_status *st, nb_err *err)
 {
-    FILE *f;
+    FILE *f = NULL;
+    const char *why = NULL;
     char user[1024];
     user_data_dir(user, sizeof user);
     if (h->data_file[0] == '/') {
-        snprintf(path, cap, "%s", h->data_file);
-        if ((f = fopen(path, "rb")))
-            return f;
+        f = open_in("", 0, h->data_file, path, cap, &why);
     } else {
-        if ((f = open_in(header_dir, strlen(header_dir), h->data_file, path, cap)))
-            return f;
+        f = open_in(header_dir, strlen(header_dir), h->data_file, path, cap, &why);
         const char *env = getenv("NIMBUS_DATA_PATH");
-        for (const char *p = env; p && *p;) {
+        for (const char *p = env; !f && !why && p && *p;) {
             const char *colon = strchr(p, ':');
             size_t n = colon ? (size_t)(colon - p) : strlen(p);
-            if (n && (f = open_in(p, n, h->data_file, path, cap)))
-                return f;
+            if (n)
+                f = open_in(p, n, h->data_file, path, cap, &why);
             p += n + (colon != NULL);
         }
-        if (user[0] && (f = open_in(user, strlen(user), h->data_file, path, cap)))
-            return f;
-        if ((f = open_in(NB_DATA_DIR, strlen(NB_DATA_DIR), h->data_file, path, cap)))
-            return f;
+        if (!f && !why && user[0])
+            f = open_in(user, strlen(user), h->data_file, path, cap, &why);
+        if (!f && !why)
+            f = open_in(NB_DATA_DIR, strlen(NB_DATA_DIR), h->data_file, path, cap, &why);
     }
-    nb_fail(err, NB_ERR_NOT_FOUND, "%s: data file '%s' not found (looked in '%s', "
-            "$NIMBUS_DATA_PATH, '%s', '%s'); scripts/get-data downloads the practice's "
-            "volumes (the README's 'Data' section)", h->name, h->data_file,
-            header_dir[0] ? header_dir : ".", user[0] ? user : "~/.local/share/nimbus/volumes",
-            NB_DATA_DIR);
+    if (f)
+        return f;
+    if (why)
+        *st = nb_fail(err, NB_ERR_IO, "%s: data file '%s': %s", h->name, path, why);
+    else
+        *st = nb_fail(err, NB_ERR_NOT_FOUND, "%s: data file '%s' not found (looked in '%s', "
+                "$NIMBUS_DATA_PATH, '%s', '%s'); scripts/get-data downloads the practice's "
+                "volumes (the README's 'Data' section)", h->name, h->data_file,
+                header_dir[0] ? header_dir : ".", user[0] ? user : "~/.local/share/nimbus/volumes",
+                NB_DATA_DIR);
     return NULL;
 }
 
@@ -322,10 +333,10 @@ static nb_status read_data(const header *h, const char *header_dir, void **out, 
         return nb_fail(err, NB_ERR_FORMAT, "%s: sizes %d %d %d make more than 2^31 texels",
                        h->name, h->sizes[0], h->sizes[1], h->sizes[2]);
     char path[2048];
-    FILE *f = find_data(h, header_dir, path, sizeof path, err);
-    if (!f)
-        return NB_ERR_NOT_FOUND;
     nb_status s = NB_OK;
+    FILE *f = find_data(h, header_dir, path, sizeof path, &s, err);
+    if (!f)
+        return s;
     size_t esize = nb_grid_type_size(h->type), bytes = (size_t)count * esize;
     void *data = NULL;
     long long fsize = -1;
@@ -389,9 +400,10 @@ nb_status nb_volume_load_mem(const char *text, size_t len, const char *header_di
 nb_status nb_volume_load(const char *path, nb_volume **out, nb_err *err)
 {
     *out = NULL;
-    FILE *f = fopen(path, "rb");
+    const char *why;
+    FILE *f = nb_open_read(path, &why);
     if (!f)
-        return nb_fail(err, NB_ERR_IO, "%s: cannot open: %s", path, strerror(errno));
+        return nb_fail(err, NB_ERR_IO, "%s: cannot open: %s", path, why);
     enum { MAX_HEADER = 1 << 16 };
     char *text = nb_malloc(MAX_HEADER + 1);
     if (!text) {

@@ -43,6 +43,20 @@ void nb_scene_defaults(nb_scene *s, int mode)
     s->spp = 1;
 }
 
+int nb_unit(const double v[3], double out[3])
+{
+    /* scaled by the largest component first: 1e-300,0,0 is a direction
+     * although its squared length underflows */
+    double m = fmax(fabs(v[0]), fmax(fabs(v[1]), fabs(v[2])));
+    if (!(m > 0) || !isfinite(m))
+        return 0;
+    double u[3] = { v[0] / m, v[1] / m, v[2] / m };
+    double n = sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+    for (int c = 0; c < 3; c++)
+        out[c] = u[c] / n;
+    return 1;
+}
+
 void nb_light_dir_at(double t, double dir[3])
 {
     double x = cos(t), z = sin(t), n = sqrt(x * x + 1.0 + z * z);
@@ -134,9 +148,8 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
         (st = check3(s->background, 0, NB_VALUE_MAX, "background", err)) ||
         (st = check3(s->light_dir, -NB_VALUE_MAX, NB_VALUE_MAX, "light direction", err)))
         return st;
-    double l2 = s->light_dir[0] * s->light_dir[0] + s->light_dir[1] * s->light_dir[1] +
-                s->light_dir[2] * s->light_dir[2];
-    if (!(l2 > 1e-200) || !isfinite(l2))
+    double unit[3];
+    if (!nb_unit(s->light_dir, unit))
         return nb_fail(err, NB_ERR_ARG, "the light direction must not be zero");
     if (s->mode != 7 && (!grey(s->absorption) || !grey(s->scattering)))
         return nb_fail(err, NB_ERR_ARG, "per-channel absorption or scattering needs mode 7");

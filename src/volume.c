@@ -416,9 +416,10 @@ static const struct reader {
 nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err)
 {
     *out = NULL;
-    FILE *f = fopen(path, "rb");
+    const char *why;
+    FILE *f = nb_open_read(path, &why);
     if (!f)
-        return nb_fail(err, NB_ERR_IO, "%s: cannot open: %s", path, strerror(errno));
+        return nb_fail(err, NB_ERR_IO, "%s: cannot open: %s", path, why);
     char head[16];
     size_t n = fread(head, 1, sizeof head, f);
     fclose(f);

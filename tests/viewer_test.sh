@@ -51,6 +51,35 @@ view --width 96 --height 72 --script "pause;overlay=off;wait;resize=1x1;wait;res
     >"$work/out3" 2>&1 || fail "resize to 1x1 and back: exited $?: $(tail -2 "$work/out3")"
 cmp -s "$work/v3.png" "$work/r1.png" || fail "after resizing back: the screenshot differs"
 
+# Hostile scripts: every command works or exits 1 with a message; none hangs.
+for script in "pause;resize=-5x-5" "pause;resize=0x0" "pause;resize=20000x10;wait" \
+              "pause;distance=1e8;wait" "pause;frobnicate" "pause;yaw=abc" "pause;yaw=1e999" \
+              "pause;wait;screenshot=$work/no/such/dir/s.png" "pause;passes=0" "pause;key=x"; do
+    start=$(date +%s)
+    view --width 32 --height 24 --script "$script;quit" >"$work/outh" 2>&1
+    rc=$?
+    [ $rc = 1 ] && grep -q "script" "$work/outh" ||
+        fail "script '$script': exit $rc, $(tail -2 "$work/outh")"
+    [ $(($(date +%s) - start)) -lt 60 ] || fail "script '$script' took over a minute"
+done
+view --width 32 --height 24 --script >"$work/outh" 2>&1
+[ $? = 2 ] && grep -q "needs a value" "$work/outh" || fail "--script without a value: $(cat "$work/outh")"
+# wait while the light moves: it holds still for the frame
+view --width 32 --height 24 --script "overlay=off;wait;quit" >"$work/outh" 2>&1 ||
+    fail "wait with the light moving: exit $?, $(tail -2 "$work/outh")"
+# A frame of minutes (N = M = 4096 at 640 x 480): Esc (key 256) does not wait for it.
+start=$(date +%s%N)
+view --width 640 --height 480 --steps 4096 --light-steps 4096 --script "pause;sleep=1;key=256" \
+    >"$work/outh" 2>&1 || fail "a long frame, then quit: exit $?, $(tail -2 "$work/outh")"
+ms=$(( ($(date +%s%N) - start) / 1000000 ))
+[ "$ms" -lt 20000 ] || fail "quit during a long frame took $ms ms"
+# Saves never overwrite an earlier run's.
+(cd "$work" && echo keep >nimbus-view-000.png &&
+    view --width 32 --height 24 --script "pause;wait;key=80;quit" >"$work/outh" 2>&1) ||
+    fail "save: exit $?"
+[ "$(cat "$work/nimbus-view-000.png")" = keep ] && [ -s "$work/nimbus-view-001.png" ] ||
+    fail "P overwrote an earlier save: $(ls "$work" | grep nimbus-view)"
+
 # No display: a clear failure.
 env -u DISPLAY -u WAYLAND_DISPLAY "$nimbus" view --width 32 --height 24 >"$work/out4" 2>&1
 rc=$?

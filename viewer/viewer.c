@@ -25,17 +25,25 @@
  */
 #define _POSIX_C_SOURCE 200809L
 #include <GLFW/glfw3.h>
+#include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "cli.h"
 #include "report.h"
 #include "viewer.h"
 
 #define PI 3.14159265358979323846
+
+/* The ] and . keys double N and M up to this: 4096 x 4096 at 640 x 480 is
+ * already minutes a frame (the command line may ask for more; Esc stops
+ * any frame within a view step). */
+enum { VIEW_STEPS_MAX = 4096 };
 
 typedef struct shared {
     pthread_mutex_t lock;
@@ -52,6 +60,9 @@ typedef struct shared {
     nb_scene img_scene;
     int img_passes;       /* passes in img: its scene's spp, or accumulated  */
     int max_passes;       /* accumulate up to this many (1: not at all)      */
+    int busy;             /* 0 idle, else the scale of the frame rendering;
+                             -1 a pass (the main thread may cancel those)   */
+    nb_err error;         /* the last frame's failure, for the script         */
 } shared;
 
 typedef struct viewer {
@@ -72,7 +83,8 @@ typedef struct viewer {
     int *xmap, map_iw, map_fw; /* preview column of each window column */
     double fps_t, fps;
     const char *script;   /* see nb_viewer_main */
-    int script_wait;
+    int script_wait, script_failed;
+    double sleep_until;   /* sleep=SECONDS */
     double orbit_until, orbit_start; /* orbit=SECONDS: a measured camera turn */
     int orbit_frames, orbit_scale;
     double orbit_blit_s;  /* main-thread time in blit() during the turn */
@@ -110,6 +122,8 @@ static void *render_main(void *arg)
         nb_scene s = refine ? sh->img_scene : sh->want;
         int scale = refine ? 1 : sh->want_scale;
         unsigned long gen = sh->want_gen;
+        sh->busy = refine ? -1 : scale;
+        nb_renderer_cancel(v->r, 0); /* under the lock: see cancel_frame */
         pthread_mutex_unlock(&sh->lock);
         s.width = s.width / scale > 0 ? s.width / scale : 1;
         s.height = s.height / scale > 0 ? s.height / scale : 1;
@@ -126,6 +140,7 @@ static void *render_main(void *arg)
         nb_renderer_stats(v->r, &fs);
         double ms = fs.ms;
         pthread_mutex_lock(&sh->lock);
+        sh->busy = 0;
         if (!refine)
             sh->done_gen = gen;
         if (st == NB_OK && refine && fs.passes < 2) {
@@ -143,8 +158,10 @@ static void *render_main(void *arg)
                 sh->full_ms = ms;
             sh->img_gen++;
             glfwPostEmptyEvent();
-        } else {
+        } else if (st != NB_CANCELLED) {
             fprintf(stderr, "nimbus view: %s\n", err.msg);
+            sh->error = err;
+            glfwPostEmptyEvent();
         }
     }
     pthread_mutex_unlock(&sh->lock);
@@ -161,9 +178,27 @@ static void save_frame(viewer *v, const char *ext)
     pthread_mutex_lock(&sh->lock);
     int ok = sh->img && sh->img_scale == 1;
     char path[64];
-    snprintf(path, sizeof path, "nimbus-view-%03d.%s", v->saves, ext);
-    nb_err err;
-    nb_status s = ok ? nb_image_write(path, sh->img_w, sh->img_h, sh->img, &err) : NB_ERR_ARG;
+    nb_err err = { "" };
+    nb_status s = ok ? NB_ERR_IO : NB_ERR_ARG;
+    /* the next name no file has: an earlier run's saves are never
+     * overwritten (O_EXCL claims it; the image then replaces the claim) */
+    for (; ok && v->saves < 100000; v->saves++) {
+        snprintf(path, sizeof path, "nimbus-view-%03d.%s", v->saves, ext);
+        int fd = open(path, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
+        if (fd >= 0) {
+            close(fd);
+            s = nb_image_write(path, sh->img_w, sh->img_h, sh->img, &err);
+            if (s != NB_OK)
+                unlink(path);
+            break;
+        }
+        if (errno != EEXIST) {
+            snprintf(err.msg, sizeof err.msg, "%s: cannot write: %s", path, strerror(errno));
+            break;
+        }
+    }
+    if (ok && !err.msg[0] && s != NB_OK)
+        snprintf(err.msg, sizeof err.msg, "nimbus-view-*.%s: no free name left", ext);
     pthread_mutex_unlock(&sh->lock);
     if (s == NB_OK) {
         printf("saved %s\n", path);
@@ -185,9 +220,9 @@ static void on_key(GLFWwindow *w, int key, int scancode, int action, int mods)
     case GLFW_KEY_ESCAPE: glfwSetWindowShouldClose(w, 1); break;
     case GLFW_KEY_SPACE: v->paused = !v->paused; break;
     case GLFW_KEY_LEFT_BRACKET: v->steps = v->steps > 1 ? v->steps / 2 : 1; break;
-    case GLFW_KEY_RIGHT_BRACKET: v->steps = v->steps <= NB_STEPS_MAX / 2 ? v->steps * 2 : v->steps; break;
+    case GLFW_KEY_RIGHT_BRACKET: v->steps = v->steps * 2 <= VIEW_STEPS_MAX ? v->steps * 2 : v->steps; break;
     case GLFW_KEY_COMMA: v->lsteps = v->lsteps > 1 ? v->lsteps / 2 : 1; break;
-    case GLFW_KEY_PERIOD: v->lsteps = v->lsteps <= NB_STEPS_MAX / 2 ? v->lsteps * 2 : v->lsteps; break;
+    case GLFW_KEY_PERIOD: v->lsteps = v->lsteps * 2 <= VIEW_STEPS_MAX ? v->lsteps * 2 : v->lsteps; break;
     case GLFW_KEY_P: save_frame(v, "png"); break;
     case GLFW_KEY_E: save_frame(v, "exr"); break;
     case GLFW_KEY_O: v->overlay = !v->overlay; break;
@@ -242,25 +277,91 @@ static void held_keys(viewer *v, double dt)
 
 /* ---- the script (tests) ------------------------------------------------------ */
 
-/* Runs the script's commands up to the next wait; returns 1 to quit. */
+/* A failed command: its message, and the viewer exits 1. */
+static int script_fail(viewer *v, const char *fmt, const char *cmd, const char *why)
+{
+    fprintf(stderr, "nimbus view: script: ");
+    fprintf(stderr, fmt, cmd, why);
+    fputc('\n', stderr);
+    v->script_failed = 1;
+    return 1;
+}
+
+/* cmd is KEY=X: 1 with X in [lo, hi] (the whole rest a finite number),
+ * -1 when it is KEY= with anything else, 0 when it is another command. */
+static int script_number(const char *cmd, const char *key, double lo, double hi, double *x)
+{
+    size_t n = strlen(key);
+    if (strncmp(cmd, key, n) || cmd[n] != '=')
+        return 0;
+    char *end;
+    *x = strtod(cmd + n + 1, &end);
+    return cmd[n + 1] && !*end && isfinite(*x) && *x >= lo && *x <= hi ? 1 : -1;
+}
+
+/* What the window shows, read back from GL, to a file. */
+static int screenshot(viewer *v, const char *path)
+{
+    int w = v->px_w, h = v->px_h;
+    uint8_t *g = malloc((size_t)w * h * 4);
+    float *f = malloc((size_t)w * h * 4 * sizeof *f);
+    nb_err err = { "out of memory for the screenshot" };
+    nb_status st = NB_ERR_NOMEM;
+    if (g && f && w > 0 && h > 0) {
+        glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, g);
+        for (int y = 0; y < h; y++)
+            for (int i = 0; i < w * 4; i++)
+                f[(size_t)(h - 1 - y) * w * 4 + i] = g[(size_t)y * w * 4 + i] / 255.0f;
+        st = nb_image_write(path, w, h, f, &err);
+    }
+    free(g);
+    free(f);
+    if (st != NB_OK)
+        return script_fail(v, "screenshot=%s: %s", path, err.msg);
+    printf("screenshot %s (%dx%d)\n", path, w, h);
+    return 0;
+}
+
+/* Runs the script's commands up to the next wait; returns 1 to quit.  A
+ * command that cannot be done (unknown, a bad value, a failed screenshot,
+ * a frame that fails while the script waits for it) ends the viewer with
+ * exit status 1. */
 static int script_step(viewer *v, int full_frame_shown)
 {
-    if (!v->script || v->orbit_until > 0 || (v->script_wait && !full_frame_shown))
+    if (!v->script)
+        return 0;
+    if (v->script_wait) {
+        pthread_mutex_lock(&v->sh.lock);
+        nb_err e = v->sh.error;
+        pthread_mutex_unlock(&v->sh.lock);
+        if (e.msg[0])
+            return script_fail(v, "wait: %s%s", "the frame failed: ", e.msg);
+    }
+    if (v->orbit_until > 0 || (v->script_wait && !full_frame_shown) || now_s() < v->sleep_until)
         return 0;
     v->script_wait = 0;
     while (*v->script) {
         char cmd[256];
         size_t n = strcspn(v->script, ";");
-        snprintf(cmd, sizeof cmd, "%.*s", (int)(n < 255 ? n : 255), v->script);
+        if (n >= sizeof cmd)
+            return script_fail(v, "'%.40s...': %s", v->script, "too long a command");
+        snprintf(cmd, sizeof cmd, "%.*s", (int)n, v->script);
         v->script += n + (v->script[n] == ';');
         double x;
-        int a, b;
-        char path[200];
-        if (sscanf(cmd, "orbit=%lf", &x) == 1) {
+        int a, b, r;
+        char tail;
+        if ((r = script_number(cmd, "orbit", 0, 3600, &x))) {
+            if (r < 0)
+                return script_fail(v, "'%s': %s", cmd, "want orbit=SECONDS, 0..3600");
             v->orbit_start = now_s();
             v->orbit_until = v->orbit_start + x;
             v->orbit_frames = 0;
             v->orbit_blit_s = 0;
+            return 0;
+        } else if ((r = script_number(cmd, "sleep", 0, 3600, &x))) {
+            if (r < 0)
+                return script_fail(v, "'%s': %s", cmd, "want sleep=SECONDS, 0..3600");
+            v->sleep_until = now_s() + x; /* whatever the frames do */
             return 0;
         } else if (!strcmp(cmd, "wait")) {
             v->script_wait = 1; /* until a full frame of the current state is shown */
@@ -268,9 +369,11 @@ static int script_step(viewer *v, int full_frame_shown)
         } else if (!strcmp(cmd, "wait-passes")) {
             v->script_wait = 2; /* until it is shown with --passes passes */
             return 0;
-        } else if (sscanf(cmd, "passes=%d", &a) == 1 && a >= 1 && a <= NB_SPP_MAX) {
+        } else if ((r = script_number(cmd, "passes", 1, NB_SPP_MAX, &x))) {
+            if (r < 0 || x != floor(x))
+                return script_fail(v, "'%s': %s", cmd, "want passes=K, a whole number 1..4096");
             pthread_mutex_lock(&v->sh.lock);
-            v->sh.max_passes = a;
+            v->sh.max_passes = (int)x;
             pthread_cond_signal(&v->sh.wake);
             pthread_mutex_unlock(&v->sh.lock);
         } else if (!strcmp(cmd, "quit")) {
@@ -279,38 +382,35 @@ static int script_step(viewer *v, int full_frame_shown)
             v->paused = 1;
         } else if (!strcmp(cmd, "overlay=off")) {
             v->overlay = 0;
-        } else if (sscanf(cmd, "key=%d", &a) == 1) {
-            on_key(v->win, a, 0, GLFW_PRESS, 0);
-        } else if (sscanf(cmd, "yaw=%lf", &x) == 1) {
+        } else if ((r = script_number(cmd, "key", 32, GLFW_KEY_LAST, &x))) {
+            if (r < 0 || x != floor(x))
+                return script_fail(v, "'%s': %s", cmd, "want key=CODE, a GLFW key code");
+            on_key(v->win, (int)x, 0, GLFW_PRESS, 0);
+        } else if ((r = script_number(cmd, "yaw", -NB_ANGLE_MAX, NB_ANGLE_MAX, &x))) {
+            if (r < 0)
+                return script_fail(v, "'%s': %s", cmd, "want yaw=DEGREES");
             v->yaw = x * PI / 180;
-        } else if (sscanf(cmd, "pitch=%lf", &x) == 1) {
+        } else if ((r = script_number(cmd, "pitch", -NB_ANGLE_MAX, NB_ANGLE_MAX, &x))) {
+            if (r < 0)
+                return script_fail(v, "'%s': %s", cmd, "want pitch=DEGREES");
             v->pitch = x * PI / 180;
-        } else if (sscanf(cmd, "distance=%lf", &x) == 1) {
+        } else if ((r = script_number(cmd, "distance", 0, NB_DISTANCE_MAX, &x))) {
+            if (r < 0)
+                return script_fail(v, "'%s': %s", cmd, "want distance=D, 0..1e7");
             v->distance = x;
-        } else if (sscanf(cmd, "resize=%dx%d", &a, &b) == 2) {
+        } else if (!strncmp(cmd, "resize=", 7)) {
+            if (sscanf(cmd, "resize=%dx%d%c", &a, &b, &tail) != 2 || a < 1 || b < 1 ||
+                a > NB_SIZE_MAX || b > NB_SIZE_MAX)
+                return script_fail(v, "'%s': %s", cmd, "want resize=WxH, 1..16384 each");
             glfwSetWindowSize(v->win, a, b);
         } else if (!strcmp(cmd, "report")) {
             printf("still: full frame %dx%d in %.1f ms (%.1f fps)\n", v->sh.img_w, v->sh.img_h,
                    v->sh.full_ms, 1000 / v->sh.full_ms);
-        } else if (sscanf(cmd, "screenshot=%199s", path) == 1) {
-            /* what the window shows: read back from GL */
-            int w = v->px_w, h = v->px_h;
-            uint8_t *g = malloc((size_t)w * h * 4);
-            float *f = malloc((size_t)w * h * 4 * sizeof *f);
-            glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, g);
-            for (int y = 0; y < h; y++)
-                for (int i = 0; i < w * 4; i++)
-                    f[(size_t)(h - 1 - y) * w * 4 + i] = g[(size_t)y * w * 4 + i] / 255.0f;
-            nb_err err;
-            if (nb_image_write(path, w, h, f, &err) != NB_OK)
-                fprintf(stderr, "nimbus view: %s\n", err.msg);
-            else
-                printf("screenshot %s (%dx%d)\n", path, w, h);
-            free(g);
-            free(f);
+        } else if (!strncmp(cmd, "screenshot=", 11)) {
+            if (screenshot(v, cmd + 11))
+                return 1;
         } else {
-            fprintf(stderr, "nimbus view: unknown script command '%s'\n", cmd);
-            return 1;
+            return script_fail(v, "unknown command '%s'%s", cmd, " (see nimbus view --help)");
         }
     }
     return 0;
@@ -406,6 +506,16 @@ static void blit(viewer *v, int fw, int fh)
     glDrawPixels(fw, fh, GL_RGBA, GL_UNSIGNED_BYTE, v->px8);
 }
 
+/* Stops the frame in progress if it is a full frame or a pass (lock
+ * held): a preview is short, and cancelling those while the camera moves
+ * would show nothing.  The render thread clears the flag under the lock
+ * when it takes its next request, so a cancel is never lost or stale. */
+static void cancel_frame(viewer *v, int previews_too)
+{
+    if (v->sh.busy == 1 || v->sh.busy == -1 || (previews_too && v->sh.busy))
+        nb_renderer_cancel(v->r, 1);
+}
+
 static void post(viewer *v, const nb_scene *s, int scale)
 {
     shared *sh = &v->sh;
@@ -414,6 +524,8 @@ static void post(viewer *v, const nb_scene *s, int scale)
         sh->want = *s;
         sh->want_scale = scale;
         sh->want_gen++;
+        sh->error.msg[0] = '\0';
+        cancel_frame(v, 0);
         pthread_cond_signal(&sh->wake);
     }
     pthread_mutex_unlock(&sh->lock);
@@ -430,7 +542,8 @@ static const char view_usage[] =
     "                  pause, overlay=off, key=GLFW_KEY, yaw=DEG, pitch=DEG,\n"
     "                  distance=D, resize=WxH, wait (for the full frame),\n"
     "                  screenshot=FILE.png, orbit=SECONDS, report, passes=K,\n"
-    "                  wait-passes (for the full frame with K passes), quit\n"
+    "                  wait-passes (for the full frame with K passes), sleep=SECONDS,\n"
+    "                  quit; a command that fails ends the viewer with status 1\n"
     "\nThe scene options, as for nimbus render (-o, --trace and --cost-map do\n"
     "nothing here):\n\n";
 
@@ -444,9 +557,14 @@ static int parse_args(viewer *v, int argc, char **argv)
     for (int i = 0; i < argc; i++) {
         if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h"))
             fputs(view_usage, stdout);
-        if (!strcmp(argv[i], "--script") && i + 1 < argc) {
+        if ((!strcmp(argv[i], "--script") || !strcmp(argv[i], "--passes")) && i + 1 >= argc) {
+            fprintf(stderr, "nimbus view: option '%s' needs a value\n", argv[i]);
+            free(args);
+            return 2;
+        }
+        if (!strcmp(argv[i], "--script")) {
             v->script = argv[++i];
-        } else if (!strcmp(argv[i], "--passes") && i + 1 < argc) {
+        } else if (!strcmp(argv[i], "--passes")) {
             char *end;
             long k = strtol(argv[++i], &end, 10);
             if (*end || end == argv[i] || k < 1 || k > NB_SPP_MAX) {
@@ -577,9 +695,11 @@ static void run(viewer *v)
         last = t;
         held_keys(v, dt);
         orbit(v, t, dt);
-        if (!v->paused)
+        /* the light holds still while the script waits for a full frame */
+        const int lit = !v->paused && !v->script_wait;
+        if (lit)
             v->light_t += dt;
-        int moving = t - v->last_input < 0.15 || !v->paused;
+        int moving = t - v->last_input < 0.15 || lit;
         int fw, fh;
         glfwGetFramebufferSize(v->win, &fw, &fh);
         nb_scene s;
@@ -599,6 +719,7 @@ static void close_viewer(viewer *v)
     if (v->running) {
         pthread_mutex_lock(&v->sh.lock);
         v->sh.quit = 1;
+        cancel_frame(v, 1); /* Esc does not wait for the frame */
         pthread_cond_signal(&v->sh.wake);
         pthread_mutex_unlock(&v->sh.lock);
         pthread_join(v->thread, NULL);
@@ -635,6 +756,8 @@ int nb_viewer_main(int argc, char **argv)
     nb_output_handle_signals(); /* a save cut short leaves no temporary behind */
     if (rc == 0 && (rc = open_viewer(v)) == 0)
         run(v);
+    if (rc == 0 && v->script_failed)
+        rc = 1;
     close_viewer(v);
     return rc < 0 ? 0 : rc;
 }

@@ -7,7 +7,9 @@
  * screen: pause, overlay=off, key=GLFW_KEY, yaw=DEG, pitch=DEG,
  * distance=D, resize=WxH, screenshot=FILE.png, orbit=SECONDS (turn the
  * camera as if D were held, then print the frame rate shown), report (the
- * full frame's time), quit.  Returns the exit status. */
+ * full frame's time), passes=K, wait-passes, sleep=SECONDS, quit.  A
+ * command that cannot be done ends the viewer with status 1.  Returns the
+ * exit status. */
 int nb_viewer_main(int argc, char **argv);
 
 /* The GLFW version the viewer runs with. */
