@@ -8,10 +8,12 @@
 #include <getopt.h>
 #include <limits.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "cli.h"
 #include "report.h"
@@ -92,6 +94,10 @@ static const char usage[] =
     "  --cost-map FILE      write the samples taken per pixel as a heat map (.png/.exr)\n"
     "  --timings            print where the run's time went (volume, renderer, frames,\n"
     "                       images) on stderr\n"
+    "  --max-seconds S      refuse a render estimated to take longer than S seconds, and\n"
+    "                       stop one that runs longer (exit 1, nothing written; default\n"
+    "                       0: no limit); a render estimated at over a minute says so\n"
+    "                       before it starts\n"
     "  -q, --quiet          print nothing on success\n"
     "  -h, --help           this text\n"
     "\n"
@@ -190,9 +196,9 @@ static int parse_rgb(const char *opt, const char *s, double lo, double hi, doubl
 enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
-    O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO
+    O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO, O_MAXS
 };
-_Static_assert(O_AO - O_MODE < 32, "an option's bit in nb_cli_given.set");
+_Static_assert(O_MAXS - O_MODE < 32, "an option's bit in nb_cli_given.set");
 
 static const struct option options[] = {
     { "mode", required_argument, 0, O_MODE },
@@ -220,6 +226,7 @@ static const struct option options[] = {
     { "trace", required_argument, 0, O_TRACE },
     { "cost-map", required_argument, 0, O_COST },
     { "timings", no_argument, 0, O_TIMINGS },
+    { "max-seconds", required_argument, 0, O_MAXS },
     { "spp", required_argument, 0, O_SPP },
     { "light", required_argument, 0, O_LIGHT },
     { "min-transmittance", required_argument, 0, O_MINT },
@@ -427,6 +434,7 @@ static int parse_one(int o, const char *arg, nb_cli *c)
         return 0;
     case O_COST: return image_path("--cost-map", arg, &c->cost_map);
     case O_TIMINGS: c->timings = 1; return 0;
+    case O_MAXS: return parse_real("--max-seconds", arg, 0, 1e9, &c->max_seconds);
     case 'q': c->quiet = 1; return 0;
     }
     return 2;
@@ -831,6 +839,116 @@ static int write_single(const nb_cli *c, nb_renderer *r, const float *rgba,
     return 0;
 }
 
+/* ---- bounds on work ----------------------------------------------------- */
+
+/* A duration for people: 12 s, 3.4 min, 5.6 h, 7.8 days. */
+static void duration(double s, char *out, size_t cap)
+{
+    if (s < 90)
+        snprintf(out, cap, "%.0f s", s);
+    else if (s < 5400)
+        snprintf(out, cap, "%.1f min", s / 60);
+    else if (s < 172800)
+        snprintf(out, cap, "%.1f h", s / 3600);
+    else
+        snprintf(out, cap, "%.1f days", s / 86400);
+}
+
+/* Before rendering: the work estimated (nb_render_estimate) where it may
+ * take over a second; said when over a minute, refused over
+ * --max-seconds.  tile_cost (the first frame's, for the progress bar) is
+ * filled when estimated, else left NULL. */
+static int check_work(const nb_cli *c, const nb_renderer *r, float **tile_cost)
+{
+    const nb_scene *s = &c->scene;
+    *tile_cost = NULL;
+    /* an upper bound first: most renders are far below a second */
+    double bound = (double)s->width * s->height * s->spp * s->steps * (1.0 + s->light_steps) *
+                   c->frames / (1e7 * (nb_renderer_threads(r) > 0 ? nb_renderer_threads(r) : 1));
+    if (bound < 1)
+        return 0;
+    float *cost = malloc((size_t)nb_render_tiles(r, s) * sizeof *cost);
+    nb_estimate e;
+    nb_err err;
+    if (!cost || nb_render_estimate(r, s, cost, &e, &err) != NB_OK) {
+        free(cost);
+        return 0; /* no estimate: the render itself will say what is wrong */
+    }
+    double secs = e.seconds * c->frames;
+    char d[32];
+    duration(secs, d, sizeof d);
+    if (c->max_seconds > 0 && secs > c->max_seconds) {
+        say("this render is estimated at about %s (%.3g G samples), over --max-seconds %g: "
+            "lower --steps, --light-steps, --spp or the size\n", d, e.samples * c->frames / 1e9,
+            c->max_seconds);
+        free(cost);
+        return 1;
+    }
+    if (secs > 60 && !c->quiet)
+        say("this render is estimated at about %s (%.3g G samples)%s\n", d,
+            e.samples * c->frames / 1e9,
+            c->max_seconds > 0 ? "" : "; --max-seconds S bounds it");
+    *tile_cost = cost;
+    return 0;
+}
+
+/* --max-seconds during the render: a thread that cancels the frames when
+ * the time is up. */
+typedef struct watchdog {
+    pthread_mutex_t lock;
+    pthread_cond_t cond;
+    nb_renderer *r;
+    double seconds;
+    int done, fired, running;
+    pthread_t thread;
+} watchdog;
+
+static void *watch(void *arg)
+{
+    watchdog *w = arg;
+    struct timespec until;
+    clock_gettime(CLOCK_REALTIME, &until);
+    until.tv_sec += (time_t)w->seconds;
+    until.tv_nsec += (long)((w->seconds - floor(w->seconds)) * 1e9);
+    if (until.tv_nsec >= 1000000000L)
+        until.tv_sec++, until.tv_nsec -= 1000000000L;
+    pthread_mutex_lock(&w->lock);
+    while (!w->done && pthread_cond_timedwait(&w->cond, &w->lock, &until) == 0) {
+    }
+    if (!w->done) {
+        w->fired = 1;
+        nb_renderer_cancel(w->r, 1);
+    }
+    pthread_mutex_unlock(&w->lock);
+    return NULL;
+}
+
+static void watch_start(watchdog *w, nb_renderer *r, double seconds)
+{
+    memset(w, 0, sizeof *w);
+    if (seconds <= 0)
+        return;
+    w->r = r, w->seconds = seconds;
+    pthread_mutex_init(&w->lock, NULL);
+    pthread_cond_init(&w->cond, NULL);
+    w->running = pthread_create(&w->thread, NULL, watch, w) == 0;
+}
+
+/* 1 if the time ran out. */
+static int watch_stop(watchdog *w)
+{
+    if (!w->running)
+        return 0;
+    pthread_mutex_lock(&w->lock);
+    w->done = 1;
+    pthread_cond_signal(&w->cond);
+    pthread_mutex_unlock(&w->lock);
+    pthread_join(w->thread, NULL);
+    pthread_cond_destroy(&w->cond);
+    pthread_mutex_destroy(&w->lock);
+    return w->fired;
+}
+
 /* Where a run's time went, for --timings. */
 typedef struct timings {
     double start, volume, renderer, frames, images;
@@ -874,7 +992,16 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
         nb_scene s;
         nb_cli_scene_at(c, i, &s);
         nb_frame_stats fs;
-        if (nb_render_ex(r, &s, rgba, ex, &err) != NB_OK) {
+        nb_status st = nb_render_ex(r, &s, rgba, ex, &err);
+        if (st == NB_CANCELLED) {
+            if (bar.shown)
+                fputc('\n', stderr), bar.shown = 0;
+            say("stopped after %g s (--max-seconds): nothing written%s\n", c->max_seconds,
+                c->frames > 1 ? " for this frame and the rest" : "");
+            rc = 1;
+            break;
+        }
+        if (st != NB_OK) {
             say("%s\n", err.msg);
             rc = 1;
             break;
@@ -948,7 +1075,16 @@ int nb_cli_render(int argc, char **argv)
                 c.scene.height);
         goto done;
     }
+    float *tile_cost = NULL;
+    if ((rc = check_work(&c, r, &tile_cost)))
+        goto done;
+    ex.tile_cost = c.frames == 1 ? tile_cost : NULL; /* the first frame's tiles */
+    watchdog wd;
+    watch_start(&wd, r, c.max_seconds);
     rc = render_frames(&c, r, rgba, &ex, ntiles, &t);
+    watch_stop(&wd);
+    free(tile_cost);
+    ex.tile_cost = NULL;
     if (c.timings)
         print_timings(&t, r, c.frames);
 done:

@@ -38,6 +38,7 @@ typedef struct nb_cli {
     const char *trace;     /* NULL: no trace */
     const char *cost_map;  /* NULL: no cost map */
     int threads, tile, quiet, timings;
+    double max_seconds; /* --max-seconds: 0 no limit */
 } nb_cli;
 
 /* Parses `render`'s options.  Returns 0 to go on, -1 when --help was

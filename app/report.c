@@ -166,7 +166,7 @@ void nb_progress_start(nb_progress *p, const char *what, int enabled)
     p->start = p->last = nb_clock_ms() / 1e3;
 }
 
-void nb_progress_update(void *user, int done, int total)
+void nb_progress_update(void *user, double done, double total)
 {
     nb_progress *p = user;
     if (!p->enabled)
@@ -175,11 +175,13 @@ void nb_progress_update(void *user, int done, int total)
     pthread_mutex_lock(&p->lock);
     /* Only work that takes more than a second shows a bar; ten updates a
      * second at most. */
-    if (t - p->start > 1.0 && (t - p->last > 0.1 || done == total)) {
-        int filled = total > 0 ? 30 * done / total : 0;
-        fprintf(stderr, "\r%s [%.*s%*s] %3d%%  %.1f s", p->what, filled,
-                "==============================", 30 - filled, "",
-                total > 0 ? 100 * done / total : 0, t - p->start);
+    if (t - p->start > 1.0 && (t - p->last > 0.1 || done >= total)) {
+        double share = total > 0 ? fmin(fmax(done / total, 0), 1) : 0;
+        int filled = (int)(30 * share);
+        double left = share > 0 ? (t - p->start) * (1 - share) / share : 0;
+        fprintf(stderr, "\r%s [%.*s%*s] %3d%%  %.1f s, about %.0f s left  ", p->what, filled,
+                "==============================", 30 - filled, "", (int)(100 * share),
+                t - p->start, left);
         p->last = t;
         p->shown = 1;
     }

@@ -34,7 +34,7 @@ typedef struct nb_progress {
 } nb_progress;
 
 void nb_progress_start(nb_progress *p, const char *what, int enabled);
-void nb_progress_update(void *user, int done, int total);
+void nb_progress_update(void *user, double done, double total);
 void nb_progress_end(nb_progress *p);
 
 #endif

@@ -786,8 +786,9 @@ typedef struct frame {
     int width, height, tile, tiles_x, tiles;
     const nb_render_extras *ex;   /* NULL: no trace, cost map or progress */
     double start_ms;              /* the frame's start, for the trace    */
-    atomic_int done;              /* tiles finished, for progress        */
+    _Atomic uint64_t done;        /* tiles (or tile costs) finished      */
     const atomic_int *cancel;     /* the renderer's nb_renderer_cancel   */
+    double progress_total;        /* tiles, or the sum of the tile costs */
 } frame;
 
 /* A span's rays and intervals: one Embree packet for the float kernels, the
@@ -918,13 +919,105 @@ static void render_tile(void *ctx, int task, int worker)
     if (ex->trace)
         ex->trace[task] = (nb_tile_event){ task, worker, x0, y0, x1 - x0, y1 - y0, t0 * 1e3,
                                            (nb_clock_ms() - f->start_ms) * 1e3 };
-    if (ex->progress)
-        ex->progress(ex->progress_user, atomic_fetch_add(&f->done, 1) + 1, f->tiles);
+    if (ex->progress) {
+        /* in whole samples (a tile's cost, at least 1), so an atomic sum */
+        const uint64_t c = ex->tile_cost ? (uint64_t)ex->tile_cost[task] + 1 : 1;
+        ex->progress(ex->progress_user, (double)(atomic_fetch_add(&f->done, c) + c),
+                     f->progress_total);
+    }
 }
 
 int nb_render_tiles(const nb_renderer *r, const nb_scene *s)
 {
     return ((s->width + r->tile - 1) / r->tile) * ((s->height + r->tile - 1) / r->tile);
+}
+
+/* The fraction of p's light ray to the box exit, sampled at 8 points,
+ * that has density. */
+static double light_share(const nb_scene *s, const double bmin[3], const double bmax[3],
+                          const double L[3], const double p[3])
+{
+    double t0, t1;
+    if (!nb_slab_ref(p, L, bmin, bmax, &t0, &t1) || !(t1 > 0))
+        return 0;
+    int dense = 0;
+    for (int j = 0; j < 8; j++) {
+        double q[3];
+        for (int a = 0; a < 3; a++)
+            q[a] = p[a] + (j + 0.5) / 8 * t1 * L[a];
+        dense += nb_volume_sample(s->volume, 0, q) > 0;
+    }
+    return dense / 8.0;
+}
+
+/* The samples one ray fetches, from 32 probes along it. */
+static double ray_cost(const nb_scene *s, const nb_camera *cam, const double bmin[3],
+                       const double bmax[3], const double L[3], double x, double y)
+{
+    double o[3], d[3], t0, t1;
+    nb_camera_ray_at(cam, x, y, o, d);
+    if (!nb_slab_ref(o, d, bmin, bmax, &t0, &t1) || !(t1 > t0))
+        return 0;
+    if (s->mode <= 3)
+        return 1;
+    enum { PROBES = 32 };
+    double view = 0, light = 0;
+    for (int j = 0; j < PROBES; j++) {
+        double p[3];
+        for (int a = 0; a < 3; a++)
+            p[a] = o[a] + (t0 + (j + 0.5) / PROBES * (t1 - t0)) * d[a];
+        if (nb_volume_sample(s->volume, 0, p) > 0) {
+            view += 1;
+            light += s->mode >= 5 ? light_share(s, bmin, bmax, L, p) : 0;
+        }
+    }
+    const double m = s->light == NB_LIGHT_MARCH ? s->light_steps : 1;
+    /* a step with density fetches itself and, for the march, M light
+     * samples times the share of the light ray that is not skipped */
+    return (double)s->steps * (view + (s->light == NB_LIGHT_MARCH ? m * light : view)) / PROBES;
+}
+
+nb_status nb_render_estimate(const nb_renderer *r, const nb_scene *s, float *tile_cost,
+                             nb_estimate *e, nb_err *err)
+{
+    e->samples = e->seconds = 0;
+    if (!s->volume)
+        return nb_fail(err, NB_ERR_ARG, "the scene has no volume");
+    nb_status st = nb_scene_validate(s, err);
+    if (st != NB_OK)
+        return st;
+    nb_volume_info vi;
+    nb_volume_get_info(s->volume, &vi);
+    nb_camera cam;
+    nb_camera_setup(s, &cam);
+    double L[3];
+    nb_unit(s->light_dir, L);
+    const int tx = (s->width + r->tile - 1) / r->tile, tiles = nb_render_tiles(r, s);
+    for (int t = 0; t < tiles; t++) {
+        const int x0 = t % tx * r->tile, y0 = t / tx * r->tile;
+        const int x1 = x0 + r->tile < s->width ? x0 + r->tile : s->width;
+        const int y1 = y0 + r->tile < s->height ? y0 + r->tile : s->height;
+        /* the centre and the corners' pixels */
+        const double px[5][2] = { { 0.5 * (x0 + x1), 0.5 * (y0 + y1) }, { x0 + 0.5, y0 + 0.5 },
+                                  { x1 - 0.5, y0 + 0.5 }, { x0 + 0.5, y1 - 0.5 },
+                                  { x1 - 0.5, y1 - 0.5 } };
+        double c = 0;
+        for (int k = 0; k < 5; k++)
+            c += ray_cost(s, &cam, vi.bbox_min, vi.bbox_max, L, px[k][0], px[k][1]) / 5;
+        c *= (double)(x1 - x0) * (y1 - y0) * s->spp;
+        if (tile_cost)
+            tile_cost[t] = (float)c;
+        e->samples += c;
+    }
+    /* the light's bake, once: a light ray (M steps) per texel near density */
+    if (s->mode >= 5 && s->light != NB_LIGHT_MARCH)
+        e->samples += (double)vi.nx * vi.ny * vi.nz * (s->light == NB_LIGHT_VOLUME ? s->light_steps : 1);
+    const int threads = r->nworkers > 0 ? r->nworkers : 1;
+    /* measured here at high step counts, 2 threads: 0.13 to 0.25 G samples/s
+     * a thread (avx512, stages 4-5) */
+    const double rate = r->rayq ? 1.5e8 : 1e7; /* the reference has no rayq */
+    e->seconds = e->samples / (rate * threads);
+    return NB_OK;
 }
 
 void nb_renderer_cancel(nb_renderer *r, int on)
@@ -1011,6 +1104,12 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     f.tiles_x = (s->width + r->tile - 1) / r->tile;
     f.tiles = nb_render_tiles(r, s);
     atomic_init(&f.done, 0);
+    f.progress_total = f.tiles;
+    if (ex && ex->tile_cost) {
+        f.progress_total = 0;
+        for (int t = 0; t < f.tiles; t++)
+            f.progress_total += (double)(uint64_t)ex->tile_cost[t] + 1;
+    }
     if (ex && ex->cost)
         memset(ex->cost, 0, (size_t)s->width * s->height * sizeof *ex->cost);
     nb_pool_run(r->pool, render_tile, &f, f.tiles);

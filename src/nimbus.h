@@ -265,9 +265,10 @@ typedef struct nb_tile_event {
     double start_us, end_us;
 } nb_tile_event;
 
-/* Called from the workers after each tile: done of total tiles.  May be
- * called from several threads at once. */
-typedef void (*nb_progress_fn)(void *user, int done, int total);
+/* Called from the workers after each tile: done of total, in tiles, or
+ * in estimated samples when the extras give tile_cost.  May be called from
+ * several threads at once. */
+typedef void (*nb_progress_fn)(void *user, double done, double total);
 
 /* What a frame can report beyond its image; every field may be NULL (or 0). */
 typedef struct nb_render_extras {
@@ -276,6 +277,8 @@ typedef struct nb_render_extras {
                                 (view and light, in the pixel's lane)         */
     nb_progress_fn progress;
     void *progress_user;
+    const float *tile_cost;  /* nb_render_tiles() weights for progress (from
+                                nb_render_estimate), or NULL: tiles count 1 */
     int accumulate;          /* 1: render the next pass of the progressive
                                 sequence (the scene's spp aside) and return
                                 the mean of all passes so far of this very
@@ -291,6 +294,21 @@ typedef struct nb_render_extras {
  * accumulation started again.  Any thread may call it, during a frame or
  * not; the flag stays until turned off. */
 void nb_renderer_cancel(nb_renderer *r, int on);
+
+/* What a frame will cost, estimated before it is rendered: a probe ray
+ * through each tile's centre and corners, 32 density probes along it and
+ * 8 toward the light from each probe with density, give the samples each
+ * tile will fetch (empty space skipped, early termination ignored), and
+ * seconds at a nominal rate per thread (0.15 G samples/s for the SIMD
+ * kernels, 0.01 G for the reference: within a factor of 2 or 3 of what
+ * was measured).  tile_cost (nb_render_tiles() floats, or NULL) gets each
+ * tile's samples.  Up to about 1,500 density samples a tile; it renders
+ * nothing. */
+typedef struct nb_estimate {
+    double samples, seconds;
+} nb_estimate;
+nb_status nb_render_estimate(const nb_renderer *r, const nb_scene *s, float *tile_cost,
+                             nb_estimate *e, nb_err *err);
 
 /* nb_render, and the extras asked for. */
 nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba,

@@ -79,7 +79,8 @@ nb_cases(output output CASES a_full_disk_keeps_the_old_file a_real_full_disk_kee
 
 add_test(NAME cli.bad_values_exit_2_and_write_nothing COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:nimbus_cmd>)
 set_tests_properties(cli.bad_values_exit_2_and_write_nothing PROPERTIES TIMEOUT 300)
-add_test(NAME cli.hostile_files COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile_test.sh $<TARGET_FILE:nimbus_cmd>)
+add_test(NAME cli.hostile_files COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile_test.sh $<TARGET_FILE:nimbus_cmd>
+         $<TARGET_FILE:nimbus-frames> "${NB_SANITIZE}")
 set_tests_properties(cli.hostile_files PROPERTIES TIMEOUT 300)
 
 nb_program(accuracy test_accuracy.c)

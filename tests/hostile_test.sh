@@ -3,10 +3,10 @@
 # files.  A failed run exits 1 (2 for a usage error) and leaves no new file
 # and no temporary; an old file survives a failed write; links, modes,
 # devices and read-only files are respected; FIFOs are refused, not waited
-# on; a signal leaves no temporary behind.  Cases that need root (a tmpfs
+# on; a signal leaves no temporary behind; work is bounded.  Cases that need root (a tmpfs
 # to fill, another user) are skipped without it.
 set -u
-nimbus=$1
+nimbus=$1 frames=${2:-} sanitized=${3:-}
 work=$(mktemp -d)
 cleanup() { mountpoint -q "$work/full" 2>/dev/null && umount -l "$work/full"; rm -rf "$work"; }
 trap cleanup EXIT
@@ -114,6 +114,46 @@ for sig in INT TERM; do
         [ -z "$left" ] || fail "SIG$sig after $delay s left: $left"
     done
 done
+
+# 6. FIFOs, directories and devices as volumes are refused at once.
+mkfifo fifo.nhdr
+printf 'NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 2 2\nspacings: 1 1 1\nencoding: raw\ndata file: fifo.raw\n' >h.nhdr
+mkfifo fifo.raw
+mkdir -p dp && mkfifo dp/other.raw
+sed 's/fifo.raw/other.raw/' h.nhdr >h2.nhdr
+for v in ./fifo.nhdr ./h.nhdr /dev/zero . "NIMBUS_DATA_PATH=$work/dp ./h2.nhdr"; do
+    checked=$((checked + 1))
+    if [ "${v#NIMBUS}" != "$v" ]; then
+        env "${v%% *}" timeout 20 "$nimbus" render -q -o fifo.png --volume "${v#* }" 2>err
+    else
+        timeout 20 "$nimbus" render -q -o fifo.png --volume "$v" 2>err
+    fi
+    rc=$?
+    [ $rc = 1 ] && grep -q "regular file\|directory" err || fail "--volume $v: exit $rc, $(cat err)"
+done
+
+# 9. Bounded work: an estimate before a long render; --max-seconds refuses
+# it, or stops it when it runs over; nothing written either way.
+checked=$((checked + 1))
+start=$(date +%s)
+"$nimbus" render --steps 1000000 --light-steps 1000000 --max-seconds 60 -o months.png 2>err; rc=$?
+[ $rc = 1 ] && grep -q "estimated at about .* days" err && [ ! -e months.png ] &&
+    [ $(($(date +%s) - start)) -lt 30 ] || fail "N = M = 1e6: exit $rc, $(cat err)"
+checked=$((checked + 1))
+"$nimbus" render --mode 4 --steps 100000 --max-seconds 2 -o long.png 2>err; rc=$?
+[ $rc = 1 ] && grep -q -- "--max-seconds" err && [ "$(wc -l <err)" = 1 ] && [ ! -e long.png ] &&
+    [ -z "$(ls -A | grep long)" ] || fail "--max-seconds 2: exit $rc, $(cat err)"
+checked=$((checked + 1))
+"$nimbus" render --max-seconds -1 -o neg.png 2>err; rc=$?
+[ $rc = 2 ] || fail "--max-seconds -1: exit $rc"
+
+# 7. nimbus-frames under a memory limit: "out of memory", not a crash
+# (not under the sanitizers, whose shadow memory a limit breaks).
+if [ -n "$frames" ] && [ -z "$sanitized" ]; then
+    checked=$((checked + 1))
+    (ulimit -v 1500000; "$frames" --sizes 16384x16384 --runs 1 --modes 1 >out 2>err); rc=$?
+    [ $rc = 1 ] && grep -q "out of memory" err || fail "nimbus-frames 16384x16384 in 1.5 GB: exit $rc, $(cat err)"
+fi
 
 echo "$checked cases checked, $fails failures"
 [ $fails = 0 ]
