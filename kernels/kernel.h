@@ -107,6 +107,14 @@ void nb_kscene_lod(nb_kscene *ks, double lod);
  * only read zeros).  When cost is not NULL, the span adds each pixel's
  * fetched samples (those its lane fetched) to cost[i] for pixel i of the
  * span. */
+/* The float kernels' saturation: a step's rho dt and sigma rho dt, and a
+ * light ray's depth, are taken at most this.  With densities at most
+ * NB_DENSITY_MAX (1e20) and sigma at most 1e9, it is reached only where
+ * e^-tau is 0 in float already; the sums of up to 1e6 steps stay below
+ * 1e36, finite.  docs/extremes.md has the range where they match the
+ * reference. */
+#define NB_TAU_STEP_MAX 1e30f
+
 typedef struct nb_kstats {
     uint64_t view, light, skipped;
     uint64_t *cost;

@@ -310,7 +310,7 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         }
         j = next;
     }
-    vf depth = vf_mul(vf_add(sum, part), ds);
+    vf depth = vf_min(vf_mul(vf_add(sum, part), ds), vf_set1(NB_TAU_STEP_MAX));
     if (ks->step_integral && rho) {
         /* Passes: M samples at offset u in each step err by ds (u - 1/2)
          * (f(sL) - f(0)) to first order (Euler-Maclaurin), a random error of
@@ -483,17 +483,20 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     const unsigned dense = vm_bits(vm_and(vm_gt(rho, zero), m->live));
     if (!dense)
         return 0;
-    vf rdt = vf_select(m->live, vf_mul(rho, m->dt), zero), w[3] = { zero, zero, zero };
+    /* rho dt and sigma rho dt at most NB_TAU_STEP_MAX (kernel.h): a step
+     * that deep is opaque, and the sums stay finite (no inf - inf) */
+    const vf big = vf_set1(NB_TAU_STEP_MAX);
+    vf rdt = vf_select(m->live, vf_min(vf_mul(rho, m->dt), big), zero), w[3] = { zero, zero, zero };
     if (ks->step_integral) /* e^-tau over the step, from the optical depth before it */
         for (int c = 0; c < nch; c++) {
             vf t0 = vf_exp(vf_sub(zero, ksum_value(&m->tau[c])));
             w[c] = ks->fsigma_t[c] > 0.0f
-                       ? vf_mul(t0, vf_mul(opacity(vf_mul(vf_set1(ks->fsigma_t[c]), rdt)),
+                       ? vf_mul(t0, vf_mul(opacity(vf_min(vf_mul(vf_set1(ks->fsigma_t[c]), rdt), big)),
                                            vf_set1(1.0f / ks->fsigma_t[c])))
                        : vf_mul(t0, rdt);
         }
     for (int c = 0; c < nch; c++)
-        ksum_add(&m->tau[c], vf_mul(vf_set1(ks->fsigma_t[c]), rdt));
+        ksum_add(&m->tau[c], vf_min(vf_mul(vf_set1(ks->fsigma_t[c]), rdt), big));
     /* ambient occlusion (stages 6-7): its own grid and transform */
     const int occlusion = MODE >= 6 && ks->ao;
     const vf ao = occlusion ? sample_level(&ks->ao_level, p) : zero;

@@ -35,6 +35,10 @@ enum {
 };
 #define NB_GRID_TEXELS_MAX (1LL << 31) /* texels in a grid: indices fit 32 bits  */
 #define NB_SIGMA_MAX 1e9               /* absorption and scattering, per unit     */
+#define NB_DENSITY_MAX 1e20            /* float texels above it are read as it:
+                                          sigma rho stays finite in float, and
+                                          a medium that dense is opaque within
+                                          1e-20 of a unit at any sigma >= 1e-9 */
 #define NB_VALUE_MAX 1e30              /* light colour, ambient, background, and
                                   each component of the light direction    */
 #define NB_DISTANCE_MAX 1e7            /* camera distance, world units            */

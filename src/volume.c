@@ -231,6 +231,10 @@ nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
     } else {
         l->f = data;
         l->vscale = 1.0;
+        /* legal but past float's reach once multiplied: NB_DENSITY_MAX */
+        float *f = data;
+        for (long long i = 0, n = (long long)nx * ny * nz; i < n; i++)
+            f[i] = f[i] > (float)NB_DENSITY_MAX ? (float)NB_DENSITY_MAX : f[i];
     }
     level_transform(l, bmin, bmax);
     v->data[0] = data;

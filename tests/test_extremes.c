@@ -389,6 +389,56 @@ static void hdr_light_to_exr_and_png(void)
     nb_volume_destroy(v);
 }
 
+/* A float grid: every texel v, or one (the centre) v and the rest 0, or
+ * a ramp of 0 .. v; box [-half, half]^3. */
+static nb_volume *vol_float(int n, float v, int how, double half)
+{
+    float *t = calloc((size_t)n * n * n, sizeof *t);
+    for (int i = 0; i < n * n * n; i++)
+        t[i] = how == 0 ? v : how == 2 ? v * ((float)(i * 7919 % 13) / 12.0f) : 0;
+    if (how == 1)
+        t[(n / 2 * n + n / 2) * n + n / 2] = v;
+    const double lo[3] = { -half, -half, -half }, hi[3] = { half, half, half };
+    nb_volume *vol;
+    nb_err err;
+    CHECK(nb_volume_create(n, n, n, NB_F32, t, lo, hi, "float grid", &vol, &err) == NB_OK, "%s",
+          err.msg);
+    free(t);
+    return vol;
+}
+
+/* Legal float data at the edge of float: densities near FLT_MAX, huge
+ * sigma times density, a box of 1e18: never NaN, and the float kernels
+ * saturate to the reference's limit (docs/extremes.md). */
+static void float_grids_at_the_extremes(void)
+{
+    header();
+    static const struct {
+        const char *name;
+        float v;
+        int how, mode;
+        double ss, half;
+        nb_light_path light;
+    } rows[] = {
+        { "float grid of 3.4e38, stage 5", 3.4e38f, 0, 5, 0, 1, NB_LIGHT_MARCH },
+        { "float grid of 5e37, stage 5", 5e37f, 0, 5, 0, 1, NB_LIGHT_MARCH },
+        { "float grid of 1e30, sigma_s 1e9, stage 5", 1e30f, 0, 5, 1e9, 1, NB_LIGHT_MARCH },
+        { "one texel of 3.4e38, stage 6", 3.4e38f, 1, 6, 0, 1, NB_LIGHT_MARCH },
+        { "float densities 0..1000, stage 7", 1000.0f, 2, 7, 0, 1, NB_LIGHT_MARCH },
+        { "float grid 0.5, box of 1e18, the camera inside, stage 5", 0.5f, 0, 5, 0, 5e17, NB_LIGHT_MARCH },
+        { "float grid of 3.4e38, stage 6, light volume", 3.4e38f, 2, 6, 0, 1, NB_LIGHT_VOLUME },
+        { "float grid of 3.4e38, stage 6, deep shadow map", 3.4e38f, 2, 6, 0, 1, NB_LIGHT_DEEP },
+    };
+    for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
+        nb_volume *v = vol_float(8, rows[i].v, rows[i].how, rows[i].half);
+        xcase x = { rows[i].name, rows[i].mode, 0, 0, 0, 0, 0, rows[i].ss, 0, 0,
+                    rows[i].half > 1 ? NAN : 2.5, NAN, NAN, NAN, { 0 }, v, 1.0 / 4096,
+                    rows[i].light, 0 };
+        free(run(&x));
+        nb_volume_destroy(v);
+    }
+}
+
 static const nb_case cases[] = {
     { "coefficients", coefficients },
     { "step_counts", step_counts },
@@ -401,5 +451,6 @@ static const nb_case cases[] = {
     { "small_and_odd_grids", small_and_odd_grids },
     { "light_paths_and_stopping", light_paths_and_stopping },
     { "hdr_light_to_exr_and_png", hdr_light_to_exr_and_png },
+    { "float_grids_at_the_extremes", float_grids_at_the_extremes },
 };
 NB_TEST_MAIN(cases)
