@@ -661,6 +661,13 @@ int main(int argc, char **argv)
         goto done;
     }
     mkdir(o.out, 0777);
+    char probe[1100];
+    nb_err oerr;
+    snprintf(probe, sizeof probe, "%s/sweep.csv", o.out);
+    if (nb_output_check(probe, &oerr) != NB_OK) { /* before minutes of sweeping */
+        fprintf(stderr, "nimbus-sweep: %s\n", oerr.msg);
+        goto done;
+    }
     nb_scene rs;
     int np;
     if (reference(&sw, &o, &rs) != 0 || (np = sweep_points(&sw, &o, pts)) < 0 ||

@@ -191,12 +191,31 @@ nb_status nb_image_check_path(const char *path, nb_err *err)
     return s != NB_OK ? s : nb_output_check(path, err);
 }
 
+/* A writer's message may name the temporary it wrote (OpenImageIO's do):
+ * the user knows the file by its own name. */
+static void name_the_file(nb_err *err, const char *tmp, const char *path)
+{
+    char *at;
+    size_t lt = strlen(tmp), lp = strlen(path);
+    if (!err || !lt)
+        return;
+    for (int n = 0; n < 4 && (at = strstr(err->msg, tmp)); n++) {
+        size_t tail = strlen(at + lt);
+        if ((size_t)(at - err->msg) + lp + tail >= sizeof err->msg)
+            return;
+        memmove(at + lp, at + lt, tail + 1);
+        memcpy(at, path, lp);
+    }
+}
+
 static nb_status write_image(nb_output *o, writer via, int width, int height,
                              const float *rgba, nb_err *err)
 {
     const struct format *f;
     nb_status s = check_image(nb_output_path(o), width, height, &f, err);
-    return s != NB_OK ? s : write_into(o, f, via, width, height, rgba, err);
+    if (s == NB_OK && (s = write_into(o, f, via, width, height, rgba, err)) != NB_OK)
+        name_the_file(err, nb_output_temp(o), nb_output_path(o));
+    return s;
 }
 
 nb_status nb_image_write_to(nb_output *o, int width, int height, const float *rgba,
