@@ -70,6 +70,9 @@ expect 2 --light ""
 expect 2 --min-transmittance -0.1
 expect 2 --min-transmittance 1.5
 expect 2 --min-transmittance nan
+expect 2 --max-seconds abc
+expect 2 --max-seconds -1
+expect 2 --max-seconds inf
 expect 2 --ambient-occlusion ""
 expect 2 --kernel avx9
 expect 2 --volume ""
@@ -107,7 +110,7 @@ if ! "$nimbus" render --help >help.txt; then echo "FAIL: --help exit code"; fail
 for opt in mode steps light-steps absorption scattering light-color ambient background shadow-lod \
            composite width height distance pitch yaw fov light-time light-dir volume kernel \
            threads tile output quiet help trace cost-map light min-transmittance \
-           ambient-occlusion; do
+           ambient-occlusion max-seconds; do
     grep -q -- "--$opt" help.txt || { echo "FAIL: --help does not mention --$opt"; fails=$((fails + 1)); }
 done
 grep -q -- "--timings" help.txt || { echo "FAIL: --help does not mention --timings"; fails=$((fails + 1)); }

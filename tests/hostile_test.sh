@@ -132,6 +132,27 @@ for v in ./fifo.nhdr ./h.nhdr /dev/zero . "NIMBUS_DATA_PATH=$work/dp ./h2.nhdr";
     [ $rc = 1 ] && grep -q "regular file\|directory" err || fail "--volume $v: exit $rc, $(cat err)"
 done
 
+# 13. Messages say what and why.
+msg_check() { # msg_check WANT-REGEX ARGS...: exit 1 or 2, one line, matching
+    local want=$1; shift
+    checked=$((checked + 1))
+    "$@" >/dev/null 2>err; local rc=$?
+    { [ $rc = 1 ] || [ $rc = 2 ]; } && [ "$(wc -l <err)" = 1 ] && grep -q -- "$want" err ||
+        fail "$*: exit $rc, $(head -c 300 err)"
+}
+mkdir -p dd && cp h.nhdr dd/h.nhdr && mkdir dd/fifo.raw
+msg_check "'dd/fifo.raw': is a directory" "$nimbus" render -q -o m.png --volume dd/h.nhdr
+mkdir -p dl && cp h.nhdr dl/h.nhdr && ln -s fifo.raw dl/fifo.raw
+msg_check "symbolic links" "$nimbus" render -q -o m.png --volume dl/h.nhdr
+msg_check "from NIMBUS_KERNEL" env NIMBUS_KERNEL=junk "$nimbus" render -q -o m.png
+long=$(printf 'd%.0s' $(seq 1 200))
+long="$long/$long/$long/$long/$long/$long/$long/$long" # 1600 characters: the reason still shows
+msg_check "No such file or directory" "$nimbus" render -q -o "$long/x.png"
+msg_check "cannot write" "$nimbus" render -q -o m.png --trace nodir/t.json
+checked=$((checked + 1))
+"$nimbus" render -q -o tiny.png --light-dir 1e-300,0,0 && "$nimbus" render -q -o unit.png --light-dir 1,0,0 &&
+    cmp -s tiny.png unit.png || fail "--light-dir 1e-300,0,0 is not the direction 1,0,0"
+
 # 9. Bounded work: an estimate before a long render; --max-seconds refuses
 # it, or stops it when it runs over; nothing written either way.
 checked=$((checked + 1))
