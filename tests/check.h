@@ -9,6 +9,7 @@
 #ifndef NB_CHECK_H
 #define NB_CHECK_H
 
+#include <dirent.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -79,6 +80,18 @@ static inline const char *test_dir(void)
         atexit(check_remove_dir);
     }
     return check_dir;
+}
+
+/* The entries of a directory, hidden temporaries included (-1: none). */
+static inline int check_entries(const char *dir)
+{
+    DIR *d = opendir(dir);
+    int n = d ? 0 : -1;
+    for (struct dirent *e; d && (e = readdir(d));)
+        n += strcmp(e->d_name, ".") && strcmp(e->d_name, "..");
+    if (d)
+        closedir(d);
+    return n;
 }
 
 static inline int nb_run_cases(const nb_case *cases, size_t n, int argc, char **argv)

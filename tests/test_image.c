@@ -19,16 +19,9 @@ static const char *path_in(const char *name)
     return p;
 }
 
-/* Every entry, hidden temporaries included. */
 static int files_in_dir(void)
 {
-    DIR *d = opendir(test_dir());
-    int n = 0;
-    for (struct dirent *e; d && (e = readdir(d));)
-        n += strcmp(e->d_name, ".") && strcmp(e->d_name, "..");
-    if (d)
-        closedir(d);
-    return n;
+    return check_entries(test_dir());
 }
 
 /* Values across and beyond [0, 1], and HDR ones. */

@@ -34,16 +34,9 @@ static void fresh_dir(const char *name)
     mkdir(dir, 0755);
 }
 
-/* Every entry of dir, hidden temporaries included. */
 static int entries(void)
 {
-    DIR *d = opendir(dir);
-    int n = 0;
-    for (struct dirent *e; d && (e = readdir(d));)
-        n += strcmp(e->d_name, ".") && strcmp(e->d_name, "..");
-    if (d)
-        closedir(d);
-    return n;
+    return check_entries(dir);
 }
 
 static float px[16 * 12 * 4];
