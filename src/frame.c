@@ -377,6 +377,8 @@ typedef struct light_bake {
     const nb_klevel *l0;    /* level 0 of the volume                          */
     const uint8_t *near;    /* nb_volume_near, or NULL (skipping off): all    */
     float *grid;
+    const atomic_int *cancel; /* nb_renderer_cancel: M light steps a texel can
+                                 be seconds a slice */
 } light_bake;
 
 static void bake_batch(const void *ctx, texel_batch *t)
@@ -396,7 +398,8 @@ static void bake_slice(void *ctx, int z, int worker)
 {
     (void)worker;
     const light_bake *b = ctx;
-    each_near_texel(b->l0, b->near, z, b->grid, 0.0f, bake_batch, b);
+    if (!atomic_load_explicit(b->cancel, memory_order_relaxed))
+        each_near_texel(b->l0, b->near, z, b->grid, 0.0f, bake_batch, b);
 }
 
 /* A float grid f on level 0's texel centres, as a level the kernels read. */
@@ -703,13 +706,18 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
             nb_pool_run(r->pool, dilate_deep_row, &db, db.n[1]);
             nb_free(db.hit);
         } else {
-            light_bake b = { .ks = ks, .kernel = r->kernel, .l0 = l0, .grid = r->light_grid };
+            light_bake b = { .ks = ks, .kernel = r->kernel, .l0 = l0, .grid = r->light_grid,
+                             .cancel = &r->cancel };
             nb_status st = r->skip ? nb_volume_near(s->volume, &b.near, err) : NB_OK;
             if (st != NB_OK) {
                 nb_cached_drop(&r->light);
                 return st;
             }
             nb_pool_run(r->pool, bake_slice, &b, l0->n[2]);
+            if (atomic_load(&r->cancel)) { /* half baked: not kept */
+                nb_cached_drop(&r->light);
+                return nb_fail(err, NB_CANCELLED, "the frame was cancelled");
+            }
         }
         *ms = nb_clock_ms() - t0;
     }

@@ -292,9 +292,10 @@ typedef struct nb_render_extras {
                                 spp = K, bit for bit (K >= 2).               */
 } nb_render_extras;
 
-/* While on, frames stop as soon as they see it (before each tile, and each
- * view step of the marches: within milliseconds at the viewer's step
- * counts) and nb_render returns NB_CANCELLED, the image undefined and any
+/* While on, frames stop as soon as they see it (before each tile, each
+ * view step of the marches and each slice of a light volume's bake: within
+ * milliseconds at the viewer's step counts) and nb_render returns
+ * NB_CANCELLED, the image undefined and any
  * accumulation started again.  Any thread may call it, during a frame or
  * not; the flag stays until turned off. */
 void nb_renderer_cancel(nb_renderer *r, int on);
