@@ -38,6 +38,7 @@ target_compile_definitions(test_render PRIVATE NB_PROCEDURAL_HASH=0x1ebc5c05755d
 nb_cases(render render CASES camera_matches_the_matrix_inverse procedural_cloud_is_deterministic
          kernels_match_reference bad_requests_are_refused)
 nb_cases(pool render CASES threads_and_tiles_change_no_pixel a_renderer_renders_many_frames
+         frames_can_be_cancelled
          cache_rebuilds_only_what_changed workers_own_their_cache_lines LABELS pool)
 
 nb_program(passes test_passes.c)

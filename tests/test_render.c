@@ -1,7 +1,10 @@
 /* test_render.c: whole frames: the camera convention, the invariance of
  * the image under threads and tiles, the procedural cloud's determinism,
  * and the float kernel against the double one. */
+#define _POSIX_C_SOURCE 200809L
+#include <pthread.h>
 #include <stdint.h>
+#include <time.h>
 
 #include "ktest.h"
 #include "nimbus_test.h"
@@ -175,6 +178,81 @@ static void a_renderer_renders_many_frames(void)
     free(a);
     free(b);
     nb_renderer_destroy(r);
+    nb_volume_destroy(v);
+}
+
+/* Cancelling from another thread, in the middle of a long frame. */
+typedef struct canceller {
+    nb_renderer *r;
+    pthread_barrier_t *go;
+} canceller;
+
+static void *cancel_soon(void *arg)
+{
+    canceller *c = arg;
+    pthread_barrier_wait(c->go);
+    struct timespec t = { 0, 20 * 1000 * 1000 };
+    nanosleep(&t, NULL);
+    nb_renderer_cancel(c->r, 1);
+    return NULL;
+}
+
+/* nb_renderer_cancel: a frame started while it is on returns NB_CANCELLED;
+ * one cancelled from another thread mid-way returns NB_CANCELLED; a
+ * cancelled pass restarts the accumulation; once off, frames are as
+ * before, bit for bit.  For every kernel, and a light volume's bake. */
+static void frames_can_be_cancelled(void)
+{
+    nb_volume *v = procedural();
+    for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
+        nb_scene s = test_scene(v, 5, 64);
+        s.width = 40, s.height = 30;
+        nb_renderer *r = test_renderer((*k)->name, 2, 8);
+        nb_err err;
+        float *a = malloc(40 * 30 * 4 * sizeof *a), *b = malloc(40 * 30 * 4 * sizeof *b);
+        CHECK(nb_render(r, &s, a, &err) == NB_OK, "%s", err.msg);
+        nb_renderer_cancel(r, 1);
+        CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "%s: not cancelled", (*k)->name);
+        s.light = NB_LIGHT_VOLUME; /* the bake stops too, and is not kept */
+        CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "%s: the bake went on", (*k)->name);
+        nb_renderer_cancel(r, 0);
+        nb_cache_counts c0, c1;
+        nb_renderer_cache_counts(r, &c0);
+        CHECK(nb_render(r, &s, b, &err) == NB_OK, "%s", err.msg);
+        nb_renderer_cache_counts(r, &c1);
+        CHECK(c1.light == c0.light + 1, "%s: a cancelled light volume was kept", (*k)->name);
+        s.light = NB_LIGHT_MARCH;
+        CHECK(nb_render(r, &s, b, &err) == NB_OK && same(a, b, 40 * 30 * 4),
+              "%s: the frame after a cancel differs", (*k)->name);
+        /* accumulation: two passes, a cancelled one, then a pass is pass 1 */
+        nb_render_extras ex = { .accumulate = 1 };
+        nb_frame_stats fs;
+        CHECK(nb_render_ex(r, &s, b, &ex, &err) == NB_OK && nb_render_ex(r, &s, b, &ex, &err) ==
+              NB_OK, "%s", err.msg);
+        nb_renderer_cancel(r, 1);
+        CHECK(nb_render_ex(r, &s, b, &ex, &err) == NB_CANCELLED, "%s: pass not cancelled",
+              (*k)->name);
+        nb_renderer_cancel(r, 0);
+        CHECK(nb_render_ex(r, &s, b, &ex, &err) == NB_OK, "%s", err.msg);
+        nb_renderer_stats(r, &fs);
+        CHECK(fs.passes == 1, "%s: %d passes after a cancelled one", (*k)->name, fs.passes);
+        /* from another thread, during a frame of N = M = 2000 (seconds) */
+        s.steps = s.light_steps = 2000;
+        pthread_barrier_t go;
+        pthread_barrier_init(&go, NULL, 2);
+        canceller cc = { r, &go };
+        pthread_t th;
+        pthread_create(&th, NULL, cancel_soon, &cc);
+        pthread_barrier_wait(&go);
+        CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "%s: not cancelled mid-frame",
+              (*k)->name);
+        pthread_join(th, NULL);
+        pthread_barrier_destroy(&go);
+        nb_renderer_cancel(r, 0);
+        free(a);
+        free(b);
+        nb_renderer_destroy(r);
+    }
     nb_volume_destroy(v);
 }
 
@@ -355,6 +433,7 @@ static const nb_case cases[] = {
     { "camera_matches_the_matrix_inverse", camera_matches_the_matrix_inverse },
     { "threads_and_tiles_change_no_pixel", threads_and_tiles_change_no_pixel },
     { "a_renderer_renders_many_frames", a_renderer_renders_many_frames },
+    { "frames_can_be_cancelled", frames_can_be_cancelled },
     { "procedural_cloud_is_deterministic", procedural_cloud_is_deterministic },
     { "kernels_match_reference", kernels_match_reference },
     { "cache_rebuilds_only_what_changed", cache_rebuilds_only_what_changed },
