@@ -196,9 +196,10 @@ static int parse_rgb(const char *opt, const char *s, double lo, double hi, doubl
 enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
-    O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO, O_MAXS
+    O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO, O_MAXS, O_GRID, O_DSCALE,
+    O_DOWN, O_MAXMEM
 };
-_Static_assert(O_MAXS - O_MODE < 32, "an option's bit in nb_cli_given.set");
+_Static_assert(O_AO - O_MODE < 32, "an option's bit in nb_cli_given.set");
 
 static const struct option options[] = {
     { "mode", required_argument, 0, O_MODE },
@@ -227,6 +228,10 @@ static const struct option options[] = {
     { "cost-map", required_argument, 0, O_COST },
     { "timings", no_argument, 0, O_TIMINGS },
     { "max-seconds", required_argument, 0, O_MAXS },
+    { "grid", required_argument, 0, O_GRID },
+    { "density-scale", required_argument, 0, O_DSCALE },
+    { "downsample", required_argument, 0, O_DOWN },
+    { "max-memory", required_argument, 0, O_MAXMEM },
     { "spp", required_argument, 0, O_SPP },
     { "light", required_argument, 0, O_LIGHT },
     { "min-transmittance", required_argument, 0, O_MINT },
@@ -383,7 +388,7 @@ static int image_path(const char *opt, const char *arg, const char **out)
 static int parse_one(int o, const char *arg, nb_cli *c)
 {
     nb_cli_given *g = &c->given;
-    g->set |= o >= O_MODE ? 1u << (o - O_MODE) : 0;
+    g->set |= o >= O_MODE && o <= O_AO ? 1u << (o - O_MODE) : 0; /* the scene's options */
     const struct numeric *n = numeric_of(o);
     if (n)
         return parse_scene_number(n, arg, c);
@@ -435,6 +440,19 @@ static int parse_one(int o, const char *arg, nb_cli *c)
     case O_COST: return image_path("--cost-map", arg, &c->cost_map);
     case O_TIMINGS: c->timings = 1; return 0;
     case O_MAXS: return parse_real("--max-seconds", arg, 0, 1e9, &c->max_seconds);
+    case O_GRID:
+        if (!*arg)
+            return bad("--grid", arg, "a grid's name");
+        c->open.grid = arg;
+        return 0;
+    case O_DSCALE: return parse_real("--density-scale", arg, 1e-30, 1e30, &c->open.density_scale);
+    case O_DOWN: return parse_int("--downsample", arg, 1, 64, &c->open.downsample);
+    case O_MAXMEM: {
+        double gib = 0;
+        int rc = parse_real("--max-memory", arg, 1e-6, 1e6, &gib);
+        c->open.max_bytes = gib * 1024.0 * 1024.0 * 1024.0;
+        return rc;
+    }
     case 'q': c->quiet = 1; return 0;
     }
     return 2;
@@ -723,20 +741,29 @@ int nb_cli_size_list(const char *s, int (*out)[2], int max)
     return n > 0 ? n : -1;
 }
 
+/* An argument error's message into err. */
+static nb_status nb_fail_msg(nb_err *err, const char *msg)
+{
+    snprintf(err->msg, sizeof err->msg, "%s", msg);
+    return NB_ERR_ARG;
+}
+
 /* procedural, a volume file (a path, or a name with an extension), or a
  * header's name in volumes/. */
-int nb_cli_load_volume(const char *spec, nb_volume **out)
+int nb_cli_load_volume(const char *spec, const nb_volume_request *rq, nb_volume **out)
 {
     nb_err err;
     nb_status s;
     if (!strcmp(spec, "procedural")) {
-        s = nb_volume_procedural(out, &err);
+        s = rq && (rq->grid || rq->downsample > 1 || rq->density_scale > 0)
+                ? nb_fail_msg(&err, "--grid, --density-scale and --downsample are for VDB files")
+                : nb_volume_procedural(out, &err);
     } else if (strchr(spec, '/') || strchr(spec, '.')) {
-        s = nb_volume_open(spec, out, &err);
+        s = nb_volume_open_ex(spec, rq, out, &err);
     } else {
         char path[4096];
         snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, spec);
-        s = nb_volume_open(path, out, &err);
+        s = nb_volume_open_ex(path, rq, out, &err);
         if (s == NB_ERR_IO)
             snprintf(err.msg, sizeof err.msg, "no volume '%s': not a file, and no %s/%s.nhdr",
                      spec, NB_VOLUMES_DIR, spec);
@@ -753,7 +780,7 @@ int nb_cli_load_ao(nb_cli *c, nb_volume **out)
     *out = NULL;
     if (!c->ao || !strcmp(c->ao, "compute"))
         return 0;
-    int rc = nb_cli_load_volume(c->ao, out);
+    int rc = nb_cli_load_volume(c->ao, NULL, out);
     c->scene.ao_volume = *out;
     return rc;
 }
@@ -1053,7 +1080,7 @@ int nb_cli_render(int argc, char **argv)
     nb_render_extras ex = { 0 };
     nb_err err;
     double t0 = nb_clock_ms();
-    if ((rc = nb_cli_load_volume(c.volume, &vol)) || (rc = nb_cli_load_ao(&c, &ao)))
+    if ((rc = nb_cli_load_volume(c.volume, &c.open, &vol)) || (rc = nb_cli_load_ao(&c, &ao)))
         goto done;
     c.scene.volume = vol;
     t.volume = nb_clock_ms() - t0;

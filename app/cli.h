@@ -39,6 +39,7 @@ typedef struct nb_cli {
     const char *cost_map;  /* NULL: no cost map */
     int threads, tile, quiet, timings;
     double max_seconds; /* --max-seconds: 0 no limit */
+    nb_volume_request open; /* --grid, --density-scale, --downsample, --max-memory */
 } nb_cli;
 
 /* Parses `render`'s options.  Returns 0 to go on, -1 when --help was
@@ -64,7 +65,11 @@ int nb_cli_split(int argc, char **argv, const char *program, const struct option
 void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
 
 /* Loads --volume's value; prints the error and returns 1 on failure. */
-int nb_cli_load_volume(const char *spec, nb_volume **out);
+int nb_cli_load_volume(const char *spec, const nb_volume_request *rq, nb_volume **out);
+
+/* `nimbus convert` and `nimbus info` (volumes.c): exit statuses. */
+int nb_cli_convert(int argc, char **argv);
+int nb_cli_info(int argc, char **argv);
 /* Loads --ambient-occlusion's volume, if it names one, into *out and
  * c->scene.ao_volume; prints the error and returns 1 on failure. */
 int nb_cli_load_ao(nb_cli *c, nb_volume **out);

@@ -16,6 +16,8 @@ static const char usage[] =
     "  render     render one frame to a PNG or OpenEXR file (nimbus render --help)\n"
     "  view       an interactive window on the same scene options (nimbus view --help;\n"
     "             keys: H in the window)\n"
+    "  convert    a volume between NRRD and OpenVDB (nimbus convert --help)\n"
+    "  info       a volume's size, box, densities, occupancy and memory\n"
     "  version    the version, the kernels this CPU runs, the libraries (also --version)\n"
     "  help       this text\n";
 
@@ -44,6 +46,10 @@ int main(int argc, char **argv)
         return version();
     if (!strcmp(argv[1], "render"))
         return nb_cli_render(argc - 1, argv + 1);
+    if (!strcmp(argv[1], "convert"))
+        return nb_cli_convert(argc - 1, argv + 1);
+    if (!strcmp(argv[1], "info"))
+        return nb_cli_info(argc - 1, argv + 1);
     if (!strcmp(argv[1], "view")) {
 #if NB_HAVE_VIEWER
         return nb_viewer_main(argc - 1, argv + 1);

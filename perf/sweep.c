@@ -649,7 +649,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "nimbus-sweep: out of memory\n");
         goto done;
     }
-    if (nb_cli_load_volume(o.volume, &sw.vol) || nb_cli_load_ao(&o.cli, &ao))
+    if (nb_cli_load_volume(o.volume, &o.cli.open, &sw.vol) || nb_cli_load_ao(&o.cli, &ao))
         goto done;
     sw.base = o.cli.scene;
     sw.base.volume = sw.vol;

@@ -1,5 +1,6 @@
 /* base.c: what every module uses: status codes, error messages, the clock. */
 #define _POSIX_C_SOURCE 200809L
+#include <dlfcn.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <stdarg.h>
@@ -52,6 +53,26 @@ double nb_clock_ms(void)
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
     return t.tv_sec * 1e3 + t.tv_nsec / 1e6;
+}
+
+void *nb_module_open(const char *file, const char *built, char *why, size_t cap)
+{
+    char path[4096];
+    ssize_t n = readlink("/proc/self/exe", path, sizeof path - strlen(file) - 2);
+    if (n > 0) {
+        path[n] = '\0';
+        char *slash = strrchr(path, '/');
+        if (slash) {
+            strcpy(slash + 1, file);
+            void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+            if (h)
+                return h;
+        }
+    }
+    void *h = dlopen(built, RTLD_NOW | RTLD_LOCAL);
+    if (!h)
+        snprintf(why, cap, "cannot load the module %s: %s", built, dlerror());
+    return h;
 }
 
 FILE *nb_open_read(const char *path, const char **why)

@@ -89,30 +89,9 @@ static nb_oiio_write_fn oiio_write;
 static nb_oiio_read_fn oiio_read;
 static char load_error[400];
 
-static void *open_module(void)
-{
-    char path[4096];
-    ssize_t n = readlink("/proc/self/exe", path, sizeof path - sizeof MODULE_NAME - 1);
-    if (n > 0) {
-        path[n] = '\0';
-        char *slash = strrchr(path, '/');
-        if (slash) {
-            strcpy(slash + 1, MODULE_NAME);
-            void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-            if (h)
-                return h;
-        }
-    }
-    void *h = dlopen(NB_IMAGE_MODULE, RTLD_NOW | RTLD_LOCAL);
-    if (!h)
-        snprintf(load_error, sizeof load_error, "cannot load the image module %s: %s",
-                 NB_IMAGE_MODULE, dlerror());
-    return h;
-}
-
 static void load(void)
 {
-    void *h = open_module();
+    void *h = nb_module_open(MODULE_NAME, NB_IMAGE_MODULE, load_error, sizeof load_error);
     if (!h)
         return;
     oiio_write = (nb_oiio_write_fn)dlsym(h, "nb_oiio_write");

@@ -13,6 +13,23 @@
 nb_status nb_fail(nb_err *err, nb_status s, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
 
+/* The readers and writers nb_volume_open_ex and nb_volume_save choose
+ * from (nrrd.c, vdb.c); a reader takes a file whose first bytes `head`
+ * (n of them) it knows. */
+int nb_nrrd_sniff(const char *head, size_t n);
+int nb_vdb_sniff(const char *head, size_t n);
+nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out,
+                      nb_err *err);
+nb_status nb_vdb_save(const nb_volume *v, const char *path, nb_err *err);
+nb_status nb_nrrd_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err);
+/* Half the machine's memory: the default limit of a VDB grid. */
+double nb_memory_default(void);
+
+/* dlopens a module of nimbus's: `file` beside the running executable,
+ * else the path the build put it at (`built`).  NULL with the reason in
+ * why. */
+void *nb_module_open(const char *file, const char *built, char *why, size_t cap);
+
 /* Opens a regular file for reading, never blocking: a directory, a FIFO
  * or a device is refused (a FIFO with no writer would hang open()).  NULL
  * with the reason in *why (strerror's, or "is a directory", ...) and in
@@ -53,9 +70,6 @@ nb_status nb_grid_check_densities(const float *f, long long count, const int n[3
 nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
                          const double bmin[3], const double bmax[3], const char *name,
                          nb_volume **out, nb_err *err);
-
-/* A reader takes a file whose first bytes `head` (n of them) it knows. */
-int nb_nrrd_sniff(const char *head, size_t n);
 
 /* The volume's mip levels in the kernels' form (volume.c). */
 const nb_klevel *nb_volume_levels(const nb_volume *v, int *nlevels);

@@ -88,7 +88,10 @@ typedef struct nb_volume_info {
     int brick;               /* occupancy bricks: brick^3 lower corners       */
     long long bricks;        /* level 0's bricks, and those where every fetch */
     long long empty_bricks;  /* reads zeros (skipped: the occupancy map)      */
-    char name[128];          /* for messages: the header's file name          */
+    double vmin, vmax;       /* level 0's densities                           */
+    double bytes;            /* what nimbus needs for it, at most (its mips, a
+                                light volume, the texel pack if 8-bit)        */
+    char name[160];          /* for messages: the file's name                 */
 } nb_volume_info;
 
 /* Loads a detached NRRD header (.nhdr) and its raw data file.  The data file
@@ -103,6 +106,32 @@ nb_status nb_volume_load(const char *nhdr_path, nb_volume **out, nb_err *err);
  * NRRD's "NRRD000n"); a file no reader takes is NB_ERR_UNSUPPORTED.  A
  * second format is one more reader in nb_volume_open's table. */
 nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err);
+
+/* What opening a volume may ask for beyond its file (zeros: defaults). */
+typedef struct nb_volume_request {
+    const char *grid;        /* a VDB file's grid: NULL "density", else its
+                                only float grid                               */
+    double density_scale;    /* a VDB's densities times this (0: 1)           */
+    int downsample;          /* K >= 2: a VDB grid as the mean of K^3 voxels  */
+    double max_bytes;        /* refuse a VDB grid that would need more (0:
+                                half the machine's memory), saying how much
+                                and the downsample that fits                  */
+} nb_volume_request;
+
+/* nb_volume_open with a request: the reader by the file's first bytes
+ * (NRRD's "NRRD000n", OpenVDB's magic number).  A VDB file's grid is
+ * densified over its active bounding box; its transform must be a scale
+ * and a translation (rotated or sheared grids are refused).  The NRRD
+ * reader takes no request: grid, scale and downsample are refused for it. */
+nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
+                            nb_err *err);
+
+/* Writes level 0 as a file, its format by the extension: .nhdr a detached
+ * NRRD header and NAME.raw beside it (type NB_U8 or NB_F32: floats
+ * clamped to [0, 1] and rounded for 8 bits; 8-bit texels as t / 255 for
+ * floats), .vdb an OpenVDB float grid named density (zeros are its
+ * background).  Whole or not at all, as every output. */
+nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err);
 
 /* Parses a header held in memory (the fuzzers' and tests' entry point).
  * header_dir is where a relative data file is looked for first. */

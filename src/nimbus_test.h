@@ -6,6 +6,10 @@
 
 #include "nimbus.h"
 
+#ifdef __cplusplus
+extern "C" {
+#endif
+
 /* Makes the n-th library allocation from now fail (n >= 1); 0: off. */
 void nb_alloc_fail_at(long n);
 
@@ -14,6 +18,21 @@ void nb_alloc_fail_at(long n);
  * /proc/self/fd/N), or, with at_sync, its sync reports EIO after the
  * writes succeeded. */
 void nb_output_fail_at(int n, int at_sync);
+
+/* Files OpenVDB writes that nimbus must refuse or pick from, for the
+ * tests (the only C++ stays in vdb.cpp): NB_ERR_UNSUPPORTED without
+ * OpenVDB. */
+enum {
+    NB_VDB_ODD_NO_FLOAT,   /* only an int grid                          */
+    NB_VDB_ODD_EMPTY,      /* a float grid with no active voxel         */
+    NB_VDB_ODD_ROTATED,    /* a rotated transform                       */
+    NB_VDB_ODD_NAN,        /* 4^3 voxels of NaN                         */
+    NB_VDB_ODD_NEGATIVE,   /* of -0.5                                   */
+    NB_VDB_ODD_INF,        /* of +inf                                   */
+    NB_VDB_ODD_TWO_FLOATS, /* smoke and heat, no density                */
+    NB_VDB_ODD_NAMED       /* an int grid and a float grid named smoke  */
+};
+nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 
 /* How often a renderer has made each of its cache entries (src/frame.c,
  * THE CACHE). */
@@ -29,5 +48,9 @@ const void *nb_renderer_worker_at(const nb_renderer *r, int i, size_t *size);
  * as the direct PNG and EXR writers give. */
 nb_status nb_image_write_oiio(const char *path, int width, int height, const float *rgba,
                               nb_err *err);
+
+#ifdef __cplusplus
+}
+#endif
 
 #endif

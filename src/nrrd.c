@@ -438,3 +438,56 @@ int nb_nrrd_sniff(const char *head, size_t n)
 {
     return n >= 8 && !memcmp(head, "NRRD000", 7) && head[7] >= '1' && head[7] <= '5';
 }
+
+/* ---- writing ---------------------------------------------------------------- */
+
+/* Level 0 of v as NAME.nhdr and NAME.raw beside it: both whole, or neither. */
+nb_status nb_nrrd_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err)
+{
+    int nl;
+    const nb_klevel *l = nb_volume_levels(v, &nl);
+    nb_volume_info vi;
+    nb_volume_get_info(v, &vi);
+    if (type != NB_U8 && type != NB_F32)
+        type = l->f ? NB_F32 : NB_U8;
+    char raw[4200];
+    const size_t stem = strlen(path) - strlen(".nhdr");
+    snprintf(raw, sizeof raw, "%.*s.raw", (int)stem, path);
+    const char *raw_name = strrchr(raw, '/') ? strrchr(raw, '/') + 1 : raw;
+    nb_output *o[2] = { NULL, NULL };
+    nb_status s = nb_output_begin(path, &o[0], err);
+    if (s == NB_OK)
+        s = nb_output_begin(raw, &o[1], err);
+    FILE *h = s == NB_OK ? nb_output_stream(o[0], err) : NULL;
+    FILE *d = h ? nb_output_stream(o[1], err) : NULL;
+    if (!d) {
+        nb_output_discard(o[0]);
+        nb_output_discard(o[1]);
+        return s != NB_OK ? s : NB_ERR_IO;
+    }
+    /* texel centres half a texel inside the box, as the reader reads them */
+    double sp[3], org[3];
+    for (int a = 0; a < 3; a++) {
+        sp[a] = (vi.bbox_max[a] - vi.bbox_min[a]) / l->n[a];
+        org[a] = vi.bbox_min[a] + 0.5 * sp[a];
+    }
+    fprintf(h, "NRRD0004\n# written by nimbus %s\ntype: %s\ndimension: 3\n"
+               "space dimension: 3\nsizes: %d %d %d\nspace origin: (%.17g,%.17g,%.17g)\n"
+               "space directions: (%.17g,0,0) (0,%.17g,0) (0,0,%.17g)\n"
+               "kinds: space space space\ncenters: cell cell cell\n%sencoding: raw\n"
+               "data file: %s\n", nb_version(), type == NB_U8 ? "uint8" : "float",
+            l->n[0], l->n[1], l->n[2], org[0], org[1], org[2], sp[0], sp[1], sp[2],
+            type == NB_U8 ? "" : "endian: little\n", raw_name);
+    const size_t count = (size_t)l->n[0] * l->n[1] * l->n[2];
+    for (size_t i = 0; i < count; i++) {
+        double x = l->f ? l->f[i] : l->u8[i] * l->vscale;
+        if (type == NB_U8) {
+            double t = x > 0 ? (x < 1 ? x : 1) : 0;
+            fputc((int)(t * 255 + 0.5), d);
+        } else {
+            float fv = l->f ? l->f[i] : (float)x;
+            fwrite(&fv, sizeof fv, 1, d); /* little-endian: x86 and arm64 */
+        }
+    }
+    return nb_output_commit_all(o, 2, err);
+}

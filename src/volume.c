@@ -15,6 +15,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 
 #include "internal.h"
 
@@ -225,17 +226,32 @@ nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
     memcpy(v->info.bbox_max, bmax, sizeof v->info.bbox_max);
     nb_klevel *l = &v->lv[0];
     l->n[0] = nx, l->n[1] = ny, l->n[2] = nz;
+    const long long count = (long long)nx * ny * nz;
+    double lo = INFINITY, hi = -INFINITY;
     if (type == NB_U8) {
         l->u8 = data;
         l->vscale = 1.0 / 255.0;
+        int a = 255, b = 0;
+        for (long long i = 0; i < count; i++) {
+            a = l->u8[i] < a ? l->u8[i] : a;
+            b = l->u8[i] > b ? l->u8[i] : b;
+        }
+        lo = a / 255.0, hi = b / 255.0;
     } else {
         l->f = data;
         l->vscale = 1.0;
         /* legal but past float's reach once multiplied: NB_DENSITY_MAX */
         float *f = data;
-        for (long long i = 0, n = (long long)nx * ny * nz; i < n; i++)
+        for (long long i = 0; i < count; i++) {
             f[i] = f[i] > (float)NB_DENSITY_MAX ? (float)NB_DENSITY_MAX : f[i];
+            lo = f[i] < lo ? f[i] : lo;
+            hi = f[i] > hi ? f[i] : hi;
+        }
     }
+    v->info.vmin = lo, v->info.vmax = hi;
+    /* level 0, its mips (1/7 more, float), the near mask (2 bytes while
+     * built), a light volume (4) and, 8-bit, the texel pack (8) */
+    v->info.bytes = (double)count * ((type == NB_U8 ? 1.0 + 8.0 : 4.0) + 4.0 / 7.0 + 2.0 + 4.0);
     level_transform(l, bmin, bmax);
     v->data[0] = data;
     v->nlevels = 1;
@@ -408,16 +424,50 @@ double nb_volume_texel(const nb_volume *v, int level, int i, int j, int k)
     return raw_texel(l, i + (long)l->n[0] * (j + (long)l->n[1] * k)) * l->vscale;
 }
 
+/* A NRRD takes no request. */
+static nb_status nrrd_load(const char *path, const nb_volume_request *rq, nb_volume **out,
+                           nb_err *err)
+{
+    if (rq && (rq->grid || rq->downsample > 1 || (rq->density_scale > 0 && rq->density_scale != 1)))
+        return nb_fail(err, NB_ERR_ARG, "%s: --grid, --density-scale and --downsample are for "
+                       "VDB files (for a NRRD, scale sigma_a and sigma_s instead)", path);
+    return nb_volume_load(path, out, err);
+}
+
 /* The readers nb_volume_open chooses from, by the file's first bytes. */
 static const struct reader {
     const char *format;
     int (*sniff)(const char *head, size_t n);
-    nb_status (*load)(const char *path, nb_volume **out, nb_err *err);
+    nb_status (*load)(const char *path, const nb_volume_request *rq, nb_volume **out,
+                      nb_err *err);
 } readers[] = {
-    { "NRRD", nb_nrrd_sniff, nb_volume_load },
+    { "NRRD", nb_nrrd_sniff, nrrd_load },
+    { "OpenVDB", nb_vdb_sniff, nb_vdb_load },
 };
 
 nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err)
+{
+    return nb_volume_open_ex(path, NULL, out, err);
+}
+
+static int ends_with(const char *s, const char *ext)
+{
+    size_t n = strlen(s), e = strlen(ext);
+    return n > e && !strcasecmp(s + n - e, ext);
+}
+
+nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err)
+{
+    if (ends_with(path, ".nhdr"))
+        return nb_nrrd_save(v, path, type, err);
+    if (ends_with(path, ".vdb"))
+        return nb_vdb_save(v, path, err);
+    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: a volume is written as NAME.nhdr (a NRRD "
+                   "header and NAME.raw) or NAME.vdb", path);
+}
+
+nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
+                            nb_err *err)
 {
     *out = NULL;
     const char *why;
@@ -429,7 +479,7 @@ nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err)
     fclose(f);
     for (size_t i = 0; i < sizeof readers / sizeof readers[0]; i++)
         if (readers[i].sniff(head, n))
-            return readers[i].load(path, out, err);
+            return readers[i].load(path, rq, out, err);
     return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: not a volume nimbus reads (a detached NRRD "
-                   "header, .nhdr)", path);
+                   "header, .nhdr, or an OpenVDB file, .vdb)", path);
 }

@@ -73,6 +73,12 @@ nb_cases(image image CASES png_clamps_and_rounds_to_8_bits exr_keeps_floats_and_
          failed_writes_leave_no_file direct_writers_match_openimageio
          other_formats_go_through_openimageio rewrites_keep_the_mode)
 
+nb_program(vdb test_vdb.c)
+target_compile_definitions(test_vdb PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
+nb_cases(vdb vdb CASES a_grid_reads_back_the_same a_vdb_renders_the_nrrd_image
+         odd_files_are_refused the_memory_limit_names_the_way_out)
+nb_cases(data vdb CASES data_sets_as_vdb LABELS data)
+
 nb_program(output test_output.c)
 nb_cases(output output CASES a_full_disk_keeps_the_old_file a_real_full_disk_keeps_the_old_file
          symlinks_are_written_through links_and_modes_stay devices_stay_devices
@@ -80,6 +86,8 @@ nb_cases(output output CASES a_full_disk_keeps_the_old_file a_real_full_disk_kee
 
 add_test(NAME cli.bad_values_exit_2_and_write_nothing COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:nimbus_cmd>)
 set_tests_properties(cli.bad_values_exit_2_and_write_nothing PROPERTIES TIMEOUT 300)
+add_test(NAME cli.convert_and_info COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/convert_test.sh $<TARGET_FILE:nimbus_cmd>)
+set_tests_properties(cli.convert_and_info PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 add_test(NAME cli.hostile_files COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile_test.sh $<TARGET_FILE:nimbus_cmd>
          $<TARGET_FILE:nimbus-frames> "${NB_SANITIZE}")
 set_tests_properties(cli.hostile_files PROPERTIES TIMEOUT 300)
@@ -104,6 +112,9 @@ if(NB_FUZZ)
   add_executable(fuzz_nhdr fuzz/fuzz_nhdr.c)
   target_link_libraries(fuzz_nhdr PRIVATE nimbus)
   target_link_options(fuzz_nhdr PRIVATE -fsanitize=fuzzer)
+  add_executable(fuzz_vdb fuzz/fuzz_vdb.c)
+  target_link_libraries(fuzz_vdb PRIVATE nimbus)
+  target_link_options(fuzz_vdb PRIVATE -fsanitize=fuzzer)
 endif()
 add_test(NAME data.get_data_fetches_and_checks COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/get_data_test.sh
          ${CMAKE_SOURCE_DIR}/scripts/get-data $<TARGET_FILE:nimbus_cmd> ${NB_DATA_DIR})

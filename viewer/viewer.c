@@ -585,7 +585,7 @@ static int parse_args(viewer *v, int argc, char **argv)
 /* The volume, the renderer, the window and its callbacks. */
 static int open_viewer(viewer *v)
 {
-    int rc = nb_cli_load_volume(v->c.volume, &v->vol);
+    int rc = nb_cli_load_volume(v->c.volume, &v->c.open, &v->vol);
     if (!rc)
         rc = nb_cli_load_ao(&v->c, &v->ao);
     if (rc)

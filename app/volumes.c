@@ -1,0 +1,186 @@
+/* volumes.c: `nimbus convert` and `nimbus info`: volume files in and out,
+ * NRRD and OpenVDB, through the library's readers and writers. */
+#define _POSIX_C_SOURCE 200809L
+#include <getopt.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cli.h"
+
+static const char convert_usage[] =
+    "usage: nimbus convert IN OUT [options]\n"
+    "\n"
+    "Writes the volume IN (a .nhdr, a .vdb, a name in volumes/, or procedural) as OUT:\n"
+    "NAME.nhdr (a detached NRRD header and NAME.raw beside it) or NAME.vdb (an\n"
+    "OpenVDB float grid named density; zeros are its background).  OUT is written\n"
+    "whole or not at all.\n"
+    "\n"
+    "  --type T             uint8 or float, for a .nhdr (default: IN's; floats are\n"
+    "                       clamped to [0, 1] and rounded for uint8)\n"
+    "  --grid NAME          IN's grid, for a VDB (default density, else its only\n"
+    "                       float grid)\n"
+    "  --density-scale S    IN's densities times S, for a VDB (default 1)\n"
+    "  --downsample K       IN as the mean of K^3 voxels, for a VDB\n"
+    "  --max-memory GIB     refuse a VDB grid that needs more (default: half the\n"
+    "                       machine's memory)\n"
+    "  -h, --help           this text\n";
+
+static const char info_usage[] =
+    "usage: nimbus info FILE... [--grid NAME] [--density-scale S] [--downsample K]\n"
+    "                           [--max-memory GIB]\n"
+    "\n"
+    "For each volume (a .nhdr, a .vdb, a name in volumes/, or procedural): its\n"
+    "texels, type, box, value range, the share of empty occupancy bricks, and the\n"
+    "memory nimbus needs for it.\n";
+
+enum { O_TYPE = 300, O_GRID, O_DSCALE, O_DOWN, O_MAXMEM };
+
+static const struct option options[] = {
+    { "type", required_argument, 0, O_TYPE },
+    { "grid", required_argument, 0, O_GRID },
+    { "density-scale", required_argument, 0, O_DSCALE },
+    { "downsample", required_argument, 0, O_DOWN },
+    { "max-memory", required_argument, 0, O_MAXMEM },
+    { "help", no_argument, 0, 'h' },
+    { 0, 0, 0, 0 },
+};
+
+/* A number of option opt within [lo, hi]; 2 after a message. */
+static int number(const char *prog, const char *opt, const char *s, double lo, double hi,
+                  double *out)
+{
+    char *end;
+    double v = strtod(s, &end);
+    if (!*s || *end || !(v >= lo && v <= hi)) {
+        fprintf(stderr, "nimbus %s: %s: '%s' is not a number in %g..%g\n", prog, opt, s, lo, hi);
+        return 2;
+    }
+    *out = v;
+    return 0;
+}
+
+/* The options both commands take; the rest of argv (the files) from
+ * *first.  0, -1 after --help, or 2 after a message. */
+static int parse(const char *prog, const char *usage, int argc, char **argv,
+                 nb_volume_request *rq, nb_voxel_type *type, int *first)
+{
+    memset(rq, 0, sizeof *rq);
+    optind = 1;
+    opterr = 0;
+    int o;
+    double x;
+    while ((o = getopt_long(argc, argv, ":h", options, NULL)) != -1) {
+        switch (o) {
+        case 'h': fputs(usage, stdout); return -1;
+        case O_TYPE:
+            if (!type || (strcmp(optarg, "uint8") && strcmp(optarg, "float"))) {
+                fprintf(stderr, "nimbus %s: --type: '%s' is not uint8 or float\n", prog, optarg);
+                return 2;
+            }
+            *type = strcmp(optarg, "uint8") ? NB_F32 : NB_U8;
+            break;
+        case O_GRID: rq->grid = optarg; break;
+        case O_DSCALE:
+            if (number(prog, "--density-scale", optarg, 1e-30, 1e30, &rq->density_scale))
+                return 2;
+            break;
+        case O_DOWN:
+            if (number(prog, "--downsample", optarg, 1, 64, &x))
+                return 2;
+            if (x != (int)x) {
+                fprintf(stderr, "nimbus %s: --downsample: a whole number 1..64\n", prog);
+                return 2;
+            }
+            rq->downsample = (int)x;
+            break;
+        case O_MAXMEM:
+            if (number(prog, "--max-memory", optarg, 1e-6, 1e6, &x))
+                return 2;
+            rq->max_bytes = x * 1024.0 * 1024.0 * 1024.0;
+            break;
+        case ':':
+            fprintf(stderr, "nimbus %s: option '%s' needs a value\n", prog, argv[optind - 1]);
+            return 2;
+        default:
+            fprintf(stderr, "nimbus %s: unknown option '%s' (see nimbus %s --help)\n", prog,
+                    argv[optind - 1], prog);
+            return 2;
+        }
+    }
+    *first = optind;
+    return 0;
+}
+
+int nb_cli_convert(int argc, char **argv)
+{
+    nb_volume_request rq;
+    nb_voxel_type type = (nb_voxel_type)-1;
+    int first, rc = parse("convert", convert_usage, argc, argv, &rq, &type, &first);
+    if (rc)
+        return rc < 0 ? 0 : rc;
+    if (argc - first != 2) {
+        fprintf(stderr, "nimbus convert: want IN and OUT (see nimbus convert --help)\n");
+        return 2;
+    }
+    const char *in = argv[first], *out = argv[first + 1];
+    nb_err err;
+    if (nb_output_check(out, &err) != NB_OK) {
+        fprintf(stderr, "nimbus convert: %s\n", err.msg);
+        return 1;
+    }
+    nb_output_handle_signals();
+    nb_volume *v = NULL;
+    double t0 = nb_clock_ms();
+    if ((rc = nb_cli_load_volume(in, &rq, &v)))
+        return rc;
+    double t1 = nb_clock_ms();
+    nb_volume_info vi;
+    nb_volume_get_info(v, &vi);
+    if (type != NB_U8 && type != NB_F32)
+        type = vi.type;
+    nb_status s = nb_volume_save(v, out, type, &err);
+    double t2 = nb_clock_ms();
+    nb_volume_destroy(v);
+    if (s != NB_OK) {
+        fprintf(stderr, "nimbus convert: %s\n", err.msg);
+        return s == NB_ERR_UNSUPPORTED ? 2 : 1;
+    }
+    printf("%s (%d x %d x %d, %s) -> %s: read %.0f ms, written %.0f ms\n", in, vi.nx, vi.ny,
+           vi.nz, vi.type == NB_U8 ? "uint8" : "float", out, t1 - t0, t2 - t1);
+    return 0;
+}
+
+int nb_cli_info(int argc, char **argv)
+{
+    nb_volume_request rq;
+    int first, rc = parse("info", info_usage, argc, argv, &rq, NULL, &first);
+    if (rc)
+        return rc < 0 ? 0 : rc;
+    if (first >= argc) {
+        fprintf(stderr, "nimbus info: want a FILE (see nimbus info --help)\n");
+        return 2;
+    }
+    for (int i = first; i < argc; i++) {
+        nb_volume *v = NULL;
+        double t0 = nb_clock_ms();
+        if (nb_cli_load_volume(argv[i], &rq, &v)) {
+            rc = 1;
+            continue;
+        }
+        double ms = nb_clock_ms() - t0;
+        nb_volume_info vi;
+        nb_volume_get_info(v, &vi);
+        printf("%s\n  texels      %d x %d x %d, %s, %d mip levels\n"
+               "  box         (%.6g, %.6g, %.6g) .. (%.6g, %.6g, %.6g)\n"
+               "  densities   %.6g .. %.6g\n"
+               "  occupancy   %lld of %lld bricks of %d^3 empty (%.1f%%)\n"
+               "  memory      %.1f MiB in nimbus at most (loaded in %.0f ms)\n",
+               vi.name, vi.nx, vi.ny, vi.nz, vi.type == NB_U8 ? "uint8" : "float", vi.levels,
+               vi.bbox_min[0], vi.bbox_min[1], vi.bbox_min[2], vi.bbox_max[0], vi.bbox_max[1],
+               vi.bbox_max[2], vi.vmin, vi.vmax, vi.empty_bricks, vi.bricks, vi.brick,
+               vi.bricks ? 100.0 * vi.empty_bricks / vi.bricks : 0.0, vi.bytes / (1 << 20), ms);
+        nb_volume_destroy(v);
+    }
+    return rc;
+}

@@ -1,0 +1,323 @@
+// vdb.cpp: OpenVDB files, behind a C interface (vdb.h).
+//
+// Built as a shared module that vdb.c loads on the first VDB file, so a
+// NRRD render pays nothing for OpenVDB and its libraries (TBB, Blosc).
+// Every OpenVDB call stays in this file; every exception is caught and
+// becomes a status with one line of message.
+//
+// A grid's index (i, j, k) is the centre of a voxel; world = index * M
+// (OpenVDB's row-vector matrices).  nimbus's box spans the voxels' cells:
+// from world(lo - 1/2) to world(hi + 1/2) over the active bounding box, as
+// a NRRD box spans its texels' cells.
+#include <openvdb/io/Stream.h>
+#include <openvdb/openvdb.h>
+#include <openvdb/tools/Dense.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <iostream>
+#include <mutex>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "vdb.h"
+
+namespace {
+
+nb_status fail(nb_err *err, nb_status s, const std::string &msg)
+{
+    if (err)
+        std::snprintf(err->msg, sizeof err->msg, "%s", msg.c_str());
+    return s;
+}
+
+void init()
+{
+    static std::once_flag once;
+    std::call_once(once, [] { openvdb::initialize(); });
+}
+
+std::string list_grids(const openvdb::GridPtrVecPtr &grids)
+{
+    std::string s;
+    for (const auto &g : *grids)
+        s += (s.empty() ? "" : ", ") + g->getName() + " (" + g->valueType() + ")";
+    return s.empty() ? "none" : s;
+}
+
+// The grid to read: by name, else "density", else the only float grid.
+openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *want,
+                             const std::string &path, nb_status *st, nb_err *err)
+{
+    std::vector<std::string> floats;
+    for (const auto &g : *grids)
+        if (g->isType<openvdb::FloatGrid>())
+            floats.push_back(g->getName());
+    std::string name;
+    if (want && *want) {
+        name = want;
+    } else if (std::find(floats.begin(), floats.end(), "density") != floats.end()) {
+        name = "density";
+    } else if (floats.size() == 1) {
+        name = floats[0];
+    } else {
+        *st = fail(err, NB_ERR_FORMAT,
+                   path + (floats.empty() ? ": no float grid in the file; its grids: "
+                                          : ": several float grids and none named density "
+                                            "(pick one with --grid); its grids: ") +
+                       list_grids(grids));
+        return nullptr;
+    }
+    for (const auto &g : *grids)
+        if (g->getName() == name && g->isType<openvdb::FloatGrid>())
+            return openvdb::gridPtrCast<openvdb::FloatGrid>(g);
+    *st = fail(err, NB_ERR_ARG, path + ": no float grid '" + name + "'; its grids: " +
+                                    list_grids(grids));
+    return nullptr;
+}
+
+// The file's grids, read from its bytes in memory: a stream that ran out
+// (a truncated file) is refused.  OpenVDB's own file reader does not check
+// every read: a file 2 bytes short loaded, with garbage in its last leaves.
+openvdb::GridPtrVecPtr read_grids(const std::string &path)
+{
+    std::FILE *f = std::fopen(path.c_str(), "rb");
+    if (!f)
+        throw std::runtime_error(std::strerror(errno));
+    std::string bytes;
+    char buf[1 << 16];
+    for (size_t n; (n = std::fread(buf, 1, sizeof buf, f)) > 0;)
+        bytes.append(buf, n);
+    bool bad = std::ferror(f);
+    std::fclose(f);
+    if (bad)
+        throw std::runtime_error("read error");
+    std::istringstream in(bytes, std::ios_base::in | std::ios_base::binary);
+    // OpenVDB warns about damaged files on std::cerr; the status says it
+    std::ostringstream quiet;
+    struct restore {
+        std::streambuf *old;
+        ~restore() { std::cerr.rdbuf(old); }
+    } keep{ std::cerr.rdbuf(quiet.rdbuf()) };
+    openvdb::io::Stream stream(in, false);
+    openvdb::GridPtrVecPtr grids = stream.getGrids();
+    if (!in.good() || !grids)
+        throw std::runtime_error("the file is truncated or damaged");
+    return grids;
+}
+
+nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out, nb_err *err)
+{
+    init();
+    const std::string p(path);
+    nb_status st = NB_OK;
+    openvdb::FloatGrid::Ptr grid = pick(read_grids(p), rq->grid, p, &st, err);
+    if (!grid)
+        return st;
+    std::snprintf(out->grid, sizeof out->grid, "%s", grid->getName().c_str());
+    // the transform: a scale per axis and a translation, nothing else
+    const openvdb::math::Transform &xf = grid->transform();
+    if (!xf.isLinear())
+        return fail(err, NB_ERR_UNSUPPORTED, p + ": grid '" + out->grid +
+                                                 "' has a non-linear (frustum) transform");
+    const openvdb::Mat4d m = xf.baseMap()->getAffineMap()->getMat4();
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++)
+            if (r != c && m(r, c) != 0.0)
+                return fail(err, NB_ERR_UNSUPPORTED,
+                            p + ": grid '" + out->grid + "' is rotated or sheared (its transform "
+                                "is not a scale and a translation); nimbus's boxes are "
+                                "axis-aligned");
+    for (int a = 0; a < 3; a++)
+        if (!(m(a, a) > 0) || !std::isfinite(m(a, a)) || !std::isfinite(m(3, a)))
+            return fail(err, NB_ERR_UNSUPPORTED, p + ": grid '" + out->grid +
+                                                     "' has a mirrored, zero or infinite scale");
+    const openvdb::CoordBBox bb = grid->evalActiveVoxelBoundingBox();
+    out->active = (long long)grid->activeVoxelCount();
+    if (bb.empty() || out->active == 0)
+        return fail(err, NB_ERR_FORMAT, p + ": grid '" + out->grid + "' is empty (no active voxel)");
+    const int K = rq->downsample > 1 ? rq->downsample : 1;
+    long long n[3], lo[3];
+    for (int a = 0; a < 3; a++) {
+        lo[a] = bb.min()[a];
+        long long full = (long long)bb.max()[a] - bb.min()[a] + 1;
+        out->full[a] = full;
+        n[a] = (full + K - 1) / K;
+    }
+    const double texels = (double)n[0] * n[1] * n[2];
+    out->n[0] = (int)std::min<long long>(n[0], 1 << 30);
+    out->n[1] = (int)std::min<long long>(n[1], 1 << 30);
+    out->n[2] = (int)std::min<long long>(n[2], 1 << 30);
+    if (n[0] > NB_GRID_SIDE_MAX || n[1] > NB_GRID_SIDE_MAX || n[2] > NB_GRID_SIDE_MAX ||
+        texels > (double)NB_GRID_TEXELS_MAX || nb_vdb_bytes_needed(out->n) > rq->max_bytes) {
+        out->data = nullptr;
+        return NB_ERR_NOMEM; // vdb.c says how much, and the way out
+    }
+    for (int a = 0; a < 3; a++) {
+        // cells: index lo - 1/2 .. lo + K n - 1/2 (a partial last block spans K voxels too)
+        out->bmin[a] = m(3, a) + m(a, a) * ((double)lo[a] - 0.5);
+        out->bmax[a] = m(3, a) + m(a, a) * ((double)lo[a] + (double)K * n[a] - 0.5);
+    }
+    const size_t count = (size_t)texels;
+    float *data = (float *)std::malloc(count * sizeof(float) + NB_VDB_PAD);
+    if (!data)
+        return fail(err, NB_ERR_NOMEM, p + ": out of memory for the dense grid");
+    std::memset((char *)data + count * sizeof(float), 0, NB_VDB_PAD);
+    if (K == 1) {
+        openvdb::tools::Dense<float, openvdb::tools::LayoutXYZ> dense(bb, data);
+        openvdb::tools::copyToDense(*grid, dense);
+    } else { // the mean of each K^3 block (past the box: the background)
+        auto acc = grid->getConstAccessor();
+        const double w = 1.0 / ((double)K * K * K);
+        for (long long z = 0; z < n[2]; z++)
+            for (long long y = 0; y < n[1]; y++)
+                for (long long x = 0; x < n[0]; x++) {
+                    double sum = 0;
+                    for (int dz = 0; dz < K; dz++)
+                        for (int dy = 0; dy < K; dy++)
+                            for (int dx = 0; dx < K; dx++)
+                                sum += acc.getValue(openvdb::Coord(
+                                    (int)(lo[0] + K * x + dx), (int)(lo[1] + K * y + dy),
+                                    (int)(lo[2] + K * z + dz)));
+                    data[(size_t)((z * n[1] + y) * n[0] + x)] = (float)(sum * w);
+                }
+    }
+    const double scale = rq->density_scale;
+    float vmin = INFINITY, vmax = -INFINITY;
+    for (size_t i = 0; i < count; i++) {
+        float v = (float)(data[i] * scale);
+        data[i] = v;
+        vmin = v < vmin ? v : vmin;
+        vmax = v > vmax ? v : vmax;
+    }
+    out->vmin = vmin, out->vmax = vmax;
+    out->data = data;
+    return NB_OK;
+}
+
+nb_status write_file(const char *tmp, const char *path, const char *name, const int n[3],
+                     const float *data, const double bmin[3], const double bmax[3], nb_err *err)
+{
+    init();
+    openvdb::FloatGrid::Ptr grid = openvdb::FloatGrid::create(0.0f);
+    // voxel (0, 0, 0)'s centre at bmin + h / 2
+    openvdb::Mat4d m = openvdb::Mat4d::identity();
+    for (int a = 0; a < 3; a++) {
+        const double h = (bmax[a] - bmin[a]) / n[a];
+        m(a, a) = h;
+        m(3, a) = bmin[a] + 0.5 * h;
+    }
+    grid->setTransform(openvdb::math::Transform::createLinearTransform(m));
+    grid->setName(name && *name ? name : "density");
+    grid->setGridClass(openvdb::GRID_FOG_VOLUME);
+    const openvdb::CoordBBox bb(openvdb::Coord(0, 0, 0), openvdb::Coord(n[0] - 1, n[1] - 1, n[2] - 1));
+    openvdb::tools::Dense<const float, openvdb::tools::LayoutXYZ> dense(bb, data);
+    openvdb::tools::copyFromDense(dense, *grid, 0.0f); // zeros become the background
+    // The whole box stays active (as tiles where it is empty: a few bytes),
+    // so the active bounding box is the grid's own and it reads back as the
+    // same grid, margins of zeros included.
+    openvdb::MaskGrid box(false);
+    box.fill(bb, true, true);
+    grid->tree().topologyUnion(box.tree());
+    openvdb::io::File file(tmp);
+    file.setCompression(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK);
+    file.write({ grid });
+    file.close();
+    (void)path;
+    return NB_OK;
+}
+
+// The test suite's odd files (nimbus_test.h: nb_vdb_write_odd).
+void write_odd(const char *path, int what)
+{
+    init();
+    openvdb::GridPtrVec grids;
+    auto fog = [](const char *name, float v) {
+        openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
+        g->setName(name);
+        g->fill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(3)), v, true);
+        return g;
+    };
+    switch (what) {
+    case NB_VDB_ODD_NO_FLOAT: {
+        openvdb::Int32Grid::Ptr g = openvdb::Int32Grid::create(0);
+        g->setName("labels");
+        g->fill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(3)), 7, true);
+        grids.push_back(g);
+        break;
+    }
+    case NB_VDB_ODD_EMPTY: grids.push_back(fog("density", 0.0f)); grids.back()->clear(); break;
+    case NB_VDB_ODD_ROTATED: {
+        openvdb::FloatGrid::Ptr g = fog("density", 0.5f);
+        openvdb::math::Transform::Ptr xf = openvdb::math::Transform::createLinearTransform(0.1);
+        xf->postRotate(0.3, openvdb::math::Y_AXIS);
+        g->setTransform(xf);
+        grids.push_back(g);
+        break;
+    }
+    case NB_VDB_ODD_NAN: grids.push_back(fog("density", NAN)); break;
+    case NB_VDB_ODD_NEGATIVE: grids.push_back(fog("density", -0.5f)); break;
+    case NB_VDB_ODD_INF: grids.push_back(fog("density", INFINITY)); break;
+    case NB_VDB_ODD_TWO_FLOATS:
+        grids.push_back(fog("smoke", 0.5f));
+        grids.push_back(fog("heat", 0.25f));
+        break;
+    default: { // NB_VDB_ODD_NAMED: a float grid named smoke beside an int grid: smoke is taken
+        openvdb::Int32Grid::Ptr g = openvdb::Int32Grid::create(0);
+        g->setName("labels");
+        grids.push_back(g);
+        grids.push_back(fog("smoke", 0.5f));
+    }
+    }
+    openvdb::io::File file(path);
+    file.write(grids);
+    file.close();
+}
+
+} // namespace
+
+extern "C" nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err)
+{
+    try {
+        write_odd(path, what);
+        return NB_OK;
+    } catch (const std::exception &e) {
+        return fail(err, NB_ERR_IO, std::string(path) + ": " + e.what());
+    }
+}
+
+extern "C" nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out,
+                                 nb_err *err)
+{
+    std::memset(out, 0, sizeof *out);
+    try {
+        return read_file(path, rq, out, err);
+    } catch (const std::exception &e) {
+        std::free(out->data);
+        out->data = nullptr;
+        return fail(err, NB_ERR_FORMAT, std::string(path) + ": cannot read: " + e.what());
+    } catch (...) {
+        std::free(out->data);
+        out->data = nullptr;
+        return fail(err, NB_ERR_FORMAT, std::string(path) + ": cannot read: unknown error");
+    }
+}
+
+extern "C" nb_status nb_vdb_write(const char *tmp, const char *path, const char *name,
+                                  const int n[3], const float *data, const double bmin[3],
+                                  const double bmax[3], nb_err *err)
+{
+    try {
+        return write_file(tmp, path, name, n, data, bmin, bmax, err);
+    } catch (const std::exception &e) {
+        return fail(err, NB_ERR_IO, std::string(path) + ": cannot write: " + e.what());
+    } catch (...) {
+        return fail(err, NB_ERR_IO, std::string(path) + ": cannot write: unknown error");
+    }
+}

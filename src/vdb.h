@@ -1,0 +1,65 @@
+/* vdb.h: what the VDB front (vdb.c) shares with the OpenVDB module
+ * (vdb.cpp), which vdb.c loads with dlopen on the first VDB file. */
+#ifndef NB_VDB_H
+#define NB_VDB_H
+
+#include <stdint.h>
+
+#include "nimbus.h"
+#include "nimbus_test.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Zeroed bytes after a grid (internal.h's NB_GRID_PAD: the SIMD fetch
+ * reads texel pairs). */
+#define NB_VDB_PAD 8
+
+/* What a read asks for (nb_volume_request's, checked by vdb.c). */
+typedef struct nb_vdb_request {
+    const char *grid;      /* NULL: "density", else the only float grid */
+    double density_scale;  /* every value times this                     */
+    int downsample;        /* K: the mean of K^3 voxels (1: as it is)    */
+    double max_bytes;      /* refuse (NB_ERR_NOMEM, data NULL) past this  */
+} nb_vdb_request;
+
+/* What a read gives: the active bounding box, densified. */
+typedef struct nb_vdb_grid {
+    int n[3];              /* texels after downsampling, x fastest        */
+    long long full[3];     /* the active box's voxels before              */
+    double bmin[3], bmax[3]; /* the box, world units (the voxels' cells)  */
+    float *data;           /* malloc'd, n[0] n[1] n[2] values + pad; NULL
+                              when refused for its size                   */
+    float vmin, vmax;      /* after the scale                             */
+    long long active;      /* active voxels in the file's grid            */
+    char grid[128];        /* the grid read                               */
+} nb_vdb_grid;
+
+/* The bytes a float grid of n texels needs in nimbus: level 0, its mip
+ * levels (1/7 more), the mask of texels near density (2 bytes while it
+ * is built) and a light volume or ambient occlusion grid (4). */
+static inline double nb_vdb_bytes_needed(const int n[3])
+{
+    return (double)n[0] * n[1] * n[2] * (4.0 + 4.0 / 7.0 + 2.0 + 4.0);
+}
+
+typedef nb_status (*nb_vdb_read_fn)(const char *path, const nb_vdb_request *rq,
+                                    nb_vdb_grid *out, nb_err *err);
+/* Writes a float grid named `name` of n texels over the box to tmp
+ * (messages name path); zeros are the background, not stored. */
+typedef nb_status (*nb_vdb_write_fn)(const char *tmp, const char *path, const char *name,
+                                     const int n[3], const float *data, const double bmin[3],
+                                     const double bmax[3], nb_err *err);
+
+nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out,
+                      nb_err *err);
+typedef nb_status (*nb_vdb_odd_fn)(const char *path, int what, nb_err *err);
+nb_status nb_vdb_write(const char *tmp, const char *path, const char *name, const int n[3],
+                       const float *data, const double bmin[3], const double bmax[3],
+                       nb_err *err);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

@@ -1,0 +1,282 @@
+/* test_vdb.c: OpenVDB files.  A grid written as a VDB reads back as the
+ * same grid (box, sizes, every texel); it renders the NRRD's image; odd and
+ * broken files are refused with one clear message and nothing loaded; the
+ * memory limit says the size and the downsample that fits; NRRD to NRRD
+ * converts types.  Skipped when the build has no OpenVDB. */
+#define _GNU_SOURCE
+#include <unistd.h>
+
+#include "ktest.h"
+#include "nimbus_test.h"
+
+static const char *path_in(const char *name)
+{
+    static char p[4][512];
+    static int k;
+    char *s = p[k++ % 4];
+    snprintf(s, sizeof p[0], "%s/%s", test_dir(), name);
+    return s;
+}
+
+/* A random 8-bit grid with zero margins, in an off-centre box. */
+static nb_volume *grid8(void)
+{
+    enum { NX = 21, NY = 13, NZ = 17 };
+    static uint8_t t[NX * NY * NZ];
+    unsigned s = 99;
+    for (int z = 0; z < NZ; z++)
+        for (int y = 0; y < NY; y++)
+            for (int x = 0; x < NX; x++) {
+                s = s * 1664525u + 1013904223u;
+                int inside = x > 2 && x < NX - 3 && y > 1 && y < NY - 2 && z > 2 && z < NZ - 2;
+                t[(z * NY + y) * NX + x] = inside ? (uint8_t)(s >> 24) : 0;
+            }
+    const double lo[3] = { -1.3, -0.4, 0.25 }, hi[3] = { 0.8, 0.9, 2.0 };
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_create(NX, NY, NZ, NB_U8, t, lo, hi, "grid8", &v, &err) == NB_OK, "%s",
+          err.msg);
+    return v;
+}
+
+static int have_vdb(void)
+{
+    nb_err err;
+    if (nb_vdb_write_odd(path_in("probe.vdb"), NB_VDB_ODD_NAMED, &err) == NB_ERR_UNSUPPORTED) {
+        printf("skipped: %s\n", err.msg);
+        check_skipped = 1;
+        return 0;
+    }
+    return 1;
+}
+
+/* Every texel of a and b, as densities, and their boxes. */
+static void same_grid(const nb_volume *a, const nb_volume *b, double tol, const char *what)
+{
+    nb_volume_info ia, ib;
+    nb_volume_get_info(a, &ia);
+    nb_volume_get_info(b, &ib);
+    CHECK(ia.nx == ib.nx && ia.ny == ib.ny && ia.nz == ib.nz, "%s: %dx%dx%d against %dx%dx%d",
+          what, ia.nx, ia.ny, ia.nz, ib.nx, ib.ny, ib.nz);
+    for (int c = 0; c < 3; c++) {
+        CHECK_NEAR(ib.bbox_min[c], ia.bbox_min[c], 1e-12, "%s: box min %d", what, c);
+        CHECK_NEAR(ib.bbox_max[c], ia.bbox_max[c], 1e-12, "%s: box max %d", what, c);
+    }
+    if (ia.nx != ib.nx || ia.ny != ib.ny || ia.nz != ib.nz)
+        return;
+    double worst = 0;
+    for (int k = 0; k < ia.nz; k++)
+        for (int j = 0; j < ia.ny; j++)
+            for (int i = 0; i < ia.nx; i++)
+                worst = fmax(worst, fabs(nb_volume_texel(a, 0, i, j, k) - nb_volume_texel(b, 0, i, j, k)));
+    CHECK(worst <= tol, "%s: a texel differs by %g", what, worst);
+}
+
+static void a_grid_reads_back_the_same(void)
+{
+    if (!have_vdb())
+        return;
+    nb_volume *v = grid8(), *w = NULL, *x = NULL;
+    nb_err err;
+    CHECK(nb_volume_save(v, path_in("g.vdb"), NB_F32, &err) == NB_OK, "%s", err.msg);
+    CHECK(nb_volume_open(path_in("g.vdb"), &w, &err) == NB_OK, "%s", err.msg);
+    if (w)
+        same_grid(v, w, 6e-8, "NRRD grid to VDB"); /* t / 255 in float: within its rounding */
+    /* and back to an 8-bit NRRD: the very bytes */
+    CHECK(w && nb_volume_save(w, path_in("g.nhdr"), NB_U8, &err) == NB_OK, "%s", err.msg);
+    CHECK(nb_volume_open(path_in("g.nhdr"), &x, &err) == NB_OK, "%s", err.msg);
+    if (x) {
+        same_grid(v, x, 0, "VDB to 8-bit NRRD");
+        nb_volume_info xi;
+        nb_volume_get_info(x, &xi);
+        CHECK(xi.type == NB_U8, "the NRRD is not 8-bit");
+    }
+    /* NRRD to float NRRD */
+    nb_volume *f = NULL;
+    CHECK(nb_volume_save(v, path_in("f.nhdr"), NB_F32, &err) == NB_OK &&
+          nb_volume_open(path_in("f.nhdr"), &f, &err) == NB_OK, "%s", err.msg);
+    if (f)
+        same_grid(v, f, 6e-8, "8-bit NRRD to float NRRD");
+    nb_volume_destroy(f);
+    nb_volume_destroy(x);
+    nb_volume_destroy(w);
+    nb_volume_destroy(v);
+}
+
+/* Its VDB renders the NRRD's image, every stage, within float rounding. */
+static void a_vdb_renders_the_nrrd_image(void)
+{
+    if (!have_vdb())
+        return;
+    nb_volume *v = grid8(), *w = NULL;
+    nb_err err;
+    CHECK(nb_volume_save(v, path_in("r.vdb"), NB_F32, &err) == NB_OK &&
+          nb_volume_open(path_in("r.vdb"), &w, &err) == NB_OK, "%s", err.msg);
+    for (int mode = 1; w && mode <= 7; mode++) {
+        nb_scene s = test_scene(v, mode, 64);
+        s.width = 48, s.height = 36;
+        nb_scene t = s;
+        t.volume = w;
+        float *a = render_image(&s, NULL, 2, 16), *b = render_image(&t, NULL, 2, 16);
+        double mean;
+        double d = a && b ? max_diff(a, b, (size_t)48 * 36 * 4, &mean) : INFINITY;
+        printf("  stage %d: VDB against NRRD, max difference %.3g\n", mode, d);
+        CHECK(d <= 1e-6, "stage %d: the VDB's image differs by %g", mode, d);
+        free(a);
+        free(b);
+    }
+    nb_volume_destroy(w);
+    nb_volume_destroy(v);
+}
+
+/* Each odd file: one line naming the file and the fault, nothing loaded. */
+static void odd_files_are_refused(void)
+{
+    if (!have_vdb())
+        return;
+    static const struct {
+        int what;
+        const char *want;
+    } rows[] = {
+        { NB_VDB_ODD_NO_FLOAT, "no float grid" },   { NB_VDB_ODD_EMPTY, "empty" },
+        { NB_VDB_ODD_ROTATED, "rotated or sheared" }, { NB_VDB_ODD_NAN, "must be finite" },
+        { NB_VDB_ODD_NEGATIVE, "must be finite and >= 0" }, { NB_VDB_ODD_INF, "must be finite" },
+        { NB_VDB_ODD_TWO_FLOATS, "--grid" },
+    };
+    nb_err err;
+    for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
+        const char *p = path_in("odd.vdb");
+        CHECK(nb_vdb_write_odd(p, rows[i].what, &err) == NB_OK, "%s", err.msg);
+        nb_volume *v = NULL;
+        err.msg[0] = '\0';
+        nb_status s = nb_volume_open(p, &v, &err);
+        CHECK(s != NB_OK && !v && strstr(err.msg, rows[i].want) && strstr(err.msg, "odd.vdb") &&
+                  !strchr(err.msg, '\n'),
+              "case %d: status %d, '%s', want '%s'", rows[i].what, s, err.msg, rows[i].want);
+        nb_volume_destroy(v);
+    }
+    /* a float grid picked by name, or the only one; a missing name lists them */
+    const char *p = path_in("named.vdb");
+    CHECK(nb_vdb_write_odd(p, NB_VDB_ODD_NAMED, &err) == NB_OK, "%s", err.msg);
+    nb_volume *v = NULL;
+    CHECK(nb_volume_open(p, &v, &err) == NB_OK, "the only float grid: %s", err.msg);
+    nb_volume_destroy(v);
+    v = NULL;
+    nb_volume_request rq = { .grid = "fog" };
+    CHECK(nb_volume_open_ex(p, &rq, &v, &err) != NB_OK && !v && strstr(err.msg, "smoke") &&
+              strstr(err.msg, "labels"), "a missing grid: %s", err.msg);
+    CHECK(nb_vdb_write_odd(p, NB_VDB_ODD_TWO_FLOATS, &err) == NB_OK, "%s", err.msg);
+    rq.grid = "heat";
+    CHECK(nb_volume_open_ex(p, &rq, &v, &err) == NB_OK, "--grid heat: %s", err.msg);
+    nb_volume_info vi;
+    if (v) {
+        nb_volume_get_info(v, &vi);
+        CHECK(vi.vmax == 0.25, "heat's values: %g", vi.vmax);
+    }
+    nb_volume_destroy(v);
+    /* truncated at every length up to the whole: refused or the whole grid */
+    nb_volume *g = grid8();
+    CHECK(nb_volume_save(g, path_in("t.vdb"), NB_F32, &err) == NB_OK, "%s", err.msg);
+    FILE *f = fopen(path_in("t.vdb"), "rb");
+    static char bytes[1 << 16];
+    size_t n = f ? fread(bytes, 1, sizeof bytes, f) : 0;
+    if (f)
+        fclose(f);
+    for (size_t cut = 0; cut < n; cut += cut < 64 ? 1 : 97) {
+        f = fopen(path_in("cut.vdb"), "wb");
+        fwrite(bytes, 1, cut, f);
+        fclose(f);
+        v = NULL;
+        err.msg[0] = '\0';
+        nb_status s = nb_volume_open(path_in("cut.vdb"), &v, &err);
+        if (v) printf("  cut at %zu of %zu loaded\n", cut, n);
+        CHECK(s != NB_OK ? !v && err.msg[0] : v != NULL, "cut at %zu: status %d, '%s'", cut, s,
+              err.msg);
+        if (v)
+            same_grid(g, v, 6e-8, "a cut file that loaded");
+        nb_volume_destroy(v);
+    }
+    nb_volume_destroy(g);
+}
+
+/* Past the memory limit: the size needed and the downsample that fits;
+ * with it, the K^3 means. */
+static void the_memory_limit_names_the_way_out(void)
+{
+    if (!have_vdb())
+        return;
+    nb_volume *g = grid8(), *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_save(g, path_in("m.vdb"), NB_F32, &err) == NB_OK, "%s", err.msg);
+    nb_volume_request rq = { .max_bytes = 21 * 13 * 17 * 10.6 / 4 };
+    CHECK(nb_volume_open_ex(path_in("m.vdb"), &rq, &v, &err) == NB_ERR_NOMEM && !v &&
+              strstr(err.msg, "21 x 13 x 17") && strstr(err.msg, "--downsample 2"),
+          "over the limit: %s", err.msg);
+    rq.downsample = 2;
+    CHECK(nb_volume_open_ex(path_in("m.vdb"), &rq, &v, &err) == NB_OK, "%s", err.msg);
+    if (v) {
+        nb_volume_info vi;
+        nb_volume_get_info(v, &vi);
+        CHECK(vi.nx == 11 && vi.ny == 7 && vi.nz == 9, "downsampled to %dx%dx%d", vi.nx, vi.ny, vi.nz);
+        double sum = 0;
+        for (int k = 0; k < 2; k++)
+            for (int j = 0; j < 2; j++)
+                for (int i = 0; i < 2; i++)
+                    sum += nb_volume_texel(g, 0, 8 + i, 4 + j, 6 + k);
+        CHECK_NEAR(nb_volume_texel(v, 0, 4, 2, 3), sum / 8, 1e-6, "a 2^3 mean");
+        CHECK_NEAR(vi.bbox_max[0] - vi.bbox_min[0], 22 * 2.1 / 21, 1e-12, "the box spans 22 voxels");
+    }
+    nb_volume_destroy(v);
+    v = NULL;
+    rq = (nb_volume_request){ .density_scale = 4 };
+    CHECK(nb_volume_open_ex(path_in("m.vdb"), &rq, &v, &err) == NB_OK, "%s", err.msg);
+    if (v)
+        CHECK_NEAR(nb_volume_texel(v, 0, 10, 6, 8), 4 * nb_volume_texel(g, 0, 10, 6, 8), 1e-6,
+                   "--density-scale 4");
+    nb_volume_destroy(v);
+    nb_volume_destroy(g);
+}
+
+/* The practice's data sets as VDB files: the same grids, and stage 6 at
+ * 640 x 480 within 1e-6 of the NRRD's image (the issue's check). */
+static void data_set_as_vdb(const char *name, const nb_volume *v)
+{
+    char p[600];
+    snprintf(p, sizeof p, "%s/%s.vdb", test_dir(), name);
+    nb_volume *w = NULL;
+    nb_err err;
+    double t0 = nb_clock_ms();
+    CHECK(nb_volume_save(v, p, NB_F32, &err) == NB_OK, "%s", err.msg);
+    double t1 = nb_clock_ms();
+    CHECK(nb_volume_open(p, &w, &err) == NB_OK, "%s", err.msg);
+    double t2 = nb_clock_ms();
+    if (!w)
+        return;
+    same_grid(v, w, 6e-8, name);
+    nb_scene s = test_scene(v, 6, 64);
+    nb_scene t = s;
+    t.volume = w;
+    float *a = render_image(&s, NULL, 2, 32), *b = render_image(&t, NULL, 2, 32);
+    double mean = 0, d = a && b ? max_diff(a, b, (size_t)s.width * s.height * 4, &mean) : INFINITY;
+    printf("  %s: written in %.0f ms, read in %.0f ms; stage 6 %dx%d: max difference %.3g, "
+           "mean %.3g\n", name, t1 - t0, t2 - t1, s.width, s.height, d, mean);
+    CHECK(d <= 1e-6, "%s: stage 6 differs by %g", name, d);
+    free(a);
+    free(b);
+    nb_volume_destroy(w);
+}
+
+static void data_sets_as_vdb(void)
+{
+    if (have_vdb())
+        each_data_set(data_set_as_vdb);
+}
+
+static const nb_case cases[] = {
+    { "data_sets_as_vdb", data_sets_as_vdb },
+    { "a_grid_reads_back_the_same", a_grid_reads_back_the_same },
+    { "a_vdb_renders_the_nrrd_image", a_vdb_renders_the_nrrd_image },
+    { "odd_files_are_refused", odd_files_are_refused },
+    { "the_memory_limit_names_the_way_out", the_memory_limit_names_the_way_out },
+};
+NB_TEST_MAIN(cases)
