@@ -110,7 +110,7 @@ if ! "$nimbus" render --help >help.txt; then echo "FAIL: --help exit code"; fail
 for opt in mode steps light-steps absorption scattering light-color ambient background shadow-lod \
            composite width height distance pitch yaw fov light-time light-dir volume kernel \
            threads tile output quiet help trace cost-map light min-transmittance \
-           ambient-occlusion max-seconds; do
+           ambient-occlusion max-seconds grid density-scale downsample max-memory; do
     grep -q -- "--$opt" help.txt || { echo "FAIL: --help does not mention --$opt"; fails=$((fails + 1)); }
 done
 grep -q -- "--timings" help.txt || { echo "FAIL: --help does not mention --timings"; fails=$((fails + 1)); }
