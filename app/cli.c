@@ -760,10 +760,12 @@ int nb_cli_load_volume(const char *spec, const nb_volume_request *rq, nb_volume 
 {
     nb_err err;
     nb_status s;
-    if (!strcmp(spec, "procedural")) {
+    int size = 128;
+    char tail;
+    if (!strcmp(spec, "procedural") || sscanf(spec, "procedural:%d%c", &size, &tail) == 1) {
         s = rq && (rq->grid || rq->downsample > 1 || rq->density_scale > 0)
                 ? nb_fail_msg(&err, "--grid, --density-scale and --downsample are for VDB files")
-                : nb_volume_procedural(out, &err);
+                : nb_volume_procedural_sized(size, out, &err);
     } else if (strchr(spec, '/') || strchr(spec, '.')) {
         s = nb_volume_open_ex(spec, rq, out, &err);
     } else {

@@ -146,6 +146,10 @@ nb_status nb_volume_create(int nx, int ny, int nz, nb_voxel_type type, const voi
 
 /* The built-in procedural cloud: deterministic, needs no data file. */
 nb_status nb_volume_procedural(nb_volume **out, nb_err *err);
+/* The same cloud at size x size/2 x size texels (size even, 2..2048) over
+ * the same box: nb_volume_procedural is size 128.  ("procedural:SIZE" on
+ * the command line.) */
+nb_status nb_volume_procedural_sized(int size, nb_volume **out, nb_err *err);
 
 void nb_volume_destroy(nb_volume *v); /* accepts NULL */
 void nb_volume_get_info(const nb_volume *v, nb_volume_info *info);

@@ -8,10 +8,14 @@
 #define _POSIX_C_SOURCE 200809L
 #include <pthread.h>
 #include <stdint.h>
+#include <stdio.h>
+#include <string.h>
 #include <unistd.h>
 
 #include "internal.h"
 
+/* The default grid; nb_volume_procedural_sized makes others of the same
+ * shape (x and z = 2 y) over the same box. */
 enum { PX = 128, PY = 64, PZ = 128 };
 
 static uint32_t hash3(int x, int y, int z, uint32_t seed)
@@ -143,25 +147,18 @@ enum { NBLOBS = sizeof blobs / sizeof blobs[0] };
  * centre: ((x - cx) / rx)^2 and so on.  The texel's r2 is then the same sum,
  * in the same order, as computing them in place. */
 typedef struct blob_axes {
-    double dx2[NBLOBS][PX], dy2[NBLOBS][PY], dz2[NBLOBS][PZ];
+    int n[3];                  /* the grid's size                       */
+    double *d2[3];             /* d2[a][b * n[a] + i]: blob b, axis a    */
 } blob_axes;
 
 static void blob_axes_setup(blob_axes *ax)
 {
-    for (int b = 0; b < NBLOBS; b++) {
-        for (int i = 0; i < PX; i++) {
-            double d = ((i + 0.5) * 2 / PX - 1 - blobs[b][0]) / blobs[b][3];
-            ax->dx2[b][i] = d * d;
-        }
-        for (int j = 0; j < PY; j++) {
-            double d = ((j + 0.5) * 2 / PY - 1 - blobs[b][1]) / blobs[b][4];
-            ax->dy2[b][j] = d * d;
-        }
-        for (int k = 0; k < PZ; k++) {
-            double d = ((k + 0.5) * 2 / PZ - 1 - blobs[b][2]) / blobs[b][5];
-            ax->dz2[b][k] = d * d;
-        }
-    }
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < NBLOBS; b++)
+            for (int i = 0; i < ax->n[a]; i++) {
+                double d = ((i + 0.5) * 2 / ax->n[a] - 1 - blobs[b][a]) / blobs[b][3 + a];
+                ax->d2[a][b * ax->n[a] + i] = d * d;
+            }
 }
 
 /* 1 at a blob's centre falling to 0 at its surface; the union of blobs. */
@@ -169,7 +166,8 @@ static double shape(const blob_axes *ax, int i, int j, int k)
 {
     double best = 0;
     for (int b = 0; b < NBLOBS; b++) {
-        double r2 = ax->dx2[b][i] + ax->dy2[b][j] + ax->dz2[b][k];
+        double r2 = ax->d2[0][b * ax->n[0] + i] + ax->d2[1][b * ax->n[1] + j] +
+                    ax->d2[2][b * ax->n[2] + k];
         double v = r2 < 1 ? 1 - r2 : 0;
         best = v > best ? v : best;
     }
@@ -187,14 +185,16 @@ typedef struct slab {
 static void *make_slab(void *arg)
 {
     const slab *sl = arg;
-    const double xlo = (0 + 0.5) * 2 / PX - 1, xhi = (PX - 1 + 0.5) * 2 / PX - 1;
+    const int nx = sl->ax->n[0], ny = sl->ax->n[1], nz = sl->ax->n[2];
+    const double xlo = (0 + 0.5) * 2 / nx - 1, xhi = (nx - 1 + 0.5) * 2 / nx - 1;
     for (int k = sl->k0; k < sl->k1; k++)
-        for (int j = 0; j < PY; j++) {
-            double y = (j + 0.5) * 2 / PY - 1, z = (k + 0.5) * 2 / PZ - 1;
+        for (int j = 0; j < ny; j++) {
+            double y = (j + 0.5) * 2 / ny - 1, z = (k + 0.5) * 2 / nz - 1;
             fbm_row(sl->rows, xlo * 6 + 11, xhi * 6 + 11, y * 3 + 7, z * 6 + 3);
-            for (int i = 0; i < PX; i++) {
-                double x = (i + 0.5) * 2 / PX - 1;
-                sl->t[i + PX * (j + PY * k)] = texel(sl->rows, x * 6 + 11, shape(sl->ax, i, j, k));
+            for (int i = 0; i < nx; i++) {
+                double x = (i + 0.5) * 2 / nx - 1;
+                sl->t[i + (size_t)nx * (j + (size_t)ny * k)] =
+                    texel(sl->rows, x * 6 + 11, shape(sl->ax, i, j, k));
             }
         }
     return NULL;
@@ -207,16 +207,29 @@ enum { MAX_SLABS = 4 };
 
 nb_status nb_volume_procedural(nb_volume **out, nb_err *err)
 {
+    return nb_volume_procedural_sized(PX, out, err);
+}
+
+nb_status nb_volume_procedural_sized(int size, nb_volume **out, nb_err *err)
+{
     *out = NULL;
+    if (size < 2 || size > 2048 || size % 2)
+        return nb_fail(err, NB_ERR_ARG, "procedural cloud: size %d is not even and 2..2048",
+                       size);
+    const int PXs = size, PYs = size / 2, PZs = size;
     long cores = sysconf(_SC_NPROCESSORS_ONLN);
     int n = cores < 1 ? 1 : cores > MAX_SLABS ? MAX_SLABS : (int)cores;
-    uint8_t *t = nb_malloc((size_t)PX * PY * PZ);
+    const size_t count = (size_t)PXs * PYs * PZs;
+    uint8_t *t = nb_malloc_large(count + NB_GRID_PAD); /* the volume takes it */
     octave_row *rows = nb_malloc((size_t)n * OCTAVES * sizeof *rows);
-    blob_axes *ax = nb_malloc(sizeof *ax);
-    if (!t || !rows || !ax) {
+    blob_axes axes = { { PXs, PYs, PZs }, { NULL, NULL, NULL } }, *ax = &axes;
+    for (int a = 0; a < 3; a++)
+        ax->d2[a] = nb_malloc((size_t)NBLOBS * ax->n[a] * sizeof *ax->d2[a]);
+    if (!t || !rows || !ax->d2[0] || !ax->d2[1] || !ax->d2[2]) {
         nb_free(t);
         nb_free(rows);
-        nb_free(ax);
+        for (int a = 0; a < 3; a++)
+            nb_free(ax->d2[a]);
         return nb_fail(err, NB_ERR_NOMEM, "procedural cloud: out of memory");
     }
     slab sl[MAX_SLABS];
@@ -224,7 +237,7 @@ nb_status nb_volume_procedural(nb_volume **out, nb_err *err)
     int started[MAX_SLABS] = { 0 };
     blob_axes_setup(ax);
     for (int i = 0; i < n; i++) {
-        sl[i] = (slab){ t, rows + (size_t)i * OCTAVES, ax, PZ * i / n, PZ * (i + 1) / n };
+        sl[i] = (slab){ t, rows + (size_t)i * OCTAVES, ax, PZs * i / n, PZs * (i + 1) / n };
         started[i] = i > 0 && pthread_create(&tid[i], NULL, make_slab, &sl[i]) == 0;
     }
     for (int i = 0; i < n; i++)
@@ -234,10 +247,13 @@ nb_status nb_volume_procedural(nb_volume **out, nb_err *err)
         if (started[i])
             pthread_join(tid[i], NULL);
     nb_free(rows);
-    nb_free(ax);
-    const double bmax[3] = { PX / 100.0, PY / 100.0, PZ / 100.0 };
+    for (int a = 0; a < 3; a++)
+        nb_free(ax->d2[a]);
+    const double bmax[3] = { PX / 100.0, PY / 100.0, PZ / 100.0 }; /* the box of any size */
     const double bmin[3] = { -bmax[0], -bmax[1], -bmax[2] };
-    nb_status s = nb_volume_create(PX, PY, PZ, NB_U8, t, bmin, bmax, "procedural", out, err);
-    nb_free(t);
-    return s;
+    char name[32] = "procedural";
+    if (size != PX)
+        snprintf(name, sizeof name, "procedural:%d", size);
+    memset(t + count, 0, NB_GRID_PAD);
+    return nb_volume_wrap(PXs, PYs, PZs, NB_U8, t, bmin, bmax, name, out, err);
 }
