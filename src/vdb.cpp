@@ -82,9 +82,62 @@ openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *wa
     return nullptr;
 }
 
-// The file's grids, read from its bytes in memory: a stream that ran out
-// (a truncated file) is refused.  OpenVDB's own file reader does not check
-// every read: a file 2 bytes short loaded, with garbage in its last leaves.
+// A file's bytes as a stream that, past its end, gives zeros (up to 1 MiB,
+// then the end) and remembers it did.  OpenVDB does not check every read:
+// past the end of a truncated file its numbers were whatever the memory
+// held (a file 2 bytes short loaded with garbage up to 1e20, and a chunk
+// size read from nowhere asked for 140 TB).  Zeros make those reads
+// harmless; the overrun refuses the file.
+class bytes_buf : public std::streambuf {
+public:
+    explicit bytes_buf(std::string &b) : bytes_(b)
+    {
+        setg(bytes_.data(), bytes_.data(), bytes_.data() + bytes_.size());
+    }
+    bool overran() const { return overran_; }
+
+protected:
+    int_type underflow() override
+    {
+        if (gptr() < egptr())
+            return traits_type::to_int_type(*gptr());
+        if (zeros_ >= (1u << 20))
+            return traits_type::eof();
+        overran_ = true;
+        zeros_ += sizeof zero_;
+        setg(zero_, zero_, zero_ + sizeof zero_);
+        return 0;
+    }
+    pos_type seekoff(off_type off, std::ios_base::seekdir dir, std::ios_base::openmode) override
+    {
+        off_type at = dir == std::ios_base::beg ? off
+                    : dir == std::ios_base::end ? (off_type)bytes_.size() + off
+                                                : position() + off;
+        return seekpos(at, std::ios_base::in);
+    }
+    pos_type seekpos(pos_type at, std::ios_base::openmode) override
+    {
+        if (at < 0 || at > (off_type)bytes_.size()) {
+            overran_ = true;
+            return pos_type(off_type(-1));
+        }
+        setg(bytes_.data(), bytes_.data() + (off_type)at, bytes_.data() + bytes_.size());
+        return at;
+    }
+
+private:
+    off_type position() const
+    {
+        return eback() == zero_ ? (off_type)bytes_.size() : (off_type)(gptr() - eback());
+    }
+    std::string &bytes_;
+    char zero_[4096] = {};
+    size_t zeros_ = 0;
+    bool overran_ = false;
+};
+
+// The file's grids, read from its bytes in memory: a file that runs out
+// (truncated) is refused.
 openvdb::GridPtrVecPtr read_grids(const std::string &path)
 {
     std::FILE *f = std::fopen(path.c_str(), "rb");
@@ -98,7 +151,8 @@ openvdb::GridPtrVecPtr read_grids(const std::string &path)
     std::fclose(f);
     if (bad)
         throw std::runtime_error("read error");
-    std::istringstream in(bytes, std::ios_base::in | std::ios_base::binary);
+    bytes_buf mem(bytes);
+    std::istream in(&mem);
     // OpenVDB warns about damaged files on std::cerr; the status says it
     std::ostringstream quiet;
     struct restore {
@@ -107,7 +161,7 @@ openvdb::GridPtrVecPtr read_grids(const std::string &path)
     } keep{ std::cerr.rdbuf(quiet.rdbuf()) };
     openvdb::io::Stream stream(in, false);
     openvdb::GridPtrVecPtr grids = stream.getGrids();
-    if (!in.good() || !grids)
+    if (mem.overran() || !in.good() || !grids)
         throw std::runtime_error("the file is truncated or damaged");
     return grids;
 }

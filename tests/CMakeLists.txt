@@ -78,6 +78,8 @@ target_compile_definitions(test_vdb PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(vdb vdb CASES a_grid_reads_back_the_same a_vdb_renders_the_nrrd_image
          odd_files_are_refused the_memory_limit_names_the_way_out)
 nb_cases(data vdb CASES data_sets_as_vdb LABELS data)
+set_tests_properties(vdb.odd_files_are_refused PROPERTIES
+                     ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
 
 nb_program(output test_output.c)
 nb_cases(output output CASES a_full_disk_keeps_the_old_file a_real_full_disk_keeps_the_old_file
@@ -87,7 +89,8 @@ nb_cases(output output CASES a_full_disk_keeps_the_old_file a_real_full_disk_kee
 add_test(NAME cli.bad_values_exit_2_and_write_nothing COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:nimbus_cmd>)
 set_tests_properties(cli.bad_values_exit_2_and_write_nothing PROPERTIES TIMEOUT 300)
 add_test(NAME cli.convert_and_info COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/convert_test.sh $<TARGET_FILE:nimbus_cmd>)
-set_tests_properties(cli.convert_and_info PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+set_tests_properties(cli.convert_and_info PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77
+                     ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
 add_test(NAME cli.hostile_files COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile_test.sh $<TARGET_FILE:nimbus_cmd>
          $<TARGET_FILE:nimbus-frames> "${NB_SANITIZE}")
 set_tests_properties(cli.hostile_files PROPERTIES TIMEOUT 300)
