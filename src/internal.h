@@ -13,6 +13,13 @@
 nb_status nb_fail(nb_err *err, nb_status s, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
 
+/* nb_volume_wrap, level 0's occupancy marked from `boxes` (nboxes of
+ * lo[3], hi[3] texel boxes that hold every non-zero texel: a VDB's leaves
+ * and tiles) instead of from the texels. */
+nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void *data,
+                               const double bmin[3], const double bmax[3], const char *name,
+                               const int *boxes, long nboxes, nb_volume **out, nb_err *err);
+
 /* The readers and writers nb_volume_open_ex and nb_volume_save choose
  * from (nrrd.c, vdb.c); a reader takes a file whose first bytes `head`
  * (n of them) it knows. */

@@ -113,9 +113,14 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
     s = nb_grid_check_densities(g.data, count, g.n, name, err);
     if (s != NB_OK) {
         free(g.data);
+        free(g.boxes);
         return s;
     }
-    return nb_volume_wrap(g.n[0], g.n[1], g.n[2], NB_F32, g.data, g.bmin, g.bmax, name, out, err);
+    /* the occupancy map from the grid's own leaves and tiles */
+    s = nb_volume_wrap_boxes(g.n[0], g.n[1], g.n[2], NB_F32, g.data, g.bmin, g.bmax, name, g.boxes,
+                             g.nboxes, out, err);
+    free(g.boxes);
+    return s;
 }
 
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err)

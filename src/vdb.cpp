@@ -242,6 +242,41 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
                     data[(size_t)((z * n[1] + y) * n[0] + x)] = (float)(sum * w);
                 }
     }
+    // The grid's own occupancy: its leaves with a non-zero value (active or
+    // not) and its tiles with one, as texel boxes of the dense grid.
+    if (K == 1 && grid->background() == 0.0f) {
+        std::vector<int> boxes;
+        auto add = [&](const openvdb::CoordBBox &b) {
+            openvdb::CoordBBox c = b;
+            c.intersect(bb);
+            if (c.empty())
+                return;
+            for (int a = 0; a < 3; a++)
+                boxes.push_back(c.min()[a] - (int)lo[a]);
+            for (int a = 0; a < 3; a++)
+                boxes.push_back(c.max()[a] - (int)lo[a]);
+        };
+        for (auto leaf = grid->tree().cbeginLeaf(); leaf; ++leaf) {
+            bool any = false;
+            for (openvdb::Index i = 0; i < openvdb::FloatTree::LeafNodeType::SIZE && !any; i++)
+                any = leaf->getValue(i) != 0.0f;
+            if (any)
+                add(leaf->getNodeBoundingBox());
+        }
+        auto tile = grid->tree().cbeginValueAll();
+        tile.setMaxDepth(openvdb::FloatTree::ValueAllCIter::LEAF_DEPTH - 1); // tiles, not voxels
+        for (; tile; ++tile)
+            if (*tile != 0.0f) {
+                openvdb::CoordBBox b;
+                tile.getBoundingBox(b);
+                add(b);
+            }
+        out->boxes = (int *)std::malloc((boxes.size() + 1) * sizeof(int));
+        if (out->boxes) {
+            std::memcpy(out->boxes, boxes.data(), boxes.size() * sizeof(int));
+            out->nboxes = (long)(boxes.size() / 6);
+        }
+    }
     const double scale = rq->density_scale;
     float vmin = INFINITY, vmax = -INFINITY;
     for (size_t i = 0; i < count; i++) {
@@ -354,11 +389,15 @@ extern "C" nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_
         return read_file(path, rq, out, err);
     } catch (const std::exception &e) {
         std::free(out->data);
+        std::free(out->boxes);
         out->data = nullptr;
+        out->boxes = nullptr;
         return fail(err, NB_ERR_FORMAT, std::string(path) + ": cannot read: " + e.what());
     } catch (...) {
         std::free(out->data);
+        std::free(out->boxes);
         out->data = nullptr;
+        out->boxes = nullptr;
         return fail(err, NB_ERR_FORMAT, std::string(path) + ": cannot read: unknown error");
     }
 }

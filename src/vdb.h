@@ -33,6 +33,12 @@ typedef struct nb_vdb_grid {
                               when refused for its size                   */
     float vmin, vmax;      /* after the scale                             */
     long long active;      /* active voxels in the file's grid            */
+    int *boxes;            /* malloc'd: nboxes texel boxes (lo[3], hi[3])
+                              of the leaves and tiles that hold every
+                              non-zero texel, or NULL (a downsampled grid,
+                              a non-zero background): the occupancy map
+                              comes from these                            */
+    long nboxes;
     char grid[128];        /* the grid read                               */
 } nb_vdb_grid;
 

@@ -77,7 +77,26 @@ static uint64_t *make_pack(const nb_klevel *l)
 /* The occupancy map of a level (kernel.h): a texel t is read by the fetches
  * whose lower corner is t - 1 or t on each axis (within 0 .. imax), so a
  * non-zero texel marks the bricks of those corners. */
-static uint8_t *make_occupancy(nb_klevel *l)
+/* Marks the bricks whose fetches can read a texel of the box lo..hi
+ * (inclusive): texel t is read by the lower corners t - 1 and t. */
+static void mark_texels(const nb_klevel *l, uint8_t *occ, const int nc[3], const int lo[3],
+                        const int hi[3])
+{
+    int b[3][2];
+    for (int a = 0; a < 3; a++) {
+        b[a][0] = (lo[a] > 0 ? lo[a] - 1 : 0) >> NB_OCC_SHIFT;
+        b[a][1] = (hi[a] < nc[a] ? hi[a] : nc[a] - 1) >> NB_OCC_SHIFT;
+    }
+    for (int k = b[2][0]; k <= b[2][1]; k++)
+        for (int j = b[1][0]; j <= b[1][1]; j++)
+            for (int i = b[0][0]; i <= b[0][1]; i++)
+                occ[i + (size_t)l->onb[0] * (j + (size_t)l->onb[1] * k)] = 1;
+}
+
+/* Level l's occupancy; from `boxes` (nboxes of lo[3], hi[3] texel boxes
+ * that may hold density: a VDB's leaves and tiles) when given, else from
+ * its texels. */
+static uint8_t *make_occupancy(nb_klevel *l, const int *boxes, long nboxes)
 {
     int nc[3];
     for (int a = 0; a < 3; a++) {
@@ -88,6 +107,11 @@ static uint8_t *make_occupancy(nb_klevel *l)
     uint8_t *occ = nb_calloc((size_t)l->onb[0] * l->onb[1] * l->onb[2], 1);
     if (!occ)
         return NULL;
+    if (boxes) {
+        for (long i = 0; i < nboxes; i++)
+            mark_texels(l, occ, nc, boxes + 6 * i, boxes + 6 * i + 3);
+        return occ;
+    }
     const int nx = l->n[0], ny = l->n[1], nz = l->n[2];
     for (int z = 0; z < nz; z++)
         for (int y = 0; y < ny; y++) {
@@ -113,10 +137,10 @@ static uint8_t *make_occupancy(nb_klevel *l)
     return occ;
 }
 
-static nb_status build_occupancy(nb_volume *v, nb_err *err)
+static nb_status build_occupancy(nb_volume *v, const int *boxes, long nboxes, nb_err *err)
 {
     for (int k = 0; k < v->nlevels; k++) {
-        if (!(v->occ[k] = make_occupancy(&v->lv[k])))
+        if (!(v->occ[k] = make_occupancy(&v->lv[k], k == 0 ? boxes : NULL, nboxes)))
             return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the occupancy of level %d",
                            v->info.name, k);
         v->lv[k].occ = v->occ[k];
@@ -211,6 +235,13 @@ nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
                              const double bmin[3], const double bmax[3], const char *name,
                              nb_volume **out, nb_err *err)
 {
+    return nb_volume_wrap_boxes(nx, ny, nz, type, data, bmin, bmax, name, NULL, 0, out, err);
+}
+
+nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void *data,
+                               const double bmin[3], const double bmax[3], const char *name,
+                               const int *boxes, long nboxes, nb_volume **out, nb_err *err)
+{
     *out = NULL;
     nb_volume *v = nb_calloc(1, sizeof *v);
     if (!v) {
@@ -258,7 +289,7 @@ nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
     pthread_mutex_init(&v->pack_lock, NULL);
     nb_status s = build_levels(v, err);
     if (s == NB_OK)
-        s = build_occupancy(v, err);
+        s = build_occupancy(v, boxes, nboxes, err);
     if (s != NB_OK) {
         nb_volume_destroy(v);
         return s;

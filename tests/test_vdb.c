@@ -237,6 +237,46 @@ static void the_memory_limit_names_the_way_out(void)
     nb_volume_destroy(g);
 }
 
+/* A VDB's occupancy map is its own leaves' and tiles': never emptier than
+ * the texels' (lossless: skipping on and off give the same frames, bit for
+ * bit), at most a leaf's width coarser. */
+static void the_occupancy_is_the_grids_own(void)
+{
+    if (!have_vdb())
+        return;
+    nb_volume *g = NULL, *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_procedural(&g, &err) == NB_OK, "%s", err.msg);
+    CHECK(nb_volume_save(g, path_in("o.vdb"), NB_F32, &err) == NB_OK &&
+          nb_volume_open(path_in("o.vdb"), &v, &err) == NB_OK, "%s", err.msg);
+    if (!v)
+        return;
+    nb_volume_info gi, vi;
+    nb_volume_get_info(g, &gi);
+    nb_volume_get_info(v, &vi);
+    printf("  empty bricks: %lld of %lld from the VDB's leaves, %lld from the texels\n",
+           vi.empty_bricks, vi.bricks, gi.empty_bricks);
+    CHECK(vi.bricks == gi.bricks && vi.empty_bricks <= gi.empty_bricks,
+          "the VDB's map is emptier than its texels: %lld > %lld", vi.empty_bricks, gi.empty_bricks);
+    for (int mode = 4; mode <= 6; mode++) {
+        nb_scene s = test_scene(v, mode, 200);
+        s.width = 40, s.height = 30;
+        float *a = malloc(40 * 30 * 4 * sizeof *a), *b = malloc(40 * 30 * 4 * sizeof *b);
+        for (int skip = 0; skip < 2; skip++) {
+            nb_renderer_desc d = { .threads = 2, .tile = 8, .no_skip = !skip };
+            nb_renderer *r = NULL;
+            CHECK(nb_renderer_create(&d, &r, &err) == NB_OK &&
+                      nb_render(r, &s, skip ? b : a, &err) == NB_OK, "%s", err.msg);
+            nb_renderer_destroy(r);
+        }
+        CHECK(!memcmp(a, b, 40 * 30 * 4 * sizeof *a), "stage %d: skipping changed a pixel", mode);
+        free(a);
+        free(b);
+    }
+    nb_volume_destroy(v);
+    nb_volume_destroy(g);
+}
+
 /* The practice's data sets as VDB files: the same grids, and stage 6 at
  * 640 x 480 within 1e-6 of the NRRD's image (the issue's check). */
 static void data_set_as_vdb(const char *name, const nb_volume *v)
@@ -274,6 +314,7 @@ static void data_sets_as_vdb(void)
 
 static const nb_case cases[] = {
     { "data_sets_as_vdb", data_sets_as_vdb },
+    { "the_occupancy_is_the_grids_own", the_occupancy_is_the_grids_own },
     { "a_grid_reads_back_the_same", a_grid_reads_back_the_same },
     { "a_vdb_renders_the_nrrd_image", a_vdb_renders_the_nrrd_image },
     { "odd_files_are_refused", odd_files_are_refused },
