@@ -83,7 +83,7 @@ static const char usage[] =
     "  --grid NAME          a VDB's grid (default density, else its only float grid)\n"
     "  --density-scale S    a VDB's densities times S (default 1; densities are per\n"
     "                       world unit, as sigma_a and sigma_s multiply them)\n"
-    "  --downsample K       a VDB grid as the mean of K^3 voxels (default 1)\n"
+    "  --downsample K       the volume as the mean of K^3 voxels (default 1)\n"
     "  --max-memory GIB     refuse a VDB grid that needs more, naming the downsample\n"
     "                       that fits (default: half the machine's memory)\n"
     "  --kernel K           auto (default: the widest this CPU runs), avx512, avx2,\n"
@@ -763,9 +763,14 @@ int nb_cli_load_volume(const char *spec, const nb_volume_request *rq, nb_volume 
     int size = 128;
     char tail;
     if (!strcmp(spec, "procedural") || sscanf(spec, "procedural:%d%c", &size, &tail) == 1) {
-        s = rq && (rq->grid || rq->downsample > 1 || rq->density_scale > 0)
-                ? nb_fail_msg(&err, "--grid, --density-scale and --downsample are for VDB files")
+        s = rq && (rq->grid || rq->density_scale > 0)
+                ? nb_fail_msg(&err, "--grid and --density-scale are for VDB files")
                 : nb_volume_procedural_sized(size, out, &err);
+        if (s == NB_OK && rq && rq->downsample > 1) {
+            nb_volume *full = *out;
+            s = nb_volume_downsample(full, rq->downsample, out, &err);
+            nb_volume_destroy(full);
+        }
     } else if (strchr(spec, '/') || strchr(spec, '.')) {
         s = nb_volume_open_ex(spec, rq, out, &err);
     } else {

@@ -21,7 +21,7 @@ static const char convert_usage[] =
     "  --grid NAME          IN's grid, for a VDB (default density, else its only\n"
     "                       float grid)\n"
     "  --density-scale S    IN's densities times S, for a VDB (default 1)\n"
-    "  --downsample K       IN as the mean of K^3 voxels, for a VDB\n"
+    "  --downsample K       IN as the mean of K^3 voxels (a float grid)\n"
     "  --max-memory GIB     refuse a VDB grid that needs more (default: half the\n"
     "                       machine's memory)\n"
     "  -h, --help           this text\n";

@@ -112,7 +112,7 @@ typedef struct nb_volume_request {
     const char *grid;        /* a VDB file's grid: NULL "density", else its
                                 only float grid                               */
     double density_scale;    /* a VDB's densities times this (0: 1)           */
-    int downsample;          /* K >= 2: a VDB grid as the mean of K^3 voxels  */
+    int downsample;          /* K >= 2: the grid as the mean of K^3 voxels    */
     double max_bytes;        /* refuse a VDB grid that would need more (0:
                                 half the machine's memory), saying how much
                                 and the downsample that fits                  */
@@ -121,10 +121,15 @@ typedef struct nb_volume_request {
 /* nb_volume_open with a request: the reader by the file's first bytes
  * (NRRD's "NRRD000n", OpenVDB's magic number).  A VDB file's grid is
  * densified over its active bounding box; its transform must be a scale
- * and a translation (rotated or sheared grids are refused).  The NRRD
- * reader takes no request: grid, scale and downsample are refused for it. */
+ * and a translation (rotated or sheared grids are refused).  For a NRRD,
+ * grid and scale are refused; a downsample is nb_volume_downsample's. */
 nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
                             nb_err *err);
+
+/* Level 0 as a float grid of the means of k^3 texels (texels past the
+ * grid count as 0), over the box of the blocks: what --downsample gives a
+ * NRRD or the procedural cloud (a VDB is downsampled as it is read). */
+nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_err *err);
 
 /* Writes level 0 as a file, its format by the extension: .nhdr a detached
  * NRRD header and NAME.raw beside it (type NB_U8 or NB_F32: floats

@@ -455,14 +455,58 @@ double nb_volume_texel(const nb_volume *v, int level, int i, int j, int k)
     return raw_texel(l, i + (long)l->n[0] * (j + (long)l->n[1] * k)) * l->vscale;
 }
 
-/* A NRRD takes no request. */
+nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_err *err)
+{
+    *out = NULL;
+    if (k < 1 || k > 64)
+        return nb_fail(err, NB_ERR_ARG, "%s: a downsample of %d is not 1..64", v->info.name, k);
+    const nb_klevel *l = &v->lv[0];
+    int n[3];
+    double bmin[3], bmax[3];
+    for (int a = 0; a < 3; a++) {
+        n[a] = (l->n[a] + k - 1) / k;
+        const double h = (v->info.bbox_max[a] - v->info.bbox_min[a]) / l->n[a];
+        bmin[a] = v->info.bbox_min[a];
+        bmax[a] = bmin[a] + h * k * n[a]; /* a partial last block spans k texels too */
+    }
+    const size_t count = (size_t)n[0] * n[1] * n[2];
+    float *f = nb_malloc_large(count * sizeof *f + NB_GRID_PAD);
+    if (!f)
+        return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the downsampled grid",
+                       v->info.name);
+    memset((char *)f + count * sizeof *f, 0, NB_GRID_PAD);
+    const double w = 1.0 / ((double)k * k * k);
+    for (int z = 0; z < n[2]; z++)
+        for (int y = 0; y < n[1]; y++)
+            for (int x = 0; x < n[0]; x++) {
+                double sum = 0; /* texels past the grid are 0, as past a VDB's box */
+                for (int dz = 0; dz < k && z * k + dz < l->n[2]; dz++)
+                    for (int dy = 0; dy < k && y * k + dy < l->n[1]; dy++)
+                        for (int dx = 0; dx < k && x * k + dx < l->n[0]; dx++)
+                            sum += raw_texel(l, (x * k + dx) + (long)l->n[0] *
+                                                 ((y * k + dy) + (long)l->n[1] * (z * k + dz))) *
+                                   l->vscale;
+                f[x + (size_t)n[0] * (y + (size_t)n[1] * z)] = (float)(sum * w);
+            }
+    char name[160];
+    snprintf(name, sizeof name, "%s", v->info.name);
+    return nb_volume_wrap(n[0], n[1], n[2], NB_F32, f, bmin, bmax, name, out, err);
+}
+
+/* A NRRD takes a downsample; a grid and a scale are a VDB's. */
 static nb_status nrrd_load(const char *path, const nb_volume_request *rq, nb_volume **out,
                            nb_err *err)
 {
-    if (rq && (rq->grid || rq->downsample > 1 || (rq->density_scale > 0 && rq->density_scale != 1)))
-        return nb_fail(err, NB_ERR_ARG, "%s: --grid, --density-scale and --downsample are for "
-                       "VDB files (for a NRRD, scale sigma_a and sigma_s instead)", path);
-    return nb_volume_load(path, out, err);
+    if (rq && (rq->grid || (rq->density_scale > 0 && rq->density_scale != 1)))
+        return nb_fail(err, NB_ERR_ARG, "%s: --grid and --density-scale are for VDB files (for "
+                       "a NRRD, scale sigma_a and sigma_s instead)", path);
+    nb_status s = nb_volume_load(path, out, err);
+    if (s != NB_OK || !rq || rq->downsample <= 1)
+        return s;
+    nb_volume *full = *out;
+    s = nb_volume_downsample(full, rq->downsample, out, err);
+    nb_volume_destroy(full);
+    return s;
 }
 
 /* The readers nb_volume_open chooses from, by the file's first bytes. */

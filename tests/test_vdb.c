@@ -226,6 +226,13 @@ static void the_memory_limit_names_the_way_out(void)
         CHECK_NEAR(nb_volume_texel(v, 0, 4, 2, 3), sum / 8, 1e-6, "a 2^3 mean");
         CHECK_NEAR(vi.bbox_max[0] - vi.bbox_min[0], 22 * 2.1 / 21, 1e-12, "the box spans 22 voxels");
     }
+    /* a NRRD downsampled is the same grid as its VDB downsampled */
+    nb_volume *w = NULL;
+    CHECK(nb_volume_save(g, path_in("m.nhdr"), NB_U8, &err) == NB_OK &&
+          nb_volume_open_ex(path_in("m.nhdr"), &rq, &w, &err) == NB_OK, "%s", err.msg);
+    if (v && w)
+        same_grid(v, w, 6e-8, "a NRRD and its VDB, downsampled by 2");
+    nb_volume_destroy(w);
     nb_volume_destroy(v);
     v = NULL;
     rq = (nb_volume_request){ .density_scale = 4 };
