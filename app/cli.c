@@ -446,22 +446,31 @@ static int parse_one(int o, const char *arg, nb_cli *c)
     case O_COST: return image_path("--cost-map", arg, &c->cost_map);
     case O_TIMINGS: c->timings = 1; return 0;
     case O_MAXS: return parse_real("--max-seconds", arg, 0, 1e9, &c->max_seconds);
-    case O_GRID:
-        if (!*arg)
-            return bad("--grid", arg, "a grid's name");
-        c->open.grid = arg;
-        return 0;
-    case O_DSCALE: return parse_real("--density-scale", arg, 1e-30, 1e30, &c->open.density_scale);
-    case O_DOWN: return parse_int("--downsample", arg, 1, 64, &c->open.downsample);
-    case O_MAXMEM: {
-        double gib = 0;
-        int rc = parse_real("--max-memory", arg, 1e-6, 1e6, &gib);
-        c->open.max_bytes = gib * 1024.0 * 1024.0 * 1024.0;
-        return rc;
-    }
+    case O_GRID: return nb_cli_volume_option("--grid", arg, &c->open);
+    case O_DSCALE: return nb_cli_volume_option("--density-scale", arg, &c->open);
+    case O_DOWN: return nb_cli_volume_option("--downsample", arg, &c->open);
+    case O_MAXMEM: return nb_cli_volume_option("--max-memory", arg, &c->open);
     case 'q': c->quiet = 1; return 0;
     }
     return 2;
+}
+
+int nb_cli_volume_option(const char *opt, const char *arg, nb_volume_request *rq)
+{
+    if (!strcmp(opt, "--grid")) {
+        if (!*arg)
+            return bad("--grid", arg, "a grid's name");
+        rq->grid = arg;
+        return 0;
+    }
+    if (!strcmp(opt, "--density-scale"))
+        return parse_real("--density-scale", arg, 1e-30, 1e30, &rq->density_scale);
+    if (!strcmp(opt, "--downsample"))
+        return parse_int("--downsample", arg, 1, 64, &rq->downsample);
+    double gib = 0;
+    int rc = parse_real("--max-memory", arg, 1e-6, 1e6, &gib);
+    rq->max_bytes = gib * 1024.0 * 1024.0 * 1024.0;
+    return rc;
 }
 
 /* The given values g over the defaults of their mode (5 if not given). */

@@ -67,6 +67,11 @@ void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
 /* Loads --volume's value; prints the error and returns 1 on failure. */
 int nb_cli_load_volume(const char *spec, const nb_volume_request *rq, nb_volume **out);
 
+/* One of the options of opening a volume (--grid, --density-scale,
+ * --downsample, --max-memory) into rq: render's and convert's and info's
+ * one parser of them.  0, or 2 after a one-line message. */
+int nb_cli_volume_option(const char *opt, const char *arg, nb_volume_request *rq);
+
 /* `nimbus convert` and `nimbus info` (volumes.c): exit statuses. */
 int nb_cli_convert(int argc, char **argv);
 int nb_cli_info(int argc, char **argv);

@@ -46,20 +46,6 @@ static const struct option options[] = {
     { 0, 0, 0, 0 },
 };
 
-/* A number of option opt within [lo, hi]; 2 after a message. */
-static int number(const char *prog, const char *opt, const char *s, double lo, double hi,
-                  double *out)
-{
-    char *end;
-    double v = strtod(s, &end);
-    if (!*s || *end || !(v >= lo && v <= hi)) {
-        fprintf(stderr, "nimbus %s: %s: '%s' is not a number in %g..%g\n", prog, opt, s, lo, hi);
-        return 2;
-    }
-    *out = v;
-    return 0;
-}
-
 /* The options both commands take; the rest of argv (the files) from
  * *first.  0, -1 after --help, or 2 after a message. */
 static int parse(const char *prog, const char *usage, int argc, char **argv,
@@ -69,7 +55,6 @@ static int parse(const char *prog, const char *usage, int argc, char **argv,
     optind = 1;
     opterr = 0;
     int o;
-    double x;
     while ((o = getopt_long(argc, argv, ":h", options, NULL)) != -1) {
         switch (o) {
         case 'h': fputs(usage, stdout); return -1;
@@ -80,24 +65,16 @@ static int parse(const char *prog, const char *usage, int argc, char **argv,
             }
             *type = strcmp(optarg, "uint8") ? NB_F32 : NB_U8;
             break;
-        case O_GRID: rq->grid = optarg; break;
+        case O_GRID:
         case O_DSCALE:
-            if (number(prog, "--density-scale", optarg, 1e-30, 1e30, &rq->density_scale))
-                return 2;
-            break;
         case O_DOWN:
-            if (number(prog, "--downsample", optarg, 1, 64, &x))
-                return 2;
-            if (x != (int)x) {
-                fprintf(stderr, "nimbus %s: --downsample: a whole number 1..64\n", prog);
-                return 2;
-            }
-            rq->downsample = (int)x;
-            break;
         case O_MAXMEM:
-            if (number(prog, "--max-memory", optarg, 1e-6, 1e6, &x))
+            if (nb_cli_volume_option(o == O_GRID     ? "--grid"
+                                     : o == O_DSCALE ? "--density-scale"
+                                     : o == O_DOWN   ? "--downsample"
+                                                     : "--max-memory",
+                                     optarg, rq))
                 return 2;
-            rq->max_bytes = x * 1024.0 * 1024.0 * 1024.0;
             break;
         case ':':
             fprintf(stderr, "nimbus %s: option '%s' needs a value\n", prog, argv[optind - 1]);
