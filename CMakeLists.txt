@@ -53,8 +53,10 @@ if(NB_HAVE_VIEWER)
   target_compile_definitions(nimbus_cmd PRIVATE NB_HAVE_VIEWER=1)
 endif()
 
+add_subdirectory(perf)
+add_subdirectory(mpi)
+
 include(CTest)
 if(BUILD_TESTING)
   add_subdirectory(tests)
 endif()
-add_subdirectory(perf)

@@ -114,8 +114,12 @@ static const char usage[] =
 static const char *prog = "nimbus", *help = "nimbus render --help";
 
 static void say(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static int mute; /* a shared run's other ranks: rank 0 says what all find */
+
 static void say(const char *fmt, ...)
 {
+    if (mute)
+        return;
     va_list ap;
     va_start(ap, fmt);
     fprintf(stderr, "%s: ", prog);
@@ -840,7 +844,7 @@ static int check_outputs(const nb_cli *c)
 /* A single frame's files (the image, --trace, --cost-map): each written
  * whole to its temporary, then all put in place, or none if any failed. */
 static int write_single(const nb_cli *c, nb_renderer *r, const float *rgba,
-                        const nb_render_extras *ex, int ntiles)
+                        const nb_render_extras *ex, int ntiles, const nb_cli_share *sh)
 {
     nb_err err;
     nb_output *out[3] = { NULL, NULL, NULL };
@@ -853,9 +857,12 @@ static int write_single(const nb_cli *c, nb_renderer *r, const float *rgba,
         snprintf(title, sizeof title, "mode %d %dx%d N=%d M=%d kernel %s", s->mode, s->width,
                  s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r));
         int nw = nb_renderer_threads(r);
+        if (sh)
+            snprintf(title + strlen(title), sizeof title - strlen(title), ", %d ranks",
+                     sh->ranks);
         st = nb_output_begin(c->trace, &out[1], &err);
-        if (st == NB_OK && nb_report_trace(out[1], ex->trace, ntiles, nw > 0 ? nw : 1, title,
-                                           &err) != 0)
+        if (st == NB_OK && nb_report_trace(out[1], ex->trace, sh ? sh->tile_rank : NULL, ntiles,
+                                           nw > 0 ? nw : 1, title, &err) != 0)
             st = NB_ERR_IO;
     }
     uint64_t top = 0;
@@ -1019,29 +1026,35 @@ static int cmp_ms(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
-/* Every frame of c: render, write; the summary line. */
+/* Every frame of c (of a shared run: this rank's share) rendered and
+ * written; the summary line after the others are done too. */
 static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex,
-                         int ntiles, timings *t)
+                         int ntiles, timings *t, nb_cli_share *sh)
 {
     nb_err err;
+    const int rank = sh ? sh->rank : 0, ranks = sh ? sh->ranks : 1;
     double *ms = malloc((size_t)c->frames * sizeof *ms);
     if (!ms) {
         say("out of memory\n");
-        return 1;
+        return sh ? sh->agree(sh->user, 1) : 1;
     }
     nb_progress bar;
-    nb_progress_start(&bar, c->frames > 1 ? "frames" : "rendering", !c->quiet);
+    nb_progress_start(&bar, c->frames > 1 ? "frames" : "rendering", !c->quiet && rank == 0);
     if (c->frames == 1) {
         ex->progress = nb_progress_update;
         ex->progress_user = &bar;
     }
     char path[4096];
-    int rc = 0;
+    int rc = 0, mine = 0;
     for (int i = 0; i < c->frames && !rc; i++) {
+        if (c->frames > 1 && i % ranks != rank)
+            continue; /* another rank's */
         nb_scene s;
         nb_cli_scene_at(c, i, &s);
         nb_frame_stats fs;
-        nb_status st = nb_render_ex(r, &s, rgba, ex, &err);
+        double r0 = nb_clock_ms();
+        nb_status st = sh && c->frames == 1 ? sh->render_still(sh->user, r, &s, rgba, ex, &err)
+                                            : nb_render_ex(r, &s, rgba, ex, &err);
         if (st == NB_CANCELLED) {
             if (bar.shown)
                 fputc('\n', stderr), bar.shown = 0;
@@ -1056,11 +1069,13 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
             break;
         }
         nb_renderer_stats(r, &fs);
-        t->frames += ms[i] = fs.ms;
+        /* a shared frame's time is the whole of it, not this rank's last part */
+        t->frames += ms[mine++] = sh && c->frames == 1 ? nb_clock_ms() - r0 : fs.ms;
         nb_cli_output_name(c, i, path, sizeof path);
         double w0 = nb_clock_ms();
         if (c->frames == 1) {
-            rc = write_single(c, r, rgba, ex, ntiles);
+            if (rank == 0)
+                rc = write_single(c, r, rgba, ex, ntiles, sh);
         } else if (nb_image_write(path, s.width, s.height, rgba, &err) != NB_OK) {
             say("%s\n", err.msg);
             rc = 1;
@@ -1070,17 +1085,24 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
             nb_progress_update(&bar, i + 1, c->frames);
     }
     nb_progress_end(&bar);
+    if (sh)
+        rc = sh->agree(sh->user, rc); /* and every rank's frames are written */
     const nb_scene *s = &c->scene;
-    if (!rc && !c->quiet && c->frames == 1)
-        printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms  -> %s\n",
+    if (!rc && !c->quiet && rank == 0 && c->frames == 1)
+        printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms%s  -> %s\n",
                s->mode, s->width, s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r),
-               nb_renderer_threads(r), c->tile ? c->tile : NB_TILE_DEFAULT, ms[0], c->output);
-    if (!rc && !c->quiet && c->frames > 1) {
+               nb_renderer_threads(r), c->tile ? c->tile : NB_TILE_DEFAULT, ms[0],
+               ranks > 1 ? " (all ranks)" : "", c->output);
+    if (!rc && !c->quiet && rank == 0 && c->frames > 1) {
         double secs = (nb_clock_ms() - t->start - t->volume - t->renderer) / 1e3;
-        qsort(ms, (size_t)c->frames, sizeof *ms, cmp_ms);
-        printf("%d frames  kernel %s  threads %d  %.2f s: %.1f frames/s (frame median %.1f ms, "
+        qsort(ms, (size_t)mine, sizeof *ms, cmp_ms);
+        char who[64] = "";
+        if (ranks > 1)
+            snprintf(who, sizeof who, " x %d ranks", ranks);
+        printf("%d frames  kernel %s  threads %d%s  %.2f s: %.1f frames/s (frame median %.1f ms, "
                "images included)  -> %s\n", c->frames, nb_renderer_kernel_name(r),
-               nb_renderer_threads(r), secs, c->frames / secs, ms[c->frames / 2], c->output);
+               nb_renderer_threads(r), who, secs, c->frames / secs, mine ? ms[mine / 2] : 0,
+               c->output);
     }
     free(ms);
     return rc;
@@ -1088,22 +1110,36 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
 
 int nb_cli_render(int argc, char **argv)
 {
+    return nb_cli_render_with(argc, argv, NULL);
+}
+
+int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
+{
     timings t = { .start = nb_clock_ms() };
     nb_cli c;
+    if (sh)
+        prog = sh->program;
+    mute = sh && sh->rank > 0; /* every rank finds the same faults of the options */
     int rc = nb_cli_parse(argc, argv, &c);
     if (rc)
         return rc < 0 ? 0 : rc;
-    if ((rc = check_outputs(&c)))
-        return rc;
-    nb_output_handle_signals(); /* Ctrl-C leaves no temporary behind */
+    /* a sequence's ranks write their frames, a still's rank 0 */
+    if (!sh || sh->rank == 0 || c.frames > 1)
+        rc = check_outputs(&c);
+    mute = 0;
     nb_volume *vol = NULL, *ao = NULL;
     nb_renderer *r = NULL;
     float *rgba = NULL;
     nb_render_extras ex = { 0 };
+    float *tile_cost = NULL;
+    int ntiles = 0;
     nb_err err;
+    if (rc)
+        goto agree;
+    nb_output_handle_signals(); /* Ctrl-C leaves no temporary behind */
     double t0 = nb_clock_ms();
     if ((rc = nb_cli_load_volume(c.volume, &c.open, &vol)) || (rc = nb_cli_load_ao(&c, &ao)))
-        goto done;
+        goto agree;
     c.scene.volume = vol;
     t.volume = nb_clock_ms() - t0;
     t0 = nb_clock_ms();
@@ -1112,31 +1148,38 @@ int nb_cli_render(int argc, char **argv)
     if (st != NB_OK) {
         say("%s\n", err.msg);
         rc = st == NB_ERR_ARG ? 2 : 1; /* e.g. a kernel this CPU cannot run */
-        goto done;
+        goto agree;
     }
     t.renderer = nb_clock_ms() - t0;
     rc = 1;
-    int ntiles = nb_render_tiles(r, &c.scene);
+    ntiles = nb_render_tiles(r, &c.scene);
     if (!(rgba = malloc(c.max_pixels * 4 * sizeof *rgba)) ||
         (c.trace && !(ex.trace = malloc((size_t)ntiles * sizeof *ex.trace))) ||
         (c.cost_map && !(ex.cost = malloc(c.max_pixels * sizeof *ex.cost)))) {
         say("out of memory for a %d x %d image\n", c.scene.width,
                 c.scene.height);
-        goto done;
+        goto agree;
     }
-    float *tile_cost = NULL;
-    if ((rc = check_work(&c, r, &tile_cost)))
+    rc = check_work(&c, r, &tile_cost);
+agree:
+    if (sh) {
+        int all = sh->agree(sh->user, rc);
+        if (all && !rc)
+            say("stopped: another rank failed (its message says why)\n");
+        rc = all;
+    }
+    if (rc)
         goto done;
     ex.tile_cost = c.frames == 1 ? tile_cost : NULL; /* the first frame's tiles */
     watchdog wd;
     watch_start(&wd, r, c.max_seconds);
-    rc = render_frames(&c, r, rgba, &ex, ntiles, &t);
+    rc = render_frames(&c, r, rgba, &ex, ntiles, &t, sh);
     watch_stop(&wd);
-    free(tile_cost);
     ex.tile_cost = NULL;
-    if (c.timings)
+    if (c.timings && (!sh || sh->rank == 0))
         print_timings(&t, r, c.frames);
 done:
+    free(tile_cost);
     free(ex.trace);
     free(ex.cost);
     free(rgba);

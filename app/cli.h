@@ -81,6 +81,28 @@ int nb_cli_load_ao(nb_cli *c, nb_volume **out);
 
 int nb_cli_render(int argc, char **argv);
 
+/* A run of `nimbus render` shared among processes (nimbus-mpi): every
+ * process calls nb_cli_render_with with the same arguments.  A single
+ * frame's tiles are shared by render_still, which every process calls
+ * together and which leaves the whole image in rank 0's rgba (and its
+ * extras: trace events, cost map); rank 0 writes it.  A sequence's frames
+ * go round the ranks (frame i to rank i mod ranks), each writing its own.
+ * agree is called by every process at the same points (after loading,
+ * after rendering) with its own exit status and returns the worst of all:
+ * a process that failed stops the others cleanly. */
+typedef struct nb_cli_share {
+    int rank, ranks;
+    const char *program;   /* who speaks in messages, e.g. "nimbus-mpi rank 1" */
+    nb_status (*render_still)(void *user, nb_renderer *r, const nb_scene *s, float *rgba,
+                              nb_render_extras *ex, nb_err *err);
+    int (*agree)(void *user, int rc);
+    const int *tile_rank;  /* set by render_still on rank 0: each tile's rank
+                              (--trace's process tracks), or NULL           */
+    void *user;
+} nb_cli_share;
+
+int nb_cli_render_with(int argc, char **argv, nb_cli_share *share);
+
 /* The lists perf/'s options take, e.g. "1,2,5-7", "0,0.5,1", "640x480,1280x720":
  * whole numbers >= 0 (with a-b ranges), reals >= 0, image sizes within the
  * limits.  The count, or -1 when s is empty, malformed or longer than max. */

@@ -13,25 +13,33 @@
 
 #include "report.h"
 
-int nb_report_trace(nb_output *o, const nb_tile_event *ev, int n, int workers,
-                    const char *title, nb_err *err)
+int nb_report_trace(nb_output *o, const nb_tile_event *ev, const int *proc, int n,
+                    int workers, const char *title, nb_err *err)
 {
     FILE *f = nb_output_stream(o, err);
     if (!f)
         return -1;
+    int procs = 1;
+    for (int i = 0; proc && i < n; i++)
+        procs = proc[i] >= procs ? proc[i] + 1 : procs;
     fprintf(f, "{\"displayTimeUnit\": \"ms\", \"otherData\": {\"frame\": \"%s\"},\n"
                "\"traceEvents\": [\n", title);
-    fprintf(f, "{\"name\": \"process_name\", \"ph\": \"M\", \"pid\": 1, \"tid\": 0, "
-               "\"args\": {\"name\": \"nimbus frame\"}}");
-    for (int w = 0; w < workers; w++)
-        fprintf(f, ",\n{\"name\": \"thread_name\", \"ph\": \"M\", \"pid\": 1, \"tid\": %d, "
-                   "\"args\": {\"name\": \"nb-worker-%d\"}}", w, w);
+    for (int p = 0; p < procs; p++) {
+        char name[32] = "nimbus frame";
+        if (proc)
+            snprintf(name, sizeof name, "rank %d", p);
+        fprintf(f, "%s{\"name\": \"process_name\", \"ph\": \"M\", \"pid\": %d, \"tid\": 0, "
+                   "\"args\": {\"name\": \"%s\"}}", p ? ",\n" : "", p + 1, name);
+        for (int w = 0; w < workers; w++)
+            fprintf(f, ",\n{\"name\": \"thread_name\", \"ph\": \"M\", \"pid\": %d, "
+                       "\"tid\": %d, \"args\": {\"name\": \"nb-worker-%d\"}}", p + 1, w, w);
+    }
     for (int i = 0; i < n; i++)
-        fprintf(f, ",\n{\"name\": \"tile %d\", \"cat\": \"tile\", \"ph\": \"X\", \"pid\": 1, "
+        fprintf(f, ",\n{\"name\": \"tile %d\", \"cat\": \"tile\", \"ph\": \"X\", \"pid\": %d, "
                    "\"tid\": %d, \"ts\": %.3f, \"dur\": %.3f, "
                    "\"args\": {\"x\": %d, \"y\": %d, \"w\": %d, \"h\": %d}}",
-                ev[i].tile, ev[i].worker, ev[i].start_us, ev[i].end_us - ev[i].start_us, ev[i].x,
-                ev[i].y, ev[i].w, ev[i].h);
+                ev[i].tile, (proc ? proc[i] : 0) + 1, ev[i].worker, ev[i].start_us,
+                ev[i].end_us - ev[i].start_us, ev[i].x, ev[i].y, ev[i].w, ev[i].h);
     fprintf(f, "\n]}\n");
     return 0; /* nb_output_commit finds any failed write */
 }

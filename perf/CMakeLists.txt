@@ -3,6 +3,11 @@ add_executable(nimbus-frames frames.c)
 target_link_libraries(nimbus-frames PRIVATE nb_cli)
 set_target_properties(nimbus-frames PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
-add_executable(nimbus-sweep sweep.c)
-target_link_libraries(nimbus-sweep PRIVATE nb_cli m)
+# The sweep is a library too: nimbus-mpi (mpi/) shares its points among ranks.
+add_library(nb_sweep STATIC sweep.c)
+target_include_directories(nb_sweep PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(nb_sweep PUBLIC nb_cli m)
+
+add_executable(nimbus-sweep sweep_main.c)
+target_link_libraries(nimbus-sweep PRIVATE nb_sweep)
 set_target_properties(nimbus-sweep PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})

@@ -34,6 +34,7 @@ extern char **environ;
 
 #include "cli.h"
 #include "report.h"
+#include "sweep.h"
 
 static const char usage[] =
     "usage: nimbus-sweep [options] [nimbus render's scene options]\n"
@@ -535,10 +536,18 @@ static int reference(sweep *sw, const options *o, nb_scene *rs)
     return frame(rs, "reference", sw->threads, 1, sw->ref, NULL, &fs);
 }
 
-/* 2. The sweep over N x M, then the shadow LODs at 64/16; the count. */
-static int sweep_points(sweep *sw, const options *o, point *pts)
+/* 2. The sweep over N x M, then the shadow LODs at 64/16; the count.  Of a
+ * shared sweep, this rank measures points i = rank (mod ranks) and rank 0
+ * gathers the others'. */
+static int sweep_points(sweep *sw, const options *o, point *pts, nb_sweep_share *sh)
 {
-    int np = 0;
+    typedef struct { int n, m, spp; double lod; nb_light_path light; } todo;
+    todo *t = malloc(((size_t)o->nn * o->nm * o->nspp * o->nlight + o->nl) * sizeof *t);
+    if (!t) {
+        fprintf(stderr, "nimbus-sweep: out of memory\n");
+        return sh ? (sh->agree(sh->user, 1), -1) : -1;
+    }
+    int np = 0, rc = 0;
     for (int g = 0; g < (o->mode >= 5 ? o->nlight : 1); g++)
         for (int k = 0; k < o->nspp; k++)
             for (int i = 0; i < o->nn; i++)
@@ -546,14 +555,23 @@ static int sweep_points(sweep *sw, const options *o, point *pts)
                     /* a deep shadow map's light does not depend on M: one M */
                     if (o->lights[g] == NB_LIGHT_DEEP && j > 0)
                         continue;
-                    if (measure(sw, o->ns[i], o->mode >= 5 ? o->ms[j] : 16, 0, o->spps[k],
-                                o->mode >= 5 ? o->lights[g] : NB_LIGHT_MARCH, &pts[np++]))
-                        return -1;
+                    t[np++] = (todo){ o->ns[i], o->mode >= 5 ? o->ms[j] : 16, o->spps[k], 0,
+                                      o->mode >= 5 ? o->lights[g] : NB_LIGHT_MARCH };
                 }
-    mark_pareto(pts, np);
+    const int grid = np;
     for (int i = 0; i < o->nl && o->mode >= 5; i++)
-        if (o->lods[i] > 0 && measure(sw, 64, 16, o->lods[i], 1, NB_LIGHT_MARCH, &pts[np++]))
-            return -1;
+        if (o->lods[i] > 0)
+            t[np++] = (todo){ 64, 16, 1, o->lods[i], NB_LIGHT_MARCH };
+    const int rank = sh ? sh->rank : 0, ranks = sh ? sh->ranks : 1;
+    for (int i = rank; i < np && !rc; i += ranks)
+        rc = measure(sw, t[i].n, t[i].m, t[i].lod, t[i].spp, t[i].light, &pts[i]) ? 1 : 0;
+    free(t);
+    if (sh && ((rc = sh->agree(sh->user, rc)) ||
+               (rc = sh->gather(sh->user, pts, sizeof *pts, np))))
+        return -1;
+    if (rc)
+        return -1;
+    mark_pareto(pts, grid); /* the N x M points, not the LODs */
     return np;
 }
 
@@ -630,13 +648,14 @@ static int heatmap(sweep *sw, const options *o)
     return rc;
 }
 
-int main(int argc, char **argv)
+int nb_sweep_main(int argc, char **argv, nb_sweep_share *sh)
 {
     options o;
     sweep sw = { .kernel = "auto", .threads = -1, .runs = 5 };
     int rc = parse(argc, argv, &o, &sw);
     if (rc)
         return rc == 1 ? 0 : rc;
+    const int rank0 = !sh || sh->rank == 0;
     nb_output_handle_signals(); /* Ctrl-C leaves no temporary behind */
     /* --scaling renders up to 1920 x 1080 whatever --size says */
     size_t px = o.scaling ? (size_t)1920 * 1080 : (size_t)o.w * o.h;
@@ -647,34 +666,60 @@ int main(int argc, char **argv)
     rc = 1;
     if (!sw.ref || !sw.img || !pts) {
         fprintf(stderr, "nimbus-sweep: out of memory\n");
-        goto done;
+        goto agree;
     }
     if (nb_cli_load_volume(o.volume, &o.cli.open, &sw.vol) || nb_cli_load_ao(&o.cli, &ao))
-        goto done;
+        goto agree;
     sw.base = o.cli.scene;
     sw.base.volume = sw.vol;
     sw.base.width = o.w, sw.base.height = o.h;
     printf("nimbus-sweep: volume %s, stage %d, %dx%d, kernel %s\n", o.volume, o.mode, o.w, o.h,
            sw.kernel);
+    if (o.scaling && sh && sh->ranks > 1) {
+        fprintf(stderr, "nimbus-sweep: --scaling measures one process: run it without mpirun\n");
+        rc = 2;
+        goto agree;
+    }
     if (o.scaling) {
         rc = scaling(&sw);
         goto done;
     }
-    mkdir(o.out, 0777);
-    char probe[1100];
-    nb_err oerr;
-    snprintf(probe, sizeof probe, "%s/sweep.csv", o.out);
-    if (nb_output_check(probe, &oerr) != NB_OK) { /* before minutes of sweeping */
-        fprintf(stderr, "nimbus-sweep: %s\n", oerr.msg);
-        goto done;
+    rc = 0;
+    if (rank0) {
+        mkdir(o.out, 0777);
+        char probe[1100];
+        nb_err oerr;
+        snprintf(probe, sizeof probe, "%s/sweep.csv", o.out);
+        if (nb_output_check(probe, &oerr) != NB_OK) { /* before minutes of sweeping */
+            fprintf(stderr, "nimbus-sweep: %s\n", oerr.msg);
+            rc = 1;
+        }
     }
+agree:
+    if (sh && (rc = sh->agree(sh->user, rc)))
+        goto done;
+    if (rc)
+        goto done;
+    rc = 1;
     nb_scene rs;
     int np;
-    if (reference(&sw, &o, &rs) != 0 || (np = sweep_points(&sw, &o, pts)) < 0 ||
-        write_points(&o, pts, np, &rs, sw.kernel) != 0)
+    /* a shared sweep's reference is rank 0's, sent to the others */
+    int ref_rc = rank0 ? reference(&sw, &o, &rs) != 0 : 0;
+    if (sh && ((ref_rc = sh->agree(sh->user, ref_rc)) ||
+               sh->bcast(sh->user, &rs, sizeof rs) ||
+               sh->bcast(sh->user, sw.ref, (size_t)o.w * o.h * 4 * sizeof *sw.ref)))
         goto done;
-    heatmap(&sw, &o); /* a missing error image is said, not fatal */
-    rc = 0;
+    rs.volume = sw.vol, rs.ao_volume = sw.base.ao_volume;
+    if (ref_rc || (np = sweep_points(&sw, &o, pts, sh)) < 0)
+        goto done;
+    if (rank0 && write_points(&o, pts, np, &rs, sw.kernel) != 0)
+        rc = 1;
+    else if (rank0)
+        heatmap(&sw, &o), rc = 0; /* a missing error image is said, not fatal */
+    else
+        rc = 0;
+    if (sh)
+        rc = sh->agree(sh->user, rc);
 done:
     free(pts);
     free(sw.ref);

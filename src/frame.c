@@ -895,12 +895,13 @@ static void footprint(const nb_camera *cam, const double bmin[3], const double b
     }
 }
 
-static void render_tile(void *ctx, int task, int worker)
+static void render_tile(void *ctx, int job, int worker)
 {
     frame *f = ctx;
     if (atomic_load_explicit(f->cancel, memory_order_relaxed))
         return; /* the frame is dropped: its tiles are not worth rendering */
     const nb_render_extras *ex = f->ex;
+    const int task = ex && ex->tiles ? ex->tiles[job] : job;
     nb_worker *w = &f->workers[worker];
     nb_span *sp = &w->span;
     const int x0 = task % f->tiles_x * f->tile, y0 = task / f->tiles_x * f->tile;
@@ -920,6 +921,8 @@ static void render_tile(void *ctx, int task, int worker)
             }
             size_t at = (size_t)y * f->width + x;
             w->k.cost = ex && ex->cost ? ex->cost + at : NULL;
+            if (w->k.cost)
+                memset(w->k.cost, 0, (size_t)sp->n * sizeof *w->k.cost);
             march_span(f, w, x, y, f->rgba + 4 * at, f->accum ? f->accum + 4 * at : NULL);
         }
     if (!ex)
@@ -938,6 +941,14 @@ static void render_tile(void *ctx, int task, int worker)
 int nb_render_tiles(const nb_renderer *r, const nb_scene *s)
 {
     return ((s->width + r->tile - 1) / r->tile) * ((s->height + r->tile - 1) / r->tile);
+}
+
+void nb_render_tile_rect(const nb_renderer *r, const nb_scene *s, int t, int rect[4])
+{
+    const int tx = (s->width + r->tile - 1) / r->tile;
+    rect[0] = t % tx * r->tile, rect[1] = t / tx * r->tile;
+    rect[2] = rect[0] + r->tile < s->width ? rect[0] + r->tile : s->width;
+    rect[3] = rect[1] + r->tile < s->height ? rect[1] + r->tile : s->height;
 }
 
 /* The fraction of p's light ray to the box exit, sampled at 8 points,
@@ -1073,6 +1084,30 @@ static nb_status accum_ready(nb_renderer *r, const nb_scene *s, nb_err *err)
     return NB_OK;
 }
 
+/* A subset of the tiles: each in range, none twice, not accumulated. */
+static nb_status check_tiles(const nb_renderer *r, const nb_scene *s, const nb_render_extras *ex,
+                             nb_err *err)
+{
+    const int n = nb_render_tiles(r, s);
+    if (ex->accumulate)
+        return nb_fail(err, NB_ERR_ARG, "a subset of the tiles cannot be accumulated");
+    if (ex->ntiles < 0 || ex->ntiles > n)
+        return nb_fail(err, NB_ERR_ARG, "%d tiles asked for of a frame of %d", ex->ntiles, n);
+    uint8_t *seen = calloc((size_t)n, 1);
+    if (!seen)
+        return nb_fail(err, NB_ERR_NOMEM, "out of memory for the tile list");
+    nb_status st = NB_OK;
+    for (int i = 0; i < ex->ntiles && st == NB_OK; i++) {
+        const int t = ex->tiles[i];
+        if (t < 0 || t >= n)
+            st = nb_fail(err, NB_ERR_ARG, "tile %d is not one of the frame's 0..%d", t, n - 1);
+        else if (seen[t]++)
+            st = nb_fail(err, NB_ERR_ARG, "tile %d is asked for twice", t);
+    }
+    free(seen);
+    return st;
+}
+
 nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_render_extras *ex,
                        nb_err *err)
 {
@@ -1083,6 +1118,8 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
         return nb_fail(err, NB_ERR_ARG, "ambient occlusion from a grid needs its volume");
     nb_status st = nb_scene_validate(s, err);
     const int accumulate = ex && ex->accumulate;
+    if (st == NB_OK && ex && ex->tiles)
+        st = check_tiles(r, s, ex, err);
     if (st == NB_OK)
         st = update_cache(r, s, nb_scene_passes(s, ex), err);
     double light_ms = 0;
@@ -1104,7 +1141,9 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
                 .passes = accumulate ? 1 : s->spp, .first_pass = accumulate ? r->accum_passes : 0,
                 .accum = accumulate ? r->accum_sum : NULL, .accumulated = r->accum_passes + 1,
                 .workers = r->workers, .rgba = rgba, .width = s->width, .height = s->height,
-                .tile = r->tile, .ex = ex, .start_ms = start, .cancel = &r->cancel };
+                .tile = r->tile, .ex = ex,
+                .start_ms = ex && ex->clock_origin_ms ? ex->clock_origin_ms : start,
+                .cancel = &r->cancel };
     nb_camera_setup(s, &f.cam);
     f.rect[0] = f.rect[1] = 0, f.rect[2] = s->width, f.rect[3] = s->height;
     if (r->skip)
@@ -1112,15 +1151,14 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
     f.tiles_x = (s->width + r->tile - 1) / r->tile;
     f.tiles = nb_render_tiles(r, s);
     atomic_init(&f.done, 0);
-    f.progress_total = f.tiles;
+    const int jobs = ex && ex->tiles ? ex->ntiles : f.tiles;
+    f.progress_total = jobs;
     if (ex && ex->tile_cost) {
         f.progress_total = 0;
-        for (int t = 0; t < f.tiles; t++)
-            f.progress_total += (double)(uint64_t)ex->tile_cost[t] + 1;
+        for (int j = 0; j < jobs; j++)
+            f.progress_total += (double)(uint64_t)ex->tile_cost[ex->tiles ? ex->tiles[j] : j] + 1;
     }
-    if (ex && ex->cost)
-        memset(ex->cost, 0, (size_t)s->width * s->height * sizeof *ex->cost);
-    nb_pool_run(r->pool, render_tile, &f, f.tiles);
+    nb_pool_run(r->pool, render_tile, &f, jobs);
     if (atomic_load(&r->cancel)) {
         if (accumulate) /* some of its pixels joined the sums: start again */
             nb_cached_drop(&r->accum);

@@ -328,6 +328,18 @@ typedef struct nb_render_extras {
                                 change of scene, camera or size starts again.
                                 After K calls the image is nb_render's with
                                 spp = K, bit for bit (K >= 2).               */
+    const int *tiles;        /* NULL: every tile.  Else ntiles distinct tile
+                                numbers (0 <= t < nb_render_tiles(), tile t
+                                at nb_render_tile_rect) rendered in this
+                                order: the other pixels of rgba (and cost)
+                                are left as they were, so frames rendered in
+                                parts (by other processes, say) are the
+                                whole frame's pixels bit for bit.  Not with
+                                accumulate.                                  */
+    int ntiles;
+    double clock_origin_ms;  /* the trace's times from this nb_clock_ms()
+                                reading (a frame rendered in parts shares
+                                one); 0: from the call's start              */
 } nb_render_extras;
 
 /* While on, frames stop as soon as they see it (before each tile, each
@@ -357,8 +369,11 @@ nb_status nb_render_estimate(const nb_renderer *r, const nb_scene *s, float *til
 nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba,
                        const nb_render_extras *ex, nb_err *err);
 
-/* The number of tiles a frame of s has with this renderer. */
+/* The number of tiles a frame of s has with this renderer: numbered in
+ * scanline order of tiles, tile t covering the pixels x0 <= x < x1,
+ * y0 <= y < y1 of rect = {x0, y0, x1, y1}. */
 int nb_render_tiles(const nb_renderer *r, const nb_scene *s);
+void nb_render_tile_rect(const nb_renderer *r, const nb_scene *s, int t, int rect[4]);
 
 /* Names --kernel takes in this build ("auto" first), NULL-terminated; a
  * name the CPU cannot run is listed but fails nb_renderer_create. */

@@ -38,6 +38,7 @@ target_compile_definitions(test_render PRIVATE NB_PROCEDURAL_HASH=0x1ebc5c05755d
 nb_cases(render render CASES camera_matches_the_matrix_inverse procedural_cloud_is_deterministic
          kernels_match_reference bad_requests_are_refused)
 nb_cases(pool render CASES threads_and_tiles_change_no_pixel a_renderer_renders_many_frames
+         tiles_rendered_in_parts_make_the_frame
          frames_can_be_cancelled
          cache_rebuilds_only_what_changed workers_own_their_cache_lines LABELS pool)
 
@@ -133,5 +134,14 @@ if(NB_HAVE_VIEWER)
   # GLFW and Mesa keep allocations until exit that LeakSanitizer would
   # report as leaks; AddressSanitizer itself stays on.
   set_tests_properties(viewer.screenshots_match_render PROPERTIES TIMEOUT 600
+                       ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
+endif()
+
+if(NB_HAVE_MPI)
+  add_test(NAME mpi.ranks_make_the_one_process_outputs COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/mpi_test.sh
+           $<TARGET_FILE:nimbus_cmd> $<TARGET_FILE:nimbus-mpi> $<TARGET_FILE:nimbus-sweep>)
+  # OpenMPI keeps allocations until exit that LeakSanitizer would report as
+  # leaks; AddressSanitizer itself stays on.
+  set_tests_properties(mpi.ranks_make_the_one_process_outputs PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77
                        ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
 endif()

@@ -159,6 +159,75 @@ static void threads_and_tiles_change_no_pixel(void)
     nb_volume_destroy(v);
 }
 
+/* A frame in parts: the tiles shared among three renderers of other
+ * thread counts, in a scrambled order, in chunks into one buffer (as ranks
+ * share a frame), give the whole frame's pixels and cost map bit for bit;
+ * pixels of tiles not asked for are left alone; bad lists are refused. */
+static void tiles_rendered_in_parts_make_the_frame(void)
+{
+    nb_volume *v = procedural();
+    const int modes[] = { 1, 5, 7 }, w = 71, h = 45, npx = w * h;
+    nb_renderer *r[3] = { test_renderer(NULL, 2, 8), test_renderer(NULL, 1, 8),
+                          test_renderer(NULL, 0, 8) };
+    nb_err err;
+    float *whole = malloc((size_t)npx * 4 * sizeof *whole), *parts = malloc((size_t)npx * 4 * sizeof *parts);
+    uint64_t *cw = malloc((size_t)npx * sizeof *cw), *cp = malloc((size_t)npx * sizeof *cp);
+    for (int m = 0; m < 3; m++) {
+        nb_scene s;
+        nb_scene_defaults(&s, modes[m]);
+        s.volume = v;
+        s.width = w, s.height = h, s.steps = 24, s.light_steps = 6, s.spp = m == 2 ? 3 : 1;
+        nb_render_extras all = { .cost = cw };
+        CHECK(nb_render_ex(r[0], &s, whole, &all, &err) == NB_OK, "%s", err.msg);
+        const int n = nb_render_tiles(r[0], &s);
+        int *order = malloc((size_t)n * sizeof *order);
+        for (int i = 0; i < n; i++)
+            order[i] = (int)((i * 37u + 11u) % (unsigned)n); /* 37 is prime to n = 54 */
+        memset(parts, 0xff, (size_t)npx * 4 * sizeof *parts);
+        memset(cp, 0xff, (size_t)npx * sizeof *cp);
+        for (int at = 0, k = 0; at < n; k++) {
+            const int count = at + 1 + k % 5 <= n ? 1 + k % 5 : n - at;
+            nb_render_extras ex = { .cost = cp, .tiles = order + at, .ntiles = count };
+            CHECK(nb_render_ex(r[k % 3], &s, parts, &ex, &err) == NB_OK, "%s", err.msg);
+            if (at == 0) { /* only the first chunk's tiles are written */
+                int rect[4], inside = 0, outside_kept = 1;
+                for (int y = 0; y < h; y++)
+                    for (int x = 0; x < w; x++) {
+                        int in = 0;
+                        for (int j = 0; j < count; j++) {
+                            nb_render_tile_rect(r[0], &s, order[j], rect);
+                            in |= x >= rect[0] && x < rect[2] && y >= rect[1] && y < rect[3];
+                        }
+                        inside += in;
+                        uint32_t bits;
+                        memcpy(&bits, &parts[4 * (y * w + x)], 4);
+                        if (!in && (bits != 0xffffffffu || cp[y * w + x] != UINT64_MAX))
+                            outside_kept = 0;
+                    }
+                CHECK(inside == 64 && outside_kept, "mode %d: the first tile wrote %d pixels, "
+                      "others kept: %d", modes[m], inside, outside_kept);
+            }
+            at += count;
+        }
+        CHECK(same(whole, parts, (size_t)npx * 4), "mode %d: the parts differ from the frame",
+              modes[m]);
+        CHECK(!memcmp(cw, cp, (size_t)npx * sizeof *cw), "mode %d: the cost maps differ",
+              modes[m]);
+        int dup[2] = { 3, 3 }, out[1] = { n }, neg[1] = { -1 };
+        nb_render_extras bad[] = { { .tiles = dup, .ntiles = 2 }, { .tiles = out, .ntiles = 1 },
+                                   { .tiles = neg, .ntiles = 1 }, { .tiles = order, .ntiles = n + 1 },
+                                   { .tiles = order, .ntiles = 2, .accumulate = 1 } };
+        for (int b = 0; b < 5; b++)
+            CHECK(nb_render_ex(r[0], &s, parts, &bad[b], &err) == NB_ERR_ARG,
+                  "bad tile list %d accepted", b);
+        free(order);
+    }
+    for (int i = 0; i < 3; i++)
+        nb_renderer_destroy(r[i]);
+    free(whole), free(parts), free(cw), free(cp);
+    nb_volume_destroy(v);
+}
+
 /* One renderer, many frames: the pool is reused without drift. */
 static void a_renderer_renders_many_frames(void)
 {
@@ -433,6 +502,7 @@ static const nb_case cases[] = {
     { "camera_matches_the_matrix_inverse", camera_matches_the_matrix_inverse },
     { "threads_and_tiles_change_no_pixel", threads_and_tiles_change_no_pixel },
     { "a_renderer_renders_many_frames", a_renderer_renders_many_frames },
+    { "tiles_rendered_in_parts_make_the_frame", tiles_rendered_in_parts_make_the_frame },
     { "frames_can_be_cancelled", frames_can_be_cancelled },
     { "procedural_cloud_is_deterministic", procedural_cloud_is_deterministic },
     { "kernels_match_reference", kernels_match_reference },
