@@ -13,10 +13,12 @@
  * and hands them out on request, 2 tiles per thread at a time; every rank
  * keeps two requests out, so a chunk is there when it is done with one;
  * rank 0 renders chunks too, and a thread of its own answers.  Static sharing (for measuring): rank r renders tiles
- * r T / K .. (r + 1) T / K - 1 of the T in scanline order.  Then every rank
- * sends its tiles' pixels (and trace events, cost map) to rank 0, which
- * writes the image: the same pixels as one process's, bit for bit, since
- * no pixel depends on which process, thread or tile renders it.
+ * r T / K .. (r + 1) T / K - 1 of the T in scanline order.  Each rank sends
+ * its tiles' pixels (and trace events, cost map) to rank 0 as soon as a
+ * chunk is done, while it renders the next; rank 0 puts them in place as
+ * they come (its answering thread) and writes the image: the same pixels
+ * as one process's, bit for bit, since no pixel depends on which process,
+ * thread or tile renders it.
  *
  * A sequence: frame i is rank i mod K's, rendered whole and written by it.
  * A sweep: rank 0 finds the reference and sends it; point i is rank
@@ -64,7 +66,7 @@ static const char usage[] =
     "\n"
     "Exit status: as nimbus render's and nimbus-sweep's; 1 when any rank failed.\n";
 
-enum { TAG_ASK = 1, TAG_GIVE, TAG_HEAD, TAG_TILES, TAG_PIXELS, TAG_EVENTS, TAG_COST, TAG_POINTS };
+enum { TAG_ASK = 1, TAG_GIVE, TAG_PART, TAG_HEAD, TAG_POINTS };
 enum { CHUNK_MAX = 2 * NB_THREADS_MAX, AHEAD = 2 };
 
 typedef struct run {
@@ -212,6 +214,180 @@ static int threads_of(const nb_renderer *r)
     return t > 0 ? t : 1;
 }
 
+/* The pixels of tiles[0..n) of an image w wide, packed tile after tile
+ * (to = 1), or unpacked into place (to = 0); elem bytes a pixel. */
+static size_t pack(const nb_renderer *r, const nb_scene *s, const int *tiles, int n, void *img,
+                   size_t elem, char *buf, int to)
+{
+    size_t at = 0;
+    for (int i = 0; i < n; i++) {
+        int rect[4];
+        nb_render_tile_rect(r, s, tiles[i], rect);
+        const size_t row = (size_t)(rect[2] - rect[0]) * elem;
+        for (int y = rect[1]; y < rect[3]; y++) {
+            char *px = (char *)img + ((size_t)y * s->width + rect[0]) * elem;
+            if (buf && to)
+                memcpy(buf + at, px, row);
+            else if (buf)
+                memcpy(px, buf + at, row);
+            at += row;
+        }
+    }
+    return at;
+}
+
+/* A part: some tiles of a rank's, sent to rank 0 as soon as they are
+ * rendered: the header, the tile numbers, their float RGBA, and their
+ * trace events and costs when the frame has them. */
+typedef struct part_head {
+    int n, trace, cost, pad;
+} part_head;
+
+/* The bytes of a part of tiles[0..n); *pixels gets its pixel count. */
+static size_t part_bytes(const part *p, const int *tiles, int n, size_t *pixels)
+{
+    *pixels = pack(p->r, p->s, tiles, n, NULL, 1, NULL, 1);
+    return sizeof(part_head) + (size_t)n * sizeof(int) + *pixels * 16 +
+           (p->ex->trace ? (size_t)n * sizeof(nb_tile_event) : 0) +
+           (p->ex->cost ? *pixels * sizeof *p->ex->cost : 0);
+}
+
+/* The parts in flight from a rank > 0: a slot's buffer is reused once its
+ * send is done. */
+enum { PART_BYTES = 1 << 26, SLOTS = 2 };
+typedef struct outbox {
+    char *buf[SLOTS];
+    size_t cap[SLOTS];
+    MPI_Request rq[SLOTS];
+    int next;
+} outbox;
+
+static void send_tiles(part *p, outbox *o, const int *tiles, int n)
+{
+    const nb_render_extras *ex = p->ex;
+    while (n > 0) {
+        /* as many tiles as fit in PART_BYTES, one at least */
+        int k = 1;
+        size_t pixels, bytes = part_bytes(p, tiles, 1, &pixels);
+        for (size_t px2, b2; k < n && (b2 = part_bytes(p, tiles, k + 1, &px2)) <= PART_BYTES; k++)
+            bytes = b2, pixels = px2;
+        const int slot = o->next;
+        o->next = (o->next + 1) % SLOTS;
+        wait_for(&o->rq[slot]);
+        if (bytes > o->cap[slot]) {
+            free(o->buf[slot]);
+            if (!(o->buf[slot] = malloc(bytes))) {
+                nb_err err = { .msg = "out of memory for the tiles to send" };
+                fail("nimbus-mpi", &err);
+            }
+            o->cap[slot] = bytes;
+        }
+        char *at = o->buf[slot];
+        *(part_head *)at = (part_head){ k, ex->trace != NULL, ex->cost != NULL, 0 };
+        at += sizeof(part_head);
+        memcpy(at, tiles, (size_t)k * sizeof *tiles);
+        at += (size_t)k * sizeof *tiles;
+        at += pack(p->r, p->s, tiles, k, p->rgba, 16, at, 1);
+        if (ex->trace)
+            for (int i = 0; i < k; i++, at += sizeof *ex->trace)
+                memcpy(at, &ex->trace[tiles[i]], sizeof *ex->trace);
+        if (ex->cost)
+            pack(p->r, p->s, tiles, k, ex->cost, sizeof *ex->cost, at, 1);
+        MPI_Isend(o->buf[slot], (int)bytes, MPI_BYTE, 0, TAG_PART, MPI_COMM_WORLD, &o->rq[slot]);
+        p->st.bytes += (double)bytes;
+        tiles += k, n -= k;
+    }
+}
+
+/* The rank's last word: its parts are all out, then its figures. */
+static void close_outbox(part *p, outbox *o)
+{
+    for (int i = 0; i < SLOTS; i++) {
+        wait_for(&o->rq[i]);
+        free(o->buf[i]);
+    }
+    p->st.tiles = p->nmine;
+    p->st.bytes += sizeof p->st;
+    send_bytes(&p->st, sizeof p->st, 0, TAG_HEAD);
+}
+
+/* Rank 0's side: the parts and figures of the other ranks, as they come
+ * (from the answering thread while rank 0 renders, when sharing
+ * dynamically).  A part's tiles are other ranks' pixels, never rank 0's. */
+typedef struct inbox {
+    const run *m;
+    part *p;
+    share_stats *all;
+    int heads, ntiles; /* ranks whose figures came; the frame's tiles */
+    char *buf;
+    size_t cap;
+} inbox;
+
+static void corrupt(const inbox *in, int from, const char *what)
+{
+    nb_err err;
+    snprintf(err.msg, sizeof err.msg, "rank %d sent a bad part (%s)", from, what);
+    fail(in->m->cli.program, &err);
+}
+
+/* The message ms probed (TAG_PART or TAG_HEAD) received and put in place. */
+static void receive(inbox *in, const MPI_Status *ms)
+{
+    const int from = ms->MPI_SOURCE;
+    if (ms->MPI_TAG == TAG_HEAD) {
+        recv_bytes(&in->all[from], sizeof in->all[from], from, TAG_HEAD);
+        in->heads++;
+        return;
+    }
+    int bytes = 0;
+    MPI_Get_count(ms, MPI_BYTE, &bytes);
+    if (bytes < (int)sizeof(part_head))
+        corrupt(in, from, "short");
+    if ((size_t)bytes > in->cap) {
+        free(in->buf);
+        if (!(in->buf = malloc((size_t)bytes))) {
+            nb_err err = { .msg = "out of memory for the tiles to receive" };
+            fail(in->m->cli.program, &err);
+        }
+        in->cap = (size_t)bytes;
+    }
+    recv_bytes(in->buf, (size_t)bytes, from, TAG_PART);
+    const part *p = in->p;
+    part_head h;
+    memcpy(&h, in->buf, sizeof h);
+    const int *tiles = (const int *)(in->buf + sizeof h);
+    if (h.n < 1 || h.n > in->ntiles || sizeof h + (size_t)h.n * sizeof(int) > (size_t)bytes)
+        corrupt(in, from, "its tile count");
+    for (int i = 0; i < h.n; i++)
+        if (tiles[i] < 0 || tiles[i] >= in->ntiles)
+            corrupt(in, from, "a tile number");
+    size_t pixels;
+    if (part_bytes(p, tiles, h.n, &pixels) != (size_t)bytes || h.trace != !!p->ex->trace ||
+        h.cost != !!p->ex->cost)
+        corrupt(in, from, "its size");
+    char *at = in->buf + sizeof h + (size_t)h.n * sizeof(int);
+    at += pack(p->r, p->s, tiles, h.n, p->rgba, 16, at, 0);
+    if (h.trace)
+        for (int i = 0; i < h.n; i++, at += sizeof *p->ex->trace)
+            memcpy(&p->ex->trace[tiles[i]], at, sizeof *p->ex->trace);
+    if (h.cost)
+        pack(p->r, p->s, tiles, h.n, p->ex->cost, sizeof *p->ex->cost, at, 0);
+}
+
+/* Rank 0, sharing statically: every other rank's parts, after its own. */
+static void receive_all(inbox *in)
+{
+    while (in->heads < in->m->ranks - 1) {
+        int got = 0;
+        MPI_Status ms;
+        MPI_Iprobe(MPI_ANY_SOURCE, MPI_ANY_TAG, MPI_COMM_WORLD, &got, &ms);
+        if (got)
+            receive(in, &ms);
+        else
+            nap();
+    }
+}
+
 typedef struct costed {
     float cost;
     int tile;
@@ -266,6 +442,7 @@ typedef struct dispenser {
     int *tile_rank;
     nb_progress_fn progress;
     void *progress_user;
+    inbox *in;         /* the other ranks' parts, received as they come  */
 } dispenser;
 
 /* Samples a chunk should hold per thread: about 2 ms at the estimate's
@@ -306,12 +483,16 @@ static void *answer(void *arg)
 {
     dispenser *d = arg;
     int give[1 + CHUNK_MAX];
-    for (int finished = 0; finished < AHEAD * (d->ranks - 1);) {
-        int asked = 0;
+    for (int finished = 0; finished < AHEAD * (d->ranks - 1) || d->in->heads < d->ranks - 1;) {
+        int got = 0;
         MPI_Status ms;
-        MPI_Iprobe(MPI_ANY_SOURCE, TAG_ASK, MPI_COMM_WORLD, &asked, &ms);
-        if (!asked) {
+        MPI_Iprobe(MPI_ANY_SOURCE, MPI_ANY_TAG, MPI_COMM_WORLD, &got, &ms);
+        if (!got) {
             nap();
+            continue;
+        }
+        if (ms.MPI_TAG != TAG_ASK) {
+            receive(d->in, &ms);
             continue;
         }
         int threads = 1;
@@ -327,7 +508,8 @@ static void *answer(void *arg)
     return NULL;
 }
 
-static void dispense(run *m, part *p, int ntiles, nb_progress_fn progress, void *progress_user)
+static void dispense(run *m, part *p, inbox *in, int ntiles, nb_progress_fn progress,
+                     void *progress_user)
 {
     int *order = malloc((size_t)ntiles * sizeof *order);
     float *cost = malloc((size_t)ntiles * sizeof *cost);
@@ -343,7 +525,7 @@ static void dispense(run *m, part *p, int ntiles, nb_progress_fn progress, void 
     dispenser d = { .order = order, .cost = have ? cost : NULL, .left = left,
                     .ntiles = ntiles, .ranks = m->ranks,
                     .tile_rank = m->tile_rank, .progress = progress,
-                    .progress_user = progress_user };
+                    .progress_user = progress_user, .in = in };
     pthread_mutex_init(&d.lock, NULL);
     pthread_t thread;
     const int threaded = m->ranks > 1 && pthread_create(&thread, NULL, answer, &d) == 0;
@@ -367,9 +549,10 @@ static void dispense(run *m, part *p, int ntiles, nb_progress_fn progress, void 
 
 /* A rank > 0 of a dynamic share: keeps AHEAD requests out, asking again
  * as it starts each chunk, so one chunk waits while it renders another and
- * an answer that comes late costs nothing.  Answers come in the order
- * asked; once one is empty, so are the ones after it. */
-static void take(const run *m, part *p)
+ * an answer that comes late costs nothing; each chunk's pixels go to rank
+ * 0 while it renders the next.  Answers come in the order asked; once one
+ * is empty, so are the ones after it. */
+static void take(const run *m, part *p, outbox *o)
 {
     int threads = nb_renderer_threads(p->r), give[AHEAD][1 + CHUNK_MAX];
     MPI_Request rq[AHEAD];
@@ -394,103 +577,11 @@ static void take(const run *m, part *p)
             left--, out[cur] = 0;
             continue;
         }
-        render_part(p, give[cur] + 1, give[cur][0], m->cli.program);
         MPI_Send(&threads, 1, MPI_INT, 0, TAG_ASK, MPI_COMM_WORLD);
+        render_part(p, give[cur] + 1, give[cur][0], m->cli.program);
+        send_tiles(p, o, give[cur] + 1, give[cur][0]);
         MPI_Irecv(give[cur], 1 + CHUNK_MAX, MPI_INT, 0, TAG_GIVE, MPI_COMM_WORLD, &rq[cur]);
     }
-}
-
-/* The pixels of tiles[0..n) of an image w wide, packed tile after tile
- * (to = 1), or unpacked into place (to = 0); elem bytes a pixel. */
-static size_t pack(const nb_renderer *r, const nb_scene *s, const int *tiles, int n, void *img,
-                   size_t elem, char *buf, int to)
-{
-    size_t at = 0;
-    for (int i = 0; i < n; i++) {
-        int rect[4];
-        nb_render_tile_rect(r, s, tiles[i], rect);
-        const size_t row = (size_t)(rect[2] - rect[0]) * elem;
-        for (int y = rect[1]; y < rect[3]; y++) {
-            char *px = (char *)img + ((size_t)y * s->width + rect[0]) * elem;
-            if (buf && to)
-                memcpy(buf + at, px, row);
-            else if (buf)
-                memcpy(px, buf + at, row);
-            at += row;
-        }
-    }
-    return at;
-}
-
-/* Rank r > 0's tiles, their pixels, events and costs to rank 0. */
-static void send_part(part *p)
-{
-    const nb_render_extras *ex = p->ex;
-    const size_t pixels = pack(p->r, p->s, p->mine, p->nmine, NULL, 1, NULL, 1);
-    char *buf = malloc(pixels * 16 + 1);
-    if (!buf) {
-        nb_err err = { .msg = "out of memory for the tiles to send" };
-        fail("nimbus-mpi", &err);
-    }
-    p->st.tiles = p->nmine;
-    p->st.bytes = (double)(pixels * 16 + (size_t)p->nmine * sizeof(int) + sizeof p->st) +
-                  (ex->trace ? (double)p->nmine * sizeof *ex->trace : 0) +
-                  (ex->cost ? (double)pixels * sizeof *ex->cost : 0);
-    send_bytes(&p->st, sizeof p->st, 0, TAG_HEAD);
-    send_bytes(p->mine, (size_t)p->nmine * sizeof *p->mine, 0, TAG_TILES);
-    pack(p->r, p->s, p->mine, p->nmine, p->rgba, 16, buf, 1);
-    send_bytes(buf, pixels * 16, 0, TAG_PIXELS);
-    if (ex->trace) {
-        nb_tile_event *ev = (nb_tile_event *)buf; /* pixels * 16 >= tiles * event */
-        for (int i = 0; i < p->nmine; i++)
-            ev[i] = ex->trace[p->mine[i]];
-        send_bytes(ev, (size_t)p->nmine * sizeof *ev, 0, TAG_EVENTS);
-    }
-    if (ex->cost) {
-        pack(p->r, p->s, p->mine, p->nmine, ex->cost, sizeof *ex->cost, buf, 1);
-        send_bytes(buf, pixels * sizeof *ex->cost, 0, TAG_COST);
-    }
-    free(buf);
-}
-
-/* Rank 0: every other rank's part into place. */
-static void recv_parts(run *m, part *p, int ntiles, share_stats *all)
-{
-    const nb_render_extras *ex = p->ex;
-    int *tiles = malloc((size_t)ntiles * sizeof *tiles + 1);
-    char *buf = malloc((size_t)p->s->width * p->s->height * 16 + 1);
-    if (!tiles || !buf) {
-        nb_err err = { .msg = "out of memory for the tiles to receive" };
-        fail(m->cli.program, &err);
-    }
-    for (int r = 1; r < m->ranks; r++) {
-        share_stats *st = &all[r];
-        recv_bytes(st, sizeof *st, r, TAG_HEAD);
-        const int n = (int)st->tiles;
-        if (n < 0 || n > ntiles) {
-            nb_err err;
-            snprintf(err.msg, sizeof err.msg, "rank %d sent %d tiles of %d", r, n, ntiles);
-            fail(m->cli.program, &err);
-        }
-        recv_bytes(tiles, (size_t)n * sizeof *tiles, r, TAG_TILES);
-        const size_t pixels = pack(p->r, p->s, tiles, n, NULL, 1, NULL, 0);
-        recv_bytes(buf, pixels * 16, r, TAG_PIXELS);
-        pack(p->r, p->s, tiles, n, p->rgba, 16, buf, 0);
-        for (int i = 0; i < n; i++)
-            m->tile_rank[tiles[i]] = r;
-        if (ex->trace) {
-            nb_tile_event *ev = (nb_tile_event *)buf;
-            recv_bytes(ev, (size_t)n * sizeof *ev, r, TAG_EVENTS);
-            for (int i = 0; i < n; i++)
-                ex->trace[tiles[i]] = ev[i];
-        }
-        if (ex->cost) {
-            recv_bytes(buf, pixels * sizeof *ex->cost, r, TAG_COST);
-            pack(p->r, p->s, tiles, n, ex->cost, sizeof *ex->cost, buf, 0);
-        }
-    }
-    free(tiles);
-    free(buf);
 }
 
 static void print_balance(const run *m, const share_stats *all, int ntiles, double order_ms,
@@ -535,6 +626,8 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
     MPI_Ibarrier(MPI_COMM_WORLD, &rq);
     wait_for(&rq);
     p.origin = nb_clock_ms();
+    inbox in = { .m = m, .p = &p, .all = all, .ntiles = ntiles };
+    outbox out = { .rq = { MPI_REQUEST_NULL, MPI_REQUEST_NULL } };
     if (!m->dynamic) {
         const int lo = (int)((long long)ntiles * m->rank / m->ranks),
                   hi = (int)((long long)ntiles * (m->rank + 1) / m->ranks);
@@ -546,23 +639,31 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
         for (int i = lo; i < hi; i++)
             t[i - lo] = i;
         render_part(&p, t, hi - lo, m->cli.program);
+        if (m->rank > 0)
+            send_tiles(&p, &out, t, hi - lo);
         free(t);
+        if (m->rank == 0) {
+            for (int k = 0; k < m->ranks; k++)
+                for (int i = (int)((long long)ntiles * k / m->ranks);
+                     i < (int)((long long)ntiles * (k + 1) / m->ranks); i++)
+                    m->tile_rank[i] = k;
+            receive_all(&in);
+        }
     } else if (m->rank == 0) {
-        dispense(m, &p, ntiles, ex->progress, ex->progress_user);
+        dispense(m, &p, &in, ntiles, ex->progress, ex->progress_user);
     } else {
-        take(m, &p);
+        take(m, &p, &out);
     }
     if (m->rank > 0) {
-        send_part(&p);
+        close_outbox(&p, &out);
     } else {
-        const double g0 = nb_clock_ms();
-        recv_parts(m, &p, ntiles, all);
-        const double gathered = nb_clock_ms() - p.origin, waited = nb_clock_ms() - g0;
+        const double gathered = nb_clock_ms() - p.origin;
         all[0] = p.st;
         all[0].tiles = p.nmine;
         if (m->balance)
-            print_balance(m, all, ntiles, p.order_ms, gathered, waited);
+            print_balance(m, all, ntiles, p.order_ms, gathered, gathered - p.st.end_ms);
     }
+    free(in.buf);
     free(p.mine);
     free(all);
     return NB_OK;
