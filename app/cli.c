@@ -911,16 +911,17 @@ static void duration(double s, char *out, size_t cap)
 }
 
 /* Before rendering: the work estimated (nb_render_estimate) where it may
- * take over a second; said when over a minute, refused over
- * --max-seconds.  tile_cost (the first frame's, for the progress bar) is
- * filled when estimated, else left NULL. */
-static int check_work(const nb_cli *c, const nb_renderer *r, float **tile_cost)
+ * take over a second (shared by `ranks` processes like this one); said
+ * when over a minute, refused over --max-seconds.  tile_cost (the first
+ * frame's, for the progress bar) is filled when estimated, else left NULL. */
+static int check_work(const nb_cli *c, const nb_renderer *r, int ranks, float **tile_cost)
 {
     const nb_scene *s = &c->scene;
     *tile_cost = NULL;
     /* an upper bound first: most renders are far below a second */
     double bound = (double)s->width * s->height * s->spp * s->steps * (1.0 + s->light_steps) *
-                   c->frames / (1e7 * (nb_renderer_threads(r) > 0 ? nb_renderer_threads(r) : 1));
+                   c->frames /
+                   (1e7 * ranks * (nb_renderer_threads(r) > 0 ? nb_renderer_threads(r) : 1));
     if (bound < 1)
         return 0;
     float *cost = malloc((size_t)nb_render_tiles(r, s) * sizeof *cost);
@@ -930,7 +931,7 @@ static int check_work(const nb_cli *c, const nb_renderer *r, float **tile_cost)
         free(cost);
         return 0; /* no estimate: the render itself will say what is wrong */
     }
-    double secs = e.seconds * c->frames;
+    double secs = e.seconds * c->frames / ranks; /* ranks with as many threads as this one */
     char d[32];
     duration(secs, d, sizeof d);
     if (c->max_seconds > 0 && secs > c->max_seconds) {
@@ -1058,8 +1059,9 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
         if (st == NB_CANCELLED) {
             if (bar.shown)
                 fputc('\n', stderr), bar.shown = 0;
-            say("stopped after %g s (--max-seconds): nothing written%s\n", c->max_seconds,
-                c->frames > 1 ? " for this frame and the rest" : "");
+            if (rank == 0 || c->frames > 1) /* a still's ranks stop together */
+                say("stopped after %g s (--max-seconds): nothing written%s\n", c->max_seconds,
+                    c->frames > 1 ? " for this frame and the rest" : "");
             rc = 1;
             break;
         }
@@ -1160,7 +1162,9 @@ int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
                 c.scene.height);
         goto agree;
     }
-    rc = check_work(&c, r, &tile_cost);
+    mute = sh && sh->rank > 0; /* every rank finds the same estimate */
+    rc = check_work(&c, r, sh ? sh->ranks : 1, &tile_cost);
+    mute = 0;
 agree:
     if (sh) {
         int all = sh->agree(sh->user, rc);

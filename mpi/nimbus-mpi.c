@@ -171,6 +171,7 @@ typedef struct share_stats {
     double busy_ms, end_ms; /* rendering; when its last tile was done      */
     double tiles, bytes;    /* its tiles; bytes it sent to rank 0          */
     double wait_ms, waits;  /* waiting for its next tiles; how many times  */
+    double cancelled;       /* 1: it stopped at --max-seconds               */
 } share_stats;
 
 typedef struct part {
@@ -190,15 +191,20 @@ static void fail(const char *who, const nb_err *err)
     MPI_Abort(MPI_COMM_WORLD, 1); /* the others wait on this rank: end them all */
 }
 
-static void render_part(part *p, const int *tiles, int n, const char *who)
+/* Renders tiles[0..n): 0, or 1 once the frame is cancelled (--max-seconds:
+ * the rest of its tiles are left, but the rank goes on answering, so that
+ * every rank ends the frame together). */
+static int render_part(part *p, const int *tiles, int n, const char *who)
 {
-    if (n == 0)
-        return;
+    if (n == 0 || p->st.cancelled)
+        return (int)p->st.cancelled;
     nb_render_extras ex = { .trace = p->ex->trace, .cost = p->ex->cost, .tiles = tiles,
                             .ntiles = n, .clock_origin_ms = p->origin };
     nb_err err;
     double t0 = nb_clock_ms();
     nb_status st = nb_render_ex(p->r, p->s, p->rgba, &ex, &err);
+    if (st == NB_CANCELLED)
+        return (int)(p->st.cancelled = 1);
     if (st != NB_OK)
         fail(who, &err);
     double t1 = nb_clock_ms();
@@ -206,6 +212,7 @@ static void render_part(part *p, const int *tiles, int n, const char *who)
     p->st.end_ms = t1 - p->origin;
     memcpy(p->mine + p->nmine, tiles, (size_t)n * sizeof *tiles);
     p->nmine += n;
+    return 0;
 }
 
 static int threads_of(const nb_renderer *r)
@@ -538,7 +545,8 @@ static void dispense(run *m, part *p, inbox *in, int ntiles, nb_progress_fn prog
         const int at = hand_out(&d, threads_of(p->r), 0, &n);
         if (!n)
             break;
-        render_part(p, order + at, n, m->cli.program);
+        if (render_part(p, order + at, n, m->cli.program))
+            break; /* the answering thread still serves the others */
     }
     if (threaded)
         pthread_join(thread, NULL);
@@ -578,8 +586,8 @@ static void take(const run *m, part *p, outbox *o)
             continue;
         }
         MPI_Send(&threads, 1, MPI_INT, 0, TAG_ASK, MPI_COMM_WORLD);
-        render_part(p, give[cur] + 1, give[cur][0], m->cli.program);
-        send_tiles(p, o, give[cur] + 1, give[cur][0]);
+        if (!render_part(p, give[cur] + 1, give[cur][0], m->cli.program))
+            send_tiles(p, o, give[cur] + 1, give[cur][0]);
         MPI_Irecv(give[cur], 1 + CHUNK_MAX, MPI_INT, 0, TAG_GIVE, MPI_COMM_WORLD, &rq[cur]);
     }
 }
@@ -638,8 +646,7 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
         }
         for (int i = lo; i < hi; i++)
             t[i - lo] = i;
-        render_part(&p, t, hi - lo, m->cli.program);
-        if (m->rank > 0)
+        if (!render_part(&p, t, hi - lo, m->cli.program) && m->rank > 0)
             send_tiles(&p, &out, t, hi - lo);
         free(t);
         if (m->rank == 0) {
@@ -663,9 +670,16 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
         if (m->balance)
             print_balance(m, all, ntiles, p.order_ms, gathered, gathered - p.st.end_ms);
     }
+    int cancelled = (int)p.st.cancelled;
+    for (int k = 1; m->rank == 0 && k < m->ranks; k++)
+        cancelled |= all[k].cancelled != 0;
     free(in.buf);
     free(p.mine);
     free(all);
+    if (cancelled) {
+        snprintf(err->msg, sizeof err->msg, "the frame was cancelled");
+        return NB_CANCELLED;
+    }
     return NB_OK;
 }
 

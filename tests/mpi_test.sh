@@ -94,6 +94,15 @@ rc=$?
 [ $rc = 2 ] && [ "$(grep -c "steps" err)" = 1 ] || fail "--steps 0 over 2 ranks: exit $rc, $(cat err)"
 "${run[@]}" -np 1 "$mpi" render --help | grep -q "share dynamic" || fail "--help"
 
+# --max-seconds: refused before, or stopped during, the frame on every
+# rank together; said once; nothing written
+checked=$((checked + 1))
+"${run[@]}" -np 2 "$mpi" render --width 640 --height 480 --steps 1024 --light-steps 32 --max-seconds 0.2 \
+    -o slow.png >out 2>err
+rc=$?
+[ $rc = 1 ] && [ ! -e slow.png ] && [ "$(grep -c -- "--max-seconds" err)" = 1 ] ||
+    fail "--max-seconds over 2 ranks: exit $rc, $(cat err)"
+
 # a rank killed mid-frame: the job ends, within a bounded time, with no
 # image and no temporary left
 checked=$((checked + 1))
