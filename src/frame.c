@@ -5,7 +5,9 @@
  * - Set-up (calling thread): check the scene, bring the cache up to date
  *   (below), set up the camera once.
  * - Execution (pool workers): a task is one tile, S x S pixels in scanline
- *   order of tiles; per row of the tile, spans of up to NB_SPAN_MAX pixels
+ *   order of tiles (every tile, or the subset nb_render_extras.tiles names:
+ *   another process renders the rest); per row of the tile, spans of up to
+ *   NB_SPAN_MAX pixels
  *   get their rays and box intervals here (one Embree packet of 16, or the
  *   double slab test for the reference kernel) and go to the kernel chosen
  *   at create time (kernels/dispatch.c).
