@@ -24,8 +24,9 @@
  * A sweep: rank 0 finds the reference and sends it; point i is rank
  * i mod K's; rank 0 gathers the points and writes the CSV and the plots.
  *
- * Waiting: every wait is a non-blocking call polled with 0.1 ms naps, not
- * MPI's blocking calls, which spin a core that a rank's threads need.
+ * Waiting: every wait is a non-blocking call polled, with 0.1 ms naps
+ * after the first 0.5 ms, not MPI's blocking calls, which spin a core that
+ * a rank's threads need.
  * A rank that fails says why and all ranks exit 1 (the callbacks' agree);
  * a rank that dies makes mpirun end the job, and rank 0's signal handler
  * removes its temporaries: no partial file is left.
@@ -84,12 +85,18 @@ static void nap(void)
     nanosleep(&ts, NULL);
 }
 
+/* Polls for the first 0.5 ms (a message under way moves only while MPI is
+ * called: napping between calls would slow a big one to a crawl), then
+ * naps between polls. */
 static void wait_for(MPI_Request *rq)
 {
-    for (int done = 0;; nap()) {
+    const double t0 = nb_clock_ms();
+    for (int done = 0;;) {
         MPI_Test(rq, &done, MPI_STATUS_IGNORE);
         if (done)
             return;
+        if (nb_clock_ms() - t0 > 0.5)
+            nap();
     }
 }
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# viewer_test.sh NIMBUS: `nimbus view` under Xvfb (started here by
-# xvfb-run).  Scripted runs take screenshots of the window (glReadPixels)
+# viewer_test.sh NIMBUS: `nimbus view` under Xvfb (one server, started
+# here for the whole test).  Scripted runs take screenshots of the window (glReadPixels)
 # that must equal `nimbus render`'s image of the same view byte for byte,
 # and once refined, `nimbus render --spp K`'s;
 # resizing to 1x1 and back does not crash; with no display it fails with a
@@ -8,11 +8,19 @@
 set -u
 nimbus=$1
 work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
+xvfb=
+trap '[ -n "$xvfb" ] && kill "$xvfb" 2>/dev/null && wait "$xvfb"; rm -rf "$work"' EXIT
 fails=0
 fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
-command -v xvfb-run >/dev/null || { echo "FAIL: no xvfb-run (scripts/deps installs xvfb)"; exit 1; }
-view() { timeout 120 xvfb-run -a -s "-screen 0 1024x768x24" "$nimbus" view "$@"; }
+command -v Xvfb >/dev/null || { echo "FAIL: no Xvfb (scripts/deps installs xvfb)"; exit 1; }
+# One X server for every run (an xvfb-run per run once failed in its own
+# clean-up, exit 5, under load): Xvfb writes its display number when ready.
+Xvfb -displayfd 3 -screen 0 1024x768x24 -nolisten tcp 3>"$work/display" 2>"$work/xvfb.log" &
+xvfb=$!
+for _ in $(seq 200); do [ -s "$work/display" ] && break; sleep 0.05; done
+[ -s "$work/display" ] || { echo "FAIL: Xvfb did not start: $(tail -3 "$work/xvfb.log")"; exit 1; }
+display=:$(head -n 1 "$work/display")
+view() { DISPLAY=$display timeout 120 "$nimbus" view "$@"; }
 
 # The default view, then stage 7 by its key and a moved camera.
 view --width 96 --height 72 --script "pause;overlay=off;wait;screenshot=$work/v1.png;quit" \
