@@ -268,7 +268,7 @@ static size_t part_bytes(const part *p, const int *tiles, int n, size_t *pixels)
 
 /* The parts in flight from a rank > 0: a slot's buffer is reused once its
  * send is done. */
-enum { PART_BYTES = 1 << 26, SLOTS = 2 };
+enum { PART_BYTES = 1 << 20, SLOTS = 2 };
 typedef struct outbox {
     char *buf[SLOTS];
     size_t cap[SLOTS];
