@@ -100,26 +100,22 @@ static void wait_for(MPI_Request *rq)
     }
 }
 
-/* MPI counts are ints: big buffers go in parts of at most 1 GiB. */
-static void send_bytes(const void *buf, size_t n, int to, int tag)
-{
-    const char *p = buf;
-    do {
-        int part = n > (1u << 30) ? 1 << 30 : (int)n;
-        MPI_Request rq;
-        MPI_Isend(p, part, MPI_BYTE, to, tag, MPI_COMM_WORLD, &rq);
-        wait_for(&rq);
-        p += part, n -= (size_t)part;
-    } while (n);
-}
+/* MPI counts are ints: big buffers go in parts of at most 1 GiB, each
+ * sent to `peer`, received from it, or broadcast from rank 0. */
+typedef enum { SEND, RECV, BCAST } transfer;
 
-static void recv_bytes(void *buf, size_t n, int from, int tag)
+static void transfer_bytes(void *buf, size_t n, int peer, int tag, transfer how)
 {
     char *p = buf;
     do {
         int part = n > (1u << 30) ? 1 << 30 : (int)n;
         MPI_Request rq;
-        MPI_Irecv(p, part, MPI_BYTE, from, tag, MPI_COMM_WORLD, &rq);
+        if (how == SEND)
+            MPI_Isend(p, part, MPI_BYTE, peer, tag, MPI_COMM_WORLD, &rq);
+        else if (how == RECV)
+            MPI_Irecv(p, part, MPI_BYTE, peer, tag, MPI_COMM_WORLD, &rq);
+        else
+            MPI_Ibcast(p, part, MPI_BYTE, 0, MPI_COMM_WORLD, &rq);
         wait_for(&rq);
         p += part, n -= (size_t)part;
     } while (n);
@@ -138,14 +134,7 @@ static int agree(void *user, int rc)
 
 static int bcast(void *user, void *buf, size_t n)
 {
-    char *p = buf;
-    do {
-        int part = n > (1u << 30) ? 1 << 30 : (int)n;
-        MPI_Request rq;
-        MPI_Ibcast(p, part, MPI_BYTE, 0, MPI_COMM_WORLD, &rq);
-        wait_for(&rq);
-        p += part, n -= (size_t)part;
-    } while (n);
+    transfer_bytes(buf, n, 0, 0, BCAST);
     return 0;
 }
 
@@ -154,7 +143,7 @@ static int gather(void *user, void *pts, size_t size, int n)
 {
     run *m = user;
     if (m->rank > 0) {
-        send_bytes(pts, size * (size_t)n, 0, TAG_POINTS);
+        transfer_bytes(pts, size * (size_t)n, 0, TAG_POINTS, SEND);
         return 0;
     }
     char *theirs = malloc(size * (size_t)n + 1);
@@ -163,7 +152,7 @@ static int gather(void *user, void *pts, size_t size, int n)
         MPI_Abort(MPI_COMM_WORLD, 1);
     }
     for (int r = 1; r < m->ranks; r++) {
-        recv_bytes(theirs, size * (size_t)n, r, TAG_POINTS);
+        transfer_bytes(theirs, size * (size_t)n, r, TAG_POINTS, RECV);
         for (int i = r; i < n; i += m->ranks)
             memcpy((char *)pts + size * (size_t)i, theirs + size * (size_t)i, size);
     }
@@ -187,8 +176,7 @@ typedef struct part {
     float *rgba;
     const nb_render_extras *ex;
     double origin;
-    int *mine, nmine; /* the tiles this rank rendered, in order */
-    share_stats st;
+    share_stats st;   /* st.tiles: the tiles this rank rendered */
     double order_ms;  /* rank 0, dynamic: estimating and ordering the tiles */
 } part;
 
@@ -217,9 +205,14 @@ static int render_part(part *p, const int *tiles, int n, const char *who)
     double t1 = nb_clock_ms();
     p->st.busy_ms += t1 - t0;
     p->st.end_ms = t1 - p->origin;
-    memcpy(p->mine + p->nmine, tiles, (size_t)n * sizeof *tiles);
-    p->nmine += n;
+    p->st.tiles += n;
     return 0;
+}
+
+/* Sharing statically: rank k's tiles start here (k = ranks: the end). */
+static int share_start(int ntiles, int k, int ranks)
+{
+    return (int)((long long)ntiles * k / ranks);
 }
 
 static int threads_of(const nb_renderer *r)
@@ -228,8 +221,9 @@ static int threads_of(const nb_renderer *r)
     return t > 0 ? t : 1;
 }
 
-/* The pixels of tiles[0..n) of an image w wide, packed tile after tile
- * (to = 1), or unpacked into place (to = 0); elem bytes a pixel. */
+/* The pixels of tiles[0..n) of img, packed into buf tile after tile
+ * (to = 1), or unpacked from it into place (to = 0); elem bytes a pixel.
+ * Returns the bytes. */
 static size_t pack(const nb_renderer *r, const nb_scene *s, const int *tiles, int n, void *img,
                    size_t elem, char *buf, int to)
 {
@@ -240,9 +234,9 @@ static size_t pack(const nb_renderer *r, const nb_scene *s, const int *tiles, in
         const size_t row = (size_t)(rect[2] - rect[0]) * elem;
         for (int y = rect[1]; y < rect[3]; y++) {
             char *px = (char *)img + ((size_t)y * s->width + rect[0]) * elem;
-            if (buf && to)
+            if (to)
                 memcpy(buf + at, px, row);
-            else if (buf)
+            else
                 memcpy(px, buf + at, row);
             at += row;
         }
@@ -257,13 +251,24 @@ typedef struct part_head {
     int n, trace, cost, pad;
 } part_head;
 
-/* The bytes of a part of tiles[0..n); *pixels gets its pixel count. */
-static size_t part_bytes(const part *p, const int *tiles, int n, size_t *pixels)
+/* What tile t adds to a part: its number, its pixels (float RGBA, and
+ * their costs), its trace event. */
+static size_t tile_bytes(const part *p, int t)
 {
-    *pixels = pack(p->r, p->s, tiles, n, NULL, 1, NULL, 1);
-    return sizeof(part_head) + (size_t)n * sizeof(int) + *pixels * 16 +
-           (p->ex->trace ? (size_t)n * sizeof(nb_tile_event) : 0) +
-           (p->ex->cost ? *pixels * sizeof *p->ex->cost : 0);
+    int rect[4];
+    nb_render_tile_rect(p->r, p->s, t, rect);
+    const size_t pixels = (size_t)(rect[2] - rect[0]) * (size_t)(rect[3] - rect[1]);
+    return sizeof(int) + pixels * (16 + (p->ex->cost ? sizeof *p->ex->cost : 0)) +
+           (p->ex->trace ? sizeof(nb_tile_event) : 0);
+}
+
+/* The bytes of a part of tiles[0..n). */
+static size_t part_bytes(const part *p, const int *tiles, int n)
+{
+    size_t bytes = sizeof(part_head);
+    for (int i = 0; i < n; i++)
+        bytes += tile_bytes(p, tiles[i]);
+    return bytes;
 }
 
 /* The parts in flight from a rank > 0: a slot's buffer is reused once its
@@ -282,9 +287,9 @@ static void send_tiles(part *p, outbox *o, const int *tiles, int n)
     while (n > 0) {
         /* as many tiles as fit in PART_BYTES, one at least */
         int k = 1;
-        size_t pixels, bytes = part_bytes(p, tiles, 1, &pixels);
-        for (size_t px2, b2; k < n && (b2 = part_bytes(p, tiles, k + 1, &px2)) <= PART_BYTES; k++)
-            bytes = b2, pixels = px2;
+        size_t bytes = part_bytes(p, tiles, 1);
+        for (size_t more; k < n && bytes + (more = tile_bytes(p, tiles[k])) <= PART_BYTES; k++)
+            bytes += more;
         const int slot = o->next;
         o->next = (o->next + 1) % SLOTS;
         wait_for(&o->rq[slot]);
@@ -320,9 +325,8 @@ static void close_outbox(part *p, outbox *o)
         wait_for(&o->rq[i]);
         free(o->buf[i]);
     }
-    p->st.tiles = p->nmine;
     p->st.bytes += sizeof p->st;
-    send_bytes(&p->st, sizeof p->st, 0, TAG_HEAD);
+    transfer_bytes(&p->st, sizeof p->st, 0, TAG_HEAD, SEND);
 }
 
 /* Rank 0's side: the parts and figures of the other ranks, as they come
@@ -349,7 +353,7 @@ static void receive(inbox *in, const MPI_Status *ms)
 {
     const int from = ms->MPI_SOURCE;
     if (ms->MPI_TAG == TAG_HEAD) {
-        recv_bytes(&in->all[from], sizeof in->all[from], from, TAG_HEAD);
+        transfer_bytes(&in->all[from], sizeof in->all[from], from, TAG_HEAD, RECV);
         in->heads++;
         return;
     }
@@ -365,7 +369,7 @@ static void receive(inbox *in, const MPI_Status *ms)
         }
         in->cap = (size_t)bytes;
     }
-    recv_bytes(in->buf, (size_t)bytes, from, TAG_PART);
+    transfer_bytes(in->buf, (size_t)bytes, from, TAG_PART, RECV);
     const part *p = in->p;
     part_head h;
     memcpy(&h, in->buf, sizeof h);
@@ -375,8 +379,7 @@ static void receive(inbox *in, const MPI_Status *ms)
     for (int i = 0; i < h.n; i++)
         if (tiles[i] < 0 || tiles[i] >= in->ntiles)
             corrupt(in, from, "a tile number");
-    size_t pixels;
-    if (part_bytes(p, tiles, h.n, &pixels) != (size_t)bytes || h.trace != !!p->ex->trace ||
+    if (part_bytes(p, tiles, h.n) != (size_t)bytes || h.trace != !!p->ex->trace ||
         h.cost != !!p->ex->cost)
         corrupt(in, from, "its size");
     char *at = in->buf + sizeof h + (size_t)h.n * sizeof(int);
@@ -626,12 +629,10 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
     run *m = user;
     const int ntiles = nb_render_tiles(r, s);
     part p = { .r = r, .s = s, .rgba = rgba, .ex = ex };
-    p.mine = malloc((size_t)ntiles * sizeof *p.mine);
     share_stats *all = calloc((size_t)m->ranks, sizeof *all);
     free(m->tile_rank);
     m->tile_rank = m->rank == 0 ? calloc((size_t)ntiles, sizeof *m->tile_rank) : NULL;
-    if (!p.mine || !all || (m->rank == 0 && !m->tile_rank)) {
-        free(p.mine);
+    if (!all || (m->rank == 0 && !m->tile_rank)) {
         free(all);
         snprintf(err->msg, sizeof err->msg, "out of memory for the tile lists");
         return NB_ERR_NOMEM;
@@ -644,8 +645,8 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
     inbox in = { .m = m, .p = &p, .all = all, .ntiles = ntiles };
     outbox out = { .rq = { MPI_REQUEST_NULL, MPI_REQUEST_NULL } };
     if (!m->dynamic) {
-        const int lo = (int)((long long)ntiles * m->rank / m->ranks),
-                  hi = (int)((long long)ntiles * (m->rank + 1) / m->ranks);
+        const int lo = share_start(ntiles, m->rank, m->ranks),
+                  hi = share_start(ntiles, m->rank + 1, m->ranks);
         int *t = malloc((size_t)(hi - lo + 1) * sizeof *t);
         if (!t) {
             nb_err e = { .msg = "out of memory for the tile lists" };
@@ -658,8 +659,8 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
         free(t);
         if (m->rank == 0) {
             for (int k = 0; k < m->ranks; k++)
-                for (int i = (int)((long long)ntiles * k / m->ranks);
-                     i < (int)((long long)ntiles * (k + 1) / m->ranks); i++)
+                for (int i = share_start(ntiles, k, m->ranks);
+                     i < share_start(ntiles, k + 1, m->ranks); i++)
                     m->tile_rank[i] = k;
             receive_all(&in);
         }
@@ -673,7 +674,6 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
     } else {
         const double gathered = nb_clock_ms() - p.origin;
         all[0] = p.st;
-        all[0].tiles = p.nmine;
         if (m->balance)
             print_balance(m, all, ntiles, p.order_ms, gathered, gathered - p.st.end_ms);
     }
@@ -681,7 +681,6 @@ static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, flo
     for (int k = 1; m->rank == 0 && k < m->ranks; k++)
         cancelled |= all[k].cancelled != 0;
     free(in.buf);
-    free(p.mine);
     free(all);
     if (cancelled) {
         snprintf(err->msg, sizeof err->msg, "the frame was cancelled");
@@ -747,10 +746,10 @@ int main(int argc, char **argv)
         snprintf(who, sizeof who, "nimbus-mpi rank %d", m.rank);
     int rc;
     if (argc < 2 || (strcmp(argv[1], "render") && strcmp(argv[1], "sweep"))) {
+        const int help = argc >= 2 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h"));
         if (m.rank == 0)
-            fputs(usage, argc >= 2 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h"))
-                             ? stdout : stderr);
-        rc = argc >= 2 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h")) ? 0 : 2;
+            fputs(usage, help ? stdout : stderr);
+        rc = help ? 0 : 2;
     } else if (!strcmp(argv[1], "render")) {
         int n = argc - 1;
         rc = own_options(&n, argv + 1, &m);
