@@ -113,6 +113,13 @@ void nb_klevel_prepare(nb_klevel *l)
     l->sz = l->n[2] > 1 ? l->n[0] * l->n[1] : 0;
 }
 
+void nb_kscene_jensen(nb_kscene *ks, double gain)
+{
+    ks->light_jensen = gain;
+    /* the halves of an odd M differ in length: no correction there */
+    ks->flight_jensen = ks->light_steps % 2 ? 0.0f : (float)(gain / 8);
+}
+
 void nb_kscene_prepare(nb_kscene *ks)
 {
     for (int i = 0; i < ks->nlevels; i++) {
@@ -144,6 +151,7 @@ void nb_kscene_prepare(nb_kscene *ks)
     for (int k = 0; k < 3; k++)
         for (int a = 0; a < 4; a++)
             ks->flight_xf[k][a] = (float)ks->light_xf[k][a];
+    nb_kscene_jensen(ks, ks->light_jensen);
     ks->stops = ks->min_transmittance > 0;
     ks->stop_tau = ks->stops ? -log(ks->min_transmittance) : INFINITY;
     ks->fstop_tau = (float)ks->stop_tau;

@@ -60,6 +60,10 @@ typedef struct nb_kscene {
                                          own depth (docs/spec.md); 1 by the
                                          step's integral of e^-tau, (e^-tau_{i-1}
                                          - e^-tau_i) / sigma_t (passes: K > 1) */
+    double light_jensen;              /* passes: the gain J of the light
+                                         march's second-order correction
+                                         (march_simd.h light_depth), 0..1;
+                                         0 turns it off                      */
     int light_grid;                   /* stages 5-7: 0 marches M samples toward
                                          the light (docs/spec.md); 1 reads the
                                          light's optical depth, in units of
@@ -89,6 +93,7 @@ typedef struct nb_kscene {
     float light_inv[3];               /* 1 / L per axis, 0 where L is 0      */
     float light_face[3];              /* the box face each lit axis exits by */
     float fsigma_a, fsigma_t[3], fsigma_s4pi[3];
+    float flight_jensen;              /* light_jensen / 8, or 0 where M is odd */
     int stops;                        /* min_transmittance > 0, and then     */
     double stop_tau;                  /* -ln(min_transmittance): the optical */
     float fstop_tau;                  /* depth where a ray stops             */
@@ -99,6 +104,8 @@ typedef struct nb_kscene {
 void nb_kscene_prepare(nb_kscene *ks);
 /* The same for one level (all but fmargin). */
 void nb_klevel_prepare(nb_klevel *l);
+/* Sets light_jensen to gain and its derived field. */
+void nb_kscene_jensen(nb_kscene *ks, double gain);
 /* Sets the shadow level of detail's derived fields for lod. */
 void nb_kscene_lod(nb_kscene *ks, double lod);
 

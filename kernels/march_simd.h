@@ -261,10 +261,11 @@ INLINE vf march_sample(const nb_klevel *l, const vf p[3], const stepping *st, un
  * the ray p + s L is the nearest face ahead on each lit axis.  Only the
  * lanes in mask need it (the others may get any finite value); fetches
  * are counted in *fetched.  rho: the view sample's density, for the
- * passes' correction below; NULL for a bake's midpoint rays, which need
- * none. */
+ * passes' corrections below; NULL for a bake's midpoint rays, which need
+ * none.  *jensen (passes only; else 0) is the second correction's term w:
+ * channel c's light depth is depth + sigma_t[c] w. */
 INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset,
-                      unsigned mask, unsigned *fetched, const vf *rho)
+                      unsigned mask, unsigned *fetched, const vf *rho, vf *jensen)
 {
     vf sL = vf_set1(INFINITY);
     for (int a = 0; a < 3; a++)
@@ -279,7 +280,9 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
     stepping_on(l0, L, ds, mask, &st0);
     if (LOD == 2)
         stepping_on(l1, L, ds, mask, &st1);
-    vf sum = vf_set1(0.0f), part = sum;
+    /* odd: the odd steps' sum, for the passes' second correction only */
+    const int odds = jensen && rho && ks->step_integral && ks->flight_jensen > 0.0f;
+    vf sum = vf_set1(0.0f), part = sum, odd = sum;
     for (int j = 0; j < M;) {
         vf s = vf_mul(vf_add(vf_set1((float)j), offset), ds), q[3];
         for (int a = 0; a < 3; a++)
@@ -294,14 +297,21 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
             vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1, i, f);
             ahead = ahead < ahead1 ? ahead : ahead1;
             *fetched += fa | fb;
-            if (fa | fb)
-                part = vf_add(part, vf_fma(vf_set1(ks->lod_w), vf_sub(b, a), a));
+            if (fa | fb) {
+                vf v = vf_fma(vf_set1(ks->lod_w), vf_sub(b, a), a);
+                part = vf_add(part, v);
+                if (odds & j)
+                    odd = vf_add(odd, v);
+            }
         } else {
             unsigned got = 0;
             vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &got, &ahead, i, f);
             *fetched += got;
-            if (got)
+            if (got) {
                 part = vf_add(part, v);
+                if (odds & j)
+                    odd = vf_add(odd, v);
+            }
         }
         const int next = j + 1 + ahead;
         if ((j / BLOCK) != (next / BLOCK)) { /* two-level sum: see BLOCK; a jump  */
@@ -310,15 +320,26 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         }
         j = next;
     }
-    vf depth = vf_min(vf_mul(vf_add(sum, part), ds), vf_set1(NB_TAU_STEP_MAX));
+    const vf total = vf_add(sum, part);
+    vf depth = vf_min(vf_mul(total, ds), vf_set1(NB_TAU_STEP_MAX));
+    if (jensen)
+        *jensen = vf_set1(0.0f);
     if (ks->step_integral && rho) {
-        /* Passes: M samples at offset u in each step err by ds (u - 1/2)
-         * (f(sL) - f(0)) to first order (Euler-Maclaurin), a random error of
-         * one step's depth whose e^-sigma x is too bright on average (Jensen);
-         * take it off.  What is left is second order, and u = 1/2 (the
+        /* Passes, two corrections.  1. M samples at offset u in each step
+         * err by ds (u - 1/2) (f(sL) - f(0)) to first order (Euler-Maclaurin),
+         * a random error of one step's depth; take it off.  u = 1/2 (the
          * midpoints) is unchanged.  f(0) at level 0 is the view sample's
          * density rho.  (The one or two fetches are not counted: the
-         * samples of the integral are the M.) */
+         * samples of the integral are the M.)
+         * 2. What is left of the error, e, is still random, and the mean of
+         * e^-sigma (tau + e) over the passes is too bright by about
+         * sigma^2 Var(e) / 2 (Jensen).  The even and the odd steps are two
+         * rules of step 2 ds (each less its own first-order error); their
+         * difference D has E[D^2 / 4] = Var(e at 2 ds) - Var(e), and
+         * Var(e) = J D^2 / 4 with the gain J of the scene's roughness
+         * (passes.c, nb_light_jensen_gain).  So channel c's depth is
+         * depth + sigma_c J D^2 / 8, with D = 2 ds (even - odd) + ds (f(sL)
+         * - f(0)). */
         vf qe[3];
         for (int a = 0; a < 3; a++)
             qe[a] = vf_fma(sL, L[a], p[a]);
@@ -326,6 +347,12 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         const vf fL = sample_lod(ks, LOD, qe);
         depth = vf_fma(vf_mul(ds, vf_sub(offset, vf_set1(0.5f))), vf_sub(f0, fL), depth);
         depth = vf_max(depth, vf_set1(0.0f));
+        if (odds) {
+            const vf even = vf_sub(total, odd);
+            vf D = vf_mul(ds, vf_fma(vf_set1(2.0f), vf_sub(even, odd), vf_sub(fL, f0)));
+            *jensen = vf_min(vf_mul(vf_mul(D, D), vf_set1(ks->flight_jensen)),
+                             vf_set1(NB_TAU_STEP_MAX));
+        }
     }
     return depth;
 }
@@ -503,7 +530,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     /* the light only where it is needed: a lane of zero density adds 0;
      * a light volume shares the density's texel centres, so its fetch
      * reuses the sample's corners and fractions */
-    vf depth;
+    vf depth, jensen = zero;
     if (GRID == 1) {
         depth = fetch(&ks->light, ic, fc);
         m->fetched_light++;
@@ -520,13 +547,14 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         m->fetched_light++;
     } else {
         unsigned got = 0;
-        depth = light_depth(ks, LOD, p, pk->light, dense, &got, &rho);
+        depth = light_depth(ks, LOD, p, pk->light, dense, &got, &rho, &jensen);
         m->fetched_light += got;
     }
     for (int c = 0; c < nch; c++) {
         if (!ks->step_integral) /* docs/spec.md: e^-tau with the step's own depth in it */
             w[c] = vf_mul(vf_exp(vf_sub(zero, ksum_value(&m->tau[c]))), rdt);
-        vf tl = vf_mul(vf_set1(ks->fsigma_t[c]), depth);
+        const vf sig = vf_set1(ks->fsigma_t[c]);
+        vf tl = vf_mul(sig, GRID ? depth : vf_fma(sig, jensen, depth));
         ksum_add(&m->sun[c], vf_mul(vf_exp(vf_sub(zero, tl)), w[c]));
         if (MODE >= 6)
             ksum_add(&m->sky[c], occlusion ? vf_mul(w[c], ao) : w[c]);
@@ -765,9 +793,9 @@ static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)
                 c[a][k] = pts[base + k < n ? base + k : base][a];
         const vf p[3] = { vf_load(c[0]), vf_load(c[1]), vf_load(c[2]) }, mid = vf_set1(0.5f);
         unsigned fetched = 0;
-        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched, NULL)
-               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched, NULL)
-                                   : light_depth(ks, 2, p, mid, all, &fetched, NULL);
+        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched, NULL, NULL)
+               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched, NULL, NULL)
+                                   : light_depth(ks, 2, p, mid, all, &fetched, NULL, NULL);
         float o[W];
         vf_store(o, v);
         for (int k = 0; k < W && base + k < n; k++)

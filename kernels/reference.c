@@ -106,8 +106,10 @@ static inline double ref_opacity(double tau)
 
 /* Optical depth toward the light from p in units of sigma_t (docs/spec.md
  * stage 5): M midpoint samples over the part of the light ray inside the
- * box. */
-static double ref_light_integral(const nb_kscene *ks, const double p[3], double offset)
+ * box.  Passes: *jensen gets the second correction's term (march_simd.h,
+ * light_depth): channel c's depth is the result + sigma_t[c] *jensen. */
+static double ref_light_integral(const nb_kscene *ks, const double p[3], double offset,
+                                 double *jensen)
 {
     double L[3], bmin[3], bmax[3], t0, t1;
     for (int a = 0; a < 3; a++) {
@@ -121,19 +123,25 @@ static double ref_light_integral(const nb_kscene *ks, const double p[3], double 
     double sL = t1 > 0 ? t1 : 0;
     if (!(sL < INFINITY))
         sL = 0;
-    double ds = sL / ks->light_steps, sum = 0;
+    double ds = sL / ks->light_steps, sum[2] = { 0, 0 };
     double lod = ks->shadow_lod;
     for (int j = 0; j < ks->light_steps; j++) {
         double s = (j + offset) * ds, q[3] = { p[0] + s * L[0], p[1] + s * L[1], p[2] + s * L[2] };
-        sum += ref_sample_lod(ks->level, ks->nlevels, lod, q);
+        sum[j & 1] += ref_sample_lod(ks->level, ks->nlevels, lod, q);
     }
+    *jensen = 0;
     if (!ks->step_integral)
-        return sum * ds;
-    /* passes: less the offset rule's first-order error (march_simd.h) */
+        return (sum[0] + sum[1]) * ds;
+    /* passes: less the offset rule's first-order error, and the spread of
+     * its even and odd halves (march_simd.h) */
     const double qe[3] = { p[0] + sL * L[0], p[1] + sL * L[1], p[2] + sL * L[2] };
     const double f0 = ref_sample_lod(ks->level, ks->nlevels, lod, p);
     const double fL = ref_sample_lod(ks->level, ks->nlevels, lod, qe);
-    const double depth = sum * ds + ds * (offset - 0.5) * (f0 - fL);
+    const double depth = (sum[0] + sum[1]) * ds + ds * (offset - 0.5) * (f0 - fL);
+    if (ks->light_steps % 2 == 0) {
+        const double D = ds * (2 * (sum[0] - sum[1]) + (fL - f0));
+        *jensen = ks->light_jensen / 8 * D * D;
+    }
     return depth > 0 ? depth : 0;
 }
 
@@ -219,7 +227,7 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
         for (int c = 0; c < nch; c++)
             tau[c] += sig_t[c] * rho * dt;
         /* a light volume: its grid, on level 0's texel centres (kernel.h) */
-        double depth;
+        double depth, jensen = 0;
         if (ks->light_grid == 2) { /* a deep shadow map: light-aligned texels */
             double q[3];
             for (int k = 0; k < 3; k++)
@@ -228,10 +236,10 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
             depth = ref_sample_level(&ks->light, q);
         } else {
             depth = ks->light_grid ? ref_sample_level(&ks->light, p)
-                                   : ref_light_integral(ks, p, light);
+                                   : ref_light_integral(ks, p, light, &jensen);
         }
         for (int c = 0; c < nch; c++)
-            tauL[c] = sig_t[c] * depth;
+            tauL[c] = sig_t[c] * (depth + sig_t[c] * jensen);
         st->light += ks->light_grid ? 1u : (uint64_t)ks->light_steps;
         for (int c = 0; c < nch; c++) {
             if (!ks->step_integral)
@@ -319,9 +327,10 @@ static void ref_sample(const nb_kscene *ks, float lod, int n, const float (*p)[3
 
 static void ref_light_bake(const nb_kscene *ks, int n, const float (*p)[3], float *depth)
 {
-    for (int i = 0; i < n; i++) {
+    for (int i = 0; i < n; i++) { /* midpoint rays: no pass corrections */
         const double q[3] = { p[i][0], p[i][1], p[i][2] };
-        depth[i] = (float)ref_light_integral(ks, q, 0.5);
+        double unused;
+        depth[i] = (float)ref_light_integral(ks, q, 0.5, &unused);
     }
 }
 

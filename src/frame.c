@@ -70,6 +70,8 @@ struct nb_renderer {
                                it, and $NIMBUS_NO_PACK is not set)               */
     int skip;               /* skip empty bricks ($NIMBUS_NO_SKIP is not set)    */
     nb_sequence sequence;   /* the progressive sequence ($NIMBUS_SEQUENCE)       */
+    double jensen;          /* the passes' light gain: < 0 measured per scene
+                               (nb_light_jensen_gain), else $NIMBUS_JENSEN's  */
     nb_cached accum;        /* the accumulated passes: see THE CACHE             */
     nb_cached light;        /* the light volume: see THE CACHE                   */
     nb_cached ao;           /* computed ambient occlusion: see THE CACHE         */
@@ -221,6 +223,16 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
         nb_free(r);
         return nb_fail(err, NB_ERR_ARG, "NIMBUS_SEQUENCE='%s': use halton, antithetic, golden "
                        "or random", getenv("NIMBUS_SEQUENCE"));
+    }
+    r->jensen = -1;
+    const char *jv = getenv("NIMBUS_JENSEN");
+    if (jv && *jv) {
+        char *end;
+        r->jensen = !strcmp(jv, "off") ? 0 : strtod(jv, &end);
+        if (strcmp(jv, "off") && (*end || !(r->jensen >= 0 && r->jensen <= 1))) {
+            nb_free(r);
+            return nb_fail(err, NB_ERR_ARG, "NIMBUS_JENSEN='%s': use off or a gain in [0, 1]", jv);
+        }
     }
     r->pack = k->reads_pack && !env_set("NIMBUS_NO_PACK");
     r->skip = !d->no_skip && !env_set("NIMBUS_NO_SKIP");
@@ -759,6 +771,8 @@ static nb_status update_cache(nb_renderer *r, const nb_scene *s, int passes, nb_
             return st;
         }
         r->ks->step_integral = passes;
+        if (passes && s->mode >= 5 && s->light == NB_LIGHT_MARCH)
+            nb_kscene_jensen(r->ks, r->jensen >= 0 ? r->jensen : nb_light_jensen_gain(r->ks));
         if (!r->skip)
             for (int i = 0; i < r->ks->nlevels; i++)
                 r->ks->level[i].occ = NULL;

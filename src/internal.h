@@ -155,6 +155,11 @@ nb_sequence nb_sequence_from_env(void);
  * within a view step and a light step, each in [0, 1]. */
 void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *light);
 
+/* The gain of the passes' second light correction for scene ks (its
+ * kernel.h light_jensen), 0..1, measured from the volume along the light
+ * (passes.c); $NIMBUS_JENSEN, a number or "off", overrides it. */
+double nb_light_jensen_gain(const nb_kscene *ks);
+
 /* 64-byte-aligned allocation (count * n bytes, zeroed), freed with nb_free. */
 void *nb_calloc64(size_t count, size_t n);
 

@@ -22,6 +22,7 @@
  * too: a pair {u, u + 1/2} samples a step better than {u, 1 - u}.
  * NIMBUS_SEQUENCE=antithetic, golden, random are here to measure against.
  */
+#include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -98,4 +99,83 @@ void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *l
     }
     *view = (float)b;
     *light = (float)c;
+}
+
+/* ---- the light march's second correction: its gain ------------------------
+ *
+ * A pass's light depth is an offset rule of M steps of ds; after its
+ * first-order correction its error e is still random (over the offset u),
+ * and the mean of e^-sigma (tau + e) over passes is too bright by about
+ * sigma^2 Var(e) / 2.  The kernels take off sigma^2 J D^2 / 8, where D is
+ * the difference of the rule's even and odd halves (march_simd.h).  What J
+ * is follows from the density's spectrum along light rays: the error of an
+ * offset rule of step h is the sum of the density's Fourier coefficients
+ * F at the frequencies k / h (k != 0), so
+ *
+ *   Var(e_h) = sum_k |F(k / h)|^2,
+ *   E[D^2 / 4] = sum over odd m of |F(m / 2h)|^2  = Var(e_2h) - Var(e_h),
+ *   J = Var(e_h) / E[D^2 / 4].
+ *
+ * For a spectrum |F(w)|^2 ~ w^-beta at these scales J = 1 / (2^beta - 1):
+ * 1 for white noise (beta = 0), 1/3 for a field with jumps (beta = 2),
+ * 1/15 with kinks only (beta = 4), 0 for a smooth one.  beta is measured
+ * here from quarter rules (step 4h): with B the mean squared spread of the
+ * four quarters about their mean, E[B] = Var(e_4h) - Var(e_h), and
+ * B / A = 2^beta + 1 for the halves' A = (D / 2)^2, so J = A / (B - 2A).
+ * The sums run over light rays from points of the volume where the density
+ * is not 0, each weighted by rho e^-sigma tau (what its light is worth),
+ * from a fixed set of points: the gain depends on the scene only. */
+
+enum { GAIN_RAYS = 2048, GAIN_TRIES = 64 * GAIN_RAYS };
+
+double nb_light_jensen_gain(const nb_kscene *ks)
+{
+    const int M = ks->light_steps, M4 = 4 * ((M + 3) / 4);
+    const double sigma = (ks->sigma_t[0] + ks->sigma_t[1] + ks->sigma_t[2]) / 3;
+    double sa = 0, sb = 0;
+    int rays = 0;
+    for (int t = 0; t < GAIN_TRIES && rays < GAIN_RAYS; t++) {
+        double p[3];
+        for (int a = 0; a < 3; a++)
+            p[a] = ks->bmin[a] + (ks->bmax[a] - ks->bmin[a]) * pixel_hash(t, a, 5);
+        const double rho = nb_sample_level_ref(&ks->level[0], p);
+        if (!(rho > 0))
+            continue;
+        rays++;
+        double t0, t1;
+        nb_slab_ref(p, ks->light_dir, ks->bmin, ks->bmax, &t0, &t1);
+        const double sL = t1 > 0 && t1 < INFINITY ? t1 : 0, h = sL / M4;
+        const double u = pixel_hash(t, 3, 6);
+        double q[4] = { 0, 0, 0, 0 }, f0, fL;
+        for (int j = 0; j < M4; j++) {
+            const double s = (j + u) * h;
+            double x[3];
+            for (int a = 0; a < 3; a++)
+                x[a] = p[a] + s * ks->light_dir[a];
+            q[j & 3] += nb_sample_lod_ref(ks->level, ks->nlevels, ks->shadow_lod, x);
+        }
+        {
+            double x[3];
+            for (int a = 0; a < 3; a++)
+                x[a] = p[a] + sL * ks->light_dir[a];
+            f0 = nb_sample_lod_ref(ks->level, ks->nlevels, ks->shadow_lod, p);
+            fL = nb_sample_lod_ref(ks->level, ks->nlevels, ks->shadow_lod, x);
+        }
+        /* quarter c: step 4h at offset (c + u) / 4, less its first-order error */
+        double mean = 0;
+        for (int c = 0; c < 4; c++) {
+            q[c] = 4 * h * (q[c] - ((c + u) / 4 - 0.5) * (fL - f0));
+            mean += q[c] / 4;
+        }
+        const double w = rho * exp(-sigma * mean);
+        const double half = (q[0] + q[2] - q[1] - q[3]) / 4;
+        double spread = 0;
+        for (int c = 0; c < 4; c++)
+            spread += (q[c] - mean) * (q[c] - mean) / 4;
+        sa += w * half * half;
+        sb += w * spread;
+    }
+    if (!(sa > 0))
+        return 0;
+    return sb > 3 * sa ? sa / (sb - 2 * sa) : 1;
 }

@@ -44,7 +44,8 @@ nb_cases(pool render CASES threads_and_tiles_change_no_pixel a_renderer_renders_
 
 nb_program(passes test_passes.c)
 nb_cases(passes passes CASES stage4_converges_with_passes stage5_constant_box_is_exact_at_any_offset
-         offsets_are_the_pixels_own)
+         offsets_are_the_pixels_own light_gain_follows_the_roughness
+         light_correction_takes_off_the_bias jensen_override_is_checked)
 nb_cases(pool passes CASES passes_follow_the_reference_whatever_the_threads
          accumulated_passes_equal_spp LABELS pool)
 

@@ -1,7 +1,10 @@
 /* test_passes.c: passes of the progressive sequence (src/passes.c): their
  * mean converges as the stratification predicts, the float kernels follow
  * the reference at any K, threads and tiles change no pixel, and passes
- * accumulated one call at a time give the image of one call with spp = K. */
+ * accumulated one call at a time give the image of one call with spp = K;
+ * the light march's second correction: its gain follows the density's
+ * roughness, and it takes off the passes' bias. */
+#define _POSIX_C_SOURCE 200809L /* setenv */
 #include <stdint.h>
 
 #include "ktest.h"
@@ -228,7 +231,147 @@ static void offsets_are_the_pixels_own(void)
         CHECK(seen[i] == 1, "stratum %d holds %d of the first 16 even passes", i, seen[i]);
 }
 
+/* Noise: a hash per block of `noise_block` texels of a grid of noise_n. */
+static int noise_n = 64, noise_block = 1;
+static double noise(const double u[3])
+{
+    uint32_t h = 0x9e3779b9u;
+    for (int a = 0; a < 3; a++) {
+        h ^= (uint32_t)((int)(u[a] * noise_n) / noise_block) + 0x7f4a7c15u + (h << 6) + (h >> 2);
+        h *= 0x85ebca6bu;
+        h ^= h >> 13;
+    }
+    return (h >> 8) * (1.0 / 16777216.0);
+}
+
+static double gain_of(double (*f)(const double u[3]), int M)
+{
+    nb_volume *v = grid(noise_n, f);
+    nb_scene s = scene_of(v, 5, 16);
+    s.light_steps = M;
+    nb_kscene *ks = kscene_of(&s, 1);
+    const double J = nb_light_jensen_gain(ks);
+    free(ks);
+    nb_volume_destroy(v);
+    return J;
+}
+
+/* The gain follows the spectrum of the density along the light at the
+ * scale of a light step, as passes.c derives: J = 1 / (2^beta - 1) for a
+ * spectrum w^-beta.  Texel noise is white (beta 0) over steps of many
+ * texels and kinked (beta 4) over steps of a fraction of one; a smooth
+ * grid is kinked too where the rays end (the density's slope stops);
+ * blocks of 32 texels have jumps (beta 2) over steps of about 4. */
+static void light_gain_follows_the_roughness(void)
+{
+    noise_n = 64;
+    const double flat = gain_of(c_half, 16);
+    noise_block = 1;
+    const double white = gain_of(noise, 4), kinked = gain_of(noise, 1024);
+    const double smooth = gain_of(wavy, 64);
+    noise_n = 128, noise_block = 32;
+    const double jumps = gain_of(noise, 16), jumps8 = gain_of(noise, 8);
+    printf("  constant %.3f; texel noise: M 4 %.3f, M 1024 %.3f; wavy M 64 %.3f; 32-texel "
+           "blocks M 16 %.3f, M 8 %.3f\n", flat, white, kinked, smooth, jumps, jumps8);
+    CHECK(flat == 0, "a constant grid's gain %g", flat);
+    CHECK(white > 0.6, "texel noise, steps of many texels (white, J 1): %g", white);
+    CHECK(kinked > 0.03 && kinked < 0.12, "texel noise, steps of a fraction of a texel (kinks, "
+          "J 1/15): %g", kinked);
+    CHECK(smooth > 0.03 && smooth < 0.12, "a smooth grid (kinks at the ends, J 1/15): %g", smooth);
+    CHECK(jumps > 0.2 && jumps < 0.45 && jumps8 > 0.2 && jumps8 < 0.45,
+          "blocks (jumps, J 1/3): %g at M 16, %g at M 8", jumps, jumps8);
+}
+
+/* Stage 5 on blocks of noise (jumps along the light): the mean over 64
+ * passes at M = 8, against the converged integral, 8 rays.  Without the
+ * second correction it is too bright (Jensen: each pass's light is
+ * e^-sigma tau of a random depth); with it the error falls by half or more. */
+static void light_correction_takes_off_the_bias(void)
+{
+    noise_n = 64, noise_block = 8;
+    nb_volume *v = grid(noise_n, noise);
+    nb_scene s = scene_of(v, 5, 128);
+    s.composite = NB_COMPOSITE_PHYSICAL;
+    s.light_steps = 8;
+    for (int c = 0; c < 3; c++)
+        s.absorption[c] = 0.5, s.scattering[c] = 2, s.background[c] = 0;
+    s.light_dir[0] = 0.48, s.light_dir[1] = 0.8, s.light_dir[2] = 0.36;
+    nb_kscene *ks = kscene_of(&s, 1);
+    const double J = nb_light_jensen_gain(ks);
+    s.steps = 512, s.light_steps = 512;
+    nb_kscene *ref = kscene_of(&s, 0);
+    const double o[3] = { -3, 0.1, -0.2 };
+    double bias[2] = { 0, 0 }, off[2] = { 0, 0 };
+    for (int r = 0; r < 8; r++) {
+        double d[3] = { 3, -0.6 + 0.15 * r, 0.2 + 0.05 * r }, t0, t1, want[4];
+        const double len = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        for (int a = 0; a < 3; a++)
+            d[a] /= len;
+        const int hit = nb_ray_box(o, d, ks->bmin, ks->bmax, &t0, &t1);
+        nb_ref_trace(ref, o, d, t0, t1, hit, want);
+        for (int w = 0; w < 2; w++) {
+            nb_kscene_jensen(ks, w ? J : 0);
+            double got = 0;
+            for (int k = 0; k < 64; k++) {
+                float vo, lo;
+                double px[4];
+                nb_pass_offsets(NB_SEQ_HALTON, k, r, 0, &vo, &lo);
+                nb_ref_trace_at(ks, o, d, t0, t1, hit, vo, lo, px);
+                got += px[0] / 64;
+            }
+            bias[w] += (got - want[0]) / want[0] / 8;
+            off[w] += fabs(got - want[0]) / want[0] / 8;
+        }
+    }
+    printf("  gain %.3f; mean relative error (signed, absolute): without %.2e %.2e, with "
+           "%.2e %.2e\n", J, bias[0], off[0], bias[1], off[1]);
+    CHECK(bias[0] > 0.8 * off[0], "without the correction the passes are not too bright: %g "
+          "(of %g)", bias[0], off[0]);
+    CHECK(off[1] < off[0] / 2, "the correction left %g of %g", off[1], off[0]);
+    free(ks);
+    free(ref);
+    nb_volume_destroy(v);
+}
+
+/* $NIMBUS_JENSEN: "off" and 0 give one image, the measured gain another;
+ * a gain outside [0, 1] or a word is refused when the renderer is made. */
+static void jensen_override_is_checked(void)
+{
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    nb_scene s;
+    nb_scene_defaults(&s, 5);
+    s.volume = v;
+    s.width = 24, s.height = 16, s.steps = 16, s.light_steps = 4, s.spp = 3;
+    float *measured = render(&s, NULL, 1, 8);
+    setenv("NIMBUS_JENSEN", "off", 1);
+    float *off = render(&s, NULL, 1, 8);
+    setenv("NIMBUS_JENSEN", "0", 1);
+    float *zero = render(&s, NULL, 1, 8);
+    CHECK(same(off, zero, 24 * 16 * 4), "off and 0 differ");
+    CHECK(off && measured && !same(off, measured, 24 * 16 * 4), "the measured gain changed nothing");
+    const char *bad[] = { "2", "-0.1", "half", "0.5x" };
+    for (int i = 0; i < 4; i++) {
+        setenv("NIMBUS_JENSEN", bad[i], 1);
+        nb_renderer_desc d = { .threads = 1 };
+        nb_renderer *r = NULL;
+        CHECK(nb_renderer_create(&d, &r, &err) == NB_ERR_ARG && strstr(err.msg, "NIMBUS_JENSEN"),
+              "NIMBUS_JENSEN=%s accepted", bad[i]);
+        if (r)
+            nb_renderer_destroy(r);
+    }
+    unsetenv("NIMBUS_JENSEN");
+    free(measured);
+    free(off);
+    free(zero);
+    nb_volume_destroy(v);
+}
+
 static const nb_case cases[] = {
+    { "jensen_override_is_checked", jensen_override_is_checked },
+    { "light_correction_takes_off_the_bias", light_correction_takes_off_the_bias },
+    { "light_gain_follows_the_roughness", light_gain_follows_the_roughness },
     { "stage4_converges_with_passes", stage4_converges_with_passes },
     { "stage5_constant_box_is_exact_at_any_offset", stage5_constant_box_is_exact_at_any_offset },
     { "passes_follow_the_reference_whatever_the_threads", passes_follow_the_reference_whatever_the_threads },
