@@ -1,5 +1,6 @@
 /* passes.c: the progressive sequence: where pass k of a pixel samples
- * within each view step and each light step.
+ * within each view step and each light step; and the gain of the light
+ * march's second correction for passes (at the end).
  *
  * One pass (spp = 1) samples the midpoints, docs/spec.md's image.  With
  * more, pass k samples view step j at (j + v_k) dt and light step j at
