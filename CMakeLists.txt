@@ -18,6 +18,9 @@ set(NB_SANITIZE "" CACHE STRING "Sanitizers to build with: address,undefined or 
 option(NB_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
 
 add_compile_options(-Wall -Wextra -Werror -Wshadow -Wno-unused-parameter)
+# sqrt and the like need not set errno (nothing reads it after them): they
+# become single instructions, and loops over them can be vectorised
+add_compile_options(-fno-math-errno)
 if(NB_SANITIZE)
   add_compile_options(-fsanitize=${NB_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=${NB_SANITIZE})

@@ -819,8 +819,9 @@ typedef struct frame {
  * double slab test for the reference (or when asked for, to measure). */
 static void span_rays(const frame *f, int x, int y, nb_span *sp)
 {
-    for (int i = 0; i < sp->n; i++)
-        nb_camera_ray_at(&f->cam, x + i, y, sp->o, sp->d[i]);
+    for (int a = 0; a < 3; a++)
+        sp->o[a] = f->cam.eye[a];
+    nb_camera_span(&f->cam, x, y, sp->n, sp->d);
     if (f->rayq) {
         nb_rayq_intervals16(f->rayq, sp->o, sp->n, sp->d, sp->tmin, sp->tmax, sp->hit);
         /* Embree's interval is float: far from the box (tmin beyond 256

@@ -173,5 +173,19 @@ typedef struct nb_camera {
 } nb_camera;
 void nb_camera_setup(const nb_scene *s, nb_camera *cam);
 void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], double d[3]);
+/* Per-pixel loops that vectorise: built for AVX-512, AVX2 and the base
+ * x86-64, the best the CPU runs picked at load (GCC's target_clones).  Their
+ * arithmetic is IEEE adds, multiplies, divisions, square roots and
+ * comparisons (no contraction into FMA in ISO C), so every clone gives the
+ * same bits. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define NB_VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define NB_VECTOR_CLONES
+#endif
+
+/* The directions of the n pixels (x + i, y), i < n: nb_camera_ray_at's,
+ * bit for bit. */
+void nb_camera_span(const nb_camera *cam, int x, int y, int n, double (*d)[3]);
 
 #endif

@@ -38,55 +38,44 @@ static void box_bounds(const struct RTCBoundsFunctionArguments *args)
 enum { F_OX, F_OY, F_OZ, F_TNEAR, F_DX, F_DY, F_DZ, F_TIME, F_TFAR, F_MASK, F_ID, F_FLAGS,
        F_NGX, F_NGY, F_NGZ, F_U, F_V, F_PRIM, F_GEOM };
 
-/* docs/spec.md's slab test in float, mirroring nb_slab_ref (kernels/reference.c): a
- * zero component has no crossing; tmin is clamped to 0.  The rays are
- * float already; test_interval.table_embree ties this to the table. */
-static inline int slab_f(const float o[3], const float d[3], const float lo[3], const float hi[3],
-                         float *tmin, float *tmax)
-{
-    float t0 = 0.0f, t1 = INFINITY;
-    for (int a = 0; a < 3; a++) {
-        if (d[a] == 0.0f) {
-            if (o[a] < lo[a] || o[a] > hi[a])
-                return 0;
-            continue;
-        }
-        float inv = 1.0f / d[a], n = (lo[a] - o[a]) * inv, f = (hi[a] - o[a]) * inv;
-        if (n > f) {
-            float t = n;
-            n = f;
-            f = t;
-        }
-        t0 = n > t0 ? n : t0;
-        t1 = f < t1 ? f : t1;
-    }
-    *tmin = t0;
-    *tmax = t1;
-    return t0 < t1;
-}
-
-static void box_intersect(const struct RTCIntersectFunctionNArguments *args)
+NB_VECTOR_CLONES static void box_intersect(const struct RTCIntersectFunctionNArguments *args)
 {
     const nb_rayq *q = args->geometryUserPtr;
     const unsigned N = args->N;
     float *f = (float *)args->rayhit;
     unsigned *u = (unsigned *)args->rayhit;
+    const float *lo = q->fmin[args->primID], *hi = q->fmax[args->primID];
+    assert(N <= 16); /* Embree's widest packet */
+    /* docs/spec.md's slab test in float, mirroring nb_slab_ref
+     * (kernels/reference.c): a zero component has no crossing; tmin is
+     * clamped to 0.  The rays are float already; test_interval.table_embree
+     * ties this to the table.  Every lane at once, the branches as selects,
+     * which the compiler vectorises. */
+    float t0[16], t1[16];
+    int in[16];
     for (unsigned i = 0; i < N; i++) {
-        if (args->valid[i] != -1)
-            continue;
-        const float o[3] = { f[F_OX * N + i], f[F_OY * N + i], f[F_OZ * N + i] };
-        const float d[3] = { f[F_DX * N + i], f[F_DY * N + i], f[F_DZ * N + i] };
-        float t0, t1;
-        if (!slab_f(o, d, q->fmin[args->primID], q->fmax[args->primID], &t0, &t1))
-            continue;
-        if (t0 < f[F_TNEAR * N + i] || t0 >= f[F_TFAR * N + i])
-            continue;
-        f[F_TFAR * N + i] = t0;
-        f[F_U * N + i] = t1;
-        f[F_V * N + i] = 0;
-        u[F_PRIM * N + i] = args->primID;
-        u[F_GEOM * N + i] = args->geomID;
+        float a0 = 0.0f, a1 = INFINITY;
+        int inside = 1;
+        for (int a = 0; a < 3; a++) {
+            const float o = f[(F_OX + a) * N + i], d = f[(F_DX + a) * N + i];
+            const float inv = 1.0f / d, n = (lo[a] - o) * inv, g = (hi[a] - o) * inv;
+            const int swap = n > g, crosses = d != 0.0f;
+            const float near = swap ? g : n, far = swap ? n : g;
+            inside &= crosses | !((o < lo[a]) | (o > hi[a]));
+            a0 = crosses & (near > a0) ? near : a0;
+            a1 = crosses & (far < a1) ? far : a1;
+        }
+        t0[i] = a0, t1[i] = a1, in[i] = inside;
     }
+    for (unsigned i = 0; i < N; i++)
+        if (args->valid[i] == -1 && in[i] && t0[i] < t1[i] && t0[i] >= f[F_TNEAR * N + i] &&
+            t0[i] < f[F_TFAR * N + i]) {
+            f[F_TFAR * N + i] = t0[i];
+            f[F_U * N + i] = t1[i];
+            f[F_V * N + i] = 0;
+            u[F_PRIM * N + i] = args->primID;
+            u[F_GEOM * N + i] = args->geomID;
+        }
 }
 
 nb_status nb_rayq_create(nb_rayq **out, nb_err *err)
@@ -158,17 +147,16 @@ nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const do
     return NB_OK;
 }
 
-void nb_rayq_intervals16(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
+NB_VECTOR_CLONES void nb_rayq_intervals16(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
                          double *tmin, double *tmax, uint8_t *hit)
 {
     assert(n >= 1 && n <= 16);
     _Alignas(64) struct RTCRayHit16 rh;
     _Alignas(64) int valid[16];
-    for (int i = 0; i < 16; i++) {
-        int k = i < n ? i : 0;
+    const float ox = (float)o[0], oy = (float)o[1], oz = (float)o[2];
+    for (int i = 0; i < 16; i++) { /* loops the compiler vectorises */
         valid[i] = i < n ? -1 : 0;
-        rh.ray.org_x[i] = (float)o[0], rh.ray.org_y[i] = (float)o[1], rh.ray.org_z[i] = (float)o[2];
-        rh.ray.dir_x[i] = (float)d[k][0], rh.ray.dir_y[i] = (float)d[k][1], rh.ray.dir_z[i] = (float)d[k][2];
+        rh.ray.org_x[i] = ox, rh.ray.org_y[i] = oy, rh.ray.org_z[i] = oz;
         rh.ray.tnear[i] = 0.0f;
         rh.ray.tfar[i] = INFINITY;
         rh.ray.time[i] = 0.0f;
@@ -177,6 +165,11 @@ void nb_rayq_intervals16(const nb_rayq *q, const double o[3], int n, const doubl
         rh.ray.flags[i] = 0;
         rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
         rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+    }
+    for (int i = 0; i < 16; i++) {
+        const int k = i < n ? i : 0;
+        rh.ray.dir_x[i] = (float)d[k][0], rh.ray.dir_y[i] = (float)d[k][1];
+        rh.ray.dir_z[i] = (float)d[k][2];
     }
     struct RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);

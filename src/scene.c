@@ -84,17 +84,30 @@ void nb_camera_setup(const nb_scene *s, nb_camera *cam)
     }
 }
 
-void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], double d[3])
+/* The unit direction through (u, v) on the image plane. */
+static inline void camera_dir(const nb_camera *cam, double u, double v, double d[3])
 {
-    double u = px + 0.5, v = py + 0.5, n2 = 0;
+    double n2 = 0;
     for (int a = 0; a < 3; a++) {
-        o[a] = cam->eye[a];
         d[a] = cam->base[a] + u * cam->ax[a] + v * cam->ay[a];
         n2 += d[a] * d[a];
     }
     double inv = 1.0 / sqrt(n2);
     for (int a = 0; a < 3; a++)
         d[a] *= inv;
+}
+
+void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], double d[3])
+{
+    for (int a = 0; a < 3; a++)
+        o[a] = cam->eye[a];
+    camera_dir(cam, px + 0.5, py + 0.5, d);
+}
+
+NB_VECTOR_CLONES void nb_camera_span(const nb_camera *cam, int x, int y, int n, double (*d)[3])
+{
+    for (int i = 0; i < n; i++) /* a lane per pixel, which the compiler vectorises */
+        camera_dir(cam, (double)(x + i) + 0.5, y + 0.5, d[i]);
 }
 
 void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double d[3])
