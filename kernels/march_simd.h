@@ -779,7 +779,13 @@ static void SIMD_NAME(sample_line)(const nb_kscene *ks, int n, const double o[3]
 {
     const unsigned all = (1u << (W - 1) << 1) - 1;
     const vf k0 = vf_lanes();
-    const nb_klevel *l0 = &ks->level[ks->lod_mode ? ks->lod_k0 : 0];
+    /* without the texel pack: a deep map's columns cross the grid in every
+     * order, and the pack's 8 bytes a texel miss the caches where the grid's
+     * one does not (the Disney cloud's map baked in half the time, the
+     * same bits) */
+    nb_klevel lv = ks->level[ks->lod_mode ? ks->lod_k0 : 0];
+    lv.pack = NULL;
+    const nb_klevel *l0 = &lv;
     for (int base = 0; base < n; base += W) {
         vf p[3], raw[3], f[3];
         vi i[3];

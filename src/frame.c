@@ -543,7 +543,9 @@ static nb_status ao_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_err 
 typedef struct deep_bake {
     const nb_kscene *ks;
     const nb_kernel *kernel;
-    float *grid;
+    float *grid;              /* column (i, j) at grid + n[2] (i + n[0] j), its
+                                 texel k (k h along L from lo) contiguous: the
+                                 level's axis 0 is L, 1 and 2 are e[0], e[1]  */
     uint8_t *hit;             /* per column: it crosses the box               */
     int n[3];
     double h, e[3][3], lo[3]; /* e[0], e[1] across, e[2] = L; lo: the grid's origin */
@@ -561,10 +563,9 @@ static void bake_deep_row(void *ctx, int j, int worker)
     const deep_bake *b = ctx;
     const nb_kscene *ks = b->ks;
     const int nc = b->n[2];
-    const size_t plane = (size_t)b->n[0] * b->n[1];
     float mid[1][3], rho[DEEP_BATCH];
     for (int i = 0; i < b->n[0]; i++) {
-        float *col = b->grid + i + (size_t)b->n[0] * j; /* texel k at col[k * plane] */
+        float *col = b->grid + (size_t)nc * (i + (size_t)b->n[0] * j); /* texel k at col[k] */
         double o[3], t0, t1;
         for (int a = 0; a < 3; a++)
             o[a] = (b->lo[0] + i * b->h) * b->e[0][a] + (b->lo[1] + j * b->h) * b->e[1][a] +
@@ -572,15 +573,14 @@ static void bake_deep_row(void *ctx, int j, int worker)
         const int inside = nb_slab_ref(o, b->e[2], ks->bmin, ks->bmax, &t0, &t1) && t0 < t1;
         b->hit[i + (size_t)b->n[0] * j] = (uint8_t)inside;
         if (!inside) {
-            for (int k = 0; k < nc; k++)
-                col[k * plane] = 0.0f;
+            memset(col, 0, (size_t)nc * sizeof *col);
             continue;
         }
         int k0 = (int)ceil(t0 / b->h), k1 = (int)floor(t1 / b->h);
         k0 = k0 < 0 ? 0 : k0;
         k1 = k1 > nc - 1 ? nc - 1 : k1;
         for (int k = nc - 1; k > k1; k--) /* toward the light from the exit: 0 */
-            col[k * plane] = 0.0f;
+            col[k] = 0.0f;
         double depth = 0, prev = 0, at = t1; /* the last sample's density and place */
         if (k0 > k1) { /* a chord shorter than a texel: its midpoint */
             for (int a = 0; a < 3; a++)
@@ -601,12 +601,12 @@ static void bake_deep_row(void *ctx, int j, int worker)
                 depth += top == k1 && q == 0 ? (t1 - t) * rho[q] /* the top sample */
                                              : 0.5 * (at - t) * (prev + rho[q]);
                 prev = rho[q], at = t;
-                col[(size_t)(top - q) * plane] = (float)depth;
+                col[top - q] = (float)depth;
             }
         }
         depth += (at - t0) * prev; /* from the last sample to the entry */
         for (int k = (k0 < k1 + 1 ? k0 : k1 + 1) - 1; k >= 0; k--)
-            col[k * plane] = (float)depth;
+            col[k] = (float)depth;
     }
 }
 
@@ -617,7 +617,7 @@ static void dilate_deep_row(void *ctx, int j, int worker)
 {
     (void)worker;
     const deep_bake *b = ctx;
-    const size_t plane = (size_t)b->n[0] * b->n[1];
+    const size_t nc = (size_t)b->n[2];
     for (int i = 0; i < b->n[0]; i++) {
         if (b->hit[i + (size_t)b->n[0] * j])
             continue;
@@ -627,10 +627,8 @@ static void dilate_deep_row(void *ctx, int j, int worker)
             const int x = i + di, y = j + dj;
             if (x < 0 || y < 0 || x >= b->n[0] || y >= b->n[1] || !b->hit[x + (size_t)b->n[0] * y])
                 continue;
-            const float *from = b->grid + x + (size_t)b->n[0] * y;
-            float *to = b->grid + i + (size_t)b->n[0] * j;
-            for (int k = 0; k < b->n[2]; k++)
-                to[k * plane] = from[k * plane];
+            memcpy(b->grid + nc * (i + (size_t)b->n[0] * j),
+                   b->grid + nc * (x + (size_t)b->n[0] * y), nc * sizeof *b->grid);
             break;
         }
     }
@@ -679,6 +677,17 @@ static void deep_layout(const nb_kscene *ks, const nb_klevel *l0, deep_bake *b)
     memcpy(b->lo, lo, sizeof lo);
 }
 
+/* The texels a deep map of b's texel size needs at most, whatever the light
+ * direction: at most the box's diagonal across, on each axis. */
+static size_t deep_room(const nb_kscene *ks, const deep_bake *b)
+{
+    double diag = 0;
+    for (int a = 0; a < 3; a++)
+        diag += (ks->bmax[a] - ks->bmin[a]) * (ks->bmax[a] - ks->bmin[a]);
+    const double side = ceil(sqrt(diag) / b->h) + 1, room = side * side * side;
+    return room < DEEP_TEXELS_MAX ? (size_t)room : DEEP_TEXELS_MAX;
+}
+
 /* The light volume for s (rebuilt when its key changed), attached to the
  * kernels' scene; *ms gets the build time, 0 when the kept one served. */
 static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_err *err)
@@ -701,14 +710,21 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
         const size_t n = deep ? (size_t)db.n[0] * db.n[1] * db.n[2]
                               : (size_t)l0->n[0] * l0->n[1] * l0->n[2];
         if (n > r->light_cap) {
+            /* a deep map: room for any light direction's, so that a turning
+             * light does not allocate (and fault in) a new grid each time
+             * it grows; pages it never uses cost nothing */
+            size_t room = deep ? deep_room(ks, &db) : n;
+            room = room > n ? room : n;
             nb_free(r->light_grid);
             r->light_cap = 0;
-            if (!(r->light_grid = nb_malloc_large(n * sizeof *r->light_grid))) {
+            if (!(r->light_grid = nb_malloc_large(room * sizeof *r->light_grid)))
+                r->light_grid = nb_malloc_large((room = n) * sizeof *r->light_grid);
+            if (!r->light_grid) {
                 nb_cached_drop(&r->light);
                 return nb_fail(err, NB_ERR_NOMEM, "out of memory for the light volume (%zu MiB)",
                                (n * sizeof(float)) >> 20);
             }
-            r->light_cap = n;
+            r->light_cap = room;
         }
         if (deep) {
             db.grid = r->light_grid;
@@ -738,12 +754,13 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
     if (deep) {
         nb_klevel *l = &ks->light;
         memset(l, 0, sizeof *l);
-        for (int a = 0; a < 3; a++) {
-            l->n[a] = db.n[a];
+        for (int a = 0; a < 3; a++) { /* texel axis 0 along the light, 1 and 2 across */
+            const int ax = (a + 2) % 3;
+            l->n[a] = db.n[ax];
             l->scale[a] = 1;
             for (int c = 0; c < 3; c++)
-                ks->light_xf[a][c] = db.e[a][c] / db.h;
-            ks->light_xf[a][3] = -db.lo[a] / db.h;
+                ks->light_xf[a][c] = db.e[ax][c] / db.h;
+            ks->light_xf[a][3] = -db.lo[ax] / db.h;
         }
         l->vscale = 1.0;
         l->f = r->light_grid;
