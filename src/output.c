@@ -301,16 +301,25 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
                 ? snprintf(o->tmp, PATH_CAP, "%s/.nimbus.XXXXXX", t && *t ? t : "/tmp")
                 : snprintf(o->tmp, PATH_CAP, "%.*s.%s.XXXXXX", (int)dir_len(o->target),
                            o->target, base);
+    /* no signal between the temporary's creation and its slot's marking,
+     * or the handler would not know to remove it */
+    sigset_t block, was;
+    sigemptyset(&block);
+    sigaddset(&block, SIGINT), sigaddset(&block, SIGTERM), sigaddset(&block, SIGHUP);
+    pthread_sigmask(SIG_BLOCK, &block, &was);
     errno = ENAMETOOLONG;
     o->fd = n > 0 && n < PATH_CAP ? mkostemp(o->tmp, O_CLOEXEC) : -1;
+    const int made_errno = errno;
+    if (o->fd >= 0)
+        atomic_store(&slots[o->slot].state, 2);
+    pthread_sigmask(SIG_SETMASK, &was, NULL);
     if (o->fd < 0) {
-        int e = errno;
+        int e = made_errno;
         atomic_store(&slots[o->slot].state, 0);
         o->slot = -1;
         release(o);
         return nb_fail(err, NB_ERR_IO, "%s: cannot write: %s", path, strerror(e));
     }
-    atomic_store(&slots[o->slot].state, 2);
     if (o->kind == REGULAR || o->kind == LINKED) {
         /* the target's mode, and for root its owner (best effort) */
         fchmod(o->fd, o->st.st_mode & 07777);
