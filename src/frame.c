@@ -736,7 +736,14 @@ static nb_status light_ready(nb_renderer *r, const nb_scene *s, double *ms, nb_e
             nb_pool_run(r->pool, dilate_deep_row, &db, db.n[1]);
             nb_free(db.hit);
         } else {
-            light_bake b = { .ks = ks, .kernel = r->kernel, .l0 = l0, .grid = r->light_grid,
+            /* the bake's rays start by density and mostly stay in it: the
+             * occupancy checks cost more than the fetches they save (AVX-512:
+             * 13.7-14.6 against 11.5-12.9 ms, 640 x 480 stage 5, the same
+             * depths), so its scene has none */
+            nb_kscene dense = *ks;
+            for (int i = 0; i < dense.nlevels; i++)
+                dense.level[i].occ = NULL;
+            light_bake b = { .ks = &dense, .kernel = r->kernel, .l0 = l0, .grid = r->light_grid,
                              .cancel = &r->cancel };
             nb_status st = r->skip ? nb_volume_near(s->volume, &b.near, err) : NB_OK;
             if (st != NB_OK) {
