@@ -178,7 +178,10 @@ void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], d
  * arithmetic is IEEE adds, multiplies, divisions, square roots and
  * comparisons (no contraction into FMA in ISO C), so every clone gives the
  * same bits. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && \
+    !defined(__SANITIZE_THREAD__) && !defined(__SANITIZE_ADDRESS__)
+/* (not under the sanitizers: ThreadSanitizer's runtime is not up yet when
+ * the clones' resolvers run, and the process dies at start) */
 #define NB_VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define NB_VECTOR_CLONES

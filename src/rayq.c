@@ -62,8 +62,8 @@ NB_VECTOR_CLONES static void box_intersect(const struct RTCIntersectFunctionNArg
             const int swap = n > g, crosses = d != 0.0f;
             const float near = swap ? g : n, far = swap ? n : g;
             inside &= crosses | !((o < lo[a]) | (o > hi[a]));
-            a0 = crosses & (near > a0) ? near : a0;
-            a1 = crosses & (far < a1) ? far : a1;
+            a0 = (crosses & (near > a0)) ? near : a0;
+            a1 = (crosses & (far < a1)) ? far : a1;
         }
         t0[i] = a0, t1[i] = a1, in[i] = inside;
     }

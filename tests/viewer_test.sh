@@ -15,7 +15,9 @@ fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
 command -v Xvfb >/dev/null || { echo "FAIL: no Xvfb (scripts/deps installs xvfb)"; exit 1; }
 # One X server for every run (an xvfb-run per run once failed in its own
 # clean-up, exit 5, under load): Xvfb writes its display number when ready.
-Xvfb -displayfd 3 -screen 0 1024x768x24 -nolisten tcp 3>"$work/display" 2>"$work/xvfb.log" &
+# -noreset: by default the server resets when its last client leaves, and a
+# viewer that connects during the reset fails to open the display (seen once).
+Xvfb -displayfd 3 -screen 0 1024x768x24 -nolisten tcp -noreset 3>"$work/display" 2>"$work/xvfb.log" &
 xvfb=$!
 for _ in $(seq 200); do [ -s "$work/display" ] && break; sleep 0.05; done
 [ -s "$work/display" ] || { echo "FAIL: Xvfb did not start: $(tail -3 "$work/xvfb.log")"; exit 1; }
