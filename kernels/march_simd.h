@@ -394,6 +394,8 @@ typedef struct march_state {
     ksum tau[3], sun[3], sky[3]; /* per channel: optical depth, and the sums
                                     sun = sum e^-tauL e^-tau rho dt and
                                     sky = sum e^-tau rho dt                  */
+    vf lq0[3], lqd[3];    /* a deep map: its texel coordinates at the lane's
+                             o + t d are lq0 + t lqd                          */
 } march_state;
 
 INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
@@ -409,6 +411,15 @@ INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
     m->fetched_view = m->fetched_light = 0;
     for (int c = 0; c < 3; c++)
         m->tau[c].s = m->tau[c].c = m->sun[c].s = m->sun[c].c = m->sky[c].s = m->sky[c].c = zero;
+    if (ks->light_grid == 2)
+        for (int k = 0; k < 3; k++) {
+            const float *xf = ks->flight_xf[k];
+            m->lq0[k] = vf_fma(pk->o[0], vf_set1(xf[0]),
+                               vf_fma(pk->o[1], vf_set1(xf[1]),
+                                      vf_fma(pk->o[2], vf_set1(xf[2]), vf_set1(xf[3]))));
+            m->lqd[k] = vf_fma(pk->d[0], vf_set1(xf[0]),
+                               vf_fma(pk->d[1], vf_set1(xf[1]), vf_mul(pk->d[2], vf_set1(xf[2]))));
+        }
 }
 
 /* Early termination: the lanes whose optical depth is past ks->stop_tau
@@ -502,7 +513,8 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     const vf zero = vf_set1(0.0f);
     const int nch = CHROMA ? 3 : 1;
     vf p[3];
-    point_at(pk, vf_fma(vf_add(vf_set1((float)i), pk->view), m->dt, pk->t0), p);
+    const vf t = vf_fma(vf_add(vf_set1((float)i), pk->view), m->dt, pk->t0);
+    point_at(pk, t, p);
     vi ic[3];
     vf fc[3];
     vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, ks->steps - 1 - i,
@@ -538,10 +550,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         vf q[3], raw[3], f[3];
         vi li[3];
         for (int k = 0; k < 3; k++)
-            q[k] = vf_fma(p[0], vf_set1(ks->flight_xf[k][0]),
-                          vf_fma(p[1], vf_set1(ks->flight_xf[k][1]),
-                                 vf_fma(p[2], vf_set1(ks->flight_xf[k][2]),
-                                        vf_set1(ks->flight_xf[k][3]))));
+            q[k] = vf_fma(t, m->lqd[k], m->lq0[k]);
         coords(&ks->light, q, raw, li, f);
         depth = fetch(&ks->light, li, f);
         m->fetched_light++;
