@@ -691,38 +691,28 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
          * (a camera 1e4 away); entry + s d, s in [0, tmax - tmin], do not. */
         float e[3][W], d[3][W], t1[W], vo[W], lo[W];
         unsigned bits = 0;
-        if (base + W <= sp->n) { /* a whole packet: the same, in loops that vectorise */
-            for (int k = 0; k < W; k++) {
-                const int i = base + k;
-                for (int a = 0; a < 3; a++) {
-                    d[a][k] = (float)sp->d[i][a];
-                    e[a][k] = (float)(sp->o[a] + sp->tmin[i] * sp->d[i][a]);
-                }
-            }
-            for (int k = 0; k < W; k++) { /* (one by one: the offsets were just
-                                              stored so, and a vector load of
-                                              them would wait for the stores) */
-                const int i = base + k, on = sp->hit[i] && sp->tmin[i] < sp->tmax[i];
-                t1[k] = on ? (float)(sp->tmax[i] - sp->tmin[i]) : 0.0f;
-                vo[k] = sp->view[i];
-                lo[k] = sp->light[i];
-                bits |= (unsigned)on << k;
-            }
-        } else {
-            for (int k = 0; k < W; k++) {
-                int i = base + k < sp->n ? base + k : base; /* lanes past the end copy a live one */
-                int on = base + k < sp->n && sp->hit[i] && sp->tmin[i] < sp->tmax[i];
-                for (int a = 0; a < 3; a++) {
-                    d[a][k] = (float)sp->d[i][a];
-                    e[a][k] = (float)(sp->o[a] + sp->tmin[i] * sp->d[i][a]);
-                }
-                t1[k] = on ? (float)(sp->tmax[i] - sp->tmin[i]) : 0.0f; /* inactive: empty */
-                vo[k] = sp->view[i];
-                lo[k] = sp->light[i];
-                bits |= (unsigned)on << k;
-            }
-        }
         const int live = sp->n - base < W ? sp->n - base : W;
+        for (int k = 0; k < live; k++) /* (loops that vectorise) */
+            for (int a = 0; a < 3; a++) {
+                d[a][k] = (float)sp->d[base + k][a];
+                e[a][k] = (float)(sp->o[a] + sp->tmin[base + k] * sp->d[base + k][a]);
+            }
+        for (int k = 0; k < live; k++) { /* (one by one: the offsets were just
+                                             stored so, and a vector load of
+                                             them would wait for the stores) */
+            const int i = base + k, on = sp->hit[i] && sp->tmin[i] < sp->tmax[i];
+            t1[k] = on ? (float)(sp->tmax[i] - sp->tmin[i]) : 0.0f;
+            vo[k] = sp->view[i];
+            lo[k] = sp->light[i];
+            bits |= (unsigned)on << k;
+        }
+        for (int k = live; k < W; k++) { /* lanes past the end copy a live one, empty */
+            for (int a = 0; a < 3; a++)
+                d[a][k] = d[a][0], e[a][k] = e[a][0];
+            t1[k] = 0.0f;
+            vo[k] = vo[0];
+            lo[k] = lo[0];
+        }
         if (!bits) {
             for (int k = 0; k < live; k++)
                 for (int c = 0; c < 4; c++)

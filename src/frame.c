@@ -227,9 +227,10 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
     r->jensen = -1;
     const char *jv = getenv("NIMBUS_JENSEN");
     if (jv && *jv) {
+        const int off = !strcmp(jv, "off");
         char *end;
-        r->jensen = !strcmp(jv, "off") ? 0 : strtod(jv, &end);
-        if (strcmp(jv, "off") && (*end || !(r->jensen >= 0 && r->jensen <= 1))) {
+        r->jensen = off ? 0 : strtod(jv, &end);
+        if (!off && (*end || !(r->jensen >= 0 && r->jensen <= 1))) {
             nb_free(r);
             return nb_fail(err, NB_ERR_ARG, "NIMBUS_JENSEN='%s': use off or a gain in [0, 1]", jv);
         }
@@ -795,7 +796,7 @@ static nb_status update_cache(nb_renderer *r, const nb_scene *s, int passes, nb_
             return st;
         }
         r->ks->step_integral = passes;
-        if (passes && s->mode >= 5 && s->light == NB_LIGHT_MARCH)
+        if (passes && s->mode >= 5 && s->light == NB_LIGHT_MARCH && s->light_steps % 2 == 0)
             nb_kscene_jensen(r->ks, r->jensen >= 0 ? r->jensen : nb_light_jensen_gain(r->ks));
         if (!r->skip)
             for (int i = 0; i < r->ks->nlevels; i++)

@@ -157,7 +157,7 @@ void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *l
 
 /* The gain of the passes' second light correction for scene ks (its
  * kernel.h light_jensen), 0..1, measured from the volume along the light
- * (passes.c); $NIMBUS_JENSEN, a number or "off", overrides it. */
+ * (passes.c).  The renderer uses $NIMBUS_JENSEN's instead when it is set. */
 double nb_light_jensen_gain(const nb_kscene *ks);
 
 /* 64-byte-aligned allocation (count * n bytes, zeroed), freed with nb_free. */

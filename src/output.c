@@ -93,6 +93,9 @@ void nb_output_remove_temps(void)
             unlink(slots[i].tmp); /* async-signal-safe */
 }
 
+/* The signals whose default action would leave temporaries behind. */
+static const int fatal_signals[] = { SIGINT, SIGTERM, SIGHUP };
+
 static void on_signal(int sig)
 {
     nb_output_remove_temps();
@@ -102,15 +105,14 @@ static void on_signal(int sig)
 
 void nb_output_handle_signals(void)
 {
-    static const int sigs[] = { SIGINT, SIGTERM, SIGHUP };
-    for (size_t i = 0; i < sizeof sigs / sizeof sigs[0]; i++) {
+    for (size_t i = 0; i < sizeof fatal_signals / sizeof fatal_signals[0]; i++) {
         struct sigaction sa, old;
         memset(&sa, 0, sizeof sa);
         sa.sa_handler = on_signal;
         sigemptyset(&sa.sa_mask);
         /* a signal the caller ignores (nohup) stays ignored */
-        if (sigaction(sigs[i], NULL, &old) == 0 && old.sa_handler != SIG_IGN)
-            sigaction(sigs[i], &sa, NULL);
+        if (sigaction(fatal_signals[i], NULL, &old) == 0 && old.sa_handler != SIG_IGN)
+            sigaction(fatal_signals[i], &sa, NULL);
     }
 }
 
@@ -305,16 +307,16 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
      * or the handler would not know to remove it */
     sigset_t block, was;
     sigemptyset(&block);
-    sigaddset(&block, SIGINT), sigaddset(&block, SIGTERM), sigaddset(&block, SIGHUP);
+    for (size_t i = 0; i < sizeof fatal_signals / sizeof fatal_signals[0]; i++)
+        sigaddset(&block, fatal_signals[i]);
     pthread_sigmask(SIG_BLOCK, &block, &was);
     errno = ENAMETOOLONG;
     o->fd = n > 0 && n < PATH_CAP ? mkostemp(o->tmp, O_CLOEXEC) : -1;
-    const int made_errno = errno;
+    const int e = errno;
     if (o->fd >= 0)
         atomic_store(&slots[o->slot].state, 2);
     pthread_sigmask(SIG_SETMASK, &was, NULL);
     if (o->fd < 0) {
-        int e = made_errno;
         atomic_store(&slots[o->slot].state, 0);
         o->slot = -1;
         release(o);
