@@ -138,8 +138,11 @@ static inline int nb_kstats_cancelled(const nb_kstats *st)
  * intervals (tmin >= 0; hit[i] == 0 where the ray misses the box), and
  * where in each step ray i samples: view step j at (j + view[i]) dt, light
  * step j at (j + light[i]) ds, offsets in [0, 1]; 0.5 is docs/spec.md's
- * midpoints (one pass), others are a pass of the progressive sequence. */
+ * midpoints (one pass), others are a pass of the progressive sequence.
+ * Every entry of the arrays holds a value, those past n too (any finite
+ * one: they are read as whole vectors and masked off). */
 enum { NB_SPAN_MAX = 16 };
+_Static_assert(NB_SPAN_MAX % 16 == 0, "a span is whole vectors of every width");
 typedef struct nb_span {
     int n;                            /* rays in this span, 1..NB_SPAN_MAX   */
     double o[3];

@@ -686,62 +686,56 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
 {
     const march_fn fn = SIMD_NAME(choose)(ks);
     for (int base = 0; base < sp->n; base += W) {
+        /* The lanes that march.  Every array of the span has NB_SPAN_MAX
+         * entries, a multiple of W (kernel.h), so whole vectors are read
+         * and the lanes past the end are masked off. */
+        const int live = sp->n - base < W ? sp->n - base : W;
+        float t1[W];
+        unsigned bits = 0;
+        for (int k = 0; k < W; k++) { /* (loops that vectorise) */
+            const int i = base + k;
+            const int on = (k < live) & (sp->hit[i] != 0) & (sp->tmin[i] < sp->tmax[i]);
+            t1[k] = on ? (float)(sp->tmax[i] - sp->tmin[i]) : 0.0f;
+            bits |= (unsigned)on << k;
+        }
+        if (!bits) {
+            const vf bg[4] = { vf_set1(ks->fbackground[0]), vf_set1(ks->fbackground[1]),
+                               vf_set1(ks->fbackground[2]), vf_set1(0.0f) };
+            vf_store_rgba(rgba + 4 * base, bg, live);
+            continue;
+        }
         /* Each lane marches from its entry into the box, computed in double:
          * positions o + t d lose precision in float when o and t are large
-         * (a camera 1e4 away); entry + s d, s in [0, tmax - tmin], do not. */
-        float e[3][W], d[3][W], t1[W], vo[W], lo[W];
-        unsigned bits = 0;
-        const int live = sp->n - base < W ? sp->n - base : W;
-        for (int k = 0; k < live; k++) /* (loops that vectorise) */
+         * (a camera 1e4 away); entry + s d, s in [0, tmax - tmin], do not.
+         * Lanes past the end copy a live one's ray. */
+        float e[3][W], d[3][W];
+        for (int k = 0; k < live; k++)
             for (int a = 0; a < 3; a++) {
                 d[a][k] = (float)sp->d[base + k][a];
                 e[a][k] = (float)(sp->o[a] + sp->tmin[base + k] * sp->d[base + k][a]);
             }
-        for (int k = 0; k < live; k++) { /* (one by one: the offsets were just
-                                             stored so, and a vector load of
-                                             them would wait for the stores) */
-            const int i = base + k, on = sp->hit[i] && sp->tmin[i] < sp->tmax[i];
-            t1[k] = on ? (float)(sp->tmax[i] - sp->tmin[i]) : 0.0f;
-            vo[k] = sp->view[i];
-            lo[k] = sp->light[i];
-            bits |= (unsigned)on << k;
-        }
-        for (int k = live; k < W; k++) { /* lanes past the end copy a live one, empty */
+        for (int k = live; k < W; k++)
             for (int a = 0; a < 3; a++)
                 d[a][k] = d[a][0], e[a][k] = e[a][0];
-            t1[k] = 0.0f;
-            vo[k] = vo[0];
-            lo[k] = lo[0];
-        }
-        if (!bits) {
-            for (int k = 0; k < live; k++)
-                for (int c = 0; c < 4; c++)
-                    rgba[4 * (base + k) + c] = c < 3 ? ks->fbackground[c] : 0.0f;
-            continue;
-        }
         packet pk;
         for (int a = 0; a < 3; a++) {
             pk.o[a] = vf_load(e[a]);
             pk.d[a] = vf_load(d[a]);
         }
+        pk.active = vm_from_bits(bits);
         pk.t0 = vf_set1(0.0f);
         pk.t1 = vf_load(t1);
-        pk.view = vf_load(vo);
-        pk.light = vf_load(lo);
-        pk.active = vm_from_bits(bits);
+        pk.view = vf_select(pk.active, vf_load(sp->view + base), vf_set1(0.5f));
+        pk.light = vf_select(pk.active, vf_load(sp->light + base), vf_set1(0.5f));
         vf out[4];
         uint64_t lane_samples = 0;
         fn(ks, &pk, out, st, &lane_samples);
         if (st->cost)
             for (int k = 0; k < live; k++)
                 st->cost[base + k] += bits >> k & 1 ? lane_samples : 0;
-        float o[4][W];
         for (int c = 0; c < 4; c++) /* inactive lanes: the background, alpha 0 */
-            vf_store(o[c], vf_select(pk.active, out[c],
-                                     vf_set1(c < 3 ? ks->fbackground[c] : 0.0f)));
-        for (int k = 0; k < live; k++)
-            for (int c = 0; c < 4; c++)
-                rgba[4 * (base + k) + c] = o[c][k];
+            out[c] = vf_select(pk.active, out[c], vf_set1(c < 3 ? ks->fbackground[c] : 0.0f));
+        vf_store_rgba(rgba + 4 * base, out, live);
     }
 }
 

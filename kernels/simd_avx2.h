@@ -27,6 +27,30 @@ static inline vf vf_exp(vf a) { return Sleef_expf8_u10avx2(a); }
 static inline vf vf_expm1(vf a) { return Sleef_expm1f8_u10avx2(a); }
 static inline vf vf_lanes(void) { return _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7); }
 
+/* n (<= W) pixels, RGBA interleaved, from the channels' vectors c: a
+ * transpose of 4 x 8 in registers */
+static inline void vf_store_rgba(float *p, const vf c[4], int n)
+{
+    const __m256 rg0 = _mm256_unpacklo_ps(c[0], c[1]), rg1 = _mm256_unpackhi_ps(c[0], c[1]);
+    const __m256 ba0 = _mm256_unpacklo_ps(c[2], c[3]), ba1 = _mm256_unpackhi_ps(c[2], c[3]);
+    const __m256 p04 = _mm256_shuffle_ps(rg0, ba0, 0x44), p15 = _mm256_shuffle_ps(rg0, ba0, 0xEE);
+    const __m256 p26 = _mm256_shuffle_ps(rg1, ba1, 0x44), p37 = _mm256_shuffle_ps(rg1, ba1, 0xEE);
+    const __m256 q[4] = { _mm256_permute2f128_ps(p04, p15, 0x20),
+                          _mm256_permute2f128_ps(p26, p37, 0x20),
+                          _mm256_permute2f128_ps(p04, p15, 0x31),
+                          _mm256_permute2f128_ps(p26, p37, 0x31) };
+    if (n == W) {
+        for (int k = 0; k < 4; k++)
+            _mm256_storeu_ps(p + 8 * k, q[k]);
+        return;
+    }
+    float t[4 * W];
+    for (int k = 0; k < 4; k++)
+        _mm256_storeu_ps(t + 8 * k, q[k]);
+    for (int i = 0; i < 4 * n; i++)
+        p[i] = t[i];
+}
+
 static inline vm vm_lt(vf a, vf b) { return _mm256_cmp_ps(a, b, _CMP_LT_OQ); }
 static inline vm vm_gt(vf a, vf b) { return _mm256_cmp_ps(a, b, _CMP_GT_OQ); }
 static inline vm vm_and(vm a, vm b) { return _mm256_and_ps(a, b); }

@@ -31,6 +31,26 @@ static inline vf vf_lanes(void)
     return _mm512_setr_ps(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
 }
 
+/* n (<= W) pixels, RGBA interleaved, from the channels' vectors c: a
+ * transpose of 4 x 16 in registers (pixel k at 4 k) */
+static inline void vf_store_rgba(float *p, const vf c[4], int n)
+{
+    const __m512 rg0 = _mm512_unpacklo_ps(c[0], c[1]), rg1 = _mm512_unpackhi_ps(c[0], c[1]);
+    const __m512 ba0 = _mm512_unpacklo_ps(c[2], c[3]), ba1 = _mm512_unpackhi_ps(c[2], c[3]);
+    /* u_m's 128-bit lane j holds pixel 4 j + m */
+    const __m512 u0 = _mm512_shuffle_ps(rg0, ba0, 0x44), u1 = _mm512_shuffle_ps(rg0, ba0, 0xEE);
+    const __m512 u2 = _mm512_shuffle_ps(rg1, ba1, 0x44), u3 = _mm512_shuffle_ps(rg1, ba1, 0xEE);
+    const __m512 v0 = _mm512_shuffle_f32x4(u0, u1, 0x44), v1 = _mm512_shuffle_f32x4(u2, u3, 0x44);
+    const __m512 v2 = _mm512_shuffle_f32x4(u0, u1, 0xEE), v3 = _mm512_shuffle_f32x4(u2, u3, 0xEE);
+    const __m512 q[4] = { _mm512_shuffle_f32x4(v0, v1, 0x88), _mm512_shuffle_f32x4(v0, v1, 0xDD),
+                          _mm512_shuffle_f32x4(v2, v3, 0x88), _mm512_shuffle_f32x4(v2, v3, 0xDD) };
+    for (int k = 0; k < 4; k++) {
+        const int m = n - 4 * k; /* pixels of this store */
+        if (m > 0)
+            _mm512_mask_storeu_ps(p + 16 * k, (__mmask16)(m >= 4 ? 0xFFFF : (1u << 4 * m) - 1), q[k]);
+    }
+}
+
 static inline vm vm_lt(vf a, vf b) { return _mm512_cmp_ps_mask(a, b, _CMP_LT_OQ); }
 static inline vm vm_gt(vf a, vf b) { return _mm512_cmp_ps_mask(a, b, _CMP_GT_OQ); }
 static inline vm vm_and(vm a, vm b) { return (vm)(a & b); }

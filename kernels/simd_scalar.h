@@ -28,6 +28,13 @@ static inline vf vf_exp(vf a) { return expf(a); }
 static inline vf vf_expm1(vf a) { return expm1f(a); }
 static inline vf vf_lanes(void) { return 0.0f; } /* 0, 1, ..., W-1 */
 
+/* n (<= W) pixels, RGBA interleaved, from the channels' vectors c */
+static inline void vf_store_rgba(float *p, const vf c[4], int n)
+{
+    if (n > 0)
+        p[0] = c[0], p[1] = c[1], p[2] = c[2], p[3] = c[3];
+}
+
 static inline vm vm_lt(vf a, vf b) { return a < b; }
 static inline vm vm_gt(vf a, vf b) { return a > b; }
 static inline vm vm_and(vm a, vm b) { return a & b; }

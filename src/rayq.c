@@ -38,22 +38,21 @@ static void box_bounds(const struct RTCBoundsFunctionArguments *args)
 enum { F_OX, F_OY, F_OZ, F_TNEAR, F_DX, F_DY, F_DZ, F_TIME, F_TFAR, F_MASK, F_ID, F_FLAGS,
        F_NGX, F_NGY, F_NGZ, F_U, F_V, F_PRIM, F_GEOM };
 
-NB_VECTOR_CLONES static void box_intersect(const struct RTCIntersectFunctionNArguments *args)
+/* docs/spec.md's slab test in float for the n rays of a packet of N,
+ * mirroring nb_slab_ref (kernels/reference.c): a zero component has no
+ * crossing; tmin is clamped to 0.  The rays are float already;
+ * test_interval.table_embree ties this to the table.  Every lane at once,
+ * the branches as selects, which the compiler vectorises when N is a
+ * constant (box_intersect). */
+static inline __attribute__((always_inline)) void
+box_lanes(const struct RTCIntersectFunctionNArguments *args, const unsigned N, const float *lo,
+          const float *hi)
 {
-    const nb_rayq *q = args->geometryUserPtr;
-    const unsigned N = args->N;
     float *f = (float *)args->rayhit;
     unsigned *u = (unsigned *)args->rayhit;
-    const float *lo = q->fmin[args->primID], *hi = q->fmax[args->primID];
-    assert(N <= 16); /* Embree's widest packet */
-    /* docs/spec.md's slab test in float, mirroring nb_slab_ref
-     * (kernels/reference.c): a zero component has no crossing; tmin is
-     * clamped to 0.  The rays are float already; test_interval.table_embree
-     * ties this to the table.  Every lane at once, the branches as selects,
-     * which the compiler vectorises. */
     float t0[16], t1[16];
-    int in[16];
-    for (unsigned i = 0; i < N; i++) {
+    int take[16];
+    for (unsigned i = 0; i < N; i++) { /* the reads, then the writes */
         float a0 = 0.0f, a1 = INFINITY;
         int inside = 1;
         for (int a = 0; a < 3; a++) {
@@ -65,17 +64,29 @@ NB_VECTOR_CLONES static void box_intersect(const struct RTCIntersectFunctionNArg
             a0 = (crosses & (near > a0)) ? near : a0;
             a1 = (crosses & (far < a1)) ? far : a1;
         }
-        t0[i] = a0, t1[i] = a1, in[i] = inside;
+        t0[i] = a0, t1[i] = a1;
+        take[i] = (args->valid[i] == -1) & inside & (a0 < a1) & (a0 >= f[F_TNEAR * N + i]) &
+                  (a0 < f[F_TFAR * N + i]);
     }
     for (unsigned i = 0; i < N; i++)
-        if (args->valid[i] == -1 && in[i] && t0[i] < t1[i] && t0[i] >= f[F_TNEAR * N + i] &&
-            t0[i] < f[F_TFAR * N + i]) {
+        if (take[i]) {
             f[F_TFAR * N + i] = t0[i];
             f[F_U * N + i] = t1[i];
             f[F_V * N + i] = 0;
             u[F_PRIM * N + i] = args->primID;
             u[F_GEOM * N + i] = args->geomID;
         }
+}
+
+NB_VECTOR_CLONES static void box_intersect(const struct RTCIntersectFunctionNArguments *args)
+{
+    const nb_rayq *q = args->geometryUserPtr;
+    const float *lo = q->fmin[args->primID], *hi = q->fmax[args->primID];
+    assert(args->N <= 16); /* Embree's widest packet */
+    if (args->N == 16) /* rtcIntersect16's packets: every call here (counted) */
+        box_lanes(args, 16, lo, hi);
+    else
+        box_lanes(args, args->N, lo, hi);
 }
 
 nb_status nb_rayq_create(nb_rayq **out, nb_err *err)

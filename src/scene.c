@@ -106,8 +106,14 @@ void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], d
 
 NB_VECTOR_CLONES void nb_camera_span(const nb_camera *cam, int x, int y, int n, double (*d)[3])
 {
-    for (int i = 0; i < n; i++) /* a lane per pixel, which the compiler vectorises */
-        camera_dir(cam, (double)(x + i) + 0.5, y + 0.5, d[i]);
+    /* a lane per pixel, which the compiler vectorises (whole spans with a
+     * constant count) */
+    if (n == NB_SPAN_MAX)
+        for (int i = 0; i < NB_SPAN_MAX; i++)
+            camera_dir(cam, (double)(x + i) + 0.5, y + 0.5, d[i]);
+    else
+        for (int i = 0; i < n; i++)
+            camera_dir(cam, (double)(x + i) + 0.5, y + 0.5, d[i]);
 }
 
 void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double d[3])
