@@ -852,10 +852,15 @@ static void span_rays(const frame *f, int x, int y, nb_span *sp)
         /* Embree's interval is float: far from the box (tmin beyond 256
          * chords) its ends err by more than 1e-5 of the chord, so there the
          * one definition recomputes it in double. */
-        for (int i = 0; i < sp->n; i++)
-            if (sp->hit[i] && sp->tmin[i] > 256 * (sp->tmax[i] - sp->tmin[i]))
-                sp->hit[i] = (uint8_t)nb_slab_ref(sp->o, sp->d[i], f->ks->bmin, f->ks->bmax,
-                                                  &sp->tmin[i], &sp->tmax[i]);
+        unsigned far = 0; /* (a mask first, which vectorises) */
+        for (int i = 0; i < NB_SPAN_MAX; i++)
+            far |= (unsigned)((sp->hit[i] != 0) & (sp->tmin[i] > 256 * (sp->tmax[i] - sp->tmin[i])))
+                   << i;
+        for (; far; far &= far - 1) {
+            const int i = __builtin_ctz(far);
+            sp->hit[i] = (uint8_t)nb_slab_ref(sp->o, sp->d[i], f->ks->bmin, f->ks->bmax,
+                                              &sp->tmin[i], &sp->tmax[i]);
+        }
     } else {
         for (int i = 0; i < sp->n; i++)
             sp->hit[i] = (uint8_t)nb_slab_ref(sp->o, sp->d[i], f->ks->bmin, f->ks->bmax,

@@ -186,9 +186,10 @@ NB_VECTOR_CLONES void nb_rayq_intervals16(const nb_rayq *q, const double o[3], i
     rtcInitIntersectContext(&ctx);
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
     rtcIntersect16(valid, q->scene, &ctx, &rh);
-    for (int i = 0; i < n; i++) {
-        hit[i] = rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
-        tmin[i] = hit[i] ? rh.ray.tfar[i] : 0.0;
-        tmax[i] = hit[i] ? rh.hit.u[i] : 0.0;
+    for (int i = 0; i < 16; i++) { /* all 16 (the lanes past n: misses), which vectorises */
+        const int h = rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
+        hit[i] = (uint8_t)h;
+        tmin[i] = h ? rh.ray.tfar[i] : 0.0;
+        tmax[i] = h ? rh.hit.u[i] : 0.0;
     }
 }

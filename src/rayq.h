@@ -26,7 +26,8 @@ nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const do
 
 /* Intervals of up to 16 rays from origin o with unit directions d, as one
  * rtcIntersect16 (measured faster here than two rtcIntersect8): hit[i] is
- * 1 where ray i enters a box (tmin < tmax, tmin >= 0). */
+ * 1 where ray i enters a box (tmin < tmax, tmin >= 0).  All 16 entries of
+ * tmin, tmax and hit are written, those past n as misses. */
 void nb_rayq_intervals16(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
                          double *tmin, double *tmax, uint8_t *hit);
 
