@@ -219,12 +219,16 @@ INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
 typedef struct stepping {
     vf inv[3];      /* steps per texel along each axis, lane by lane          */
     int jumps;      /* 0: steps are too long for a jump within a brick to pay */
+    int stays;      /* 1: after a check that finds density, find `sure`      */
+    int sure;       /* steps ahead that fetch without a check: every lane stays
+                       in the bricks of the last check, which had density     */
 } stepping;
 
 /* The stepping on level l for directions d[a] (lane by lane) and step
  * lengths dt: whether any lane's step is under half a brick on every axis
  * (else no jump would be longer than a step), and the inverse rates. */
-INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask, stepping *st)
+INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask, int stays,
+                        stepping *st)
 {
     const vf zero = vf_set1(0.0f);
     vf longest = zero;
@@ -236,21 +240,32 @@ INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask,
     }
     st->jumps = l->occ && (vm_bits(vm_lt(longest, vf_set1(0.5f * (float)(1 << l->oshift)))) &
                            mask) != 0;
+    st->stays = st->jumps && stays;
+    st->sure = 0;
 }
 
 /* A march's sample on level l: the fetch, counted in *fetched, unless no
  * lane in mask needs it; then 0, and *ahead is raised to the steps the
  * march may skip after this one (empty_steps, at most `left`).  i and f
- * get the sample's lower corners and fractions. */
-INLINE vf march_sample(const nb_klevel *l, const vf p[3], const stepping *st, unsigned mask,
+ * get the sample's lower corners and fractions.  A check that finds
+ * density also finds how long every lane stays in its brick (the same
+ * empty_steps), and the steps until then fetch unchecked (st->sure): the
+ * answer could only change by a lane leaving the march, and a fetch where
+ * a skip was possible reads exact zeros, the same image. */
+INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned mask,
                        int left, unsigned *fetched, int *ahead, vi i[3], vf f[3])
 {
     vf raw[3];
     coords(l, p, raw, i, f);
-    if (l->occ && !occupied(l, i, mask)) {
+    if (st->sure > 0) {
+        st->sure--;
+    } else if (l->occ && !occupied(l, i, mask)) {
         float e = st->jumps ? empty_steps(l, raw, i, st->inv, mask) : 0.0f;
         *ahead = e < (float)left ? (int)e : left;
         return vf_set1(0.0f);
+    } else if (st->stays) {
+        float e = empty_steps(l, raw, i, st->inv, mask);
+        st->sure = e < (float)left ? (int)e : left;
     }
     ++*fetched;
     *ahead = 0;
@@ -277,9 +292,9 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
     const vf L[3] = { vf_set1(ks->flight[0]), vf_set1(ks->flight[1]), vf_set1(ks->flight[2]) };
     const nb_klevel *l0 = &ks->level[LOD ? ks->lod_k0 : 0], *l1 = &ks->level[ks->lod_k0 + 1];
     stepping st0, st1;
-    stepping_on(l0, L, ds, mask, &st0);
+    stepping_on(l0, L, ds, mask, 0, &st0);
     if (LOD == 2)
-        stepping_on(l1, L, ds, mask, &st1);
+        stepping_on(l1, L, ds, mask, 0, &st1);
     /* odd: the odd steps' sum, for the passes' second correction only */
     const int odds = jensen && rho && ks->step_integral && ks->flight_jensen > 0.0f;
     vf sum = vf_set1(0.0f), part = sum, odd = sum;
@@ -405,7 +420,7 @@ INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
     m->lanes = __builtin_popcount(vm_bits(pk->active));
     m->dt = vf_div(vf_max(vf_sub(pk->t1, pk->t0), zero), vf_set1((float)ks->steps));
     m->mask = vm_bits(m->live);
-    stepping_on(&ks->level[0], pk->d, m->dt, m->mask, &m->step);
+    stepping_on(&ks->level[0], pk->d, m->dt, m->mask, 1, &m->step);
     m->lit = 0;
     m->steps_run = ks->steps;
     m->fetched_view = m->fetched_light = 0;
