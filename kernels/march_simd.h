@@ -95,6 +95,10 @@ INLINE int occupied(const nb_klevel *l, const vi i[3], unsigned mask)
     vi b = vi_add(vi_srl(i[0], sh),
                   vi_mul(vi_add(vi_srl(i[1], sh), vi_mul(vi_srl(i[2], sh), vi_set1(l->onb[1]))),
                          vi_set1(l->onb[0])));
+    /* neighbouring rays are mostly in one brick: then one load */
+    const int32_t b0 = vi_first(b);
+    if (mask && (vm_bits(vi_eq(b, vi_set1(b0))) & mask) == mask)
+        return l->occ[b0] & 1;
     int32_t id[W];
     vi_store(id, b);
     unsigned any = 0;

@@ -78,6 +78,8 @@ static inline vi vi_mul(vi a, vi b) { return _mm256_mullo_epi32(a, b); }
 static inline vi vi_min(vi a, vi b) { return _mm256_min_epi32(a, b); }
 static inline vi vi_and(vi a, vi b) { return _mm256_and_si256(a, b); }
 static inline vi vi_srl(vi a, int n) { return _mm256_srli_epi32(a, n); }
+static inline vm vi_eq(vi a, vi b) { return _mm256_castsi256_ps(_mm256_cmpeq_epi32(a, b)); }
+static inline int32_t vi_first(vi a) { return _mm256_cvtsi256_si32(a); } /* lane 0 */
 static inline vi vi_trunc(vf a) { return _mm256_cvttps_epi32(a); }
 static inline vf vf_from_vi(vi a) { return _mm256_cvtepi32_ps(a); }
 

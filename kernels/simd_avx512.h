@@ -68,6 +68,8 @@ static inline vi vi_mul(vi a, vi b) { return _mm512_mullo_epi32(a, b); }
 static inline vi vi_min(vi a, vi b) { return _mm512_min_epi32(a, b); }
 static inline vi vi_and(vi a, vi b) { return _mm512_and_si512(a, b); }
 static inline vi vi_srl(vi a, int n) { return _mm512_srli_epi32(a, (unsigned)n); }
+static inline vm vi_eq(vi a, vi b) { return _mm512_cmpeq_epi32_mask(a, b); }
+static inline int32_t vi_first(vi a) { return _mm512_cvtsi512_si32(a); } /* lane 0 */
 static inline vi vi_trunc(vf a) { return _mm512_cvttps_epi32(a); }
 static inline vf vf_from_vi(vi a) { return _mm512_cvtepi32_ps(a); }
 #define SIMD_GATHER_FLOAT 1 /* fetch float texels with vf_gather (march_simd.h) */
