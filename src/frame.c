@@ -364,17 +364,23 @@ static void each_near_texel(const nb_klevel *l, const uint8_t *near, int z, floa
                             const void *ctx)
 {
     const int nx = l->n[0], ny = l->n[1];
+    /* the texel centres' x (x = p scale + offset), one division a texel of
+     * a row, not three a point */
+    float *xs = nb_malloc((size_t)nx * sizeof *xs); /* NULL: a division a point */
+    for (int x = 0; xs && x < nx; x++)
+        xs[x] = (float)((x - l->offset[0]) / l->scale[0]);
+    const float zc = (float)((z - l->offset[2]) / l->scale[2]);
     texel_batch t;
     t.n = 0;
     for (int y = 0; y < ny; y++) {
         const size_t row = (size_t)nx * (y + (size_t)ny * z);
+        const float yc = (float)((y - l->offset[1]) / l->scale[1]);
         for (int x = 0; x < nx; x++) {
             grid[row + x] = rest;
             if (near && !near[row + x])
                 continue;
-            const int c[3] = { x, y, z };
-            for (int a = 0; a < 3; a++) /* the texel centre: x = p scale + offset */
-                t.pts[t.n][a] = (float)((c[a] - l->offset[a]) / l->scale[a]);
+            t.pts[t.n][0] = xs ? xs[x] : (float)((x - l->offset[0]) / l->scale[0]);
+            t.pts[t.n][1] = yc, t.pts[t.n][2] = zc;
             t.at[t.n++] = row + x;
             if (t.n == BAKE_BATCH) {
                 fn(ctx, &t);
@@ -384,6 +390,7 @@ static void each_near_texel(const nb_klevel *l, const uint8_t *near, int z, floa
     }
     if (t.n)
         fn(ctx, &t);
+    nb_free(xs);
 }
 
 typedef struct light_bake {
