@@ -81,6 +81,7 @@ typedef struct viewer {
     uint8_t *px8;         /* the blitted frame, window-sized, bottom row first (GL's) */
     int px_w, px_h;
     int *xmap, map_iw, map_fw; /* preview column of each window column */
+    uint8_t *row8;        /* a preview row in 8 bits (map_iw pixels) */
     double fps_t, fps;
     const char *script;   /* see nb_viewer_main */
     int script_wait, script_failed;
@@ -437,6 +438,19 @@ static void scene_now(const viewer *v, int w, int h, nb_scene *s)
         nb_light_dir_at(v->light_t, s->light_dir);
 }
 
+/* n pixels to 8 bits, alpha 255: every channel at once, then the alphas,
+ * loops the compiler vectorises (the full frame's rows: 2/3 of the blit's
+ * time was this conversion, pixel by pixel, at 1280 x 720) */
+static void to_rgba8(const float *src, uint8_t *dst, int n)
+{
+    for (int i = 0; i < 4 * n; i++) {
+        const float f = src[i] > 0 ? (src[i] < 1 ? src[i] : 1) : 0;
+        dst[i] = (uint8_t)(int)(f * 255.0f + 0.5f);
+    }
+    for (int x = 0; x < n; x++)
+        dst[4 * x + 3] = 255;
+}
+
 static void blit(viewer *v, int fw, int fh)
 {
     shared *sh = &v->sh;
@@ -456,22 +470,33 @@ static void blit(viewer *v, int fw, int fh)
      * nearest neighbour through a column map made once per size. */
     if (sh->img && (iw != v->map_iw || fw != v->map_fw)) {
         free(v->xmap);
+        free(v->row8);
         v->xmap = malloc((size_t)fw * sizeof *v->xmap);
+        v->row8 = malloc((size_t)iw * 4);
+        if (!v->row8) {
+            free(v->xmap);
+            v->xmap = NULL;
+        }
         for (int x = 0; v->xmap && x < fw; x++)
             v->xmap[x] = (int)((long)x * iw / fw);
         v->map_iw = iw, v->map_fw = fw;
     }
+    const uint8_t *last = NULL; /* the previous window row, and its preview row */
+    long last_y = -1;
     for (int y = 0; sh->img && v->xmap && y < fh; y++) {
-        const float *src = sh->img + 4 * (size_t)((long)y * ih / fh) * iw;
+        const long py = (long)y * ih / fh;
+        const float *src = sh->img + 4 * (size_t)py * iw;
         uint8_t *row = v->px8 + (size_t)(fh - 1 - y) * fw * 4; /* GL: bottom row first */
-        for (int x = 0; x < fw; x++) {
-            const float *p = src + 4 * (iw == fw ? x : v->xmap[x]);
-            for (int c = 0; c < 3; c++) {
-                float f = p[c] > 0 ? (p[c] < 1 ? p[c] : 1) : 0;
-                row[4 * x + c] = (uint8_t)(int)(f * 255.0f + 0.5f);
-            }
-            row[4 * x + 3] = 255;
+        if (iw == fw) {
+            to_rgba8(src, row, fw);
+        } else if (py == last_y) { /* a preview's row again */
+            memcpy(row, last, (size_t)fw * 4);
+        } else { /* a preview's row, converted once, its pixels repeated */
+            to_rgba8(src, v->row8, iw);
+            for (int x = 0; x < fw; x++)
+                memcpy(row + 4 * x, v->row8 + 4 * v->xmap[x], 4);
         }
+        last = row, last_y = py;
     }
     double ms = sh->img_ms;
     int scale = sh->img_scale, passes = sh->img_passes, max_passes = sh->max_passes;
@@ -735,6 +760,7 @@ static void close_viewer(viewer *v)
     free(v->sh.img);
     free(v->px8);
     free(v->xmap);
+    free(v->row8);
     nb_renderer_destroy(v->r);
     nb_volume_destroy(v->vol);
     nb_volume_destroy(v->ao);
