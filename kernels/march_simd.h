@@ -99,8 +99,8 @@ INLINE int occupied(const nb_klevel *l, const vi i[3], unsigned mask)
     const int32_t b0 = vi_first(b);
     if (mask && (vm_bits(vi_eq(b, vi_set1(b0))) & mask) == mask)
         return l->occ[b0] & 1;
-    int32_t id[W];
-    vi_store(id, b);
+    uint32_t id[W]; /* (unsigned, as vf_fetch_pack's) */
+    vi_store((int32_t *)id, b);
     unsigned any = 0;
     for (int k = 0; k < W; k++)
         any |= (unsigned)l->occ[id[k]] & mask >> k;
@@ -153,8 +153,9 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
          * faster here (docs/measurements.md, and measured again for this
          * kernel); at width 8 as fast as the 8-byte pack, which costs 8
          * bytes a texel, so the pack is read at width 16 only. */
-        int32_t id[W], w[4][W];
-        vi_store(id, idx);
+        uint32_t id[W];
+        int32_t w[4][W];
+        vi_store((int32_t *)id, idx);
         for (int k = 0; k < W; k++) {
             const uint8_t *b = l->u8 + id[k];
             uint16_t v0, v1, v2, v3;
@@ -179,8 +180,8 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
         for (int q = 0; q < 8; q++)
             c[q] = vf_gather(l->f, vi_add(idx, vi_set1(off[q])));
 #else
-        int32_t id[W];
-        vi_store(id, idx);
+        uint32_t id[W];
+        vi_store((int32_t *)id, idx);
         float v[8][W];
         const int32_t sx = l->sx;
         for (int k = 0; k < W; k++) {

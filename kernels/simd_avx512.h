@@ -81,7 +81,7 @@ static inline vf vf_gather(const float *base, vi idx) { return _mm512_i32gather_
 #define SIMD_FETCH_PACK 1
 static inline void vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8])
 {
-    int32_t id[16];
+    uint32_t id[16]; /* unsigned: loaded zero-extended (signed: a sign extension each) */
     _mm512_storeu_si512(id, idx);
     uint64_t q[16];
     for (int k = 0; k < 16; k++)
