@@ -359,27 +359,33 @@ typedef struct texel_batch {
 /* Calls fn on slice z's texel centres where near is set (all of them when
  * near is NULL), BAKE_BATCH at a time; every texel of the slice is first
  * set to `rest` in grid, the value the others keep. */
+/* Texel c's centre on axis a of level l (x = p scale + offset). */
+static float texel_centre(const nb_klevel *l, int a, int c)
+{
+    return (float)((c - l->offset[a]) / l->scale[a]);
+}
+
 static void each_near_texel(const nb_klevel *l, const uint8_t *near, int z, float *grid,
                             float rest, void (*fn)(const void *ctx, texel_batch *t),
                             const void *ctx)
 {
     const int nx = l->n[0], ny = l->n[1];
-    /* the texel centres' x (x = p scale + offset), one division a texel of
-     * a row, not three a point */
-    float *xs = nb_malloc((size_t)nx * sizeof *xs); /* NULL: a division a point */
+    /* the centres' x once for every row, y once a row, z once: not three
+     * divisions a texel */
+    float *xs = nb_malloc((size_t)nx * sizeof *xs); /* NULL: a division a texel */
     for (int x = 0; xs && x < nx; x++)
-        xs[x] = (float)((x - l->offset[0]) / l->scale[0]);
-    const float zc = (float)((z - l->offset[2]) / l->scale[2]);
+        xs[x] = texel_centre(l, 0, x);
+    const float zc = texel_centre(l, 2, z);
     texel_batch t;
     t.n = 0;
     for (int y = 0; y < ny; y++) {
         const size_t row = (size_t)nx * (y + (size_t)ny * z);
-        const float yc = (float)((y - l->offset[1]) / l->scale[1]);
+        const float yc = texel_centre(l, 1, y);
         for (int x = 0; x < nx; x++) {
             grid[row + x] = rest;
             if (near && !near[row + x])
                 continue;
-            t.pts[t.n][0] = xs ? xs[x] : (float)((x - l->offset[0]) / l->scale[0]);
+            t.pts[t.n][0] = xs ? xs[x] : texel_centre(l, 0, x);
             t.pts[t.n][1] = yc, t.pts[t.n][2] = zc;
             t.at[t.n++] = row + x;
             if (t.n == BAKE_BATCH) {
@@ -853,7 +859,7 @@ static void span_rays(const frame *f, int x, int y, nb_span *sp)
 {
     for (int a = 0; a < 3; a++)
         sp->o[a] = f->cam.eye[a];
-    nb_camera_span(&f->cam, x, y, sp->n, sp->d);
+    nb_camera_span(&f->cam, x, y, sp->d);
     if (f->rayq) {
         nb_rayq_intervals16(f->rayq, sp->o, sp->n, sp->d, sp->tmin, sp->tmax, sp->hit);
         /* Embree's interval is float: far from the box (tmin beyond 256

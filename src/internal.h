@@ -187,8 +187,8 @@ void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], d
 #define NB_VECTOR_CLONES
 #endif
 
-/* The directions of the n pixels (x + i, y), i < n: nb_camera_ray_at's,
- * bit for bit. */
-void nb_camera_span(const nb_camera *cam, int x, int y, int n, double (*d)[3]);
+/* The directions of the NB_SPAN_MAX pixels (x + i, y): nb_camera_ray_at's,
+ * bit for bit (a span's rays, and finite values past its end). */
+void nb_camera_span(const nb_camera *cam, int x, int y, double (*d)[3]);
 
 #endif

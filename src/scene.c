@@ -104,16 +104,11 @@ void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], d
     camera_dir(cam, px + 0.5, py + 0.5, d);
 }
 
-NB_VECTOR_CLONES void nb_camera_span(const nb_camera *cam, int x, int y, int n, double (*d)[3])
+NB_VECTOR_CLONES void nb_camera_span(const nb_camera *cam, int x, int y,
+                                     double (*d)[3])
 {
-    /* a lane per pixel, which the compiler vectorises (whole spans with a
-     * constant count) */
-    if (n == NB_SPAN_MAX)
-        for (int i = 0; i < NB_SPAN_MAX; i++)
-            camera_dir(cam, (double)(x + i) + 0.5, y + 0.5, d[i]);
-    else
-        for (int i = 0; i < n; i++)
-            camera_dir(cam, (double)(x + i) + 0.5, y + 0.5, d[i]);
+    for (int i = 0; i < NB_SPAN_MAX; i++) /* a lane per pixel: a loop that vectorises */
+        camera_dir(cam, (double)(x + i) + 0.5, y + 0.5, d[i]);
 }
 
 void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double d[3])

@@ -80,6 +80,15 @@ static inline double max_diff(const float *a, const float *b, size_t n, double *
     return worst;
 }
 
+/* nimbus's procedural cloud (NULL, and a failed check, on error). */
+static inline nb_volume *test_procedural(void)
+{
+    nb_volume *v = NULL;
+    nb_err err;
+    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    return v;
+}
+
 /* A stage's default scene over v with N steps. */
 static inline nb_scene test_scene(const nb_volume *v, int mode, int steps)
 {

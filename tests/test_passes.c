@@ -132,15 +132,11 @@ static float *render(const nb_scene *s, const char *kernel, int threads, int til
  * tiles change no pixel at K = 3. */
 static void passes_follow_the_reference_whatever_the_threads(void)
 {
-    nb_volume *v = NULL;
-    nb_err err;
-    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
+    nb_volume *v = test_procedural();
     const int modes[] = { 4, 5, 7 };
     for (int m = 0; m < 3; m++) {
-        nb_scene s;
-        nb_scene_defaults(&s, modes[m]);
-        s.volume = v;
-        s.width = 45, s.height = 29, s.steps = 24, s.light_steps = 6, s.spp = 3;
+        nb_scene s = test_scene(v, modes[m], 24);
+        s.width = 45, s.height = 29, s.light_steps = 6, s.spp = 3;
         float *ref = render(&s, "reference", 2, 16);
         for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
             if (*k == &nb_kernel_reference)
@@ -170,13 +166,10 @@ static void passes_follow_the_reference_whatever_the_threads(void)
  * change of camera starts again. */
 static void accumulated_passes_equal_spp(void)
 {
-    nb_volume *v = NULL;
+    nb_volume *v = test_procedural();
     nb_err err;
-    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
-    nb_scene s;
-    nb_scene_defaults(&s, 6);
-    s.volume = v;
-    s.width = 37, s.height = 21, s.steps = 16, s.light_steps = 4;
+    nb_scene s = test_scene(v, 6, 16);
+    s.width = 37, s.height = 21, s.light_steps = 4;
     nb_renderer *r = test_renderer(NULL, 2, 8);
     float *acc = malloc(37 * 21 * 4 * sizeof *acc);
     nb_render_extras ex = { .accumulate = 1 };
@@ -337,13 +330,10 @@ static void light_correction_takes_off_the_bias(void)
  * a gain outside [0, 1] or a word is refused when the renderer is made. */
 static void jensen_override_is_checked(void)
 {
-    nb_volume *v = NULL;
+    nb_volume *v = test_procedural();
     nb_err err;
-    CHECK(nb_volume_procedural(&v, &err) == NB_OK, "%s", err.msg);
-    nb_scene s;
-    nb_scene_defaults(&s, 5);
-    s.volume = v;
-    s.width = 24, s.height = 16, s.steps = 16, s.light_steps = 4, s.spp = 3;
+    nb_scene s = test_scene(v, 5, 16);
+    s.width = 24, s.height = 16, s.light_steps = 4, s.spp = 3;
     float *measured = render(&s, NULL, 1, 8);
     setenv("NIMBUS_JENSEN", "off", 1);
     float *off = render(&s, NULL, 1, 8);
