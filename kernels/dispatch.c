@@ -37,7 +37,7 @@ enum { NBUILT = sizeof built / sizeof built[0] - 1 };
 
 static int runs_here(const nb_kernel *k)
 {
-    return k->width == 1 || cpu_has(k->name);
+    return !k->isa || cpu_has(k->isa);
 }
 
 const nb_kernel *const *nb_kernels_built(void)
@@ -135,7 +135,7 @@ void nb_kscene_prepare(nb_kscene *ks)
         }
     }
     nb_kscene_lod(ks, ks->shadow_lod);
-    const double inv4pi = 1.0 / (4.0 * 3.14159265358979323846);
+    const double inv4pi = 1.0 / (4.0 * NB_PI);
     for (int c = 0; c < 3; c++) {
         double L = ks->light_dir[c];
         ks->flight[c] = (float)L;

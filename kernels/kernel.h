@@ -2,9 +2,10 @@
  *
  * Kernels see plain data only: the grid's mip levels, the medium and light
  * of the stage, and a span of camera rays with their intervals.  They know
- * nothing of files, threads or windows.  The frame code (src/frame.c) fills
- * an nb_kscene once per frame and calls a kernel's `span` from any worker
- * thread; a kernel keeps no state between calls.
+ * nothing of files, threads or windows.  The renderer (src/renderer.c)
+ * fills an nb_kscene when the scene changes and keeps it between frames
+ * (src/cache.c); the frame code (src/frame.c) calls a kernel's `span` from
+ * any worker thread; a kernel keeps no state between calls.
  */
 #ifndef NB_KERNEL_H
 #define NB_KERNEL_H
@@ -43,6 +44,22 @@ typedef struct nb_klevel {
 
 enum { NB_MAX_LEVELS = 24 };
 
+#define NB_PI 3.14159265358979323846 /* (nimbus.h has the same, for its callers) */
+
+/* Where stages 5-7 find the light's optical depth (in units of sigma_t). */
+typedef enum nb_klight {
+    NB_KLIGHT_MARCH,  /* M samples toward the light (docs/spec.md)           */
+    NB_KLIGHT_VOLUME, /* `light` at the view sample: a light volume on level
+                         0's texel centres (the same n and transform)       */
+    NB_KLIGHT_DEEP    /* `light` at light_xf p: a deep shadow map, aligned
+                         with the light                                     */
+} nb_klight;
+
+/* What a stage models (docs/spec.md; nimbus.h's nb_stage_* say the same for
+ * the library's callers). */
+static inline int nb_kstage_scatters(int mode) { return mode >= 5; } /* 5-7: a light */
+static inline int nb_kstage_ambient(int mode) { return mode >= 6; }  /* 6-7          */
+
 /* The scene as the kernels see it: units as in nb_scene (nimbus.h).  The
  * f-prefixed and light_ fields are derived (nb_kscene_prepare). */
 typedef struct nb_kscene {
@@ -64,17 +81,11 @@ typedef struct nb_kscene {
                                          march's second-order correction
                                          (march_simd.h light_depth), 0..1;
                                          0 turns it off                      */
-    int light_grid;                   /* stages 5-7: 0 marches M samples toward
-                                         the light (docs/spec.md); 1 reads the
-                                         light's optical depth, in units of
-                                         sigma_t, from `light` at the view
-                                         sample (a light volume on level 0's
-                                         texel centres: same n and transform);
-                                         2 from `light` at light_xf p (a deep
-                                         shadow map, aligned with the light) */
-    nb_klevel light;                  /* float texels (f), when light_grid;
-                                         for 2 its scale is 1, offset 0     */
-    double light_xf[3][4];            /* 2: texel coordinate k of world point
+    nb_klight light_path;             /* stages 5-7: where the light's optical
+                                         depth comes from                    */
+    nb_klevel light;                  /* float texels (f), for the volume and
+                                         deep paths; deep: scale 1, offset 0 */
+    double light_xf[3][4];            /* deep: texel coordinate k of world point
                                          p: sum_a xf[k][a] p[a] + xf[k][3]   */
     float flight_xf[3][4];
     int ao;                           /* stages 6-7: the ambient light times
@@ -109,11 +120,6 @@ void nb_kscene_jensen(nb_kscene *ks, double gain);
 /* Sets the shadow level of detail's derived fields for lod. */
 void nb_kscene_lod(nb_kscene *ks, double lod);
 
-/* Samples, counted per worker: the view and light samples of the integral,
- * and how many of them were not fetched (skipped: their fetches could
- * only read zeros).  When cost is not NULL, the span adds each pixel's
- * fetched samples (those its lane fetched) to cost[i] for pixel i of the
- * span. */
 /* The float kernels' saturation: a step's rho dt and sigma rho dt, and a
  * light ray's depth, are taken at most this.  With densities at most
  * NB_DENSITY_MAX (1e20) and sigma at most 1e9, it is reached only where
@@ -122,6 +128,11 @@ void nb_kscene_lod(nb_kscene *ks, double lod);
  * reference. */
 #define NB_TAU_STEP_MAX 1e30f
 
+/* Samples, counted per worker: the view and light samples of the integral,
+ * and how many of them were not fetched (skipped: their fetches could
+ * only read zeros).  When cost is not NULL, the span adds each pixel's
+ * fetched samples (those its lane fetched) to cost[i] for pixel i of the
+ * span. */
 typedef struct nb_kstats {
     uint64_t view, light, skipped;
     uint64_t *cost;
@@ -154,11 +165,17 @@ typedef struct nb_span {
 
 /* A kernel writes n RGBA pixels (4 floats each) for a span and adds the
  * samples it took to st; `sample` gives the density at n points at mip
- * level lod (for the tests).  `width` is the rays per packet. */
+ * level lod (the tests, and the deep bake's short chords).  `width` is
+ * the rays per packet. */
 typedef struct nb_kernel {
     const char *name;
+    const char *isa;    /* the CPU features it needs (dispatch.c's check):
+                           "avx2", "avx512", or NULL for any CPU           */
     int width;
     int reads_pack;     /* 1: fetches 8-bit level 0 through nb_klevel.pack  */
+    int exact_rays;     /* 1: its rays' box intervals come from the double
+                           slab test (nb_slab_ref), never from float ray
+                           queries: the oracle's                          */
     void (*span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st);
     void (*sample)(const nb_kscene *ks, float lod, int n, const float (*p)[3], float *out);
     /* The light's optical depth (units of sigma_t) at n points, marched as

@@ -399,8 +399,9 @@ INLINE void point_at(const packet *pk, vf t, vf p[3])
  * The lanes that march are a mask, `live`: a lane leaves it (is frozen)
  * when it has nothing more to add, and every increment of a frozen lane is
  * selected to 0, which leaves its sums exactly as they were (see ksum).
- * Today lanes leave only by being inactive from the start; skipping empty
- * space and stopping early will take lanes out of `live` mid-march. */
+ * Lanes leave by being inactive from the start, and mid-march when their
+ * transmittance falls below min_transmittance (stop_lanes); skipping empty
+ * space does not take lanes out, it moves them past zeros. */
 typedef struct march_state {
     vm live;              /* lanes still marching                            */
     vf dt;                /* view step length per lane, world units          */
@@ -431,7 +432,7 @@ INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
     m->fetched_view = m->fetched_light = 0;
     for (int c = 0; c < 3; c++)
         m->tau[c].s = m->tau[c].c = m->sun[c].s = m->sun[c].c = m->sky[c].s = m->sky[c].c = zero;
-    if (ks->light_grid == 2)
+    if (ks->light_path == NB_KLIGHT_DEEP)
         for (int k = 0; k < 3; k++) {
             const float *xf = ks->flight_xf[k];
             m->lq0[k] = vf_fma(pk->o[0], vf_set1(xf[0]),
@@ -697,7 +698,8 @@ static const march_fn SIMD_NAME(variants)[8][2][3][3] = { VARIANTS(ENTRY) };
 
 static march_fn SIMD_NAME(choose)(const nb_kscene *ks)
 {
-    const int mode = ks->mode, scatters = mode >= 5, grid = scatters ? ks->light_grid : 0;
+    const int mode = ks->mode, scatters = nb_kstage_scatters(mode);
+    const int grid = scatters ? (int)ks->light_path : 0;
     return SIMD_NAME(variants)[mode][mode == 7 && ks->chromatic]
                               [scatters && !grid ? ks->lod_mode : 0][grid];
 }
@@ -759,7 +761,8 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
     }
 }
 
-/* Densities at n points at mip level lod (tests). */
+/* Densities at n points at mip level lod (the tests, the deep bake's
+ * chords shorter than a texel). */
 static void SIMD_NAME(sample)(const nb_kscene *ks, float lod, int n, const float (*pts)[3],
                               float *out)
 {
@@ -847,7 +850,7 @@ static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)
 #define READS_PACK 0
 #endif
 const nb_kernel SIMD_NAME(nb_kernel) = {
-    .name = KERNEL_NAME, .width = W, .reads_pack = READS_PACK,
+    .name = KERNEL_NAME, .isa = KERNEL_ISA, .width = W, .reads_pack = READS_PACK,
     .span = SIMD_NAME(span), .sample = SIMD_NAME(sample), .light_bake = SIMD_NAME(light_bake),
     .sample_line = SIMD_NAME(sample_line),
 };

@@ -201,8 +201,8 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
      * and sky = sum e^-tau dt rho, so color = sigma_s/4pi (Lc sun + La sky)
      * per channel.  A chromatic medium marches three. */
     const int nch = ks->chromatic ? 3 : 1;
-    const double inv4pi = 1.0 / (4.0 * 3.14159265358979323846);
-    const int ambient = mode >= 6;
+    const double inv4pi = 1.0 / (4.0 * NB_PI);
+    const int ambient = nb_kstage_ambient(mode);
     double tau[3] = { 0, 0, 0 }, sun[3] = { 0, 0, 0 }, sky[3] = { 0, 0, 0 }, sig_t[3], color[3];
     for (int c = 0; c < 3; c++)
         sig_t[c] = ks->sigma_t[c];
@@ -228,19 +228,19 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
             tau[c] += sig_t[c] * rho * dt;
         /* a light volume: its grid, on level 0's texel centres (kernel.h) */
         double depth, jensen = 0;
-        if (ks->light_grid == 2) { /* a deep shadow map: light-aligned texels */
+        if (ks->light_path == NB_KLIGHT_DEEP) { /* light-aligned texels */
             double q[3];
             for (int k = 0; k < 3; k++)
                 q[k] = ks->light_xf[k][0] * p[0] + ks->light_xf[k][1] * p[1] +
                        ks->light_xf[k][2] * p[2] + ks->light_xf[k][3];
             depth = ref_sample_level(&ks->light, q);
         } else {
-            depth = ks->light_grid ? ref_sample_level(&ks->light, p)
-                                   : ref_light_integral(ks, p, light, &jensen);
+            depth = ks->light_path == NB_KLIGHT_VOLUME ? ref_sample_level(&ks->light, p)
+                                                       : ref_light_integral(ks, p, light, &jensen);
         }
         for (int c = 0; c < nch; c++)
             tauL[c] = sig_t[c] * (depth + sig_t[c] * jensen);
-        st->light += ks->light_grid ? 1u : (uint64_t)ks->light_steps;
+        st->light += ks->light_path != NB_KLIGHT_MARCH ? 1u : (uint64_t)ks->light_steps;
         for (int c = 0; c < nch; c++) {
             if (!ks->step_integral)
                 w[c] = exp(-tau[c]) * dt * rho;
@@ -344,6 +344,6 @@ static void ref_sample_line(const nb_kscene *ks, int n, const double o[3], const
 }
 
 const nb_kernel nb_kernel_reference = {
-    .name = "reference", .width = 1, .reads_pack = 0, .span = ref_span, .sample = ref_sample,
+    .name = "reference", .isa = NULL, .width = 1, .reads_pack = 0, .exact_rays = 1, .span = ref_span, .sample = ref_sample,
     .light_bake = ref_light_bake, .sample_line = ref_sample_line,
 };

@@ -95,37 +95,25 @@ nb_status nb_volume_pack(const nb_volume *v, const uint64_t **pack, nb_err *err)
  * density can read (light volumes need depths there only). */
 nb_status nb_volume_near(const nb_volume *v, const uint8_t **near, nb_err *err);
 
-/* The kernels' view of a checked scene (frame.c); with_pack: level 0
+/* The kernels' view of a checked scene (renderer.c); with_pack: level 0
  * carries the volume's pack (nb_volume_pack) when it has one. */
 nb_status nb_kscene_setup(const nb_scene *s, nb_kscene *ks, int with_pack, nb_err *err);
 /* Whether frames of s with these extras average passes (the step integral
  * of nb_kscene follows it). */
 int nb_scene_passes(const nb_scene *s, const nb_render_extras *ex);
 
-/* ---- what a renderer keeps between frames (frame.c) ---- */
+/* ---- frames (frame.c) and their estimate (estimate.c) ---- */
 
-/* The inputs a derived thing was made from, as a list of numbers (ints,
- * serials and doubles are all exact as doubles).  Two keys are equal when
- * every number is the same bit for bit, so -0 and 0 differ: a rebuild too
- * many, never one too few; so is a key with more than NB_KEY_MAX numbers,
- * which matches nothing. */
-enum { NB_KEY_MAX = 48 };
-typedef struct nb_key {
-    int n;
-    double v[NB_KEY_MAX];
-} nb_key;
-void nb_key_add(nb_key *k, const double *v, int n);
+/* A width x height frame cut into tile x tile squares, numbered in scanline
+ * order of tiles: how many, and tile t's pixels rect[0] <= x < rect[2],
+ * rect[1] <= y < rect[3]. */
+int nb_tile_count(int width, int height, int tile);
+void nb_tile_rect(int width, int height, int tile, int t, int rect[4]);
 
-/* One cached thing: the key it was made from, and how often it was made
- * (the tests read that).  nb_cached_stale says whether it must be made for
- * key k, and if so takes k; a failed build calls nb_cached_drop. */
-typedef struct nb_cached {
-    nb_key key;
-    int valid;
-    unsigned builds;
-} nb_cached;
-int nb_cached_stale(nb_cached *c, const nb_key *k);
-void nb_cached_drop(nb_cached *c);
+/* nb_render_estimate for tiles of edge `tile`, `threads` workers of `rate`
+ * samples a second each. */
+nb_status nb_estimate_frame(const nb_scene *s, int tile, int threads, double rate,
+                            float *tile_cost, nb_estimate *e, nb_err *err);
 
 /* A worker's own state, on cache lines of its own (no false sharing):
  * written during a frame only by the thread that runs worker `index`'s
@@ -134,8 +122,6 @@ typedef struct nb_worker {
     _Alignas(64) int index;  /* 0..workers-1                                   */
     uint64_t rays, hits;     /* camera rays, and those that hit the box        */
     nb_kstats k;             /* samples taken; k.cost points into a cost map   */
-    uint64_t rng;            /* splitmix64 state, seeded from index; not for   */
-                             /* pixel samples, which must not depend on threads */
     nb_span span;            /* scratch: the span being marched                */
     float pass[NB_SPAN_MAX * 4];  /* scratch: one pass of the span            */
     double sum[NB_SPAN_MAX * 4];  /* scratch: the span's passes, added up     */

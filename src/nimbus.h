@@ -225,6 +225,15 @@ typedef struct nb_scene {
                                (docs/conventions.md, "Passes")                */
 } nb_scene;
 
+/* What a stage (nb_scene.mode) models, docs/spec.md: 1-3 have closed forms,
+ * 4-7 march N steps; 5-7 scatter light from the light (the light paths,
+ * M); 6-7 add the ambient term (occlusion); 7 alone may differ per
+ * channel. */
+static inline int nb_stage_marches(int mode) { return mode >= 4; }
+static inline int nb_stage_scatters(int mode) { return mode >= 5; }
+static inline int nb_stage_ambient(int mode) { return mode >= 6; }
+static inline int nb_stage_chromatic(int mode) { return mode == 7; }
+
 /* Fills s with docs/spec.md's defaults for `mode` (coefficients depend on it). */
 void nb_scene_defaults(nb_scene *s, int mode);
 
@@ -343,7 +352,8 @@ typedef struct nb_render_extras {
 } nb_render_extras;
 
 /* While on, frames stop as soon as they see it (before each tile, each
- * view step of the marches and each slice of a light volume's bake: within
+ * view step of the marches, and each task of a bake: a slice of the light
+ * volume or of the occlusion grid, a row of the deep shadow map; within
  * milliseconds at the viewer's step counts) and nb_render returns
  * NB_CANCELLED, the image undefined and any
  * accumulation started again.  Any thread may call it, during a frame or

@@ -17,13 +17,13 @@ void nb_scene_defaults(nb_scene *s, int mode)
     s->height = 480;
     s->steps = 64;
     s->light_steps = 16;
-    double sa = mode >= 5 ? 0.0 : 1.0;
+    double sa = nb_stage_scatters(mode) ? 0.0 : 1.0;
     for (int c = 0; c < 3; c++) {
         s->absorption[c] = sa;
         s->scattering[c] = 4.0;
         s->light_color[c] = 16.0;
     }
-    if (mode == 7) {
+    if (nb_stage_chromatic(mode)) {
         s->scattering[0] = 2.0;
         s->scattering[2] = 8.0;
     }
@@ -165,7 +165,7 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
     double unit[3];
     if (!nb_unit(s->light_dir, unit))
         return nb_fail(err, NB_ERR_ARG, "the light direction must not be zero");
-    if (s->mode != 7 && (!grey(s->absorption) || !grey(s->scattering)))
+    if (!nb_stage_chromatic(s->mode) && (!grey(s->absorption) || !grey(s->scattering)))
         return nb_fail(err, NB_ERR_ARG, "per-channel absorption or scattering needs mode 7");
     if (!finite_in(s->shadow_lod, 0, NB_LOD_MAX))
         return nb_fail(err, NB_ERR_ARG, "shadow LOD must be 0..%d (got %g)", NB_LOD_MAX,
