@@ -70,7 +70,7 @@ nb_image_format nb_image_format_of(const char *path)
 uint8_t *nb_image_rgb8(int width, int height, const float *rgba)
 {
     size_t n = (size_t)width * height;
-    uint8_t *px = malloc(n * 3);
+    uint8_t *px = nb_malloc(n * 3);
     for (size_t i = 0; px && i < n; i++)
         for (int c = 0; c < 3; c++) {
             float v = rgba[4 * i + c];
@@ -131,7 +131,7 @@ static nb_status write_into(nb_output *o, const struct format *f, writer via, in
         float *rgb32 = NULL;
         const void *px = rgb;
         if (f->float32 && f->channels == 3) {
-            rgb32 = malloc((size_t)width * height * 3 * sizeof *rgb32);
+            rgb32 = nb_malloc((size_t)width * height * 3 * sizeof *rgb32);
             for (size_t i = 0; rgb32 && i < (size_t)width * height; i++)
                 memcpy(rgb32 + 3 * i, rgba + 4 * i, 3 * sizeof *rgb32);
             px = rgb32;
@@ -142,9 +142,9 @@ static nb_status write_into(nb_output *o, const struct format *f, writer via, in
                 : module_ready(path, err);
         if (s == NB_OK)
             s = oiio_write(path, tmp, width, height, f->channels, f->float32, px, err);
-        free(rgb32);
+        nb_free(rgb32);
     }
-    free(rgb);
+    nb_free(rgb);
     return s;
 }
 
@@ -234,5 +234,5 @@ nb_status nb_image_read(const char *path, int *width, int *height, float **rgba,
 {
     *rgba = NULL;
     nb_status s = module_ready(path, err);
-    return s != NB_OK ? s : oiio_read(path, width, height, rgba, err);
+    return s != NB_OK ? s : oiio_read(path, width, height, rgba, nb_malloc, err);
 }

@@ -76,7 +76,7 @@ extern "C" nb_status nb_oiio_write(const char *path, const char *tmp, int width,
 }
 
 extern "C" nb_status nb_oiio_read(const char *path, int *width, int *height, float **rgba,
-                                  nb_err *err)
+                                  void *(*alloc)(size_t n), nb_err *err)
 {
     *rgba = nullptr;
     try {
@@ -90,7 +90,7 @@ extern "C" nb_status nb_oiio_read(const char *path, int *width, int *height, flo
         std::vector<float> px((size_t)w * h * nc);
         if (!in->read_image(0, 0, 0, nc, OIIO::TypeDesc::FLOAT, px.data()))
             return fail(err, NB_ERR_IO, std::string(path) + ": cannot read: " + in->geterror());
-        float *out = (float *)std::malloc((size_t)w * h * 4 * sizeof(float));
+        float *out = (float *)alloc((size_t)w * h * 4 * sizeof(float));
         if (!out)
             return fail(err, NB_ERR_NOMEM, std::string(path) + ": out of memory");
         for (size_t i = 0; i < (size_t)w * h; i++)

@@ -18,7 +18,7 @@ extern "C" {
 
 /* docs/spec.md's 8-bit pixels, RGB: clamped to [0, 1], rounded
  * (lround(v * 255)), NaN as 0.  The one conversion for every 8-bit format;
- * malloc'd, or NULL. */
+ * nb_malloc'd, or NULL. */
 uint8_t *nb_image_rgb8(int width, int height, const float *rgba);
 
 /* PNG, 8-bit RGB, to the open file f (name for messages). */
@@ -35,11 +35,12 @@ nb_status nb_exr_write(const char *tmp, const char *name, int width, int height,
 typedef nb_status (*nb_oiio_write_fn)(const char *path, const char *tmp, int width, int height,
                                       int channels, int float32, const void *px, nb_err *err);
 typedef nb_status (*nb_oiio_read_fn)(const char *path, int *width, int *height, float **rgba,
-                                     nb_err *err);
+                                     void *(*alloc)(size_t n), nb_err *err);
 
 nb_status nb_oiio_write(const char *path, const char *tmp, int width, int height, int channels,
                         int float32, const void *px, nb_err *err);
-nb_status nb_oiio_read(const char *path, int *width, int *height, float **rgba, nb_err *err);
+nb_status nb_oiio_read(const char *path, int *width, int *height, float **rgba,
+                       void *(*alloc)(size_t n), nb_err *err);
 
 #ifdef __cplusplus
 }

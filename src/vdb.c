@@ -82,7 +82,7 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
     nb_status s = module_ready(path, err);
     if (s != NB_OK)
         return s;
-    nb_vdb_request q = { .grid = rq ? rq->grid : NULL,
+    nb_vdb_request q = { .alloc = nb_malloc, .grid = rq ? rq->grid : NULL,
                          .density_scale = rq && rq->density_scale > 0 ? rq->density_scale : 1,
                          .downsample = rq && rq->downsample > 1 ? rq->downsample : 1,
                          .max_bytes = rq && rq->max_bytes > 0 ? rq->max_bytes : nb_memory_default() };
@@ -112,14 +112,14 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
     snprintf(name, sizeof name, "%s", path);
     s = nb_grid_check_densities(g.data, count, g.n, name, err);
     if (s != NB_OK) {
-        free(g.data);
-        free(g.boxes);
+        nb_free(g.data);
+        nb_free(g.boxes);
         return s;
     }
     /* the occupancy map from the grid's own leaves and tiles */
     s = nb_volume_wrap_boxes(g.n[0], g.n[1], g.n[2], NB_F32, g.data, g.bmin, g.bmax, name, g.boxes,
                              g.nboxes, out, err);
-    free(g.boxes);
+    nb_free(g.boxes);
     return s;
 }
 

@@ -219,7 +219,7 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
         out->bmax[a] = m(3, a) + m(a, a) * ((double)lo[a] + (double)K * n[a] - 0.5);
     }
     const size_t count = (size_t)texels;
-    float *data = (float *)std::malloc(count * sizeof(float) + NB_VDB_PAD);
+    float *data = (float *)rq->alloc(count * sizeof(float) + NB_VDB_PAD);
     if (!data)
         return fail(err, NB_ERR_NOMEM, p + ": out of memory for the dense grid");
     std::memset((char *)data + count * sizeof(float), 0, NB_VDB_PAD);
@@ -271,7 +271,7 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
                 tile.getBoundingBox(b);
                 add(b);
             }
-        out->boxes = (int *)std::malloc((boxes.size() + 1) * sizeof(int));
+        out->boxes = (int *)rq->alloc((boxes.size() + 1) * sizeof(int));
         if (out->boxes) {
             std::memcpy(out->boxes, boxes.data(), boxes.size() * sizeof(int));
             out->nboxes = (long)(boxes.size() / 6);

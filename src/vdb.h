@@ -22,6 +22,8 @@ typedef struct nb_vdb_request {
     double density_scale;  /* every value times this                     */
     int downsample;        /* K: the mean of K^3 voxels (1: as it is)    */
     double max_bytes;      /* refuse (NB_ERR_NOMEM, data NULL) past this  */
+    void *(*alloc)(size_t n); /* the library's allocator (nb_malloc): the
+                              grid's data and boxes come from it        */
 } nb_vdb_request;
 
 /* What a read gives: the active bounding box, densified. */
@@ -29,11 +31,11 @@ typedef struct nb_vdb_grid {
     int n[3];              /* texels after downsampling, x fastest        */
     long long full[3];     /* the active box's voxels before              */
     double bmin[3], bmax[3]; /* the box, world units (the voxels' cells)  */
-    float *data;           /* malloc'd, n[0] n[1] n[2] values + pad; NULL
+    float *data;           /* rq->alloc'd, n[0] n[1] n[2] values + pad; NULL
                               when refused for its size                   */
     float vmin, vmax;      /* after the scale                             */
     long long active;      /* active voxels in the file's grid            */
-    int *boxes;            /* malloc'd: nboxes texel boxes (lo[3], hi[3])
+    int *boxes;            /* rq->alloc'd: nboxes texel boxes (lo[3], hi[3])
                               of the leaves and tiles that hold every
                               non-zero texel, or NULL (a downsampled grid,
                               a non-zero background): the occupancy map

@@ -1,6 +1,8 @@
 /* test_alloc.c: allocation failure.  The library's allocator fails the Nth
  * allocation, for every N through a whole run: load (a header and its
- * data, or the procedural cloud), create a renderer, render, write.  Each
+ * data, or the procedural cloud), create a renderer, render (every light
+ * path, computed occlusion, accumulated passes, a subset of the tiles),
+ * write.  Each
  * run ends in NB_ERR_NOMEM at the step that failed or in success; a failed
  * run writes no file; LeakSanitizer (the ASan build) checks that nothing
  * leaks. */
@@ -10,26 +12,49 @@
 #include "internal.h"
 #include "nimbus_test.h"
 
+/* The frames of one run, each in a way that allocates something of its own:
+ * a light volume, a deep map, computed occlusion, accumulated passes, a
+ * subset of the tiles. */
+static nb_status frames(nb_renderer *r, const nb_volume *v, float *px, nb_err *err)
+{
+    nb_scene sc;
+    nb_scene_defaults(&sc, 7);
+    sc.volume = v;
+    sc.width = 20, sc.height = 15, sc.steps = 8, sc.light_steps = 4, sc.shadow_lod = 1.5;
+    nb_status s = nb_render(r, &sc, px, err);
+    sc.shadow_lod = 0;
+    const nb_light_path paths[2] = { NB_LIGHT_VOLUME, NB_LIGHT_DEEP };
+    for (int i = 0; i < 2 && s == NB_OK; i++) {
+        sc.light = paths[i];
+        s = nb_render(r, &sc, px, err);
+    }
+    sc.ambient_occlusion = NB_AO_COMPUTE;
+    if (s == NB_OK)
+        s = nb_render(r, &sc, px, err);
+    const nb_render_extras acc = { .accumulate = 1 };
+    for (int i = 0; i < 2 && s == NB_OK; i++)
+        s = nb_render_ex(r, &sc, px, &acc, err);
+    const int tiles[2] = { 3, 0 };
+    const nb_render_extras some = { .tiles = tiles, .ntiles = 2 };
+    if (s == NB_OK)
+        s = nb_render_ex(r, &sc, px, &some, err);
+    return s;
+}
+
 /* One whole run; returns the status of the first step that failed. */
 static nb_status one_run(const char *header, const char *out, int *allocs_reached)
 {
     nb_err err;
     nb_volume *v = NULL;
     nb_renderer *r = NULL;
-    float *px = NULL;
+    float *px = malloc(20 * 15 * 4 * sizeof *px);
     nb_status s = header ? nb_volume_load(header, &v, &err) : nb_volume_procedural(&v, &err);
     if (s == NB_OK) {
         nb_renderer_desc d = { .threads = 2, .tile = 8 };
         s = nb_renderer_create(&d, &r, &err);
     }
-    if (s == NB_OK) {
-        nb_scene sc;
-        nb_scene_defaults(&sc, 7);
-        sc.volume = v;
-        sc.width = 20, sc.height = 15, sc.steps = 8, sc.light_steps = 4, sc.shadow_lod = 1.5;
-        px = malloc(20 * 15 * 4 * sizeof *px);
-        s = nb_render(r, &sc, px, &err);
-    }
+    if (s == NB_OK)
+        s = frames(r, v, px, &err);
     if (s == NB_OK)
         s = nb_image_write(out, 20, 15, px, &err);
     if (s != NB_OK && s != NB_ERR_NOMEM)
