@@ -1,8 +1,10 @@
 cmake_minimum_required(VERSION 3.20)
 project(nimbus VERSION 0.1 LANGUAGES C CXX)
 
-# nimbus: a SIMD, multithreaded CPU volume renderer.  C17 everywhere; the one
-# C++ file is the OpenImageIO shim behind src/image.h.
+# nimbus: a SIMD, multithreaded CPU volume renderer.  C17 everywhere; the only
+# C++ is the two shims behind C interfaces, each a module loaded on first use:
+# OpenImageIO's (src/image.cpp, behind src/image.h) and OpenVDB's
+# (src/vdb.cpp, behind src/vdb.h).
 
 set(CMAKE_C_STANDARD 17)
 set(CMAKE_C_STANDARD_REQUIRED ON)
@@ -47,14 +49,12 @@ get_filename_component(_nb_shared_volumes "${CMAKE_SOURCE_DIR}/../shared/volumes
 set(NB_DATA_DIR "${_nb_shared_volumes}" CACHE PATH "Directory with the practice's .data files")
 set(NB_VOLUMES_DIR "${CMAKE_SOURCE_DIR}/volumes")
 
+# Floors, lowest first: each includes only the ones below it.
 add_subdirectory(kernels)
 add_subdirectory(src)
-add_subdirectory(app)
+add_subdirectory(cli)
 add_subdirectory(viewer)
-if(NB_HAVE_VIEWER)
-  target_link_libraries(nimbus_cmd PRIVATE nb_viewer)
-  target_compile_definitions(nimbus_cmd PRIVATE NB_HAVE_VIEWER=1)
-endif()
+add_subdirectory(app)
 
 add_subdirectory(perf)
 add_subdirectory(mpi)

@@ -1,7 +1,9 @@
-/* main.c: the `nimbus` command: dispatches to its subcommands. */
+/* main.c: the `nimbus` command: dispatches to its subcommands (render:
+ * cli/run.c; view: viewer/; convert, info: volumes.c). */
 #include <stdio.h>
 #include <string.h>
 
+#include "app.h"
 #include "cli.h"
 #if NB_HAVE_VIEWER
 #include "viewer.h"
@@ -47,9 +49,9 @@ int main(int argc, char **argv)
     if (!strcmp(argv[1], "render"))
         return nb_cli_render(argc - 1, argv + 1);
     if (!strcmp(argv[1], "convert"))
-        return nb_cli_convert(argc - 1, argv + 1);
+        return nb_app_convert(argc - 1, argv + 1);
     if (!strcmp(argv[1], "info"))
-        return nb_cli_info(argc - 1, argv + 1);
+        return nb_app_info(argc - 1, argv + 1);
     if (!strcmp(argv[1], "view")) {
 #if NB_HAVE_VIEWER
         return nb_viewer_main(argc - 1, argv + 1);

@@ -6,6 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "app.h"
 #include "cli.h"
 
 static const char convert_usage[] =
@@ -34,23 +35,21 @@ static const char info_usage[] =
     "texels, type, box, value range, the share of empty occupancy bricks, and the\n"
     "memory nimbus needs for it.\n";
 
-enum { O_TYPE = 300, O_GRID, O_DSCALE, O_DOWN, O_MAXMEM };
+enum { O_TYPE = 300, O_VOLUME /* .. O_VOLUME + 3: cli.h's NB_CLI_VOLUME_OPTIONS */ };
 
 static const struct option options[] = {
     { "type", required_argument, 0, O_TYPE },
-    { "grid", required_argument, 0, O_GRID },
-    { "density-scale", required_argument, 0, O_DSCALE },
-    { "downsample", required_argument, 0, O_DOWN },
-    { "max-memory", required_argument, 0, O_MAXMEM },
+    NB_CLI_VOLUME_OPTIONS(O_VOLUME),
     { "help", no_argument, 0, 'h' },
     { 0, 0, 0, 0 },
 };
 
 /* The options both commands take; the rest of argv (the files) from
  * *first.  0, -1 after --help, or 2 after a message. */
-static int parse(const char *prog, const char *usage, int argc, char **argv,
+static int parse(const nb_cli_voice *voice, const char *usage, int argc, char **argv,
                  nb_volume_request *rq, nb_voxel_type *type, int *first)
 {
+    const char *prog = voice->prog;
     memset(rq, 0, sizeof *rq);
     optind = 1;
     opterr = 0;
@@ -60,28 +59,24 @@ static int parse(const char *prog, const char *usage, int argc, char **argv,
         case 'h': fputs(usage, stdout); return -1;
         case O_TYPE:
             if (!type || (strcmp(optarg, "uint8") && strcmp(optarg, "float"))) {
-                fprintf(stderr, "nimbus %s: --type: '%s' is not uint8 or float\n", prog, optarg);
+                fprintf(stderr, "%s: --type: '%s' is not uint8 or float\n", prog, optarg);
                 return 2;
             }
             *type = strcmp(optarg, "uint8") ? NB_F32 : NB_U8;
             break;
-        case O_GRID:
-        case O_DSCALE:
-        case O_DOWN:
-        case O_MAXMEM:
-            if (nb_cli_volume_option(o == O_GRID     ? "--grid"
-                                     : o == O_DSCALE ? "--density-scale"
-                                     : o == O_DOWN   ? "--downsample"
-                                                     : "--max-memory",
-                                     optarg, rq))
+        case O_VOLUME + NB_CLI_GRID:
+        case O_VOLUME + NB_CLI_DENSITY_SCALE:
+        case O_VOLUME + NB_CLI_DOWNSAMPLE:
+        case O_VOLUME + NB_CLI_MAX_MEMORY:
+            if (nb_cli_volume_option(voice, o - O_VOLUME, optarg, rq))
                 return 2;
             break;
         case ':':
-            fprintf(stderr, "nimbus %s: option '%s' needs a value\n", prog, argv[optind - 1]);
+            fprintf(stderr, "%s: option '%s' needs a value\n", prog, argv[optind - 1]);
             return 2;
         default:
-            fprintf(stderr, "nimbus %s: unknown option '%s' (see nimbus %s --help)\n", prog,
-                    argv[optind - 1], prog);
+            fprintf(stderr, "%s: unknown option '%s' (see %s)\n", prog, argv[optind - 1],
+                    voice->help);
             return 2;
         }
     }
@@ -89,11 +84,15 @@ static int parse(const char *prog, const char *usage, int argc, char **argv,
     return 0;
 }
 
-int nb_cli_convert(int argc, char **argv)
+static const nb_cli_voice convert_voice = { .prog = "nimbus convert",
+                                            .help = "nimbus convert --help" };
+static const nb_cli_voice info_voice = { .prog = "nimbus info", .help = "nimbus info --help" };
+
+int nb_app_convert(int argc, char **argv)
 {
     nb_volume_request rq;
     nb_voxel_type type = (nb_voxel_type)-1;
-    int first, rc = parse("convert", convert_usage, argc, argv, &rq, &type, &first);
+    int first, rc = parse(&convert_voice, convert_usage, argc, argv, &rq, &type, &first);
     if (rc)
         return rc < 0 ? 0 : rc;
     if (argc - first != 2) {
@@ -109,7 +108,7 @@ int nb_cli_convert(int argc, char **argv)
     nb_output_handle_signals();
     nb_volume *v = NULL;
     double t0 = nb_clock_ms();
-    if ((rc = nb_cli_load_volume(in, &rq, &v)))
+    if ((rc = nb_cli_load_volume(&convert_voice, in, &rq, &v)))
         return rc;
     double t1 = nb_clock_ms();
     nb_volume_info vi;
@@ -128,10 +127,10 @@ int nb_cli_convert(int argc, char **argv)
     return 0;
 }
 
-int nb_cli_info(int argc, char **argv)
+int nb_app_info(int argc, char **argv)
 {
     nb_volume_request rq;
-    int first, rc = parse("info", info_usage, argc, argv, &rq, NULL, &first);
+    int first, rc = parse(&info_voice, info_usage, argc, argv, &rq, NULL, &first);
     if (rc)
         return rc < 0 ? 0 : rc;
     if (first >= argc) {
@@ -141,7 +140,7 @@ int nb_cli_info(int argc, char **argv)
     for (int i = first; i < argc; i++) {
         nb_volume *v = NULL;
         double t0 = nb_clock_ms();
-        if (nb_cli_load_volume(argv[i], &rq, &v)) {
+        if (nb_cli_load_volume(&info_voice, argv[i], &rq, &v)) {
             rc = 1;
             continue;
         }

@@ -291,7 +291,7 @@ int main(int argc, char **argv)
     rc = 1;
     if (!cfg || !px)
         fprintf(stderr, "nimbus-frames: out of memory\n");
-    else if (nb_cli_load_volume(o.volume, &o.cli.open, &vol) == 0 && nb_cli_load_ao(&o.cli, &ao) == 0 &&
+    else if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &vol) == 0 && nb_cli_load_ao(&o.cli, &ao) == 0 &&
              make_configs(&o, cfg) == 0) {
         printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n",
                o.volume, o.steps, o.lsteps, o.slab ? "the slab test" : "Embree", o.runs);

@@ -668,7 +668,7 @@ int nb_sweep_main(int argc, char **argv, nb_sweep_share *sh)
         fprintf(stderr, "nimbus-sweep: out of memory\n");
         goto agree;
     }
-    if (nb_cli_load_volume(o.volume, &o.cli.open, &sw.vol) || nb_cli_load_ao(&o.cli, &ao))
+    if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &sw.vol) || nb_cli_load_ao(&o.cli, &ao))
         goto agree;
     sw.base = o.cli.scene;
     sw.base.volume = sw.vol;

@@ -183,6 +183,11 @@ typedef enum nb_light_path {
                             texel column, a sample a texel: the converged
                             light, at a cost that does not depend on M       */
 } nb_light_path;
+/* The light paths' names ("march", "volume", "deep"): the one table the
+ * options, the overlay and perf/'s tables use.  _of: NB_ERR_ARG for a name
+ * that is none of them. */
+const char *nb_light_path_name(nb_light_path p);
+nb_status nb_light_path_of(const char *name, nb_light_path *out);
 
 /* Ambient occlusion (stages 6-7): the ambient light at a view sample times
  * an occlusion value in 0..1 (docs/conventions.md, "Ambient occlusion"). */
@@ -233,6 +238,8 @@ static inline int nb_stage_marches(int mode) { return mode >= 4; }
 static inline int nb_stage_scatters(int mode) { return mode >= 5; }
 static inline int nb_stage_ambient(int mode) { return mode >= 6; }
 static inline int nb_stage_chromatic(int mode) { return mode == 7; }
+
+#define NB_PI 3.14159265358979323846 /* (kernel.h has the same, for the kernels) */
 
 /* Fills s with docs/spec.md's defaults for `mode` (coefficients depend on it). */
 void nb_scene_defaults(nb_scene *s, int mode);

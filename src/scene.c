@@ -7,7 +7,6 @@
 
 #include "internal.h"
 
-#define PI 3.14159265358979323846
 
 void nb_scene_defaults(nb_scene *s, int mode)
 {
@@ -37,9 +36,9 @@ void nb_scene_defaults(nb_scene *s, int mode)
     s->light = NB_LIGHT_MARCH;
     s->composite = NB_COMPOSITE_COURSE;
     s->distance = 2.5;
-    s->pitch = PI / 12;
-    s->yaw = PI / 2;
-    s->fov = PI / 2;
+    s->pitch = NB_PI / 12;
+    s->yaw = NB_PI / 2;
+    s->fov = NB_PI / 2;
     s->spp = 1;
 }
 
@@ -189,7 +188,7 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
     if (s->spp < 1 || s->spp > NB_SPP_MAX)
         return nb_fail(err, NB_ERR_ARG, "passes per pixel must be 1..%d (got %d)", NB_SPP_MAX,
                        s->spp);
-    if (!(s->fov > 0 && s->fov < PI))
+    if (!(s->fov > 0 && s->fov < NB_PI))
         return nb_fail(err, NB_ERR_ARG, "field of view must be between 0 and 180 degrees");
     return NB_OK;
 }
@@ -211,4 +210,21 @@ int nb_scene_equal(const nb_scene *a, const nb_scene *b)
            a->fov == b->fov && a->spp == b->spp && a->light == b->light &&
            a->min_transmittance == b->min_transmittance &&
            a->ambient_occlusion == b->ambient_occlusion && a->ao_volume == b->ao_volume;
+}
+
+static const char *const light_names[] = { "march", "volume", "deep" };
+
+const char *nb_light_path_name(nb_light_path p)
+{
+    return (unsigned)p < 3 ? light_names[p] : "?";
+}
+
+nb_status nb_light_path_of(const char *name, nb_light_path *out)
+{
+    for (int k = 0; k < 3; k++)
+        if (!strcmp(name, light_names[k])) {
+            *out = (nb_light_path)k;
+            return NB_OK;
+        }
+    return NB_ERR_ARG;
 }

@@ -602,7 +602,8 @@ static int parse_args(viewer *v, int argc, char **argv)
             args[n++] = argv[i];
         }
     }
-    int rc = nb_cli_parse(n, args, &v->c);
+    static const nb_cli_voice voice = { .prog = "nimbus view", .help = "nimbus view --help" };
+    int rc = nb_cli_parse(n, args, &voice, &v->c);
     free(args);
     return rc;
 }
@@ -610,7 +611,7 @@ static int parse_args(viewer *v, int argc, char **argv)
 /* The volume, the renderer, the window and its callbacks. */
 static int open_viewer(viewer *v)
 {
-    int rc = nb_cli_load_volume(v->c.volume, &v->c.open, &v->vol);
+    int rc = nb_cli_load_volume(&v->c.voice, v->c.volume, &v->c.open, &v->vol);
     if (!rc)
         rc = nb_cli_load_ao(&v->c, &v->ao);
     if (rc)

@@ -1,7 +1,10 @@
-/* cli.c: `nimbus render`: options to a scene, a frame, an image file.
+/* options.c: `nimbus render`'s options, which nimbus view, nimbus-frames,
+ * nimbus-sweep and nimbus-mpi take too: parsed into a scene (or a sequence
+ * of them), the volume named and loaded, and the lists perf/ takes.
  *
- * Exit codes: 0 done; 2 a bad command line (nothing is rendered or
- * written); 1 a failure while loading, rendering or writing.
+ * No state of its own: who speaks in messages is the caller's nb_cli_voice.
+ * A bad option is 2 after a one-line message; nothing is loaded before
+ * every option and every frame's scene is checked.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <errno.h>
@@ -18,7 +21,7 @@
 #include "cli.h"
 #include "report.h"
 
-#define DEG (3.14159265358979323846 / 180.0)
+#define DEG (NB_PI / 180.0)
 #define IMAGE_TYPES ".png, .exr, .tif, .hdr, .jpg, ..."
 
 static const char usage[] =
@@ -109,84 +112,79 @@ static const char usage[] =
     "\n"
     "Exit status: 0 done, 1 a failure loading, rendering or writing, 2 a bad option.\n";
 
-/* Who is speaking: nimbus render, or a program that takes its options
- * (nb_cli_split). */
-static const char *prog = "nimbus", *help = "nimbus render --help";
+static const nb_cli_voice nimbus_voice = { .prog = "nimbus", .help = "nimbus render --help" };
 
-static void say(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
-static int mute; /* a shared run's other ranks: rank 0 says what all find */
-
-static void say(const char *fmt, ...)
+void nb_cli_say(const nb_cli_voice *v, const char *fmt, ...)
 {
-    if (mute)
+    if (v->mute)
         return;
     va_list ap;
     va_start(ap, fmt);
-    fprintf(stderr, "%s: ", prog);
+    fprintf(stderr, "%s: ", v->prog);
     vfprintf(stderr, fmt, ap);
     va_end(ap);
 }
 
-static int bad(const char *opt, const char *val, const char *want)
+static int bad(const nb_cli_voice *v, const char *opt, const char *val, const char *want)
 {
-    say("%s: '%s' is not %s\n", opt, val, want);
+    nb_cli_say(v, "%s: '%s' is not %s\n", opt, val, want);
     return 2;
 }
 
 /* The kernels this build has, from the library's table. */
-static int bad_kernel(const char *arg)
+static int bad_kernel(const nb_cli_voice *v, const char *arg)
 {
     char list[256] = "a kernel:";
     const char *sep = " ";
     for (const char *const *k = nb_kernel_names(); *k; k++, sep = ", ")
         snprintf(list + strlen(list), sizeof list - strlen(list), "%s%s", sep, *k);
-    return bad("--kernel", arg, list);
+    return bad(v, "--kernel", arg, list);
 }
 
-static int parse_int(const char *opt, const char *s, long lo, long hi, int *out)
+static int parse_int(const nb_cli_voice *v, const char *opt, const char *s, long lo, long hi, int *out)
 {
     char *end;
     errno = 0;
-    long v = strtol(s, &end, 10);
+    long x = strtol(s, &end, 10);
     if (!*s || *end || errno == ERANGE) {
-        return bad(opt, s, "a whole number");
+        return bad(v, opt, s, "a whole number");
     }
-    if (v < lo || v > hi) {
-        say("%s: %s is out of range (%ld..%ld)\n", opt, s, lo, hi);
+    if (x < lo || x > hi) {
+        nb_cli_say(v, "%s: %s is out of range (%ld..%ld)\n", opt, s, lo, hi);
         return 2;
     }
-    *out = (int)v;
+    *out = (int)x;
     return 0;
 }
 
-static int parse_real(const char *opt, const char *s, double lo, double hi, double *out)
+static int parse_real(const nb_cli_voice *v, const char *opt, const char *s, double lo, double hi, double *out)
 {
     char *end;
     errno = 0;
-    double v = strtod(s, &end);
-    if (!*s || *end || !isfinite(v) || errno == ERANGE)
-        return bad(opt, s, "a finite number");
-    if (v < lo || v > hi) {
-        say("%s: %s is out of range (%g..%g)\n", opt, s, lo, hi);
+    double x = strtod(s, &end);
+    if (!*s || *end || !isfinite(x) || errno == ERANGE)
+        return bad(v, opt, s, "a finite number");
+    if (x < lo || x > hi) {
+        nb_cli_say(v, "%s: %s is out of range (%g..%g)\n", opt, s, lo, hi);
         return 2;
     }
-    *out = v;
+    *out = x;
     return 0;
 }
 
 /* One value (copied to all three) or exactly three separated by commas. */
-static int parse_rgb(const char *opt, const char *s, double lo, double hi, double out[3],
+static int parse_rgb(const nb_cli_voice *v, const char *opt, const char *s, double lo, double hi, double out[3],
                      int allow_one)
 {
     char buf[256];
     if (strlen(s) >= sizeof buf)
-        return bad(opt, s, "r,g,b");
+        return bad(v, opt, s, "r,g,b");
     strcpy(buf, s);
     char *parts[4];
     int n = 0;
     for (char *p = buf;; p++) {
         if (n == 4)
-            return bad(opt, s, allow_one ? "one number or r,g,b" : "x,y,z");
+            return bad(v, opt, s, allow_one ? "one number or r,g,b" : "x,y,z");
         parts[n++] = p;
         p = strchr(p, ',');
         if (!p)
@@ -194,9 +192,9 @@ static int parse_rgb(const char *opt, const char *s, double lo, double hi, doubl
         *p = '\0';
     }
     if (n != 3 && !(allow_one && n == 1))
-        return bad(opt, s, allow_one ? "one number or r,g,b" : "three numbers x,y,z");
+        return bad(v, opt, s, allow_one ? "one number or r,g,b" : "three numbers x,y,z");
     for (int i = 0; i < n; i++)
-        if (parse_real(opt, parts[i], lo, hi, &out[i]))
+        if (parse_real(v, opt, parts[i], lo, hi, &out[i]))
             return 2;
     if (n == 1)
         out[1] = out[2] = out[0];
@@ -210,6 +208,7 @@ enum {
     O_DOWN, O_MAXMEM
 };
 _Static_assert(O_AO - O_MODE < 32, "an option's bit in nb_cli_given.set");
+_Static_assert(O_MAXMEM - O_GRID == NB_CLI_MAX_MEMORY, "the volume options in nb_cli_volume_option's order");
 
 static const struct option options[] = {
     { "mode", required_argument, 0, O_MODE },
@@ -238,10 +237,7 @@ static const struct option options[] = {
     { "cost-map", required_argument, 0, O_COST },
     { "timings", no_argument, 0, O_TIMINGS },
     { "max-seconds", required_argument, 0, O_MAXS },
-    { "grid", required_argument, 0, O_GRID },
-    { "density-scale", required_argument, 0, O_DSCALE },
-    { "downsample", required_argument, 0, O_DOWN },
-    { "max-memory", required_argument, 0, O_MAXMEM },
+    NB_CLI_VOLUME_OPTIONS(O_GRID),
     { "spp", required_argument, 0, O_SPP },
     { "light", required_argument, 0, O_LIGHT },
     { "min-transmittance", required_argument, 0, O_MINT },
@@ -319,13 +315,13 @@ static void set_number(nb_cli_given *g, int o, double x)
 }
 
 /* One number of option n: whole where n wants it, within its range. */
-static int parse_number(const struct numeric *n, const char *s, double *x)
+static int parse_number(const nb_cli_voice *v, const struct numeric *n, const char *s, double *x)
 {
     if (n->kind != 'i')
-        return parse_real(n->name, s, n->lo, n->hi, x);
-    int v = 0;
-    int rc = parse_int(n->name, s, (long)n->lo, (long)n->hi, &v);
-    *x = v;
+        return parse_real(v, n->name, s, n->lo, n->hi, x);
+    int k = 0;
+    int rc = parse_int(v, n->name, s, (long)n->lo, (long)n->hi, &k);
+    *x = k;
     return rc;
 }
 
@@ -336,23 +332,23 @@ static int parse_range(const struct numeric *n, const char *arg, nb_cli *c)
     snprintf(buf, sizeof buf, "%s", arg);
     char *a = buf, *b = strchr(a, ':'), *k = b ? strchr(b + 1, ':') : NULL;
     if (!b || !k || strchr(k + 1, ':'))
-        return bad(n->name, arg, "a value or a range START:STOP:COUNT");
+        return bad(&c->voice, n->name, arg, "a value or a range START:STOP:COUNT");
     *b++ = '\0', *k++ = '\0';
     double start, stop;
     int count;
-    if (parse_number(n, a, &start) || parse_number(n, b, &stop) ||
-        parse_int(n->name, k, 1, NB_CLI_FRAMES_MAX, &count))
+    if (parse_number(&c->voice, n, a, &start) || parse_number(&c->voice, n, b, &stop) ||
+        parse_int(&c->voice, n->name, k, 1, NB_CLI_FRAMES_MAX, &count))
         return 2;
     for (int i = 0; i < c->nranges; i++) /* a second range of one option replaces the first */
         if (c->ranges[i].opt == n->opt)
             c->ranges[i] = c->ranges[--c->nranges];
     if (c->nranges && count != c->frames) {
-        say("%s: %d frames, but another range has %d\n", n->name, count,
+        nb_cli_say(&c->voice, "%s: %d frames, but another range has %d\n", n->name, count,
                 c->frames);
         return 2;
     }
     if (c->nranges == NB_CLI_RANGES_MAX)
-        return bad(n->name, arg, "one range too many");
+        return bad(&c->voice, n->name, arg, "one range too many");
     c->ranges[c->nranges++] = (nb_cli_range){ n->opt, start, stop };
     c->frames = count;
     return 0;
@@ -370,7 +366,7 @@ static int parse_scene_number(const struct numeric *n, const char *arg, nb_cli *
         c->frames = 0;
     if (n->kind == '3') {
         double rgb[3];
-        if (parse_rgb(n->name, arg, n->lo, n->hi, rgb, 1))
+        if (parse_rgb(&c->voice, n->name, arg, n->lo, n->hi, rgb, 1))
             return 2;
         set_number(g, n->opt, rgb[0]);
         double *dst = n->opt == O_ABS ? g->v.absorption : n->opt == O_SCAT ? g->v.scattering
@@ -380,17 +376,17 @@ static int parse_scene_number(const struct numeric *n, const char *arg, nb_cli *
         return 0;
     }
     double x;
-    if (parse_number(n, arg, &x))
+    if (parse_number(&c->voice, n, arg, &x))
         return 2;
     set_number(g, n->opt, x);
     return 0;
 }
 
 /* A file name whose extension names an image type. */
-static int image_path(const char *opt, const char *arg, const char **out)
+static int image_path(const nb_cli_voice *v, const char *opt, const char *arg, const char **out)
 {
     if (nb_image_format_of(arg) == NB_IMAGE_NONE)
-        return bad(opt, arg, "a file name ending in an image type (" IMAGE_TYPES ")");
+        return bad(v, opt, arg, "a file name ending in an image type (" IMAGE_TYPES ")");
     *out = arg;
     return 0;
 }
@@ -409,27 +405,27 @@ static int parse_one(int o, const char *arg, nb_cli *c)
         else if (!strcmp(arg, "physical"))
             g->v.composite = NB_COMPOSITE_PHYSICAL;
         else
-            return bad("--composite", arg, "course or physical");
+            return bad(&c->voice, "--composite", arg, "course or physical");
         return 0;
     case O_LIGHT:
         if (nb_cli_light_list(arg, &g->v.light, 1) != 1)
-            return bad("--light", arg, "march, volume or deep");
+            return bad(&c->voice, "--light", arg, "march, volume or deep");
         return 0;
     case O_AO:
         if (!*arg)
-            return bad("--ambient-occlusion", arg, "compute, or a volume name or file");
+            return bad(&c->voice, "--ambient-occlusion", arg, "compute, or a volume name or file");
         c->ao = arg;
         g->v.ambient_occlusion = !strcmp(arg, "compute") ? NB_AO_COMPUTE : NB_AO_GRID;
         return 0;
     case O_LDIR:
-        if (parse_rgb("--light-dir", arg, -NB_VALUE_MAX, NB_VALUE_MAX, g->v.light_dir, 0))
+        if (parse_rgb(&c->voice, "--light-dir", arg, -NB_VALUE_MAX, NB_VALUE_MAX, g->v.light_dir, 0))
             return 2;
         if (g->v.light_dir[0] == 0 && g->v.light_dir[1] == 0 && g->v.light_dir[2] == 0)
-            return bad("--light-dir", arg, "a non-zero direction");
+            return bad(&c->voice, "--light-dir", arg, "a non-zero direction");
         return 0;
     case O_VOL:
         if (!*arg)
-            return bad("--volume", arg, "a volume name or file");
+            return bad(&c->voice, "--volume", arg, "a volume name or file");
         c->volume = arg;
         return 0;
     case O_KERNEL:
@@ -438,41 +434,41 @@ static int parse_one(int o, const char *arg, nb_cli *c)
                 c->kernel = arg;
                 return 0;
             }
-        return bad_kernel(arg);
-    case O_THREADS: return parse_int("--threads", arg, 0, NB_THREADS_MAX, &c->threads);
-    case O_TILE: return parse_int("--tile", arg, 1, NB_TILE_MAX, &c->tile);
-    case 'o': return image_path("--output", arg, &c->output);
+        return bad_kernel(&c->voice, arg);
+    case O_THREADS: return parse_int(&c->voice, "--threads", arg, 0, NB_THREADS_MAX, &c->threads);
+    case O_TILE: return parse_int(&c->voice, "--tile", arg, 1, NB_TILE_MAX, &c->tile);
+    case 'o': return image_path(&c->voice, "--output", arg, &c->output);
     case O_TRACE:
         if (!*arg)
-            return bad("--trace", arg, "a file name");
+            return bad(&c->voice, "--trace", arg, "a file name");
         c->trace = arg;
         return 0;
-    case O_COST: return image_path("--cost-map", arg, &c->cost_map);
+    case O_COST: return image_path(&c->voice, "--cost-map", arg, &c->cost_map);
     case O_TIMINGS: c->timings = 1; return 0;
-    case O_MAXS: return parse_real("--max-seconds", arg, 0, 1e9, &c->max_seconds);
-    case O_GRID: return nb_cli_volume_option("--grid", arg, &c->open);
-    case O_DSCALE: return nb_cli_volume_option("--density-scale", arg, &c->open);
-    case O_DOWN: return nb_cli_volume_option("--downsample", arg, &c->open);
-    case O_MAXMEM: return nb_cli_volume_option("--max-memory", arg, &c->open);
+    case O_MAXS: return parse_real(&c->voice, "--max-seconds", arg, 0, 1e9, &c->max_seconds);
+    case O_GRID:
+    case O_DSCALE:
+    case O_DOWN:
+    case O_MAXMEM: return nb_cli_volume_option(&c->voice, o - O_GRID, arg, &c->open);
     case 'q': c->quiet = 1; return 0;
     }
     return 2;
 }
 
-int nb_cli_volume_option(const char *opt, const char *arg, nb_volume_request *rq)
+int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_volume_request *rq)
 {
-    if (!strcmp(opt, "--grid")) {
+    switch (which) {
+    case NB_CLI_GRID:
         if (!*arg)
-            return bad("--grid", arg, "a grid's name");
+            return bad(v, "--grid", arg, "a grid's name");
         rq->grid = arg;
         return 0;
+    case NB_CLI_DENSITY_SCALE:
+        return parse_real(v, "--density-scale", arg, 1e-30, 1e30, &rq->density_scale);
+    case NB_CLI_DOWNSAMPLE: return parse_int(v, "--downsample", arg, 1, 64, &rq->downsample);
     }
-    if (!strcmp(opt, "--density-scale"))
-        return parse_real("--density-scale", arg, 1e-30, 1e30, &rq->density_scale);
-    if (!strcmp(opt, "--downsample"))
-        return parse_int("--downsample", arg, 1, 64, &rq->downsample);
     double gib = 0;
-    int rc = parse_real("--max-memory", arg, 1e-6, 1e6, &gib);
+    int rc = parse_real(v, "--max-memory", arg, 1e-6, 1e6, &gib);
     rq->max_bytes = gib * 1024.0 * 1024.0 * 1024.0;
     return rc;
 }
@@ -542,6 +538,8 @@ static const struct option *own_option(const char *arg, const struct option *own
 int nb_cli_split(int argc, char **argv, const char *program, const struct option *own,
                  int *own_argc, char ***own_argv, nb_cli *c)
 {
+    nb_cli_voice voice = { .prog = program };
+    snprintf(voice.help, sizeof voice.help, "%s --help", program);
     char **rest = calloc((size_t)argc + 1, sizeof *rest);
     char **mine = calloc((size_t)argc + 1, sizeof *mine);
     if (!rest || !mine) {
@@ -550,10 +548,6 @@ int nb_cli_split(int argc, char **argv, const char *program, const struct option
         fprintf(stderr, "%s: out of memory\n", program);
         return 2;
     }
-    static char hint[128];
-    snprintf(hint, sizeof hint, "%s --help", program);
-    prog = program;
-    help = hint;
     int n = 0, m = 0;
     mine[m++] = argv[0];
     rest[n++] = argv[0];
@@ -569,7 +563,7 @@ int nb_cli_split(int argc, char **argv, const char *program, const struct option
     }
     *own_argc = m;
     *own_argv = mine;
-    int rc = nb_cli_parse(n, rest, c);
+    int rc = nb_cli_parse(n, rest, &voice, c);
     free(rest);
     if (rc == -1) /* render's --help cannot come here: the programs take --help */
         rc = 2;
@@ -612,12 +606,12 @@ static int check_frames(nb_cli *c)
     if (c->frames < 1)
         c->frames = 1;
     if (c->frames > 1 && !frame_pattern_ok(c->output)) {
-        say("-o %s: a sequence of %d frames needs a file name with one %%d "
+        nb_cli_say(&c->voice, "-o %s: a sequence of %d frames needs a file name with one %%d "
                 "for the frame number (e.g. frame_%%04d.png)\n", c->output, c->frames);
         return 2;
     }
     if (c->frames > 1 && (c->trace || c->cost_map)) {
-        say("--trace and --cost-map take a single frame, not a sequence\n");
+        nb_cli_say(&c->voice, "--trace and --cost-map take a single frame, not a sequence\n");
         return 2;
     }
     nb_err err;
@@ -629,9 +623,9 @@ static int check_frames(nb_cli *c)
         /* e.g. per-channel media need mode 7: say so before anything is loaded */
         if (nb_scene_validate(&s, &err) != NB_OK) {
             if (c->frames > 1)
-                say("frame %d: %s\n", i, err.msg);
+                nb_cli_say(&c->voice, "frame %d: %s\n", i, err.msg);
             else
-                say("%s\n", err.msg);
+                nb_cli_say(&c->voice, "%s\n", err.msg);
             return 2;
         }
         c->max_pixels = (size_t)s.width * s.height > c->max_pixels ? (size_t)s.width * s.height
@@ -640,9 +634,10 @@ static int check_frames(nb_cli *c)
     return 0;
 }
 
-int nb_cli_parse(int argc, char **argv, nb_cli *c)
+int nb_cli_parse(int argc, char **argv, const nb_cli_voice *voice, nb_cli *c)
 {
     memset(c, 0, sizeof *c);
+    c->voice = voice ? *voice : nimbus_voice;
     c->threads = -1;
     c->volume = "procedural";
     c->output = "nimbus.png";
@@ -655,11 +650,11 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
             return -1;
         }
         if (o == '?') {
-            say("unknown option '%s' (see %s)\n", argv[optind - 1], help);
+            nb_cli_say(&c->voice, "unknown option '%s' (see %s)\n", argv[optind - 1], c->voice.help);
             return 2;
         }
         if (o == ':') {
-            say("option '%s' needs a value\n", argv[optind - 1]);
+            nb_cli_say(&c->voice, "option '%s' needs a value\n", argv[optind - 1]);
             return 2;
         }
         int rc = parse_one(o, optarg, c);
@@ -667,14 +662,11 @@ int nb_cli_parse(int argc, char **argv, nb_cli *c)
             return rc;
     }
     if (optind < argc) {
-        say("unexpected argument '%s' (see %s)\n", argv[optind], help);
+        nb_cli_say(&c->voice, "unexpected argument '%s' (see %s)\n", argv[optind], c->voice.help);
         return 2;
     }
     return check_frames(c);
 }
-
-/* The light paths by name, in nb_light_path's order. */
-static const char *const light_names[] = { "march", "volume", "deep" };
 
 int nb_cli_light_list(const char *s, nb_light_path *out, int max)
 {
@@ -683,12 +675,10 @@ int nb_cli_light_list(const char *s, nb_light_path *out, int max)
         return -1;
     int n = 0;
     for (char *save = NULL, *t = strtok_r(buf, ",", &save); t; t = strtok_r(NULL, ",", &save)) {
-        int k = 0;
-        while (k < 3 && strcmp(t, light_names[k]))
-            k++;
-        if (k == 3 || n == max)
+        nb_light_path k;
+        if (nb_light_path_of(t, &k) != NB_OK || n == max)
             return -1;
-        out[n++] = (nb_light_path)k;
+        out[n++] = k;
     }
     return n > 0 ? n : -1;
 }
@@ -769,7 +759,8 @@ static nb_status nb_fail_msg(nb_err *err, const char *msg)
 
 /* procedural, a volume file (a path, or a name with an extension), or a
  * header's name in volumes/. */
-int nb_cli_load_volume(const char *spec, const nb_volume_request *rq, nb_volume **out)
+int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_request *rq,
+                       nb_volume **out)
 {
     nb_err err;
     nb_status s;
@@ -795,7 +786,7 @@ int nb_cli_load_volume(const char *spec, const nb_volume_request *rq, nb_volume 
                      spec, NB_VOLUMES_DIR, spec);
     }
     if (s != NB_OK) {
-        say("%s\n", err.msg);
+        nb_cli_say(v, "%s\n", err.msg);
         return 1;
     }
     return 0;
@@ -806,389 +797,8 @@ int nb_cli_load_ao(nb_cli *c, nb_volume **out)
     *out = NULL;
     if (!c->ao || !strcmp(c->ao, "compute"))
         return 0;
-    int rc = nb_cli_load_volume(c->ao, NULL, out);
+    int rc = nb_cli_load_volume(&c->voice, c->ao, NULL, out);
     c->scene.ao_volume = *out;
     return rc;
 }
 
-/* Every file the run will write, before anything is loaded: names,
- * directories, permissions (exit 1), and two outputs on one file (exit 2). */
-static int check_outputs(const nb_cli *c)
-{
-    nb_err err;
-    char path[4096];
-    for (int i = 0; i < c->frames; i++) {
-        nb_cli_output_name(c, i, path, sizeof path);
-        if (nb_image_check_path(path, &err) != NB_OK) {
-            say("%s\n", err.msg);
-            return 1;
-        }
-    }
-    if ((c->trace && nb_output_check(c->trace, &err) != NB_OK) ||
-        (c->cost_map && nb_image_check_path(c->cost_map, &err) != NB_OK)) {
-        say("%s\n", err.msg);
-        return 1;
-    }
-    const char *name[3] = { "-o", "--trace", "--cost-map" };
-    const char *file[3] = { c->output, c->trace, c->cost_map };
-    for (int i = 0; i < 3; i++)
-        for (int j = i + 1; j < 3; j++)
-            if (file[i] && file[j] && nb_output_same(file[i], file[j])) {
-                say("%s %s and %s %s are one file: each output needs its "
-                        "own\n", name[i], file[i], name[j], file[j]);
-                return 2;
-            }
-    return 0;
-}
-
-/* A single frame's files (the image, --trace, --cost-map): each written
- * whole to its temporary, then all put in place, or none if any failed. */
-static int write_single(const nb_cli *c, nb_renderer *r, const float *rgba,
-                        const nb_render_extras *ex, int ntiles, const nb_cli_share *sh)
-{
-    nb_err err;
-    nb_output *out[3] = { NULL, NULL, NULL };
-    const nb_scene *s = &c->scene;
-    nb_status st = nb_output_begin(c->output, &out[0], &err);
-    if (st == NB_OK)
-        st = nb_image_write_to(out[0], s->width, s->height, rgba, &err);
-    if (st == NB_OK && c->trace) {
-        char title[128];
-        snprintf(title, sizeof title, "mode %d %dx%d N=%d M=%d kernel %s", s->mode, s->width,
-                 s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r));
-        int nw = nb_renderer_threads(r);
-        if (sh)
-            snprintf(title + strlen(title), sizeof title - strlen(title), ", %d ranks",
-                     sh->ranks);
-        st = nb_output_begin(c->trace, &out[1], &err);
-        if (st == NB_OK && nb_report_trace(out[1], ex->trace, sh ? sh->tile_rank : NULL, ntiles,
-                                           nw > 0 ? nw : 1, title, &err) != 0)
-            st = NB_ERR_IO;
-    }
-    uint64_t top = 0;
-    if (st == NB_OK && c->cost_map) {
-        size_t n = (size_t)s->width * s->height;
-        float *v = malloc(n * sizeof *v);
-        for (size_t i = 0; v && i < n; i++) {
-            v[i] = (float)ex->cost[i];
-            top = ex->cost[i] > top ? ex->cost[i] : top;
-        }
-        st = nb_output_begin(c->cost_map, &out[2], &err);
-        if (st == NB_OK && !v)
-            st = NB_ERR_NOMEM, snprintf(err.msg, sizeof err.msg, "out of memory for the cost map");
-        if (st == NB_OK && nb_report_heatmap(out[2], v, s->width, s->height, (double)top, &err))
-            st = NB_ERR_IO;
-        free(v);
-    }
-    if (st == NB_OK)
-        st = nb_output_commit_all(out, 3, &err);
-    else
-        for (int i = 0; i < 3; i++)
-            nb_output_discard(out[i]);
-    if (st != NB_OK) {
-        say("%s\n", err.msg);
-        return 1;
-    }
-    if (c->cost_map && !c->quiet)
-        printf("cost map: 0 .. %llu samples per pixel -> %s\n", (unsigned long long)top,
-               c->cost_map);
-    return 0;
-}
-
-/* ---- bounds on work ----------------------------------------------------- */
-
-/* A duration for people: 12 s, 3.4 min, 5.6 h, 7.8 days. */
-static void duration(double s, char *out, size_t cap)
-{
-    if (s < 90)
-        snprintf(out, cap, "%.0f s", s);
-    else if (s < 5400)
-        snprintf(out, cap, "%.1f min", s / 60);
-    else if (s < 172800)
-        snprintf(out, cap, "%.1f h", s / 3600);
-    else
-        snprintf(out, cap, "%.1f days", s / 86400);
-}
-
-/* Before rendering: the work estimated (nb_render_estimate) where it may
- * take over a second (shared by `ranks` processes like this one); said
- * when over a minute, refused over --max-seconds.  tile_cost (the first
- * frame's, for the progress bar) is filled when estimated, else left NULL. */
-static int check_work(const nb_cli *c, const nb_renderer *r, int ranks, float **tile_cost)
-{
-    const nb_scene *s = &c->scene;
-    *tile_cost = NULL;
-    /* an upper bound first: most renders are far below a second */
-    double bound = (double)s->width * s->height * s->spp * s->steps * (1.0 + s->light_steps) *
-                   c->frames /
-                   (1e7 * ranks * (nb_renderer_threads(r) > 0 ? nb_renderer_threads(r) : 1));
-    if (bound < 1)
-        return 0;
-    float *cost = malloc((size_t)nb_render_tiles(r, s) * sizeof *cost);
-    nb_estimate e;
-    nb_err err;
-    if (!cost || nb_render_estimate(r, s, cost, &e, &err) != NB_OK) {
-        free(cost);
-        return 0; /* no estimate: the render itself will say what is wrong */
-    }
-    double secs = e.seconds * c->frames / ranks; /* ranks with as many threads as this one */
-    char d[32];
-    duration(secs, d, sizeof d);
-    if (c->max_seconds > 0 && secs > c->max_seconds) {
-        say("this render is estimated at about %s (%.3g G samples), over --max-seconds %g: "
-            "lower --steps, --light-steps, --spp or the size\n", d, e.samples * c->frames / 1e9,
-            c->max_seconds);
-        free(cost);
-        return 1;
-    }
-    if (secs > 60 && !c->quiet)
-        say("this render is estimated at about %s (%.3g G samples)%s\n", d,
-            e.samples * c->frames / 1e9,
-            c->max_seconds > 0 ? "" : "; --max-seconds S bounds it");
-    *tile_cost = cost;
-    return 0;
-}
-
-/* --max-seconds during the render: a thread that cancels the frames when
- * the time is up. */
-typedef struct watchdog {
-    pthread_mutex_t lock;
-    pthread_cond_t cond;
-    nb_renderer *r;
-    double seconds;
-    int done, fired, running;
-    pthread_t thread;
-} watchdog;
-
-static void *watch(void *arg)
-{
-    watchdog *w = arg;
-    struct timespec until;
-    clock_gettime(CLOCK_REALTIME, &until);
-    until.tv_sec += (time_t)w->seconds;
-    until.tv_nsec += (long)((w->seconds - floor(w->seconds)) * 1e9);
-    if (until.tv_nsec >= 1000000000L)
-        until.tv_sec++, until.tv_nsec -= 1000000000L;
-    pthread_mutex_lock(&w->lock);
-    while (!w->done && pthread_cond_timedwait(&w->cond, &w->lock, &until) == 0) {
-    }
-    if (!w->done) {
-        w->fired = 1;
-        nb_renderer_cancel(w->r, 1);
-    }
-    pthread_mutex_unlock(&w->lock);
-    return NULL;
-}
-
-static void watch_start(watchdog *w, nb_renderer *r, double seconds)
-{
-    memset(w, 0, sizeof *w);
-    if (seconds <= 0)
-        return;
-    w->r = r, w->seconds = seconds;
-    pthread_mutex_init(&w->lock, NULL);
-    pthread_cond_init(&w->cond, NULL);
-    w->running = pthread_create(&w->thread, NULL, watch, w) == 0;
-}
-
-/* 1 if the time ran out. */
-static int watch_stop(watchdog *w)
-{
-    if (!w->running)
-        return 0;
-    pthread_mutex_lock(&w->lock);
-    w->done = 1;
-    pthread_cond_signal(&w->cond);
-    pthread_mutex_unlock(&w->lock);
-    pthread_join(w->thread, NULL);
-    pthread_cond_destroy(&w->cond);
-    pthread_mutex_destroy(&w->lock);
-    return w->fired;
-}
-
-/* Where a run's time went, for --timings. */
-typedef struct timings {
-    double start, volume, renderer, frames, images;
-} timings;
-
-static void print_timings(const timings *t, const nb_renderer *r, int frames)
-{
-    double total = nb_clock_ms() - t->start;
-    fprintf(stderr, "timings: volume %.1f ms, renderer %.1f ms (Embree device, %d threads), "
-            "%d frame%s %.1f ms, image%s %.1f ms, the rest %.1f ms; %.1f ms in all after the "
-            "program's start-up\n", t->volume, t->renderer, nb_renderer_threads(r), frames,
-            frames > 1 ? "s" : "", t->frames, frames > 1 ? "s" : "", t->images,
-            total - t->volume - t->renderer - t->frames - t->images, total);
-}
-
-static int cmp_ms(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
-/* Every frame of c (of a shared run: this rank's share) rendered and
- * written; the summary line after the others are done too. */
-static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex,
-                         int ntiles, timings *t, nb_cli_share *sh)
-{
-    nb_err err;
-    const int rank = sh ? sh->rank : 0, ranks = sh ? sh->ranks : 1;
-    double *ms = malloc((size_t)c->frames * sizeof *ms);
-    if (!ms) {
-        say("out of memory\n");
-        return sh ? sh->agree(sh->user, 1) : 1;
-    }
-    nb_progress bar;
-    nb_progress_start(&bar, c->frames > 1 ? "frames" : "rendering", !c->quiet && rank == 0);
-    if (c->frames == 1) {
-        ex->progress = nb_progress_update;
-        ex->progress_user = &bar;
-    }
-    char path[4096];
-    int rc = 0, mine = 0;
-    for (int i = 0; i < c->frames && !rc; i++) {
-        if (c->frames > 1 && i % ranks != rank)
-            continue; /* another rank's */
-        nb_scene s;
-        nb_cli_scene_at(c, i, &s);
-        nb_frame_stats fs;
-        double r0 = nb_clock_ms();
-        nb_status st = sh && c->frames == 1 ? sh->render_still(sh->user, r, &s, rgba, ex, &err)
-                                            : nb_render_ex(r, &s, rgba, ex, &err);
-        if (st == NB_CANCELLED) {
-            if (bar.shown)
-                fputc('\n', stderr), bar.shown = 0;
-            if (rank == 0 || c->frames > 1) /* a still's ranks stop together */
-                say("stopped after %g s (--max-seconds): nothing written%s\n", c->max_seconds,
-                    c->frames > 1 ? " for this frame and the rest" : "");
-            rc = 1;
-            break;
-        }
-        if (st != NB_OK) {
-            say("%s\n", err.msg);
-            rc = 1;
-            break;
-        }
-        nb_renderer_stats(r, &fs);
-        /* a shared frame's time is the whole of it, not this rank's last part */
-        t->frames += ms[mine++] = sh && c->frames == 1 ? nb_clock_ms() - r0 : fs.ms;
-        nb_cli_output_name(c, i, path, sizeof path);
-        double w0 = nb_clock_ms();
-        if (c->frames == 1) {
-            if (rank == 0)
-                rc = write_single(c, r, rgba, ex, ntiles, sh);
-        } else if (nb_image_write(path, s.width, s.height, rgba, &err) != NB_OK) {
-            say("%s\n", err.msg);
-            rc = 1;
-        }
-        t->images += nb_clock_ms() - w0;
-        if (c->frames > 1)
-            nb_progress_update(&bar, i + 1, c->frames);
-    }
-    nb_progress_end(&bar);
-    if (sh)
-        rc = sh->agree(sh->user, rc); /* and every rank's frames are written */
-    const nb_scene *s = &c->scene;
-    if (!rc && !c->quiet && rank == 0 && c->frames == 1)
-        printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms%s  -> %s\n",
-               s->mode, s->width, s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r),
-               nb_renderer_threads(r), c->tile ? c->tile : NB_TILE_DEFAULT, ms[0],
-               ranks > 1 ? " (all ranks)" : "", c->output);
-    if (!rc && !c->quiet && rank == 0 && c->frames > 1) {
-        double secs = (nb_clock_ms() - t->start - t->volume - t->renderer) / 1e3;
-        qsort(ms, (size_t)mine, sizeof *ms, cmp_ms);
-        char who[64] = "";
-        if (ranks > 1)
-            snprintf(who, sizeof who, " x %d ranks", ranks);
-        printf("%d frames  kernel %s  threads %d%s  %.2f s: %.1f frames/s (frame median %.1f ms, "
-               "images included)  -> %s\n", c->frames, nb_renderer_kernel_name(r),
-               nb_renderer_threads(r), who, secs, c->frames / secs, mine ? ms[mine / 2] : 0,
-               c->output);
-    }
-    free(ms);
-    return rc;
-}
-
-int nb_cli_render(int argc, char **argv)
-{
-    return nb_cli_render_with(argc, argv, NULL);
-}
-
-int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
-{
-    timings t = { .start = nb_clock_ms() };
-    nb_cli c;
-    if (sh)
-        prog = sh->program;
-    mute = sh && sh->rank > 0; /* every rank finds the same faults of the options */
-    int rc = nb_cli_parse(argc, argv, &c);
-    if (rc)
-        return rc < 0 ? 0 : rc;
-    /* a sequence's ranks write their frames, a still's rank 0 */
-    if (!sh || sh->rank == 0 || c.frames > 1)
-        rc = check_outputs(&c);
-    mute = 0;
-    nb_volume *vol = NULL, *ao = NULL;
-    nb_renderer *r = NULL;
-    float *rgba = NULL;
-    nb_render_extras ex = { 0 };
-    float *tile_cost = NULL;
-    int ntiles = 0;
-    nb_err err;
-    if (rc)
-        goto agree;
-    nb_output_handle_signals(); /* Ctrl-C leaves no temporary behind */
-    double t0 = nb_clock_ms();
-    if ((rc = nb_cli_load_volume(c.volume, &c.open, &vol)) || (rc = nb_cli_load_ao(&c, &ao)))
-        goto agree;
-    c.scene.volume = vol;
-    t.volume = nb_clock_ms() - t0;
-    t0 = nb_clock_ms();
-    nb_renderer_desc rd = { .threads = c.threads, .tile = c.tile, .kernel = c.kernel };
-    nb_status st = nb_renderer_create(&rd, &r, &err);
-    if (st != NB_OK) {
-        say("%s\n", err.msg);
-        rc = st == NB_ERR_ARG ? 2 : 1; /* e.g. a kernel this CPU cannot run */
-        goto agree;
-    }
-    t.renderer = nb_clock_ms() - t0;
-    rc = 1;
-    ntiles = nb_render_tiles(r, &c.scene);
-    if (!(rgba = malloc(c.max_pixels * 4 * sizeof *rgba)) ||
-        (c.trace && !(ex.trace = malloc((size_t)ntiles * sizeof *ex.trace))) ||
-        (c.cost_map && !(ex.cost = malloc(c.max_pixels * sizeof *ex.cost)))) {
-        say("out of memory for a %d x %d image\n", c.scene.width,
-                c.scene.height);
-        goto agree;
-    }
-    mute = sh && sh->rank > 0; /* every rank finds the same estimate */
-    rc = check_work(&c, r, sh ? sh->ranks : 1, &tile_cost);
-    mute = 0;
-agree:
-    if (sh) {
-        int all = sh->agree(sh->user, rc);
-        if (all && !rc)
-            say("stopped: another rank failed (its message says why)\n");
-        rc = all;
-    }
-    if (rc)
-        goto done;
-    ex.tile_cost = c.frames == 1 ? tile_cost : NULL; /* the first frame's tiles */
-    watchdog wd;
-    watch_start(&wd, r, c.max_seconds);
-    rc = render_frames(&c, r, rgba, &ex, ntiles, &t, sh);
-    watch_stop(&wd);
-    ex.tile_cost = NULL;
-    if (c.timings && (!sh || sh->rank == 0))
-        print_timings(&t, r, c.frames);
-done:
-    free(tile_cost);
-    free(ex.trace);
-    free(ex.cost);
-    free(rgba);
-    nb_renderer_destroy(r);
-    nb_volume_destroy(vol);
-    nb_volume_destroy(ao);
-    return rc;
-}

@@ -1,6 +1,8 @@
-/* cli.h: the command line's parts, shared by `nimbus render` and the
- * programs that share its options: nimbus view, nimbus-frames and
- * nimbus-sweep.  Uses only nimbus.h. */
+/* cli.h: the command line's parts, shared by the programs that take
+ * `nimbus render`'s options: nimbus (app/), nimbus view (viewer/),
+ * nimbus-frames and nimbus-sweep (perf/), nimbus-mpi (mpi/): the options
+ * (options.c) and a whole render run (run.c).  Uses only nimbus.h; keeps
+ * no state of its own (no globals): who speaks is the caller's voice. */
 #ifndef NB_CLI_H
 #define NB_CLI_H
 
@@ -24,7 +26,20 @@ typedef struct nb_cli_range {
 
 enum { NB_CLI_RANGES_MAX = 16, NB_CLI_FRAMES_MAX = 100000 };
 
+/* Who speaks in messages ("nimbus: ..."), the hint a bad option names
+ * ("see nimbus render --help"), and whether to say anything at all (a
+ * shared run's other ranks are mute: rank 0 says what all find). */
+typedef struct nb_cli_voice {
+    const char *prog;
+    char help[128];
+    int mute;
+} nb_cli_voice;
+
+/* A message on stderr, "PROG: " first, unless v is mute. */
+void nb_cli_say(const nb_cli_voice *v, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
 typedef struct nb_cli {
+    nb_cli_voice voice;  /* nb_cli_parse's                      */
     nb_scene scene;      /* frame 0; volume not yet loaded      */
     nb_cli_given given;
     nb_cli_range ranges[NB_CLI_RANGES_MAX];
@@ -42,9 +57,10 @@ typedef struct nb_cli {
     nb_volume_request open; /* --grid, --density-scale, --downsample, --max-memory */
 } nb_cli;
 
-/* Parses `render`'s options.  Returns 0 to go on, -1 when --help was
- * printed, 2 after printing a one-line error. */
-int nb_cli_parse(int argc, char **argv, nb_cli *c);
+/* Parses `render`'s options; voice says who speaks (NULL: nimbus render).
+ * Returns 0 to go on, -1 when --help was printed, 2 after printing a
+ * one-line error. */
+int nb_cli_parse(int argc, char **argv, const nb_cli_voice *voice, nb_cli *c);
 
 /* Frame i's scene (0 <= i < c->frames), with c->scene's volume. */
 void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s);
@@ -64,17 +80,22 @@ int nb_cli_split(int argc, char **argv, const char *program, const struct option
 /* Frame i's output file name: -o itself, or its %d filled in. */
 void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
 
-/* Loads --volume's value; prints the error and returns 1 on failure. */
-int nb_cli_load_volume(const char *spec, const nb_volume_request *rq, nb_volume **out);
+/* Loads --volume's value; says the error and returns 1 on failure. */
+int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_request *rq,
+                       nb_volume **out);
 
-/* One of the options of opening a volume (--grid, --density-scale,
- * --downsample, --max-memory) into rq: render's and convert's and info's
- * one parser of them.  0, or 2 after a one-line message. */
-int nb_cli_volume_option(const char *opt, const char *arg, nb_volume_request *rq);
-
-/* `nimbus convert` and `nimbus info` (volumes.c): exit statuses. */
-int nb_cli_convert(int argc, char **argv);
-int nb_cli_info(int argc, char **argv);
+/* The options of opening a volume, for a getopt_long table: the four
+ * entries, their values first .. first + 3 in this order. */
+enum { NB_CLI_GRID, NB_CLI_DENSITY_SCALE, NB_CLI_DOWNSAMPLE, NB_CLI_MAX_MEMORY };
+#define NB_CLI_VOLUME_OPTIONS(first)                                                   \
+    { "grid", required_argument, 0, (first) + NB_CLI_GRID },                         \
+    { "density-scale", required_argument, 0, (first) + NB_CLI_DENSITY_SCALE },       \
+    { "downsample", required_argument, 0, (first) + NB_CLI_DOWNSAMPLE },             \
+    { "max-memory", required_argument, 0, (first) + NB_CLI_MAX_MEMORY }
+/* Option `which` (NB_CLI_GRID ...) of those into rq: render's and convert's
+ * and info's one parser of them.  0, or 2 after a one-line message. */
+int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg,
+                         nb_volume_request *rq);
 /* Loads --ambient-occlusion's volume, if it names one, into *out and
  * c->scene.ao_volume; prints the error and returns 1 on failure. */
 int nb_cli_load_ao(nb_cli *c, nb_volume **out);
