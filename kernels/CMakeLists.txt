@@ -3,7 +3,7 @@
 # flags; dispatch.c picks at run time what the CPU can run.
 find_package(PkgConfig REQUIRED)
 
-set(_nb_kernel_sources reference.c march_w1.c dispatch.c)
+set(_nb_kernel_sources reference.c march_w1.c dispatch.c kscene.c)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|amd64")
   set(NB_HAVE_X86 1)
   pkg_check_modules(SLEEF REQUIRED IMPORTED_TARGET sleef)

@@ -192,19 +192,6 @@ static void render_tile(void *ctx, int job, int worker)
     }
 }
 
-int nb_tile_count(int width, int height, int tile)
-{
-    return ((width + tile - 1) / tile) * ((height + tile - 1) / tile);
-}
-
-void nb_tile_rect(int width, int height, int tile, int t, int rect[4])
-{
-    const int tx = (width + tile - 1) / tile;
-    rect[0] = t % tx * tile, rect[1] = t / tx * tile;
-    rect[2] = rect[0] + tile < width ? rect[0] + tile : width;
-    rect[3] = rect[1] + tile < height ? rect[1] + tile : height;
-}
-
 int nb_render_tiles(const nb_renderer *r, const nb_scene *s)
 {
     return nb_tile_count(s->width, s->height, r->tile);

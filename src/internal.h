@@ -20,9 +20,8 @@ nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void 
                                const double bmin[3], const double bmax[3], const char *name,
                                const int *boxes, long nboxes, nb_volume **out, nb_err *err);
 
-/* The readers and writers nb_volume_open_ex and nb_volume_save choose
- * from (nrrd.c, vdb.c); a reader takes a file whose first bytes `head`
- * (n of them) it knows. */
+/* The readers and writers readers.c's table chooses from (nrrd.c, vdb.c);
+ * a reader takes a file whose first bytes `head` (n of them) it knows. */
 int nb_nrrd_sniff(const char *head, size_t n);
 int nb_vdb_sniff(const char *head, size_t n);
 nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out,
@@ -107,8 +106,17 @@ int nb_scene_passes(const nb_scene *s, const nb_render_extras *ex);
 /* A width x height frame cut into tile x tile squares, numbered in scanline
  * order of tiles: how many, and tile t's pixels rect[0] <= x < rect[2],
  * rect[1] <= y < rect[3]. */
-int nb_tile_count(int width, int height, int tile);
-void nb_tile_rect(int width, int height, int tile, int t, int rect[4]);
+static inline int nb_tile_count(int width, int height, int tile)
+{
+    return ((width + tile - 1) / tile) * ((height + tile - 1) / tile);
+}
+static inline void nb_tile_rect(int width, int height, int tile, int t, int rect[4])
+{
+    const int tx = (width + tile - 1) / tile;
+    rect[0] = t % tx * tile, rect[1] = t / tx * tile;
+    rect[2] = rect[0] + tile < width ? rect[0] + tile : width;
+    rect[3] = rect[1] + tile < height ? rect[1] + tile : height;
+}
 
 /* nb_render_estimate for tiles of edge `tile`, `threads` workers of `rate`
  * samples a second each. */

@@ -73,7 +73,8 @@ const char *nb_built_with(void);
  * of the library, the command line, the viewer and perf/. */
 double nb_clock_ms(void);
 
-/* ---- volumes (src/volume.c; readers src/nrrd.c, src/procedural.c) ------- */
+/* ---- volumes (src/volume.c; readers src/readers.c, src/nrrd.c, src/vdb.c,
+ * src/procedural.c) ---- */
 
 typedef struct nb_volume nb_volume;
 
@@ -100,11 +101,12 @@ typedef struct nb_volume_info {
  * ${XDG_DATA_HOME:-~/.local/share}/nimbus/volumes (scripts/get-data's
  * default), then in the practice's data directory that the build was
  * configured with. */
-nb_status nb_volume_load(const char *nhdr_path, nb_volume **out, nb_err *err);
+nb_status nb_nrrd_load(const char *nhdr_path, nb_volume **out, nb_err *err);
 
-/* Opens a volume file, the reader chosen by the file's first bytes (today
- * NRRD's "NRRD000n"); a file no reader takes is NB_ERR_UNSUPPORTED.  A
- * second format is one more reader in nb_volume_open's table. */
+/* Opens a volume file, the reader chosen by the file's first bytes (NRRD's
+ * "NRRD000n", OpenVDB's magic number); a file no reader takes is
+ * NB_ERR_UNSUPPORTED.  Another format is one more reader in readers.c's
+ * table. */
 nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err);
 
 /* What opening a volume may ask for beyond its file (zeros: defaults). */
@@ -138,9 +140,9 @@ nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_er
  * background).  Whole or not at all, as every output. */
 nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err);
 
-/* Parses a header held in memory (the fuzzers' and tests' entry point).
+/* nb_nrrd_load of a header held in memory (the fuzzers' and tests' entry point).
  * header_dir is where a relative data file is looked for first. */
-nb_status nb_volume_load_mem(const char *text, size_t len, const char *header_dir,
+nb_status nb_nrrd_load_mem(const char *text, size_t len, const char *header_dir,
                              const char *name, nb_volume **out, nb_err *err);
 
 /* Builds a volume from texels in memory (copied): data is nx*ny*nz values of

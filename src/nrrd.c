@@ -379,7 +379,7 @@ done:
     return s;
 }
 
-nb_status nb_volume_load_mem(const char *text, size_t len, const char *header_dir,
+nb_status nb_nrrd_load_mem(const char *text, size_t len, const char *header_dir,
                              const char *name, nb_volume **out, nb_err *err)
 {
     *out = NULL;
@@ -397,7 +397,7 @@ nb_status nb_volume_load_mem(const char *text, size_t len, const char *header_di
                        err);
 }
 
-nb_status nb_volume_load(const char *path, nb_volume **out, nb_err *err)
+nb_status nb_nrrd_load(const char *path, nb_volume **out, nb_err *err)
 {
     *out = NULL;
     const char *why;
@@ -428,7 +428,7 @@ nb_status nb_volume_load(const char *path, nb_volume **out, nb_err *err)
         dir[dl] = '\0';
         if (slash && dl == 0)
             strcpy(dir, "/");
-        s = nb_volume_load_mem(text, len, dir, path, out, err);
+        s = nb_nrrd_load_mem(text, len, dir, path, out, err);
     }
     nb_free(text);
     return s;

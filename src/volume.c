@@ -1,5 +1,7 @@
-/* volume.c: density grids: level 0 as it came, the texel pack and the mip
- * pyramid; readers (nrrd.c, procedural.c) hand their texels to nb_volume_wrap.
+/* volume.c: density grids: level 0 as it came, the texel pack, the mip
+ * pyramid, the occupancy bricks and the mask of texels near density; the
+ * readers (nrrd.c, vdb.c, procedural.c) hand their texels to nb_volume_wrap,
+ * and readers.c picks a reader for a file.
  *
  * A volume is built once (load or create) and read-only afterwards, so any
  * number of render threads may sample it.  Level 0 keeps the texels as they
@@ -8,14 +10,12 @@
  * mean of the 2x2x2 block 2j, 2j+1 of the level below (the last index
  * clamped).
  */
-#include <errno.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <strings.h>
 
 #include "internal.h"
 
@@ -74,11 +74,10 @@ static uint64_t *make_pack(const nb_klevel *l)
 #define NB_OCC_SHIFT 4
 #endif
 
-/* The occupancy map of a level (kernel.h): a texel t is read by the fetches
- * whose lower corner is t - 1 or t on each axis (within 0 .. imax), so a
- * non-zero texel marks the bricks of those corners. */
 /* Marks the bricks whose fetches can read a texel of the box lo..hi
- * (inclusive): texel t is read by the lower corners t - 1 and t. */
+ * (inclusive).  The occupancy map of a level (kernel.h): a texel t is read
+ * by the fetches whose lower corner is t - 1 or t on each axis (within
+ * 0 .. imax), so a non-zero texel marks the bricks of those corners. */
 static void mark_texels(const nb_klevel *l, uint8_t *occ, const int nc[3], const int lo[3],
                         const int hi[3])
 {
@@ -491,70 +490,4 @@ nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_er
     char name[160];
     snprintf(name, sizeof name, "%s", v->info.name);
     return nb_volume_wrap(n[0], n[1], n[2], NB_F32, f, bmin, bmax, name, out, err);
-}
-
-/* A NRRD takes a downsample; a grid and a scale are a VDB's. */
-static nb_status nrrd_load(const char *path, const nb_volume_request *rq, nb_volume **out,
-                           nb_err *err)
-{
-    if (rq && (rq->grid || (rq->density_scale > 0 && rq->density_scale != 1)))
-        return nb_fail(err, NB_ERR_ARG, "%s: --grid and --density-scale are for VDB files (for "
-                       "a NRRD, scale sigma_a and sigma_s instead)", path);
-    nb_status s = nb_volume_load(path, out, err);
-    if (s != NB_OK || !rq || rq->downsample <= 1)
-        return s;
-    nb_volume *full = *out;
-    s = nb_volume_downsample(full, rq->downsample, out, err);
-    nb_volume_destroy(full);
-    return s;
-}
-
-/* The readers nb_volume_open chooses from, by the file's first bytes. */
-static const struct reader {
-    const char *format;
-    int (*sniff)(const char *head, size_t n);
-    nb_status (*load)(const char *path, const nb_volume_request *rq, nb_volume **out,
-                      nb_err *err);
-} readers[] = {
-    { "NRRD", nb_nrrd_sniff, nrrd_load },
-    { "OpenVDB", nb_vdb_sniff, nb_vdb_load },
-};
-
-nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err)
-{
-    return nb_volume_open_ex(path, NULL, out, err);
-}
-
-static int ends_with(const char *s, const char *ext)
-{
-    size_t n = strlen(s), e = strlen(ext);
-    return n > e && !strcasecmp(s + n - e, ext);
-}
-
-nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err)
-{
-    if (ends_with(path, ".nhdr"))
-        return nb_nrrd_save(v, path, type, err);
-    if (ends_with(path, ".vdb"))
-        return nb_vdb_save(v, path, err);
-    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: a volume is written as NAME.nhdr (a NRRD "
-                   "header and NAME.raw) or NAME.vdb", path);
-}
-
-nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
-                            nb_err *err)
-{
-    *out = NULL;
-    const char *why;
-    FILE *f = nb_open_read(path, &why);
-    if (!f)
-        return nb_fail(err, NB_ERR_IO, "%s: cannot open: %s", path, why);
-    char head[16];
-    size_t n = fread(head, 1, sizeof head, f);
-    fclose(f);
-    for (size_t i = 0; i < sizeof readers / sizeof readers[0]; i++)
-        if (readers[i].sniff(head, n))
-            return readers[i].load(path, rq, out, err);
-    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: not a volume nimbus reads (a detached NRRD "
-                   "header, .nhdr, or an OpenVDB file, .vdb)", path);
 }

@@ -146,3 +146,11 @@ if(NB_HAVE_MPI)
   set_tests_properties(mpi.ranks_make_the_one_process_outputs PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77
                        ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
 endif()
+
+# The house's rules: each floor includes only the floors below it, and no
+# files of a library call each other round (scripts/check-layers).
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_FOUND)
+  add_test(NAME house.layers_and_circles COMMAND ${Python3_EXECUTABLE}
+           ${CMAKE_SOURCE_DIR}/scripts/check-layers ${CMAKE_BINARY_DIR})
+endif()

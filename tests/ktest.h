@@ -55,7 +55,7 @@ static inline void each_data_set(void (*fn)(const char *name, const nb_volume *v
         snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, names[i]);
         nb_volume *v;
         nb_err err;
-        if (nb_volume_load(path, &v, &err) != NB_OK) {
+        if (nb_nrrd_load(path, &v, &err) != NB_OK) {
             CHECK(0, "%s", err.msg);
             continue;
         }

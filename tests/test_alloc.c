@@ -48,7 +48,7 @@ static nb_status one_run(const char *header, const char *out, int *allocs_reache
     nb_volume *v = NULL;
     nb_renderer *r = NULL;
     float *px = malloc(20 * 15 * 4 * sizeof *px);
-    nb_status s = header ? nb_volume_load(header, &v, &err) : nb_volume_procedural(&v, &err);
+    nb_status s = header ? nb_nrrd_load(header, &v, &err) : nb_volume_procedural(&v, &err);
     if (s == NB_OK) {
         nb_renderer_desc d = { .threads = 2, .tile = 8 };
         s = nb_renderer_create(&d, &r, &err);

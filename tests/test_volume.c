@@ -34,7 +34,7 @@ static nb_status load_text(const char *text, nb_volume **v, nb_err *err)
     write_file("h.nhdr", text, strlen(text));
     char path[512];
     snprintf(path, sizeof path, "%s/h.nhdr", dir);
-    return nb_volume_load(path, v, err);
+    return nb_nrrd_load(path, v, err);
 }
 
 #define HEAD "NRRD0004\ntype: uint8\ndimension: 3\nencoding: raw\n"
@@ -168,7 +168,7 @@ static void lying_headers_are_clear_errors(void)
     }
     nb_volume *v;
     nb_err err;
-    CHECK(nb_volume_load("/nonexistent/x.nhdr", &v, &err) == NB_ERR_IO &&
+    CHECK(nb_nrrd_load("/nonexistent/x.nhdr", &v, &err) == NB_ERR_IO &&
           strstr(err.msg, "/nonexistent/x.nhdr"), "missing header: %s", err.msg);
 }
 
@@ -222,7 +222,7 @@ static void the_practices_data_sets_load(void)
         snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, sets[i].name);
         nb_volume *v;
         nb_err err;
-        nb_status s = nb_volume_load(path, &v, &err);
+        nb_status s = nb_nrrd_load(path, &v, &err);
         CHECK(s == NB_OK, "%s", err.msg);
         if (s != NB_OK)
             continue;

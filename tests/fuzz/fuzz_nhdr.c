@@ -42,7 +42,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     fclose(f);
     nb_volume *v = NULL;
     nb_err err = { "" }; /* a failed load must leave a message */
-    if (nb_volume_load_mem((const char *)data, hlen, dir, "fuzz.nhdr", &v, &err) != NB_OK) {
+    if (nb_nrrd_load_mem((const char *)data, hlen, dir, "fuzz.nhdr", &v, &err) != NB_OK) {
         if (v || !err.msg[0] || strlen(err.msg) >= sizeof err.msg)
             abort(); /* a failure must say why and return nothing */
         return 0;

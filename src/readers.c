@@ -1,0 +1,76 @@
+/* readers.c: the volume readers' and writers' table: a file's reader by its
+ * first bytes (NRRD, OpenVDB), a writer by the extension asked for.  Each
+ * reader makes its volume through volume.c's nb_volume_wrap; this file
+ * knows only the readers' entry points (internal.h).  Any thread. */
+#define _POSIX_C_SOURCE 200809L
+#include <stdio.h>
+#include <string.h>
+#include <strings.h>
+
+#include "internal.h"
+
+/* A NRRD takes a downsample; a grid and a scale are a VDB's. */
+static nb_status nrrd_load(const char *path, const nb_volume_request *rq, nb_volume **out,
+                           nb_err *err)
+{
+    if (rq && (rq->grid || (rq->density_scale > 0 && rq->density_scale != 1)))
+        return nb_fail(err, NB_ERR_ARG, "%s: --grid and --density-scale are for VDB files (for "
+                       "a NRRD, scale sigma_a and sigma_s instead)", path);
+    nb_status s = nb_nrrd_load(path, out, err);
+    if (s != NB_OK || !rq || rq->downsample <= 1)
+        return s;
+    nb_volume *full = *out;
+    s = nb_volume_downsample(full, rq->downsample, out, err);
+    nb_volume_destroy(full);
+    return s;
+}
+
+/* The readers nb_volume_open chooses from, by the file's first bytes. */
+static const struct reader {
+    const char *format;
+    int (*sniff)(const char *head, size_t n);
+    nb_status (*load)(const char *path, const nb_volume_request *rq, nb_volume **out,
+                      nb_err *err);
+} readers[] = {
+    { "NRRD", nb_nrrd_sniff, nrrd_load },
+    { "OpenVDB", nb_vdb_sniff, nb_vdb_load },
+};
+
+nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err)
+{
+    return nb_volume_open_ex(path, NULL, out, err);
+}
+
+static int ends_with(const char *s, const char *ext)
+{
+    size_t n = strlen(s), e = strlen(ext);
+    return n > e && !strcasecmp(s + n - e, ext);
+}
+
+nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err)
+{
+    if (ends_with(path, ".nhdr"))
+        return nb_nrrd_save(v, path, type, err);
+    if (ends_with(path, ".vdb"))
+        return nb_vdb_save(v, path, err);
+    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: a volume is written as NAME.nhdr (a NRRD "
+                   "header and NAME.raw) or NAME.vdb", path);
+}
+
+nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
+                            nb_err *err)
+{
+    *out = NULL;
+    const char *why;
+    FILE *f = nb_open_read(path, &why);
+    if (!f)
+        return nb_fail(err, NB_ERR_IO, "%s: cannot open: %s", path, why);
+    char head[16];
+    size_t n = fread(head, 1, sizeof head, f);
+    fclose(f);
+    for (size_t i = 0; i < sizeof readers / sizeof readers[0]; i++)
+        if (readers[i].sniff(head, n))
+            return readers[i].load(path, rq, out, err);
+    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: not a volume nimbus reads (a detached NRRD "
+                   "header, .nhdr, or an OpenVDB file, .vdb)", path);
+}
