@@ -185,6 +185,7 @@ typedef enum nb_light_path {
                             texel column, a sample a texel: the converged
                             light, at a cost that does not depend on M       */
 } nb_light_path;
+enum { NB_LIGHT_PATHS = 3 };
 /* The light paths' names ("march", "volume", "deep"): the one table the
  * options, the overlay and perf/'s tables use.  _of: NB_ERR_ARG for a name
  * that is none of them. */

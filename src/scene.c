@@ -212,16 +212,16 @@ int nb_scene_equal(const nb_scene *a, const nb_scene *b)
            a->ambient_occlusion == b->ambient_occlusion && a->ao_volume == b->ao_volume;
 }
 
-static const char *const light_names[] = { "march", "volume", "deep" };
+static const char *const light_names[NB_LIGHT_PATHS] = { "march", "volume", "deep" };
 
 const char *nb_light_path_name(nb_light_path p)
 {
-    return (unsigned)p < 3 ? light_names[p] : "?";
+    return (unsigned)p < NB_LIGHT_PATHS ? light_names[p] : "?";
 }
 
 nb_status nb_light_path_of(const char *name, nb_light_path *out)
 {
-    for (int k = 0; k < 3; k++)
+    for (int k = 0; k < NB_LIGHT_PATHS; k++)
         if (!strcmp(name, light_names[k])) {
             *out = (nb_light_path)k;
             return NB_OK;

@@ -1,6 +1,7 @@
 # The test suite: each case of each program is one ctest test, module.case.
-# Labels: `pool` marks the tests that exercise the worker pool (the
-# ThreadSanitizer job runs those), `data` the ones that need ../shared/volumes.
+# Labels: `pool` marks the tests that exercise the worker pool, `threads`
+# those that run threads of their own (the ThreadSanitizer job runs both),
+# `data` the ones that need ../shared/volumes.
 
 # nb_program(name source.c): a test program, test_<name>.
 function(nb_program name source)
@@ -133,9 +134,11 @@ if(NB_HAVE_VIEWER)
   add_test(NAME viewer.screenshots_match_render COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/viewer_test.sh
            $<TARGET_FILE:nimbus_cmd>)
   # GLFW and Mesa keep allocations until exit that LeakSanitizer would
-  # report as leaks; AddressSanitizer itself stays on.
-  set_tests_properties(viewer.screenshots_match_render PROPERTIES TIMEOUT 600
-                       ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
+  # report as leaks; AddressSanitizer itself stays on.  Label `threads`: the
+  # viewer's render thread beside its main thread (ThreadSanitizer's job
+  # runs it; tsan.supp names Mesa's own race at exit).
+  set_tests_properties(viewer.screenshots_match_render PROPERTIES TIMEOUT 600 LABELS threads
+                       ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0;TSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/tsan.supp")
 endif()
 
 if(NB_HAVE_MPI)

@@ -25,6 +25,7 @@
  */
 #define _POSIX_C_SOURCE 200809L
 #include <GLFW/glfw3.h>
+#include <ctype.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <math.h>
@@ -37,8 +38,6 @@
 #include "cli.h"
 #include "report.h"
 #include "viewer.h"
-
-#define PI 3.14159265358979323846
 
 /* The ] and . keys double N and M up to this: 4096 x 4096 at 640 x 480 is
  * already minutes a frame (the command line may ask for more; Esc stops
@@ -228,7 +227,7 @@ static void on_key(GLFWwindow *w, int key, int scancode, int action, int mods)
     case GLFW_KEY_E: save_frame(v, "exr"); break;
     case GLFW_KEY_O: v->overlay = !v->overlay; break;
     case GLFW_KEY_H: v->help = !v->help; break;
-    case GLFW_KEY_L: v->light = (nb_light_path)((v->light + 1) % 3); break;
+    case GLFW_KEY_L: v->light = (nb_light_path)((v->light + 1) % NB_LIGHT_PATHS); break;
     }
 }
 
@@ -323,6 +322,164 @@ static int screenshot(viewer *v, const char *path)
     return 0;
 }
 
+/* The script's commands: what each does, and what the step does next. */
+enum { GO_ON, YIELD, QUIT, FAILED }; /* the next command; wait for frames; quit; exit 1 */
+
+static int cmd_orbit(viewer *v, const char *arg, double x)
+{
+    v->orbit_start = now_s();
+    v->orbit_until = v->orbit_start + x;
+    v->orbit_frames = 0;
+    v->orbit_blit_s = 0;
+    return YIELD;
+}
+
+static int cmd_sleep(viewer *v, const char *arg, double x)
+{
+    v->sleep_until = now_s() + x; /* whatever the frames do */
+    return YIELD;
+}
+
+static int cmd_wait(viewer *v, const char *arg, double x)
+{
+    v->script_wait = 1; /* until a full frame of the current state is shown */
+    return YIELD;
+}
+
+static int cmd_wait_passes(viewer *v, const char *arg, double x)
+{
+    v->script_wait = 2; /* until it is shown with --passes passes */
+    return YIELD;
+}
+
+static int cmd_passes(viewer *v, const char *arg, double x)
+{
+    pthread_mutex_lock(&v->sh.lock);
+    v->sh.max_passes = (int)x;
+    pthread_cond_signal(&v->sh.wake);
+    pthread_mutex_unlock(&v->sh.lock);
+    return GO_ON;
+}
+
+static int cmd_quit(viewer *v, const char *arg, double x)
+{
+    return QUIT;
+}
+
+static int cmd_pause(viewer *v, const char *arg, double x)
+{
+    v->paused = 1;
+    return GO_ON;
+}
+
+static int cmd_overlay_off(viewer *v, const char *arg, double x)
+{
+    v->overlay = 0;
+    return GO_ON;
+}
+
+static int cmd_key(viewer *v, const char *arg, double x)
+{
+    on_key(v->win, (int)x, 0, GLFW_PRESS, 0);
+    return GO_ON;
+}
+
+static int cmd_yaw(viewer *v, const char *arg, double x)
+{
+    v->yaw = x * NB_PI / 180;
+    return GO_ON;
+}
+
+static int cmd_pitch(viewer *v, const char *arg, double x)
+{
+    v->pitch = x * NB_PI / 180;
+    return GO_ON;
+}
+
+static int cmd_distance(viewer *v, const char *arg, double x)
+{
+    v->distance = x;
+    return GO_ON;
+}
+
+static int cmd_resize(viewer *v, const char *arg, double x)
+{
+    int a, b;
+    char tail;
+    if (sscanf(arg, "%dx%d%c", &a, &b, &tail) != 2 || a < 1 || b < 1 || a > NB_SIZE_MAX ||
+        b > NB_SIZE_MAX) {
+        script_fail(v, "'resize=%s': %s", arg, "want resize=WxH, 1..16384 each");
+        return FAILED;
+    }
+    glfwSetWindowSize(v->win, a, b);
+    return GO_ON;
+}
+
+static int cmd_report(viewer *v, const char *arg, double x)
+{
+    pthread_mutex_lock(&v->sh.lock);
+    const int w = v->sh.img_w, h = v->sh.img_h;
+    const double ms = v->sh.full_ms;
+    pthread_mutex_unlock(&v->sh.lock);
+    printf("still: full frame %dx%d in %.1f ms (%.1f fps)\n", w, h, ms, 1000 / ms);
+    return GO_ON;
+}
+
+static int cmd_screenshot(viewer *v, const char *arg, double x)
+{
+    return screenshot(v, arg) ? FAILED : GO_ON;
+}
+
+/* kind: 'w' the word itself; 'n' NAME=X, X a number in [lo, hi]; 'i' the
+ * same, a whole number; 's' NAME=TEXT. */
+static const struct command {
+    const char *name;
+    char kind;
+    double lo, hi;
+    const char *want; /* the message for a bad value */
+    int (*run)(viewer *v, const char *arg, double x);
+} commands[] = {
+    { "orbit", 'n', 0, 3600, "want orbit=SECONDS, 0..3600", cmd_orbit },
+    { "sleep", 'n', 0, 3600, "want sleep=SECONDS, 0..3600", cmd_sleep },
+    { "wait", 'w', 0, 0, NULL, cmd_wait },
+    { "wait-passes", 'w', 0, 0, NULL, cmd_wait_passes },
+    { "passes", 'i', 1, NB_SPP_MAX, "want passes=K, a whole number 1..65536", cmd_passes },
+    { "quit", 'w', 0, 0, NULL, cmd_quit },
+    { "pause", 'w', 0, 0, NULL, cmd_pause },
+    { "overlay=off", 'w', 0, 0, NULL, cmd_overlay_off },
+    { "key", 'i', 32, GLFW_KEY_LAST, "want key=CODE, a GLFW key code", cmd_key },
+    { "yaw", 'n', -NB_ANGLE_MAX, NB_ANGLE_MAX, "want yaw=DEGREES", cmd_yaw },
+    { "pitch", 'n', -NB_ANGLE_MAX, NB_ANGLE_MAX, "want pitch=DEGREES", cmd_pitch },
+    { "distance", 'n', 0, NB_DISTANCE_MAX, "want distance=D, 0..1e7", cmd_distance },
+    { "resize", 's', 0, 0, NULL, cmd_resize },
+    { "report", 'w', 0, 0, NULL, cmd_report },
+    { "screenshot", 's', 0, 0, NULL, cmd_screenshot },
+};
+
+/* One command, by the table. */
+static int run_command(viewer *v, const char *cmd)
+{
+    for (size_t i = 0; i < sizeof commands / sizeof commands[0]; i++) {
+        const struct command *c = &commands[i];
+        const size_t n = strlen(c->name);
+        if (c->kind == 'w' && !strcmp(cmd, c->name))
+            return c->run(v, NULL, 0);
+        if (c->kind == 's' && !strncmp(cmd, c->name, n) && cmd[n] == '=')
+            return c->run(v, cmd + n + 1, 0);
+        double x;
+        const int r = c->kind == 'n' || c->kind == 'i' ? script_number(cmd, c->name, c->lo, c->hi, &x)
+                                                       : 0;
+        if (r > 0 && (c->kind == 'n' || x == floor(x)))
+            return c->run(v, NULL, x);
+        if (r) {
+            script_fail(v, "'%s': %s", cmd, c->want);
+            return FAILED;
+        }
+    }
+    script_fail(v, "unknown command '%s'%s", cmd, " (see nimbus view --help)");
+    return FAILED;
+}
+
 /* Runs the script's commands up to the next wait; returns 1 to quit.  A
  * command that cannot be done (unknown, a bad value, a failed screenshot,
  * a frame that fails while the script waits for it) ends the viewer with
@@ -348,71 +505,9 @@ static int script_step(viewer *v, int full_frame_shown)
             return script_fail(v, "'%.40s...': %s", v->script, "too long a command");
         snprintf(cmd, sizeof cmd, "%.*s", (int)n, v->script);
         v->script += n + (v->script[n] == ';');
-        double x;
-        int a, b, r;
-        char tail;
-        if ((r = script_number(cmd, "orbit", 0, 3600, &x))) {
-            if (r < 0)
-                return script_fail(v, "'%s': %s", cmd, "want orbit=SECONDS, 0..3600");
-            v->orbit_start = now_s();
-            v->orbit_until = v->orbit_start + x;
-            v->orbit_frames = 0;
-            v->orbit_blit_s = 0;
-            return 0;
-        } else if ((r = script_number(cmd, "sleep", 0, 3600, &x))) {
-            if (r < 0)
-                return script_fail(v, "'%s': %s", cmd, "want sleep=SECONDS, 0..3600");
-            v->sleep_until = now_s() + x; /* whatever the frames do */
-            return 0;
-        } else if (!strcmp(cmd, "wait")) {
-            v->script_wait = 1; /* until a full frame of the current state is shown */
-            return 0;
-        } else if (!strcmp(cmd, "wait-passes")) {
-            v->script_wait = 2; /* until it is shown with --passes passes */
-            return 0;
-        } else if ((r = script_number(cmd, "passes", 1, NB_SPP_MAX, &x))) {
-            if (r < 0 || x != floor(x))
-                return script_fail(v, "'%s': %s", cmd, "want passes=K, a whole number 1..4096");
-            pthread_mutex_lock(&v->sh.lock);
-            v->sh.max_passes = (int)x;
-            pthread_cond_signal(&v->sh.wake);
-            pthread_mutex_unlock(&v->sh.lock);
-        } else if (!strcmp(cmd, "quit")) {
-            return 1;
-        } else if (!strcmp(cmd, "pause")) {
-            v->paused = 1;
-        } else if (!strcmp(cmd, "overlay=off")) {
-            v->overlay = 0;
-        } else if ((r = script_number(cmd, "key", 32, GLFW_KEY_LAST, &x))) {
-            if (r < 0 || x != floor(x))
-                return script_fail(v, "'%s': %s", cmd, "want key=CODE, a GLFW key code");
-            on_key(v->win, (int)x, 0, GLFW_PRESS, 0);
-        } else if ((r = script_number(cmd, "yaw", -NB_ANGLE_MAX, NB_ANGLE_MAX, &x))) {
-            if (r < 0)
-                return script_fail(v, "'%s': %s", cmd, "want yaw=DEGREES");
-            v->yaw = x * PI / 180;
-        } else if ((r = script_number(cmd, "pitch", -NB_ANGLE_MAX, NB_ANGLE_MAX, &x))) {
-            if (r < 0)
-                return script_fail(v, "'%s': %s", cmd, "want pitch=DEGREES");
-            v->pitch = x * PI / 180;
-        } else if ((r = script_number(cmd, "distance", 0, NB_DISTANCE_MAX, &x))) {
-            if (r < 0)
-                return script_fail(v, "'%s': %s", cmd, "want distance=D, 0..1e7");
-            v->distance = x;
-        } else if (!strncmp(cmd, "resize=", 7)) {
-            if (sscanf(cmd, "resize=%dx%d%c", &a, &b, &tail) != 2 || a < 1 || b < 1 ||
-                a > NB_SIZE_MAX || b > NB_SIZE_MAX)
-                return script_fail(v, "'%s': %s", cmd, "want resize=WxH, 1..16384 each");
-            glfwSetWindowSize(v->win, a, b);
-        } else if (!strcmp(cmd, "report")) {
-            printf("still: full frame %dx%d in %.1f ms (%.1f fps)\n", v->sh.img_w, v->sh.img_h,
-                   v->sh.full_ms, 1000 / v->sh.full_ms);
-        } else if (!strncmp(cmd, "screenshot=", 11)) {
-            if (screenshot(v, cmd + 11))
-                return 1;
-        } else {
-            return script_fail(v, "unknown command '%s'%s", cmd, " (see nimbus view --help)");
-        }
+        const int next = run_command(v, cmd);
+        if (next != GO_ON)
+            return next != YIELD;
     }
     return 0;
 }
@@ -508,9 +603,12 @@ static void blit(viewer *v, int fw, int fh)
         char pass[32] = "";
         if (passes > 1 || (scale == 1 && max_passes > 1))
             snprintf(pass, sizeof pass, "  PASS %d/%d", passes, max_passes > passes ? max_passes : passes);
-        static const char *const paths[] = { "MARCH", "VOLUME", "DEEP" };
+        char path[16];
+        snprintf(path, sizeof path, "%s", nb_light_path_name(v->light));
+        for (char *c = path; *c; c++) /* the overlay's font is capitals */
+            *c = (char)toupper((unsigned char)*c);
         snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  LIGHT %s  %s  "
-                 "%d THREADS%s%s", ms, v->fps, v->mode, v->steps, v->lsteps, paths[v->light],
+                 "%d THREADS%s%s", ms, v->fps, v->mode, v->steps, v->lsteps, path,
                  nb_renderer_kernel_name(v->r),
                  nb_renderer_threads(v->r), scale > 1 ? scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "",
                  pass);
@@ -657,6 +755,15 @@ static int open_viewer(viewer *v)
     return 0;
 }
 
+/* The last full frame's time (the render thread writes it). */
+static double full_frame_ms(viewer *v)
+{
+    pthread_mutex_lock(&v->sh.lock);
+    const double ms = v->sh.full_ms;
+    pthread_mutex_unlock(&v->sh.lock);
+    return ms;
+}
+
 /* The script's measured turn (orbit=SECONDS), as if D were held. */
 static void orbit(viewer *v, double t, double dt)
 {
@@ -670,7 +777,7 @@ static void orbit(viewer *v, double t, double dt)
     double secs = t - v->orbit_start;
     printf("moving: %d frames in %.2f s = %.1f fps shown, preview 1/%d, last full "
            "frame %.1f ms; main thread blitting %.1f ms a frame (%.0f%% of one core)\n",
-           v->orbit_frames, secs, v->orbit_frames / secs, v->orbit_scale, v->sh.full_ms,
+           v->orbit_frames, secs, v->orbit_frames / secs, v->orbit_scale, full_frame_ms(v),
            1e3 * v->orbit_blit_s / (v->orbit_frames ? v->orbit_frames : 1),
            100 * v->orbit_blit_s / secs);
     v->orbit_until = 0;
@@ -688,13 +795,14 @@ static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
      * with every pass asked for) */
     int full_now = v->sh.img && v->sh.img_scale == 1 && nb_scene_equal(&v->sh.img_scene, s) &&
                    (v->script_wait != 2 || v->sh.img_passes >= v->sh.max_passes);
+    const int scale = v->sh.img_scale;
     pthread_mutex_unlock(&v->sh.lock);
     if (!*fresh && !(full_now && v->script_wait))
         return v->script_wait ? 0 : script_step(v, 0);
     if (*fresh) {
         double ft = now_s();
         v->orbit_frames++;
-        v->orbit_scale = v->sh.img_scale;
+        v->orbit_scale = scale;
         v->fps = v->fps_t > 0 ? 1.0 / fmax(ft - v->fps_t, 1e-6) : 0;
         v->fps_t = ft;
     }
@@ -731,7 +839,7 @@ static void run(viewer *v)
         nb_scene s;
         scene_now(v, fw > 0 ? fw : 1, fh > 0 ? fh : 1, &s);
         /* a preview's scale: about 30 ms at the last full frame's cost */
-        double full = v->sh.full_ms;
+        double full = full_frame_ms(v);
         post(v, &s, !moving ? 1 : full > 120 ? 4 : full > 30 ? 2 : 1);
         int fresh;
         quit = show(v, &s, fw, fh, &fresh);
