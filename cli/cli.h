@@ -73,7 +73,7 @@ void nb_cli_scene_mode(const nb_cli *c, int mode, nb_scene *s);
  * takes one) go to *own_argv (argv[0] first, NULL last; the caller frees
  * it) for their own parser; every other argument is render's and goes to
  * nb_cli_parse into c.  0, or 2 after a one-line error (ranges are
- * refused: the programs take lists). */
+ * refused: the programs take lists), *own_argv then NULL. */
 int nb_cli_split(int argc, char **argv, const char *program, const struct option *own,
                  int *own_argc, char ***own_argv, nb_cli *c);
 

@@ -382,6 +382,16 @@ static int parse_scene_number(const struct numeric *n, const char *arg, nb_cli *
     return 0;
 }
 
+/* A value that is not empty, into *out. */
+static int text(const nb_cli_voice *v, const char *opt, const char *arg, const char *want,
+                const char **out)
+{
+    if (!*arg)
+        return bad(v, opt, arg, want);
+    *out = arg;
+    return 0;
+}
+
 /* A file name whose extension names an image type. */
 static int image_path(const nb_cli_voice *v, const char *opt, const char *arg, const char **out)
 {
@@ -412,9 +422,9 @@ static int parse_one(int o, const char *arg, nb_cli *c)
             return bad(&c->voice, "--light", arg, "march, volume or deep");
         return 0;
     case O_AO:
-        if (!*arg)
-            return bad(&c->voice, "--ambient-occlusion", arg, "compute, or a volume name or file");
-        c->ao = arg;
+        if (text(&c->voice, "--ambient-occlusion", arg, "compute, or a volume name or file",
+                 &c->ao))
+            return 2;
         g->v.ambient_occlusion = !strcmp(arg, "compute") ? NB_AO_COMPUTE : NB_AO_GRID;
         return 0;
     case O_LDIR:
@@ -424,10 +434,7 @@ static int parse_one(int o, const char *arg, nb_cli *c)
             return bad(&c->voice, "--light-dir", arg, "a non-zero direction");
         return 0;
     case O_VOL:
-        if (!*arg)
-            return bad(&c->voice, "--volume", arg, "a volume name or file");
-        c->volume = arg;
-        return 0;
+        return text(&c->voice, "--volume", arg, "a volume name or file", &c->volume);
     case O_KERNEL:
         for (const char *const *k = nb_kernel_names(); *k; k++)
             if (!strcmp(arg, *k)) {
@@ -439,10 +446,7 @@ static int parse_one(int o, const char *arg, nb_cli *c)
     case O_TILE: return parse_int(&c->voice, "--tile", arg, 1, NB_TILE_MAX, &c->tile);
     case 'o': return image_path(&c->voice, "--output", arg, &c->output);
     case O_TRACE:
-        if (!*arg)
-            return bad(&c->voice, "--trace", arg, "a file name");
-        c->trace = arg;
-        return 0;
+        return text(&c->voice, "--trace", arg, "a file name", &c->trace);
     case O_COST: return image_path(&c->voice, "--cost-map", arg, &c->cost_map);
     case O_TIMINGS: c->timings = 1; return 0;
     case O_MAXS: return parse_real(&c->voice, "--max-seconds", arg, 0, 1e9, &c->max_seconds);
@@ -459,10 +463,7 @@ int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_v
 {
     switch (which) {
     case NB_CLI_GRID:
-        if (!*arg)
-            return bad(v, "--grid", arg, "a grid's name");
-        rq->grid = arg;
-        return 0;
+        return text(v, "--grid", arg, "a grid's name", &rq->grid);
     case NB_CLI_DENSITY_SCALE:
         return parse_real(v, "--density-scale", arg, 1e-30, 1e30, &rq->density_scale);
     case NB_CLI_DOWNSAMPLE: return parse_int(v, "--downsample", arg, 1, 64, &rq->downsample);
@@ -571,6 +572,10 @@ int nb_cli_split(int argc, char **argv, const char *program, const struct option
         fprintf(stderr, "%s: ranges START:STOP:COUNT are for nimbus render; give lists of "
                 "the program's own options instead\n", program);
         rc = 2;
+    }
+    if (rc) {
+        free(mine);
+        *own_argv = NULL, *own_argc = 0;
     }
     return rc;
 }

@@ -98,13 +98,11 @@ static int parse(int argc, char **argv, options *o)
         { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' }, { "help", 0, 0, 'h' },
         { 0, 0, 0, 0 },
     };
-    char **own = NULL;
-    int nown = 0;
-    int rc = nb_cli_split(argc, argv, "nimbus-frames", opts, &nown, &own, &o->cli);
-    if (rc) {
-        free(own);
+    char **own;
+    int nown;
+    const int rc = nb_cli_split(argc, argv, "nimbus-frames", opts, &nown, &own, &o->cli);
+    if (rc)
         return rc;
-    }
     o->volume = o->cli.volume;
     o->steps = o->cli.scene.steps, o->lsteps = o->cli.scene.light_steps;
     o->spps[0] = o->cli.scene.spp;

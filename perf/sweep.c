@@ -454,13 +454,11 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
         { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "spp", 1, 0, 'P' },
         { "light", 1, 0, 'L' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
-    char **own = NULL;
-    int nown = 0;
-    int rc = nb_cli_split(argc, argv, "nimbus-sweep", opts, &nown, &own, &o->cli);
-    if (rc) {
-        free(own);
+    char **own;
+    int nown;
+    const int rc = nb_cli_split(argc, argv, "nimbus-sweep", opts, &nown, &own, &o->cli);
+    if (rc)
         return rc;
-    }
     o->volume = o->cli.volume;
     o->mode = o->cli.scene.mode;
     o->physical = o->cli.scene.composite == NB_COMPOSITE_PHYSICAL;

@@ -55,7 +55,7 @@ double nb_clock_ms(void)
     return t.tv_sec * 1e3 + t.tv_nsec / 1e6;
 }
 
-void *nb_module_open(const char *file, const char *built, char *why, size_t cap)
+static void *module_open(const char *file, const char *built, char *why, size_t cap)
 {
     char path[4096];
     ssize_t n = readlink("/proc/self/exe", path, sizeof path - strlen(file) - 2);
@@ -73,6 +73,22 @@ void *nb_module_open(const char *file, const char *built, char *why, size_t cap)
     if (!h)
         snprintf(why, cap, "cannot load the module %s: %s", built, dlerror());
     return h;
+}
+
+int nb_module_load(const char *file, const char *built, const char *const *names,
+                   nb_module_fn *fns, int n, int needed, char *why, size_t cap)
+{
+    void *h = module_open(file, built, why, cap);
+    for (int i = 0; i < n; i++)
+        fns[i] = h ? (nb_module_fn)dlsym(h, names[i]) : NULL;
+    if (!h)
+        return -1;
+    for (int i = 0; i < needed; i++)
+        if (!fns[i]) {
+            snprintf(why, cap, "the module %s lacks its function %s", built, names[i]);
+            return -1;
+        }
+    return 0;
 }
 
 FILE *nb_open_read(const char *path, const char **why)

@@ -91,14 +91,13 @@ static char load_error[400];
 
 static void load(void)
 {
-    void *h = nb_module_open(MODULE_NAME, NB_IMAGE_MODULE, load_error, sizeof load_error);
-    if (!h)
-        return;
-    oiio_write = (nb_oiio_write_fn)dlsym(h, "nb_oiio_write");
-    oiio_read = (nb_oiio_read_fn)dlsym(h, "nb_oiio_read");
-    if (!oiio_write || !oiio_read)
-        snprintf(load_error, sizeof load_error, "the image module %s lacks its functions",
-                 NB_IMAGE_MODULE);
+    static const char *const names[] = { "nb_oiio_write", "nb_oiio_read" };
+    nb_module_fn f[2];
+    if (nb_module_load(MODULE_NAME, NB_IMAGE_MODULE, names, f, 2, 2, load_error,
+                       sizeof load_error) == 0) {
+        oiio_write = (nb_oiio_write_fn)f[0];
+        oiio_read = (nb_oiio_read_fn)f[1];
+    }
 }
 
 static nb_status module_ready(const char *path, nb_err *err)

@@ -31,10 +31,14 @@ nb_status nb_nrrd_save(const nb_volume *v, const char *path, nb_voxel_type type,
 /* Half the machine's memory: the default limit of a VDB grid. */
 double nb_memory_default(void);
 
-/* dlopens a module of nimbus's: `file` beside the running executable,
- * else the path the build put it at (`built`).  NULL with the reason in
- * why. */
-void *nb_module_open(const char *file, const char *built, char *why, size_t cap);
+/* A module of nimbus's, dlopened: `file` beside the running executable,
+ * else the path the build put it at (`built`); fns[i] gets the function
+ * names[i] (i < n), NULL where it has none.  0, or -1 with the reason in
+ * why when the module cannot be loaded or lacks one of the first `needed`
+ * names.  (Calling thread; the callers hold a pthread_once.) */
+typedef void (*nb_module_fn)(void);
+int nb_module_load(const char *file, const char *built, const char *const *names,
+                   nb_module_fn *fns, int n, int needed, char *why, size_t cap);
 
 /* Opens a regular file for reading, never blocking: a directory, a FIFO
  * or a device is refused (a FIFO with no writer would hang open()).  NULL

@@ -82,6 +82,16 @@ static nb_status bad_field(const header *h, int line, const char *field, const c
                    value, want);
 }
 
+/* The fields of three numbers: their index in parse_field's tables, or -1. */
+static int triple_field(const char *key)
+{
+    static const char *const keys[3] = { "spacings", "axis mins", "axis maxs" };
+    for (int k = 0; k < 3; k++)
+        if (!strcmp(key, keys[k]))
+            return k;
+    return -1;
+}
+
 static nb_status parse_field(header *h, int line, const char *key, char *val, nb_err *err)
 {
     if (!strcmp(key, "type")) {
@@ -147,18 +157,13 @@ static nb_status parse_field(header *h, int line, const char *key, char *val, nb
         if (*trim((char *)s))
             return bad_field(h, line, key, val, "three vectors (x,y,z)", err);
         h->have_dirs = 1;
-    } else if (!strcmp(key, "spacings")) {
-        if (!parse_doubles(val, h->spacings, 3))
+    } else if (triple_field(key) >= 0) {
+        const int k = triple_field(key);
+        double *to[3] = { h->spacings, h->mins, h->maxs };
+        int *have[3] = { &h->have_spacings, &h->have_mins, &h->have_maxs };
+        if (!parse_doubles(val, to[k], 3))
             return bad_field(h, line, key, val, "three numbers", err);
-        h->have_spacings = 1;
-    } else if (!strcmp(key, "axis mins")) {
-        if (!parse_doubles(val, h->mins, 3))
-            return bad_field(h, line, key, val, "three numbers", err);
-        h->have_mins = 1;
-    } else if (!strcmp(key, "axis maxs")) {
-        if (!parse_doubles(val, h->maxs, 3))
-            return bad_field(h, line, key, val, "three numbers", err);
-        h->have_maxs = 1;
+        *have[k] = 1;
     }
     /* Other fields (content, kinds, centers, space, labels, ...) do not
      * change what nimbus reads. */

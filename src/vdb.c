@@ -39,15 +39,15 @@ static char load_error[400];
 
 static void load(void)
 {
-    void *h = nb_module_open(MODULE_NAME, NB_VDB_MODULE, load_error, sizeof load_error);
-    if (!h)
-        return;
-    vdb_read = (nb_vdb_read_fn)dlsym(h, "nb_vdb_read");
-    vdb_write = (nb_vdb_write_fn)dlsym(h, "nb_vdb_write");
-    vdb_odd = (nb_vdb_odd_fn)dlsym(h, "nb_vdb_write_odd");
-    if (!vdb_read || !vdb_write)
-        snprintf(load_error, sizeof load_error, "the OpenVDB module %s lacks its functions",
-                 NB_VDB_MODULE);
+    /* the third is the tests' (nb_vdb_write_odd) */
+    static const char *const names[] = { "nb_vdb_read", "nb_vdb_write", "nb_vdb_write_odd" };
+    nb_module_fn f[3];
+    if (nb_module_load(MODULE_NAME, NB_VDB_MODULE, names, f, 3, 2, load_error,
+                       sizeof load_error) == 0) {
+        vdb_read = (nb_vdb_read_fn)f[0];
+        vdb_write = (nb_vdb_write_fn)f[1];
+        vdb_odd = (nb_vdb_odd_fn)f[2];
+    }
 }
 #endif
 

@@ -126,6 +126,47 @@ static inline float *render_image(const nb_scene *s, const char *kernel, int thr
     return px;
 }
 
+/* How an image of n floats differs from a reference: the largest and the
+ * rms difference, and whether it holds a NaN or an infinity. */
+typedef struct image_diff {
+    double max, rms;
+    int nonfinite;
+} image_diff;
+
+static inline image_diff diff_images(const float *img, const float *ref, size_t n)
+{
+    image_diff d = { 0, 0, 0 };
+    for (size_t i = 0; i < n; i++) {
+        const double e = fabs((double)img[i] - ref[i]);
+        d.nonfinite |= !isfinite(img[i]);
+        d.max = e > d.max ? e : d.max;
+        d.rms += e * e;
+    }
+    d.rms = n ? sqrt(d.rms / n) : 0;
+    return d;
+}
+
+/* Each float kernel's image of s against the reference kernel's (2
+ * threads, tiles of 16): fn gets each kernel's name and difference.
+ * Returns the reference image (the caller frees it), NULL if it failed. */
+static inline float *each_kernel_vs_reference(const nb_scene *s,
+                                              void (*fn)(const char *kernel, image_diff d,
+                                                         void *user),
+                                              void *user)
+{
+    const size_t n = (size_t)s->width * s->height * 4;
+    float *ref = render_image(s, "reference", 2, 16);
+    const nb_kernel *k[8];
+    const int nk = ref ? float_kernels(k) : 0;
+    for (int i = 0; i < nk; i++) {
+        float *f = render_image(s, k[i]->name, 2, 16);
+        if (f)
+            fn(k[i]->name, diff_images(f, ref, n), user);
+        free(f);
+    }
+    return ref;
+}
+
 static inline void kernel_trace(const nb_kernel *k, const nb_kscene *ks, const double o[3],
                                 const double d[3], double t0, double t1, int hit, int lane,
                                 float out[4])

@@ -7,6 +7,22 @@
 #include "ktest.h"
 
 
+typedef struct row {
+    const char *vname;
+    int mode, steps;
+    double bound;
+} row;
+
+static void check_kernel(const char *kernel, image_diff d, void *user)
+{
+    const row *r = user;
+    printf("| %s | %d | %d | %s | %.2e | %.2e |\n", r->vname, r->mode, r->steps, kernel, d.max,
+           d.rms);
+    CHECK(!d.nonfinite, "%s mode %d N %d %s: NaN or Inf", r->vname, r->mode, r->steps, kernel);
+    CHECK(d.max < r->bound, "%s mode %d N %d %s: max difference %g >= %g", r->vname, r->mode,
+          r->steps, kernel, d.max, r->bound);
+}
+
 static void compare(const char *vname, const nb_volume *v, int mode, int steps, double bound,
                     int w, int h)
 {
@@ -14,27 +30,8 @@ static void compare(const char *vname, const nb_volume *v, int mode, int steps, 
     nb_scene_defaults(&s, mode);
     s.volume = v;
     s.width = w, s.height = h, s.steps = steps;
-    float *ref = render_image(&s, "reference", 2, 16);
-    const nb_kernel *k[8];
-    int nk = float_kernels(k);
-    for (int i = 0; i < nk && ref; i++) {
-        float *f = render_image(&s, k[i]->name, 2, 16);
-        double maxd = 0, sq = 0;
-        int n = w * h * 4, nan = 0;
-        for (int j = 0; j < n && f; j++) {
-            double e = fabs((double)f[j] - ref[j]);
-            nan += isnan(f[j]) || isinf(f[j]);
-            maxd = e > maxd ? e : maxd;
-            sq += e * e;
-        }
-        printf("| %s | %d | %d | %s | %.2e | %.2e |\n", vname, mode, steps, k[i]->name, maxd,
-               sqrt(sq / n));
-        CHECK(!nan, "%s mode %d N %d %s: NaN or Inf", vname, mode, steps, k[i]->name);
-        CHECK(maxd < bound, "%s mode %d N %d %s: max difference %g >= %g", vname, mode, steps,
-              k[i]->name, maxd, bound);
-        free(f);
-    }
-    free(ref);
+    row r = { vname, mode, steps, bound };
+    free(each_kernel_vs_reference(&s, check_kernel, &r));
 }
 
 static void run_volume(const char *name, const nb_volume *v)

@@ -53,31 +53,25 @@ static void scene_of(const xcase *x, nb_scene *s)
     if (!isnan(x->fov)) s->fov = x->fov;
 }
 
+static void check_kernel(const char *kernel, image_diff d, void *user)
+{
+    const xcase *x = user;
+    const int ok = !d.nonfinite;
+    printf("| %s | %s | %.2e | %.2g |\n", x->name, kernel, ok ? d.max : INFINITY, x->bound);
+    CHECK(ok, "%s: %s: NaN or Inf", x->name, kernel);
+    CHECK(d.max <= x->bound, "%s: %s: max difference %g > %g", x->name, kernel, d.max, x->bound);
+}
+
 /* Renders the row with every kernel; returns the reference image. */
 static float *run(const xcase *x)
 {
     nb_scene s;
     scene_of(x, &s);
     int n = s.width * s.height * 4;
-    float *ref = render_image(&s, "reference", 2, 16);
+    float *ref = each_kernel_vs_reference(&s, check_kernel, (void *)x);
     if (!ref)
         return NULL;
     CHECK(finite_image(ref, n), "%s: reference: NaN or Inf", x->name);
-    const nb_kernel *k[8];
-    int nk = float_kernels(k);
-    for (int i = 0; i < nk; i++) {
-        float *f = render_image(&s, k[i]->name, 2, 16);
-        if (!f)
-            continue;
-        double maxd = 0;
-        for (int j = 0; j < n; j++)
-            maxd = fmax(maxd, fabs((double)f[j] - ref[j]));
-        int ok = finite_image(f, n);
-        printf("| %s | %s | %.2e | %.2g |\n", x->name, k[i]->name, ok ? maxd : INFINITY, x->bound);
-        CHECK(ok, "%s: %s: NaN or Inf", x->name, k[i]->name);
-        CHECK(maxd <= x->bound, "%s: %s: max difference %g > %g", x->name, k[i]->name, maxd, x->bound);
-        free(f);
-    }
     return ref;
 }
 

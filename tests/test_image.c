@@ -30,15 +30,22 @@ static const float px[2 * 3 * 4] = {
     1e4f, 65504.0f, 1e-3f, 1.0f, 0.6f, 0.8f, 1.0f, 0.0f,     NAN, 0.1f, 0.2f, 1.0f,
 };
 
-static void png_clamps_and_rounds_to_8_bits(void)
+/* px written to `name` in the test directory and read back (3 x 2). */
+static float *round_trip(const char *name)
 {
     nb_err err;
-    const char *p = path_in("a.png");
+    const char *p = path_in(name);
     CHECK(nb_image_write(p, 3, 2, px, &err) == NB_OK, "%s", err.msg);
     int w, h;
-    float *in;
+    float *in = NULL;
     CHECK(nb_image_read(p, &w, &h, &in, &err) == NB_OK, "%s", err.msg);
     CHECK(w == 3 && h == 2, "%d x %d", w, h);
+    return in;
+}
+
+static void png_clamps_and_rounds_to_8_bits(void)
+{
+    float *in = round_trip("a.png");
     for (int i = 0; i < 6; i++)
         for (int c = 0; c < 3; c++) {
             float v = px[4 * i + c];
@@ -55,12 +62,7 @@ static void png_clamps_and_rounds_to_8_bits(void)
 
 static void exr_keeps_floats_and_alpha(void)
 {
-    nb_err err;
-    const char *p = path_in("a.exr");
-    CHECK(nb_image_write(p, 3, 2, px, &err) == NB_OK, "%s", err.msg);
-    int w, h;
-    float *in;
-    CHECK(nb_image_read(p, &w, &h, &in, &err) == NB_OK, "%s", err.msg);
+    float *in = round_trip("a.exr");
     for (int i = 0; i < 24; i++)
         CHECK(in[i] == px[i] || (isnan(in[i]) && isnan(px[i])), "value %d: %g, want %g", i, in[i], px[i]);
     free(in);

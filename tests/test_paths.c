@@ -206,6 +206,13 @@ static void deep_shadow_map_converges(void)
     nb_volume_destroy(box);
 }
 
+static void check_path(const char *kernel, image_diff d, void *user)
+{
+    const int path = *(const int *)user;
+    CHECK(d.max <= 1.0 / 4096, "%s: %g from the reference's %s", kernel, d.max,
+          path == NB_LIGHT_DEEP ? "deep map" : "light volume");
+}
+
 /* The float kernels read the light volume and the deep map as the
  * reference does. */
 static void light_volume_kernels_match_the_reference(void)
@@ -216,17 +223,7 @@ static void light_volume_kernels_match_the_reference(void)
     s.width = 32, s.height = 24, s.distance = 2.2;
     for (int path = NB_LIGHT_VOLUME; path <= NB_LIGHT_DEEP; path++) {
         s.light = path;
-        float *ref = render_image(&s, "reference", 2, 16);
-        const nb_kernel *ks[8];
-        const int nk = float_kernels(ks);
-        for (int k = 0; k < nk; k++) {
-            float *img = render_image(&s, ks[k]->name, 2, 16);
-            const double worst = max_diff(img, ref, (size_t)s.width * s.height * 4, NULL);
-            CHECK(worst <= 1.0 / 4096, "%s: %g from the reference's %s", ks[k]->name, worst,
-                  path == NB_LIGHT_DEEP ? "deep map" : "light volume");
-            free(img);
-        }
-        free(ref);
+        free(each_kernel_vs_reference(&s, check_path, &path));
     }
     nb_volume_destroy(v);
 }

@@ -440,31 +440,24 @@ static void procedural_cloud_is_deterministic(void)
     nb_volume_destroy(v);
 }
 
+static void check_kernel(const char *kernel, image_diff d, void *user)
+{
+    const int mode = *(const int *)user;
+    printf("  %-7s mode %d: max |kernel - reference| %.2e, rms %.2e\n", kernel, mode, d.max,
+           d.rms);
+    CHECK(d.max < 1.0 / 4096, "%s mode %d: max difference %g", kernel, mode, d.max);
+}
+
 /* Every float kernel against the double reference at the defaults. */
 static void kernels_match_reference(void)
 {
     nb_volume *v = procedural();
-    for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
-        if (*k == &nb_kernel_reference)
-            continue;
-        for (int mode = 1; mode <= 7; mode++) {
-            nb_scene s;
-            nb_scene_defaults(&s, mode);
-            s.volume = v;
-            s.width = 96, s.height = 72;
-            float *ref = render_image(&s, "reference", 2, 16), *f = render_image(&s, (*k)->name, 2, 16);
-            double maxd = 0, sq = 0;
-            for (int i = 0; i < 96 * 72 * 4; i++) {
-                double e = fabs((double)f[i] - ref[i]);
-                maxd = e > maxd ? e : maxd;
-                sq += e * e;
-            }
-            printf("  %-7s mode %d: max |kernel - reference| %.2e, rms %.2e\n", (*k)->name, mode,
-                   maxd, sqrt(sq / (96 * 72 * 4)));
-            CHECK(maxd < 1.0 / 4096, "%s mode %d: max difference %g", (*k)->name, mode, maxd);
-            free(ref);
-            free(f);
-        }
+    for (int mode = 1; mode <= 7; mode++) {
+        nb_scene s;
+        nb_scene_defaults(&s, mode);
+        s.volume = v;
+        s.width = 96, s.height = 72;
+        free(each_kernel_vs_reference(&s, check_kernel, &mode));
     }
     nb_volume_destroy(v);
 }

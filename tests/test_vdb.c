@@ -39,6 +39,15 @@ static nb_volume *grid8(void)
     return v;
 }
 
+/* grid8, written as a VDB file `name` in the test directory. */
+static nb_volume *grid8_as_vdb(const char *name)
+{
+    nb_volume *v = grid8();
+    nb_err err;
+    CHECK(nb_volume_save(v, path_in(name), NB_F32, &err) == NB_OK, "%s", err.msg);
+    return v;
+}
+
 static int have_vdb(void)
 {
     nb_err err;
@@ -76,9 +85,8 @@ static void a_grid_reads_back_the_same(void)
 {
     if (!have_vdb())
         return;
-    nb_volume *v = grid8(), *w = NULL, *x = NULL;
+    nb_volume *v = grid8_as_vdb("g.vdb"), *w = NULL, *x = NULL;
     nb_err err;
-    CHECK(nb_volume_save(v, path_in("g.vdb"), NB_F32, &err) == NB_OK, "%s", err.msg);
     CHECK(nb_volume_open(path_in("g.vdb"), &w, &err) == NB_OK, "%s", err.msg);
     if (w)
         same_grid(v, w, 6e-8, "NRRD grid to VDB"); /* t / 255 in float: within its rounding */
@@ -108,10 +116,9 @@ static void a_vdb_renders_the_nrrd_image(void)
 {
     if (!have_vdb())
         return;
-    nb_volume *v = grid8(), *w = NULL;
+    nb_volume *v = grid8_as_vdb("r.vdb"), *w = NULL;
     nb_err err;
-    CHECK(nb_volume_save(v, path_in("r.vdb"), NB_F32, &err) == NB_OK &&
-          nb_volume_open(path_in("r.vdb"), &w, &err) == NB_OK, "%s", err.msg);
+    CHECK(nb_volume_open(path_in("r.vdb"), &w, &err) == NB_OK, "%s", err.msg);
     for (int mode = 1; w && mode <= 7; mode++) {
         nb_scene s = test_scene(v, mode, 64);
         s.width = 48, s.height = 36;
@@ -205,9 +212,8 @@ static void the_memory_limit_names_the_way_out(void)
 {
     if (!have_vdb())
         return;
-    nb_volume *g = grid8(), *v = NULL;
+    nb_volume *g = grid8_as_vdb("m.vdb"), *v = NULL;
     nb_err err;
-    CHECK(nb_volume_save(g, path_in("m.vdb"), NB_F32, &err) == NB_OK, "%s", err.msg);
     nb_volume_request rq = { .max_bytes = 21 * 13 * 17 * 10.6 / 4 };
     CHECK(nb_volume_open_ex(path_in("m.vdb"), &rq, &v, &err) == NB_ERR_NOMEM && !v &&
               strstr(err.msg, "21 x 13 x 17") && strstr(err.msg, "--downsample 2"),
