@@ -233,6 +233,31 @@ static int cmp_ms(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
+/* The run's line on stdout: the frame's settings and time, or the
+ * sequence's frame rate and median (ms: this rank's `mine` frames' times,
+ * sorted here). */
+static void print_summary(const nb_cli *c, const nb_renderer *r, double *ms, int mine,
+                          const timings *t, int ranks)
+{
+    const nb_scene *s = &c->scene;
+    if (c->frames == 1) {
+        printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms%s  -> %s\n",
+               s->mode, s->width, s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r),
+               nb_renderer_threads(r), c->tile ? c->tile : NB_TILE_DEFAULT, ms[0],
+               ranks > 1 ? " (all ranks)" : "", c->output);
+        return;
+    }
+    double secs = (nb_clock_ms() - t->start - t->volume - t->renderer) / 1e3;
+    qsort(ms, (size_t)mine, sizeof *ms, cmp_ms);
+    char who[64] = "";
+    if (ranks > 1)
+        snprintf(who, sizeof who, " x %d ranks", ranks);
+    printf("%d frames  kernel %s  threads %d%s  %.2f s: %.1f frames/s (frame median %.1f ms, "
+           "images included)  -> %s\n", c->frames, nb_renderer_kernel_name(r),
+           nb_renderer_threads(r), who, secs, c->frames / secs, mine ? ms[mine / 2] : 0,
+           c->output);
+}
+
 /* Every frame of c (of a shared run: this rank's share) rendered and
  * written; the summary line after the others are done too. */
 static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex,
@@ -295,23 +320,8 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
     nb_progress_end(&bar);
     if (sh)
         rc = sh->agree(sh->user, rc); /* and every rank's frames are written */
-    const nb_scene *s = &c->scene;
-    if (!rc && !c->quiet && rank == 0 && c->frames == 1)
-        printf("mode %d  %dx%d  N=%d M=%d  kernel %s  threads %d  tile %d  %.1f ms%s  -> %s\n",
-               s->mode, s->width, s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r),
-               nb_renderer_threads(r), c->tile ? c->tile : NB_TILE_DEFAULT, ms[0],
-               ranks > 1 ? " (all ranks)" : "", c->output);
-    if (!rc && !c->quiet && rank == 0 && c->frames > 1) {
-        double secs = (nb_clock_ms() - t->start - t->volume - t->renderer) / 1e3;
-        qsort(ms, (size_t)mine, sizeof *ms, cmp_ms);
-        char who[64] = "";
-        if (ranks > 1)
-            snprintf(who, sizeof who, " x %d ranks", ranks);
-        printf("%d frames  kernel %s  threads %d%s  %.2f s: %.1f frames/s (frame median %.1f ms, "
-               "images included)  -> %s\n", c->frames, nb_renderer_kernel_name(r),
-               nb_renderer_threads(r), who, secs, c->frames / secs, mine ? ms[mine / 2] : 0,
-               c->output);
-    }
+    if (!rc && !c->quiet && rank == 0)
+        print_summary(c, r, ms, mine, t, ranks);
     free(ms);
     return rc;
 }

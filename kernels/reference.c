@@ -145,122 +145,138 @@ static double ref_light_integral(const nb_kscene *ks, const double p[3], double 
     return depth > 0 ? depth : 0;
 }
 
-/* The march of one camera ray: docs/spec.md's stages 1..7 and compositing. */
-static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
-                      double tmax, int hit, double view, double light, double out[4],
-                      nb_kstats *st)
+/* The reference march of one camera ray, in the phases of the SIMD
+ * mirror (march_simd.h): the closed forms of stages 1-3, the absorption of
+ * stages 2 and 4, the scattering of stages 5-7 one view step at a time,
+ * and the compositing. */
+
+/* Stages 1 and 3: the chord over 4, and the mid-point sample. */
+static void closed_form(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
+                        double tmax, double out[4], nb_kstats *st)
 {
-    const double B[3] = { ks->background[0], ks->background[1], ks->background[2] };
-    if (!hit || !(tmin < tmax)) {
-        out[0] = B[0], out[1] = B[1], out[2] = B[2], out[3] = 0;
-        return;
-    }
-    const double len = tmax - tmin;
-    const int mode = ks->mode;
-    if (mode == 1) {
-        out[0] = out[1] = out[2] = len / 4;
-        out[3] = 1;
-        return;
-    }
-    if (mode == 3) {
+    if (ks->mode == 1) {
+        out[0] = out[1] = out[2] = (tmax - tmin) / 4;
+    } else {
         double tm = (tmin + tmax) * 0.5, p[3] = { o[0] + tm * d[0], o[1] + tm * d[1], o[2] + tm * d[2] };
         out[0] = out[1] = out[2] = ref_sample_level(&ks->level[0], p);
-        out[3] = 1;
         st->view++;
-        return;
     }
+    out[3] = 1;
+}
+
+/* Stages 2 and 4: the optical depth of the chord (constant, or N samples),
+ * its opacity over the background. */
+static void absorb(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
+                   double tmax, double view, double out[4], nb_kstats *st)
+{
+    const double len = tmax - tmin, *B = ks->background;
     const int N = ks->steps;
     const double dt = len / N;
-    if (mode == 2 || mode == 4) {
-        double sum;
-        if (mode == 2) {
-            sum = len;
-        } else {
-            sum = 0;
-            int i = 0;
-            while (i < N) {
-                double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
-                sum += ref_sample_level(&ks->level[0], p);
-                i++;
-                if (ks->stops && sum * dt * ks->sigma_a[0] >= ks->stop_tau)
-                    break; /* early termination (kernel.h) */
-            }
-            sum *= dt;
-            st->view += (uint64_t)i;
+    double sum;
+    if (ks->mode == 2) {
+        sum = len;
+    } else {
+        sum = 0;
+        int i = 0;
+        while (i < N) {
+            double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
+            sum += ref_sample_level(&ks->level[0], p);
+            i++;
+            if (ks->stops && sum * dt * ks->sigma_a[0] >= ks->stop_tau)
+                break; /* early termination (kernel.h) */
         }
-        double a = ref_opacity(sum * ks->sigma_a[0]);
-        const double rgb[3] = { 1, 0.5, 0.5 };
-        for (int c = 0; c < 3; c++)
-            out[c] = rgb[c] * a + B[c] * (1 - a);
-        out[3] = a;
-        return;
+        sum *= dt;
+        st->view += (uint64_t)i;
     }
-
-    /* Modes 5..7.  A grey medium has one transmittance for all channels:
-     * it marches one channel with two sums, sun = sum e^-tauL e^-tau dt rho
-     * and sky = sum e^-tau dt rho, so color = sigma_s/4pi (Lc sun + La sky)
-     * per channel.  A chromatic medium marches three. */
-    const int nch = ks->chromatic ? 3 : 1;
-    const double inv4pi = 1.0 / (4.0 * NB_PI);
-    const int ambient = nb_kstage_ambient(mode);
-    double tau[3] = { 0, 0, 0 }, sun[3] = { 0, 0, 0 }, sky[3] = { 0, 0, 0 }, sig_t[3], color[3];
+    double a = ref_opacity(sum * ks->sigma_a[0]);
+    const double rgb[3] = { 1, 0.5, 0.5 };
     for (int c = 0; c < 3; c++)
-        sig_t[c] = ks->sigma_t[c];
-    int i = 0;
-    for (; i < N && !nb_kstats_cancelled(st); i++) {
-        if (ks->stops) { /* early termination (kernel.h): past the depth on every channel */
-            double least = tau[0];
-            for (int c = 1; c < nch; c++)
-                least = tau[c] < least ? tau[c] : least;
-            if (least >= ks->stop_tau)
-                break;
-        }
-        double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
-        double rho = ref_sample_level(&ks->level[0], p);
-        if (rho == 0)
-            continue; /* adds nothing to tau or color: exact to skip */
-        double tauL[3], w[3];
-        for (int c = 0; c < nch; c++) /* the step's integral of e^-tau: see nb_kscene */
-            w[c] = !ks->step_integral ? 0
-                 : sig_t[c] > 0       ? exp(-tau[c]) * -expm1(-sig_t[c] * rho * dt) / sig_t[c]
-                                      : exp(-tau[c]) * rho * dt;
-        for (int c = 0; c < nch; c++)
-            tau[c] += sig_t[c] * rho * dt;
-        /* a light volume: its grid, on level 0's texel centres (kernel.h) */
-        double depth, jensen = 0;
-        if (ks->light_path == NB_KLIGHT_DEEP) { /* light-aligned texels */
-            double q[3];
-            for (int k = 0; k < 3; k++)
-                q[k] = ks->light_xf[k][0] * p[0] + ks->light_xf[k][1] * p[1] +
-                       ks->light_xf[k][2] * p[2] + ks->light_xf[k][3];
-            depth = ref_sample_level(&ks->light, q);
-        } else {
-            depth = ks->light_path == NB_KLIGHT_VOLUME ? ref_sample_level(&ks->light, p)
-                                                       : ref_light_integral(ks, p, light, &jensen);
-        }
-        for (int c = 0; c < nch; c++)
-            tauL[c] = sig_t[c] * (depth + sig_t[c] * jensen);
-        st->light += ks->light_path != NB_KLIGHT_MARCH ? 1u : (uint64_t)ks->light_steps;
-        for (int c = 0; c < nch; c++) {
-            if (!ks->step_integral)
-                w[c] = exp(-tau[c]) * dt * rho;
-            sun[c] += exp(-tauL[c]) * w[c];
-            if (ambient) /* ambient occlusion: its own grid (kernel.h) */
-                sky[c] += ks->ao ? w[c] * ref_sample_level(&ks->ao_level, p) : w[c];
-        }
+        out[c] = rgb[c] * a + B[c] * (1 - a);
+    out[3] = a;
+}
+
+/* Stages 5-7's sums.  A grey medium has one transmittance for all
+ * channels: it marches one channel with two sums, sun = sum e^-tauL e^-tau
+ * dt rho and sky = sum e^-tau dt rho, so color = sigma_s/4pi (Lc sun + La
+ * sky) per channel.  A chromatic medium marches three (nch). */
+typedef struct ref_march {
+    int nch, ambient;
+    double tau[3], sun[3], sky[3];
+} ref_march;
+
+/* The light's optical depth at p, in units of sigma_t: the deep map, the
+ * light volume, or the march (with the passes' second correction in
+ * *jensen). */
+static double light_at(const nb_kscene *ks, const double p[3], double light, double *jensen)
+{
+    *jensen = 0;
+    if (ks->light_path == NB_KLIGHT_DEEP) { /* light-aligned texels */
+        double q[3];
+        for (int k = 0; k < 3; k++)
+            q[k] = ks->light_xf[k][0] * p[0] + ks->light_xf[k][1] * p[1] +
+                   ks->light_xf[k][2] * p[2] + ks->light_xf[k][3];
+        return ref_sample_level(&ks->light, q);
     }
-    st->view += (uint64_t)i;
+    /* a light volume: its grid, on level 0's texel centres (kernel.h) */
+    return ks->light_path == NB_KLIGHT_VOLUME ? ref_sample_level(&ks->light, p)
+                                              : ref_light_integral(ks, p, light, jensen);
+}
+
+/* One view step of density rho > 0 at p, of length dt, into m. */
+static void scatter_step(const nb_kscene *ks, const double p[3], double rho, double dt,
+                         double light, ref_march *m, nb_kstats *st)
+{
+    const double *sig_t = ks->sigma_t;
+    double tauL[3], w[3];
+    for (int c = 0; c < m->nch; c++) /* the step's integral of e^-tau: see nb_kscene */
+        w[c] = !ks->step_integral ? 0
+             : sig_t[c] > 0       ? exp(-m->tau[c]) * -expm1(-sig_t[c] * rho * dt) / sig_t[c]
+                                  : exp(-m->tau[c]) * rho * dt;
+    for (int c = 0; c < m->nch; c++)
+        m->tau[c] += sig_t[c] * rho * dt;
+    double jensen;
+    const double depth = light_at(ks, p, light, &jensen);
+    for (int c = 0; c < m->nch; c++)
+        tauL[c] = sig_t[c] * (depth + sig_t[c] * jensen);
+    st->light += ks->light_path != NB_KLIGHT_MARCH ? 1u : (uint64_t)ks->light_steps;
+    for (int c = 0; c < m->nch; c++) {
+        if (!ks->step_integral)
+            w[c] = exp(-m->tau[c]) * dt * rho;
+        m->sun[c] += exp(-tauL[c]) * w[c];
+        if (m->ambient) /* ambient occlusion: its own grid (kernel.h) */
+            m->sky[c] += ks->ao ? w[c] * ref_sample_level(&ks->ao_level, p) : w[c];
+    }
+}
+
+/* Early termination (kernel.h): past the depth on every channel. */
+static int stopped(const nb_kscene *ks, const ref_march *m)
+{
+    if (!ks->stops)
+        return 0;
+    double least = m->tau[0];
+    for (int c = 1; c < m->nch; c++)
+        least = m->tau[c] < least ? m->tau[c] : least;
+    return least >= ks->stop_tau;
+}
+
+/* The sums of m as a pixel: physical, the practice's per-channel
+ * opacity (stage 7), or its grey opacity. */
+static void composite(const nb_kscene *ks, ref_march *m, double out[4])
+{
+    const double inv4pi = 1.0 / (4.0 * NB_PI), *B = ks->background;
+    double color[3];
     for (int c = 0; c < 3; c++) {
-        int k = c < nch ? c : 0;
-        tau[c] = tau[k];
-        color[c] = (ks->light_color[c] * sun[k] + (ambient ? ks->ambient[c] * sky[k] : 0)) *
+        int k = c < m->nch ? c : 0;
+        m->tau[c] = m->tau[k];
+        color[c] = (ks->light_color[c] * m->sun[k] + (m->ambient ? ks->ambient[c] * m->sky[k] : 0)) *
                    ks->sigma_s[c] * inv4pi;
     }
+    const double *tau = m->tau;
     if (ks->physical) {
         for (int c = 0; c < 3; c++)
             out[c] = color[c] + B[c] * exp(-tau[c]);
-        out[3] = mode == 7 ? 1 : ref_opacity(tau[0]);
-    } else if (mode == 7) {
+        out[3] = ks->mode == 7 ? 1 : ref_opacity(tau[0]);
+    } else if (ks->mode == 7) {
         for (int c = 0; c < 3; c++) {
             double op = ref_opacity(tau[c]);
             out[c] = B[c] * (1 - op) + color[c] * op;
@@ -272,6 +288,37 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
             out[c] = color[c] * a + B[c] * (1 - a);
         out[3] = a;
     }
+}
+
+static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
+                      double tmax, int hit, double view, double light, double out[4],
+                      nb_kstats *st)
+{
+    const double *B = ks->background;
+    if (!hit || !(tmin < tmax)) {
+        out[0] = B[0], out[1] = B[1], out[2] = B[2], out[3] = 0;
+        return;
+    }
+    if (ks->mode == 1 || ks->mode == 3) {
+        closed_form(ks, o, d, tmin, tmax, out, st);
+        return;
+    }
+    if (!nb_kstage_scatters(ks->mode)) {
+        absorb(ks, o, d, tmin, tmax, view, out, st);
+        return;
+    }
+    const int N = ks->steps;
+    const double dt = (tmax - tmin) / N;
+    ref_march m = { .nch = ks->chromatic ? 3 : 1, .ambient = nb_kstage_ambient(ks->mode) };
+    int i = 0;
+    for (; i < N && !nb_kstats_cancelled(st) && !stopped(ks, &m); i++) {
+        double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
+        double rho = ref_sample_level(&ks->level[0], p);
+        if (rho != 0) /* a zero adds nothing to tau or color: exact to skip */
+            scatter_step(ks, p, rho, dt, light, &m, st);
+    }
+    st->view += (uint64_t)i;
+    composite(ks, &m, out);
 }
 
 int nb_slab_ref(const double o[3], const double d[3], const double bmin[3], const double bmax[3],

@@ -69,6 +69,7 @@ static const char usage[] =
 
 enum { TAG_ASK = 1, TAG_GIVE, TAG_PART, TAG_HEAD, TAG_POINTS };
 enum { CHUNK_MAX = 2 * NB_THREADS_MAX, AHEAD = 2 };
+#define PIXEL_BYTES (4 * sizeof(float)) /* a pixel of the image: RGBA floats */
 
 typedef struct run {
     nb_cli_share cli;
@@ -258,7 +259,7 @@ static size_t tile_bytes(const part *p, int t)
     int rect[4];
     nb_render_tile_rect(p->r, p->s, t, rect);
     const size_t pixels = (size_t)(rect[2] - rect[0]) * (size_t)(rect[3] - rect[1]);
-    return sizeof(int) + pixels * (16 + (p->ex->cost ? sizeof *p->ex->cost : 0)) +
+    return sizeof(int) + pixels * (PIXEL_BYTES + (p->ex->cost ? sizeof *p->ex->cost : 0)) +
            (p->ex->trace ? sizeof(nb_tile_event) : 0);
 }
 
@@ -306,7 +307,7 @@ static void send_tiles(part *p, outbox *o, const int *tiles, int n)
         at += sizeof(part_head);
         memcpy(at, tiles, (size_t)k * sizeof *tiles);
         at += (size_t)k * sizeof *tiles;
-        at += pack(p->r, p->s, tiles, k, p->rgba, 16, at, 1);
+        at += pack(p->r, p->s, tiles, k, p->rgba, PIXEL_BYTES, at, 1);
         if (ex->trace)
             for (int i = 0; i < k; i++, at += sizeof *ex->trace)
                 memcpy(at, &ex->trace[tiles[i]], sizeof *ex->trace);
@@ -383,7 +384,7 @@ static void receive(inbox *in, const MPI_Status *ms)
         h.cost != !!p->ex->cost)
         corrupt(in, from, "its size");
     char *at = in->buf + sizeof h + (size_t)h.n * sizeof(int);
-    at += pack(p->r, p->s, tiles, h.n, p->rgba, 16, at, 0);
+    at += pack(p->r, p->s, tiles, h.n, p->rgba, PIXEL_BYTES, at, 0);
     if (h.trace)
         for (int i = 0; i < h.n; i++, at += sizeof *p->ex->trace)
             memcpy(&p->ex->trace[tiles[i]], at, sizeof *p->ex->trace);

@@ -84,6 +84,47 @@ static uint64_t hash_image(const float *px, size_t n)
     return h;
 }
 
+/* One of the program's own options (c, getopt_long's value) into o: 1 if
+ * its value is good. */
+static int own_option(options *o, int c, const char *arg)
+{
+    int one[1], ok = 1;
+    switch (c) {
+    case 's': ok = (o->nsizes = nb_cli_size_list(arg, o->sizes, MAX_LIST)) > 0; break;
+    case 'r':
+        ok = nb_cli_int_list(arg, one, 1) == 1 && (o->runs = one[0]) >= 1 &&
+             o->runs <= MAX_RUNS;
+        break;
+    case 'i':
+        ok = !strcmp(arg, "embree") || !strcmp(arg, "slab");
+        o->slab = !strcmp(arg, "slab");
+        break;
+    case 'm': ok = (o->nmodes = nb_cli_int_list(arg, o->modes, MAX_LIST)) > 0; break;
+    case 't': ok = (o->nthreads = nb_cli_int_list(arg, o->threads, MAX_LIST)) > 0; break;
+    case 'T': ok = (o->ntiles = nb_cli_int_list(arg, o->tiles, MAX_LIST)) > 0; break;
+    case 'p': ok = (o->nspp = nb_cli_int_list(arg, o->spps, MAX_LIST)) > 0; break;
+    case 'S':
+        o->nskip = 0;
+        if (!strcmp(arg, "on") || !strcmp(arg, "off"))
+            o->skips[o->nskip++] = !strcmp(arg, "on");
+        else if (!strcmp(arg, "on,off") || !strcmp(arg, "off,on"))
+            o->skips[0] = arg[1] == 'n', o->skips[1] = !o->skips[0], o->nskip = 2;
+        ok = o->nskip > 0;
+        break;
+    case 'L': ok = (o->nlight = nb_cli_light_list(arg, o->lights, NB_LIGHT_PATHS)) > 0; break;
+    case 'k':
+        snprintf(o->kbuf, sizeof o->kbuf, "%s", arg);
+        o->nkernels = 0;
+        for (char *k = strtok(o->kbuf, ","); k && o->nkernels < MAX_LIST; k = strtok(NULL, ","))
+            o->kernels[o->nkernels++] = k;
+        ok = o->nkernels > 0;
+        break;
+    case 'g': o->move_light = 1; break;
+    default: ok = 0;
+    }
+    return ok;
+}
+
 /* 0 to go on, 1 after --help, 2 after a usage message. */
 static int parse(int argc, char **argv, options *o)
 {
@@ -107,52 +148,22 @@ static int parse(int argc, char **argv, options *o)
     o->steps = o->cli.scene.steps, o->lsteps = o->cli.scene.light_steps;
     o->spps[0] = o->cli.scene.spp;
     o->lights[0] = o->cli.scene.light;
-    int one[1];
     optind = 1;
     opterr = 0;
     int at = 0;
     for (int c; (c = getopt_long(nown, own, ":h", opts, &at)) != -1;) {
-        int ok = 1;
         const char *name = opts[at].name;
         if (c == ':' || c == '?') {
             fprintf(stderr, "nimbus-frames: option '%s' needs a value\n", own[optind - 1]);
             free(own);
             return 2;
         }
-        switch (c) {
-        case 's': ok = (o->nsizes = nb_cli_size_list(optarg, o->sizes, MAX_LIST)) > 0; break;
-        case 'r':
-            ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->runs = one[0]) >= 1 &&
-                 o->runs <= MAX_RUNS;
-            break;
-        case 'i':
-            ok = !strcmp(optarg, "embree") || !strcmp(optarg, "slab");
-            o->slab = !strcmp(optarg, "slab");
-            break;
-        case 'm': ok = (o->nmodes = nb_cli_int_list(optarg, o->modes, MAX_LIST)) > 0; break;
-        case 't': ok = (o->nthreads = nb_cli_int_list(optarg, o->threads, MAX_LIST)) > 0; break;
-        case 'T': ok = (o->ntiles = nb_cli_int_list(optarg, o->tiles, MAX_LIST)) > 0; break;
-        case 'p': ok = (o->nspp = nb_cli_int_list(optarg, o->spps, MAX_LIST)) > 0; break;
-        case 'S':
-            o->nskip = 0;
-            if (!strcmp(optarg, "on") || !strcmp(optarg, "off"))
-                o->skips[o->nskip++] = !strcmp(optarg, "on");
-            else if (!strcmp(optarg, "on,off") || !strcmp(optarg, "off,on"))
-                o->skips[0] = optarg[1] == 'n', o->skips[1] = !o->skips[0], o->nskip = 2;
-            ok = o->nskip > 0;
-            break;
-        case 'L': ok = (o->nlight = nb_cli_light_list(optarg, o->lights, 3)) > 0; break;
-        case 'k':
-            snprintf(o->kbuf, sizeof o->kbuf, "%s", optarg);
-            o->nkernels = 0;
-            for (char *k = strtok(o->kbuf, ","); k && o->nkernels < MAX_LIST; k = strtok(NULL, ","))
-                o->kernels[o->nkernels++] = k;
-            ok = o->nkernels > 0;
-            break;
-        case 'g': o->move_light = 1; break;
-        case 'h': fputs(usage, stdout); free(own); return 1;
-        default: ok = 0;
+        if (c == 'h') {
+            fputs(usage, stdout);
+            free(own);
+            return 1;
         }
+        const int ok = own_option(o, c, optarg);
         if (!ok) {
             fprintf(stderr, "nimbus-frames: --%s: '%s' is not a good value (see --help)\n", name,
                     optarg ? optarg : "");
@@ -222,12 +233,10 @@ static int run_all(const options *o, nb_volume *vol, config *cfg, int ncfg, floa
             nb_renderer_stats(cfg[c].r, &fs);
             cfg[c].ms[run] = fs.ms;
             cfg[c].light_ms[run] = fs.light_ms;
-            if (run == 0)
-                cfg[c].first_light_ms = fs.light_ms;
             if (run == 0) {
+                cfg[c].first_light_ms = fs.light_ms;
                 cfg[c].samples = fs.view_samples + fs.light_samples;
                 cfg[c].skipped = fs.skipped_samples;
-
                 cfg[c].hash = hash_image(px, (size_t)sc.width * sc.height * 4);
             }
         }
@@ -259,8 +268,7 @@ static void print_table(config *cfg, int ncfg, int runs)
         }
         char light[32] = "march";
         if (x->light != NB_LIGHT_MARCH) /* its first build, and the median of all */
-            snprintf(light, sizeof light, "%s (%.1f ms, median %.1f)",
-                     x->light == NB_LIGHT_VOLUME ? "volume" : "deep",
+            snprintf(light, sizeof light, "%s (%.1f ms, median %.1f)", nb_light_path_name(x->light),
                      x->first_light_ms, x->light_ms[runs / 2]);
         printf("| %dx%d | %d | %d | %s | %d | %d | %s | %s | %.1f | %.1f | %.1f | %.3f | %.1f%% | ",
                x->width, x->height, x->mode, x->spp, x->kernel, x->threads, x->tile,

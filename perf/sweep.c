@@ -123,7 +123,7 @@ static void scattered_errors(const nb_scene *sc, const float *a, const float *re
                              errors *e)
 {
     e->mre = e->within2 = NAN;
-    if (sc->composite != NB_COMPOSITE_PHYSICAL || sc->mode < 5 || sc->mode > 6)
+    if (sc->composite != NB_COMPOSITE_PHYSICAL || !nb_stage_scatters(sc->mode) || nb_stage_chromatic(sc->mode))
         return;
     double sum = 0;
     long n = 0, close = 0;
@@ -526,7 +526,7 @@ static int reference(sweep *sw, const options *o, nb_scene *rs)
                sw->kernel);
         rs->steps = 64, rs->light_steps = 16;
         if (converge(sw, rs, &rs->steps, 16384, o->tol, "N") ||
-            (o->mode >= 5 && converge(sw, rs, &rs->light_steps, 4096, o->tol, "M")))
+            (nb_stage_scatters(o->mode) && converge(sw, rs, &rs->light_steps, 4096, o->tol, "M")))
             return -1;
     }
     printf("reference: N=%d M=%d, double-precision kernel\n", rs->steps, rs->light_steps);
@@ -546,18 +546,18 @@ static int sweep_points(sweep *sw, const options *o, point *pts, nb_sweep_share 
         return sh ? (sh->agree(sh->user, 1), -1) : -1;
     }
     int np = 0, rc = 0;
-    for (int g = 0; g < (o->mode >= 5 ? o->nlight : 1); g++)
+    for (int g = 0; g < (nb_stage_scatters(o->mode) ? o->nlight : 1); g++)
         for (int k = 0; k < o->nspp; k++)
             for (int i = 0; i < o->nn; i++)
-                for (int j = 0; j < (o->mode >= 5 ? o->nm : 1); j++) {
+                for (int j = 0; j < (nb_stage_scatters(o->mode) ? o->nm : 1); j++) {
                     /* a deep shadow map's light does not depend on M: one M */
                     if (o->lights[g] == NB_LIGHT_DEEP && j > 0)
                         continue;
-                    t[np++] = (todo){ o->ns[i], o->mode >= 5 ? o->ms[j] : 16, o->spps[k], 0,
-                                      o->mode >= 5 ? o->lights[g] : NB_LIGHT_MARCH };
+                    t[np++] = (todo){ o->ns[i], nb_stage_scatters(o->mode) ? o->ms[j] : 16, o->spps[k], 0,
+                                      nb_stage_scatters(o->mode) ? o->lights[g] : NB_LIGHT_MARCH };
                 }
     const int grid = np;
-    for (int i = 0; i < o->nl && o->mode >= 5; i++)
+    for (int i = 0; i < o->nl && nb_stage_scatters(o->mode); i++)
         if (o->lods[i] > 0)
             t[np++] = (todo){ 64, 16, 1, o->lods[i], NB_LIGHT_MARCH };
     const int rank = sh ? sh->rank : 0, ranks = sh ? sh->ranks : 1;
@@ -588,14 +588,13 @@ static int write_points(const options *o, const point *pts, int np, const nb_sce
     printf("\n| N | M | K | LOD | light | ms (median) | min | max | G samples/s | max abs error | "
            "RMS error | PSNR dB | scattered: mean rel. error | within 2%% | Pareto |\n"
            "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n");
-    static const char *const lights[] = { "march", "volume", "deep" };
     for (int i = 0; i < np; i++) {
         const point *p = &pts[i];
         fprintf(csv, "%d,%d,%g,%.3f,%.3f,%.3f,%.4f,%.6g,%.6g,%.2f,%d,%d,%.6g,%.4f,%d\n", p->n,
                 p->m, p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
                 p->pareto, p->spp, p->e.mre, p->e.within2, (int)p->light);
         printf("| %d | %d | %d | %g | %s | %.2f | %.2f | %.2f | %.3f | %.2e | %.2e | %.1f | ", p->n,
-               p->m, p->spp, p->lod, lights[p->light], p->ms, p->ms_min, p->ms_max, p->gsps,
+               p->m, p->spp, p->lod, nb_light_path_name(p->light), p->ms, p->ms_min, p->ms_max, p->gsps,
                p->e.max, p->e.rms, p->e.psnr);
         if (isnan(p->e.mre))
             printf("- | - | %s |\n", p->pareto ? "*" : "");

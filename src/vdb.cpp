@@ -166,6 +166,108 @@ openvdb::GridPtrVecPtr read_grids(const std::string &path)
     return grids;
 }
 
+// The transform: a scale per axis and a translation, nothing else; its
+// matrix into m.
+nb_status check_transform(const openvdb::FloatGrid &grid, const std::string &p, const char *name,
+                          openvdb::Mat4d *m, nb_err *err)
+{
+    const openvdb::math::Transform &xf = grid.transform();
+    if (!xf.isLinear())
+        return fail(err, NB_ERR_UNSUPPORTED, p + ": grid '" + name +
+                                                 "' has a non-linear (frustum) transform");
+    *m = xf.baseMap()->getAffineMap()->getMat4();
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++)
+            if (r != c && (*m)(r, c) != 0.0)
+                return fail(err, NB_ERR_UNSUPPORTED,
+                            p + ": grid '" + name + "' is rotated or sheared (its transform "
+                                "is not a scale and a translation); nimbus's boxes are "
+                                "axis-aligned");
+    for (int a = 0; a < 3; a++)
+        if (!((*m)(a, a) > 0) || !std::isfinite((*m)(a, a)) || !std::isfinite((*m)(3, a)))
+            return fail(err, NB_ERR_UNSUPPORTED, p + ": grid '" + name +
+                                                     "' has a mirrored, zero or infinite scale");
+    return NB_OK;
+}
+
+// The active box bb densified into data (n texels a side, lower corner lo):
+// as it is, or the mean of each K^3 block (past the box: the background).
+void densify(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb, const long long lo[3],
+             const long long n[3], int K, float *data)
+{
+    if (K == 1) {
+        openvdb::tools::Dense<float, openvdb::tools::LayoutXYZ> dense(bb, data);
+        openvdb::tools::copyToDense(grid, dense);
+        return;
+    }
+    auto acc = grid.getConstAccessor();
+    const double w = 1.0 / ((double)K * K * K);
+    for (long long z = 0; z < n[2]; z++)
+        for (long long y = 0; y < n[1]; y++)
+            for (long long x = 0; x < n[0]; x++) {
+                double sum = 0;
+                for (int dz = 0; dz < K; dz++)
+                    for (int dy = 0; dy < K; dy++)
+                        for (int dx = 0; dx < K; dx++)
+                            sum += acc.getValue(openvdb::Coord(
+                                (int)(lo[0] + K * x + dx), (int)(lo[1] + K * y + dy),
+                                (int)(lo[2] + K * z + dz)));
+                data[(size_t)((z * n[1] + y) * n[0] + x)] = (float)(sum * w);
+            }
+}
+
+// The grid's own occupancy: its leaves with a non-zero value (active or
+// not) and its tiles with one, as texel boxes of the dense grid of the box
+// bb (lower corner lo), into out->boxes (NULL when it cannot be had).
+void leaf_boxes(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb,
+                const long long lo[3], const nb_vdb_request *rq, nb_vdb_grid *out)
+{
+    std::vector<int> boxes;
+    auto add = [&](const openvdb::CoordBBox &b) {
+        openvdb::CoordBBox c = b;
+        c.intersect(bb);
+        if (c.empty())
+            return;
+        for (int a = 0; a < 3; a++)
+            boxes.push_back(c.min()[a] - (int)lo[a]);
+        for (int a = 0; a < 3; a++)
+            boxes.push_back(c.max()[a] - (int)lo[a]);
+    };
+    for (auto leaf = grid.tree().cbeginLeaf(); leaf; ++leaf) {
+        bool any = false;
+        for (openvdb::Index i = 0; i < openvdb::FloatTree::LeafNodeType::SIZE && !any; i++)
+            any = leaf->getValue(i) != 0.0f;
+        if (any)
+            add(leaf->getNodeBoundingBox());
+    }
+    auto tile = grid.tree().cbeginValueAll();
+    tile.setMaxDepth(openvdb::FloatTree::ValueAllCIter::LEAF_DEPTH - 1); // tiles, not voxels
+    for (; tile; ++tile)
+        if (*tile != 0.0f) {
+            openvdb::CoordBBox b;
+            tile.getBoundingBox(b);
+            add(b);
+        }
+    out->boxes = (int *)rq->alloc((boxes.size() + 1) * sizeof(int));
+    if (out->boxes) {
+        std::memcpy(out->boxes, boxes.data(), boxes.size() * sizeof(int));
+        out->nboxes = (long)(boxes.size() / 6);
+    }
+}
+
+// The values times scale, and their range into out.
+void scale_values(float *data, size_t count, double scale, nb_vdb_grid *out)
+{
+    float vmin = INFINITY, vmax = -INFINITY;
+    for (size_t i = 0; i < count; i++) {
+        float v = (float)(data[i] * scale);
+        data[i] = v;
+        vmin = v < vmin ? v : vmin;
+        vmax = v > vmax ? v : vmax;
+    }
+    out->vmin = vmin, out->vmax = vmax;
+}
+
 nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out, nb_err *err)
 {
     init();
@@ -175,23 +277,9 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     if (!grid)
         return st;
     std::snprintf(out->grid, sizeof out->grid, "%s", grid->getName().c_str());
-    // the transform: a scale per axis and a translation, nothing else
-    const openvdb::math::Transform &xf = grid->transform();
-    if (!xf.isLinear())
-        return fail(err, NB_ERR_UNSUPPORTED, p + ": grid '" + out->grid +
-                                                 "' has a non-linear (frustum) transform");
-    const openvdb::Mat4d m = xf.baseMap()->getAffineMap()->getMat4();
-    for (int r = 0; r < 3; r++)
-        for (int c = 0; c < 3; c++)
-            if (r != c && m(r, c) != 0.0)
-                return fail(err, NB_ERR_UNSUPPORTED,
-                            p + ": grid '" + out->grid + "' is rotated or sheared (its transform "
-                                "is not a scale and a translation); nimbus's boxes are "
-                                "axis-aligned");
-    for (int a = 0; a < 3; a++)
-        if (!(m(a, a) > 0) || !std::isfinite(m(a, a)) || !std::isfinite(m(3, a)))
-            return fail(err, NB_ERR_UNSUPPORTED, p + ": grid '" + out->grid +
-                                                     "' has a mirrored, zero or infinite scale");
+    openvdb::Mat4d m;
+    if ((st = check_transform(*grid, p, out->grid, &m, err)) != NB_OK)
+        return st;
     const openvdb::CoordBBox bb = grid->evalActiveVoxelBoundingBox();
     out->active = (long long)grid->activeVoxelCount();
     if (bb.empty() || out->active == 0)
@@ -203,11 +291,9 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
         long long full = (long long)bb.max()[a] - bb.min()[a] + 1;
         out->full[a] = full;
         n[a] = (full + K - 1) / K;
+        out->n[a] = (int)std::min<long long>(n[a], 1 << 30);
     }
     const double texels = (double)n[0] * n[1] * n[2];
-    out->n[0] = (int)std::min<long long>(n[0], 1 << 30);
-    out->n[1] = (int)std::min<long long>(n[1], 1 << 30);
-    out->n[2] = (int)std::min<long long>(n[2], 1 << 30);
     if (n[0] > NB_GRID_SIDE_MAX || n[1] > NB_GRID_SIDE_MAX || n[2] > NB_GRID_SIDE_MAX ||
         texels > (double)NB_GRID_TEXELS_MAX || nb_vdb_bytes_needed(out->n) > rq->max_bytes) {
         out->data = nullptr;
@@ -219,74 +305,15 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
         out->bmax[a] = m(3, a) + m(a, a) * ((double)lo[a] + (double)K * n[a] - 0.5);
     }
     const size_t count = (size_t)texels;
-    float *data = (float *)rq->alloc(count * sizeof(float) + NB_VDB_PAD);
+    // out's from here on: freed by nb_vdb_read if OpenVDB throws
+    float *data = out->data = (float *)rq->alloc(count * sizeof(float) + NB_VDB_PAD);
     if (!data)
         return fail(err, NB_ERR_NOMEM, p + ": out of memory for the dense grid");
     std::memset((char *)data + count * sizeof(float), 0, NB_VDB_PAD);
-    if (K == 1) {
-        openvdb::tools::Dense<float, openvdb::tools::LayoutXYZ> dense(bb, data);
-        openvdb::tools::copyToDense(*grid, dense);
-    } else { // the mean of each K^3 block (past the box: the background)
-        auto acc = grid->getConstAccessor();
-        const double w = 1.0 / ((double)K * K * K);
-        for (long long z = 0; z < n[2]; z++)
-            for (long long y = 0; y < n[1]; y++)
-                for (long long x = 0; x < n[0]; x++) {
-                    double sum = 0;
-                    for (int dz = 0; dz < K; dz++)
-                        for (int dy = 0; dy < K; dy++)
-                            for (int dx = 0; dx < K; dx++)
-                                sum += acc.getValue(openvdb::Coord(
-                                    (int)(lo[0] + K * x + dx), (int)(lo[1] + K * y + dy),
-                                    (int)(lo[2] + K * z + dz)));
-                    data[(size_t)((z * n[1] + y) * n[0] + x)] = (float)(sum * w);
-                }
-    }
-    // The grid's own occupancy: its leaves with a non-zero value (active or
-    // not) and its tiles with one, as texel boxes of the dense grid.
-    if (K == 1 && grid->background() == 0.0f) {
-        std::vector<int> boxes;
-        auto add = [&](const openvdb::CoordBBox &b) {
-            openvdb::CoordBBox c = b;
-            c.intersect(bb);
-            if (c.empty())
-                return;
-            for (int a = 0; a < 3; a++)
-                boxes.push_back(c.min()[a] - (int)lo[a]);
-            for (int a = 0; a < 3; a++)
-                boxes.push_back(c.max()[a] - (int)lo[a]);
-        };
-        for (auto leaf = grid->tree().cbeginLeaf(); leaf; ++leaf) {
-            bool any = false;
-            for (openvdb::Index i = 0; i < openvdb::FloatTree::LeafNodeType::SIZE && !any; i++)
-                any = leaf->getValue(i) != 0.0f;
-            if (any)
-                add(leaf->getNodeBoundingBox());
-        }
-        auto tile = grid->tree().cbeginValueAll();
-        tile.setMaxDepth(openvdb::FloatTree::ValueAllCIter::LEAF_DEPTH - 1); // tiles, not voxels
-        for (; tile; ++tile)
-            if (*tile != 0.0f) {
-                openvdb::CoordBBox b;
-                tile.getBoundingBox(b);
-                add(b);
-            }
-        out->boxes = (int *)rq->alloc((boxes.size() + 1) * sizeof(int));
-        if (out->boxes) {
-            std::memcpy(out->boxes, boxes.data(), boxes.size() * sizeof(int));
-            out->nboxes = (long)(boxes.size() / 6);
-        }
-    }
-    const double scale = rq->density_scale;
-    float vmin = INFINITY, vmax = -INFINITY;
-    for (size_t i = 0; i < count; i++) {
-        float v = (float)(data[i] * scale);
-        data[i] = v;
-        vmin = v < vmin ? v : vmin;
-        vmax = v > vmax ? v : vmax;
-    }
-    out->vmin = vmin, out->vmax = vmax;
-    out->data = data;
+    densify(*grid, bb, lo, n, K, data);
+    if (K == 1 && grid->background() == 0.0f)
+        leaf_boxes(*grid, bb, lo, rq, out);
+    scale_values(data, count, rq->density_scale, out);
     return NB_OK;
 }
 

@@ -546,23 +546,21 @@ static void to_rgba8(const float *src, uint8_t *dst, int n)
         dst[4 * x + 3] = 255;
 }
 
-static void blit(viewer *v, int fw, int fh)
+/* What the overlay says of the frame on screen. */
+typedef struct shown {
+    double ms;
+    int scale, passes, max_passes;
+} shown;
+
+/* The newest frame into px8 (window-sized): clamped and rounded as the PNG
+ * writer does (for v in [0, 1], (int)(v * 255 + 0.5) is lround(v * 255)),
+ * a preview scaled up by nearest neighbour through a column map made once
+ * per size.  Under the lock; marks the frame shown. */
+static shown convert_frame(viewer *v, int fw, int fh)
 {
     shared *sh = &v->sh;
-    if (fw < 1 || fh < 1)
-        return;
-    if (fw != v->px_w || fh != v->px_h) {
-        free(v->px8);
-        v->px8 = calloc((size_t)fw * fh, 4);
-        v->px_w = fw, v->px_h = fh;
-    }
-    if (!v->px8)
-        return;
     pthread_mutex_lock(&sh->lock);
     int iw = sh->img_w, ih = sh->img_h;
-    /* Clamp and round as the PNG writer does: for v in [0, 1],
-     * (int)(v * 255 + 0.5) is lround(v * 255).  A preview is scaled up by
-     * nearest neighbour through a column map made once per size. */
     if (sh->img && (iw != v->map_iw || fw != v->map_fw)) {
         free(v->xmap);
         free(v->row8);
@@ -593,36 +591,56 @@ static void blit(viewer *v, int fw, int fh)
         }
         last = row, last_y = py;
     }
-    double ms = sh->img_ms;
-    int scale = sh->img_scale, passes = sh->img_passes, max_passes = sh->max_passes;
+    const shown f = { sh->img_ms, sh->img_scale, sh->img_passes, sh->max_passes };
     sh->shown_gen = sh->img_gen;
     pthread_cond_signal(&sh->wake); /* the render thread may wait for this to refine */
     pthread_mutex_unlock(&sh->lock);
-    if (v->overlay || v->help) {
-        char line[200];
-        char pass[32] = "";
-        if (passes > 1 || (scale == 1 && max_passes > 1))
-            snprintf(pass, sizeof pass, "  PASS %d/%d", passes, max_passes > passes ? max_passes : passes);
-        char path[16];
-        snprintf(path, sizeof path, "%s", nb_light_path_name(v->light));
-        for (char *c = path; *c; c++) /* the overlay's font is capitals */
-            *c = (char)toupper((unsigned char)*c);
-        snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  LIGHT %s  %s  "
-                 "%d THREADS%s%s", ms, v->fps, v->mode, v->steps, v->lsteps, path,
-                 nb_renderer_kernel_name(v->r),
-                 nb_renderer_threads(v->r), scale > 1 ? scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "",
-                 pass);
-        nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 1);
-        if (v->help) {
-            static const char *const lines[] = {
-                "UP/DOWN ZOOM   A/D YAW   W/S PITCH   DRAG ORBIT   WHEEL ZOOM",
-                "1-7 STAGE   [ ] HALVE/DOUBLE N   , . HALVE/DOUBLE M   L LIGHT PATH",
-                "SPACE PAUSE LIGHT   P/E SAVE PNG/EXR   O OVERLAY   H HELP   ESC QUIT",
-            };
-            for (int i = 0; i < 3; i++)
-                nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2, 1);
-        }
+    return f;
+}
+
+/* The overlay's line (the frame's time, the stage, N, M, the light path,
+ * the kernel, threads, preview and passes) and the help's lines. */
+static void draw_overlay(viewer *v, int fw, int fh, const shown *f)
+{
+    char line[200];
+    char pass[32] = "";
+    if (f->passes > 1 || (f->scale == 1 && f->max_passes > 1))
+        snprintf(pass, sizeof pass, "  PASS %d/%d", f->passes,
+                 f->max_passes > f->passes ? f->max_passes : f->passes);
+    char path[16];
+    snprintf(path, sizeof path, "%s", nb_light_path_name(v->light));
+    for (char *c = path; *c; c++) /* the overlay's font is capitals */
+        *c = (char)toupper((unsigned char)*c);
+    snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  LIGHT %s  %s  "
+             "%d THREADS%s%s", f->ms, v->fps, v->mode, v->steps, v->lsteps, path,
+             nb_renderer_kernel_name(v->r), nb_renderer_threads(v->r),
+             f->scale > 1 ? f->scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "", pass);
+    nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 1);
+    if (!v->help)
+        return;
+    static const char *const lines[] = {
+        "UP/DOWN ZOOM   A/D YAW   W/S PITCH   DRAG ORBIT   WHEEL ZOOM",
+        "1-7 STAGE   [ ] HALVE/DOUBLE N   , . HALVE/DOUBLE M   L LIGHT PATH",
+        "SPACE PAUSE LIGHT   P/E SAVE PNG/EXR   O OVERLAY   H HELP   ESC QUIT",
+    };
+    for (int i = 0; i < 3; i++)
+        nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2, 1);
+}
+
+static void blit(viewer *v, int fw, int fh)
+{
+    if (fw < 1 || fh < 1)
+        return;
+    if (fw != v->px_w || fh != v->px_h) {
+        free(v->px8);
+        v->px8 = calloc((size_t)fw * fh, 4);
+        v->px_w = fw, v->px_h = fh;
     }
+    if (!v->px8)
+        return;
+    const shown f = convert_frame(v, fw, fh);
+    if (v->overlay || v->help)
+        draw_overlay(v, fw, fh, &f);
     /* rows are bottom first, as GL's origin is bottom-left: a plain blit */
     glViewport(0, 0, fw, fh);
     glRasterPos2f(-1, -1);
