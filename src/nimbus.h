@@ -1,7 +1,8 @@
 /* nimbus.h: the library's public interface.
  *
- * What an image means is defined by docs/spec.md (shared/), stage by stage; this
- * header is the way in for the command line, the viewer, the tests and perf/.
+ * What an image means is defined by docs/spec.md, stage by stage; this header
+ * is the way in for the command line (cli/, app/), the viewer, the tests,
+ * perf/ and mpi/.
  * Volumes are loaded once and are read-only afterwards; a renderer owns a
  * worker pool and renders one frame at a time.  Every function may be called
  * from any thread, but one renderer renders one frame at a time.

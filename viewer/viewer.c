@@ -171,7 +171,8 @@ static void *render_main(void *arg)
 
 /* ---- input ------------------------------------------------------------------ */
 
-/* The full frame on hand, through OpenImageIO: ext "png" or "exr". */
+/* The full frame on hand, through the library's image writer: ext "png" or
+ * "exr". */
 static void save_frame(viewer *v, const char *ext)
 {
     shared *sh = &v->sh;
