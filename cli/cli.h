@@ -13,7 +13,7 @@
 /* The scene values given on the command line, applied over the chosen
  * mode's defaults (pitch, yaw and fov in degrees). */
 typedef struct nb_cli_given {
-    unsigned set;        /* bit (option - the first scene option) */
+    unsigned set; /* bit (option - the first scene option) */
     nb_scene v;
     double light_time;
 } nb_cli_given;
@@ -39,8 +39,8 @@ typedef struct nb_cli_voice {
 void nb_cli_say(const nb_cli_voice *v, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 typedef struct nb_cli {
-    nb_cli_voice voice;  /* nb_cli_parse's                      */
-    nb_scene scene;      /* frame 0; volume not yet loaded      */
+    nb_cli_voice voice; /* nb_cli_parse's                      */
+    nb_scene scene;     /* frame 0; volume not yet loaded      */
     nb_cli_given given;
     nb_cli_range ranges[NB_CLI_RANGES_MAX];
     int nranges, frames; /* frames >= 1; > 1 with ranges         */
@@ -50,10 +50,10 @@ typedef struct nb_cli {
                             for --volume (loaded into scene.ao_volume)     */
     const char *kernel;  /* NULL: the default                   */
     const char *output;
-    const char *trace;     /* NULL: no trace */
-    const char *cost_map;  /* NULL: no cost map */
+    const char *trace;    /* NULL: no trace */
+    const char *cost_map; /* NULL: no cost map */
     int threads, tile, quiet, timings;
-    double max_seconds; /* --max-seconds: 0 no limit */
+    double max_seconds;     /* --max-seconds: 0 no limit */
     nb_volume_request open; /* --grid, --density-scale, --downsample, --max-memory */
 } nb_cli;
 
@@ -87,15 +87,16 @@ int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_
 /* The options of opening a volume, for a getopt_long table: the four
  * entries, their values first .. first + 3 in this order. */
 enum { NB_CLI_GRID, NB_CLI_DENSITY_SCALE, NB_CLI_DOWNSAMPLE, NB_CLI_MAX_MEMORY };
-#define NB_CLI_VOLUME_OPTIONS(first)                                                   \
-    { "grid", required_argument, 0, (first) + NB_CLI_GRID },                         \
-    { "density-scale", required_argument, 0, (first) + NB_CLI_DENSITY_SCALE },       \
-    { "downsample", required_argument, 0, (first) + NB_CLI_DOWNSAMPLE },             \
-    { "max-memory", required_argument, 0, (first) + NB_CLI_MAX_MEMORY }
+#define NB_CLI_VOLUME_OPTIONS(first)                                                               \
+    { "grid", required_argument, 0, (first) + NB_CLI_GRID },                                       \
+        { "density-scale", required_argument, 0, (first) + NB_CLI_DENSITY_SCALE },                 \
+        { "downsample", required_argument, 0, (first) + NB_CLI_DOWNSAMPLE },                       \
+    {                                                                                              \
+        "max-memory", required_argument, 0, (first) + NB_CLI_MAX_MEMORY                            \
+    }
 /* Option `which` (NB_CLI_GRID ...) of those into rq: render's and convert's
  * and info's one parser of them.  0, or 2 after a one-line message. */
-int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg,
-                         nb_volume_request *rq);
+int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_volume_request *rq);
 /* Loads --ambient-occlusion's volume, if it names one, into *out and
  * c->scene.ao_volume; prints the error and returns 1 on failure. */
 int nb_cli_load_ao(nb_cli *c, nb_volume **out);
@@ -113,12 +114,12 @@ int nb_cli_render(int argc, char **argv);
  * a process that failed stops the others cleanly. */
 typedef struct nb_cli_share {
     int rank, ranks;
-    const char *program;   /* who speaks in messages, e.g. "nimbus-mpi rank 1" */
+    const char *program; /* who speaks in messages, e.g. "nimbus-mpi rank 1" */
     nb_status (*render_still)(void *user, nb_renderer *r, const nb_scene *s, float *rgba,
                               nb_render_extras *ex, nb_err *err);
     int (*agree)(void *user, int rc);
-    const int *tile_rank;  /* set by render_still on rank 0: each tile's rank
-                              (--trace's process tracks), or NULL           */
+    const int *tile_rank; /* set by render_still on rank 0: each tile's rank
+                             (--trace's process tracks), or NULL           */
     void *user;
 } nb_cli_share;
 

@@ -21,7 +21,7 @@
 #include "cli.h"
 #include "report.h"
 
-#define DEG (NB_PI / 180.0)
+#define DEG         (NB_PI / 180.0)
 #define IMAGE_TYPES ".png, .exr, .tif, .hdr, .jpg, ..."
 
 static const char usage[] =
@@ -141,40 +141,46 @@ static int bad_kernel(const nb_cli_voice *v, const char *arg)
     return bad(v, "--kernel", arg, list);
 }
 
-static int parse_int(const nb_cli_voice *v, const char *opt, const char *s, long lo, long hi, int *out)
+/* A number of option opt in [lo, hi]: a whole one (strtol) or a finite
+ * real (strtod). */
+static int parse_in(const nb_cli_voice *v, const char *opt, const char *s, double lo, double hi,
+                    int whole, double *out)
 {
     char *end;
     errno = 0;
-    long x = strtol(s, &end, 10);
-    if (!*s || *end || errno == ERANGE) {
-        return bad(v, opt, s, "a whole number");
-    }
-    if (x < lo || x > hi) {
-        nb_cli_say(v, "%s: %s is out of range (%ld..%ld)\n", opt, s, lo, hi);
-        return 2;
-    }
-    *out = (int)x;
-    return 0;
-}
-
-static int parse_real(const nb_cli_voice *v, const char *opt, const char *s, double lo, double hi, double *out)
-{
-    char *end;
-    errno = 0;
-    double x = strtod(s, &end);
+    const double x = whole ? (double)strtol(s, &end, 10) : strtod(s, &end);
     if (!*s || *end || !isfinite(x) || errno == ERANGE)
-        return bad(v, opt, s, "a finite number");
+        return bad(v, opt, s, whole ? "a whole number" : "a finite number");
     if (x < lo || x > hi) {
-        nb_cli_say(v, "%s: %s is out of range (%g..%g)\n", opt, s, lo, hi);
+        if (whole)
+            nb_cli_say(v, "%s: %s is out of range (%ld..%ld)\n", opt, s, (long)lo, (long)hi);
+        else
+            nb_cli_say(v, "%s: %s is out of range (%g..%g)\n", opt, s, lo, hi);
         return 2;
     }
     *out = x;
     return 0;
 }
 
+static int parse_int(const nb_cli_voice *v, const char *opt, const char *s, long lo, long hi,
+                     int *out)
+{
+    double x;
+    const int rc = parse_in(v, opt, s, (double)lo, (double)hi, 1, &x);
+    if (!rc)
+        *out = (int)x;
+    return rc;
+}
+
+static int parse_real(const nb_cli_voice *v, const char *opt, const char *s, double lo, double hi,
+                      double *out)
+{
+    return parse_in(v, opt, s, lo, hi, 0, out);
+}
+
 /* One value (copied to all three) or exactly three separated by commas. */
-static int parse_rgb(const nb_cli_voice *v, const char *opt, const char *s, double lo, double hi, double out[3],
-                     int allow_one)
+static int parse_rgb(const nb_cli_voice *v, const char *opt, const char *s, double lo, double hi,
+                     double out[3], int allow_one)
 {
     char buf[256];
     if (strlen(s) >= sizeof buf)
@@ -202,13 +208,16 @@ static int parse_rgb(const nb_cli_voice *v, const char *opt, const char *s, doub
 }
 
 enum {
+    /* clang-format off */
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
     O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO, O_MAXS, O_GRID, O_DSCALE,
     O_DOWN, O_MAXMEM
+    /* clang-format on */
 };
 _Static_assert(O_AO - O_MODE < 32, "an option's bit in nb_cli_given.set");
-_Static_assert(O_MAXMEM - O_GRID == NB_CLI_MAX_MEMORY, "the volume options in nb_cli_volume_option's order");
+_Static_assert(O_MAXMEM - O_GRID == NB_CLI_MAX_MEMORY,
+               "the volume options in nb_cli_volume_option's order");
 
 static const struct option options[] = {
     { "mode", required_argument, 0, O_MODE },
@@ -344,7 +353,7 @@ static int parse_range(const struct numeric *n, const char *arg, nb_cli *c)
             c->ranges[i] = c->ranges[--c->nranges];
     if (c->nranges && count != c->frames) {
         nb_cli_say(&c->voice, "%s: %d frames, but another range has %d\n", n->name, count,
-                c->frames);
+                   c->frames);
         return 2;
     }
     if (c->nranges == NB_CLI_RANGES_MAX)
@@ -369,9 +378,11 @@ static int parse_scene_number(const struct numeric *n, const char *arg, nb_cli *
         if (parse_rgb(&c->voice, n->name, arg, n->lo, n->hi, rgb, 1))
             return 2;
         set_number(g, n->opt, rgb[0]);
-        double *dst = n->opt == O_ABS ? g->v.absorption : n->opt == O_SCAT ? g->v.scattering
-                    : n->opt == O_LCOL ? g->v.light_color : n->opt == O_AMB ? g->v.ambient
-                    : g->v.background;
+        double *dst = n->opt == O_ABS    ? g->v.absorption
+                      : n->opt == O_SCAT ? g->v.scattering
+                      : n->opt == O_LCOL ? g->v.light_color
+                      : n->opt == O_AMB  ? g->v.ambient
+                                         : g->v.background;
         memcpy(dst, rgb, sizeof rgb);
         return 0;
     }
@@ -428,13 +439,13 @@ static int parse_one(int o, const char *arg, nb_cli *c)
         g->v.ambient_occlusion = !strcmp(arg, "compute") ? NB_AO_COMPUTE : NB_AO_GRID;
         return 0;
     case O_LDIR:
-        if (parse_rgb(&c->voice, "--light-dir", arg, -NB_VALUE_MAX, NB_VALUE_MAX, g->v.light_dir, 0))
+        if (parse_rgb(&c->voice, "--light-dir", arg, -NB_VALUE_MAX, NB_VALUE_MAX, g->v.light_dir,
+                      0))
             return 2;
         if (g->v.light_dir[0] == 0 && g->v.light_dir[1] == 0 && g->v.light_dir[2] == 0)
             return bad(&c->voice, "--light-dir", arg, "a non-zero direction");
         return 0;
-    case O_VOL:
-        return text(&c->voice, "--volume", arg, "a volume name or file", &c->volume);
+    case O_VOL: return text(&c->voice, "--volume", arg, "a volume name or file", &c->volume);
     case O_KERNEL:
         for (const char *const *k = nb_kernel_names(); *k; k++)
             if (!strcmp(arg, *k)) {
@@ -445,8 +456,7 @@ static int parse_one(int o, const char *arg, nb_cli *c)
     case O_THREADS: return parse_int(&c->voice, "--threads", arg, 0, NB_THREADS_MAX, &c->threads);
     case O_TILE: return parse_int(&c->voice, "--tile", arg, 1, NB_TILE_MAX, &c->tile);
     case 'o': return image_path(&c->voice, "--output", arg, &c->output);
-    case O_TRACE:
-        return text(&c->voice, "--trace", arg, "a file name", &c->trace);
+    case O_TRACE: return text(&c->voice, "--trace", arg, "a file name", &c->trace);
     case O_COST: return image_path(&c->voice, "--cost-map", arg, &c->cost_map);
     case O_TIMINGS: c->timings = 1; return 0;
     case O_MAXS: return parse_real(&c->voice, "--max-seconds", arg, 0, 1e9, &c->max_seconds);
@@ -462,8 +472,7 @@ static int parse_one(int o, const char *arg, nb_cli *c)
 int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_volume_request *rq)
 {
     switch (which) {
-    case NB_CLI_GRID:
-        return text(v, "--grid", arg, "a grid's name", &rq->grid);
+    case NB_CLI_GRID: return text(v, "--grid", arg, "a grid's name", &rq->grid);
     case NB_CLI_DENSITY_SCALE:
         return parse_real(v, "--density-scale", arg, 1e-30, 1e30, &rq->density_scale);
     case NB_CLI_DOWNSAMPLE: return parse_int(v, "--downsample", arg, 1, 64, &rq->downsample);
@@ -479,6 +488,7 @@ static void apply_given(const nb_cli *c, const nb_cli_given *gp, nb_scene *s)
 {
     const nb_cli_given g = *gp;
     nb_scene_defaults(s, SET(&g, O_MODE) ? g.v.mode : 5);
+    /* clang-format off */
     if (SET(&g, O_STEPS)) s->steps = g.v.steps;
     if (SET(&g, O_LSTEPS)) s->light_steps = g.v.light_steps;
     if (SET(&g, O_ABS)) memcpy(s->absorption, g.v.absorption, sizeof s->absorption);
@@ -500,6 +510,7 @@ static void apply_given(const nb_cli *c, const nb_cli_given *gp, nb_scene *s)
     if (SET(&g, O_LIGHT)) s->light = g.v.light;
     if (SET(&g, O_MINT)) s->min_transmittance = g.v.min_transmittance;
     if (SET(&g, O_AO)) s->ambient_occlusion = g.v.ambient_occlusion;
+    /* clang-format on */
     s->volume = c->scene.volume;
     s->ao_volume = c->scene.ao_volume;
 }
@@ -569,8 +580,10 @@ int nb_cli_split(int argc, char **argv, const char *program, const struct option
     if (rc == -1) /* render's --help cannot come here: the programs take --help */
         rc = 2;
     if (rc == 0 && c->frames > 1) {
-        fprintf(stderr, "%s: ranges START:STOP:COUNT are for nimbus render; give lists of "
-                "the program's own options instead\n", program);
+        fprintf(stderr,
+                "%s: ranges START:STOP:COUNT are for nimbus render; give lists of "
+                "the program's own options instead\n",
+                program);
         rc = 2;
     }
     if (rc) {
@@ -611,8 +624,10 @@ static int check_frames(nb_cli *c)
     if (c->frames < 1)
         c->frames = 1;
     if (c->frames > 1 && !frame_pattern_ok(c->output)) {
-        nb_cli_say(&c->voice, "-o %s: a sequence of %d frames needs a file name with one %%d "
-                "for the frame number (e.g. frame_%%04d.png)\n", c->output, c->frames);
+        nb_cli_say(&c->voice,
+                   "-o %s: a sequence of %d frames needs a file name with one %%d "
+                   "for the frame number (e.g. frame_%%04d.png)\n",
+                   c->output, c->frames);
         return 2;
     }
     if (c->frames > 1 && (c->trace || c->cost_map)) {
@@ -633,8 +648,8 @@ static int check_frames(nb_cli *c)
                 nb_cli_say(&c->voice, "%s\n", err.msg);
             return 2;
         }
-        c->max_pixels = (size_t)s.width * s.height > c->max_pixels ? (size_t)s.width * s.height
-                                                                    : c->max_pixels;
+        c->max_pixels =
+            (size_t)s.width * s.height > c->max_pixels ? (size_t)s.width * s.height : c->max_pixels;
     }
     return 0;
 }
@@ -655,7 +670,8 @@ int nb_cli_parse(int argc, char **argv, const nb_cli_voice *voice, nb_cli *c)
             return -1;
         }
         if (o == '?') {
-            nb_cli_say(&c->voice, "unknown option '%s' (see %s)\n", argv[optind - 1], c->voice.help);
+            nb_cli_say(&c->voice, "unknown option '%s' (see %s)\n", argv[optind - 1],
+                       c->voice.help);
             return 2;
         }
         if (o == ':') {
@@ -745,8 +761,8 @@ int nb_cli_size_list(const char *s, int (*out)[2], int max)
             return -1;
         const char *hs = end + 1;
         h = strtol(hs, &end, 10);
-        if (end == hs || (*end && *end != ',') || n == max || w < 1 || h < 1 ||
-            w > NB_SIZE_MAX || h > NB_SIZE_MAX)
+        if (end == hs || (*end && *end != ',') || n == max || w < 1 || h < 1 || w > NB_SIZE_MAX ||
+            h > NB_SIZE_MAX)
             return -1;
         out[n][0] = (int)w, out[n][1] = (int)h;
         n++;
@@ -787,8 +803,8 @@ int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_
         snprintf(path, sizeof path, "%s/%s.nhdr", NB_VOLUMES_DIR, spec);
         s = nb_volume_open_ex(path, rq, out, &err);
         if (s == NB_ERR_IO)
-            snprintf(err.msg, sizeof err.msg, "no volume '%s': not a file, and no %s/%s.nhdr",
-                     spec, NB_VOLUMES_DIR, spec);
+            snprintf(err.msg, sizeof err.msg, "no volume '%s': not a file, and no %s/%s.nhdr", spec,
+                     NB_VOLUMES_DIR, spec);
     }
     if (s != NB_OK) {
         nb_cli_say(v, "%s\n", err.msg);
@@ -806,4 +822,3 @@ int nb_cli_load_ao(nb_cli *c, nb_volume **out)
     c->scene.ao_volume = *out;
     return rc;
 }
-

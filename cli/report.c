@@ -13,8 +13,8 @@
 
 #include "report.h"
 
-int nb_report_trace(nb_output *o, const nb_tile_event *ev, const int *proc, int n,
-                    int workers, const char *title, nb_err *err)
+int nb_report_trace(nb_output *o, const nb_tile_event *ev, const int *proc, int n, int workers,
+                    const char *title, nb_err *err)
 {
     FILE *f = nb_output_stream(o, err);
     if (!f)
@@ -22,22 +22,29 @@ int nb_report_trace(nb_output *o, const nb_tile_event *ev, const int *proc, int 
     int procs = 1;
     for (int i = 0; proc && i < n; i++)
         procs = proc[i] >= procs ? proc[i] + 1 : procs;
-    fprintf(f, "{\"displayTimeUnit\": \"ms\", \"otherData\": {\"frame\": \"%s\"},\n"
-               "\"traceEvents\": [\n", title);
+    fprintf(f,
+            "{\"displayTimeUnit\": \"ms\", \"otherData\": {\"frame\": \"%s\"},\n"
+            "\"traceEvents\": [\n",
+            title);
     for (int p = 0; p < procs; p++) {
         char name[32] = "nimbus frame";
         if (proc)
             snprintf(name, sizeof name, "rank %d", p);
-        fprintf(f, "%s{\"name\": \"process_name\", \"ph\": \"M\", \"pid\": %d, \"tid\": 0, "
-                   "\"args\": {\"name\": \"%s\"}}", p ? ",\n" : "", p + 1, name);
+        fprintf(f,
+                "%s{\"name\": \"process_name\", \"ph\": \"M\", \"pid\": %d, \"tid\": 0, "
+                "\"args\": {\"name\": \"%s\"}}",
+                p ? ",\n" : "", p + 1, name);
         for (int w = 0; w < workers; w++)
-            fprintf(f, ",\n{\"name\": \"thread_name\", \"ph\": \"M\", \"pid\": %d, "
-                       "\"tid\": %d, \"args\": {\"name\": \"nb-worker-%d\"}}", p + 1, w, w);
+            fprintf(f,
+                    ",\n{\"name\": \"thread_name\", \"ph\": \"M\", \"pid\": %d, "
+                    "\"tid\": %d, \"args\": {\"name\": \"nb-worker-%d\"}}",
+                    p + 1, w, w);
     }
     for (int i = 0; i < n; i++)
-        fprintf(f, ",\n{\"name\": \"tile %d\", \"cat\": \"tile\", \"ph\": \"X\", \"pid\": %d, "
-                   "\"tid\": %d, \"ts\": %.3f, \"dur\": %.3f, "
-                   "\"args\": {\"x\": %d, \"y\": %d, \"w\": %d, \"h\": %d}}",
+        fprintf(f,
+                ",\n{\"name\": \"tile %d\", \"cat\": \"tile\", \"ph\": \"X\", \"pid\": %d, "
+                "\"tid\": %d, \"ts\": %.3f, \"dur\": %.3f, "
+                "\"args\": {\"x\": %d, \"y\": %d, \"w\": %d, \"h\": %d}}",
                 ev[i].tile, (proc ? proc[i] : 0) + 1, ev[i].worker, ev[i].start_us,
                 ev[i].end_us - ev[i].start_us, ev[i].x, ev[i].y, ev[i].w, ev[i].h);
     fprintf(f, "\n]}\n");
@@ -47,8 +54,10 @@ int nb_report_trace(nb_output *o, const nb_tile_event *ev, const int *proc, int 
 /* A perceptual ramp (after matplotlib's "inferno"), 0..1. */
 static void ramp(double t, float rgb[3])
 {
-    static const float k[5][3] = { { 0.001f, 0.000f, 0.014f }, { 0.258f, 0.039f, 0.406f },
-                                   { 0.578f, 0.148f, 0.404f }, { 0.865f, 0.317f, 0.226f },
+    static const float k[5][3] = { { 0.001f, 0.000f, 0.014f },
+                                   { 0.258f, 0.039f, 0.406f },
+                                   { 0.578f, 0.148f, 0.404f },
+                                   { 0.865f, 0.317f, 0.226f },
                                    { 0.988f, 0.998f, 0.645f } };
     t = t < 0 || isnan(t) ? 0 : t > 1 ? 1 : t;
     int i = t >= 1 ? 3 : (int)(t * 4);
@@ -66,16 +75,16 @@ static const char *glyph(char ch)
         "111101101101111", "010110010010111", "111001111100111", "111001111001111",
         "101101111001001", "111100111001111", "111100111101111", "111001001001001",
         "111101111101111", "111101111001111", "000000000000010", "000000111000000",
-        "000010111010000", "111100111100111",
-        "010101111101101", "110101110101110", "011100100100011", "110101101101110",
-        "111100110100111", "111100110100100", "011100101101011", "101101111101101",
-        "111010010010111", "001001001101010", "101101110101101", "100100100100111",
-        "101111101101101", "111101101101101", "010101101101010", "110101110100100",
-        "010101101110011", "110101110101101", "011100010001110", "111010010010010",
-        "101101101101111", "101101101101010", "101101101111101", "101101010101101",
-        "101101010010010", "111001010100111", "000000000000000", "001001010100100",
-        "000010000010000", "000111000111000", "010100100100010", "010001001001010",
-        "101001010100101", "000000000010100", "110100100100110", "011001001001011",
+        "000010111010000", "111100111100111", "010101111101101", "110101110101110",
+        "011100100100011", "110101101101110", "111100110100111", "111100110100100",
+        "011100101101011", "101101111101101", "111010010010111", "001001001101010",
+        "101101110101101", "100100100100111", "101111101101101", "111101101101101",
+        "010101101101010", "110101110100100", "010101101110011", "110101110101101",
+        "011100010001110", "111010010010010", "101101101101111", "101101101101010",
+        "101101101111101", "101101010101101", "101101010010010", "111001010100111",
+        "000000000000000", "001001010100100", "000010000010000", "000111000111000",
+        "010100100100010", "010001001001010", "101001010100101", "000000000010100",
+        "110100100100110", "011001001001011"
     };
     if (ch >= 'a' && ch <= 'z')
         ch = (char)(ch - 'a' + 'A');
@@ -98,8 +107,8 @@ static void paint(const char *s, int x, int y, int scale, void (*put)(void *, in
 }
 
 typedef struct canvas {
-    float *f;      /* float RGBA, top row first, or */
-    uint8_t *b;    /* 8-bit RGBA, bottom row first if bottom_up */
+    float *f;   /* float RGBA, top row first, or */
+    uint8_t *b; /* 8-bit RGBA, bottom row first if bottom_up */
     int w, h, bottom_up;
 } canvas;
 
@@ -188,8 +197,8 @@ void nb_progress_update(void *user, double done, double total)
         int filled = (int)(30 * share);
         double left = share > 0 ? (t - p->start) * (1 - share) / share : 0;
         fprintf(stderr, "\r%s [%.*s%*s] %3d%%  %.1f s, about %.0f s left  ", p->what, filled,
-                "==============================", 30 - filled, "", (int)(100 * share),
-                t - p->start, left);
+                "==============================", 30 - filled, "", (int)(100 * share), t - p->start,
+                left);
         p->last = t;
         p->shown = 1;
     }

@@ -13,8 +13,8 @@
  * ranks, or NULL: all one process) puts each event on its process's
  * track: one process track per number, named "rank P", each with
  * `workers` worker tracks.  0, or -1 with err. */
-int nb_report_trace(nb_output *o, const nb_tile_event *ev, const int *proc, int n,
-                    int workers, const char *title, nb_err *err);
+int nb_report_trace(nb_output *o, const nb_tile_event *ev, const int *proc, int n, int workers,
+                    const char *title, nb_err *err);
 
 /* v (w * h values, row 0 at the top) as an image into o (not committed): a
  * perceptual colour ramp from 0 to vmax, with the scale and its labels at

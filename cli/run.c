@@ -40,8 +40,10 @@ static int check_outputs(const nb_cli *c)
     for (int i = 0; i < 3; i++)
         for (int j = i + 1; j < 3; j++)
             if (file[i] && file[j] && nb_output_same(file[i], file[j])) {
-                nb_cli_say(&c->voice, "%s %s and %s %s are one file: each output needs its "
-                        "own\n", name[i], file[i], name[j], file[j]);
+                nb_cli_say(&c->voice,
+                           "%s %s and %s %s are one file: each output needs its "
+                           "own\n",
+                           name[i], file[i], name[j], file[j]);
                 return 2;
             }
     return 0;
@@ -64,8 +66,7 @@ static int write_single(const nb_cli *c, nb_renderer *r, const float *rgba,
                  s->height, s->steps, s->light_steps, nb_renderer_kernel_name(r));
         int nw = nb_renderer_threads(r);
         if (sh)
-            snprintf(title + strlen(title), sizeof title - strlen(title), ", %d ranks",
-                     sh->ranks);
+            snprintf(title + strlen(title), sizeof title - strlen(title), ", %d ranks", sh->ranks);
         st = nb_output_begin(c->trace, &out[1], &err);
         if (st == NB_OK && nb_report_trace(out[1], ex->trace, sh ? sh->tile_rank : NULL, ntiles,
                                            nw > 0 ? nw : 1, title, &err) != 0)
@@ -141,16 +142,17 @@ static int check_work(const nb_cli *c, const nb_renderer *r, int ranks, float **
     char d[32];
     duration(secs, d, sizeof d);
     if (c->max_seconds > 0 && secs > c->max_seconds) {
-        nb_cli_say(&c->voice, "this render is estimated at about %s (%.3g G samples), over --max-seconds %g: "
-            "lower --steps, --light-steps, --spp or the size\n", d, e.samples * c->frames / 1e9,
-            c->max_seconds);
+        nb_cli_say(&c->voice,
+                   "this render is estimated at about %s (%.3g G samples), over --max-seconds %g: "
+                   "lower --steps, --light-steps, --spp or the size\n",
+                   d, e.samples * c->frames / 1e9, c->max_seconds);
         free(cost);
         return 1;
     }
     if (secs > 60 && !c->quiet)
         nb_cli_say(&c->voice, "this render is estimated at about %s (%.3g G samples)%s\n", d,
-            e.samples * c->frames / 1e9,
-            c->max_seconds > 0 ? "" : "; --max-seconds S bounds it");
+                   e.samples * c->frames / 1e9,
+                   c->max_seconds > 0 ? "" : "; --max-seconds S bounds it");
     *tile_cost = cost;
     return 0;
 }
@@ -220,10 +222,12 @@ typedef struct timings {
 static void print_timings(const timings *t, const nb_renderer *r, int frames)
 {
     double total = nb_clock_ms() - t->start;
-    fprintf(stderr, "timings: volume %.1f ms, renderer %.1f ms (Embree device, %d threads), "
+    fprintf(stderr,
+            "timings: volume %.1f ms, renderer %.1f ms (Embree device, %d threads), "
             "%d frame%s %.1f ms, image%s %.1f ms, the rest %.1f ms; %.1f ms in all after the "
-            "program's start-up\n", t->volume, t->renderer, nb_renderer_threads(r), frames,
-            frames > 1 ? "s" : "", t->frames, frames > 1 ? "s" : "", t->images,
+            "program's start-up\n",
+            t->volume, t->renderer, nb_renderer_threads(r), frames, frames > 1 ? "s" : "",
+            t->frames, frames > 1 ? "s" : "", t->images,
             total - t->volume - t->renderer - t->frames - t->images, total);
 }
 
@@ -253,15 +257,15 @@ static void print_summary(const nb_cli *c, const nb_renderer *r, double *ms, int
     if (ranks > 1)
         snprintf(who, sizeof who, " x %d ranks", ranks);
     printf("%d frames  kernel %s  threads %d%s  %.2f s: %.1f frames/s (frame median %.1f ms, "
-           "images included)  -> %s\n", c->frames, nb_renderer_kernel_name(r),
-           nb_renderer_threads(r), who, secs, c->frames / secs, mine ? ms[mine / 2] : 0,
-           c->output);
+           "images included)  -> %s\n",
+           c->frames, nb_renderer_kernel_name(r), nb_renderer_threads(r), who, secs,
+           c->frames / secs, mine ? ms[mine / 2] : 0, c->output);
 }
 
 /* Every frame of c (of a shared run: this rank's share) rendered and
  * written; the summary line after the others are done too. */
-static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex,
-                         int ntiles, timings *t, nb_cli_share *sh)
+static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex, int ntiles,
+                         timings *t, nb_cli_share *sh)
 {
     nb_err err;
     const int rank = sh ? sh->rank : 0, ranks = sh ? sh->ranks : 1;
@@ -291,8 +295,8 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
             if (bar.shown)
                 fputc('\n', stderr), bar.shown = 0;
             if (rank == 0 || c->frames > 1) /* a still's ranks stop together */
-                nb_cli_say(&c->voice, "stopped after %g s (--max-seconds): nothing written%s\n", c->max_seconds,
-                    c->frames > 1 ? " for this frame and the rest" : "");
+                nb_cli_say(&c->voice, "stopped after %g s (--max-seconds): nothing written%s\n",
+                           c->max_seconds, c->frames > 1 ? " for this frame and the rest" : "");
             rc = 1;
             break;
         }
@@ -326,16 +330,14 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
     return rc;
 }
 
-int nb_cli_render(int argc, char **argv)
-{
-    return nb_cli_render_with(argc, argv, NULL);
-}
+int nb_cli_render(int argc, char **argv) { return nb_cli_render_with(argc, argv, NULL); }
 
 int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
 {
     timings t = { .start = nb_clock_ms() };
     nb_cli c;
-    nb_cli_voice voice = { .prog = sh ? sh->program : "nimbus", .help = "nimbus render --help",
+    nb_cli_voice voice = { .prog = sh ? sh->program : "nimbus",
+                           .help = "nimbus render --help",
                            .mute = sh && sh->rank > 0 }; /* every rank finds the same faults */
     int rc = nb_cli_parse(argc, argv, &voice, &c);
     if (rc)
@@ -374,8 +376,7 @@ int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
     if (!(rgba = malloc(c.max_pixels * 4 * sizeof *rgba)) ||
         (c.trace && !(ex.trace = malloc((size_t)ntiles * sizeof *ex.trace))) ||
         (c.cost_map && !(ex.cost = malloc(c.max_pixels * sizeof *ex.cost)))) {
-        nb_cli_say(&c.voice, "out of memory for a %d x %d image\n", c.scene.width,
-                c.scene.height);
+        nb_cli_say(&c.voice, "out of memory for a %d x %d image\n", c.scene.width, c.scene.height);
         goto agree;
     }
     c.voice.mute = sh && sh->rank > 0; /* every rank finds the same estimate */

@@ -23,24 +23,15 @@ static int cpu_has(const char *what)
  * NULL-ended.  Constant: the names the command line takes come from it. */
 static const nb_kernel *const built[] = {
 #if NB_HAVE_X86
-    &nb_kernel_avx512,
-    &nb_kernel_avx2,
+    &nb_kernel_avx512, &nb_kernel_avx2,
 #endif
-    &nb_kernel_w1,
-    &nb_kernel_reference,
-    NULL,
+    &nb_kernel_w1,     &nb_kernel_reference, NULL,
 };
 enum { NBUILT = sizeof built / sizeof built[0] - 1 };
 
-static int runs_here(const nb_kernel *k)
-{
-    return !k->isa || cpu_has(k->isa);
-}
+static int runs_here(const nb_kernel *k) { return !k->isa || cpu_has(k->isa); }
 
-const nb_kernel *const *nb_kernels_built(void)
-{
-    return built;
-}
+const nb_kernel *const *nb_kernels_built(void) { return built; }
 
 /* The CPU check runs once, whichever thread asks first. */
 static const nb_kernel *available[NBUILT + 1];

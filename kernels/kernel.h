@@ -17,19 +17,19 @@
  * The f-prefixed fields are the same in float, and the index helpers, for
  * the SIMD kernels (filled by nb_kscene_prepare). */
 typedef struct nb_klevel {
-    int n[3];               /* texels per axis, x fastest                    */
-    const uint8_t *u8;      /* exactly one of u8 and f is set; an 8-bit grid */
-    const float *f;         /* has 8 readable bytes past its end             */
-    const uint64_t *pack;   /* or NULL: for each lower corner (i, j, k) its
-                               2x2x2 texels in 8 bytes, byte b = corner
-                               (b & 1, b >> 1 & 1, b >> 2), steps clamped    */
-    double vscale;          /* 1/255 for 8-bit texels, 1 for float ones      */
-    double scale[3];        /* texel coordinate x = p * scale + offset; the  */
-    double offset[3];       /* texel-centre rule is in reference.c           */
+    int n[3];             /* texels per axis, x fastest                    */
+    const uint8_t *u8;    /* exactly one of u8 and f is set; an 8-bit grid */
+    const float *f;       /* has 8 readable bytes past its end             */
+    const uint64_t *pack; /* or NULL: for each lower corner (i, j, k) its
+                             2x2x2 texels in 8 bytes, byte b = corner
+                             (b & 1, b >> 1 & 1, b >> 2), steps clamped    */
+    double vscale;        /* 1/255 for 8-bit texels, 1 for float ones      */
+    double scale[3];      /* texel coordinate x = p * scale + offset; the  */
+    double offset[3];     /* texel-centre rule is in reference.c           */
     float fscale[3], foffset[3], fvscale;
-    float fnmax[3];         /* n - 1: the last texel centre                   */
-    int32_t imax[3];        /* the largest lower corner: max(n - 2, 0)        */
-    int32_t sx, sy, sz;     /* index steps to the upper corner (0 if n = 1)   */
+    float fnmax[3];     /* n - 1: the last texel centre                   */
+    int32_t imax[3];    /* the largest lower corner: max(n - 2, 0)        */
+    int32_t sx, sy, sz; /* index steps to the upper corner (0 if n = 1)   */
     /* Occupancy, for skipping empty space: bricks of B^3 lower corners
      * (B = 1 << oshift), brick (bx, by, bz) holding the corners bx B ..
      * bx B + B - 1 and so on; occ[bx + onb[0] (by + onb[1] bz)] is 0 when
@@ -37,9 +37,9 @@ typedef struct nb_klevel {
      * fetch is exactly 0 and need not be made.  NULL: never skip. */
     const uint8_t *occ;
     int32_t oshift, onb[3];
-    float fmargin[3];       /* derived: how far inside a brick's faces a jump
-                               over empty steps stops, in texels: more than
-                               the float error of a sample's coordinate     */
+    float fmargin[3]; /* derived: how far inside a brick's faces a jump
+                         over empty steps stops, in texels: more than
+                         the float error of a sample's coordinate     */
 } nb_klevel;
 
 enum { NB_MAX_LEVELS = 24 };
@@ -63,51 +63,51 @@ static inline int nb_kstage_ambient(int mode) { return mode >= 6; }  /* 6-7     
 /* The scene as the kernels see it: units as in nb_scene (nimbus.h).  The
  * f-prefixed and light_ fields are derived (nb_kscene_prepare). */
 typedef struct nb_kscene {
-    int mode;                         /* 1..7                                */
-    int chromatic;                    /* coefficients differ per channel     */
-    int physical;                     /* compositing: 0 course, 1 physical   */
-    int steps, light_steps;           /* N, M                                */
-    double bmin[3], bmax[3];          /* the volume's box                    */
+    int mode;                /* 1..7                                */
+    int chromatic;           /* coefficients differ per channel     */
+    int physical;            /* compositing: 0 course, 1 physical   */
+    int steps, light_steps;  /* N, M                                */
+    double bmin[3], bmax[3]; /* the volume's box                    */
     double sigma_a[3], sigma_s[3], sigma_t[3];
-    double light_dir[3];              /* unit, toward the light              */
+    double light_dir[3]; /* unit, toward the light              */
     double light_color[3], ambient[3], background[3];
-    double shadow_lod;                /* >= 0; 0 reads level 0               */
-    int step_integral;                /* stages 5-7: 0 weighs step i by
-                                         e^-tau_i, tau_i including the step's
-                                         own depth (docs/spec.md); 1 by the
-                                         step's integral of e^-tau, (e^-tau_{i-1}
-                                         - e^-tau_i) / sigma_t (passes: K > 1) */
-    double light_jensen;              /* passes: the gain J of the light
-                                         march's second-order correction
-                                         (march_simd.h light_depth), 0..1;
-                                         0 turns it off                      */
-    nb_klight light_path;             /* stages 5-7: where the light's optical
-                                         depth comes from                    */
-    nb_klevel light;                  /* float texels (f), for the volume and
-                                         deep paths; deep: scale 1, offset 0 */
-    double light_xf[3][4];            /* deep: texel coordinate k of world point
-                                         p: sum_a xf[k][a] p[a] + xf[k][3]   */
+    double shadow_lod;     /* >= 0; 0 reads level 0               */
+    int step_integral;     /* stages 5-7: 0 weighs step i by
+                              e^-tau_i, tau_i including the step's
+                              own depth (docs/spec.md); 1 by the
+                              step's integral of e^-tau, (e^-tau_{i-1}
+                              - e^-tau_i) / sigma_t (passes: K > 1) */
+    double light_jensen;   /* passes: the gain J of the light
+                              march's second-order correction
+                              (march_simd.h light_depth), 0..1;
+                              0 turns it off                      */
+    nb_klight light_path;  /* stages 5-7: where the light's optical
+                              depth comes from                    */
+    nb_klevel light;       /* float texels (f), for the volume and
+                              deep paths; deep: scale 1, offset 0 */
+    double light_xf[3][4]; /* deep: texel coordinate k of world point
+                              p: sum_a xf[k][a] p[a] + xf[k][3]   */
     float flight_xf[3][4];
-    int ao;                           /* stages 6-7: the ambient light times
-                                         ao_level's value at the view sample */
-    nb_klevel ao_level;               /* its own n and transform; u8 or f    */
-    double min_transmittance;         /* stages 4-7: a view ray stops once its
-                                         transmittance is below this on every
-                                         channel (0: never)                  */
+    int ao;                   /* stages 6-7: the ambient light times
+                                 ao_level's value at the view sample */
+    nb_klevel ao_level;       /* its own n and transform; u8 or f    */
+    double min_transmittance; /* stages 4-7: a view ray stops once its
+                                 transmittance is below this on every
+                                 channel (0: never)                  */
     int nlevels;
     nb_klevel level[NB_MAX_LEVELS];
     /* derived */
-    int lod_mode;                     /* 0 level 0; 1 level lod_k0; 2 blend  */
-    int lod_k0;                       /* ... of lod_k0 and lod_k0 + 1        */
-    float lod_w;                      /* weight of lod_k0 + 1                */
-    float flight[3];                  /* light direction                     */
-    float light_inv[3];               /* 1 / L per axis, 0 where L is 0      */
-    float light_face[3];              /* the box face each lit axis exits by */
+    int lod_mode;        /* 0 level 0; 1 level lod_k0; 2 blend  */
+    int lod_k0;          /* ... of lod_k0 and lod_k0 + 1        */
+    float lod_w;         /* weight of lod_k0 + 1                */
+    float flight[3];     /* light direction                     */
+    float light_inv[3];  /* 1 / L per axis, 0 where L is 0      */
+    float light_face[3]; /* the box face each lit axis exits by */
     float fsigma_a, fsigma_t[3], fsigma_s4pi[3];
-    float flight_jensen;              /* light_jensen / 8, or 0 where M is odd */
-    int stops;                        /* min_transmittance > 0, and then     */
-    double stop_tau;                  /* -ln(min_transmittance): the optical */
-    float fstop_tau;                  /* depth where a ray stops             */
+    float flight_jensen; /* light_jensen / 8, or 0 where M is odd */
+    int stops;           /* min_transmittance > 0, and then     */
+    double stop_tau;     /* -ln(min_transmittance): the optical */
+    float fstop_tau;     /* depth where a ray stops             */
     float flight_color[3], fambient[3], fbackground[3];
 } nb_kscene;
 
@@ -155,9 +155,9 @@ static inline int nb_kstats_cancelled(const nb_kstats *st)
 enum { NB_SPAN_MAX = 16 };
 _Static_assert(NB_SPAN_MAX % 16 == 0, "a span is whole vectors of every width");
 typedef struct nb_span {
-    int n;                            /* rays in this span, 1..NB_SPAN_MAX   */
+    int n; /* rays in this span, 1..NB_SPAN_MAX   */
     double o[3];
-    double d[NB_SPAN_MAX][3];         /* unit directions                     */
+    double d[NB_SPAN_MAX][3]; /* unit directions                     */
     double tmin[NB_SPAN_MAX], tmax[NB_SPAN_MAX];
     float view[NB_SPAN_MAX], light[NB_SPAN_MAX]; /* sample offsets in a step */
     uint8_t hit[NB_SPAN_MAX];
@@ -169,13 +169,13 @@ typedef struct nb_span {
  * the rays per packet. */
 typedef struct nb_kernel {
     const char *name;
-    const char *isa;    /* the CPU features it needs (dispatch.c's check):
-                           "avx2", "avx512", or NULL for any CPU           */
+    const char *isa; /* the CPU features it needs (dispatch.c's check):
+                        "avx2", "avx512", or NULL for any CPU           */
     int width;
-    int reads_pack;     /* 1: fetches 8-bit level 0 through nb_klevel.pack  */
-    int exact_rays;     /* 1: its rays' box intervals come from the double
-                           slab test (nb_slab_ref), never from float ray
-                           queries: the oracle's                          */
+    int reads_pack; /* 1: fetches 8-bit level 0 through nb_klevel.pack  */
+    int exact_rays; /* 1: its rays' box intervals come from the double
+                       slab test (nb_slab_ref), never from float ray
+                       queries: the oracle's                          */
     void (*span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st);
     void (*sample)(const nb_kscene *ks, float lod, int n, const float (*p)[3], float *out);
     /* The light's optical depth (units of sigma_t) at n points, marched as
@@ -205,15 +205,15 @@ const nb_kernel *nb_kernel_find(const char *name, const char **why);
  * out = final RGB (composited) and alpha, sampling the midpoints of the
  * steps (nb_ref_trace) or at offsets view and light within them (_at).
  * Tests call them directly. */
-void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
-                  double tmin, double tmax, int hit, double out[4]);
+void nb_ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
+                  double tmax, int hit, double out[4]);
 void nb_ref_trace_at(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
                      double tmax, int hit, double view, double light, double out[4]);
 
 /* The slab test and the texel-centre sampler, double instances (the
  * definitions every kernel mirrors; see reference.c). */
-int nb_slab_ref(const double o[3], const double d[3], const double bmin[3],
-                const double bmax[3], double *tmin, double *tmax);
+int nb_slab_ref(const double o[3], const double d[3], const double bmin[3], const double bmax[3],
+                double *tmin, double *tmax);
 double nb_sample_level_ref(const nb_klevel *lv, const double p[3]);
 double nb_sample_lod_ref(const nb_klevel *lv, int nlevels, double lod, const double p[3]);
 

@@ -2,5 +2,5 @@
  * -mavx2 -mfma; run only where the CPU has both (dispatch.c). */
 #include "simd_avx2.h"
 #define KERNEL_NAME "avx2"
-#define KERNEL_ISA "avx2"
+#define KERNEL_ISA  "avx2"
 #include "march_simd.h"

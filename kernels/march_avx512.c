@@ -4,5 +4,5 @@
  * neighbourhood pack. */
 #include "simd_avx512.h"
 #define KERNEL_NAME "avx512"
-#define KERNEL_ISA "avx512"
+#define KERNEL_ISA  "avx512"
 #include "march_simd.h"

@@ -30,7 +30,7 @@
 
 typedef struct packet {
     vf o[3], d[3], t0, t1;
-    vf view, light;       /* where in a step the lanes sample: nb_span */
+    vf view, light; /* where in a step the lanes sample: nb_span */
     vm active;
 } packet;
 
@@ -58,10 +58,7 @@ INLINE void ksum_add(ksum *k, vf x)
     k->s = t;
 }
 
-INLINE vf ksum_value(const ksum *k)
-{
-    return vf_add(k->s, k->c);
-}
+INLINE vf ksum_value(const ksum *k) { return vf_add(k->s, k->c); }
 
 /* ---- samples, and the empty space between them ---------------------------
  *
@@ -147,7 +144,7 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
         vf_fetch_pack(l->pack, idx, c);
     } else
 #endif
-    if (l->u8) {
+        if (l->u8) {
         /* x and x+1 are neighbouring bytes: one 16-bit load gives both.
          * Scalar loads packed into vectors: as fast as hardware gathers or
          * faster here (docs/measurements.md, and measured again for this
@@ -222,11 +219,11 @@ INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
 }
 
 typedef struct stepping {
-    vf inv[3];      /* steps per texel along each axis, lane by lane          */
-    int jumps;      /* 0: steps are too long for a jump within a brick to pay */
-    int stays;      /* 1: after a check that finds density, find `sure`      */
-    int sure;       /* steps ahead that fetch without a check: every lane stays
-                       in the bricks of the last check, which had density     */
+    vf inv[3]; /* steps per texel along each axis, lane by lane          */
+    int jumps; /* 0: steps are too long for a jump within a brick to pay */
+    int stays; /* 1: after a check that finds density, find `sure`      */
+    int sure;  /* steps ahead that fetch without a check: every lane stays
+                  in the bricks of the last check, which had density     */
 } stepping;
 
 /* The stepping on level l for directions d[a] (lane by lane) and step
@@ -243,8 +240,8 @@ INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask,
         longest = vf_max(longest, mag);
         st->inv[a] = vf_select(vm_gt(mag, zero), vf_div(vf_set1(1.0f), r), zero);
     }
-    st->jumps = l->occ && (vm_bits(vm_lt(longest, vf_set1(0.5f * (float)(1 << l->oshift)))) &
-                           mask) != 0;
+    st->jumps =
+        l->occ && (vm_bits(vm_lt(longest, vf_set1(0.5f * (float)(1 << l->oshift)))) & mask) != 0;
     st->stays = st->jumps && stays;
     st->sure = 0;
 }
@@ -257,8 +254,8 @@ INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask,
  * empty_steps), and the steps until then fetch unchecked (st->sure): the
  * answer could only change by a lane leaving the march, and a fetch where
  * a skip was possible reads exact zeros, the same image. */
-INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned mask,
-                       int left, unsigned *fetched, int *ahead, vi i[3], vf f[3])
+INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned mask, int left,
+                       unsigned *fetched, int *ahead, vi i[3], vf f[3])
 {
     vf raw[3];
     coords(l, p, raw, i, f);
@@ -284,13 +281,14 @@ INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned
  * passes' corrections below; NULL for a bake's midpoint rays, which need
  * none.  *jensen (passes only; else 0) is the second correction's term w:
  * channel c's light depth is depth + sigma_t[c] w. */
-INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset,
-                      unsigned mask, unsigned *fetched, const vf *rho, vf *jensen)
+INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset, unsigned mask,
+                      unsigned *fetched, const vf *rho, vf *jensen)
 {
     vf sL = vf_set1(INFINITY);
     for (int a = 0; a < 3; a++)
         if (ks->light_inv[a] != 0.0f)
-            sL = vf_min(sL, vf_mul(vf_sub(vf_set1(ks->light_face[a]), p[a]), vf_set1(ks->light_inv[a])));
+            sL = vf_min(
+                sL, vf_mul(vf_sub(vf_set1(ks->light_face[a]), p[a]), vf_set1(ks->light_inv[a])));
     sL = vf_max(sL, vf_set1(0.0f)); /* p just past a face: no light path inside */
     const int M = ks->light_steps;
     const vf ds = vf_div(sL, vf_set1((float)M));
@@ -370,17 +368,14 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         if (odds) {
             const vf even = vf_sub(total, odd);
             vf D = vf_mul(ds, vf_fma(vf_set1(2.0f), vf_sub(even, odd), vf_sub(fL, f0)));
-            *jensen = vf_min(vf_mul(vf_mul(D, D), vf_set1(ks->flight_jensen)),
-                             vf_set1(NB_TAU_STEP_MAX));
+            *jensen =
+                vf_min(vf_mul(vf_mul(D, D), vf_set1(ks->flight_jensen)), vf_set1(NB_TAU_STEP_MAX));
         }
     }
     return depth;
 }
 
-INLINE vf opacity(vf tau)
-{
-    return vf_sub(vf_set1(0.0f), vf_expm1(vf_sub(vf_set1(0.0f), tau)));
-}
+INLINE vf opacity(vf tau) { return vf_sub(vf_set1(0.0f), vf_expm1(vf_sub(vf_set1(0.0f), tau))); }
 
 INLINE void point_at(const packet *pk, vf t, vf p[3])
 {
@@ -403,20 +398,20 @@ INLINE void point_at(const packet *pk, vf t, vf p[3])
  * transmittance falls below min_transmittance (stop_lanes); skipping empty
  * space does not take lanes out, it moves them past zeros. */
 typedef struct march_state {
-    vm live;              /* lanes still marching                            */
-    vf dt;                /* view step length per lane, world units          */
-    stepping step;        /* level 0's texels per view step (march_sample)   */
-    unsigned mask;        /* live, as bits                                   */
-    int lanes;            /* active lanes, for the sample counts             */
-    int lit;              /* view steps whose light march ran                */
-    int steps_run;        /* view steps marched (fewer when every lane stopped) */
-    unsigned fetched_view;  /* fetches made (the others were skipped:   */
-    uint64_t fetched_light; /* empty bricks everywhere); M N can pass 2^32 */
+    vm live;                     /* lanes still marching                            */
+    vf dt;                       /* view step length per lane, world units          */
+    stepping step;               /* level 0's texels per view step (march_sample)   */
+    unsigned mask;               /* live, as bits                                   */
+    int lanes;                   /* active lanes, for the sample counts             */
+    int lit;                     /* view steps whose light march ran                */
+    int steps_run;               /* view steps marched (fewer when every lane stopped) */
+    unsigned fetched_view;       /* fetches made (the others were skipped:   */
+    uint64_t fetched_light;      /* empty bricks everywhere); M N can pass 2^32 */
     ksum tau[3], sun[3], sky[3]; /* per channel: optical depth, and the sums
                                     sun = sum e^-tauL e^-tau rho dt and
                                     sky = sum e^-tau rho dt                  */
-    vf lq0[3], lqd[3];    /* a deep map: its texel coordinates at the lane's
-                             o + t d are lq0 + t lqd                          */
+    vf lq0[3], lqd[3];           /* a deep map: its texel coordinates at the lane's
+                                    o + t d are lq0 + t lqd                          */
 } march_state;
 
 INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
@@ -435,9 +430,9 @@ INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
     if (ks->light_path == NB_KLIGHT_DEEP)
         for (int k = 0; k < 3; k++) {
             const float *xf = ks->flight_xf[k];
-            m->lq0[k] = vf_fma(pk->o[0], vf_set1(xf[0]),
-                               vf_fma(pk->o[1], vf_set1(xf[1]),
-                                      vf_fma(pk->o[2], vf_set1(xf[2]), vf_set1(xf[3]))));
+            m->lq0[k] = vf_fma(
+                pk->o[0], vf_set1(xf[0]),
+                vf_fma(pk->o[1], vf_set1(xf[1]), vf_fma(pk->o[2], vf_set1(xf[2]), vf_set1(xf[3]))));
             m->lqd[k] = vf_fma(pk->d[0], vf_set1(xf[0]),
                                vf_fma(pk->d[1], vf_set1(xf[1]), vf_mul(pk->d[2], vf_set1(xf[2]))));
         }
@@ -474,8 +469,7 @@ INLINE void midpoint(const nb_kscene *ks, const packet *pk, vf out[4])
 /* Stages 2 and 4: the optical depth in units of sigma_a (the chord, or N
  * midpoint samples in a two-level sum), composited over the background in
  * the practice's colour. */
-INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const int MODE,
-                   vf out[4])
+INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const int MODE, vf out[4])
 {
     const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
     vf sum;
@@ -492,8 +486,8 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const 
             int ahead;
             vi ic[3];
             vf fc[3];
-            vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &got, &ahead,
-                                  ic, fc);
+            vf rho =
+                march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &got, &ahead, ic, fc);
             m->fetched_view += got;
             if (got)
                 part = vf_add(part, vf_select(m->live, rho, zero));
@@ -527,9 +521,8 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const 
  * Otherwise the optical depth first, then the light's optical depth at the
  * sample, then the sums, as reference.c: a grey medium marches channel 0
  * only (CHROMA 0), the ambient sum only from stage 6. */
-INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, int i,
-                        int *ahead, const int MODE, const int CHROMA, const int LOD,
-                        const int GRID)
+INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, int i, int *ahead,
+                        const int MODE, const int CHROMA, const int LOD, const int GRID)
 {
     const vf zero = vf_set1(0.0f);
     const int nch = CHROMA ? 3 : 1;
@@ -538,8 +531,8 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     point_at(pk, t, p);
     vi ic[3];
     vf fc[3];
-    vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, ks->steps - 1 - i,
-                          &m->fetched_view, ahead, ic, fc);
+    vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, ks->steps - 1 - i, &m->fetched_view,
+                          ahead, ic, fc);
     const unsigned dense = vm_bits(vm_and(vm_gt(rho, zero), m->live));
     if (!dense)
         return 0;
@@ -550,10 +543,11 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     if (ks->step_integral) /* e^-tau over the step, from the optical depth before it */
         for (int c = 0; c < nch; c++) {
             vf t0 = vf_exp(vf_sub(zero, ksum_value(&m->tau[c])));
-            w[c] = ks->fsigma_t[c] > 0.0f
-                       ? vf_mul(t0, vf_mul(opacity(vf_min(vf_mul(vf_set1(ks->fsigma_t[c]), rdt), big)),
-                                           vf_set1(1.0f / ks->fsigma_t[c])))
-                       : vf_mul(t0, rdt);
+            w[c] =
+                ks->fsigma_t[c] > 0.0f
+                    ? vf_mul(t0, vf_mul(opacity(vf_min(vf_mul(vf_set1(ks->fsigma_t[c]), rdt), big)),
+                                        vf_set1(1.0f / ks->fsigma_t[c])))
+                    : vf_mul(t0, rdt);
         }
     for (int c = 0; c < nch; c++)
         ksum_add(&m->tau[c], vf_min(vf_mul(vf_set1(ks->fsigma_t[c]), rdt), big));
@@ -596,8 +590,8 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
 
 /* Stages 5..7: color = sigma_s / 4pi (Lc sun + La sky) per channel, then
  * docs/spec.md's compositing: physical, course, or stage 7's by hand. */
-INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE,
-                      const int CHROMA, vf out[4])
+INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE, const int CHROMA,
+                      vf out[4])
 {
     const vf zero = vf_set1(0.0f), one = vf_set1(1.0f);
     vf color[3], tau[3];
@@ -630,8 +624,7 @@ INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE,
 /* The march of one packet: out[c] holds channel c of W pixels; the samples
  * each live lane fetched go to *lane_samples (all lanes fetch the same). */
 INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
-                  const int LOD, const int GRID, vf out[4], nb_kstats *st,
-                  uint64_t *lane_samples)
+                  const int LOD, const int GRID, vf out[4], nb_kstats *st, uint64_t *lane_samples)
 {
     march_state m;
     march_setup(ks, pk, &m);
@@ -673,18 +666,19 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
  * (0 level 0, 1 one level, 2 a blend: nb_kscene_lod) and GRID (1 a light
  * volume, 2 a deep shadow map, each baked at its own LOD) only in stages
  * 5..7. */
+/* clang-format off */
 #define VARIANTS(X)                                                                           \
     X(1, 0, 0, 0) X(2, 0, 0, 0) X(3, 0, 0, 0) X(4, 0, 0, 0)                                   \
     X(5, 0, 0, 0) X(5, 0, 1, 0) X(5, 0, 2, 0) X(5, 0, 0, 1) X(5, 0, 0, 2)                     \
     X(6, 0, 0, 0) X(6, 0, 1, 0) X(6, 0, 2, 0) X(6, 0, 0, 1) X(6, 0, 0, 2)                     \
     X(7, 0, 0, 0) X(7, 0, 1, 0) X(7, 0, 2, 0) X(7, 0, 0, 1) X(7, 0, 0, 2)                     \
     X(7, 1, 0, 0) X(7, 1, 1, 0) X(7, 1, 2, 0) X(7, 1, 0, 1) X(7, 1, 0, 2)
-#define INSTANCE(M, C, L, G)                                                                  \
-    static void SIMD_NAME(march_##M##_##C##_##L##_##G)(const nb_kscene *ks, const packet *pk, \
-                                                       vf out[4], nb_kstats *st,              \
-                                                       uint64_t *ls)                          \
-    {                                                                                         \
-        march(ks, pk, M, C, L, G, out, st, ls);                                               \
+/* clang-format on */
+#define INSTANCE(M, C, L, G)                                                                       \
+    static void SIMD_NAME(march_##M##_##C##_##L##_##G)(const nb_kscene *ks, const packet *pk,      \
+                                                       vf out[4], nb_kstats *st, uint64_t *ls)     \
+    {                                                                                              \
+        march(ks, pk, M, C, L, G, out, st, ls);                                                    \
     }
 VARIANTS(INSTANCE)
 #undef INSTANCE
@@ -700,8 +694,8 @@ static march_fn SIMD_NAME(choose)(const nb_kscene *ks)
 {
     const int mode = ks->mode, scatters = nb_kstage_scatters(mode);
     const int grid = scatters ? (int)ks->light_path : 0;
-    return SIMD_NAME(variants)[mode][mode == 7 && ks->chromatic]
-                              [scatters && !grid ? ks->lod_mode : 0][grid];
+    return SIMD_NAME(
+        variants)[mode][mode == 7 && ks->chromatic][scatters && !grid ? ks->lod_mode : 0][grid];
 }
 
 static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st)
@@ -850,7 +844,12 @@ static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)
 #define READS_PACK 0
 #endif
 const nb_kernel SIMD_NAME(nb_kernel) = {
-    .name = KERNEL_NAME, .isa = KERNEL_ISA, .width = W, .reads_pack = READS_PACK,
-    .span = SIMD_NAME(span), .sample = SIMD_NAME(sample), .light_bake = SIMD_NAME(light_bake),
+    .name = KERNEL_NAME,
+    .isa = KERNEL_ISA,
+    .width = W,
+    .reads_pack = READS_PACK,
+    .span = SIMD_NAME(span),
+    .sample = SIMD_NAME(sample),
+    .light_bake = SIMD_NAME(light_bake),
     .sample_line = SIMD_NAME(sample_line),
 };

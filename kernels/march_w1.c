@@ -3,5 +3,5 @@
  * against.  Kernel name "scalar". */
 #include "simd_scalar.h"
 #define KERNEL_NAME "scalar"
-#define KERNEL_ISA NULL
+#define KERNEL_ISA  NULL
 #include "march_simd.h"

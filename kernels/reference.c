@@ -17,8 +17,8 @@
  * component has no slab crossing: the ray is inside that slab for every t,
  * or for none (o on a face counts as inside).  Never produces NaN for
  * finite inputs.  Returns whether the interval is non-empty. */
-static int ref_slab(const double o[3], const double d[3], const double bmin[3], const double bmax[3],
-                    double *tmin, double *tmax)
+static int ref_slab(const double o[3], const double d[3], const double bmin[3],
+                    const double bmax[3], double *tmin, double *tmax)
 {
     double lo = 0, hi = INFINITY;
     for (int a = 0; a < 3; a++) {
@@ -49,7 +49,7 @@ static int ref_slab(const double o[3], const double d[3], const double bmin[3], 
  * of the upper corner i0 + step. */
 static inline void ref_axis(double x, int n, int *i0, int *step, double *f)
 {
-    if (!(x > 0))              /* also catches NaN */
+    if (!(x > 0)) /* also catches NaN */
         x = 0;
     if (x > n - 1)
         x = n - 1;
@@ -99,10 +99,7 @@ static double ref_sample_lod(const nb_klevel *lv, int nlevels, double lod, const
 }
 
 /* 1 - exp(-tau) without cancellation for small tau. */
-static inline double ref_opacity(double tau)
-{
-    return -expm1(-tau);
-}
+static inline double ref_opacity(double tau) { return -expm1(-tau); }
 
 /* Optical depth toward the light from p in units of sigma_t (docs/spec.md
  * stage 5): M midpoint samples over the part of the light ray inside the
@@ -157,7 +154,8 @@ static void closed_form(const nb_kscene *ks, const double o[3], const double d[3
     if (ks->mode == 1) {
         out[0] = out[1] = out[2] = (tmax - tmin) / 4;
     } else {
-        double tm = (tmin + tmax) * 0.5, p[3] = { o[0] + tm * d[0], o[1] + tm * d[1], o[2] + tm * d[2] };
+        double tm = (tmin + tmax) * 0.5,
+               p[3] = { o[0] + tm * d[0], o[1] + tm * d[1], o[2] + tm * d[2] };
         out[0] = out[1] = out[2] = ref_sample_level(&ks->level[0], p);
         st->view++;
     }
@@ -179,7 +177,8 @@ static void absorb(const nb_kscene *ks, const double o[3], const double d[3], do
         sum = 0;
         int i = 0;
         while (i < N) {
-            double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
+            double t = tmin + (i + view) * dt,
+                   p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
             sum += ref_sample_level(&ks->level[0], p);
             i++;
             if (ks->stops && sum * dt * ks->sigma_a[0] >= ks->stop_tau)
@@ -230,7 +229,7 @@ static void scatter_step(const nb_kscene *ks, const double p[3], double rho, dou
     double tauL[3], w[3];
     for (int c = 0; c < m->nch; c++) /* the step's integral of e^-tau: see nb_kscene */
         w[c] = !ks->step_integral ? 0
-             : sig_t[c] > 0       ? exp(-m->tau[c]) * -expm1(-sig_t[c] * rho * dt) / sig_t[c]
+               : sig_t[c] > 0     ? exp(-m->tau[c]) * -expm1(-sig_t[c] * rho * dt) / sig_t[c]
                                   : exp(-m->tau[c]) * rho * dt;
     for (int c = 0; c < m->nch; c++)
         m->tau[c] += sig_t[c] * rho * dt;
@@ -268,8 +267,9 @@ static void composite(const nb_kscene *ks, ref_march *m, double out[4])
     for (int c = 0; c < 3; c++) {
         int k = c < m->nch ? c : 0;
         m->tau[c] = m->tau[k];
-        color[c] = (ks->light_color[c] * m->sun[k] + (m->ambient ? ks->ambient[c] * m->sky[k] : 0)) *
-                   ks->sigma_s[c] * inv4pi;
+        color[c] =
+            (ks->light_color[c] * m->sun[k] + (m->ambient ? ks->ambient[c] * m->sky[k] : 0)) *
+            ks->sigma_s[c] * inv4pi;
     }
     const double *tau = m->tau;
     if (ks->physical) {
@@ -291,8 +291,7 @@ static void composite(const nb_kscene *ks, ref_march *m, double out[4])
 }
 
 static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
-                      double tmax, int hit, double view, double light, double out[4],
-                      nb_kstats *st)
+                      double tmax, int hit, double view, double light, double out[4], nb_kstats *st)
 {
     const double *B = ks->background;
     if (!hit || !(tmin < tmax)) {
@@ -312,7 +311,8 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
     ref_march m = { .nch = ks->chromatic ? 3 : 1, .ambient = nb_kstage_ambient(ks->mode) };
     int i = 0;
     for (; i < N && !nb_kstats_cancelled(st) && !stopped(ks, &m); i++) {
-        double t = tmin + (i + view) * dt, p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
+        double t = tmin + (i + view) * dt,
+               p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
         double rho = ref_sample_level(&ks->level[0], p);
         if (rho != 0) /* a zero adds nothing to tau or color: exact to skip */
             scatter_step(ks, p, rho, dt, light, &m, st);
@@ -390,7 +390,12 @@ static void ref_sample_line(const nb_kscene *ks, int n, const double o[3], const
     }
 }
 
-const nb_kernel nb_kernel_reference = {
-    .name = "reference", .isa = NULL, .width = 1, .reads_pack = 0, .exact_rays = 1, .span = ref_span, .sample = ref_sample,
-    .light_bake = ref_light_bake, .sample_line = ref_sample_line,
-};
+const nb_kernel nb_kernel_reference = { .name = "reference",
+                                        .isa = NULL,
+                                        .width = 1,
+                                        .reads_pack = 0,
+                                        .exact_rays = 1,
+                                        .span = ref_span,
+                                        .sample = ref_sample,
+                                        .light_bake = ref_light_bake,
+                                        .sample_line = ref_sample_line };

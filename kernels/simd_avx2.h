@@ -6,7 +6,7 @@
 #include <sleef.h>
 #include <stdint.h>
 
-#define W 8
+#define W               8
 #define SIMD_NAME(name) name##_avx2
 
 typedef __m256 vf;

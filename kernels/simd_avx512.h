@@ -7,7 +7,7 @@
 #include <sleef.h>
 #include <stdint.h>
 
-#define W 16
+#define W               16
 #define SIMD_NAME(name) name##_avx512
 
 typedef __m512 vf;
@@ -47,7 +47,8 @@ static inline void vf_store_rgba(float *p, const vf c[4], int n)
     for (int k = 0; k < 4; k++) {
         const int m = n - 4 * k; /* pixels of this store */
         if (m > 0)
-            _mm512_mask_storeu_ps(p + 16 * k, (__mmask16)(m >= 4 ? 0xFFFF : (1u << 4 * m) - 1), q[k]);
+            _mm512_mask_storeu_ps(p + 16 * k, (__mmask16)(m >= 4 ? 0xFFFF : (1u << 4 * m) - 1),
+                                  q[k]);
     }
 }
 
@@ -88,9 +89,10 @@ static inline void vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8])
         q[k] = pack[id[k]];
     const __m512i z0 = _mm512_loadu_si512(q), z1 = _mm512_loadu_si512(q + 8);
     static const uint8_t sel[2][64] = {
-#define ROW(c) 8 * 0 + c, 8 * 1 + c, 8 * 2 + c, 8 * 3 + c, 8 * 4 + c, 8 * 5 + c, 8 * 6 + c,    \
-               8 * 7 + c, 8 * 8 + c, 8 * 9 + c, 8 * 10 + c, 8 * 11 + c, 8 * 12 + c, 8 * 13 + c, \
-               8 * 14 + c, 8 * 15 + c
+#define ROW(c)                                                                                     \
+    8 * 0 + c, 8 * 1 + c, 8 * 2 + c, 8 * 3 + c, 8 * 4 + c, 8 * 5 + c, 8 * 6 + c, 8 * 7 + c,        \
+        8 * 8 + c, 8 * 9 + c, 8 * 10 + c, 8 * 11 + c, 8 * 12 + c, 8 * 13 + c, 8 * 14 + c,          \
+        8 * 15 + c
         { ROW(0), ROW(1), ROW(2), ROW(3) },
         { ROW(4), ROW(5), ROW(6), ROW(7) },
 #undef ROW

@@ -6,7 +6,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#define W 1
+#define W               1
 #define SIMD_NAME(name) name##_w1
 
 typedef float vf;
@@ -53,7 +53,7 @@ static inline vi vi_min(vi a, vi b) { return a < b ? a : b; }
 static inline vi vi_and(vi a, vi b) { return a & b; }
 static inline vi vi_srl(vi a, int n) { return (int32_t)((uint32_t)a >> n); }
 static inline vm vi_eq(vi a, vi b) { return a == b; }
-static inline int32_t vi_first(vi a) { return a; } /* lane 0 */
+static inline int32_t vi_first(vi a) { return a; }     /* lane 0 */
 static inline vi vi_trunc(vf a) { return (int32_t)a; } /* a in int range */
 static inline vf vf_from_vi(vi a) { return (float)a; }
 

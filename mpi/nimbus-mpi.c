@@ -177,8 +177,8 @@ typedef struct part {
     float *rgba;
     const nb_render_extras *ex;
     double origin;
-    share_stats st;   /* st.tiles: the tiles this rank rendered */
-    double order_ms;  /* rank 0, dynamic: estimating and ordering the tiles */
+    share_stats st;  /* st.tiles: the tiles this rank rendered */
+    double order_ms; /* rank 0, dynamic: estimating and ordering the tiles */
 } part;
 
 static void fail(const char *who, const nb_err *err)
@@ -194,8 +194,11 @@ static int render_part(part *p, const int *tiles, int n, const char *who)
 {
     if (n == 0 || p->st.cancelled)
         return (int)p->st.cancelled;
-    nb_render_extras ex = { .trace = p->ex->trace, .cost = p->ex->cost, .tiles = tiles,
-                            .ntiles = n, .clock_origin_ms = p->origin };
+    nb_render_extras ex = { .trace = p->ex->trace,
+                            .cost = p->ex->cost,
+                            .tiles = tiles,
+                            .ntiles = n,
+                            .clock_origin_ms = p->origin };
     nb_err err;
     double t0 = nb_clock_ms();
     nb_status st = nb_render_ex(p->r, p->s, p->rgba, &ex, &err);
@@ -460,7 +463,7 @@ typedef struct dispenser {
     int *tile_rank;
     nb_progress_fn progress;
     void *progress_user;
-    inbox *in;         /* the other ranks' parts, received as they come  */
+    inbox *in; /* the other ranks' parts, received as they come  */
 } dispenser;
 
 /* Samples a chunk should hold per thread: about 2 ms at the estimate's
@@ -516,8 +519,8 @@ static void *answer(void *arg)
         int threads = 1;
         MPI_Recv(&threads, 1, MPI_INT, ms.MPI_SOURCE, TAG_ASK, MPI_COMM_WORLD, MPI_STATUS_IGNORE);
         int n;
-        const int at = hand_out(d, threads > 0 && threads <= NB_THREADS_MAX ? threads : 1,
-                                ms.MPI_SOURCE, &n);
+        const int at =
+            hand_out(d, threads > 0 && threads <= NB_THREADS_MAX ? threads : 1, ms.MPI_SOURCE, &n);
         give[0] = n;
         memcpy(give + 1, d->order + at, (size_t)n * sizeof *give);
         finished += n == 0;
@@ -540,10 +543,15 @@ static void dispense(run *m, part *p, inbox *in, int ntiles, nb_progress_fn prog
     for (int t = 0; have && t < ntiles; t++)
         left += cost[t];
     p->order_ms = nb_clock_ms() - t0;
-    dispenser d = { .order = order, .cost = have ? cost : NULL, .left = left,
-                    .ntiles = ntiles, .ranks = m->ranks,
-                    .tile_rank = m->tile_rank, .progress = progress,
-                    .progress_user = progress_user, .in = in };
+    dispenser d = { .order = order,
+                    .cost = have ? cost : NULL,
+                    .left = left,
+                    .ntiles = ntiles,
+                    .ranks = m->ranks,
+                    .tile_rank = m->tile_rank,
+                    .progress = progress,
+                    .progress_user = progress_user,
+                    .in = in };
     pthread_mutex_init(&d.lock, NULL);
     pthread_t thread;
     const int threaded = m->ranks > 1 && pthread_create(&thread, NULL, answer, &d) == 0;
@@ -612,16 +620,18 @@ static void print_balance(const run *m, const share_stats *all, int ntiles, doub
         top = all[r].end_ms > top ? all[r].end_ms : top;
         bytes += all[r].bytes;
         printf("rank %d: %4.0f tiles, busy %7.1f ms, done at %7.1f ms, waited %.0f times "
-               "(%.1f ms) for tiles, %8.0f bytes sent\n", r, all[r].tiles, all[r].busy_ms,
-               all[r].end_ms, all[r].waits, all[r].wait_ms, all[r].bytes);
+               "(%.1f ms) for tiles, %8.0f bytes sent\n",
+               r, all[r].tiles, all[r].busy_ms, all[r].end_ms, all[r].waits, all[r].wait_ms,
+               all[r].bytes);
     }
     printf("%s sharing of %d tiles over %d ranks: the last rank done at %.1f ms, %.3f x the "
-           "mean (1 = balanced); %.0f bytes to rank 0", m->dynamic ? "dynamic" : "static",
-           ntiles, m->ranks, top, top / (sum / m->ranks), bytes);
+           "mean (1 = balanced); %.0f bytes to rank 0",
+           m->dynamic ? "dynamic" : "static", ntiles, m->ranks, top, top / (sum / m->ranks), bytes);
     if (m->dynamic)
         printf("; ordering the tiles took %.1f ms", order_ms);
     printf("\nthe frame was whole on rank 0 at %.1f ms, %.1f ms after rank 0's own last tile "
-           "(waiting for the others and receiving)\n", gathered, waited);
+           "(waiting for the others and receiving)\n",
+           gathered, waited);
 }
 
 static nb_status render_still(void *user, nb_renderer *r, const nb_scene *s, float *rgba,
@@ -738,7 +748,7 @@ int main(int argc, char **argv)
     if (provided < MPI_THREAD_SERIALIZED) {
         if (m.rank == 0)
             fprintf(stderr, "nimbus-mpi: this MPI does not let a second thread call it "
-                    "(MPI_THREAD_SERIALIZED)\n");
+                            "(MPI_THREAD_SERIALIZED)\n");
         MPI_Finalize();
         return 1;
     }
@@ -754,15 +764,19 @@ int main(int argc, char **argv)
     } else if (!strcmp(argv[1], "render")) {
         int n = argc - 1;
         rc = own_options(&n, argv + 1, &m);
+        /* clang-format off */
         m.cli = (nb_cli_share){ .rank = m.rank, .ranks = m.ranks, .program = who,
                                 .render_still = render_still, .agree = agree, .user = &m };
+        /* clang-format on */
         if (rc == 0)
             rc = nb_cli_render_with(n, argv + 1, &m.cli);
         else
             rc = rc == 1 ? 0 : rc;
     } else {
+        /* clang-format off */
         m.sweep = (nb_sweep_share){ .rank = m.rank, .ranks = m.ranks, .agree = agree,
                                     .bcast = bcast, .gather = gather, .user = &m };
+        /* clang-format on */
         if (m.rank > 0 && !freopen("/dev/null", "w", stdout)) /* rank 0 prints the tables */
             perror("nimbus-mpi: /dev/null");
         rc = nb_sweep_main(argc - 1, argv + 1, &m.sweep);

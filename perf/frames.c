@@ -50,7 +50,7 @@ static int cmp_double(const void *a, const void *b)
 enum { MAX_LIST = 8, MAX_RUNS = 64 };
 
 typedef struct options {
-    nb_cli cli;                    /* render's options: the scene, --volume */
+    nb_cli cli; /* render's options: the scene, --volume */
     const char *volume;
     int sizes[MAX_LIST][2], nsizes;
     int modes[MAX_LIST], nmodes, threads[MAX_LIST], nthreads, tiles[MAX_LIST], ntiles;
@@ -67,8 +67,8 @@ typedef struct options {
 typedef struct config {
     int mode, threads, tile, width, height, spp, skip;
     nb_light_path light;
-    double light_ms[MAX_RUNS];         /* the light volume's build per run   */
-    double first_light_ms;             /* ... in the first run (a new renderer) */
+    double light_ms[MAX_RUNS]; /* the light volume's build per run   */
+    double first_light_ms;     /* ... in the first run (a new renderer) */
     const char *kernel;
     nb_renderer *r;
     double ms[MAX_RUNS];
@@ -92,8 +92,7 @@ static int own_option(options *o, int c, const char *arg)
     switch (c) {
     case 's': ok = (o->nsizes = nb_cli_size_list(arg, o->sizes, MAX_LIST)) > 0; break;
     case 'r':
-        ok = nb_cli_int_list(arg, one, 1) == 1 && (o->runs = one[0]) >= 1 &&
-             o->runs <= MAX_RUNS;
+        ok = nb_cli_int_list(arg, one, 1) == 1 && (o->runs = one[0]) >= 1 && o->runs <= MAX_RUNS;
         break;
     case 'i':
         ok = !strcmp(arg, "embree") || !strcmp(arg, "slab");
@@ -128,10 +127,21 @@ static int own_option(options *o, int c, const char *arg)
 /* 0 to go on, 1 after --help, 2 after a usage message. */
 static int parse(int argc, char **argv, options *o)
 {
-    *o = (options){ .sizes = { { 640, 480 } }, .nsizes = 1,
-                    .modes = { 1, 2, 3, 4, 5, 6, 7 }, .nmodes = 7, .threads = { 1, 2 },
-                    .nthreads = 2, .tiles = { NB_TILE_DEFAULT }, .ntiles = 1,
-                    .spps = { 1 }, .nspp = 1, .skips = { 1 }, .nskip = 1, .nlight = 1, .runs = 5 };
+    *o = (options){ .sizes = { { 640, 480 } },
+                    .nsizes = 1,
+                    .modes = { 1, 2, 3, 4, 5, 6, 7 },
+                    .nmodes = 7,
+                    .threads = { 1, 2 },
+                    .nthreads = 2,
+                    .tiles = { NB_TILE_DEFAULT },
+                    .ntiles = 1,
+                    .spps = { 1 },
+                    .nspp = 1,
+                    .skips = { 1 },
+                    .nskip = 1,
+                    .nlight = 1,
+                    .runs = 5 };
+    /* clang-format off */
     static const struct option opts[] = {
         { "sizes", 1, 0, 's' }, { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' },
         { "threads", 1, 0, 't' }, { "tiles", 1, 0, 'T' }, { "runs", 1, 0, 'r' },
@@ -139,6 +149,7 @@ static int parse(int argc, char **argv, options *o)
         { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' }, { "help", 0, 0, 'h' },
         { 0, 0, 0, 0 },
     };
+    /* clang-format on */
     char **own;
     int nown;
     const int rc = nb_cli_split(argc, argv, "nimbus-frames", opts, &nown, &own, &o->cli);
@@ -187,26 +198,32 @@ static int make_configs(const options *o, config *cfg)
     int c = 0;
     nb_err err;
     for (int z = 0; z < o->nsizes; z++)
-      for (int p = 0; p < o->nspp; p++)
-        for (int m = 0; m < o->nmodes; m++)
-            for (int k = 0; k < o->nkernels; k++)
-                for (int t = 0; t < o->nthreads; t++)
-                    for (int s = 0; s < o->ntiles; s++)
-                      for (int q = 0; q < o->nskip; q++)
-                      for (int g = 0; g < o->nlight; g++, c++) {
-                        cfg[c] = (config){ .mode = o->modes[m], .kernel = o->kernels[k],
-                                           .threads = o->threads[t], .tile = o->tiles[s],
-                                           .width = o->sizes[z][0], .height = o->sizes[z][1],
-                                           .spp = o->spps[p], .skip = o->skips[q],
-                                           .light = o->lights[g] };
-                        nb_renderer_desc d = { .threads = o->threads[t], .tile = o->tiles[s],
-                                               .kernel = o->kernels[k], .slab_intervals = o->slab,
-                                               .no_skip = !o->skips[q] };
-                        if (nb_renderer_create(&d, &cfg[c].r, &err) != NB_OK) {
-                            fprintf(stderr, "nimbus-frames: %s\n", err.msg);
-                            return -1;
-                        }
-                    }
+        for (int p = 0; p < o->nspp; p++)
+            for (int m = 0; m < o->nmodes; m++)
+                for (int k = 0; k < o->nkernels; k++)
+                    for (int t = 0; t < o->nthreads; t++)
+                        for (int s = 0; s < o->ntiles; s++)
+                            for (int q = 0; q < o->nskip; q++)
+                                for (int g = 0; g < o->nlight; g++, c++) {
+                                    cfg[c] = (config){ .mode = o->modes[m],
+                                                       .kernel = o->kernels[k],
+                                                       .threads = o->threads[t],
+                                                       .tile = o->tiles[s],
+                                                       .width = o->sizes[z][0],
+                                                       .height = o->sizes[z][1],
+                                                       .spp = o->spps[p],
+                                                       .skip = o->skips[q],
+                                                       .light = o->lights[g] };
+                                    nb_renderer_desc d = { .threads = o->threads[t],
+                                                           .tile = o->tiles[s],
+                                                           .kernel = o->kernels[k],
+                                                           .slab_intervals = o->slab,
+                                                           .no_skip = !o->skips[q] };
+                                    if (nb_renderer_create(&d, &cfg[c].r, &err) != NB_OK) {
+                                        fprintf(stderr, "nimbus-frames: %s\n", err.msg);
+                                        return -1;
+                                    }
+                                }
     return 0;
 }
 
@@ -272,10 +289,16 @@ static void print_table(config *cfg, int ncfg, int runs)
                      x->first_light_ms, x->light_ms[runs / 2]);
         printf("| %dx%d | %d | %d | %s | %d | %d | %s | %s | %.1f | %.1f | %.1f | %.3f | %.1f%% | ",
                x->width, x->height, x->mode, x->spp, x->kernel, x->threads, x->tile,
-               x->skip ? "on" : "off", light, med, x->ms[0], x->ms[runs - 1], x->samples / (med * 1e6),
-               x->samples ? 100.0 * x->skipped / x->samples : 0.0);
-        if (vs_scalar > 0) printf("%.2f | ", vs_scalar); else printf("- | ");
-        if (vs_one > 0) printf("%.2f | ", vs_one); else printf("- | ");
+               x->skip ? "on" : "off", light, med, x->ms[0], x->ms[runs - 1],
+               x->samples / (med * 1e6), x->samples ? 100.0 * x->skipped / x->samples : 0.0);
+        if (vs_scalar > 0)
+            printf("%.2f | ", vs_scalar);
+        else
+            printf("- | ");
+        if (vs_one > 0)
+            printf("%.2f | ", vs_one);
+        else
+            printf("- | ");
         printf("%016llx |\n", (unsigned long long)x->hash);
     }
 }
@@ -289,18 +312,18 @@ int main(int argc, char **argv)
     int maxpx = 0;
     for (int i = 0; i < o.nsizes; i++)
         maxpx = o.sizes[i][0] * o.sizes[i][1] > maxpx ? o.sizes[i][0] * o.sizes[i][1] : maxpx;
-    int ncfg = o.nsizes * o.nspp * o.nmodes * o.nkernels * o.nthreads * o.ntiles * o.nskip *
-               o.nlight;
+    int ncfg =
+        o.nsizes * o.nspp * o.nmodes * o.nkernels * o.nthreads * o.ntiles * o.nskip * o.nlight;
     nb_volume *vol = NULL, *ao = NULL;
     config *cfg = calloc((size_t)ncfg, sizeof *cfg);
     float *px = malloc((size_t)maxpx * 4 * sizeof *px);
     rc = 1;
     if (!cfg || !px)
         fprintf(stderr, "nimbus-frames: out of memory\n");
-    else if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &vol) == 0 && nb_cli_load_ao(&o.cli, &ao) == 0 &&
-             make_configs(&o, cfg) == 0) {
-        printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n",
-               o.volume, o.steps, o.lsteps, o.slab ? "the slab test" : "Embree", o.runs);
+    else if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &vol) == 0 &&
+             nb_cli_load_ao(&o.cli, &ao) == 0 && make_configs(&o, cfg) == 0) {
+        printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n", o.volume,
+               o.steps, o.lsteps, o.slab ? "the slab test" : "Embree", o.runs);
         if (run_all(&o, vol, cfg, ncfg, px) == 0) {
             print_table(cfg, ncfg, o.runs);
             rc = 0;

@@ -19,13 +19,13 @@
  * R^2), and one against two threads.
  */
 #define _POSIX_C_SOURCE 200809L
+#include <errno.h>
 #include <getopt.h>
 #include <math.h>
+#include <spawn.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <errno.h>
-#include <spawn.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -73,8 +73,8 @@ static int cmp(const void *a, const void *b)
 }
 
 /* Renders sc with kernel; times[] gets `runs` frame times.  0 on success. */
-static int frame(const nb_scene *sc, const char *kernel, int threads, int runs,
-                 float *px, double *times, nb_frame_stats *fs)
+static int frame(const nb_scene *sc, const char *kernel, int threads, int runs, float *px,
+                 double *times, nb_frame_stats *fs)
 {
     nb_renderer_desc d = { .threads = threads, .kernel = kernel };
     nb_renderer *r;
@@ -103,9 +103,9 @@ static int frame(const nb_scene *sc, const char *kernel, int threads, int runs,
 
 typedef struct errors {
     double max, rms, psnr;
-    double mre, within2;  /* stages 5-6, physical: the scattered light's mean
-                             relative error over the cloud's pixels, and the
-                             share of them within 2% (NAN otherwise)         */
+    double mre, within2; /* stages 5-6, physical: the scattered light's mean
+                            relative error over the cloud's pixels, and the
+                            share of them within 2% (NAN otherwise)         */
 } errors;
 
 /* The scattered light of a physical stage 5 or 6 pixel: RGB less the
@@ -123,7 +123,8 @@ static void scattered_errors(const nb_scene *sc, const float *a, const float *re
                              errors *e)
 {
     e->mre = e->within2 = NAN;
-    if (sc->composite != NB_COMPOSITE_PHYSICAL || !nb_stage_scatters(sc->mode) || nb_stage_chromatic(sc->mode))
+    if (sc->composite != NB_COMPOSITE_PHYSICAL || !nb_stage_scatters(sc->mode) ||
+        nb_stage_chromatic(sc->mode))
         return;
     double sum = 0;
     long n = 0, close = 0;
@@ -209,9 +210,17 @@ static int measure(sweep *sw, int n, int m, double lod, int spp, nb_light_path l
     if (frame(&sc, sw->kernel, sw->threads, sw->runs, sw->img, t, &fs))
         return -1;
     qsort(t, (size_t)sw->runs, sizeof t[0], cmp);
-    *p = (point){ n, m, spp, light, lod, t[sw->runs / 2], t[0], t[sw->runs - 1],
+    *p = (point){ n,
+                  m,
+                  spp,
+                  light,
+                  lod,
+                  t[sw->runs / 2],
+                  t[0],
+                  t[sw->runs - 1],
                   (fs.view_samples + fs.light_samples) / (t[sw->runs / 2] * 1e6),
-                  compare(sw->img, sw->ref, sc.width * sc.height, NULL), 0 };
+                  compare(sw->img, sw->ref, sc.width * sc.height, NULL),
+                  0 };
     scattered_errors(&sc, sw->img, sw->ref, sc.width * sc.height, &p->e);
     return 0;
 }
@@ -292,13 +301,15 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
     FILE *f = open_out(path, &go);
     if (!f)
         return -1;
-    fprintf(f, "set terminal pngcairo size 1000,700 font 'DejaVu Sans,11' noenhanced\n"
-               "if (!exists('out')) out = '%s/sweep.png'\n"
-               "set output out\n"
-               "set title '%s'\nset xlabel 'frame time (ms, median)'\n"
-               "set ylabel 'RMS error against the converged reference'\n"
-               "set logscale xy\nset grid\nset key top right\n"
-               "set datafile separator ','\n", dir, title);
+    fprintf(f,
+            "set terminal pngcairo size 1000,700 font 'DejaVu Sans,11' noenhanced\n"
+            "if (!exists('out')) out = '%s/sweep.png'\n"
+            "set output out\n"
+            "set title '%s'\nset xlabel 'frame time (ms, median)'\n"
+            "set ylabel 'RMS error against the converged reference'\n"
+            "set logscale xy\nset grid\nset key top right\n"
+            "set datafile separator ','\n",
+            dir, title);
     /* The Pareto front: its points sorted by time, in a file of its own. */
     char front[1100], qfront[2200];
     snprintf(front, sizeof front, "%s/pareto.csv", out_dir);
@@ -325,28 +336,34 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
         return -1;
     }
     /* column 15, the light path: 0 march, 1 volume, 2 deep */
-    fprintf(f, "plot '%s/sweep.csv' every ::1 using ($3==0&&$12==1&&$15==0?$4:1/0):9 with points pt 7 ps 1.2 "
-               "lc rgb '#3060c0' title 'N x M', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($3==0&&$12==1&&$15==0?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($2))) "
-               "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
-               "     '%s/sweep.csv' every ::1 using ($12>1&&$15==0?$4:1/0):9 with points pt 9 ps 1.3 "
-               "lc rgb '#a030a0' title 'N x M x K passes', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($12>1&&$15==0?$4:1/0):9:(sprintf('%%d/%%d/%%d', int($1), int($2), int($12))) "
-               "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
-               "     '%s/sweep.csv' every ::1 using ($15==1?$4:1/0):9 with points pt 13 ps 1.3 "
-               "lc rgb '#c08000' title 'light volume', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($15==1?$4:1/0):9:(sprintf('%%d/%%d/%%d', int($1), int($2), int($12))) "
-               "with labels offset 0.6,-0.6 font ',8' notitle, \\\n"
-               "     '%s/sweep.csv' every ::1 using ($15==2?$4:1/0):9 with points pt 11 ps 1.3 "
-               "lc rgb '#008080' title 'deep shadow map', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($15==2?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($12))) "
-               "with labels offset 0.6,-0.6 font ',8' notitle, \\\n"
-               "     '%s' using 1:2 with lines lw 2 lc rgb '#d04020' title 'Pareto front', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9 with points pt 5 ps 1.4 "
-               "lc rgb '#20a040' title 'shadow LOD (64/16)', \\\n"
-               "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %%g', $3)) "
-               "with labels offset 0.6,-0.6 font ',8' notitle\n", dir, dir, dir, dir, dir, dir, dir, dir,
-            qfront, dir, dir);
+    fprintf(f,
+            "plot '%s/sweep.csv' every ::1 using ($3==0&&$12==1&&$15==0?$4:1/0):9 with points pt 7 "
+            "ps 1.2 "
+            "lc rgb '#3060c0' title 'N x M', \\\n"
+            "     '%s/sweep.csv' every ::1 using "
+            "($3==0&&$12==1&&$15==0?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($2))) "
+            "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
+            "     '%s/sweep.csv' every ::1 using ($12>1&&$15==0?$4:1/0):9 with points pt 9 ps 1.3 "
+            "lc rgb '#a030a0' title 'N x M x K passes', \\\n"
+            "     '%s/sweep.csv' every ::1 using ($12>1&&$15==0?$4:1/0):9:(sprintf('%%d/%%d/%%d', "
+            "int($1), int($2), int($12))) "
+            "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
+            "     '%s/sweep.csv' every ::1 using ($15==1?$4:1/0):9 with points pt 13 ps 1.3 "
+            "lc rgb '#c08000' title 'light volume', \\\n"
+            "     '%s/sweep.csv' every ::1 using ($15==1?$4:1/0):9:(sprintf('%%d/%%d/%%d', "
+            "int($1), int($2), int($12))) "
+            "with labels offset 0.6,-0.6 font ',8' notitle, \\\n"
+            "     '%s/sweep.csv' every ::1 using ($15==2?$4:1/0):9 with points pt 11 ps 1.3 "
+            "lc rgb '#008080' title 'deep shadow map', \\\n"
+            "     '%s/sweep.csv' every ::1 using ($15==2?$4:1/0):9:(sprintf('%%d/%%d', int($1), "
+            "int($12))) "
+            "with labels offset 0.6,-0.6 font ',8' notitle, \\\n"
+            "     '%s' using 1:2 with lines lw 2 lc rgb '#d04020' title 'Pareto front', \\\n"
+            "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9 with points pt 5 ps 1.4 "
+            "lc rgb '#20a040' title 'shadow LOD (64/16)', \\\n"
+            "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %%g', $3)) "
+            "with labels offset 0.6,-0.6 font ',8' notitle\n",
+            dir, dir, dir, dir, dir, dir, dir, dir, qfront, dir, dir);
     if (close_out(go) != 0)
         return -1;
     char png[1100];
@@ -365,8 +382,8 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
 }
 
 /* Least squares y = a + b x; prints a, b and R^2 (1: a straight line). */
-static void fit(const char *what, const char *unit, double scale, const double *x,
-                const double *y, int n)
+static void fit(const char *what, const char *unit, double scale, const double *x, const double *y,
+                int n)
 {
     double sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0;
     for (int i = 0; i < n; i++) {
@@ -431,7 +448,7 @@ static int scaling(sweep *sw)
 }
 
 typedef struct options {
-    nb_cli cli;          /* render's options: the scene, --volume, --kernel, --threads */
+    nb_cli cli; /* render's options: the scene, --volume, --kernel, --threads */
     const char *volume, *out;
     int mode, w, h, ns[16], nn, ms[16], nm, ref_n, ref_m, hn, hm, scaling;
     double lods[8], tol;
@@ -440,13 +457,59 @@ typedef struct options {
     int nlight;
 } options;
 
+/* One of the program's own options (c, getopt_long's value) into o and
+ * sw: 1 if its value is good. */
+static int own_option(options *o, sweep *sw, int c, const char *arg)
+{
+    int ok = 1, one[1], size[1][2];
+    double tol[1];
+    switch (c) {
+    case 's':
+        ok = nb_cli_size_list(arg, size, 1) == 1;
+        o->w = size[0][0], o->h = size[0][1];
+        break;
+    case 'r':
+        ok = nb_cli_int_list(arg, one, 1) == 1 && (sw->runs = one[0]) >= 1 && sw->runs <= 64;
+        break;
+    case 'n': ok = (o->nn = nb_cli_int_list(arg, o->ns, 16)) > 0; break;
+    case 'm': ok = (o->nm = nb_cli_int_list(arg, o->ms, 16)) > 0; break;
+    case 'l': ok = (o->nl = nb_cli_real_list(arg, o->lods, 8)) > 0; break;
+    case 'T': ok = nb_cli_real_list(arg, tol, 1) == 1 && (o->tol = tol[0]) > 0; break;
+    case 'N': ok = nb_cli_int_list(arg, one, 1) == 1 && (o->ref_n = one[0]) > 0; break;
+    case 'M': ok = nb_cli_int_list(arg, one, 1) == 1 && (o->ref_m = one[0]) > 0; break;
+    case 'H': ok = sscanf(arg, "%d/%d", &o->hn, &o->hm) == 2 && o->hn > 0 && o->hm > 0; break;
+    case 'o': o->out = arg; break;
+    case 'S': o->scaling = 1; break;
+    case 'P':
+        ok = (o->nspp = nb_cli_int_list(arg, o->spps, 8)) > 0;
+        for (int i = 0; ok && i < o->nspp; i++)
+            ok = o->spps[i] >= 1 && o->spps[i] <= NB_SPP_MAX;
+        break;
+    case 'L': ok = (o->nlight = nb_cli_light_list(arg, o->lights, NB_LIGHT_PATHS)) > 0; break;
+    default: ok = 0;
+    }
+    return ok;
+}
+
 /* 0 to go on, 1 after --help, 2 after a usage message. */
 static int parse(int argc, char **argv, options *o, sweep *sw)
 {
-    *o = (options){ .out = ".", .w = 320, .h = 240,
-                    .ns = { 8, 16, 32, 64, 128, 256 }, .nn = 6, .ms = { 4, 8, 16, 32 }, .nm = 4,
-                    .hn = 64, .hm = 16, .lods = { 0, 1, 2 }, .nl = 3, .tol = 1e-3,
-                    .spps = { 1 }, .nspp = 1, .nlight = 1 };
+    *o = (options){ .out = ".",
+                    .w = 320,
+                    .h = 240,
+                    .ns = { 8, 16, 32, 64, 128, 256 },
+                    .nn = 6,
+                    .ms = { 4, 8, 16, 32 },
+                    .nm = 4,
+                    .hn = 64,
+                    .hm = 16,
+                    .lods = { 0, 1, 2 },
+                    .nl = 3,
+                    .tol = 1e-3,
+                    .spps = { 1 },
+                    .nspp = 1,
+                    .nlight = 1 };
+    /* clang-format off */
     static const struct option opts[] = {
         { "size", 1, 0, 's' }, { "runs", 1, 0, 'r' },
         { "n", 1, 0, 'n' }, { "m", 1, 0, 'm' }, { "lod", 1, 0, 'l' }, { "tol", 1, 0, 'T' },
@@ -454,6 +517,7 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
         { "out", 1, 0, 'o' }, { "scaling", 0, 0, 'S' }, { "spp", 1, 0, 'P' },
         { "light", 1, 0, 'L' }, { "help", 0, 0, 'h' }, { 0, 0, 0, 0 },
     };
+    /* clang-format on */
     char **own;
     int nown;
     const int rc = nb_cli_split(argc, argv, "nimbus-sweep", opts, &nown, &own, &o->cli);
@@ -466,44 +530,21 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
     o->spps[0] = o->cli.scene.spp;
     sw->kernel = o->cli.kernel ? o->cli.kernel : "auto";
     sw->threads = o->cli.threads;
-    int one[1], size[1][2];
-    double tol[1];
     optind = 1;
     opterr = 0;
     int at = 0;
     for (int c; (c = getopt_long(nown, own, ":h", opts, &at)) != -1;) {
-        int ok = 1;
         if (c == ':' || c == '?') {
             fprintf(stderr, "nimbus-sweep: option '%s' needs a value\n", own[optind - 1]);
             free(own);
             return 2;
         }
-        switch (c) {
-        case 's':
-            ok = nb_cli_size_list(optarg, size, 1) == 1;
-            o->w = size[0][0], o->h = size[0][1];
-            break;
-        case 'r':
-            ok = nb_cli_int_list(optarg, one, 1) == 1 && (sw->runs = one[0]) >= 1 && sw->runs <= 64;
-            break;
-        case 'n': ok = (o->nn = nb_cli_int_list(optarg, o->ns, 16)) > 0; break;
-        case 'm': ok = (o->nm = nb_cli_int_list(optarg, o->ms, 16)) > 0; break;
-        case 'l': ok = (o->nl = nb_cli_real_list(optarg, o->lods, 8)) > 0; break;
-        case 'T': ok = nb_cli_real_list(optarg, tol, 1) == 1 && (o->tol = tol[0]) > 0; break;
-        case 'N': ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->ref_n = one[0]) > 0; break;
-        case 'M': ok = nb_cli_int_list(optarg, one, 1) == 1 && (o->ref_m = one[0]) > 0; break;
-        case 'H': ok = sscanf(optarg, "%d/%d", &o->hn, &o->hm) == 2 && o->hn > 0 && o->hm > 0; break;
-        case 'o': o->out = optarg; break;
-        case 'S': o->scaling = 1; break;
-        case 'P':
-            ok = (o->nspp = nb_cli_int_list(optarg, o->spps, 8)) > 0;
-            for (int i = 0; ok && i < o->nspp; i++)
-                ok = o->spps[i] >= 1 && o->spps[i] <= NB_SPP_MAX;
-            break;
-        case 'L': ok = (o->nlight = nb_cli_light_list(optarg, o->lights, 3)) > 0; break;
-        case 'h': fputs(usage, stdout); free(own); return 1;
-        default: ok = 0;
+        if (c == 'h') {
+            fputs(usage, stdout);
+            free(own);
+            return 1;
         }
+        const int ok = own_option(o, sw, c, optarg);
         if (!ok) {
             fprintf(stderr, "nimbus-sweep: --%s: '%s' is not a good value (see --help)\n",
                     opts[at].name, optarg ? optarg : "");
@@ -539,7 +580,11 @@ static int reference(sweep *sw, const options *o, nb_scene *rs)
  * gathers the others'. */
 static int sweep_points(sweep *sw, const options *o, point *pts, nb_sweep_share *sh)
 {
-    typedef struct { int n, m, spp; double lod; nb_light_path light; } todo;
+    typedef struct {
+        int n, m, spp;
+        double lod;
+        nb_light_path light;
+    } todo;
     todo *t = malloc(((size_t)o->nn * o->nm * o->nspp * o->nlight + o->nl) * sizeof *t);
     if (!t) {
         fprintf(stderr, "nimbus-sweep: out of memory\n");
@@ -553,8 +598,9 @@ static int sweep_points(sweep *sw, const options *o, point *pts, nb_sweep_share 
                     /* a deep shadow map's light does not depend on M: one M */
                     if (o->lights[g] == NB_LIGHT_DEEP && j > 0)
                         continue;
-                    t[np++] = (todo){ o->ns[i], nb_stage_scatters(o->mode) ? o->ms[j] : 16, o->spps[k], 0,
-                                      nb_stage_scatters(o->mode) ? o->lights[g] : NB_LIGHT_MARCH };
+                    t[np++] =
+                        (todo){ o->ns[i], nb_stage_scatters(o->mode) ? o->ms[j] : 16, o->spps[k], 0,
+                                nb_stage_scatters(o->mode) ? o->lights[g] : NB_LIGHT_MARCH };
                 }
     const int grid = np;
     for (int i = 0; i < o->nl && nb_stage_scatters(o->mode); i++)
@@ -564,8 +610,7 @@ static int sweep_points(sweep *sw, const options *o, point *pts, nb_sweep_share 
     for (int i = rank; i < np && !rc; i += ranks)
         rc = measure(sw, t[i].n, t[i].m, t[i].lod, t[i].spp, t[i].light, &pts[i]) ? 1 : 0;
     free(t);
-    if (sh && ((rc = sh->agree(sh->user, rc)) ||
-               (rc = sh->gather(sh->user, pts, sizeof *pts, np))))
+    if (sh && ((rc = sh->agree(sh->user, rc)) || (rc = sh->gather(sh->user, pts, sizeof *pts, np))))
         return -1;
     if (rc)
         return -1;
@@ -590,12 +635,12 @@ static int write_points(const options *o, const point *pts, int np, const nb_sce
            "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n");
     for (int i = 0; i < np; i++) {
         const point *p = &pts[i];
-        fprintf(csv, "%d,%d,%g,%.3f,%.3f,%.3f,%.4f,%.6g,%.6g,%.2f,%d,%d,%.6g,%.4f,%d\n", p->n,
-                p->m, p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
+        fprintf(csv, "%d,%d,%g,%.3f,%.3f,%.3f,%.4f,%.6g,%.6g,%.2f,%d,%d,%.6g,%.4f,%d\n", p->n, p->m,
+                p->lod, p->ms, p->ms_min, p->ms_max, p->gsps, p->e.max, p->e.rms, p->e.psnr,
                 p->pareto, p->spp, p->e.mre, p->e.within2, (int)p->light);
         printf("| %d | %d | %d | %g | %s | %.2f | %.2f | %.2f | %.3f | %.2e | %.2e | %.1f | ", p->n,
-               p->m, p->spp, p->lod, nb_light_path_name(p->light), p->ms, p->ms_min, p->ms_max, p->gsps,
-               p->e.max, p->e.rms, p->e.psnr);
+               p->m, p->spp, p->lod, nb_light_path_name(p->light), p->ms, p->ms_min, p->ms_max,
+               p->gsps, p->e.max, p->e.rms, p->e.psnr);
         if (isnan(p->e.mre))
             printf("- | - | %s |\n", p->pareto ? "*" : "");
         else
@@ -645,6 +690,19 @@ static int heatmap(sweep *sw, const options *o)
     return rc;
 }
 
+/* --out made, and its table writable, before minutes of sweeping: 0 or 1. */
+static int check_out(const options *o)
+{
+    mkdir(o->out, 0777);
+    char probe[1100];
+    nb_err err;
+    snprintf(probe, sizeof probe, "%s/sweep.csv", o->out);
+    if (nb_output_check(probe, &err) == NB_OK)
+        return 0;
+    fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
+    return 1;
+}
+
 int nb_sweep_main(int argc, char **argv, nb_sweep_share *sh)
 {
     options o;
@@ -665,7 +723,8 @@ int nb_sweep_main(int argc, char **argv, nb_sweep_share *sh)
         fprintf(stderr, "nimbus-sweep: out of memory\n");
         goto agree;
     }
-    if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &sw.vol) || nb_cli_load_ao(&o.cli, &ao))
+    if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &sw.vol) ||
+        nb_cli_load_ao(&o.cli, &ao))
         goto agree;
     sw.base = o.cli.scene;
     sw.base.volume = sw.vol;
@@ -681,17 +740,7 @@ int nb_sweep_main(int argc, char **argv, nb_sweep_share *sh)
         rc = scaling(&sw);
         goto done;
     }
-    rc = 0;
-    if (rank0) {
-        mkdir(o.out, 0777);
-        char probe[1100];
-        nb_err oerr;
-        snprintf(probe, sizeof probe, "%s/sweep.csv", o.out);
-        if (nb_output_check(probe, &oerr) != NB_OK) { /* before minutes of sweeping */
-            fprintf(stderr, "nimbus-sweep: %s\n", oerr.msg);
-            rc = 1;
-        }
-    }
+    rc = rank0 ? check_out(&o) : 0;
 agree:
     if (sh && (rc = sh->agree(sh->user, rc)))
         goto done;
@@ -702,8 +751,7 @@ agree:
     int np;
     /* a shared sweep's reference is rank 0's, sent to the others */
     int ref_rc = rank0 ? reference(&sw, &o, &rs) != 0 : 0;
-    if (sh && ((ref_rc = sh->agree(sh->user, ref_rc)) ||
-               sh->bcast(sh->user, &rs, sizeof rs) ||
+    if (sh && ((ref_rc = sh->agree(sh->user, ref_rc)) || sh->bcast(sh->user, &rs, sizeof rs) ||
                sh->bcast(sh->user, sw.ref, (size_t)o.w * o.h * 4 * sizeof *sw.ref)))
         goto done;
     rs.volume = sw.vol, rs.ao_volume = sw.base.ao_volume;

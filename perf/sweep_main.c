@@ -3,7 +3,4 @@
 
 #include "sweep.h"
 
-int main(int argc, char **argv)
-{
-    return nb_sweep_main(argc, argv, NULL);
-}
+int main(int argc, char **argv) { return nb_sweep_main(argc, argv, NULL); }

@@ -6,20 +6,17 @@
  */
 #define _DEFAULT_SOURCE
 #include <stdatomic.h>
-#include <sys/mman.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 
 #include "internal.h"
 #include "nimbus_test.h"
 
 static atomic_long countdown; /* 0: off; otherwise allocations left + 1 */
 
-void nb_alloc_fail_at(long n)
-{
-    atomic_store(&countdown, n > 0 ? n : 0);
-}
+void nb_alloc_fail_at(long n) { atomic_store(&countdown, n > 0 ? n : 0); }
 
 static int should_fail(void)
 {
@@ -31,10 +28,7 @@ static int should_fail(void)
     return 0;
 }
 
-void *nb_malloc(size_t n)
-{
-    return should_fail() ? NULL : malloc(n ? n : 1);
-}
+void *nb_malloc(size_t n) { return should_fail() ? NULL : malloc(n ? n : 1); }
 
 void *nb_calloc(size_t count, size_t n)
 {
@@ -66,7 +60,4 @@ void *nb_malloc_large(size_t n)
     return p;
 }
 
-void nb_free(void *p)
-{
-    free(p);
-}
+void nb_free(void *p) { free(p); }

@@ -40,9 +40,8 @@ static float texel_centre(const nb_klevel *l, int a, int c)
  * near is NULL), BAKE_BATCH at a time; every texel of the slice is first
  * set to `rest` in grid, the value the others keep. */
 
-static void each_near_texel(const nb_klevel *l, const uint8_t *near, int z, float *grid,
-                            float rest, void (*fn)(const void *ctx, texel_batch *t),
-                            const void *ctx)
+static void each_near_texel(const nb_klevel *l, const uint8_t *near, int z, float *grid, float rest,
+                            void (*fn)(const void *ctx, texel_batch *t), const void *ctx)
 {
     const int nx = l->n[0], ny = l->n[1];
     /* the centres' x once for every row, y once a row, z once: not three
@@ -77,8 +76,8 @@ static void each_near_texel(const nb_klevel *l, const uint8_t *near, int z, floa
 typedef struct light_bake {
     const nb_kscene *ks;
     const nb_kernel *kernel;
-    const nb_klevel *l0;    /* level 0 of the volume                          */
-    const uint8_t *near;    /* nb_volume_near, or NULL (skipping off): all    */
+    const nb_klevel *l0; /* level 0 of the volume                          */
+    const uint8_t *near; /* nb_volume_near, or NULL (skipping off): all    */
     float *grid;
     const atomic_int *cancel; /* M light steps a texel can be seconds a slice */
 } light_bake;
@@ -117,12 +116,12 @@ static nb_klevel level0_grid(const nb_kscene *ks, const float *f)
 /* ---- ambient occlusion ----------------------------------------------------- */
 
 typedef struct ao_bake {
-    const nb_kscene *dirs;  /* one kernels' scene per direction: its light */
+    const nb_kscene *dirs; /* one kernels' scene per direction: its light */
     int ndirs;
     const nb_kernel *kernel;
     const nb_klevel *l0;
     const uint8_t *near;
-    float sigma;            /* sigma_t of channel 0 */
+    float sigma; /* sigma_t of channel 0 */
     float *grid;
     const atomic_int *cancel;
 } ao_bake;
@@ -170,10 +169,10 @@ static void ao_direction(int k, int n, double d[3])
 typedef struct deep_bake {
     const nb_kscene *ks;
     const nb_kernel *kernel;
-    float *grid;              /* column (i, j) at grid + n[2] (i + n[0] j), its
-                                 texel k (k h along L from lo) contiguous: the
-                                 level's axis 0 is L, 1 and 2 are e[0], e[1]  */
-    uint8_t *hit;             /* per column: it crosses the box               */
+    float *grid;  /* column (i, j) at grid + n[2] (i + n[0] j), its
+                     texel k (k h along L from lo) contiguous: the
+                     level's axis 0 is L, 1 and 2 are e[0], e[1]  */
+    uint8_t *hit; /* per column: it crosses the box               */
     const atomic_int *cancel;
     int n[3];
     double h, e[3][3], lo[3]; /* e[0], e[1] across, e[2] = L; lo: the grid's origin */
@@ -212,7 +211,7 @@ static void bake_deep_row(void *ctx, int j, int worker)
         for (int k = nc - 1; k > k1; k--) /* toward the light from the exit: 0 */
             col[k] = 0.0f;
         double depth = 0, prev = 0, at = t1; /* the last sample's density and place */
-        if (k0 > k1) { /* a chord shorter than a texel: its midpoint */
+        if (k0 > k1) {                       /* a chord shorter than a texel: its midpoint */
             for (int a = 0; a < 3; a++)
                 mid[0][a] = (float)(o[a] + 0.5 * (t0 + t1) * b->e[2][a]);
             b->kernel->sample(ks, (float)ks->shadow_lod, 1, (const float(*)[3])mid, rho);
@@ -320,7 +319,6 @@ static size_t deep_room(const nb_kscene *ks, const deep_bake *b)
     return room < DEEP_TEXELS_MAX ? (size_t)room : DEEP_TEXELS_MAX;
 }
 
-
 /* ---- building and attaching ----------------------------------------------- */
 
 static nb_status cancelled(const nb_bake *b, nb_err *err)
@@ -330,8 +328,8 @@ static nb_status cancelled(const nb_bake *b, nb_err *err)
 
 /* The light volume: a light ray from each of level 0's texel centres near
  * density (all of them without skipping), into grid. */
-static nb_status bake_volume(const nb_bake *b, const nb_scene *s, const nb_kscene *ks,
-                             float *grid, nb_err *err)
+static nb_status bake_volume(const nb_bake *b, const nb_scene *s, const nb_kscene *ks, float *grid,
+                             nb_err *err)
 {
     int nl;
     const nb_klevel *l0 = nb_volume_levels(s->volume, &nl);
@@ -342,8 +340,9 @@ static nb_status bake_volume(const nb_bake *b, const nb_scene *s, const nb_kscen
     nb_kscene dense = *ks;
     for (int i = 0; i < dense.nlevels; i++)
         dense.level[i].occ = NULL;
-    light_bake lb = { .ks = &dense, .kernel = b->kernel, .l0 = l0, .grid = grid,
-                      .cancel = b->cancel };
+    light_bake lb = {
+        .ks = &dense, .kernel = b->kernel, .l0 = l0, .grid = grid, .cancel = b->cancel
+    };
     nb_status st = b->skip ? nb_volume_near(s->volume, &lb.near, err) : NB_OK;
     if (st != NB_OK)
         return st;
@@ -386,8 +385,8 @@ static void attach_deep(nb_kscene *ks, const deep_bake *db, const float *grid)
     ks->light_path = NB_KLIGHT_DEEP;
 }
 
-nb_status nb_bake_light(const nb_bake *b, const nb_scene *s, nb_kscene *ks, nb_entry *e,
-                        double *ms, nb_err *err)
+nb_status nb_bake_light(const nb_bake *b, const nb_scene *s, nb_kscene *ks, nb_entry *e, double *ms,
+                        nb_err *err)
 {
     *ms = 0;
     ks->light_path = NB_KLIGHT_MARCH;
@@ -403,8 +402,8 @@ nb_status nb_bake_light(const nb_bake *b, const nb_scene *s, nb_kscene *ks, nb_e
     nb_key_light(&k, s);
     if (nb_cached_stale(&e->c, &k)) {
         const double t0 = nb_clock_ms();
-        const size_t n = deep ? (size_t)db.n[0] * db.n[1] * db.n[2]
-                              : (size_t)l0->n[0] * l0->n[1] * l0->n[2];
+        const size_t n =
+            deep ? (size_t)db.n[0] * db.n[1] * db.n[2] : (size_t)l0->n[0] * l0->n[1] * l0->n[2];
         /* a deep map: room for any light direction's, so that a turning
          * light does not allocate (and fault in) a new grid each time it
          * grows; pages it never uses cost nothing */
@@ -435,8 +434,11 @@ static nb_status bake_ao(const nb_bake *b, const nb_scene *s, const nb_kscene *k
     int nl;
     const nb_klevel *l0 = nb_volume_levels(s->volume, &nl);
     const size_t n = (size_t)l0->n[0] * l0->n[1] * l0->n[2];
-    ao_bake ab = { .ndirs = NB_AO_DIRECTIONS, .kernel = b->kernel, .l0 = l0,
-                   .sigma = (float)(s->absorption[0] + s->scattering[0]), .cancel = b->cancel };
+    ao_bake ab = { .ndirs = NB_AO_DIRECTIONS,
+                   .kernel = b->kernel,
+                   .l0 = l0,
+                   .sigma = (float)(s->absorption[0] + s->scattering[0]),
+                   .cancel = b->cancel };
     nb_kscene *dirs = NULL;
     nb_status st = nb_volume_near(s->volume, &ab.near, err);
     if (st != NB_OK)

@@ -28,7 +28,7 @@ nb_status nb_bake_light(const nb_bake *b, const nb_scene *s, nb_kscene *ks, nb_e
                         double *ms, nb_err *err);
 /* Ambient occlusion for s attached to ks: the scene's occlusion grid, or
  * the computed one (rebuilt when its key changed, in `ao`'s buffer). */
-nb_status nb_bake_ao(const nb_bake *b, const nb_scene *s, nb_kscene *ks, nb_entry *ao,
-                     double *ms, nb_err *err);
+nb_status nb_bake_ao(const nb_bake *b, const nb_scene *s, nb_kscene *ks, nb_entry *ao, double *ms,
+                     nb_err *err);
 
 #endif

@@ -38,15 +38,9 @@ const char *nb_status_string(nb_status s)
     return "unknown status";
 }
 
-const char *nb_version(void)
-{
-    return NB_VERSION;
-}
+const char *nb_version(void) { return NB_VERSION; }
 
-const char *nb_built_with(void)
-{
-    return NB_BUILT_WITH;
-}
+const char *nb_built_with(void) { return NB_BUILT_WITH; }
 
 double nb_clock_ms(void)
 {
@@ -75,8 +69,8 @@ static void *module_open(const char *file, const char *built, char *why, size_t 
     return h;
 }
 
-int nb_module_load(const char *file, const char *built, const char *const *names,
-                   nb_module_fn *fns, int n, int needed, char *why, size_t cap)
+int nb_module_load(const char *file, const char *built, const char *const *names, nb_module_fn *fns,
+                   int n, int needed, char *why, size_t cap)
 {
     void *h = module_open(file, built, why, cap);
     for (int i = 0; i < n; i++)
@@ -103,9 +97,9 @@ FILE *nb_open_read(const char *path, const char **why)
         return NULL;
     }
     if (!S_ISREG(st.st_mode)) {
-        *why = S_ISDIR(st.st_mode)  ? "is a directory"
-             : S_ISFIFO(st.st_mode) ? "not a regular file (a FIFO)"
-                                    : "not a regular file (a device or socket)";
+        *why = S_ISDIR(st.st_mode)    ? "is a directory"
+               : S_ISFIFO(st.st_mode) ? "not a regular file (a FIFO)"
+                                      : "not a regular file (a device or socket)";
         close(fd);
         errno = S_ISDIR(st.st_mode) ? EISDIR : EINVAL;
         return NULL;

@@ -52,10 +52,7 @@ int nb_cached_stale(nb_cached *c, const nb_key *k)
     return 1;
 }
 
-void nb_cached_drop(nb_cached *c)
-{
-    c->valid = 0;
-}
+void nb_cached_drop(nb_cached *c) { c->valid = 0; }
 
 void *nb_entry_room(nb_entry *e, size_t need, size_t want)
 {

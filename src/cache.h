@@ -35,8 +35,8 @@ void nb_cached_drop(nb_cached *c);
  * owns: kept while later builds fit in it, grown when one does not. */
 typedef struct nb_entry {
     nb_cached c;
-    void *buf;      /* NULL before the first build and after a failed one */
-    size_t cap;     /* bytes buf has room for                              */
+    void *buf;  /* NULL before the first build and after a failed one */
+    size_t cap; /* bytes buf has room for                              */
 } nb_entry;
 /* Room for `need` bytes in e's buffer: the one it has when that is large
  * enough, else a new one of `want` bytes (room to grow: want >= need), or

@@ -52,8 +52,8 @@ static double ray_cost(const nb_scene *s, const nb_camera *cam, const double bmi
     return (double)s->steps * (view + (s->light == NB_LIGHT_MARCH ? m * light : view)) / PROBES;
 }
 
-nb_status nb_estimate_frame(const nb_scene *s, int tile, int threads, double rate,
-                            float *tile_cost, nb_estimate *e, nb_err *err)
+nb_status nb_estimate_frame(const nb_scene *s, int tile, int threads, double rate, float *tile_cost,
+                            nb_estimate *e, nb_err *err)
 {
     e->samples = e->seconds = 0;
     if (!s->volume)
@@ -73,8 +73,10 @@ nb_status nb_estimate_frame(const nb_scene *s, int tile, int threads, double rat
         nb_tile_rect(s->width, s->height, tile, t, rc);
         const int x0 = rc[0], y0 = rc[1], x1 = rc[2], y1 = rc[3];
         /* the centre and the corners' pixels */
-        const double px[5][2] = { { 0.5 * (x0 + x1), 0.5 * (y0 + y1) }, { x0 + 0.5, y0 + 0.5 },
-                                  { x1 - 0.5, y0 + 0.5 }, { x0 + 0.5, y1 - 0.5 },
+        const double px[5][2] = { { 0.5 * (x0 + x1), 0.5 * (y0 + y1) },
+                                  { x0 + 0.5, y0 + 0.5 },
+                                  { x1 - 0.5, y0 + 0.5 },
+                                  { x0 + 0.5, y1 - 0.5 },
                                   { x1 - 0.5, y1 - 0.5 } };
         double c = 0;
         for (int k = 0; k < 5; k++)
@@ -86,8 +88,8 @@ nb_status nb_estimate_frame(const nb_scene *s, int tile, int threads, double rat
     }
     /* the light's bake, once: a light ray (M steps) per texel near density */
     if (nb_stage_scatters(s->mode) && s->light != NB_LIGHT_MARCH)
-        e->samples += (double)vi.nx * vi.ny * vi.nz * (s->light == NB_LIGHT_VOLUME ? s->light_steps : 1);
+        e->samples +=
+            (double)vi.nx * vi.ny * vi.nz * (s->light == NB_LIGHT_VOLUME ? s->light_steps : 1);
     e->seconds = e->samples / (rate * threads);
     return NB_OK;
 }
-

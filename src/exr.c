@@ -63,8 +63,8 @@ static exr_result_t write_chunks(exr_context_t ctx, int part, int width, int hei
     return rv;
 }
 
-nb_status nb_exr_write(const char *tmp, const char *name, int width, int height,
-                       const float *rgba, nb_err *err)
+nb_status nb_exr_write(const char *tmp, const char *name, int width, int height, const float *rgba,
+                       nb_err *err)
 {
     exr_failure failure = { "" };
     exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;

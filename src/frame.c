@@ -29,22 +29,22 @@ typedef struct frame {
     const nb_kernel *kernel;
     const nb_rayq *rayq;
     nb_sequence sequence;
-    int passes;                   /* per pixel in this call: 1, or spp   */
-    int first_pass;               /* the sequence's index of the first   */
-    double *accum;                /* NULL, or the accumulated sums       */
-    int accumulated;              /* passes in accum after this frame    */
+    int passes;      /* per pixel in this call: 1, or spp   */
+    int first_pass;  /* the sequence's index of the first   */
+    double *accum;   /* NULL, or the accumulated sums       */
+    int accumulated; /* passes in accum after this frame    */
     nb_worker *workers;
     nb_camera cam;
-    int rect[4];                  /* the box's footprint on screen: pixels
-                                     x0 <= x < x1, y0 <= y < y1; the rays of
-                                     the others miss it (footprint())    */
+    int rect[4]; /* the box's footprint on screen: pixels
+                    x0 <= x < x1, y0 <= y < y1; the rays of
+                    the others miss it (footprint())    */
     float *rgba;
     int width, height, tile;
-    const nb_render_extras *ex;   /* NULL: no trace, cost map or progress */
-    double start_ms;              /* the frame's start, for the trace    */
-    _Atomic uint64_t done;        /* tiles (or tile costs) finished      */
-    const atomic_int *cancel;     /* the renderer's nb_renderer_cancel   */
-    double progress_total;        /* tiles, or the sum of the tile costs */
+    const nb_render_extras *ex; /* NULL: no trace, cost map or progress */
+    double start_ms;            /* the frame's start, for the trace    */
+    _Atomic uint64_t done;      /* tiles (or tile costs) finished      */
+    const atomic_int *cancel;   /* the renderer's nb_renderer_cancel   */
+    double progress_total;      /* tiles, or the sum of the tile costs */
 } frame;
 
 /* A span's rays and intervals: one Embree packet for the float kernels, the
@@ -182,8 +182,9 @@ static void render_tile(void *ctx, int job, int worker)
     if (!ex)
         return;
     if (ex->trace)
-        ex->trace[task] = (nb_tile_event){ task, worker, x0, y0, x1 - x0, y1 - y0, t0 * 1e3,
-                                           (nb_clock_ms() - f->start_ms) * 1e3 };
+        ex->trace[task] =
+            (nb_tile_event){ task,    worker,  x0,       y0,
+                             x1 - x0, y1 - y0, t0 * 1e3, (nb_clock_ms() - f->start_ms) * 1e3 };
     if (ex->progress) {
         /* in whole samples (a tile's cost, at least 1), so an atomic sum */
         const uint64_t c = ex->tile_cost ? (uint64_t)ex->tile_cost[task] + 1 : 1;
@@ -266,11 +267,20 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
         w->rays = w->hits = 0;
         w->k = (nb_kstats){ .cancel = &r->cancel };
     }
-    frame f = { .ks = r->ks, .kernel = r->kernel, .rayq = r->rayq, .sequence = r->sequence,
-                .passes = accumulate ? 1 : s->spp, .first_pass = accumulate ? r->accum_passes : 0,
-                .accum = accumulate ? r->accum.buf : NULL, .accumulated = r->accum_passes + 1,
-                .workers = r->workers, .rgba = rgba, .width = s->width, .height = s->height,
-                .tile = r->tile, .ex = ex,
+    frame f = { .ks = r->ks,
+                .kernel = r->kernel,
+                .rayq = r->rayq,
+                .sequence = r->sequence,
+                .passes = accumulate ? 1 : s->spp,
+                .first_pass = accumulate ? r->accum_passes : 0,
+                .accum = accumulate ? r->accum.buf : NULL,
+                .accumulated = r->accum_passes + 1,
+                .workers = r->workers,
+                .rgba = rgba,
+                .width = s->width,
+                .height = s->height,
+                .tile = r->tile,
+                .ex = ex,
                 .start_ms = ex && ex->clock_origin_ms ? ex->clock_origin_ms : start,
                 .cancel = &r->cancel };
     nb_camera_setup(s, &f.cam);

@@ -113,8 +113,8 @@ static nb_status module_ready(const char *path, nb_err *err)
 typedef enum writer { VIA_OWN, VIA_OIIO } writer;
 
 /* The file's bytes into o's temporary (output.c owns it and the rename). */
-static nb_status write_into(nb_output *o, const struct format *f, writer via, int width,
-                            int height, const float *rgba, nb_err *err)
+static nb_status write_into(nb_output *o, const struct format *f, writer via, int width, int height,
+                            const float *rgba, nb_err *err)
 {
     const char *path = nb_output_path(o), *tmp = nb_output_temp(o);
     uint8_t *rgb = NULL;
@@ -186,8 +186,8 @@ static void name_the_file(nb_err *err, const char *tmp, const char *path)
     }
 }
 
-static nb_status write_image(nb_output *o, writer via, int width, int height,
-                             const float *rgba, nb_err *err)
+static nb_status write_image(nb_output *o, writer via, int width, int height, const float *rgba,
+                             nb_err *err)
 {
     const struct format *f;
     nb_status s = check_image(nb_output_path(o), width, height, &f, err);
@@ -196,14 +196,13 @@ static nb_status write_image(nb_output *o, writer via, int width, int height,
     return s;
 }
 
-nb_status nb_image_write_to(nb_output *o, int width, int height, const float *rgba,
-                            nb_err *err)
+nb_status nb_image_write_to(nb_output *o, int width, int height, const float *rgba, nb_err *err)
 {
     return write_image(o, VIA_OWN, width, height, rgba, err);
 }
 
-static nb_status write_whole(const char *path, writer via, int width, int height,
-                             const float *rgba, nb_err *err)
+static nb_status write_whole(const char *path, writer via, int width, int height, const float *rgba,
+                             nb_err *err)
 {
     const struct format *f;
     nb_status s = check_image(path, width, height, &f, err);

@@ -11,15 +11,16 @@
 #include <OpenImageIO/imageio.h>
 
 #include <cerrno>
-#include <cstdlib>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <vector>
 
 #include "image.h"
 
-namespace {
+namespace
+{
 
 nb_status fail(nb_err *err, nb_status s, const std::string &msg)
 {
@@ -33,8 +34,8 @@ nb_status write_file(const char *path, const char *tmp, int width, int height, i
 {
     auto out = OIIO::ImageOutput::create(path);
     if (!out)
-        return fail(err, NB_ERR_UNSUPPORTED, std::string(path) + ": no image writer: " +
-                                                 OIIO::geterror());
+        return fail(err, NB_ERR_UNSUPPORTED,
+                    std::string(path) + ": no image writer: " + OIIO::geterror());
     OIIO::TypeDesc type = float32 ? OIIO::TypeDesc::FLOAT : OIIO::TypeDesc::UINT8;
     OIIO::ImageSpec spec(width, height, channels, type);
     if (float32)

@@ -26,8 +26,8 @@ nb_status nb_png_write(FILE *f, const char *name, int width, int height, const u
                        nb_err *err);
 
 /* OpenEXR, 32-bit float RGBA, ZIP-compressed scanlines, to the file tmp. */
-nb_status nb_exr_write(const char *tmp, const char *name, int width, int height,
-                       const float *rgba, nb_err *err);
+nb_status nb_exr_write(const char *tmp, const char *name, int width, int height, const float *rgba,
+                       nb_err *err);
 
 /* The OpenImageIO module: writes px (channels of 8-bit or 32-bit float
  * values, per `float32`) to tmp in the format path's extension names;

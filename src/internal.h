@@ -3,8 +3,8 @@
 #define NB_INTERNAL_H
 
 #include <stddef.h>
-#include <stdio.h>
 #include <stdint.h>
+#include <stdio.h>
 
 #include "kernel.h"
 #include "nimbus.h"
@@ -24,8 +24,7 @@ nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void 
  * a reader takes a file whose first bytes `head` (n of them) it knows. */
 int nb_nrrd_sniff(const char *head, size_t n);
 int nb_vdb_sniff(const char *head, size_t n);
-nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out,
-                      nb_err *err);
+nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out, nb_err *err);
 nb_status nb_vdb_save(const nb_volume *v, const char *path, nb_err *err);
 nb_status nb_nrrd_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err);
 /* Half the machine's memory: the default limit of a VDB grid. */
@@ -37,8 +36,8 @@ double nb_memory_default(void);
  * why when the module cannot be loaded or lacks one of the first `needed`
  * names.  (Calling thread; the callers hold a pthread_once.) */
 typedef void (*nb_module_fn)(void);
-int nb_module_load(const char *file, const char *built, const char *const *names,
-                   nb_module_fn *fns, int n, int needed, char *why, size_t cap);
+int nb_module_load(const char *file, const char *built, const char *const *names, nb_module_fn *fns,
+                   int n, int needed, char *why, size_t cap);
 
 /* Opens a regular file for reading, never blocking: a directory, a FIFO
  * or a device is refused (a FIFO with no writer would hang open()).  NULL
@@ -72,8 +71,8 @@ size_t nb_grid_type_size(nb_voxel_type t);
 nb_status nb_grid_check_box(const double bmin[3], const double bmax[3], const char *name,
                             nb_err *err);
 /* Float texels must be densities: finite and not negative. */
-nb_status nb_grid_check_densities(const float *f, long long count, const int n[3],
-                                  const char *name, nb_err *err);
+nb_status nb_grid_check_densities(const float *f, long long count, const int n[3], const char *name,
+                                  nb_err *err);
 /* Makes a volume of level-0 texels `data` (nb_malloc'd, NB_GRID_PAD zero
  * bytes past the end): the pack and the mip pyramid.  Takes ownership of
  * data on success and on failure. */
@@ -124,26 +123,30 @@ static inline void nb_tile_rect(int width, int height, int tile, int t, int rect
 
 /* nb_render_estimate for tiles of edge `tile`, `threads` workers of `rate`
  * samples a second each. */
-nb_status nb_estimate_frame(const nb_scene *s, int tile, int threads, double rate,
-                            float *tile_cost, nb_estimate *e, nb_err *err);
+nb_status nb_estimate_frame(const nb_scene *s, int tile, int threads, double rate, float *tile_cost,
+                            nb_estimate *e, nb_err *err);
 
 /* A worker's own state, on cache lines of its own (no false sharing):
  * written during a frame only by the thread that runs worker `index`'s
  * tasks, read by the renderer between frames. */
 typedef struct nb_worker {
-    _Alignas(64) int index;  /* 0..workers-1                                   */
-    uint64_t rays, hits;     /* camera rays, and those that hit the box        */
-    nb_kstats k;             /* samples taken; k.cost points into a cost map   */
-    nb_span span;            /* scratch: the span being marched                */
-    float pass[NB_SPAN_MAX * 4];  /* scratch: one pass of the span            */
-    double sum[NB_SPAN_MAX * 4];  /* scratch: the span's passes, added up     */
+    _Alignas(64) int index;      /* 0..workers-1                                   */
+    uint64_t rays, hits;         /* camera rays, and those that hit the box        */
+    nb_kstats k;                 /* samples taken; k.cost points into a cost map   */
+    nb_span span;                /* scratch: the span being marched                */
+    float pass[NB_SPAN_MAX * 4]; /* scratch: one pass of the span            */
+    double sum[NB_SPAN_MAX * 4]; /* scratch: the span's passes, added up     */
 } nb_worker;
 _Static_assert(sizeof(nb_worker) % 64 == 0, "workers start on cache lines of their own");
 
 /* ---- the progressive sequence (passes.c) ---- */
 
 typedef enum nb_sequence {
-    NB_SEQ_ANTITHETIC, NB_SEQ_HALTON, NB_SEQ_GOLDEN, NB_SEQ_RANDOM, NB_SEQ_UNKNOWN
+    NB_SEQ_ANTITHETIC,
+    NB_SEQ_HALTON,
+    NB_SEQ_GOLDEN,
+    NB_SEQ_RANDOM,
+    NB_SEQ_UNKNOWN
 } nb_sequence;
 
 /* $NIMBUS_SEQUENCE (halton, the default; antithetic, golden, random). */
@@ -164,10 +167,10 @@ void *nb_calloc64(size_t count, size_t n);
 /* The camera of a frame, set up once (scene.c): nb_camera_ray is
  * nb_camera_setup followed by nb_camera_ray_at. */
 typedef struct nb_camera {
-    double eye[3];    /* camera position, world units                      */
-    double base[3];   /* world direction through the image's corner (0, 0) */
-    double ax[3];     /* its change per pixel to the right                 */
-    double ay[3];     /* and per pixel down                                */
+    double eye[3];  /* camera position, world units                      */
+    double base[3]; /* world direction through the image's corner (0, 0) */
+    double ax[3];   /* its change per pixel to the right                 */
+    double ay[3];   /* and per pixel down                                */
 } nb_camera;
 void nb_camera_setup(const nb_scene *s, nb_camera *cam);
 void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], double d[3]);
@@ -176,7 +179,7 @@ void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], d
  * arithmetic is IEEE adds, multiplies, divisions, square roots and
  * comparisons (no contraction into FMA in ISO C), so every clone gives the
  * same bits. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && \
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) &&                             \
     !defined(__SANITIZE_THREAD__) && !defined(__SANITIZE_ADDRESS__)
 /* (not under the sanitizers: ThreadSanitizer's runtime is not up yet when
  * the clones' resolvers run, and the process dies at start) */

@@ -25,6 +25,7 @@ extern "C" {
  * and docs/spec.md quotes them.  Beyond them a frame takes hours, or values
  * leave float range for no visible change. */
 enum {
+    /* clang-format off */
     NB_MODE_MIN = 1, NB_MODE_MAX = 7,   /* docs/spec.md's stages                  */
     NB_SIZE_MAX = 16384,                /* image width and height, pixels         */
     NB_STEPS_MAX = 1000000,             /* N and M                                */
@@ -41,9 +42,10 @@ enum {
                                           a medium that dense is opaque within
                                           1e-20 of a unit at any sigma >= 1e-9 */
 #define NB_VALUE_MAX 1e30              /* light colour, ambient, background, and
-                                  each component of the light direction    */
+                                          each component of the light direction    */
 #define NB_DISTANCE_MAX 1e7            /* camera distance, world units            */
 #define NB_ANGLE_MAX 1e6               /* |pitch| and |yaw|, radians              */
+/* clang-format on */
 
 /* ---- status ----------------------------------------------------------- */
 
@@ -82,18 +84,18 @@ typedef struct nb_volume nb_volume;
 typedef enum nb_voxel_type { NB_U8 = 1, NB_F32 = 2 } nb_voxel_type;
 
 typedef struct nb_volume_info {
-    int nx, ny, nz;          /* level-0 texels, x fastest                     */
-    nb_voxel_type type;      /* U8: density = texel / 255; F32: density as is */
-    double bbox_min[3];      /* world units                                   */
+    int nx, ny, nz;     /* level-0 texels, x fastest                     */
+    nb_voxel_type type; /* U8: density = texel / 255; F32: density as is */
+    double bbox_min[3]; /* world units                                   */
     double bbox_max[3];
-    int levels;              /* mip levels, level 0 included                  */
-    int brick;               /* occupancy bricks: brick^3 lower corners       */
-    long long bricks;        /* level 0's bricks, and those where every fetch */
-    long long empty_bricks;  /* reads zeros (skipped: the occupancy map)      */
-    double vmin, vmax;       /* level 0's densities                           */
-    double bytes;            /* what nimbus needs for it, at most (its mips, a
-                                light volume, the texel pack if 8-bit)        */
-    char name[160];          /* for messages: the file's name                 */
+    int levels;             /* mip levels, level 0 included                  */
+    int brick;              /* occupancy bricks: brick^3 lower corners       */
+    long long bricks;       /* level 0's bricks, and those where every fetch */
+    long long empty_bricks; /* reads zeros (skipped: the occupancy map)      */
+    double vmin, vmax;      /* level 0's densities                           */
+    double bytes;           /* what nimbus needs for it, at most (its mips, a
+                               light volume, the texel pack if 8-bit)        */
+    char name[160];         /* for messages: the file's name                 */
 } nb_volume_info;
 
 /* Loads a detached NRRD header (.nhdr) and its raw data file.  The data file
@@ -112,13 +114,13 @@ nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err);
 
 /* What opening a volume may ask for beyond its file (zeros: defaults). */
 typedef struct nb_volume_request {
-    const char *grid;        /* a VDB file's grid: NULL "density", else its
-                                only float grid                               */
-    double density_scale;    /* a VDB's densities times this (0: 1)           */
-    int downsample;          /* K >= 2: the grid as the mean of K^3 voxels    */
-    double max_bytes;        /* refuse a VDB grid that would need more (0:
-                                half the machine's memory), saying how much
-                                and the downsample that fits                  */
+    const char *grid;     /* a VDB file's grid: NULL "density", else its
+                             only float grid                               */
+    double density_scale; /* a VDB's densities times this (0: 1)           */
+    int downsample;       /* K >= 2: the grid as the mean of K^3 voxels    */
+    double max_bytes;     /* refuse a VDB grid that would need more (0:
+                             half the machine's memory), saying how much
+                             and the downsample that fits                  */
 } nb_volume_request;
 
 /* nb_volume_open with a request: the reader by the file's first bytes
@@ -143,14 +145,14 @@ nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type typ
 
 /* nb_nrrd_load of a header held in memory (the fuzzers' and tests' entry point).
  * header_dir is where a relative data file is looked for first. */
-nb_status nb_nrrd_load_mem(const char *text, size_t len, const char *header_dir,
-                             const char *name, nb_volume **out, nb_err *err);
+nb_status nb_nrrd_load_mem(const char *text, size_t len, const char *header_dir, const char *name,
+                           nb_volume **out, nb_err *err);
 
 /* Builds a volume from texels in memory (copied): data is nx*ny*nz values of
  * the given type, x fastest. */
 nb_status nb_volume_create(int nx, int ny, int nz, nb_voxel_type type, const void *data,
-                           const double bbox_min[3], const double bbox_max[3],
-                           const char *name, nb_volume **out, nb_err *err);
+                           const double bbox_min[3], const double bbox_max[3], const char *name,
+                           nb_volume **out, nb_err *err);
 
 /* The built-in procedural cloud: deterministic, needs no data file. */
 nb_status nb_volume_procedural(nb_volume **out, nb_err *err);
@@ -196,42 +198,42 @@ nb_status nb_light_path_of(const char *name, nb_light_path *out);
 /* Ambient occlusion (stages 6-7): the ambient light at a view sample times
  * an occlusion value in 0..1 (docs/conventions.md, "Ambient occlusion"). */
 typedef enum nb_ao {
-    NB_AO_OFF = 0,       /* the practice's stage 6: none                       */
-    NB_AO_GRID = 1,      /* read from ao_volume (8-bit: texel / 255), over its
-                            own box, trilinearly                               */
-    NB_AO_COMPUTE = 2,   /* computed by nimbus at level 0's texel centres: the
-                            mean transmittance toward NB_AO_DIRECTIONS
-                            directions, NB_AO_STEPS midpoint samples each, at
-                            sigma_t of channel 0                              */
+    NB_AO_OFF = 0,     /* the practice's stage 6: none                       */
+    NB_AO_GRID = 1,    /* read from ao_volume (8-bit: texel / 255), over its
+                          own box, trilinearly                               */
+    NB_AO_COMPUTE = 2, /* computed by nimbus at level 0's texel centres: the
+                          mean transmittance toward NB_AO_DIRECTIONS
+                          directions, NB_AO_STEPS midpoint samples each, at
+                          sigma_t of channel 0                              */
 } nb_ao;
 enum { NB_AO_DIRECTIONS = 32, NB_AO_STEPS = 16 };
 
 typedef struct nb_scene {
     const nb_volume *volume;
-    int mode;               /* 1..7, docs/spec.md's stages                         */
-    int width, height;      /* pixels                                         */
-    int steps;              /* N: view steps                                  */
-    int light_steps;        /* M: light steps per view step                   */
-    double absorption[3];   /* sigma_a per channel (grey: all three equal)    */
-    double scattering[3];   /* sigma_s per channel                            */
-    double light_color[3];  /* Lc                                             */
-    double ambient[3];      /* La                                             */
-    double background[3];   /* B                                              */
-    double light_dir[3];    /* toward the light; normalised by the renderer   */
-    double shadow_lod;      /* mip level of the shadow samples (0 = off)      */
-    nb_light_path light;    /* stages 5-7: the light's path (default march)   */
-    nb_ao ambient_occlusion; /* stages 6-7 (default off)                      */
+    int mode;                   /* 1..7, docs/spec.md's stages                         */
+    int width, height;          /* pixels                                         */
+    int steps;                  /* N: view steps                                  */
+    int light_steps;            /* M: light steps per view step                   */
+    double absorption[3];       /* sigma_a per channel (grey: all three equal)    */
+    double scattering[3];       /* sigma_s per channel                            */
+    double light_color[3];      /* Lc                                             */
+    double ambient[3];          /* La                                             */
+    double background[3];       /* B                                              */
+    double light_dir[3];        /* toward the light; normalised by the renderer   */
+    double shadow_lod;          /* mip level of the shadow samples (0 = off)      */
+    nb_light_path light;        /* stages 5-7: the light's path (default march)   */
+    nb_ao ambient_occlusion;    /* stages 6-7 (default off)                      */
     const nb_volume *ao_volume; /* NB_AO_GRID's grid                          */
-    double min_transmittance; /* stages 4-7: a view ray stops once e^-tau is
-                               below it (0, the default: never); 0..1        */
+    double min_transmittance;   /* stages 4-7: a view ray stops once e^-tau is
+                                   below it (0, the default: never); 0..1        */
     nb_composite composite;
     double distance, pitch, yaw; /* camera, world units and radians           */
-    double fov;             /* vertical field of view, radians                */
-    int spp;                /* passes averaged per pixel, 1..NB_SPP_MAX: 1 is
-                               the midpoints of docs/spec.md; K > 1 the first
-                               K passes of the progressive sequence, each
-                               sampling elsewhere in every view and light step
-                               (docs/conventions.md, "Passes")                */
+    double fov;                  /* vertical field of view, radians                */
+    int spp;                     /* passes averaged per pixel, 1..NB_SPP_MAX: 1 is
+                                    the midpoints of docs/spec.md; K > 1 the first
+                                    K passes of the progressive sequence, each
+                                    sampling elsewhere in every view and light step
+                                    (docs/conventions.md, "Passes")                */
 } nb_scene;
 
 /* What a stage (nb_scene.mode) models, docs/spec.md: 1-3 have closed forms,
@@ -264,29 +266,29 @@ void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double 
 
 /* The slab test of docs/spec.md: [tmin, tmax] of the ray o + t d in the box,
  * tmin clamped to 0.  Returns 0 when the ray misses (tmin >= tmax). */
-int nb_ray_box(const double o[3], const double d[3], const double bmin[3],
-               const double bmax[3], double *tmin, double *tmax);
+int nb_ray_box(const double o[3], const double d[3], const double bmin[3], const double bmax[3],
+               double *tmin, double *tmax);
 
 /* ---- rendering (src/frame.c) -------------------------------------------- */
 
 typedef struct nb_renderer nb_renderer;
 
 typedef struct nb_renderer_desc {
-    int threads;            /* workers; 0 = render on the calling thread;
-                               -1 = one per online core                       */
-    int tile;               /* tile edge in pixels; 0 = the default           */
-    const char *kernel;     /* "auto", "scalar", "avx2", "avx512", "reference";
-                               NULL = $NIMBUS_KERNEL, or else "auto"          */
-    int slab_intervals;     /* 1: camera rays' box intervals from the plain
-                               slab test instead of Embree (for measuring);
-                               the reference kernel always uses the slab     */
-    int no_skip;            /* 1: do the work empty space needs none of:
-                               fetch every sample, empty bricks too, trace
-                               every pixel's ray, those off the box's
-                               footprint on screen too, and bake a light
-                               volume's every texel (for measuring; the
-                               image is the same); 0: skip it unless
-                               $NIMBUS_NO_SKIP is set                        */
+    int threads;        /* workers; 0 = render on the calling thread;
+                           -1 = one per online core                       */
+    int tile;           /* tile edge in pixels; 0 = the default           */
+    const char *kernel; /* "auto", "scalar", "avx2", "avx512", "reference";
+                           NULL = $NIMBUS_KERNEL, or else "auto"          */
+    int slab_intervals; /* 1: camera rays' box intervals from the plain
+                           slab test instead of Embree (for measuring);
+                           the reference kernel always uses the slab     */
+    int no_skip;        /* 1: do the work empty space needs none of:
+                           fetch every sample, empty bricks too, trace
+                           every pixel's ray, those off the box's
+                           footprint on screen too, and bake a light
+                           volume's every texel (for measuring; the
+                           image is the same); 0: skip it unless
+                           $NIMBUS_NO_SKIP is set                        */
 } nb_renderer_desc;
 
 /* What the last frame did (nb_renderer_stats). */
@@ -334,32 +336,32 @@ typedef void (*nb_progress_fn)(void *user, double done, double total);
 
 /* What a frame can report beyond its image; every field may be NULL (or 0). */
 typedef struct nb_render_extras {
-    nb_tile_event *trace;    /* room for nb_render_tiles() events            */
-    uint64_t *cost;          /* width * height: samples taken per pixel
-                                (view and light, in the pixel's lane)         */
+    nb_tile_event *trace; /* room for nb_render_tiles() events            */
+    uint64_t *cost;       /* width * height: samples taken per pixel
+                             (view and light, in the pixel's lane)         */
     nb_progress_fn progress;
     void *progress_user;
-    const float *tile_cost;  /* nb_render_tiles() weights for progress (from
-                                nb_render_estimate), or NULL: tiles count 1 */
-    int accumulate;          /* 1: render the next pass of the progressive
-                                sequence (the scene's spp aside) and return
-                                the mean of all passes so far of this very
-                                scene; the renderer keeps their sum, and any
-                                change of scene, camera or size starts again.
-                                After K calls the image is nb_render's with
-                                spp = K, bit for bit (K >= 2).               */
-    const int *tiles;        /* NULL: every tile.  Else ntiles distinct tile
-                                numbers (0 <= t < nb_render_tiles(), tile t
-                                at nb_render_tile_rect) rendered in this
-                                order: the other pixels of rgba (and cost)
-                                are left as they were, so frames rendered in
-                                parts (by other processes, say) are the
-                                whole frame's pixels bit for bit.  Not with
-                                accumulate.                                  */
+    const float *tile_cost; /* nb_render_tiles() weights for progress (from
+                               nb_render_estimate), or NULL: tiles count 1 */
+    int accumulate;         /* 1: render the next pass of the progressive
+                               sequence (the scene's spp aside) and return
+                               the mean of all passes so far of this very
+                               scene; the renderer keeps their sum, and any
+                               change of scene, camera or size starts again.
+                               After K calls the image is nb_render's with
+                               spp = K, bit for bit (K >= 2).               */
+    const int *tiles;       /* NULL: every tile.  Else ntiles distinct tile
+                               numbers (0 <= t < nb_render_tiles(), tile t
+                               at nb_render_tile_rect) rendered in this
+                               order: the other pixels of rgba (and cost)
+                               are left as they were, so frames rendered in
+                               parts (by other processes, say) are the
+                               whole frame's pixels bit for bit.  Not with
+                               accumulate.                                  */
     int ntiles;
-    double clock_origin_ms;  /* the trace's times from this nb_clock_ms()
-                                reading (a frame rendered in parts shares
-                                one); 0: from the call's start              */
+    double clock_origin_ms; /* the trace's times from this nb_clock_ms()
+                               reading (a frame rendered in parts shares
+                               one); 0: from the call's start              */
 } nb_render_extras;
 
 /* While on, frames stop as soon as they see it (before each tile, each
@@ -387,8 +389,8 @@ nb_status nb_render_estimate(const nb_renderer *r, const nb_scene *s, float *til
                              nb_estimate *e, nb_err *err);
 
 /* nb_render, and the extras asked for. */
-nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba,
-                       const nb_render_extras *ex, nb_err *err);
+nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_render_extras *ex,
+                       nb_err *err);
 
 /* The number of tiles a frame of s has with this renderer: numbered in
  * scanline order of tiles, tile t covering the pixels x0 <= x < x1,
@@ -411,7 +413,10 @@ const char *nb_kernel_auto(void);
  * formats (.tif, .tiff, .hdr float; .jpg, .jpeg, .bmp, .tga, .ppm, .webp
  * 8-bit) and every read go through OpenImageIO, loaded on first use. */
 typedef enum nb_image_format {
-    NB_IMAGE_NONE = 0, NB_IMAGE_PNG, NB_IMAGE_EXR, NB_IMAGE_OTHER
+    NB_IMAGE_NONE = 0,
+    NB_IMAGE_PNG,
+    NB_IMAGE_EXR,
+    NB_IMAGE_OTHER
 } nb_image_format;
 
 /* The format a file name asks for by its extension (case-insensitive). */
@@ -422,8 +427,7 @@ nb_image_format nb_image_format_of(const char *path);
  * RGBA, HDR float RGB.  Writes a hidden temporary beside `path` and renames
  * it over path only when every write succeeded: no partial file is left,
  * and a failure leaves an old file as it was. */
-nb_status nb_image_write(const char *path, int width, int height, const float *rgba,
-                         nb_err *err);
+nb_status nb_image_write(const char *path, int width, int height, const float *rgba, nb_err *err);
 
 /* What can be refused before rendering: an unknown extension, no name
  * before it, and nb_output_check's faults. */
@@ -432,8 +436,7 @@ nb_status nb_image_check_path(const char *path, nb_err *err);
 /* The image into an output begun with nb_output_begin, not yet committed:
  * for runs that write several files, all or none. */
 typedef struct nb_output nb_output;
-nb_status nb_image_write_to(nb_output *o, int width, int height, const float *rgba,
-                            nb_err *err);
+nb_status nb_image_write_to(nb_output *o, int width, int height, const float *rgba, nb_err *err);
 
 /* Reads an image as float RGBA (alpha 1 where the file has none) into a
  * malloc'd buffer the caller frees with free(). */

@@ -101,8 +101,10 @@ static nb_status parse_field(header *h, int line, const char *key, char *val, nb
         else if (!strcmp(val, "float"))
             h->type = NB_F32;
         else
-            return nb_fail(err, NB_ERR_UNSUPPORTED, "%s:%d: type '%s' is not supported (uint8 or "
-                           "float)", h->name, line, val);
+            return nb_fail(err, NB_ERR_UNSUPPORTED,
+                           "%s:%d: type '%s' is not supported (uint8 or "
+                           "float)",
+                           h->name, line, val);
         h->have_type = 1;
     } else if (!strcmp(key, "dimension")) {
         if (strcmp(val, "3"))
@@ -143,7 +145,8 @@ static nb_status parse_field(header *h, int line, const char *key, char *val, nb
             return bad_field(h, line, key, val, "a whole number >= -1", err);
     } else if (!strcmp(key, "line skip")) {
         if (strcmp(val, "0"))
-            return nb_fail(err, NB_ERR_UNSUPPORTED, "%s:%d: line skip is not supported", h->name, line);
+            return nb_fail(err, NB_ERR_UNSUPPORTED, "%s:%d: line skip is not supported", h->name,
+                           line);
     } else if (!strcmp(key, "space origin")) {
         const char *rest = parse_vector(val, h->origin);
         if (!rest || *trim((char *)rest))
@@ -178,12 +181,16 @@ static nb_status header_box(const header *h, double bmin[3], double bmax[3], nb_
         for (int a = 0; a < 3; a++) {
             for (int b = 0; b < 3; b++)
                 if (b != a && h->dirs[a][b] != 0)
-                    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: space directions must be "
-                                   "axis-aligned (a diagonal matrix)", h->name);
+                    return nb_fail(err, NB_ERR_UNSUPPORTED,
+                                   "%s: space directions must be "
+                                   "axis-aligned (a diagonal matrix)",
+                                   h->name);
             double s = h->dirs[a][a];
             if (!(s > 0))
-                return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: space directions must be positive "
-                               "(axis %c is %g)", h->name, "xyz"[a], s);
+                return nb_fail(err, NB_ERR_UNSUPPORTED,
+                               "%s: space directions must be positive "
+                               "(axis %c is %g)",
+                               h->name, "xyz"[a], s);
             bmin[a] = h->origin[a] - 0.5 * s;
             bmax[a] = h->origin[a] + (h->sizes[a] - 0.5) * s;
         }
@@ -196,8 +203,10 @@ static nb_status header_box(const header *h, double bmin[3], double bmax[3], nb_
             bmin[a] = -bmax[a];
         }
     } else {
-        return nb_fail(err, NB_ERR_FORMAT, "%s: no box: give 'space origin' and 'space "
-                       "directions', or 'axis mins' and 'axis maxs', or 'spacings'", h->name);
+        return nb_fail(err, NB_ERR_FORMAT,
+                       "%s: no box: give 'space origin' and 'space "
+                       "directions', or 'axis mins' and 'axis maxs', or 'spacings'",
+                       h->name);
     }
     return nb_grid_check_box(bmin, bmax, h->name, err);
 }
@@ -223,14 +232,18 @@ static nb_status parse_header(const char *text, size_t len, header *h, nb_err *e
         char *s = trim(line);
         if (lineno == 1) {
             if (strncmp(s, "NRRD000", 7) || s[7] < '1' || s[7] > '5' || s[8])
-                return nb_fail(err, NB_ERR_FORMAT, "%s: not a NRRD header (the first line must "
-                               "be NRRD0001 .. NRRD0005)", h->name);
+                return nb_fail(err, NB_ERR_FORMAT,
+                               "%s: not a NRRD header (the first line must "
+                               "be NRRD0001 .. NRRD0005)",
+                               h->name);
             continue;
         }
         if (*s == '\0') {
             if (pos < len && h->data_file[0] == '\0')
-                return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: attached data is not supported: "
-                               "use a detached header with a 'data file' field", h->name);
+                return nb_fail(err, NB_ERR_UNSUPPORTED,
+                               "%s: attached data is not supported: "
+                               "use a detached header with a 'data file' field",
+                               h->name);
             break;
         }
         if (*s == '#' || strstr(s, ":="))
@@ -249,9 +262,12 @@ static nb_status parse_header(const char *text, size_t len, header *h, nb_err *e
     }
     if (lineno == 0)
         return nb_fail(err, NB_ERR_FORMAT, "%s: empty header", h->name);
-    const char *missing = !h->have_type ? "type" : !h->dimension ? "dimension"
-                        : !h->have_sizes ? "sizes" : !h->raw ? "encoding"
-                        : !h->data_file[0] ? "data file" : NULL;
+    const char *missing = !h->have_type      ? "type"
+                          : !h->dimension    ? "dimension"
+                          : !h->have_sizes   ? "sizes"
+                          : !h->raw          ? "encoding"
+                          : !h->data_file[0] ? "data file"
+                                             : NULL;
     if (missing)
         return nb_fail(err, NB_ERR_FORMAT, "%s: the header has no '%s' field", h->name, missing);
     return NB_OK;
@@ -322,11 +338,12 @@ static FILE *find_data(const header *h, const char *header_dir, char *path, size
     if (why)
         *st = nb_fail(err, NB_ERR_IO, "%s: data file '%s': %s", h->name, path, why);
     else
-        *st = nb_fail(err, NB_ERR_NOT_FOUND, "%s: data file '%s' not found (looked in '%s', "
-                "$NIMBUS_DATA_PATH, '%s', '%s'); scripts/get-data downloads the practice's "
-                "volumes (the README's 'Data' section)", h->name, h->data_file,
-                header_dir[0] ? header_dir : ".", user[0] ? user : "~/.local/share/nimbus/volumes",
-                NB_DATA_DIR);
+        *st = nb_fail(err, NB_ERR_NOT_FOUND,
+                      "%s: data file '%s' not found (looked in '%s', "
+                      "$NIMBUS_DATA_PATH, '%s', '%s'); scripts/get-data downloads the practice's "
+                      "volumes (the README's 'Data' section)",
+                      h->name, h->data_file, header_dir[0] ? header_dir : ".",
+                      user[0] ? user : "~/.local/share/nimbus/volumes", NB_DATA_DIR);
     return NULL;
 }
 
@@ -335,8 +352,8 @@ static nb_status read_data(const header *h, const char *header_dir, void **out, 
     *out = NULL;
     long long count;
     if (!nb_grid_count(h->sizes[0], h->sizes[1], h->sizes[2], &count))
-        return nb_fail(err, NB_ERR_FORMAT, "%s: sizes %d %d %d make more than 2^31 texels",
-                       h->name, h->sizes[0], h->sizes[1], h->sizes[2]);
+        return nb_fail(err, NB_ERR_FORMAT, "%s: sizes %d %d %d make more than 2^31 texels", h->name,
+                       h->sizes[0], h->sizes[1], h->sizes[2]);
     char path[2048];
     nb_status s = NB_OK;
     FILE *f = find_data(h, header_dir, path, sizeof path, &s, err);
@@ -353,10 +370,12 @@ static nb_status read_data(const header *h, const char *header_dir, void **out, 
     }
     long long skip = h->byte_skip == -1 ? fsize - (long long)bytes : h->byte_skip;
     if (skip < 0 || fsize != skip + (long long)bytes) {
-        s = nb_fail(err, NB_ERR_FORMAT, "%s: '%s' has %lld bytes; sizes %d x %d x %d of %s "
-                    "after a skip of %lld need %lld", h->name, path, fsize, h->sizes[0],
-                    h->sizes[1], h->sizes[2], h->type == NB_U8 ? "uint8" : "float",
-                    skip < 0 ? 0 : skip, (skip < 0 ? 0 : skip) + (long long)bytes);
+        s = nb_fail(err, NB_ERR_FORMAT,
+                    "%s: '%s' has %lld bytes; sizes %d x %d x %d of %s "
+                    "after a skip of %lld need %lld",
+                    h->name, path, fsize, h->sizes[0], h->sizes[1], h->sizes[2],
+                    h->type == NB_U8 ? "uint8" : "float", skip < 0 ? 0 : skip,
+                    (skip < 0 ? 0 : skip) + (long long)bytes);
         goto done;
     }
     if (!(data = nb_malloc(bytes + NB_GRID_PAD))) {
@@ -384,8 +403,8 @@ done:
     return s;
 }
 
-nb_status nb_nrrd_load_mem(const char *text, size_t len, const char *header_dir,
-                             const char *name, nb_volume **out, nb_err *err)
+nb_status nb_nrrd_load_mem(const char *text, size_t len, const char *header_dir, const char *name,
+                           nb_volume **out, nb_err *err)
 {
     *out = NULL;
     header h = { .name = name ? name : "header" };
@@ -399,7 +418,7 @@ nb_status nb_nrrd_load_mem(const char *text, size_t len, const char *header_dir,
     if (s != NB_OK)
         return s;
     return nb_volume_wrap(h.sizes[0], h.sizes[1], h.sizes[2], h.type, data, bmin, bmax, h.name, out,
-                       err);
+                          err);
 }
 
 nb_status nb_nrrd_load(const char *path, nb_volume **out, nb_err *err)
@@ -476,13 +495,14 @@ nb_status nb_nrrd_save(const nb_volume *v, const char *path, nb_voxel_type type,
         sp[a] = (vi.bbox_max[a] - vi.bbox_min[a]) / l->n[a];
         org[a] = vi.bbox_min[a] + 0.5 * sp[a];
     }
-    fprintf(h, "NRRD0004\n# written by nimbus %s\ntype: %s\ndimension: 3\n"
-               "space dimension: 3\nsizes: %d %d %d\nspace origin: (%.17g,%.17g,%.17g)\n"
-               "space directions: (%.17g,0,0) (0,%.17g,0) (0,0,%.17g)\n"
-               "kinds: space space space\ncenters: cell cell cell\n%sencoding: raw\n"
-               "data file: %s\n", nb_version(), type == NB_U8 ? "uint8" : "float",
-            l->n[0], l->n[1], l->n[2], org[0], org[1], org[2], sp[0], sp[1], sp[2],
-            type == NB_U8 ? "" : "endian: little\n", raw_name);
+    fprintf(h,
+            "NRRD0004\n# written by nimbus %s\ntype: %s\ndimension: 3\n"
+            "space dimension: 3\nsizes: %d %d %d\nspace origin: (%.17g,%.17g,%.17g)\n"
+            "space directions: (%.17g,0,0) (0,%.17g,0) (0,0,%.17g)\n"
+            "kinds: space space space\ncenters: cell cell cell\n%sencoding: raw\n"
+            "data file: %s\n",
+            nb_version(), type == NB_U8 ? "uint8" : "float", l->n[0], l->n[1], l->n[2], org[0],
+            org[1], org[2], sp[0], sp[1], sp[2], type == NB_U8 ? "" : "endian: little\n", raw_name);
     const size_t count = (size_t)l->n[0] * l->n[1] * l->n[2];
     for (size_t i = 0; i < count; i++) {
         double x = l->f ? l->f[i] : l->u8[i] * l->vscale;

@@ -48,12 +48,12 @@ struct nb_output {
     char *tmp;             /* the temporary: this output's slot      */
     const char *written;   /* what writers write: tmp, or /dev/full  */
     kind kind;
-    struct stat st;        /* the target's, when it exists           */
+    struct stat st; /* the target's, when it exists           */
     int fd, slot, fail_sync;
-    int full_fd;           /* the test hook's /dev/full, or -1        */
-    char full_name[32];    /* /proc/self/fd/N of it: writers that
-                              unlink what they fail to write (OpenEXR)
-                              cannot remove the device                */
+    int full_fd;        /* the test hook's /dev/full, or -1        */
+    char full_name[32]; /* /proc/self/fd/N of it: writers that
+                           unlink what they fail to write (OpenEXR)
+                           cannot remove the device                */
     FILE *stream;
 };
 
@@ -64,10 +64,7 @@ static struct {
     char tmp[PATH_CAP];
 } slots[SLOTS];
 
-static void at_exit(void)
-{
-    nb_output_remove_temps();
-}
+static void at_exit(void) { nb_output_remove_temps(); }
 
 static void register_exit(void)
 {
@@ -286,8 +283,8 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
     o->slot = take_slot();
     if (o->slot < 0) {
         nb_free(o);
-        return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: more than %d files open for writing",
-                       path, SLOTS);
+        return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: more than %d files open for writing", path,
+                       SLOTS);
     }
     snprintf(o->path, sizeof o->path, "%s", path);
     nb_status s = check(path, o->target, &o->kind, &o->st, err);
@@ -301,8 +298,8 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
     const char *t = getenv("TMPDIR");
     int n = o->kind == STREAM
                 ? snprintf(o->tmp, PATH_CAP, "%s/.nimbus.XXXXXX", t && *t ? t : "/tmp")
-                : snprintf(o->tmp, PATH_CAP, "%.*s.%s.XXXXXX", (int)dir_len(o->target),
-                           o->target, base);
+                : snprintf(o->tmp, PATH_CAP, "%.*s.%s.XXXXXX", (int)dir_len(o->target), o->target,
+                           base);
     /* no signal between the temporary's creation and its slot's marking,
      * or the handler would not know to remove it */
     sigset_t block, was;
@@ -345,15 +342,9 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
     return NB_OK;
 }
 
-const char *nb_output_path(const nb_output *o)
-{
-    return o->path;
-}
+const char *nb_output_path(const nb_output *o) { return o->path; }
 
-const char *nb_output_temp(const nb_output *o)
-{
-    return o->written;
-}
+const char *nb_output_temp(const nb_output *o) { return o->written; }
 
 FILE *nb_output_stream(nb_output *o, nb_err *err)
 {
@@ -475,8 +466,9 @@ static nb_status install_copy(nb_output *o, nb_err *err)
     if (!bad)
         return NB_OK;
     errno = e ? e : EIO;
-    return fail_errno(o, o->kind == LINKED ? "writing in place failed, the file is damaged"
-                                           : "cannot write", err);
+    return fail_errno(
+        o, o->kind == LINKED ? "writing in place failed, the file is damaged" : "cannot write",
+        err);
 }
 
 nb_status nb_output_commit_all(nb_output *const *o, int n, nb_err *err)
@@ -499,7 +491,4 @@ nb_status nb_output_commit_all(nb_output *const *o, int n, nb_err *err)
     return s;
 }
 
-nb_status nb_output_commit(nb_output *o, nb_err *err)
-{
-    return nb_output_commit_all(&o, 1, err);
-}
+nb_status nb_output_commit(nb_output *o, nb_err *err) { return nb_output_commit_all(&o, 1, err); }

@@ -55,10 +55,7 @@ static double radical_inverse(unsigned m, unsigned base)
     return r;
 }
 
-static double frac(double x)
-{
-    return x - (double)(int64_t)x;
-}
+static double frac(double x) { return x - (double)(int64_t)x; }
 
 nb_sequence nb_sequence_from_env(void)
 {

@@ -23,17 +23,14 @@ static void on_error(png_structp png, png_const_charp msg)
     png_longjmp(png, 1);
 }
 
-static void on_warning(png_structp png, png_const_charp msg)
-{
-    (void)png, (void)msg;
-}
+static void on_warning(png_structp png, png_const_charp msg) { (void)png, (void)msg; }
 
 nb_status nb_png_write(FILE *f, const char *name, int width, int height, const uint8_t *rgb,
                        nb_err *err)
 {
     png_failure failure = { "out of memory" };
-    png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &failure, on_error,
-                                              on_warning);
+    png_structp png =
+        png_create_write_struct(PNG_LIBPNG_VER_STRING, &failure, on_error, on_warning);
     png_infop info = png ? png_create_info_struct(png) : NULL;
     if (!info) {
         png_destroy_write_struct(&png, NULL);

@@ -176,7 +176,4 @@ void nb_pool_destroy(nb_pool *p)
     nb_free(p);
 }
 
-int nb_pool_threads(const nb_pool *p)
-{
-    return p->threads;
-}
+int nb_pool_threads(const nb_pool *p) { return p->threads; }

@@ -39,10 +39,7 @@ static double lattice(int x, int y, int z, uint32_t seed)
     return hash3(x, y, z, seed) * (1.0 / 4294967296.0);
 }
 
-static double smooth(double t)
-{
-    return t * t * (3 - 2 * t);
-}
+static double smooth(double t) { return t * t * (3 - 2 * t); }
 
 static int ifloor(double x)
 {
@@ -131,14 +128,10 @@ static uint8_t texel(const octave_row *rows, double x, double s)
 /* Soft blobs of a cumulus, in the box's normalised coordinates [-1, 1]:
  * centre, radii. */
 static const double blobs[][6] = {
-    { 0.00, -0.30, 0.00, 0.75, 0.55, 0.70 },
-    { -0.45, -0.40, 0.35, 0.50, 0.45, 0.50 },
-    { 0.50, -0.35, -0.30, 0.45, 0.50, 0.50 },
-    { 0.15, 0.15, -0.15, 0.50, 0.55, 0.45 },
-    { -0.25, 0.25, 0.30, 0.40, 0.45, 0.40 },
-    { 0.45, 0.05, 0.40, 0.35, 0.40, 0.35 },
-    { -0.55, -0.10, -0.40, 0.35, 0.40, 0.40 },
-    { 0.05, 0.55, 0.05, 0.30, 0.35, 0.30 },
+    { 0.00, -0.30, 0.00, 0.75, 0.55, 0.70 },   { -0.45, -0.40, 0.35, 0.50, 0.45, 0.50 },
+    { 0.50, -0.35, -0.30, 0.45, 0.50, 0.50 },  { 0.15, 0.15, -0.15, 0.50, 0.55, 0.45 },
+    { -0.25, 0.25, 0.30, 0.40, 0.45, 0.40 },   { 0.45, 0.05, 0.40, 0.35, 0.40, 0.35 },
+    { -0.55, -0.10, -0.40, 0.35, 0.40, 0.40 }, { 0.05, 0.55, 0.05, 0.30, 0.35, 0.30 },
 };
 
 enum { NBLOBS = sizeof blobs / sizeof blobs[0] };
@@ -147,8 +140,8 @@ enum { NBLOBS = sizeof blobs / sizeof blobs[0] };
  * centre: ((x - cx) / rx)^2 and so on.  The texel's r2 is then the same sum,
  * in the same order, as computing them in place. */
 typedef struct blob_axes {
-    int n[3];                  /* the grid's size                       */
-    double *d2[3];             /* d2[a][b * n[a] + i]: blob b, axis a    */
+    int n[3];      /* the grid's size                       */
+    double *d2[3]; /* d2[a][b * n[a] + i]: blob b, axis a    */
 } blob_axes;
 
 static void blob_axes_setup(blob_axes *ax)
@@ -166,8 +159,8 @@ static double shape(const blob_axes *ax, int i, int j, int k)
 {
     double best = 0;
     for (int b = 0; b < NBLOBS; b++) {
-        double r2 = ax->d2[0][b * ax->n[0] + i] + ax->d2[1][b * ax->n[1] + j] +
-                    ax->d2[2][b * ax->n[2] + k];
+        double r2 =
+            ax->d2[0][b * ax->n[0] + i] + ax->d2[1][b * ax->n[1] + j] + ax->d2[2][b * ax->n[2] + k];
         double v = r2 < 1 ? 1 - r2 : 0;
         best = v > best ? v : best;
     }
@@ -214,8 +207,7 @@ nb_status nb_volume_procedural_sized(int size, nb_volume **out, nb_err *err)
 {
     *out = NULL;
     if (size < 2 || size > 2048 || size % 2)
-        return nb_fail(err, NB_ERR_ARG, "procedural cloud: size %d is not even and 2..2048",
-                       size);
+        return nb_fail(err, NB_ERR_ARG, "procedural cloud: size %d is not even and 2..2048", size);
     const int PXs = size, PYs = size / 2, PZs = size;
     long cores = sysconf(_SC_NPROCESSORS_ONLN);
     int n = cores < 1 ? 1 : cores > MAX_SLABS ? MAX_SLABS : (int)cores;

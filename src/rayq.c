@@ -35,8 +35,27 @@ static void box_bounds(const struct RTCBoundsFunctionArguments *args)
 }
 
 /* RTCRayHitN is structure-of-arrays: field f of ray i at [f * N + i]. */
-enum { F_OX, F_OY, F_OZ, F_TNEAR, F_DX, F_DY, F_DZ, F_TIME, F_TFAR, F_MASK, F_ID, F_FLAGS,
-       F_NGX, F_NGY, F_NGZ, F_U, F_V, F_PRIM, F_GEOM };
+enum {
+    F_OX,
+    F_OY,
+    F_OZ,
+    F_TNEAR,
+    F_DX,
+    F_DY,
+    F_DZ,
+    F_TIME,
+    F_TFAR,
+    F_MASK,
+    F_ID,
+    F_FLAGS,
+    F_NGX,
+    F_NGY,
+    F_NGZ,
+    F_U,
+    F_V,
+    F_PRIM,
+    F_GEOM
+};
 
 /* docs/spec.md's slab test in float for the n rays of a packet of N,
  * mirroring nb_slab_ref (kernels/reference.c): a zero component has no
@@ -83,7 +102,7 @@ NB_VECTOR_CLONES static void box_intersect(const struct RTCIntersectFunctionNArg
     const nb_rayq *q = args->geometryUserPtr;
     const float *lo = q->fmin[args->primID], *hi = q->fmax[args->primID];
     assert(args->N <= 16); /* Embree's widest packet */
-    if (args->N == 16) /* rtcIntersect16's packets: every call here (counted) */
+    if (args->N == 16)     /* rtcIntersect16's packets: every call here (counted) */
         box_lanes(args, 16, lo, hi);
     else
         box_lanes(args, args->N, lo, hi);
@@ -158,8 +177,9 @@ nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const do
     return NB_OK;
 }
 
-NB_VECTOR_CLONES void nb_rayq_intervals16(const nb_rayq *q, const double o[3], int n, const double (*d)[3],
-                         double *tmin, double *tmax, uint8_t *hit)
+NB_VECTOR_CLONES void nb_rayq_intervals16(const nb_rayq *q, const double o[3], int n,
+                                          const double (*d)[3], double *tmin, double *tmax,
+                                          uint8_t *hit)
 {
     assert(n >= 1 && n <= 16);
     _Alignas(64) struct RTCRayHit16 rh;

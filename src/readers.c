@@ -14,8 +14,10 @@ static nb_status nrrd_load(const char *path, const nb_volume_request *rq, nb_vol
                            nb_err *err)
 {
     if (rq && (rq->grid || (rq->density_scale > 0 && rq->density_scale != 1)))
-        return nb_fail(err, NB_ERR_ARG, "%s: --grid and --density-scale are for VDB files (for "
-                       "a NRRD, scale sigma_a and sigma_s instead)", path);
+        return nb_fail(err, NB_ERR_ARG,
+                       "%s: --grid and --density-scale are for VDB files (for "
+                       "a NRRD, scale sigma_a and sigma_s instead)",
+                       path);
     nb_status s = nb_nrrd_load(path, out, err);
     if (s != NB_OK || !rq || rq->downsample <= 1)
         return s;
@@ -29,8 +31,7 @@ static nb_status nrrd_load(const char *path, const nb_volume_request *rq, nb_vol
 static const struct reader {
     const char *format;
     int (*sniff)(const char *head, size_t n);
-    nb_status (*load)(const char *path, const nb_volume_request *rq, nb_volume **out,
-                      nb_err *err);
+    nb_status (*load)(const char *path, const nb_volume_request *rq, nb_volume **out, nb_err *err);
 } readers[] = {
     { "NRRD", nb_nrrd_sniff, nrrd_load },
     { "OpenVDB", nb_vdb_sniff, nb_vdb_load },
@@ -53,8 +54,10 @@ nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type typ
         return nb_nrrd_save(v, path, type, err);
     if (ends_with(path, ".vdb"))
         return nb_vdb_save(v, path, err);
-    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: a volume is written as NAME.nhdr (a NRRD "
-                   "header and NAME.raw) or NAME.vdb", path);
+    return nb_fail(err, NB_ERR_UNSUPPORTED,
+                   "%s: a volume is written as NAME.nhdr (a NRRD "
+                   "header and NAME.raw) or NAME.vdb",
+                   path);
 }
 
 nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
@@ -71,6 +74,8 @@ nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_vo
     for (size_t i = 0; i < sizeof readers / sizeof readers[0]; i++)
         if (readers[i].sniff(head, n))
             return readers[i].load(path, rq, out, err);
-    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: not a volume nimbus reads (a detached NRRD "
-                   "header, .nhdr, or an OpenVDB file, .vdb)", path);
+    return nb_fail(err, NB_ERR_UNSUPPORTED,
+                   "%s: not a volume nimbus reads (a detached NRRD "
+                   "header, .nhdr, or an OpenVDB file, .vdb)",
+                   path);
 }

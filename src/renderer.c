@@ -41,15 +41,9 @@ const char *const *nb_kernel_names(void)
     return kernel_names;
 }
 
-int nb_kernel_runs_here(const char *name)
-{
-    return nb_kernel_find(name, NULL) != NULL;
-}
+int nb_kernel_runs_here(const char *name) { return nb_kernel_find(name, NULL) != NULL; }
 
-const char *nb_kernel_auto(void)
-{
-    return nb_kernel_find("auto", NULL)->name;
-}
+const char *nb_kernel_auto(void) { return nb_kernel_find("auto", NULL)->name; }
 
 /* A debug switch: set, and not "0". */
 static int env_set(const char *name)
@@ -87,8 +81,10 @@ nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_er
     r->tile = tile;
     if ((r->sequence = nb_sequence_from_env()) == NB_SEQ_UNKNOWN) {
         nb_free(r);
-        return nb_fail(err, NB_ERR_ARG, "NIMBUS_SEQUENCE='%s': use halton, antithetic, golden "
-                       "or random", getenv("NIMBUS_SEQUENCE"));
+        return nb_fail(err, NB_ERR_ARG,
+                       "NIMBUS_SEQUENCE='%s': use halton, antithetic, golden "
+                       "or random",
+                       getenv("NIMBUS_SEQUENCE"));
     }
     r->jensen = -1;
     const char *jv = getenv("NIMBUS_JENSEN");
@@ -136,20 +132,11 @@ void nb_renderer_destroy(nb_renderer *r)
     nb_free(r);
 }
 
-const char *nb_renderer_kernel_name(const nb_renderer *r)
-{
-    return r->kernel->name;
-}
+const char *nb_renderer_kernel_name(const nb_renderer *r) { return r->kernel->name; }
 
-int nb_renderer_threads(const nb_renderer *r)
-{
-    return nb_pool_threads(r->pool);
-}
+int nb_renderer_threads(const nb_renderer *r) { return nb_pool_threads(r->pool); }
 
-void nb_renderer_stats(const nb_renderer *r, nb_frame_stats *st)
-{
-    *st = r->last;
-}
+void nb_renderer_stats(const nb_renderer *r, nb_frame_stats *st) { *st = r->last; }
 
 void nb_renderer_cache_counts(const nb_renderer *r, nb_cache_counts *c)
 {
@@ -209,7 +196,8 @@ static nb_status update_kscene(nb_renderer *r, const nb_scene *s, int passes, nb
             return st;
         }
         r->ks->step_integral = passes;
-        if (passes && nb_stage_scatters(s->mode) && s->light == NB_LIGHT_MARCH && s->light_steps % 2 == 0)
+        if (passes && nb_stage_scatters(s->mode) && s->light == NB_LIGHT_MARCH &&
+            s->light_steps % 2 == 0)
             nb_kscene_jensen(r->ks, r->jensen >= 0 ? r->jensen : nb_light_jensen_gain(r->ks));
         if (!r->skip)
             for (int i = 0; i < r->ks->nlevels; i++)
@@ -222,7 +210,7 @@ static nb_status update_kscene(nb_renderer *r, const nb_scene *s, int passes, nb
     if (!nb_cached_stale(&r->boxes, &k))
         return NB_OK;
     st = nb_rayq_set_boxes(r->rayq, 1, (const double(*)[3])r->ks->bmin,
-                                     (const double(*)[3])r->ks->bmax, err);
+                           (const double(*)[3])r->ks->bmax, err);
     if (st != NB_OK)
         nb_cached_drop(&r->boxes);
     return st;
@@ -243,12 +231,12 @@ static nb_status update_accum(nb_renderer *r, const nb_scene *s, nb_err *err)
     return NB_OK;
 }
 
-
 nb_status nb_renderer_update(nb_renderer *r, const nb_scene *s, const nb_render_extras *ex,
                              nb_frame_stats *fs, nb_err *err)
 {
-    const nb_bake b = { .pool = r->pool, .kernel = r->kernel, .cancel = &r->cancel,
-                        .skip = r->skip };
+    const nb_bake b = {
+        .pool = r->pool, .kernel = r->kernel, .cancel = &r->cancel, .skip = r->skip
+    };
     nb_status st = update_kscene(r, s, nb_scene_passes(s, ex), err);
     if (st == NB_OK)
         st = nb_bake_light(&b, s, r->ks, &r->light, &fs->light_ms, err);
@@ -268,7 +256,4 @@ nb_status nb_render_estimate(const nb_renderer *r, const nb_scene *s, float *til
     return nb_estimate_frame(s, r->tile, r->nworkers, rate, tile_cost, e, err);
 }
 
-void nb_renderer_cancel(nb_renderer *r, int on)
-{
-    atomic_store(&r->cancel, on != 0);
-}
+void nb_renderer_cancel(nb_renderer *r, int on) { atomic_store(&r->cancel, on != 0); }

@@ -7,7 +7,6 @@
 
 #include "internal.h"
 
-
 void nb_scene_defaults(nb_scene *s, int mode)
 {
     memset(s, 0, sizeof *s);
@@ -103,8 +102,7 @@ void nb_camera_ray_at(const nb_camera *cam, double px, double py, double o[3], d
     camera_dir(cam, px + 0.5, py + 0.5, d);
 }
 
-NB_VECTOR_CLONES void nb_camera_span(const nb_camera *cam, int x, int y,
-                                     double (*d)[3])
+NB_VECTOR_CLONES void nb_camera_span(const nb_camera *cam, int x, int y, double (*d)[3])
 {
     for (int i = 0; i < NB_SPAN_MAX; i++) /* a lane per pixel: a loop that vectorises */
         camera_dir(cam, (double)(x + i) + 0.5, y + 0.5, d[i]);
@@ -123,10 +121,7 @@ int nb_ray_box(const double o[3], const double d[3], const double bmin[3], const
     return nb_slab_ref(o, d, bmin, bmax, tmin, tmax);
 }
 
-static int finite_in(double v, double lo, double hi)
-{
-    return isfinite(v) && v >= lo && v <= hi;
-}
+static int finite_in(double v, double lo, double hi) { return isfinite(v) && v >= lo && v <= hi; }
 
 static nb_status check3(const double v[3], double lo, double hi, const char *what, nb_err *err)
 {
@@ -137,19 +132,17 @@ static nb_status check3(const double v[3], double lo, double hi, const char *wha
     return NB_OK;
 }
 
-static int grey(const double v[3])
-{
-    return v[0] == v[1] && v[1] == v[2];
-}
+static int grey(const double v[3]) { return v[0] == v[1] && v[1] == v[2]; }
 
 nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
 {
     nb_status st;
     if (s->mode < NB_MODE_MIN || s->mode > NB_MODE_MAX)
-        return nb_fail(err, NB_ERR_ARG, "mode must be %d..%d (got %d)", NB_MODE_MIN, NB_MODE_MAX, s->mode);
+        return nb_fail(err, NB_ERR_ARG, "mode must be %d..%d (got %d)", NB_MODE_MIN, NB_MODE_MAX,
+                       s->mode);
     if (s->width < 1 || s->width > NB_SIZE_MAX || s->height < 1 || s->height > NB_SIZE_MAX)
-        return nb_fail(err, NB_ERR_ARG, "width and height must be 1..%d (got %d x %d)",
-                       NB_SIZE_MAX, s->width, s->height);
+        return nb_fail(err, NB_ERR_ARG, "width and height must be 1..%d (got %d x %d)", NB_SIZE_MAX,
+                       s->width, s->height);
     if (s->steps < 1 || s->steps > NB_STEPS_MAX || s->light_steps < 1 ||
         s->light_steps > NB_STEPS_MAX)
         return nb_fail(err, NB_ERR_ARG, "steps and light steps must be 1..%d (got %d, %d)",
@@ -182,7 +175,8 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
     if (!finite_in(s->distance, 0, NB_DISTANCE_MAX))
         return nb_fail(err, NB_ERR_ARG, "distance must be finite, 0..%g (got %g)", NB_DISTANCE_MAX,
                        s->distance);
-    if (!finite_in(s->pitch, -NB_ANGLE_MAX, NB_ANGLE_MAX) || !finite_in(s->yaw, -NB_ANGLE_MAX, NB_ANGLE_MAX))
+    if (!finite_in(s->pitch, -NB_ANGLE_MAX, NB_ANGLE_MAX) ||
+        !finite_in(s->yaw, -NB_ANGLE_MAX, NB_ANGLE_MAX))
         return nb_fail(err, NB_ERR_ARG, "pitch and yaw must be finite (got %g, %g)", s->pitch,
                        s->yaw);
     if (s->spp < 1 || s->spp > NB_SPP_MAX)

@@ -42,8 +42,8 @@ static void load(void)
     /* the third is the tests' (nb_vdb_write_odd) */
     static const char *const names[] = { "nb_vdb_read", "nb_vdb_write", "nb_vdb_write_odd" };
     nb_module_fn f[3];
-    if (nb_module_load(MODULE_NAME, NB_VDB_MODULE, names, f, 3, 2, load_error,
-                       sizeof load_error) == 0) {
+    if (nb_module_load(MODULE_NAME, NB_VDB_MODULE, names, f, 3, 2, load_error, sizeof load_error) ==
+        0) {
         vdb_read = (nb_vdb_read_fn)f[0];
         vdb_write = (nb_vdb_write_fn)f[1];
         vdb_odd = (nb_vdb_odd_fn)f[2];
@@ -59,8 +59,10 @@ static nb_status module_ready(const char *path, nb_err *err)
         return NB_OK;
     return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: %s", path, load_error);
 #else
-    return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: this build of nimbus has no OpenVDB support "
-                   "(libopenvdb-dev was not found when it was built)", path);
+    return nb_fail(err, NB_ERR_UNSUPPORTED,
+                   "%s: this build of nimbus has no OpenVDB support "
+                   "(libopenvdb-dev was not found when it was built)",
+                   path);
 #endif
 }
 
@@ -70,22 +72,20 @@ double nb_memory_default(void)
     return pages > 0 && size > 0 ? 0.5 * (double)pages * (double)size : 8.0 * (1 << 30);
 }
 
-static double gib(double bytes)
-{
-    return bytes / (1024.0 * 1024.0 * 1024.0);
-}
+static double gib(double bytes) { return bytes / (1024.0 * 1024.0 * 1024.0); }
 
-nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out,
-                      nb_err *err)
+nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out, nb_err *err)
 {
     *out = NULL;
     nb_status s = module_ready(path, err);
     if (s != NB_OK)
         return s;
-    nb_vdb_request q = { .alloc = nb_malloc, .grid = rq ? rq->grid : NULL,
+    nb_vdb_request q = { .alloc = nb_malloc,
+                         .grid = rq ? rq->grid : NULL,
                          .density_scale = rq && rq->density_scale > 0 ? rq->density_scale : 1,
                          .downsample = rq && rq->downsample > 1 ? rq->downsample : 1,
-                         .max_bytes = rq && rq->max_bytes > 0 ? rq->max_bytes : nb_memory_default() };
+                         .max_bytes =
+                             rq && rq->max_bytes > 0 ? rq->max_bytes : nb_memory_default() };
     nb_vdb_grid g;
     s = vdb_read(path, &q, &g, err);
     if (s == NB_ERR_NOMEM && !g.data && g.n[0] > 0) {
@@ -98,10 +98,12 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
             for (int a = 0; a < 3; a++)
                 n[a] = (int)((g.full[a] + k - 1) / k);
         }
-        return nb_fail(err, NB_ERR_NOMEM, "%s: grid '%s' is %lld x %lld x %lld voxels%s: %.1f GiB "
+        return nb_fail(err, NB_ERR_NOMEM,
+                       "%s: grid '%s' is %lld x %lld x %lld voxels%s: %.1f GiB "
                        "in nimbus, over the limit of %.1f GiB (--max-memory); --downsample %d "
-                       "averages %d^3 voxels (%d x %d x %d, %.1f GiB)", path, g.grid, g.full[0],
-                       g.full[1], g.full[2], q.downsample > 1 ? " before the downsample" : "",
+                       "averages %d^3 voxels (%d x %d x %d, %.1f GiB)",
+                       path, g.grid, g.full[0], g.full[1], g.full[2],
+                       q.downsample > 1 ? " before the downsample" : "",
                        gib(nb_vdb_bytes_needed(g.n)), gib(q.max_bytes), k, k, n[0], n[1], n[2],
                        gib(nb_vdb_bytes_needed(n)));
     }

@@ -28,7 +28,8 @@
 
 #include "vdb.h"
 
-namespace {
+namespace
+{
 
 nb_status fail(nb_err *err, nb_status s, const std::string &msg)
 {
@@ -68,17 +69,18 @@ openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *wa
         name = floats[0];
     } else {
         *st = fail(err, NB_ERR_FORMAT,
-                   path + (floats.empty() ? ": no float grid in the file; its grids: "
-                                          : ": several float grids and none named density "
-                                            "(pick one with --grid); its grids: ") +
+                   path +
+                       (floats.empty() ? ": no float grid in the file; its grids: "
+                                       : ": several float grids and none named density "
+                                         "(pick one with --grid); its grids: ") +
                        list_grids(grids));
         return nullptr;
     }
     for (const auto &g : *grids)
         if (g->getName() == name && g->isType<openvdb::FloatGrid>())
             return openvdb::gridPtrCast<openvdb::FloatGrid>(g);
-    *st = fail(err, NB_ERR_ARG, path + ": no float grid '" + name + "'; its grids: " +
-                                    list_grids(grids));
+    *st = fail(err, NB_ERR_ARG,
+               path + ": no float grid '" + name + "'; its grids: " + list_grids(grids));
     return nullptr;
 }
 
@@ -88,15 +90,16 @@ openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *wa
 // held (a file 2 bytes short loaded with garbage up to 1e20, and a chunk
 // size read from nowhere asked for 140 TB).  Zeros make those reads
 // harmless; the overrun refuses the file.
-class bytes_buf : public std::streambuf {
-public:
+class bytes_buf : public std::streambuf
+{
+  public:
     explicit bytes_buf(std::string &b) : bytes_(b)
     {
         setg(bytes_.data(), bytes_.data(), bytes_.data() + bytes_.size());
     }
     bool overran() const { return overran_; }
 
-protected:
+  protected:
     int_type underflow() override
     {
         if (gptr() < egptr())
@@ -110,9 +113,9 @@ protected:
     }
     pos_type seekoff(off_type off, std::ios_base::seekdir dir, std::ios_base::openmode) override
     {
-        off_type at = dir == std::ios_base::beg ? off
-                    : dir == std::ios_base::end ? (off_type)bytes_.size() + off
-                                                : position() + off;
+        off_type at = dir == std::ios_base::beg   ? off
+                      : dir == std::ios_base::end ? (off_type)bytes_.size() + off
+                                                  : position() + off;
         return seekpos(at, std::ios_base::in);
     }
     pos_type seekpos(pos_type at, std::ios_base::openmode) override
@@ -125,7 +128,7 @@ protected:
         return at;
     }
 
-private:
+  private:
     off_type position() const
     {
         return eback() == zero_ ? (off_type)bytes_.size() : (off_type)(gptr() - eback());
@@ -173,20 +176,21 @@ nb_status check_transform(const openvdb::FloatGrid &grid, const std::string &p, 
 {
     const openvdb::math::Transform &xf = grid.transform();
     if (!xf.isLinear())
-        return fail(err, NB_ERR_UNSUPPORTED, p + ": grid '" + name +
-                                                 "' has a non-linear (frustum) transform");
+        return fail(err, NB_ERR_UNSUPPORTED,
+                    p + ": grid '" + name + "' has a non-linear (frustum) transform");
     *m = xf.baseMap()->getAffineMap()->getMat4();
     for (int r = 0; r < 3; r++)
         for (int c = 0; c < 3; c++)
             if (r != c && (*m)(r, c) != 0.0)
                 return fail(err, NB_ERR_UNSUPPORTED,
-                            p + ": grid '" + name + "' is rotated or sheared (its transform "
+                            p + ": grid '" + name +
+                                "' is rotated or sheared (its transform "
                                 "is not a scale and a translation); nimbus's boxes are "
                                 "axis-aligned");
     for (int a = 0; a < 3; a++)
         if (!((*m)(a, a) > 0) || !std::isfinite((*m)(a, a)) || !std::isfinite((*m)(3, a)))
-            return fail(err, NB_ERR_UNSUPPORTED, p + ": grid '" + name +
-                                                     "' has a mirrored, zero or infinite scale");
+            return fail(err, NB_ERR_UNSUPPORTED,
+                        p + ": grid '" + name + "' has a mirrored, zero or infinite scale");
     return NB_OK;
 }
 
@@ -209,9 +213,9 @@ void densify(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb, const
                 for (int dz = 0; dz < K; dz++)
                     for (int dy = 0; dy < K; dy++)
                         for (int dx = 0; dx < K; dx++)
-                            sum += acc.getValue(openvdb::Coord(
-                                (int)(lo[0] + K * x + dx), (int)(lo[1] + K * y + dy),
-                                (int)(lo[2] + K * z + dz)));
+                            sum += acc.getValue(openvdb::Coord((int)(lo[0] + K * x + dx),
+                                                               (int)(lo[1] + K * y + dy),
+                                                               (int)(lo[2] + K * z + dz)));
                 data[(size_t)((z * n[1] + y) * n[0] + x)] = (float)(sum * w);
             }
 }
@@ -219,8 +223,8 @@ void densify(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb, const
 // The grid's own occupancy: its leaves with a non-zero value (active or
 // not) and its tiles with one, as texel boxes of the dense grid of the box
 // bb (lower corner lo), into out->boxes (NULL when it cannot be had).
-void leaf_boxes(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb,
-                const long long lo[3], const nb_vdb_request *rq, nb_vdb_grid *out)
+void leaf_boxes(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb, const long long lo[3],
+                const nb_vdb_request *rq, nb_vdb_grid *out)
 {
     std::vector<int> boxes;
     auto add = [&](const openvdb::CoordBBox &b) {
@@ -283,7 +287,8 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     const openvdb::CoordBBox bb = grid->evalActiveVoxelBoundingBox();
     out->active = (long long)grid->activeVoxelCount();
     if (bb.empty() || out->active == 0)
-        return fail(err, NB_ERR_FORMAT, p + ": grid '" + out->grid + "' is empty (no active voxel)");
+        return fail(err, NB_ERR_FORMAT,
+                    p + ": grid '" + out->grid + "' is empty (no active voxel)");
     const int K = rq->downsample > 1 ? rq->downsample : 1;
     long long n[3], lo[3];
     for (int a = 0; a < 3; a++) {
@@ -332,7 +337,8 @@ nb_status write_file(const char *tmp, const char *path, const char *name, const 
     grid->setTransform(openvdb::math::Transform::createLinearTransform(m));
     grid->setName(name && *name ? name : "density");
     grid->setGridClass(openvdb::GRID_FOG_VOLUME);
-    const openvdb::CoordBBox bb(openvdb::Coord(0, 0, 0), openvdb::Coord(n[0] - 1, n[1] - 1, n[2] - 1));
+    const openvdb::CoordBBox bb(openvdb::Coord(0, 0, 0),
+                                openvdb::Coord(n[0] - 1, n[1] - 1, n[2] - 1));
     openvdb::tools::Dense<const float, openvdb::tools::LayoutXYZ> dense(bb, data);
     openvdb::tools::copyFromDense(dense, *grid, 0.0f); // zeros become the background
     // The whole box stays active (as tiles where it is empty: a few bytes),
@@ -368,7 +374,10 @@ void write_odd(const char *path, int what)
         grids.push_back(g);
         break;
     }
-    case NB_VDB_ODD_EMPTY: grids.push_back(fog("density", 0.0f)); grids.back()->clear(); break;
+    case NB_VDB_ODD_EMPTY:
+        grids.push_back(fog("density", 0.0f));
+        grids.back()->clear();
+        break;
     case NB_VDB_ODD_ROTATED: {
         openvdb::FloatGrid::Ptr g = fog("density", 0.5f);
         openvdb::math::Transform::Ptr xf = openvdb::math::Transform::createLinearTransform(0.1);

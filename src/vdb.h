@@ -18,30 +18,30 @@ extern "C" {
 
 /* What a read asks for (nb_volume_request's, checked by vdb.c). */
 typedef struct nb_vdb_request {
-    const char *grid;      /* NULL: "density", else the only float grid */
-    double density_scale;  /* every value times this                     */
-    int downsample;        /* K: the mean of K^3 voxels (1: as it is)    */
-    double max_bytes;      /* refuse (NB_ERR_NOMEM, data NULL) past this  */
+    const char *grid;         /* NULL: "density", else the only float grid */
+    double density_scale;     /* every value times this                     */
+    int downsample;           /* K: the mean of K^3 voxels (1: as it is)    */
+    double max_bytes;         /* refuse (NB_ERR_NOMEM, data NULL) past this  */
     void *(*alloc)(size_t n); /* the library's allocator (nb_malloc): the
-                              grid's data and boxes come from it        */
+                                 grid's data and boxes come from it        */
 } nb_vdb_request;
 
 /* What a read gives: the active bounding box, densified. */
 typedef struct nb_vdb_grid {
-    int n[3];              /* texels after downsampling, x fastest        */
-    long long full[3];     /* the active box's voxels before              */
+    int n[3];                /* texels after downsampling, x fastest        */
+    long long full[3];       /* the active box's voxels before              */
     double bmin[3], bmax[3]; /* the box, world units (the voxels' cells)  */
-    float *data;           /* rq->alloc'd, n[0] n[1] n[2] values + pad; NULL
-                              when refused for its size                   */
-    float vmin, vmax;      /* after the scale                             */
-    long long active;      /* active voxels in the file's grid            */
-    int *boxes;            /* rq->alloc'd: nboxes texel boxes (lo[3], hi[3])
-                              of the leaves and tiles that hold every
-                              non-zero texel, or NULL (a downsampled grid,
-                              a non-zero background): the occupancy map
-                              comes from these                            */
+    float *data;             /* rq->alloc'd, n[0] n[1] n[2] values + pad; NULL
+                                when refused for its size                   */
+    float vmin, vmax;        /* after the scale                             */
+    long long active;        /* active voxels in the file's grid            */
+    int *boxes;              /* rq->alloc'd: nboxes texel boxes (lo[3], hi[3])
+                                of the leaves and tiles that hold every
+                                non-zero texel, or NULL (a downsampled grid,
+                                a non-zero background): the occupancy map
+                                comes from these                            */
     long nboxes;
-    char grid[128];        /* the grid read                               */
+    char grid[128]; /* the grid read                               */
 } nb_vdb_grid;
 
 /* The bytes a float grid of n texels needs in nimbus: level 0, its mip
@@ -52,20 +52,18 @@ static inline double nb_vdb_bytes_needed(const int n[3])
     return (double)n[0] * n[1] * n[2] * (4.0 + 4.0 / 7.0 + 2.0 + 4.0);
 }
 
-typedef nb_status (*nb_vdb_read_fn)(const char *path, const nb_vdb_request *rq,
-                                    nb_vdb_grid *out, nb_err *err);
+typedef nb_status (*nb_vdb_read_fn)(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out,
+                                    nb_err *err);
 /* Writes a float grid named `name` of n texels over the box to tmp
  * (messages name path); zeros are the background, not stored. */
 typedef nb_status (*nb_vdb_write_fn)(const char *tmp, const char *path, const char *name,
                                      const int n[3], const float *data, const double bmin[3],
                                      const double bmax[3], nb_err *err);
 
-nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out,
-                      nb_err *err);
+nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out, nb_err *err);
 typedef nb_status (*nb_vdb_odd_fn)(const char *path, int what, nb_err *err);
 nb_status nb_vdb_write(const char *tmp, const char *path, const char *name, const int n[3],
-                       const float *data, const double bmin[3], const double bmax[3],
-                       nb_err *err);
+                       const float *data, const double bmin[3], const double bmax[3], nb_err *err);
 
 #ifdef __cplusplus
 }

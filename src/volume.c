@@ -21,14 +21,14 @@
 
 struct nb_volume {
     nb_volume_info info;
-    uint64_t serial;           /* nb_volume_serial */
+    uint64_t serial; /* nb_volume_serial */
     int nlevels;
     nb_klevel lv[NB_MAX_LEVELS];
-    void *data[NB_MAX_LEVELS]; /* owned texel arrays */
+    void *data[NB_MAX_LEVELS];   /* owned texel arrays */
     uint8_t *occ[NB_MAX_LEVELS]; /* owned occupancy maps (make_occupancy) */
-    pthread_mutex_t pack_lock; /* guards pack, built on first request */
-    uint64_t *pack;            /* owned: level 0's packed neighbourhoods, or NULL */
-    uint8_t *near;             /* owned: nb_volume_near's mask, built on request */
+    pthread_mutex_t pack_lock;   /* guards pack, built on first request */
+    uint64_t *pack;              /* owned: level 0's packed neighbourhoods, or NULL */
+    uint8_t *near;               /* owned: nb_volume_near's mask, built on request */
 };
 
 /* 8-bit grids up to this many texels may have the 8-byte neighbourhood
@@ -216,7 +216,8 @@ static nb_status build_levels(nb_volume *v, nb_err *err)
 
 int nb_grid_count(int nx, int ny, int nz, long long *count)
 {
-    if (nx < 1 || ny < 1 || nz < 1 || nx > NB_GRID_SIDE_MAX || ny > NB_GRID_SIDE_MAX || nz > NB_GRID_SIDE_MAX)
+    if (nx < 1 || ny < 1 || nz < 1 || nx > NB_GRID_SIDE_MAX || ny > NB_GRID_SIDE_MAX ||
+        nz > NB_GRID_SIDE_MAX)
         return 0;
     long long c = (long long)nx * ny;
     if (c > NB_GRID_TEXELS_MAX / nz)
@@ -225,14 +226,11 @@ int nb_grid_count(int nx, int ny, int nz, long long *count)
     return 1;
 }
 
-size_t nb_grid_type_size(nb_voxel_type t)
-{
-    return t == NB_U8 ? 1 : 4;
-}
+size_t nb_grid_type_size(nb_voxel_type t) { return t == NB_U8 ? 1 : 4; }
 
 nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
-                             const double bmin[3], const double bmax[3], const char *name,
-                             nb_volume **out, nb_err *err)
+                         const double bmin[3], const double bmax[3], const char *name,
+                         nb_volume **out, nb_err *err)
 {
     return nb_volume_wrap_boxes(nx, ny, nz, type, data, bmin, bmax, name, NULL, 0, out, err);
 }
@@ -297,25 +295,28 @@ nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void 
     return NB_OK;
 }
 
-nb_status nb_grid_check_box(const double bmin[3], const double bmax[3], const char *name, nb_err *err)
+nb_status nb_grid_check_box(const double bmin[3], const double bmax[3], const char *name,
+                            nb_err *err)
 {
     for (int a = 0; a < 3; a++)
         if (!isfinite(bmin[a]) || !isfinite(bmax[a]) || !(bmax[a] - bmin[a] > 0) ||
             !isfinite(bmax[a] - bmin[a]))
             return nb_fail(err, NB_ERR_FORMAT,
                            "%s: the box must have bbox_min < bbox_max, finite, on every axis "
-                           "(axis %c: %g .. %g)", name, "xyz"[a], bmin[a], bmax[a]);
+                           "(axis %c: %g .. %g)",
+                           name, "xyz"[a], bmin[a], bmax[a]);
     return NB_OK;
 }
 
 nb_status nb_grid_check_densities(const float *f, long long count, const int n[3], const char *name,
-                              nb_err *err)
+                                  nb_err *err)
 {
     for (long long i = 0; i < count; i++)
         if (!(f[i] >= 0) || !isfinite(f[i]))
-            return nb_fail(err, NB_ERR_FORMAT, "%s: texel (%lld, %lld, %lld) is %g; densities "
-                           "must be finite and >= 0", name, i % n[0], i / n[0] % n[1],
-                           i / n[0] / n[1], (double)f[i]);
+            return nb_fail(err, NB_ERR_FORMAT,
+                           "%s: texel (%lld, %lld, %lld) is %g; densities "
+                           "must be finite and >= 0",
+                           name, i % n[0], i / n[0] % n[1], i / n[0] / n[1], (double)f[i]);
     return NB_OK;
 }
 
@@ -328,8 +329,10 @@ nb_status nb_volume_create(int nx, int ny, int nz, nb_voxel_type type, const voi
         name = "volume";
     long long count;
     if (!nb_grid_count(nx, ny, nz, &count))
-        return nb_fail(err, NB_ERR_ARG, "%s: sizes %d x %d x %d: each must be 1..%d and the "
-                       "product at most 2^31", name, nx, ny, nz, NB_GRID_SIDE_MAX);
+        return nb_fail(err, NB_ERR_ARG,
+                       "%s: sizes %d x %d x %d: each must be 1..%d and the "
+                       "product at most 2^31",
+                       name, nx, ny, nz, NB_GRID_SIDE_MAX);
     if (type != NB_U8 && type != NB_F32)
         return nb_fail(err, NB_ERR_ARG, "%s: unknown voxel type %d", name, (int)type);
     nb_status s = nb_grid_check_box(bmin, bmax, name, err);
@@ -361,10 +364,7 @@ void nb_volume_destroy(nb_volume *v)
     nb_free(v);
 }
 
-void nb_volume_get_info(const nb_volume *v, nb_volume_info *info)
-{
-    *info = v->info;
-}
+void nb_volume_get_info(const nb_volume *v, nb_volume_info *info) { *info = v->info; }
 
 nb_status nb_volume_pack(const nb_volume *cv, const uint64_t **pack, nb_err *err)
 {
@@ -422,14 +422,13 @@ nb_status nb_volume_near(const nb_volume *cv, const uint8_t **near, nb_err *err)
     *near = v->near;
     pthread_mutex_unlock(&v->pack_lock);
     return *near ? NB_OK
-                 : nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the mask of texels near "
-                           "density", v->info.name);
+                 : nb_fail(err, NB_ERR_NOMEM,
+                           "%s: out of memory for the mask of texels near "
+                           "density",
+                           v->info.name);
 }
 
-uint64_t nb_volume_serial(const nb_volume *v)
-{
-    return v->serial;
-}
+uint64_t nb_volume_serial(const nb_volume *v) { return v->serial; }
 
 const nb_klevel *nb_volume_levels(const nb_volume *v, int *nlevels)
 {
@@ -483,7 +482,8 @@ nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_er
                     for (int dy = 0; dy < k && y * k + dy < l->n[1]; dy++)
                         for (int dx = 0; dx < k && x * k + dx < l->n[0]; dx++)
                             sum += raw_texel(l, (x * k + dx) + (long)l->n[0] *
-                                                 ((y * k + dy) + (long)l->n[1] * (z * k + dz))) *
+                                                                   ((y * k + dy) +
+                                                                    (long)l->n[1] * (z * k + dz))) *
                                    l->vscale;
                 f[x + (size_t)n[0] * (y + (size_t)n[1] * z)] = (float)(sum * w);
             }

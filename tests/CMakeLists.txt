@@ -157,3 +157,8 @@ if(Python3_FOUND)
   add_test(NAME house.layers_and_circles COMMAND ${Python3_EXECUTABLE}
            ${CMAKE_SOURCE_DIR}/scripts/check-layers ${CMAKE_BINARY_DIR})
 endif()
+
+# The house style: every source as .clang-format formats it (skipped without
+# Debian 12's clang-format 14).
+add_test(NAME house.formatted COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-format)
+set_tests_properties(house.formatted PROPERTIES SKIP_RETURN_CODE 77)

@@ -22,39 +22,39 @@ typedef struct nb_case {
 
 static int check_failures, check_skipped;
 
-#define CHECK(cond, ...)                                                                      \
-    do {                                                                                      \
-        if (!(cond)) {                                                                        \
-            check_failures++;                                                                 \
-            fprintf(stderr, "%s:%d: CHECK(%s) failed: ", __FILE__, __LINE__, #cond);         \
-            fprintf(stderr, __VA_ARGS__);                                                     \
-            fputc('\n', stderr);                                                              \
-        }                                                                                     \
+#define CHECK(cond, ...)                                                                           \
+    do {                                                                                           \
+        if (!(cond)) {                                                                             \
+            check_failures++;                                                                      \
+            fprintf(stderr, "%s:%d: CHECK(%s) failed: ", __FILE__, __LINE__, #cond);               \
+            fprintf(stderr, __VA_ARGS__);                                                          \
+            fputc('\n', stderr);                                                                   \
+        }                                                                                          \
     } while (0)
 
 /* |got - want| <= tol, and neither is NaN. */
-#define CHECK_NEAR(got, want, tol, ...)                                                       \
-    do {                                                                                      \
-        double g_ = (got), w_ = (want), t_ = (tol);                                           \
-        if (!(fabs(g_ - w_) <= t_)) {                                                         \
-            check_failures++;                                                                 \
-            fprintf(stderr, "%s:%d: %s = %.17g, want %.17g (tol %g, off by %g): ", __FILE__, \
-                    __LINE__, #got, g_, w_, t_, fabs(g_ - w_));                               \
-            fprintf(stderr, __VA_ARGS__);                                                     \
-            fputc('\n', stderr);                                                              \
-        }                                                                                     \
+#define CHECK_NEAR(got, want, tol, ...)                                                            \
+    do {                                                                                           \
+        double g_ = (got), w_ = (want), t_ = (tol);                                                \
+        if (!(fabs(g_ - w_) <= t_)) {                                                              \
+            check_failures++;                                                                      \
+            fprintf(stderr, "%s:%d: %s = %.17g, want %.17g (tol %g, off by %g): ", __FILE__,       \
+                    __LINE__, #got, g_, w_, t_, fabs(g_ - w_));                                    \
+            fprintf(stderr, __VA_ARGS__);                                                          \
+            fputc('\n', stderr);                                                                   \
+        }                                                                                          \
     } while (0)
 
 /* Relative tolerance: |got - want| <= rel * |want| (+ a tiny absolute floor). */
 #define CHECK_REL(got, want, rel, ...) CHECK_NEAR(got, want, (rel)*fabs(want) + 1e-300, __VA_ARGS__)
 
-#define SKIP(...)                                                                             \
-    do {                                                                                      \
-        check_skipped = 1;                                                                    \
-        printf("skipped: ");                                                                  \
-        printf(__VA_ARGS__);                                                                  \
-        putchar('\n');                                                                        \
-        return;                                                                               \
+#define SKIP(...)                                                                                  \
+    do {                                                                                           \
+        check_skipped = 1;                                                                         \
+        printf("skipped: ");                                                                       \
+        printf(__VA_ARGS__);                                                                       \
+        putchar('\n');                                                                             \
+        return;                                                                                    \
     } while (0)
 
 /* A fresh directory for this program's files, removed at exit. */
@@ -117,10 +117,10 @@ static inline int nb_run_cases(const nb_case *cases, size_t n, int argc, char **
     return ran == 1 && check_skipped ? 77 : 0;
 }
 
-#define NB_TEST_MAIN(cases)                                                                   \
-    int main(int argc, char **argv)                                                           \
-    {                                                                                         \
-        return nb_run_cases(cases, sizeof cases / sizeof cases[0], argc, argv);               \
+#define NB_TEST_MAIN(cases)                                                                        \
+    int main(int argc, char **argv)                                                                \
+    {                                                                                              \
+        return nb_run_cases(cases, sizeof cases / sizeof cases[0], argc, argv);                    \
     }
 
 #endif

@@ -149,10 +149,9 @@ static inline image_diff diff_images(const float *img, const float *ref, size_t 
 /* Each float kernel's image of s against the reference kernel's (2
  * threads, tiles of 16): fn gets each kernel's name and difference.
  * Returns the reference image (the caller frees it), NULL if it failed. */
-static inline float *each_kernel_vs_reference(const nb_scene *s,
-                                              void (*fn)(const char *kernel, image_diff d,
-                                                         void *user),
-                                              void *user)
+static inline float *
+each_kernel_vs_reference(const nb_scene *s,
+                         void (*fn)(const char *kernel, image_diff d, void *user), void *user)
 {
     const size_t n = (size_t)s->width * s->height * 4;
     float *ref = render_image(s, "reference", 2, 16);
@@ -189,7 +188,8 @@ static inline void kernel_trace(const nb_kernel *k, const nb_kscene *ks, const d
         }
         for (int a = 0; a < 3; a++)
             sp.d[i][a] = g[a] / sqrt(n2);
-        sp.hit[i] = (uint8_t)nb_slab_ref(sp.o, sp.d[i], ks->bmin, ks->bmax, &sp.tmin[i], &sp.tmax[i]);
+        sp.hit[i] =
+            (uint8_t)nb_slab_ref(sp.o, sp.d[i], ks->bmin, ks->bmax, &sp.tmin[i], &sp.tmax[i]);
     }
     memcpy(sp.d[lane], d, sizeof sp.d[lane]);
     sp.tmin[lane] = t0;
@@ -214,8 +214,10 @@ static inline void kernel_trace(const nb_kernel *k, const nb_kscene *ks, const d
     k->span(ks, &other, px2, &st);
     for (int i = 0; i < sp.n; i++)
         if (i != lane)
-            CHECK(!memcmp(px + 4 * i, px2 + 4 * i, 4 * sizeof *px), "%s: lane %d's pixel "
-                  "changed with the ray in lane %d", k->name, i, lane);
+            CHECK(!memcmp(px + 4 * i, px2 + 4 * i, 4 * sizeof *px),
+                  "%s: lane %d's pixel "
+                  "changed with the ray in lane %d",
+                  k->name, i, lane);
     memcpy(out, px + 4 * lane, 4 * sizeof *out);
 }
 

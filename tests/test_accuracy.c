@@ -6,7 +6,6 @@
 
 #include "ktest.h"
 
-
 typedef struct row {
     const char *vname;
     int mode, steps;
@@ -23,8 +22,8 @@ static void check_kernel(const char *kernel, image_diff d, void *user)
           r->steps, kernel, d.max, r->bound);
 }
 
-static void compare(const char *vname, const nb_volume *v, int mode, int steps, double bound,
-                    int w, int h)
+static void compare(const char *vname, const nb_volume *v, int mode, int steps, double bound, int w,
+                    int h)
 {
     nb_scene s;
     nb_scene_defaults(&s, mode);
@@ -47,7 +46,8 @@ static void run_volume(const char *name, const nb_volume *v)
 
 static void header(void)
 {
-    printf("| volume | mode | N | kernel | max abs diff | RMS diff |\n|---|---:|---:|---|---:|---:|\n");
+    printf("| volume | mode | N | kernel | max abs diff | RMS diff "
+           "|\n|---|---:|---:|---|---:|---:|\n");
 }
 
 static void procedural_cloud(void)

@@ -85,10 +85,7 @@ static void fail_every_allocation(const char *header)
     CHECK(n - 2 >= 5, "only %d allocations: is the hook in place?", n - 2);
 }
 
-static void procedural_run(void)
-{
-    fail_every_allocation(NULL);
-}
+static void procedural_run(void) { fail_every_allocation(NULL); }
 
 static void header_run(void)
 {
@@ -104,7 +101,8 @@ static void header_run(void)
     f = fopen(hdr, "w");
     fputs("NRRD0004\ntype: uint8\ndimension: 3\nsizes: 6 5 4\nencoding: raw\n"
           "space origin: (-0.5,-0.4,-0.3)\nspace directions: (0.2,0,0) (0,0.2,0) (0,0,0.2)\n"
-          "data file: g.raw\n", f);
+          "data file: g.raw\n",
+          f);
     fclose(f);
     fail_every_allocation(hdr);
 }

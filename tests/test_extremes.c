@@ -9,6 +9,8 @@
 
 #define PI 3.14159265358979323846
 
+/* The case tables below are aligned by hand (positional rows of xcase). */
+/* clang-format off */
 typedef struct xcase {
     const char *name;
     int mode, steps, lsteps, w, h;
@@ -432,6 +434,8 @@ static void float_grids_at_the_extremes(void)
         nb_volume_destroy(v);
     }
 }
+
+/* clang-format on */
 
 static const nb_case cases[] = {
     { "coefficients", coefficients },

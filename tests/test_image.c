@@ -19,15 +19,12 @@ static const char *path_in(const char *name)
     return p;
 }
 
-static int files_in_dir(void)
-{
-    return check_entries(test_dir());
-}
+static int files_in_dir(void) { return check_entries(test_dir()); }
 
 /* Values across and beyond [0, 1], and HDR ones. */
 static const float px[2 * 3 * 4] = {
-    0.0f, 0.5f, 1.0f, 1.0f,      -1.0f, 2.0f, 0.25f, 0.5f,   1.0f / 510, 3.0f / 510, 0.999f, 0.0f,
-    1e4f, 65504.0f, 1e-3f, 1.0f, 0.6f, 0.8f, 1.0f, 0.0f,     NAN, 0.1f, 0.2f, 1.0f,
+    0.0f, 0.5f,     1.0f,  1.0f, -1.0f, 2.0f, 0.25f, 0.5f, 1.0f / 510, 3.0f / 510, 0.999f, 0.0f,
+    1e4f, 65504.0f, 1e-3f, 1.0f, 0.6f,  0.8f, 1.0f,  0.0f, NAN,        0.1f,       0.2f,   1.0f,
 };
 
 /* px written to `name` in the test directory and read back (3 x 2). */
@@ -64,7 +61,8 @@ static void exr_keeps_floats_and_alpha(void)
 {
     float *in = round_trip("a.exr");
     for (int i = 0; i < 24; i++)
-        CHECK(in[i] == px[i] || (isnan(in[i]) && isnan(px[i])), "value %d: %g, want %g", i, in[i], px[i]);
+        CHECK(in[i] == px[i] || (isnan(in[i]) && isnan(px[i])), "value %d: %g, want %g", i, in[i],
+              px[i]);
     free(in);
 }
 
@@ -94,12 +92,15 @@ static void direct_writers_match_openimageio(void)
     enum { W = 37, H = 19 };
     static float big[W * H * 4];
     for (int i = 0; i < W * H * 4; i++) /* every 8-bit step, values out of range, HDR */
-        big[i] = i % 7 == 0 ? (float)i / 300 : i % 5 == 0 ? -0.5f : (float)(i % 256) / 255.0f + 1e-7f * i;
+        big[i] = i % 7 == 0   ? (float)i / 300
+                 : i % 5 == 0 ? -0.5f
+                              : (float)(i % 256) / 255.0f + 1e-7f * i;
     for (int f = 0; f < 2; f++) {
         nb_err err;
         CHECK(nb_image_write(path_in(names[f][0]), W, H, big, &err) == NB_OK, "%s", err.msg);
         CHECK(nb_image_write_oiio(path_in(names[f][1]), W, H, big, &err) == NB_OK, "%s", err.msg);
-        float *a = read_back(path_in(names[f][0]), W, H), *b = read_back(path_in(names[f][1]), W, H);
+        float *a = read_back(path_in(names[f][0]), W, H),
+              *b = read_back(path_in(names[f][1]), W, H);
         CHECK(same_pixels(a, b, W * H * 4), "%s and %s hold different pixels", names[f][0],
               names[f][1]);
         free(a);
@@ -112,7 +113,8 @@ static void direct_writers_match_openimageio(void)
 static void other_formats_go_through_openimageio(void)
 {
     nb_err err;
-    CHECK(nb_image_format_of("a.TIF") == NB_IMAGE_OTHER && nb_image_format_of("a.ppm") == NB_IMAGE_OTHER,
+    CHECK(nb_image_format_of("a.TIF") == NB_IMAGE_OTHER &&
+              nb_image_format_of("a.ppm") == NB_IMAGE_OTHER,
           "formats");
     CHECK(nb_image_write(path_in("a.tif"), 3, 2, px, &err) == NB_OK, "%s", err.msg);
     float *t = read_back(path_in("a.tif"), 3, 2);
@@ -133,7 +135,8 @@ static void failed_writes_leave_no_file(void)
     int before = files_in_dir();
     CHECK(nb_image_write(path_in("no/such/dir/a.png"), 3, 2, px, &err) == NB_ERR_IO, "bad dir");
     CHECK(nb_image_write(path_in("a.xyz"), 3, 2, px, &err) == NB_ERR_UNSUPPORTED &&
-          strstr(err.msg, ".png, .exr"), "xyz: %s", err.msg);
+              strstr(err.msg, ".png, .exr"),
+          "xyz: %s", err.msg);
     CHECK(nb_image_write(path_in("b.png"), 0, 2, px, &err) == NB_ERR_ARG, "empty image");
     CHECK(files_in_dir() == before, "%d files left behind", files_in_dir() - before);
     /* a rename that fails (the target is a directory): the temporary goes too */
@@ -141,8 +144,10 @@ static void failed_writes_leave_no_file(void)
     before = files_in_dir();
     CHECK(nb_image_write(path_in("d.exr"), 3, 2, px, &err) == NB_ERR_IO, "onto a directory");
     CHECK(files_in_dir() == before, "%d files left behind", files_in_dir() - before);
-    CHECK(nb_image_format_of("X.PNG") == NB_IMAGE_PNG && nb_image_format_of("a.b/c") == NB_IMAGE_NONE &&
-          nb_image_format_of("f.exr") == NB_IMAGE_EXR, "formats by extension");
+    CHECK(nb_image_format_of("X.PNG") == NB_IMAGE_PNG &&
+              nb_image_format_of("a.b/c") == NB_IMAGE_NONE &&
+              nb_image_format_of("f.exr") == NB_IMAGE_EXR,
+          "formats by extension");
 }
 
 /* Rewriting a file keeps its mode. */

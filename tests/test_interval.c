@@ -6,13 +6,14 @@
 
 typedef struct row {
     const char *what;
-    double o[3], d[3];    /* d need not be unit: the row is normalised */
+    double o[3], d[3]; /* d need not be unit: the row is normalised */
     double bmin[3], bmax[3];
     int hit;
-    double tmin, tmax;    /* in units of the normalised direction */
+    double tmin, tmax; /* in units of the normalised direction */
 } row;
 
-#define BOX { -1, -1, -1 }, { 1, 1, 1 }
+#define BOX                                                                                        \
+    { -1, -1, -1 }, { 1, 1, 1 }
 #define S2 1.4142135623730951
 #define S3 1.7320508075688772
 #define S5 2.2360679774997897
@@ -32,12 +33,24 @@ static const row rows[] = {
     { "along an edge", { -1, -1, -3 }, { 0, 0, 1 }, BOX, 1, 2, 4 },
     { "through a corner only", { 0, 2, 0 }, { 1, -1, 0 }, BOX, 0, 0, 0 },
     { "just outside a face, parallel", { -1.0000001, 0, -3 }, { 0, 0, 1 }, BOX, 0, 0, 0 },
-    { "grazing, nearly parallel", { -3, 0.9997, 0 }, { 1, 1e-4, 0 }, BOX, 1, 2.0000000099999999, 3.0000000149999999 },
+    { "grazing, nearly parallel",
+      { -3, 0.9997, 0 },
+      { 1, 1e-4, 0 },
+      BOX,
+      1,
+      2.0000000099999999,
+      3.0000000149999999 },
     { "tiny component", { -3, 0, 0 }, { 1, 1e-300, 0 }, BOX, 1, 2, 4 },
     { "clear miss", { -3, 3, 0 }, { 1, 0, 0 }, BOX, 0, 0, 0 },
     { "box behind the ray", { 3, 0, 0 }, { 1, 0, 0 }, BOX, 0, 0, 0 },
-    { "asymmetric box, oblique", { -1, 0.5, 1 }, { 2, 0, 1 }, { 0, 0, 0 }, { 2, 1, 4 }, 1,
-      0.5 * S5, 1.5 * S5 },
+    { "asymmetric box, oblique",
+      { -1, 0.5, 1 },
+      { 2, 0, 1 },
+      { 0, 0, 0 },
+      { 2, 1, 4 },
+      1,
+      0.5 * S5,
+      1.5 * S5 },
     { "diagonal through two edges", { -2, -2, 0 }, { 1, 1, 0 }, BOX, 1, S2, 3 * S2 },
 };
 
@@ -76,7 +89,8 @@ static void table_embree(void)
     for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
         const row *r = &rows[i];
         CHECK(nb_rayq_set_boxes(q, 1, (const double(*)[3])r->bmin, (const double(*)[3])r->bmax,
-                                &err) == NB_OK, "%s", err.msg);
+                                &err) == NB_OK,
+              "%s", err.msg);
         /* 1e-7 from a face, and a ray through one corner point: below float
          * resolution, and a miss Embree's box culling may not see. */
         if (strstr(r->what, "just outside") || strstr(r->what, "corner only"))
@@ -90,7 +104,8 @@ static void table_embree(void)
             }
             int n = lane + 1 + lane % 2 < 16 ? lane + 1 + lane % 2 : 16;
             nb_rayq_intervals16(q, r->o, n, (const double(*)[3])d, t0, t1, hit);
-            CHECK(hit[lane] == r->hit, "%s, lane %d: hit %d, want %d", r->what, lane, hit[lane], r->hit);
+            CHECK(hit[lane] == r->hit, "%s, lane %d: hit %d, want %d", r->what, lane, hit[lane],
+                  r->hit);
             /* Grazing exits are ill-conditioned: 1 - 0.9997 loses 12 bits in float. */
             double tol = strstr(r->what, "grazing") ? 1e-3 : 1e-6;
             if (r->hit && hit[lane]) {
@@ -138,7 +153,8 @@ static void random_rays_end_on_the_box(void)
             }
             CHECK(out <= 1e-12, "ray %d: end %d lies %g outside", i, e, out);
             int origin_inside = ends[e] == 0 && out <= 0;
-            CHECK(origin_inside || fabs(gap) <= 1e-12, "ray %d: end %d not on a face (%g)", i, e, gap);
+            CHECK(origin_inside || fabs(gap) <= 1e-12, "ray %d: end %d not on a face (%g)", i, e,
+                  gap);
         }
     }
     CHECK(hits > 1000, "only %d of the random rays hit", hits);

@@ -34,10 +34,7 @@ static void fresh_dir(const char *name)
     mkdir(dir, 0755);
 }
 
-static int entries(void)
-{
-    return check_entries(dir);
-}
+static int entries(void) { return check_entries(dir); }
 
 static float px[16 * 12 * 4];
 
@@ -106,8 +103,7 @@ static void a_full_disk_keeps_the_old_file(void)
                                                         : strstr(err.msg, "space") != NULL ||
                                                               strstr(err.msg, "rite") != NULL),
                   "%s: %s", names[k], err.msg);
-            CHECK(same_bytes(in(names[k]), in("keep")), "%s (sync %d) changed", names[k],
-                  at_sync);
+            CHECK(same_bytes(in(names[k]), in("keep")), "%s (sync %d) changed", names[k], at_sync);
             CHECK(entries() == before, "%s: %d files left", names[k], entries() - before);
         }
     }
@@ -175,15 +171,18 @@ static void symlinks_are_written_through(void)
     symlink("new.png", in("dangling.png"));
     CHECK(nb_image_write(in("dangling.png"), 16, 12, px, &err) == NB_OK, "%s", err.msg);
     CHECK(lstat(in("dangling.png"), &st) == 0 && S_ISLNK(st.st_mode) &&
-          same_bytes(in("new.png"), in("direct.png")), "a dangling link");
+              same_bytes(in("new.png"), in("direct.png")),
+          "a dangling link");
     symlink("loop2.png", in("loop1.png"));
     symlink("loop1.png", in("loop2.png"));
     CHECK(nb_image_write(in("loop1.png"), 16, 12, px, &err) == NB_ERR_IO &&
-          strstr(err.msg, "symbolic links"), "a loop: %s", err.msg);
+              strstr(err.msg, "symbolic links"),
+          "a loop: %s", err.msg);
     CHECK(nb_output_same(in("link.png"), in("real.png")) &&
-          nb_output_same(in("dangling.png"), in("new.png")) &&
-          nb_output_same(in("nothing.png"), in("./nothing.png")) &&
-          !nb_output_same(in("real.png"), in("new.png")), "same files");
+              nb_output_same(in("dangling.png"), in("new.png")) &&
+              nb_output_same(in("nothing.png"), in("./nothing.png")) &&
+              !nb_output_same(in("real.png"), in("new.png")),
+          "same files");
 }
 
 /* Hard links stay one file; the mode stays (0600 stays 0600). */
@@ -199,9 +198,11 @@ static void links_and_modes_stay(void)
     CHECK(nb_image_write(in("b.png"), 16, 12, px, &err) == NB_OK, "%s", err.msg);
     struct stat sa, sb;
     CHECK(stat(in("a.png"), &sa) == 0 && stat(in("b.png"), &sb) == 0 && sa.st_ino == sb.st_ino &&
-          sa.st_nlink == 2, "the hard link was broken");
+              sa.st_nlink == 2,
+          "the hard link was broken");
     CHECK((sa.st_mode & 07777) == 0600, "mode %o", sa.st_mode & 07777);
-    CHECK(nb_image_write(in("c.png"), 16, 12, px, &err) == NB_OK && same_bytes(in("a.png"), in("c.png")),
+    CHECK(nb_image_write(in("c.png"), 16, 12, px, &err) == NB_OK &&
+              same_bytes(in("a.png"), in("c.png")),
           "the linked file was not rewritten");
     CHECK(nb_output_same(in("a.png"), in("b.png")), "hard links are one file");
     mode_t old = umask(077);
@@ -232,7 +233,8 @@ static void devices_stay_devices(void)
     CHECK(nb_output_check(in("d.png"), &err) == NB_ERR_IO && strstr(err.msg, "directory"),
           "a directory: %s", err.msg);
     CHECK(nb_output_check(in("no/such/x.png"), &err) == NB_ERR_IO &&
-          strstr(err.msg, "No such file"), "no directory: %s", err.msg);
+              strstr(err.msg, "No such file"),
+          "no directory: %s", err.msg);
     CHECK(nb_image_check_path(in(".png"), &err) == NB_ERR_ARG, "a name that is only .png");
 }
 
@@ -255,13 +257,13 @@ static void outputs_go_in_together(void)
         }
         nb_output_fail_at(0, 0);
         CHECK(nb_output_commit_all(o, 3, &err) == NB_ERR_IO, "output %d did not fail", failing);
-        CHECK(entries() == before, "output %d failing: %d files left", failing,
-              entries() - before);
+        CHECK(entries() == before, "output %d failing: %d files left", failing, entries() - before);
     }
     nb_output *o[2] = { NULL, NULL };
     CHECK(nb_output_begin(in("x.png"), &o[0], &err) == NB_OK &&
-          nb_image_write_to(o[0], 16, 12, px, &err) == NB_OK &&
-          nb_output_begin(in("t.json"), &o[1], &err) == NB_OK, "%s", err.msg);
+              nb_image_write_to(o[0], 16, 12, px, &err) == NB_OK &&
+              nb_output_begin(in("t.json"), &o[1], &err) == NB_OK,
+          "%s", err.msg);
     FILE *f = nb_output_stream(o[1], &err);
     CHECK(f && fputs("{}\n", f) >= 0, "stream");
     CHECK(nb_output_commit_all(o, 2, &err) == NB_OK, "%s", err.msg);
@@ -276,8 +278,11 @@ static void temporaries_can_be_removed_at_once(void)
     int before = entries();
     nb_output *o[3];
     for (int k = 0; k < 3; k++)
-        CHECK(nb_output_begin(in(k == 0 ? "a.png" : k == 1 ? "b.png" : "c.json"), &o[k], &err) ==
-                  NB_OK, "%s", err.msg);
+        CHECK(nb_output_begin(in(k == 0   ? "a.png"
+                                 : k == 1 ? "b.png"
+                                          : "c.json"),
+                              &o[k], &err) == NB_OK,
+              "%s", err.msg);
     CHECK(entries() == before + 3, "the temporaries are beside their files");
     DIR *d = opendir(dir);
     for (struct dirent *e; d && (e = readdir(d));)

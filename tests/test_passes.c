@@ -12,7 +12,11 @@
 
 #define grid test_grid
 
-static double c_half(const double u[3]) { (void)u; return 0.5; }
+static double c_half(const double u[3])
+{
+    (void)u;
+    return 0.5;
+}
 static double wavy(const double u[3]) { return 0.5 + 0.5 * sin(12 * u[0]) * cos(9 * u[2]); }
 
 #define scene_of test_scene
@@ -27,8 +31,8 @@ static nb_kscene *kscene_of(const nb_scene *s, int step_integral)
 }
 
 /* The mean over passes 0..K-1 of pixel (x, y), as the renderer takes it. */
-static void mean_of_passes(const nb_kscene *ks, const double o[3], const double d[3], int K,
-                           int x, int y, double out[4])
+static void mean_of_passes(const nb_kscene *ks, const double o[3], const double d[3], int K, int x,
+                           int y, double out[4])
 {
     double t0, t1, sum[4] = { 0, 0, 0, 0 };
     int hit = nb_ray_box(o, d, ks->bmin, ks->bmax, &t0, &t1);
@@ -105,8 +109,9 @@ static void stage5_constant_box_is_exact_at_any_offset(void)
     nb_kscene *ks = kscene_of(&s, 1);
     const double o[3] = { -3, 0.2, -0.3 }, d[3] = { 1, 0, 0 }; /* chord 2, 0.8 below the lit face */
     const double rho = 0.5, st = 4.3, B = 0.6;
-    double want = 16 * exp(-st * rho * 0.8) * 4 / (4 * 3.14159265358979323846 * st) *
-                  -expm1(-st * rho * 2) + B * exp(-st * rho * 2);
+    double want =
+        16 * exp(-st * rho * 0.8) * 4 / (4 * 3.14159265358979323846 * st) * -expm1(-st * rho * 2) +
+        B * exp(-st * rho * 2);
     const int Ks[] = { 2, 3, 16, 64 };
     for (int i = 0; i < 4; i++)
         for (int p = 0; p < 8; p++) {
@@ -128,6 +133,15 @@ static float *render(const nb_scene *s, const char *kernel, int threads, int til
     return render_image(s, kernel, threads, tile);
 }
 
+/* test_scene's stage `mode`, N steps, w x h pixels, M light steps and spp
+ * passes. */
+static nb_scene small_scene(const nb_volume *v, int mode, int steps, int w, int h, int m, int spp)
+{
+    nb_scene s = test_scene(v, mode, steps);
+    s.width = w, s.height = h, s.light_steps = m, s.spp = spp;
+    return s;
+}
+
 /* Every float kernel within 1/4096 of the reference at K = 3; threads and
  * tiles change no pixel at K = 3. */
 static void passes_follow_the_reference_whatever_the_threads(void)
@@ -135,8 +149,7 @@ static void passes_follow_the_reference_whatever_the_threads(void)
     nb_volume *v = test_procedural();
     const int modes[] = { 4, 5, 7 };
     for (int m = 0; m < 3; m++) {
-        nb_scene s = test_scene(v, modes[m], 24);
-        s.width = 45, s.height = 29, s.light_steps = 6, s.spp = 3;
+        nb_scene s = small_scene(v, modes[m], 24, 45, 29, 6, 3);
         float *ref = render(&s, "reference", 2, 16);
         for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
             if (*k == &nb_kernel_reference)
@@ -151,8 +164,10 @@ static void passes_follow_the_reference_whatever_the_threads(void)
             for (int t = 0; t < 2; t++)
                 for (int i = 0; i < 3; i++) {
                     float *img = render(&s, (*k)->name, threads[t], tiles[i]);
-                    CHECK(same(base, img, 45 * 29 * 4), "%s stage %d K 3: %d threads, tile %d "
-                          "differs", (*k)->name, modes[m], threads[t], tiles[i]);
+                    CHECK(same(base, img, 45 * 29 * 4),
+                          "%s stage %d K 3: %d threads, tile %d "
+                          "differs",
+                          (*k)->name, modes[m], threads[t], tiles[i]);
                     free(img);
                 }
             free(base);
@@ -168,8 +183,7 @@ static void accumulated_passes_equal_spp(void)
 {
     nb_volume *v = test_procedural();
     nb_err err;
-    nb_scene s = test_scene(v, 6, 16);
-    s.width = 37, s.height = 21, s.light_steps = 4;
+    nb_scene s = small_scene(v, 6, 16, 37, 21, 4, 1);
     nb_renderer *r = test_renderer(NULL, 2, 8);
     float *acc = malloc(37 * 21 * 4 * sizeof *acc);
     nb_render_extras ex = { .accumulate = 1 };
@@ -205,7 +219,8 @@ static void offsets_are_the_pixels_own(void)
             float v, l, v2, l2;
             nb_pass_offsets(NB_SEQ_ANTITHETIC, k, p * 37, p * 11, &v, &l);
             nb_pass_offsets(NB_SEQ_ANTITHETIC, k, p * 37, p * 11, &v2, &l2);
-            CHECK(v == v2 && l == l2 && v >= 0 && v <= 1 && l >= 0 && l <= 1, "pass %d pixel %d", k, p);
+            CHECK(v == v2 && l == l2 && v >= 0 && v <= 1 && l >= 0 && l <= 1, "pass %d pixel %d", k,
+                  p);
             if (k & 1) {
                 float a, b;
                 nb_pass_offsets(NB_SEQ_ANTITHETIC, k - 1, p * 37, p * 11, &a, &b);
@@ -265,11 +280,14 @@ static void light_gain_follows_the_roughness(void)
     noise_n = 128, noise_block = 32;
     const double jumps = gain_of(noise, 16), jumps8 = gain_of(noise, 8);
     printf("  constant %.3f; texel noise: M 4 %.3f, M 1024 %.3f; wavy M 64 %.3f; 32-texel "
-           "blocks M 16 %.3f, M 8 %.3f\n", flat, white, kinked, smooth, jumps, jumps8);
+           "blocks M 16 %.3f, M 8 %.3f\n",
+           flat, white, kinked, smooth, jumps, jumps8);
     CHECK(flat == 0, "a constant grid's gain %g", flat);
     CHECK(white > 0.6, "texel noise, steps of many texels (white, J 1): %g", white);
-    CHECK(kinked > 0.03 && kinked < 0.12, "texel noise, steps of a fraction of a texel (kinks, "
-          "J 1/15): %g", kinked);
+    CHECK(kinked > 0.03 && kinked < 0.12,
+          "texel noise, steps of a fraction of a texel (kinks, "
+          "J 1/15): %g",
+          kinked);
     CHECK(smooth > 0.03 && smooth < 0.12, "a smooth grid (kinks at the ends, J 1/15): %g", smooth);
     CHECK(jumps > 0.2 && jumps < 0.45 && jumps8 > 0.2 && jumps8 < 0.45,
           "blocks (jumps, J 1/3): %g at M 16, %g at M 8", jumps, jumps8);
@@ -317,9 +335,12 @@ static void light_correction_takes_off_the_bias(void)
         }
     }
     printf("  gain %.3f; mean relative error (signed, absolute): without %.2e %.2e, with "
-           "%.2e %.2e\n", J, bias[0], off[0], bias[1], off[1]);
-    CHECK(bias[0] > 0.8 * off[0], "without the correction the passes are not too bright: %g "
-          "(of %g)", bias[0], off[0]);
+           "%.2e %.2e\n",
+           J, bias[0], off[0], bias[1], off[1]);
+    CHECK(bias[0] > 0.8 * off[0],
+          "without the correction the passes are not too bright: %g "
+          "(of %g)",
+          bias[0], off[0]);
     CHECK(off[1] < off[0] / 2, "the correction left %g of %g", off[1], off[0]);
     free(ks);
     free(ref);
@@ -331,21 +352,21 @@ static void light_correction_takes_off_the_bias(void)
 static void jensen_override_is_checked(void)
 {
     nb_volume *v = test_procedural();
-    nb_err err;
-    nb_scene s = test_scene(v, 5, 16);
-    s.width = 24, s.height = 16, s.light_steps = 4, s.spp = 3;
+    nb_scene s = small_scene(v, 5, 16, 24, 16, 4, 3);
     float *measured = render(&s, NULL, 1, 8);
     setenv("NIMBUS_JENSEN", "off", 1);
     float *off = render(&s, NULL, 1, 8);
     setenv("NIMBUS_JENSEN", "0", 1);
     float *zero = render(&s, NULL, 1, 8);
     CHECK(same(off, zero, 24 * 16 * 4), "off and 0 differ");
-    CHECK(off && measured && !same(off, measured, 24 * 16 * 4), "the measured gain changed nothing");
+    CHECK(off && measured && !same(off, measured, 24 * 16 * 4),
+          "the measured gain changed nothing");
     const char *bad[] = { "2", "-0.1", "half", "0.5x" };
     for (int i = 0; i < 4; i++) {
         setenv("NIMBUS_JENSEN", bad[i], 1);
         nb_renderer_desc d = { .threads = 1 };
         nb_renderer *r = NULL;
+        nb_err err;
         CHECK(nb_renderer_create(&d, &r, &err) == NB_ERR_ARG && strstr(err.msg, "NIMBUS_JENSEN"),
               "NIMBUS_JENSEN=%s accepted", bad[i]);
         if (r)
@@ -364,7 +385,8 @@ static const nb_case cases[] = {
     { "light_gain_follows_the_roughness", light_gain_follows_the_roughness },
     { "stage4_converges_with_passes", stage4_converges_with_passes },
     { "stage5_constant_box_is_exact_at_any_offset", stage5_constant_box_is_exact_at_any_offset },
-    { "passes_follow_the_reference_whatever_the_threads", passes_follow_the_reference_whatever_the_threads },
+    { "passes_follow_the_reference_whatever_the_threads",
+      passes_follow_the_reference_whatever_the_threads },
     { "accumulated_passes_equal_spp", accumulated_passes_equal_spp },
     { "offsets_are_the_pixels_own", offsets_are_the_pixels_own },
 };

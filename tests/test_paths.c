@@ -47,8 +47,8 @@ static double stop_bound(const nb_scene *s, double T, int c)
     if (s->mode == 4)
         return T * fmax(1, s->background[c]);
     const double st = s->absorption[c] + s->scattering[c];
-    const double S = s->scattering[c] / st * (s->light_color[c] + (s->mode >= 6 ? s->ambient[c] : 0)) /
-                     (4 * PI);
+    const double S =
+        s->scattering[c] / st * (s->light_color[c] + (s->mode >= 6 ? s->ambient[c] : 0)) / (4 * PI);
     return T * (2 * S + s->background[c]);
 }
 
@@ -77,15 +77,18 @@ static void early_termination_stays_within_its_bound(void)
                         for (int c = 0; c < 4; c++) {
                             double d = fabs(img[4 * i + c] - full[4 * i + c]);
                             double b = c < 3 ? stop_bound(&s, Ts[t], c) : Ts[t];
-                            CHECK(d <= b + 2e-6, "%s stage %d T %g: pixel %d channel %d off by %g "
-                                  "(bound %g)", ks[k]->name, mode, Ts[t], i, c, d, b);
+                            CHECK(d <= b + 2e-6,
+                                  "%s stage %d T %g: pixel %d channel %d off by %g "
+                                  "(bound %g)",
+                                  ks[k]->name, mode, Ts[t], i, c, d, b);
                             worst = fmax(worst, d / (b + 2e-6));
                             changed |= d > 0;
                         }
                     /* a packet marches on while any of its rays does, so the
                      * sample counts need not fall; the image must change */
                     if (Ts[t] >= 0.05)
-                        CHECK(changed, "%s stage %d T %g: no ray stopped", ks[k]->name, mode, Ts[t]);
+                        CHECK(changed, "%s stage %d T %g: no ray stopped", ks[k]->name, mode,
+                              Ts[t]);
                     free(img);
                 }
                 s.min_transmittance = 0;
@@ -131,8 +134,10 @@ static void light_volume_matches_the_light_rays(void)
                         /* along an axis only the clamped half texel errs; else
                          * interpolation across the kinks of the exit distance */
                         const double tol = st * S * (l < 2 ? h / 2 : 2 * h) + 1e-5;
-                        CHECK(d <= tol, "%s light %d stage %d: pixel %d channel %d off by %g "
-                              "(tolerance %g)", ks[k]->name, l, mode, i, c, d, tol);
+                        CHECK(d <= tol,
+                              "%s light %d stage %d: pixel %d channel %d off by %g "
+                              "(tolerance %g)",
+                              ks[k]->name, l, mode, i, c, d, tol);
                         worst = fmax(worst, d);
                     }
                 if (mode == 5)
@@ -168,8 +173,8 @@ static void deep_shadow_map_converges(void)
         const double worst = max_diff(deep, exact, (size_t)s.width * s.height * 4, NULL);
         printf("constant box, light (%g, %g, %g): deep map off by %.2e (tolerance %.2e)\n",
                lights[l][0], lights[l][1], lights[l][2], worst, tol);
-        CHECK(worst <= tol, "light %d: the deep map is %g off the exact light on a constant box",
-              l, worst);
+        CHECK(worst <= tol, "light %d: the deep map is %g off the exact light on a constant box", l,
+              worst);
         free(exact);
         free(deep);
         nb_renderer_destroy(r);
@@ -240,9 +245,10 @@ static void light_volume_is_kept_across_frames(void)
     struct {
         const char *what;
         unsigned builds;
-    } steps[] = { { "first", 1 }, { "yaw", 1 }, { "scattering", 1 }, { "stage 6", 1 },
-                  { "light", 2 }, { "light steps", 3 }, { "shadow lod", 4 }, { "march", 4 },
-                  { "volume again", 4 }, { "deep", 5 }, { "deep, pitch", 5 } };
+    } steps[] = { { "first", 1 },      { "yaw", 1 },        { "scattering", 1 },
+                  { "stage 6", 1 },    { "light", 2 },      { "light steps", 3 },
+                  { "shadow lod", 4 }, { "march", 4 },      { "volume again", 4 },
+                  { "deep", 5 },       { "deep, pitch", 5 } };
     for (int i = 0; i < 11; i++) {
         switch (i) {
         case 1: s.yaw += 0.3; break;
@@ -279,8 +285,9 @@ static void footprint_drops_only_pixels_that_miss(void)
 {
     nb_volume *v = test_grid(16, lumps);
     const double views[][4] = { /* distance, pitch, yaw (degrees), fov */
-        { 2.5, 15, 90, 90 }, { 12, 0, 0, 20 }, { 40, -30, 200, 10 }, { 0.4, 10, 30, 90 },
-        { 1.6, 80, 45, 150 }, { 1.05, 0, 0, 170 }, { 3, 89.9, 0, 60 }, { 6, 0, 45, 4 },
+                                { 2.5, 15, 90, 90 }, { 12, 0, 0, 20 },     { 40, -30, 200, 10 },
+                                { 0.4, 10, 30, 90 }, { 1.6, 80, 45, 150 }, { 1.05, 0, 0, 170 },
+                                { 3, 89.9, 0, 60 },  { 6, 0, 45, 4 }
     };
     for (int i = 0; i < 8; i++)
         for (int mode = 1; mode <= 5; mode += 4) {
@@ -305,9 +312,10 @@ static void footprint_drops_only_pixels_that_miss(void)
                   (unsigned long long)fs[0].rays, (unsigned long long)fs[0].hits,
                   (unsigned long long)fs[1].hits);
             if (i == 1 || i == 2)
-                CHECK(fs[1].rays < fs[0].rays / 2, "view %d: the far box's footprint traced %llu "
-                      "of %llu rays", i, (unsigned long long)fs[1].rays,
-                      (unsigned long long)fs[0].rays);
+                CHECK(fs[1].rays < fs[0].rays / 2,
+                      "view %d: the far box's footprint traced %llu "
+                      "of %llu rays",
+                      i, (unsigned long long)fs[1].rays, (unsigned long long)fs[0].rays);
             free(img[0]);
             free(img[1]);
         }
@@ -365,8 +373,10 @@ static void ambient_occlusion_scales_the_ambient_light(void)
             s.width = 20, s.height = 15, s.distance = 2.2;
             s.ambient_occlusion = NB_AO_GRID, s.ao_volume = big;
             float *wide = frame(r, &s, NULL);
-            CHECK(same_image(plain, wide, &s), "%s stage %d: a larger box of ones changed the "
-                  "image", ks[k]->name, mode);
+            CHECK(same_image(plain, wide, &s),
+                  "%s stage %d: a larger box of ones changed the "
+                  "image",
+                  ks[k]->name, mode);
             free(plain), free(one), free(zero), free(dark), free(wide);
             nb_renderer_destroy(r);
         }
@@ -383,8 +393,10 @@ static void ambient_occlusion_scales_the_ambient_light(void)
               worst);
         CHECK(fs.ao_ms > 0, "%s: no time computing occlusion", ks[k]->name);
         float *again = frame(r, &s, &fs);
-        CHECK(fs.ao_ms == 0 && same_image(img, again, &s), "%s: the kept occlusion was "
-              "computed again or differs", ks[k]->name);
+        CHECK(fs.ao_ms == 0 && same_image(img, again, &s),
+              "%s: the kept occlusion was "
+              "computed again or differs",
+              ks[k]->name);
         free(img), free(again);
         nb_renderer_destroy(r);
     }
@@ -421,10 +433,14 @@ static void accumulation_restarts_when_a_path_changes(void)
     for (int step = 0; step < 4; step++) {
         for (int k = 0; k < 3; k++) /* passes of the scene before the change */
             CHECK(nb_render_ex(r, &s, px, &ex, &err) == NB_OK, "%s", err.msg);
-        if (step == 0) s.light = NB_LIGHT_VOLUME;
-        if (step == 1) s.ambient_occlusion = NB_AO_GRID, s.ao_volume = ones;
-        if (step == 2) s.min_transmittance = 0.2;
-        if (step == 3) s.light = NB_LIGHT_DEEP;
+        if (step == 0)
+            s.light = NB_LIGHT_VOLUME;
+        if (step == 1)
+            s.ambient_occlusion = NB_AO_GRID, s.ao_volume = ones;
+        if (step == 2)
+            s.min_transmittance = 0.2;
+        if (step == 3)
+            s.light = NB_LIGHT_DEEP;
         CHECK(nb_render_ex(r, &s, px, &ex, &err) == NB_OK, "%s", err.msg);
         nb_frame_stats fs;
         nb_renderer_stats(r, &fs);

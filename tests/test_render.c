@@ -11,7 +11,6 @@
 
 #define PI 3.14159265358979323846
 
-
 static nb_volume *procedural(void)
 {
     nb_volume *v = NULL;
@@ -91,7 +90,8 @@ static void spec_camera(const nb_scene *s, double px, double py, double o[3], do
 
 static void camera_matches_the_matrix_inverse(void)
 {
-    const double views[][6] = { /* distance, pitch, yaw, fov, W, H */
+    const double views[][6] = {
+        /* distance, pitch, yaw, fov, W, H */
         { 2.5, PI / 12, PI / 2, PI / 2, 640, 480 },
         { 0.1, -0.7, 2.9, 0.3, 33, 17 },
         { 1e4, 1.4, -5, 2.5, 1, 1 },
@@ -170,7 +170,8 @@ static void tiles_rendered_in_parts_make_the_frame(void)
     nb_renderer *r[3] = { test_renderer(NULL, 2, 8), test_renderer(NULL, 1, 8),
                           test_renderer(NULL, 0, 8) };
     nb_err err;
-    float *whole = malloc((size_t)npx * 4 * sizeof *whole), *parts = malloc((size_t)npx * 4 * sizeof *parts);
+    float *whole = malloc((size_t)npx * 4 * sizeof *whole),
+          *parts = malloc((size_t)npx * 4 * sizeof *parts);
     uint64_t *cw = malloc((size_t)npx * sizeof *cw), *cp = malloc((size_t)npx * sizeof *cp);
     for (int m = 0; m < 3; m++) {
         nb_scene s;
@@ -204,18 +205,21 @@ static void tiles_rendered_in_parts_make_the_frame(void)
                         if (!in && (bits != 0xffffffffu || cp[y * w + x] != UINT64_MAX))
                             outside_kept = 0;
                     }
-                CHECK(inside == 64 && outside_kept, "mode %d: the first tile wrote %d pixels, "
-                      "others kept: %d", modes[m], inside, outside_kept);
+                CHECK(inside == 64 && outside_kept,
+                      "mode %d: the first tile wrote %d pixels, "
+                      "others kept: %d",
+                      modes[m], inside, outside_kept);
             }
             at += count;
         }
         CHECK(same(whole, parts, (size_t)npx * 4), "mode %d: the parts differ from the frame",
               modes[m]);
-        CHECK(!memcmp(cw, cp, (size_t)npx * sizeof *cw), "mode %d: the cost maps differ",
-              modes[m]);
+        CHECK(!memcmp(cw, cp, (size_t)npx * sizeof *cw), "mode %d: the cost maps differ", modes[m]);
         int dup[2] = { 3, 3 }, out[1] = { n }, neg[1] = { -1 };
-        nb_render_extras bad[] = { { .tiles = dup, .ntiles = 2 }, { .tiles = out, .ntiles = 1 },
-                                   { .tiles = neg, .ntiles = 1 }, { .tiles = order, .ntiles = n + 1 },
+        nb_render_extras bad[] = { { .tiles = dup, .ntiles = 2 },
+                                   { .tiles = out, .ntiles = 1 },
+                                   { .tiles = neg, .ntiles = 1 },
+                                   { .tiles = order, .ntiles = n + 1 },
                                    { .tiles = order, .ntiles = 2, .accumulate = 1 } };
         for (int b = 0; b < 5; b++)
             CHECK(nb_render_ex(r[0], &s, parts, &bad[b], &err) == NB_ERR_ARG,
@@ -296,8 +300,9 @@ static void frames_can_be_cancelled(void)
         /* accumulation: two passes, a cancelled one, then a pass is pass 1 */
         nb_render_extras ex = { .accumulate = 1 };
         nb_frame_stats fs;
-        CHECK(nb_render_ex(r, &s, b, &ex, &err) == NB_OK && nb_render_ex(r, &s, b, &ex, &err) ==
-              NB_OK, "%s", err.msg);
+        CHECK(nb_render_ex(r, &s, b, &ex, &err) == NB_OK &&
+                  nb_render_ex(r, &s, b, &ex, &err) == NB_OK,
+              "%s", err.msg);
         nb_renderer_cancel(r, 1);
         CHECK(nb_render_ex(r, &s, b, &ex, &err) == NB_CANCELLED, "%s: pass not cancelled",
               (*k)->name);
@@ -313,8 +318,7 @@ static void frames_can_be_cancelled(void)
         pthread_t th;
         pthread_create(&th, NULL, cancel_soon, &cc);
         pthread_barrier_wait(&go);
-        CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "%s: not cancelled mid-frame",
-              (*k)->name);
+        CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "%s: not cancelled mid-frame", (*k)->name);
         pthread_join(th, NULL);
         pthread_barrier_destroy(&go);
         nb_renderer_cancel(r, 0);
@@ -338,10 +342,19 @@ static void cache_rebuilds_only_what_changed(void)
     s.width = 37, s.height = 23, s.steps = 16, s.light_steps = 4;
     float *px = malloc(64 * 48 * 4 * sizeof *px);
     /* each step: what changes, then the builds expected of boxes and kscene */
-    static const struct { const char *what; unsigned boxes, kscene; } steps[] = {
-        { "first frame", 1, 1 },     { "same scene", 1, 1 },      { "camera and size", 1, 1 },
-        { "light direction", 1, 2 }, { "N", 1, 3 },               { "shadow LOD", 1, 4 },
-        { "another volume", 2, 5 },  { "same again", 2, 5 },      { "a volume at a freed one's address", 3, 6 },
+    static const struct {
+        const char *what;
+        unsigned boxes, kscene;
+    } steps[] = {
+        { "first frame", 1, 1 },
+        { "same scene", 1, 1 },
+        { "camera and size", 1, 1 },
+        { "light direction", 1, 2 },
+        { "N", 1, 3 },
+        { "shadow LOD", 1, 4 },
+        { "another volume", 2, 5 },
+        { "same again", 2, 5 },
+        { "a volume at a freed one's address", 3, 6 },
     };
     nb_volume *other = NULL;
     for (size_t i = 0; i < sizeof steps / sizeof steps[0]; i++) {
@@ -361,11 +374,13 @@ static void cache_rebuilds_only_what_changed(void)
         nb_cache_counts c;
         nb_renderer_cache_counts(r, &c);
         CHECK(c.boxes == steps[i].boxes && c.kscene == steps[i].kscene,
-              "%s: built boxes %u, kscene %u times; want %u, %u", steps[i].what, c.boxes,
-              c.kscene, steps[i].boxes, steps[i].kscene);
+              "%s: built boxes %u, kscene %u times; want %u, %u", steps[i].what, c.boxes, c.kscene,
+              steps[i].boxes, steps[i].kscene);
         float *fresh = render_image(&s, NULL, 1, 32);
-        CHECK(same(px, fresh, (size_t)s.width * s.height * 4), "%s: the cached frame differs "
-              "from a fresh renderer's", steps[i].what);
+        CHECK(same(px, fresh, (size_t)s.width * s.height * 4),
+              "%s: the cached frame differs "
+              "from a fresh renderer's",
+              steps[i].what);
         free(fresh);
     }
     /* a failed frame leaves the cache usable */
@@ -443,8 +458,7 @@ static void procedural_cloud_is_deterministic(void)
 static void check_kernel(const char *kernel, image_diff d, void *user)
 {
     const int mode = *(const int *)user;
-    printf("  %-7s mode %d: max |kernel - reference| %.2e, rms %.2e\n", kernel, mode, d.max,
-           d.rms);
+    printf("  %-7s mode %d: max |kernel - reference| %.2e, rms %.2e\n", kernel, mode, d.max, d.rms);
     CHECK(d.max < 1.0 / 4096, "%s mode %d: max difference %g", kernel, mode, d.max);
 }
 
@@ -481,7 +495,8 @@ static void bad_requests_are_refused(void)
     nb_volume *v = procedural();
     s.volume = v;
     s.steps = 0;
-    CHECK(nb_render(r, &s, px, &err) == NB_ERR_ARG && strstr(err.msg, "steps"), "0 steps: %s", err.msg);
+    CHECK(nb_render(r, &s, px, &err) == NB_ERR_ARG && strstr(err.msg, "steps"), "0 steps: %s",
+          err.msg);
     s.steps = 64;
     s.scattering[0] = 1;
     CHECK(nb_render(r, &s, px, &err) == NB_ERR_ARG && strstr(err.msg, "mode 7"), "rgb in mode 5");

@@ -44,7 +44,8 @@ static double gl_linear(const double *texels, const int n[3], const double u[3])
     double sum = 0;
     for (int c = 0; c < 8; c++) {
         int x = c & 1 ? i1[0] : i0[0], y = c & 2 ? i1[1] : i0[1], z = c & 4 ? i1[2] : i0[2];
-        double wt = (c & 1 ? w[0] : 1 - w[0]) * (c & 2 ? w[1] : 1 - w[1]) * (c & 4 ? w[2] : 1 - w[2]);
+        double wt =
+            (c & 1 ? w[0] : 1 - w[0]) * (c & 2 ? w[1] : 1 - w[1]) * (c & 4 ? w[2] : 1 - w[2]);
         sum += wt * texels[x + n[0] * (y + n[1] * z)];
     }
     return sum;
@@ -100,15 +101,19 @@ static void midpoints_are_means(void)
         for (int j = 0; j + 1 < NY; j++)
             for (int i = 0; i + 1 < NX; i++) {
                 const double px[3] = { i + 1.0, j + 0.5, k + 0.5 };
-                CHECK_NEAR(nb_volume_sample(v, 0, px), (T(i, j, k) + T(i + 1, j, k)) / 2, 1e-15, "x");
+                CHECK_NEAR(nb_volume_sample(v, 0, px), (T(i, j, k) + T(i + 1, j, k)) / 2, 1e-15,
+                           "x");
                 const double py[3] = { i + 0.5, j + 1.0, k + 0.5 };
-                CHECK_NEAR(nb_volume_sample(v, 0, py), (T(i, j, k) + T(i, j + 1, k)) / 2, 1e-15, "y");
+                CHECK_NEAR(nb_volume_sample(v, 0, py), (T(i, j, k) + T(i, j + 1, k)) / 2, 1e-15,
+                           "y");
                 const double pz[3] = { i + 0.5, j + 0.5, k + 1.0 };
-                CHECK_NEAR(nb_volume_sample(v, 0, pz), (T(i, j, k) + T(i, j, k + 1)) / 2, 1e-15, "z");
+                CHECK_NEAR(nb_volume_sample(v, 0, pz), (T(i, j, k) + T(i, j, k + 1)) / 2, 1e-15,
+                           "z");
                 const double pc[3] = { i + 1.0, j + 1.0, k + 1.0 };
                 double mean = (T(i, j, k) + T(i + 1, j, k) + T(i, j + 1, k) + T(i + 1, j + 1, k) +
                                T(i, j, k + 1) + T(i + 1, j, k + 1) + T(i, j + 1, k + 1) +
-                               T(i + 1, j + 1, k + 1)) / 8;
+                               T(i + 1, j + 1, k + 1)) /
+                              8;
                 CHECK_NEAR(nb_volume_sample(v, 0, pc), mean, 1e-15, "corner");
                 CHECK_NEAR(sample_f(v, 0, pc), mean, 3e-7, "float corner");
             }
@@ -175,7 +180,8 @@ static void check_pyramid(int nx, int ny, int nz, int want_levels)
         int sz[3];
         nb_volume_level_size(v, l, sz);
         for (int a = 0; a < 3; a++)
-            CHECK(sz[a] == (below[a] / 2 > 1 ? below[a] / 2 : 1), "level %d axis %d: %d", l, a, sz[a]);
+            CHECK(sz[a] == (below[a] / 2 > 1 ? below[a] / 2 : 1), "level %d axis %d: %d", l, a,
+                  sz[a]);
         for (int k = 0; k < sz[2]; k++)
             for (int j = 0; j < sz[1]; j++)
                 for (int i = 0; i < sz[0]; i++) {
@@ -199,8 +205,8 @@ static void check_pyramid(int nx, int ny, int nz, int want_levels)
 
 static void mip_levels_average(void)
 {
-    check_pyramid(5, 3, 4, 3);     /* odd sizes: 5x3x4 -> 2x1x2 -> 1x1x1 */
-    check_pyramid(1, 7, 1, 3);     /* 1 x N x 1 */
+    check_pyramid(5, 3, 4, 3);      /* odd sizes: 5x3x4 -> 2x1x2 -> 1x1x1 */
+    check_pyramid(1, 7, 1, 3);      /* 1 x N x 1 */
     check_pyramid(126, 86, 154, 8); /* the Disney cloud's grid */
     check_pyramid(1, 1, 1, 1);
 }
@@ -244,7 +250,8 @@ static void fractional_levels_blend(void)
         /* Level 1 from its own centres: texel size 2, centre of (i,j,k) at 2i + 1. */
         int i = (int)(p[0] / 2), j = (int)(p[1] / 2), k = (int)(p[2] / 2);
         const double c[3] = { 2 * i + 1, 2 * j + 1, 2 * k + 1 };
-        CHECK_NEAR(nb_volume_sample(v, 1, c), nb_volume_texel(v, 1, i, j, k), 1e-7, "level 1 centre");
+        CHECK_NEAR(nb_volume_sample(v, 1, c), nb_volume_texel(v, 1, i, j, k), 1e-7,
+                   "level 1 centre");
     }
     nb_volume_destroy(v);
 }

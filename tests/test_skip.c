@@ -43,9 +43,11 @@ static double compare(const char *what, const nb_scene *s, const char *kernel, i
     for (size_t i = 0; i < n && first == n; i++)
         if (memcmp(&img[0][i], &img[1][i], sizeof(float)))
             first = i;
-    CHECK(first == n, "%s, %s, stage %d, N %d, M %d: skipping changed pixel %zu channel %zu "
-          "(%.9g off, %.9g on)", what, kernel, s->mode, s->steps, s->light_steps, first / 4 % (n / 4),
-          first % 4, first < n ? img[0][first] : 0.0, first < n ? img[1][first] : 0.0);
+    CHECK(first == n,
+          "%s, %s, stage %d, N %d, M %d: skipping changed pixel %zu channel %zu "
+          "(%.9g off, %.9g on)",
+          what, kernel, s->mode, s->steps, s->light_steps, first / 4 % (n / 4), first % 4,
+          first < n ? img[0][first] : 0.0, first < n ? img[1][first] : 0.0);
     CHECK(fs[0].skipped_samples == 0, "%s: skipping off skipped %llu samples", what,
           (unsigned long long)fs[0].skipped_samples);
     CHECK(fs[0].view_samples == fs[1].view_samples && fs[0].light_samples == fs[1].light_samples,
@@ -95,8 +97,9 @@ static void frames_over(const char *what, const nb_volume *v, int w, int h, doub
             nb_scene s = test_scene(v, mode, 48);
             s.light_steps = 24;
             s.width = w, s.height = h;
-            const double lights[][3] = { { 0, 1, 0 }, { 0, 0, -1 }, { 1, 0, 0 },
-                                         { 1, 1e-4, 0 }, { -0.3, 0.01, 0.95 } };
+            const double lights[][3] = {
+                { 0, 1, 0 }, { 0, 0, -1 }, { 1, 0, 0 }, { 1, 1e-4, 0 }, { -0.3, 0.01, 0.95 }
+            };
             for (int l = 0; l < 5; l++) {
                 memcpy(s.light_dir, lights[l], sizeof s.light_dir);
                 compare(what, &s, names[k], 1, 7);
@@ -210,7 +213,8 @@ static void occupancy_marks_exactly_what_fetches_read(void)
                             x[a] = c[a] + ((q >> a & 1) && n[a] > 1);
                         any |= t[x[0] + (size_t)n[0] * (x[1] + (size_t)n[1] * x[2])] != 0;
                     }
-                    want[c[0] / B + (size_t)l->onb[0] * (c[1] / B + (size_t)l->onb[1] * (c[2] / B))] |=
+                    want[c[0] / B +
+                         (size_t)l->onb[0] * (c[1] / B + (size_t)l->onb[1] * (c[2] / B))] |=
                         (uint8_t)any;
                 }
         long long full = 0;
@@ -222,7 +226,7 @@ static void occupancy_marks_exactly_what_fetches_read(void)
         nb_volume_info info;
         nb_volume_get_info(v, &info);
         CHECK(info.bricks == (long long)l->onb[0] * l->onb[1] * l->onb[2] &&
-              info.empty_bricks == info.bricks - full && info.brick == B,
+                  info.empty_bricks == info.bricks - full && info.brick == B,
               "%dx%dx%d: info says %lld of %lld bricks empty", n[0], n[1], n[2], info.empty_bricks,
               info.bricks);
         for (int k = 1; k < nl; k++)
@@ -240,10 +244,7 @@ static void frames_on_a_data_set(const char *name, const nb_volume *v)
     printf("%s: share skipped, stage 5 at 64/16: %.3f\n", name, least);
 }
 
-static void frames_are_the_same_on_the_data_sets(void)
-{
-    each_data_set(frames_on_a_data_set);
-}
+static void frames_are_the_same_on_the_data_sets(void) { each_data_set(frames_on_a_data_set); }
 
 static const nb_case cases[] = {
     { "occupancy_marks_exactly_what_fetches_read", occupancy_marks_exactly_what_fetches_read },

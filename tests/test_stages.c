@@ -7,8 +7,16 @@ static const double B[3] = { 0.6, 0.8, 1.0 };
 
 #define grid test_grid
 
-static double c_half(const double u[3]) { (void)u; return 0.5; }
-static double c_one(const double u[3]) { (void)u; return 1.0; }
+static double c_half(const double u[3])
+{
+    (void)u;
+    return 0.5;
+}
+static double c_one(const double u[3])
+{
+    (void)u;
+    return 1.0;
+}
 static double ramp_x(const double u[3]) { return 0.25 + 0.5 * u[0]; }
 static double ramp_xz(const double u[3]) { return u[0] * u[2]; } /* exact in float for n = 16 */
 static double wavy(const double u[3]) { return 0.5 + 0.5 * sin(12 * u[0]) * cos(9 * u[2]); }
@@ -17,10 +25,7 @@ static double wavy(const double u[3]) { return 0.5 + 0.5 * sin(12 * u[0]) * cos(
  * takes the kernels' view with kscene(). */
 #define scene test_scene
 
-static void grey(double v[3], double x)
-{
-    v[0] = v[1] = v[2] = x;
-}
+static void grey(double v[3], double x) { v[0] = v[1] = v[2] = x; }
 
 static void kscene(const nb_scene *s, nb_kscene *ks)
 {
@@ -80,14 +85,16 @@ static void trace2(const nb_kscene *ks, const double o[3], const double d[3], do
 
 static const double ox[3] = { -3, 0.2, -0.3 }, dx[3] = { 1, 0, 0 }; /* chord 2 */
 
-
 static void stage1_is_the_chord_over_4(void)
 {
     nb_volume *v = grid(4, c_half);
     nb_kscene ks;
     default_kscene(v, 1, 64, &ks);
     /* rows: a ray, and its chord (0: a miss) */
-    static const struct { const char *what; double o[3], d[3], chord; } rows[] = {
+    static const struct {
+        const char *what;
+        double o[3], d[3], chord;
+    } rows[] = {
         { "across, along x", { -3, 0.2, -0.3 }, { 1, 0, 0 }, 2 },
         { "from inside: exits at y = 1", { 0, 0, 0 }, { 0.6, 0.8, 0 }, 1.25 },
         { "from a face, inward", { -1, 0.5, 0.5 }, { 1, 0, 0 }, 2 },
@@ -106,8 +113,10 @@ static void stage1_is_the_chord_over_4(void)
             CHECK(r[3] == 1 && f[3] == 1, "%s: alpha %g, float %g", rows[i].what, r[3], f[3]);
         } else {
             for (int c = 0; c < 3; c++)
-                CHECK(r[c] == B[c] && f[c] == (float)B[c], "%s: channel %d is %g, float %g, not "
-                      "the background", rows[i].what, c, r[c], f[c]);
+                CHECK(r[c] == B[c] && f[c] == (float)B[c],
+                      "%s: channel %d is %g, float %g, not "
+                      "the background",
+                      rows[i].what, c, r[c], f[c]);
             CHECK(r[3] == 0 && f[3] == 0, "%s: alpha %g, float %g", rows[i].what, r[3], f[3]);
         }
     }
@@ -169,7 +178,8 @@ static double integral_xz(const double o[3], const double d[3], double t0, doubl
            b * e * (t1 * t1 * t1 - t0 * t0 * t0) / 3;
 }
 
-static double tau_of(const nb_kscene *ks, const double o[3], const double d[3], double t0, double t1)
+static double tau_of(const nb_kscene *ks, const double o[3], const double d[3], double t0,
+                     double t1)
 {
     double r[4];
     nb_ref_trace(ks, o, d, t0, t1, 1, r);
@@ -251,7 +261,8 @@ static void stage5_constant_box_closed_form(void)
             for (int phys = 0; phys < 2; phys++) {
                 const box_case *bc = &box_cases[b];
                 const int N = 37;
-                nb_scene s = box_scene(v, mode, N, bc, phys ? NB_COMPOSITE_PHYSICAL : NB_COMPOSITE_COURSE);
+                nb_scene s =
+                    box_scene(v, mode, N, bc, phys ? NB_COMPOSITE_PHYSICAL : NB_COMPOSITE_COURSE);
                 nb_kscene ks;
                 kscene(&s, &ks);
                 double st = sa5_value + ss_value, dt = chord / N, tauL = st * rho * bc->h, sum = 0;
@@ -266,8 +277,10 @@ static void stage5_constant_box_closed_form(void)
                 float f[4];
                 trace2(&ks, bc->o, bc->d, r, f);
                 for (int c = 0; c < 3; c++) {
-                    double want = phys ? color[c] + B[c] * exp(-tau) : color[c] * a + B[c] * (1 - a);
-                    CHECK_REL(r[c], want, 1e-12, "case %u mode %d phys %d channel %d", b, mode, phys, c);
+                    double want =
+                        phys ? color[c] + B[c] * exp(-tau) : color[c] * a + B[c] * (1 - a);
+                    CHECK_REL(r[c], want, 1e-12, "case %u mode %d phys %d channel %d", b, mode,
+                              phys, c);
                     CHECK_REL(f[c], want, 2e-5, "float: case %u mode %d phys %d channel %d", b,
                               mode, phys, c);
                 }
@@ -283,8 +296,8 @@ static void stage5_tends_to_the_integral(void)
     const double rho = 0.5, chord = 2, st = sa5_value + ss_value;
     nb_volume *v = grid(4, c_half);
     const box_case *bc = &box_cases[0];
-    double want = lc_value * exp(-st * rho * bc->h) * ss_value / (4 * PI * st) *
-                  -expm1(-st * rho * chord);
+    double want =
+        lc_value * exp(-st * rho * bc->h) * ss_value / (4 * PI * st) * -expm1(-st * rho * chord);
     double prev = 0;
     for (int n = 64; n <= 65536; n *= 4) {
         nb_scene s = box_scene(v, 5, n, bc, NB_COMPOSITE_PHYSICAL);
@@ -336,7 +349,8 @@ static void stage3_samples_the_midpoint(void)
     double t0, t1, r[4];
     float f[4];
     CHECK(nb_ray_box(o, d, ks.bmin, ks.bmax, &t0, &t1), "hits");
-    const double tm = (t0 + t1) / 2, p[3] = { o[0] + tm * d[0], o[1] + tm * d[1], o[2] + tm * d[2] };
+    const double tm = (t0 + t1) / 2,
+                 p[3] = { o[0] + tm * d[0], o[1] + tm * d[1], o[2] + tm * d[2] };
     trace2(&ks, o, d, r, f);
     CHECK_NEAR(r[0], nb_volume_sample(v, 0, p), 1e-15, "mid-point");
     CHECK_NEAR(f[0], nb_volume_sample(v, 0, p), 1e-6, "float mid-point");
@@ -367,8 +381,8 @@ static void shadow_lod_reads_coarser_levels(void)
             else if (g == 0)
                 CHECK_NEAR(r[0], base[g][0], 1e-6, "constant grid, lod %g", lods[i]);
             else
-                CHECK(fabs(r[0] - base[g][0]) > 1e-4, "wavy grid, lod %g: no change (%g)",
-                      lods[i], r[0]);
+                CHECK(fabs(r[0] - base[g][0]) > 1e-4, "wavy grid, lod %g: no change (%g)", lods[i],
+                      r[0]);
         }
     nb_volume_destroy(grids[0]);
     nb_volume_destroy(grids[1]);

@@ -65,8 +65,8 @@ static void same_grid(const nb_volume *a, const nb_volume *b, double tol, const 
     nb_volume_info ia, ib;
     nb_volume_get_info(a, &ia);
     nb_volume_get_info(b, &ib);
-    CHECK(ia.nx == ib.nx && ia.ny == ib.ny && ia.nz == ib.nz, "%s: %dx%dx%d against %dx%dx%d",
-          what, ia.nx, ia.ny, ia.nz, ib.nx, ib.ny, ib.nz);
+    CHECK(ia.nx == ib.nx && ia.ny == ib.ny && ia.nz == ib.nz, "%s: %dx%dx%d against %dx%dx%d", what,
+          ia.nx, ia.ny, ia.nz, ib.nx, ib.ny, ib.nz);
     for (int c = 0; c < 3; c++) {
         CHECK_NEAR(ib.bbox_min[c], ia.bbox_min[c], 1e-12, "%s: box min %d", what, c);
         CHECK_NEAR(ib.bbox_max[c], ia.bbox_max[c], 1e-12, "%s: box max %d", what, c);
@@ -77,7 +77,8 @@ static void same_grid(const nb_volume *a, const nb_volume *b, double tol, const 
     for (int k = 0; k < ia.nz; k++)
         for (int j = 0; j < ia.ny; j++)
             for (int i = 0; i < ia.nx; i++)
-                worst = fmax(worst, fabs(nb_volume_texel(a, 0, i, j, k) - nb_volume_texel(b, 0, i, j, k)));
+                worst = fmax(worst,
+                             fabs(nb_volume_texel(a, 0, i, j, k) - nb_volume_texel(b, 0, i, j, k)));
     CHECK(worst <= tol, "%s: a texel differs by %g", what, worst);
 }
 
@@ -102,7 +103,8 @@ static void a_grid_reads_back_the_same(void)
     /* NRRD to float NRRD */
     nb_volume *f = NULL;
     CHECK(nb_volume_save(v, path_in("f.nhdr"), NB_F32, &err) == NB_OK &&
-          nb_volume_open(path_in("f.nhdr"), &f, &err) == NB_OK, "%s", err.msg);
+              nb_volume_open(path_in("f.nhdr"), &f, &err) == NB_OK,
+          "%s", err.msg);
     if (f)
         same_grid(v, f, 6e-8, "8-bit NRRD to float NRRD");
     nb_volume_destroy(f);
@@ -145,9 +147,12 @@ static void odd_files_are_refused(void)
         int what;
         const char *want;
     } rows[] = {
-        { NB_VDB_ODD_NO_FLOAT, "no float grid" },   { NB_VDB_ODD_EMPTY, "empty" },
-        { NB_VDB_ODD_ROTATED, "rotated or sheared" }, { NB_VDB_ODD_NAN, "must be finite" },
-        { NB_VDB_ODD_NEGATIVE, "must be finite and >= 0" }, { NB_VDB_ODD_INF, "must be finite" },
+        { NB_VDB_ODD_NO_FLOAT, "no float grid" },
+        { NB_VDB_ODD_EMPTY, "empty" },
+        { NB_VDB_ODD_ROTATED, "rotated or sheared" },
+        { NB_VDB_ODD_NAN, "must be finite" },
+        { NB_VDB_ODD_NEGATIVE, "must be finite and >= 0" },
+        { NB_VDB_ODD_INF, "must be finite" },
         { NB_VDB_ODD_TWO_FLOATS, "--grid" },
     };
     nb_err err;
@@ -171,7 +176,8 @@ static void odd_files_are_refused(void)
     v = NULL;
     nb_volume_request rq = { .grid = "fog" };
     CHECK(nb_volume_open_ex(p, &rq, &v, &err) != NB_OK && !v && strstr(err.msg, "smoke") &&
-              strstr(err.msg, "labels"), "a missing grid: %s", err.msg);
+              strstr(err.msg, "labels"),
+          "a missing grid: %s", err.msg);
     CHECK(nb_vdb_write_odd(p, NB_VDB_ODD_TWO_FLOATS, &err) == NB_OK, "%s", err.msg);
     rq.grid = "heat";
     CHECK(nb_volume_open_ex(p, &rq, &v, &err) == NB_OK, "--grid heat: %s", err.msg);
@@ -196,7 +202,8 @@ static void odd_files_are_refused(void)
         v = NULL;
         err.msg[0] = '\0';
         nb_status s = nb_volume_open(path_in("cut.vdb"), &v, &err);
-        if (v) printf("  cut at %zu of %zu loaded\n", cut, n);
+        if (v)
+            printf("  cut at %zu of %zu loaded\n", cut, n);
         CHECK(s != NB_OK ? !v && err.msg[0] : v != NULL, "cut at %zu: status %d, '%s'", cut, s,
               err.msg);
         if (v)
@@ -223,19 +230,22 @@ static void the_memory_limit_names_the_way_out(void)
     if (v) {
         nb_volume_info vi;
         nb_volume_get_info(v, &vi);
-        CHECK(vi.nx == 11 && vi.ny == 7 && vi.nz == 9, "downsampled to %dx%dx%d", vi.nx, vi.ny, vi.nz);
+        CHECK(vi.nx == 11 && vi.ny == 7 && vi.nz == 9, "downsampled to %dx%dx%d", vi.nx, vi.ny,
+              vi.nz);
         double sum = 0;
         for (int k = 0; k < 2; k++)
             for (int j = 0; j < 2; j++)
                 for (int i = 0; i < 2; i++)
                     sum += nb_volume_texel(g, 0, 8 + i, 4 + j, 6 + k);
         CHECK_NEAR(nb_volume_texel(v, 0, 4, 2, 3), sum / 8, 1e-6, "a 2^3 mean");
-        CHECK_NEAR(vi.bbox_max[0] - vi.bbox_min[0], 22 * 2.1 / 21, 1e-12, "the box spans 22 voxels");
+        CHECK_NEAR(vi.bbox_max[0] - vi.bbox_min[0], 22 * 2.1 / 21, 1e-12,
+                   "the box spans 22 voxels");
     }
     /* a NRRD downsampled is the same grid as its VDB downsampled */
     nb_volume *w = NULL;
     CHECK(nb_volume_save(g, path_in("m.nhdr"), NB_U8, &err) == NB_OK &&
-          nb_volume_open_ex(path_in("m.nhdr"), &rq, &w, &err) == NB_OK, "%s", err.msg);
+              nb_volume_open_ex(path_in("m.nhdr"), &rq, &w, &err) == NB_OK,
+          "%s", err.msg);
     if (v && w)
         same_grid(v, w, 6e-8, "a NRRD and its VDB, downsampled by 2");
     nb_volume_destroy(w);
@@ -261,7 +271,8 @@ static void the_occupancy_is_the_grids_own(void)
     nb_err err;
     CHECK(nb_volume_procedural(&g, &err) == NB_OK, "%s", err.msg);
     CHECK(nb_volume_save(g, path_in("o.vdb"), NB_F32, &err) == NB_OK &&
-          nb_volume_open(path_in("o.vdb"), &v, &err) == NB_OK, "%s", err.msg);
+              nb_volume_open(path_in("o.vdb"), &v, &err) == NB_OK,
+          "%s", err.msg);
     if (!v)
         return;
     nb_volume_info gi, vi;
@@ -270,7 +281,8 @@ static void the_occupancy_is_the_grids_own(void)
     printf("  empty bricks: %lld of %lld from the VDB's leaves, %lld from the texels\n",
            vi.empty_bricks, vi.bricks, gi.empty_bricks);
     CHECK(vi.bricks == gi.bricks && vi.empty_bricks <= gi.empty_bricks,
-          "the VDB's map is emptier than its texels: %lld > %lld", vi.empty_bricks, gi.empty_bricks);
+          "the VDB's map is emptier than its texels: %lld > %lld", vi.empty_bricks,
+          gi.empty_bricks);
     for (int mode = 4; mode <= 6; mode++) {
         nb_scene s = test_scene(v, mode, 200);
         s.width = 40, s.height = 30;
@@ -279,7 +291,8 @@ static void the_occupancy_is_the_grids_own(void)
             nb_renderer_desc d = { .threads = 2, .tile = 8, .no_skip = !skip };
             nb_renderer *r = NULL;
             CHECK(nb_renderer_create(&d, &r, &err) == NB_OK &&
-                      nb_render(r, &s, skip ? b : a, &err) == NB_OK, "%s", err.msg);
+                      nb_render(r, &s, skip ? b : a, &err) == NB_OK,
+                  "%s", err.msg);
             nb_renderer_destroy(r);
         }
         CHECK(!memcmp(a, b, 40 * 30 * 4 * sizeof *a), "stage %d: skipping changed a pixel", mode);
@@ -312,7 +325,8 @@ static void data_set_as_vdb(const char *name, const nb_volume *v)
     float *a = render_image(&s, NULL, 2, 32), *b = render_image(&t, NULL, 2, 32);
     double mean = 0, d = a && b ? max_diff(a, b, (size_t)s.width * s.height * 4, &mean) : INFINITY;
     printf("  %s: written in %.0f ms, read in %.0f ms; stage 6 %dx%d: max difference %.3g, "
-           "mean %.3g\n", name, t1 - t0, t2 - t1, s.width, s.height, d, mean);
+           "mean %.3g\n",
+           name, t1 - t0, t2 - t1, s.width, s.height, d, mean);
     CHECK(d <= 1e-6, "%s: stage 6 differs by %g", name, d);
     free(a);
     free(b);

@@ -11,10 +11,7 @@
 
 #define dir test_dir()
 
-static void make_dir(void)
-{
-    (void)test_dir();
-}
+static void make_dir(void) { (void)test_dir(); }
 
 static void write_file(const char *name, const void *data, size_t n)
 {
@@ -49,8 +46,9 @@ static void a_good_header_loads(void)
     write_file("g.raw", t, sizeof t);
     nb_volume *v;
     nb_err err;
-    nb_status s = load_text(HEAD "# a comment\nsizes: 4 2 1\nkey:=value\ncontent: test\n"
-                                 BOX2 "data file: g.raw\n", &v, &err);
+    nb_status s = load_text(HEAD "# a comment\nsizes: 4 2 1\nkey:=value\ncontent: test\n" BOX2
+                                 "data file: g.raw\n",
+                            &v, &err);
     CHECK(s == NB_OK, "%s", err.msg);
     if (s != NB_OK)
         return;
@@ -112,6 +110,63 @@ typedef struct bad {
     const char *says; /* a piece of the message */
 } bad;
 
+/* Headers that lie about their data, and what their error must say. */
+static const bad lying[] = {
+    { "file too long", HEAD "sizes: 2 2 1\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT,
+      "has 8 bytes" },
+    { "short file", HEAD "sizes: 2 2 2\n" BOX2 "data file: 7.raw\n", NB_ERR_FORMAT, "has 7 bytes" },
+    { "one byte more", HEAD "sizes: 2 2 2\n" BOX2 "data file: 9.raw\n", NB_ERR_FORMAT, "need 8" },
+    { "unknown type", "NRRD0004\ntype: quaternion\ndimension: 3\nsizes: 2 2 2\n",
+      NB_ERR_UNSUPPORTED, "type 'quaternion'" },
+    { "unsupported type", "NRRD0004\ntype: short\n", NB_ERR_UNSUPPORTED, "uint8 or float" },
+    { "size 0", HEAD "sizes: 2 0 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
+    { "negative size", HEAD "sizes: 2 -2 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
+    { "fractional size", HEAD "sizes: 2 2.5 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT,
+      "sizes" },
+    { "two sizes", HEAD "sizes: 2 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
+    { "sizes overflow", HEAD "sizes: 65536 65536 65536\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT,
+      "2^31" },
+    { "size past 2^16", HEAD "sizes: 99999999999 1 1\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT,
+      "sizes" },
+    { "no data file", HEAD "sizes: 2 2 2\n" BOX2 "data file: missing.raw\n", NB_ERR_NOT_FOUND,
+      "scripts/get-data" },
+    { "not NRRD", "P6\n2 2\n255\n", NB_ERR_FORMAT, "not a NRRD header" },
+    { "empty", "", NB_ERR_FORMAT, "empty" },
+    { "gzip", "NRRD0004\ntype: uint8\nencoding: gzip\n", NB_ERR_UNSUPPORTED, "encoding 'gzip'" },
+    { "2-D", "NRRD0004\ntype: uint8\ndimension: 2\n", NB_ERR_FORMAT, "3-D" },
+    { "no sizes", HEAD BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "'sizes'" },
+    { "no type", "NRRD0004\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: 8.raw\n" BOX2,
+      NB_ERR_FORMAT, "'type'" },
+    { "no box", HEAD "sizes: 2 2 2\ndata file: 8.raw\n", NB_ERR_FORMAT, "no box" },
+    { "rotated grid",
+      HEAD "sizes: 2 2 2\nspace origin: (0,0,0)\nspace directions: (1,1,0) (0,1,0) "
+           "(0,0,1)\ndata file: 8.raw\n",
+      NB_ERR_UNSUPPORTED, "axis-aligned" },
+    { "flipped axis",
+      HEAD "sizes: 2 2 2\nspace origin: (0,0,0)\nspace directions: (-1,0,0) (0,1,0) "
+           "(0,0,1)\ndata file: 8.raw\n",
+      NB_ERR_UNSUPPORTED, "positive" },
+    { "NaN origin",
+      HEAD "sizes: 2 2 2\nspace origin: (nan,0,0)\nspace directions: (1,0,0) (0,1,0) "
+           "(0,0,1)\ndata file: 8.raw\n",
+      NB_ERR_FORMAT, "space origin" },
+    { "empty box", HEAD "sizes: 2 2 2\naxis mins: 0 0 0\naxis maxs: 1 0 1\ndata file: 8.raw\n",
+      NB_ERR_FORMAT, "bbox_min < bbox_max" },
+    { "not a field", HEAD "sizes 2 2 2\n", NB_ERR_FORMAT, "field: value" },
+    { "attached data", HEAD "sizes: 2 2 2\n" BOX2 "\nxxxxxxxx", NB_ERR_UNSUPPORTED, "attached" },
+    { "NaN texel",
+      "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 2\nencoding: raw\n" BOX2
+      "data file: nan.raw\n",
+      NB_ERR_FORMAT, "texel (1, 1, 0) is nan" },
+    { "negative texel",
+      "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 2\nencoding: raw\n" BOX2
+      "data file: neg.raw\n",
+      NB_ERR_FORMAT, ">= 0" },
+    { "bad endian", HEAD "endian: middle\n", NB_ERR_FORMAT, "little or big" },
+    { "bad byte skip", HEAD "byte skip: -7\n", NB_ERR_FORMAT, "byte skip" },
+    { "multi-file data", HEAD "data file: LIST\n", NB_ERR_FORMAT, "one file name" },
+};
+
 static void lying_headers_are_clear_errors(void)
 {
     make_dir();
@@ -122,54 +177,23 @@ static void lying_headers_are_clear_errors(void)
     float nan4[8] = { 0, 0, 0, NAN, 0, 0, 0, 0 }, neg[8] = { 0, -1, 0, 0, 0, 0, 0, 0 };
     write_file("nan.raw", nan4, sizeof nan4);
     write_file("neg.raw", neg, sizeof neg);
-    const bad rows[] = {
-        { "file too long", HEAD "sizes: 2 2 1\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "has 8 bytes" },
-        { "short file", HEAD "sizes: 2 2 2\n" BOX2 "data file: 7.raw\n", NB_ERR_FORMAT, "has 7 bytes" },
-        { "one byte more", HEAD "sizes: 2 2 2\n" BOX2 "data file: 9.raw\n", NB_ERR_FORMAT, "need 8" },
-        { "unknown type", "NRRD0004\ntype: quaternion\ndimension: 3\nsizes: 2 2 2\n", NB_ERR_UNSUPPORTED, "type 'quaternion'" },
-        { "unsupported type", "NRRD0004\ntype: short\n", NB_ERR_UNSUPPORTED, "uint8 or float" },
-        { "size 0", HEAD "sizes: 2 0 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
-        { "negative size", HEAD "sizes: 2 -2 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
-        { "fractional size", HEAD "sizes: 2 2.5 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
-        { "two sizes", HEAD "sizes: 2 2\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
-        { "sizes overflow", HEAD "sizes: 65536 65536 65536\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "2^31" },
-        { "size past 2^16", HEAD "sizes: 99999999999 1 1\n" BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "sizes" },
-        { "no data file", HEAD "sizes: 2 2 2\n" BOX2 "data file: missing.raw\n", NB_ERR_NOT_FOUND, "scripts/get-data" },
-        { "not NRRD", "P6\n2 2\n255\n", NB_ERR_FORMAT, "not a NRRD header" },
-        { "empty", "", NB_ERR_FORMAT, "empty" },
-        { "gzip", "NRRD0004\ntype: uint8\nencoding: gzip\n", NB_ERR_UNSUPPORTED, "encoding 'gzip'" },
-        { "2-D", "NRRD0004\ntype: uint8\ndimension: 2\n", NB_ERR_FORMAT, "3-D" },
-        { "no sizes", HEAD BOX2 "data file: 8.raw\n", NB_ERR_FORMAT, "'sizes'" },
-        { "no type", "NRRD0004\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: 8.raw\n" BOX2, NB_ERR_FORMAT, "'type'" },
-        { "no box", HEAD "sizes: 2 2 2\ndata file: 8.raw\n", NB_ERR_FORMAT, "no box" },
-        { "rotated grid", HEAD "sizes: 2 2 2\nspace origin: (0,0,0)\nspace directions: (1,1,0) (0,1,0) (0,0,1)\ndata file: 8.raw\n", NB_ERR_UNSUPPORTED, "axis-aligned" },
-        { "flipped axis", HEAD "sizes: 2 2 2\nspace origin: (0,0,0)\nspace directions: (-1,0,0) (0,1,0) (0,0,1)\ndata file: 8.raw\n", NB_ERR_UNSUPPORTED, "positive" },
-        { "NaN origin", HEAD "sizes: 2 2 2\nspace origin: (nan,0,0)\nspace directions: (1,0,0) (0,1,0) (0,0,1)\ndata file: 8.raw\n", NB_ERR_FORMAT, "space origin" },
-        { "empty box", HEAD "sizes: 2 2 2\naxis mins: 0 0 0\naxis maxs: 1 0 1\ndata file: 8.raw\n", NB_ERR_FORMAT, "bbox_min < bbox_max" },
-        { "not a field", HEAD "sizes 2 2 2\n", NB_ERR_FORMAT, "field: value" },
-        { "attached data", HEAD "sizes: 2 2 2\n" BOX2 "\nxxxxxxxx", NB_ERR_UNSUPPORTED, "attached" },
-        { "NaN texel", "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 2\nencoding: raw\n" BOX2 "data file: nan.raw\n", NB_ERR_FORMAT, "texel (1, 1, 0) is nan" },
-        { "negative texel", "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 2\nencoding: raw\n" BOX2 "data file: neg.raw\n", NB_ERR_FORMAT, ">= 0" },
-        { "bad endian", HEAD "endian: middle\n", NB_ERR_FORMAT, "little or big" },
-        { "bad byte skip", HEAD "byte skip: -7\n", NB_ERR_FORMAT, "byte skip" },
-        { "multi-file data", HEAD "data file: LIST\n", NB_ERR_FORMAT, "one file name" },
-    };
-    for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
+    for (size_t i = 0; i < sizeof lying / sizeof lying[0]; i++) {
         nb_volume *v = (nb_volume *)&v;
         nb_err err = { "" };
-        nb_status s = load_text(rows[i].header, &v, &err);
-        CHECK(s == rows[i].status, "%s: status %s, want %s (%s)", rows[i].what,
-              nb_status_string(s), nb_status_string(rows[i].status), err.msg);
-        CHECK(v == NULL, "%s: a volume came back", rows[i].what);
-        CHECK(strstr(err.msg, rows[i].says) != NULL, "%s: message '%s' lacks '%s'", rows[i].what,
-              err.msg, rows[i].says);
-        CHECK(strstr(err.msg, "h.nhdr") != NULL, "%s: message '%s' names no file", rows[i].what,
+        nb_status s = load_text(lying[i].header, &v, &err);
+        CHECK(s == lying[i].status, "%s: status %s, want %s (%s)", lying[i].what,
+              nb_status_string(s), nb_status_string(lying[i].status), err.msg);
+        CHECK(v == NULL, "%s: a volume came back", lying[i].what);
+        CHECK(strstr(err.msg, lying[i].says) != NULL, "%s: message '%s' lacks '%s'", lying[i].what,
+              err.msg, lying[i].says);
+        CHECK(strstr(err.msg, "h.nhdr") != NULL, "%s: message '%s' names no file", lying[i].what,
               err.msg);
     }
     nb_volume *v;
     nb_err err;
     CHECK(nb_nrrd_load("/nonexistent/x.nhdr", &v, &err) == NB_ERR_IO &&
-          strstr(err.msg, "/nonexistent/x.nhdr"), "missing header: %s", err.msg);
+              strstr(err.msg, "/nonexistent/x.nhdr"),
+          "missing header: %s", err.msg);
 }
 
 static void the_search_path_finds_data(void)
@@ -251,8 +275,10 @@ static void create_checks_its_arguments(void)
     nb_volume *v;
     nb_err err;
     CHECK(nb_volume_create(0, 2, 2, NB_U8, t, lo, hi, "x", &v, &err) == NB_ERR_ARG, "size 0");
-    CHECK(nb_volume_create(2, 2, 2, NB_U8, t, lo, flat, "x", &v, &err) == NB_ERR_FORMAT, "flat box");
-    CHECK(nb_volume_create(2, 2, 2, (nb_voxel_type)9, t, lo, hi, "x", &v, &err) == NB_ERR_ARG, "type");
+    CHECK(nb_volume_create(2, 2, 2, NB_U8, t, lo, flat, "x", &v, &err) == NB_ERR_FORMAT,
+          "flat box");
+    CHECK(nb_volume_create(2, 2, 2, (nb_voxel_type)9, t, lo, hi, "x", &v, &err) == NB_ERR_ARG,
+          "type");
 }
 
 /* nb_volume_open picks the reader from the file's first bytes, whatever
@@ -266,7 +292,11 @@ static void open_picks_the_reader(void)
     write_file("named.weird", h, strlen(h));
     write_file("junk.nhdr", "P6\n2 2\n255\n", 11);
     write_file("empty.nhdr", "", 0);
-    static const struct { const char *file; nb_status want; const char *says; } rows[] = {
+    static const struct {
+        const char *file;
+        nb_status want;
+        const char *says;
+    } rows[] = {
         { "named.weird", NB_OK, "" },
         { "junk.nhdr", NB_ERR_UNSUPPORTED, "not a volume nimbus reads" },
         { "empty.nhdr", NB_ERR_UNSUPPORTED, "not a volume nimbus reads" },
@@ -284,7 +314,8 @@ static void open_picks_the_reader(void)
                   "%s: '%s'", rows[i].file, err.msg);
             continue;
         }
-        CHECK_NEAR(nb_volume_texel(v, 0, 1, 1, 1), 1 / 255.0, 1e-15, "%s: texel (1,1,1)", rows[i].file);
+        CHECK_NEAR(nb_volume_texel(v, 0, 1, 1, 1), 1 / 255.0, 1e-15, "%s: texel (1,1,1)",
+                   rows[i].file);
         nb_volume_destroy(v);
     }
 }

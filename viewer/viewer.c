@@ -47,53 +47,50 @@ enum { VIEW_STEPS_MAX = 4096 };
 typedef struct shared {
     pthread_mutex_t lock;
     pthread_cond_t wake;
-    nb_scene want;        /* the newest request                            */
-    int want_scale;       /* 1: full; 2 or 4: a preview at 1/s of the size */
+    nb_scene want;  /* the newest request                            */
+    int want_scale; /* 1: full; 2 or 4: a preview at 1/s of the size */
     unsigned long want_gen, done_gen;
     int quit;
-    float *img;           /* the newest finished frame, img_w x img_h      */
-    size_t img_cap;       /* floats img has room for                       */
+    float *img;     /* the newest finished frame, img_w x img_h      */
+    size_t img_cap; /* floats img has room for                       */
     int img_w, img_h, img_scale;
     unsigned long img_gen, shown_gen; /* published; and blitted by the main thread */
     double img_ms, full_ms;
     nb_scene img_scene;
-    int img_passes;       /* passes in img: its scene's spp, or accumulated  */
-    int max_passes;       /* accumulate up to this many (1: not at all)      */
-    int busy;             /* 0 idle, else the scale of the frame rendering;
-                             -1 a pass (the main thread may cancel those)   */
-    nb_err error;         /* the last frame's failure, for the script         */
+    int img_passes; /* passes in img: its scene's spp, or accumulated  */
+    int max_passes; /* accumulate up to this many (1: not at all)      */
+    int busy;       /* 0 idle, else the scale of the frame rendering;
+                       -1 a pass (the main thread may cancel those)   */
+    nb_err error;   /* the last frame's failure, for the script         */
 } shared;
 
 typedef struct viewer {
     nb_cli c;
-    nb_volume *vol, *ao;  /* the volume, and --ambient-occlusion's grid */
+    nb_volume *vol, *ao; /* the volume, and --ambient-occlusion's grid */
     nb_renderer *r;
     GLFWwindow *win;
     shared sh;
     pthread_t thread;
     double yaw, pitch, distance, light_t;
     int paused, overlay, help, mode, steps, lsteps;
-    nb_light_path light;  /* L cycles march, volume, deep */
+    nb_light_path light; /* L cycles march, volume, deep */
     double last_input, drag_x, drag_y;
     int dragging, saves;
     int glfw, sync, running; /* what open_viewer got to: for close_viewer */
-    uint8_t *px8;         /* the blitted frame, window-sized, bottom row first (GL's) */
+    uint8_t *px8;            /* the blitted frame, window-sized, bottom row first (GL's) */
     int px_w, px_h;
     int *xmap, map_iw, map_fw; /* preview column of each window column */
-    uint8_t *row8;        /* a preview row in 8 bits (map_iw pixels) */
+    uint8_t *row8;             /* a preview row in 8 bits (map_iw pixels) */
     double fps_t, fps;
-    const char *script;   /* see nb_viewer_main */
+    const char *script; /* see nb_viewer_main */
     int script_wait, script_failed;
-    double sleep_until;   /* sleep=SECONDS */
+    double sleep_until;              /* sleep=SECONDS */
     double orbit_until, orbit_start; /* orbit=SECONDS: a measured camera turn */
     int orbit_frames, orbit_scale;
-    double orbit_blit_s;  /* main-thread time in blit() during the turn */
+    double orbit_blit_s; /* main-thread time in blit() during the turn */
 } viewer;
 
-static double now_s(void)
-{
-    return nb_clock_ms() / 1e3;
-}
+static double now_s(void) { return nb_clock_ms() / 1e3; }
 
 /* ---- the render thread ---------------------------------------------------- */
 
@@ -221,9 +218,13 @@ static void on_key(GLFWwindow *w, int key, int scancode, int action, int mods)
     case GLFW_KEY_ESCAPE: glfwSetWindowShouldClose(w, 1); break;
     case GLFW_KEY_SPACE: v->paused = !v->paused; break;
     case GLFW_KEY_LEFT_BRACKET: v->steps = v->steps > 1 ? v->steps / 2 : 1; break;
-    case GLFW_KEY_RIGHT_BRACKET: v->steps = v->steps * 2 <= VIEW_STEPS_MAX ? v->steps * 2 : v->steps; break;
+    case GLFW_KEY_RIGHT_BRACKET:
+        v->steps = v->steps * 2 <= VIEW_STEPS_MAX ? v->steps * 2 : v->steps;
+        break;
     case GLFW_KEY_COMMA: v->lsteps = v->lsteps > 1 ? v->lsteps / 2 : 1; break;
-    case GLFW_KEY_PERIOD: v->lsteps = v->lsteps * 2 <= VIEW_STEPS_MAX ? v->lsteps * 2 : v->lsteps; break;
+    case GLFW_KEY_PERIOD:
+        v->lsteps = v->lsteps * 2 <= VIEW_STEPS_MAX ? v->lsteps * 2 : v->lsteps;
+        break;
     case GLFW_KEY_P: save_frame(v, "png"); break;
     case GLFW_KEY_E: save_frame(v, "exr"); break;
     case GLFW_KEY_O: v->overlay = !v->overlay; break;
@@ -265,12 +266,14 @@ static void held_keys(viewer *v, double dt)
 {
     GLFWwindow *w = v->win;
     double d0 = v->distance, y0 = v->yaw, p0 = v->pitch;
+    /* clang-format off */
     if (glfwGetKey(w, GLFW_KEY_UP) == GLFW_PRESS) v->distance -= 3 * dt;
     if (glfwGetKey(w, GLFW_KEY_DOWN) == GLFW_PRESS) v->distance += 3 * dt;
     if (glfwGetKey(w, GLFW_KEY_A) == GLFW_PRESS) v->yaw -= 2 * dt;
     if (glfwGetKey(w, GLFW_KEY_D) == GLFW_PRESS) v->yaw += 2 * dt;
     if (glfwGetKey(w, GLFW_KEY_W) == GLFW_PRESS) v->pitch -= 2 * dt;
     if (glfwGetKey(w, GLFW_KEY_S) == GLFW_PRESS) v->pitch += 2 * dt;
+    /* clang-format on */
     v->distance = fmax(0.0, v->distance);
     if (v->distance != d0 || v->yaw != y0 || v->pitch != p0)
         v->last_input = now_s();
@@ -362,10 +365,7 @@ static int cmd_passes(viewer *v, const char *arg, double x)
     return GO_ON;
 }
 
-static int cmd_quit(viewer *v, const char *arg, double x)
-{
-    return QUIT;
-}
+static int cmd_quit(viewer *v, const char *arg, double x) { return QUIT; }
 
 static int cmd_pause(viewer *v, const char *arg, double x)
 {
@@ -468,8 +468,8 @@ static int run_command(viewer *v, const char *cmd)
         if (c->kind == 's' && !strncmp(cmd, c->name, n) && cmd[n] == '=')
             return c->run(v, cmd + n + 1, 0);
         double x;
-        const int r = c->kind == 'n' || c->kind == 'i' ? script_number(cmd, c->name, c->lo, c->hi, &x)
-                                                       : 0;
+        const int r =
+            c->kind == 'n' || c->kind == 'i' ? script_number(cmd, c->name, c->lo, c->hi, &x) : 0;
         if (r > 0 && (c->kind == 'n' || x == floor(x)))
             return c->run(v, NULL, x);
         if (r) {
@@ -612,9 +612,11 @@ static void draw_overlay(viewer *v, int fw, int fh, const shown *f)
     snprintf(path, sizeof path, "%s", nb_light_path_name(v->light));
     for (char *c = path; *c; c++) /* the overlay's font is capitals */
         *c = (char)toupper((unsigned char)*c);
-    snprintf(line, sizeof line, "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  LIGHT %s  %s  "
-             "%d THREADS%s%s", f->ms, v->fps, v->mode, v->steps, v->lsteps, path,
-             nb_renderer_kernel_name(v->r), nb_renderer_threads(v->r),
+    snprintf(line, sizeof line,
+             "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  LIGHT %s  %s  "
+             "%d THREADS%s%s",
+             f->ms, v->fps, v->mode, v->steps, v->lsteps, path, nb_renderer_kernel_name(v->r),
+             nb_renderer_threads(v->r),
              f->scale > 1 ? f->scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "", pass);
     nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 1);
     if (!v->help)
@@ -742,8 +744,10 @@ static int open_viewer(viewer *v)
     if (!glfwInit()) {
         const char *msg = NULL;
         glfwGetError(&msg);
-        fprintf(stderr, "nimbus view: cannot open a window (%s); is DISPLAY set? "
-                "Under no display, try xvfb-run\n", msg ? msg : "no display");
+        fprintf(stderr,
+                "nimbus view: cannot open a window (%s); is DISPLAY set? "
+                "Under no display, try xvfb-run\n",
+                msg ? msg : "no display");
         return 1;
     }
     v->glfw = 1;
@@ -895,10 +899,7 @@ static void close_viewer(viewer *v)
     free(v);
 }
 
-const char *nb_viewer_glfw_version(void)
-{
-    return glfwGetVersionString();
-}
+const char *nb_viewer_glfw_version(void) { return glfwGetVersionString(); }
 
 int nb_viewer_main(int argc, char **argv)
 {
