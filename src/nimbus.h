@@ -269,7 +269,7 @@ void nb_camera_ray(const nb_scene *s, double px, double py, double o[3], double 
 int nb_ray_box(const double o[3], const double d[3], const double bmin[3], const double bmax[3],
                double *tmin, double *tmax);
 
-/* ---- rendering (src/frame.c) -------------------------------------------- */
+/* ---- rendering (src/renderer.c, src/frame.c) ---------------------------- */
 
 typedef struct nb_renderer nb_renderer;
 

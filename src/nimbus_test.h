@@ -34,7 +34,7 @@ enum {
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 
-/* How often a renderer has made each of its cache entries (src/frame.c,
+/* How often a renderer has made each of its cache entries (src/cache.c,
  * THE CACHE). */
 typedef struct nb_cache_counts {
     unsigned boxes, kscene, light;

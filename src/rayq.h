@@ -20,7 +20,7 @@ nb_status nb_rayq_create(nb_rayq **out, nb_err *err);
 void nb_rayq_destroy(nb_rayq *q); /* accepts NULL */
 
 /* Makes the scene the n boxes given (the renderer's cache decides when:
- * src/frame.c). */
+ * src/cache.c). */
 nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const double (*bmax)[3],
                             nb_err *err);
 

@@ -329,7 +329,7 @@ static void frames_can_be_cancelled(void)
     nb_volume_destroy(v);
 }
 
-/* frame.c's cache rule: an entry is rebuilt exactly when its key changes,
+/* cache.c's rule: an entry is rebuilt exactly when its key changes,
  * and a cached frame is the frame a fresh renderer makes. */
 static void cache_rebuilds_only_what_changed(void)
 {
