@@ -77,6 +77,14 @@ void nb_cli_scene_mode(const nb_cli *c, int mode, nb_scene *s);
 int nb_cli_split(int argc, char **argv, const char *program, const struct option *own,
                  int *own_argc, char ***own_argv, nb_cli *c);
 
+/* perf/'s programs: their own options (nb_cli_split's own_argv, freed
+ * here) parsed with getopt_long's table own, each given to fn (its value,
+ * user) that says whether the value is good.  0 to go on, 1 after --help
+ * (usage on stdout), 2 after a one-line message on stderr. */
+int nb_cli_own_options(int argc, char **argv, const char *program, const struct option *own,
+                       const char *usage_text, int (*fn)(void *user, int c, const char *arg),
+                       void *user);
+
 /* Frame i's output file name: -o itself, or its %d filled in. */
 void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
 

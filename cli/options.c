@@ -593,6 +593,30 @@ int nb_cli_split(int argc, char **argv, const char *program, const struct option
     return rc;
 }
 
+int nb_cli_own_options(int argc, char **argv, const char *program, const struct option *own,
+                       const char *usage_text, int (*fn)(void *user, int c, const char *arg),
+                       void *user)
+{
+    optind = 1;
+    opterr = 0;
+    int at = 0, rc = 0;
+    for (int c; !rc && (c = getopt_long(argc, argv, ":h", own, &at)) != -1;) {
+        if (c == ':' || c == '?') {
+            fprintf(stderr, "%s: option '%s' needs a value\n", program, argv[optind - 1]);
+            rc = 2;
+        } else if (c == 'h') {
+            fputs(usage_text, stdout);
+            rc = 1;
+        } else if (!fn(user, c, optarg)) {
+            fprintf(stderr, "%s: --%s: '%s' is not a good value (see --help)\n", program,
+                    own[at].name, optarg ? optarg : "");
+            rc = 2;
+        }
+    }
+    free(argv);
+    return rc;
+}
+
 /* A sequence writes to a name with one %d (%04d, ...) for the frame. */
 static int frame_pattern_ok(const char *p)
 {

@@ -86,8 +86,9 @@ static uint64_t hash_image(const float *px, size_t n)
 
 /* One of the program's own options (c, getopt_long's value) into o: 1 if
  * its value is good. */
-static int own_option(options *o, int c, const char *arg)
+static int own_option(void *user, int c, const char *arg)
 {
+    options *o = user;
     int one[1], ok = 1;
     switch (c) {
     case 's': ok = (o->nsizes = nb_cli_size_list(arg, o->sizes, MAX_LIST)) > 0; break;
@@ -159,30 +160,9 @@ static int parse(int argc, char **argv, options *o)
     o->steps = o->cli.scene.steps, o->lsteps = o->cli.scene.light_steps;
     o->spps[0] = o->cli.scene.spp;
     o->lights[0] = o->cli.scene.light;
-    optind = 1;
-    opterr = 0;
-    int at = 0;
-    for (int c; (c = getopt_long(nown, own, ":h", opts, &at)) != -1;) {
-        const char *name = opts[at].name;
-        if (c == ':' || c == '?') {
-            fprintf(stderr, "nimbus-frames: option '%s' needs a value\n", own[optind - 1]);
-            free(own);
-            return 2;
-        }
-        if (c == 'h') {
-            fputs(usage, stdout);
-            free(own);
-            return 1;
-        }
-        const int ok = own_option(o, c, optarg);
-        if (!ok) {
-            fprintf(stderr, "nimbus-frames: --%s: '%s' is not a good value (see --help)\n", name,
-                    optarg ? optarg : "");
-            free(own);
-            return 2;
-        }
-    }
-    free(own);
+    const int own_rc = nb_cli_own_options(nown, own, "nimbus-frames", opts, usage, own_option, o);
+    if (own_rc)
+        return own_rc;
     if (o->nkernels == 0) /* the fast kernels: every SIMD one this CPU runs, else scalar */
         for (const char *const *k = nb_kernel_names() + 1; *k && o->nkernels < MAX_LIST; k++)
             if (strcmp(*k, "scalar") && strcmp(*k, "reference") && nb_kernel_runs_here(*k))

@@ -459,8 +459,15 @@ typedef struct options {
 
 /* One of the program's own options (c, getopt_long's value) into o and
  * sw: 1 if its value is good. */
-static int own_option(options *o, sweep *sw, int c, const char *arg)
+typedef struct own_sweep {
+    options *o;
+    sweep *sw;
+} own_sweep;
+
+static int own_option(void *user, int c, const char *arg)
 {
+    options *o = ((own_sweep *)user)->o;
+    sweep *sw = ((own_sweep *)user)->sw;
     int ok = 1, one[1], size[1][2];
     double tol[1];
     switch (c) {
@@ -530,30 +537,8 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
     o->spps[0] = o->cli.scene.spp;
     sw->kernel = o->cli.kernel ? o->cli.kernel : "auto";
     sw->threads = o->cli.threads;
-    optind = 1;
-    opterr = 0;
-    int at = 0;
-    for (int c; (c = getopt_long(nown, own, ":h", opts, &at)) != -1;) {
-        if (c == ':' || c == '?') {
-            fprintf(stderr, "nimbus-sweep: option '%s' needs a value\n", own[optind - 1]);
-            free(own);
-            return 2;
-        }
-        if (c == 'h') {
-            fputs(usage, stdout);
-            free(own);
-            return 1;
-        }
-        const int ok = own_option(o, sw, c, optarg);
-        if (!ok) {
-            fprintf(stderr, "nimbus-sweep: --%s: '%s' is not a good value (see --help)\n",
-                    opts[at].name, optarg ? optarg : "");
-            free(own);
-            return 2;
-        }
-    }
-    free(own);
-    return 0;
+    own_sweep os = { o, sw };
+    return nb_cli_own_options(nown, own, "nimbus-sweep", opts, usage, own_option, &os);
 }
 
 /* 1. The converged reference into sw->ref; rs gets its step counts. */

@@ -7,7 +7,7 @@
  * program prints the table (docs/extremes.md is its output). */
 #include "ktest.h"
 
-#define PI 3.14159265358979323846
+#define PI NB_PI
 
 /* The case tables below are aligned by hand (positional rows of xcase). */
 /* clang-format off */
@@ -195,7 +195,7 @@ static void empty_and_full_grids(void)
         xcase x = { name, mode, 0, 0, 0, 0, 0, 0, 0, 0, DEF, { 0 }, zero, 0, NB_LIGHT_MARCH, 0 };
         float *ref = run(&x);
         /* nothing there: exactly the background (stage 3 shows the density, 0) */
-        for (int i = 0; ref && mode >= 4 && i < 24 * 18; i++)
+        for (int i = 0; ref && nb_stage_marches(mode) && i < 24 * 18; i++)
             CHECK(ref[4 * i] == 0.6f && ref[4 * i + 1] == 0.8f && ref[4 * i + 2] == 1.0f,
                   "%s: pixel %d is not the background", name, i);
         free(ref);

@@ -109,9 +109,8 @@ static void stage5_constant_box_is_exact_at_any_offset(void)
     nb_kscene *ks = kscene_of(&s, 1);
     const double o[3] = { -3, 0.2, -0.3 }, d[3] = { 1, 0, 0 }; /* chord 2, 0.8 below the lit face */
     const double rho = 0.5, st = 4.3, B = 0.6;
-    double want =
-        16 * exp(-st * rho * 0.8) * 4 / (4 * 3.14159265358979323846 * st) * -expm1(-st * rho * 2) +
-        B * exp(-st * rho * 2);
+    double want = 16 * exp(-st * rho * 0.8) * 4 / (4 * NB_PI * st) * -expm1(-st * rho * 2) +
+                  B * exp(-st * rho * 2);
     const int Ks[] = { 2, 3, 16, 64 };
     for (int i = 0; i < 4; i++)
         for (int p = 0; p < 8; p++) {

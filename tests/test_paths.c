@@ -6,7 +6,7 @@
 #include "ktest.h"
 #include "nimbus_test.h"
 
-#define PI 3.14159265358979323846
+#define PI NB_PI
 
 static double constant(const double u[3])
 {
@@ -47,8 +47,9 @@ static double stop_bound(const nb_scene *s, double T, int c)
     if (s->mode == 4)
         return T * fmax(1, s->background[c]);
     const double st = s->absorption[c] + s->scattering[c];
-    const double S =
-        s->scattering[c] / st * (s->light_color[c] + (s->mode >= 6 ? s->ambient[c] : 0)) / (4 * PI);
+    const double S = s->scattering[c] / st *
+                     (s->light_color[c] + (nb_stage_ambient(s->mode) ? s->ambient[c] : 0)) /
+                     (4 * PI);
     return T * (2 * S + s->background[c]);
 }
 

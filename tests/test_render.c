@@ -9,7 +9,7 @@
 #include "ktest.h"
 #include "nimbus_test.h"
 
-#define PI 3.14159265358979323846
+#define PI NB_PI
 
 static nb_volume *procedural(void)
 {

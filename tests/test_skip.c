@@ -81,7 +81,7 @@ static void frames_over(const char *what, const nb_volume *v, int w, int h, doub
             const int oracle = !strcmp(names[k], "reference");
             const int steps[][2] = { { 64, 16 }, { 1, 1 }, { 300, 7 }, { 9, 520 } };
             for (int i = 0; i < 4; i++) {
-                if (mode < 5 && i == 3)
+                if (!nb_stage_scatters(mode) && i == 3)
                     continue;
                 nb_scene s = test_scene(v, mode, steps[i][0]);
                 s.light_steps = steps[i][1];
@@ -92,7 +92,7 @@ static void frames_over(const char *what, const nb_volume *v, int w, int h, doub
                 if (mode == 5 && i == 0 && !oracle && f < *least_skipped)
                     *least_skipped = f;
             }
-            if (mode < 5)
+            if (!nb_stage_scatters(mode))
                 continue;
             nb_scene s = test_scene(v, mode, 48);
             s.light_steps = 24;

@@ -2,7 +2,7 @@
  * double reference march and the scalar float one. */
 #include "ktest.h"
 
-#define PI 3.14159265358979323846
+#define PI NB_PI
 static const double B[3] = { 0.6, 0.8, 1.0 };
 
 #define grid test_grid
