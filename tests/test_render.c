@@ -270,10 +270,41 @@ static void *cancel_soon(void *arg)
     return NULL;
 }
 
+static double lump(const double u[3])
+{
+    const double x = u[0] - 0.5, y = u[1] - 0.5, z = u[2] - 0.5;
+    return x * x + y * y + z * z < 0.16 ? 2.0 : 0.0;
+}
+
+/* A cancelled occlusion bake is not kept: the next frame computes it again
+ * and is a fresh renderer's, bit for bit. */
+static void occlusion_bake_can_be_cancelled(void)
+{
+    nb_volume *v = test_grid(16, lump);
+    nb_scene s = test_scene(v, 6, 16);
+    s.width = 24, s.height = 18, s.light_steps = 4, s.ambient_occlusion = NB_AO_COMPUTE;
+    float *fresh = render_image(&s, NULL, 2, 8), *b = malloc(24 * 18 * 4 * sizeof *b);
+    nb_renderer *r = test_renderer(NULL, 2, 8);
+    nb_err err;
+    nb_frame_stats fs;
+    nb_renderer_cancel(r, 1);
+    CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "the occlusion frame was not cancelled");
+    nb_renderer_cancel(r, 0);
+    CHECK(nb_render(r, &s, b, &err) == NB_OK, "%s", err.msg);
+    nb_renderer_stats(r, &fs);
+    CHECK(fs.ao_ms > 0, "a cancelled occlusion bake was kept");
+    CHECK(same(fresh, b, 24 * 18 * 4), "the frame after a cancelled bake differs");
+    free(fresh);
+    free(b);
+    nb_renderer_destroy(r);
+    nb_volume_destroy(v);
+}
+
 /* nb_renderer_cancel: a frame started while it is on returns NB_CANCELLED;
  * one cancelled from another thread mid-way returns NB_CANCELLED; a
  * cancelled pass restarts the accumulation; once off, frames are as
- * before, bit for bit.  For every kernel, and a light volume's bake. */
+ * before, bit for bit.  For every kernel, and the light volume's and the
+ * deep map's bakes. */
 static void frames_can_be_cancelled(void)
 {
     nb_volume *v = procedural();
@@ -286,14 +317,18 @@ static void frames_can_be_cancelled(void)
         CHECK(nb_render(r, &s, a, &err) == NB_OK, "%s", err.msg);
         nb_renderer_cancel(r, 1);
         CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "%s: not cancelled", (*k)->name);
-        s.light = NB_LIGHT_VOLUME; /* the bake stops too, and is not kept */
-        CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "%s: the bake went on", (*k)->name);
-        nb_renderer_cancel(r, 0);
-        nb_cache_counts c0, c1;
-        nb_renderer_cache_counts(r, &c0);
-        CHECK(nb_render(r, &s, b, &err) == NB_OK, "%s", err.msg);
-        nb_renderer_cache_counts(r, &c1);
-        CHECK(c1.light == c0.light + 1, "%s: a cancelled light volume was kept", (*k)->name);
+        for (int path = NB_LIGHT_VOLUME; path <= NB_LIGHT_DEEP; path++) {
+            s.light = path; /* the bake stops too, and is not kept */
+            nb_renderer_cancel(r, 1);
+            CHECK(nb_render(r, &s, b, &err) == NB_CANCELLED, "%s: the bake went on", (*k)->name);
+            nb_renderer_cancel(r, 0);
+            nb_cache_counts c0, c1;
+            nb_renderer_cache_counts(r, &c0);
+            CHECK(nb_render(r, &s, b, &err) == NB_OK, "%s", err.msg);
+            nb_renderer_cache_counts(r, &c1);
+            CHECK(c1.light == c0.light + 1, "%s: a cancelled %s was kept", (*k)->name,
+                  nb_light_path_name(s.light));
+        }
         s.light = NB_LIGHT_MARCH;
         CHECK(nb_render(r, &s, b, &err) == NB_OK && same(a, b, 40 * 30 * 4),
               "%s: the frame after a cancel differs", (*k)->name);
@@ -517,5 +552,6 @@ static const nb_case cases[] = {
     { "cache_rebuilds_only_what_changed", cache_rebuilds_only_what_changed },
     { "workers_own_their_cache_lines", workers_own_their_cache_lines },
     { "bad_requests_are_refused", bad_requests_are_refused },
+    { "occlusion_bake_can_be_cancelled", occlusion_bake_can_be_cancelled },
 };
 NB_TEST_MAIN(cases)
