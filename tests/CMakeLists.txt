@@ -38,10 +38,9 @@ nb_program(render test_render.c)
 target_compile_definitions(test_render PRIVATE NB_PROCEDURAL_HASH=0x1ebc5c05755de7c8ull)
 nb_cases(render render CASES camera_matches_the_matrix_inverse procedural_cloud_is_deterministic
          kernels_match_reference bad_requests_are_refused)
-nb_cases(pool render CASES occlusion_bake_can_be_cancelled)
 nb_cases(pool render CASES threads_and_tiles_change_no_pixel a_renderer_renders_many_frames
          tiles_rendered_in_parts_make_the_frame
-         frames_can_be_cancelled
+         frames_can_be_cancelled occlusion_bake_can_be_cancelled
          cache_rebuilds_only_what_changed workers_own_their_cache_lines LABELS pool)
 
 nb_program(passes test_passes.c)
