@@ -407,7 +407,7 @@ nb_status nb_bake_light(const nb_bake *b, const nb_scene *s, nb_kscene *ks, nb_e
         /* a deep map: room for any light direction's, so that a turning
          * light does not allocate (and fault in) a new grid each time it
          * grows; pages it never uses cost nothing */
-        const size_t room = deep && deep_room(ks, &db) > n ? deep_room(ks, &db) : n;
+        const size_t any = deep ? deep_room(ks, &db) : 0, room = any > n ? any : n;
         if (!nb_entry_room(e, n * sizeof(float), room * sizeof(float)))
             return nb_fail(err, NB_ERR_NOMEM, "out of memory for the light volume (%zu MiB)",
                            (n * sizeof(float)) >> 20);

@@ -94,6 +94,7 @@ static int triple_field(const char *key)
 
 static nb_status parse_field(header *h, int line, const char *key, char *val, nb_err *err)
 {
+    int k; /* a field of three numbers: its index (triple_field) */
     if (!strcmp(key, "type")) {
         if (!strcmp(val, "uchar") || !strcmp(val, "unsigned char") || !strcmp(val, "uint8") ||
             !strcmp(val, "uint8_t"))
@@ -160,8 +161,7 @@ static nb_status parse_field(header *h, int line, const char *key, char *val, nb
         if (*trim((char *)s))
             return bad_field(h, line, key, val, "three vectors (x,y,z)", err);
         h->have_dirs = 1;
-    } else if (triple_field(key) >= 0) {
-        const int k = triple_field(key);
+    } else if ((k = triple_field(key)) >= 0) {
         double *to[3] = { h->spacings, h->mins, h->maxs };
         int *have[3] = { &h->have_spacings, &h->have_mins, &h->have_maxs };
         if (!parse_doubles(val, to[k], 3))
