@@ -211,3 +211,32 @@ void nb_progress_end(nb_progress *p)
         fputc('\n', stderr);
     pthread_mutex_destroy(&p->lock);
 }
+
+/* The scattered light of a stage 5 or 6 pixel: RGB less the background
+ * seen through, B (1 - alpha), summed over the channels. */
+static double scattered(const float *px, const double B[3])
+{
+    double l = 0;
+    for (int c = 0; c < 3; c++)
+        l += px[c] - B[c] * (1 - px[3]);
+    return l;
+}
+
+double nb_report_scattered_error(const nb_scene *sc, const float *a, const float *ref, int npx,
+                                 double *within2)
+{
+    double sum = 0;
+    long n = 0, close = 0;
+    for (int i = 0; i < npx; i++) {
+        double want = scattered(ref + 4 * i, sc->background);
+        if (!(want > 1e-3))
+            continue;
+        double rel = fabs(scattered(a + 4 * i, sc->background) - want) / want;
+        sum += rel;
+        close += rel <= 0.02;
+        n++;
+    }
+    if (within2)
+        *within2 = n ? (double)close / n : NAN;
+    return n ? sum / n : NAN;
+}

@@ -36,6 +36,13 @@ typedef struct nb_progress {
     double start, last;
 } nb_progress;
 
+/* The scattered light's mean relative error of a against ref (npx pixels
+ * of scene sc, stages 5-6) over the cloud's pixels, those where ref
+ * scatters more than 1e-3; *within2 (or NULL) the share within 2%.  NAN
+ * where no pixel scatters. */
+double nb_report_scattered_error(const nb_scene *sc, const float *a, const float *ref, int npx,
+                                 double *within2);
+
 void nb_progress_start(nb_progress *p, const char *what, int enabled);
 void nb_progress_update(void *user, double done, double total);
 void nb_progress_end(nb_progress *p);

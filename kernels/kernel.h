@@ -136,6 +136,12 @@ void nb_kscene_lod(nb_kscene *ks, double lod);
 typedef struct nb_kstats {
     uint64_t view, light, skipped;
     uint64_t *cost;
+    float *depth;             /* NULL, or the span writes depth[i] for its pixel i: the
+                                 distance from the origin along the ray the pixel's
+                                 light comes from (stages 5-7: the steps' depths
+                                 weighed by what each adds to channel 0's light; -1
+                                 where none adds any, or the ray misses the box;
+                                 stages 1-4: the middle of the ray's chord) */
     const atomic_int *cancel; /* NULL, or non-zero: stop marching (the frame
                                  is dropped); read once a view step       */
 } nb_kstats;

@@ -412,6 +412,9 @@ typedef struct march_state {
                                     sky = sum e^-tau rho dt                  */
     vf lq0[3], lqd[3];           /* a deep map: its texel coordinates at the lane's
                                     o + t d are lq0 + t lqd                          */
+    int depth;                   /* 1: sum zw = sum w t and ww = sum w, w channel 0's
+                                    weight of a step (the depth nb_kstats asks for) */
+    vf zw, ww;
 } march_state;
 
 INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
@@ -427,6 +430,8 @@ INLINE void march_setup(const nb_kscene *ks, const packet *pk, march_state *m)
     m->fetched_view = m->fetched_light = 0;
     for (int c = 0; c < 3; c++)
         m->tau[c].s = m->tau[c].c = m->sun[c].s = m->sun[c].c = m->sky[c].s = m->sky[c].c = zero;
+    m->depth = 0;
+    m->zw = m->ww = zero;
     if (ks->light_path == NB_KLIGHT_DEEP)
         for (int k = 0; k < 3; k++) {
             const float *xf = ks->flight_xf[k];
@@ -583,6 +588,10 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         if (MODE >= 6)
             ksum_add(&m->sky[c], occlusion ? vf_mul(w[c], ao) : w[c]);
     }
+    if (m->depth) { /* the depth the view ray's light comes from, weighted */
+        m->zw = vf_fma(w[0], t, m->zw);
+        m->ww = vf_add(m->ww, w[0]);
+    }
     if (ks->stops) /* early termination: lanes past the depth freeze (add zeros) */
         stop_lanes(ks, m, nch);
     return 1;
@@ -622,13 +631,20 @@ INLINE void composite(const nb_kscene *ks, const march_state *m, const int MODE,
 }
 
 /* The march of one packet: out[c] holds channel c of W pixels; the samples
- * each live lane fetched go to *lane_samples (all lanes fetch the same). */
+ * each live lane fetched go to *lane_samples (all lanes fetch the same).
+ * z (NULL: not wanted) gets each lane's depth from its entry: stages 5-7
+ * weigh the steps' depths by what each adds to channel 0's light (the
+ * step's e^-tau rho dt), -1 where no step adds any; stages 1-4 give the
+ * chord's middle. */
 INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const int CHROMA,
-                  const int LOD, const int GRID, vf out[4], nb_kstats *st, uint64_t *lane_samples)
+                  const int LOD, const int GRID, vf out[4], nb_kstats *st, uint64_t *lane_samples,
+                  vf *z)
 {
     march_state m;
     march_setup(ks, pk, &m);
     const int N = ks->steps;
+    if (z && MODE <= 4)
+        *z = vf_mul(vf_sub(pk->t1, pk->t0), vf_set1(0.5f));
     if (MODE == 1) {
         chord(pk, out);
         return;
@@ -649,10 +665,14 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
         return;
     }
     int i = 0;
+    m.depth = z != NULL;
     for (int ahead; i < N && m.mask && !nb_kstats_cancelled(st); i += 1 + ahead)
         m.lit += scatter_step(ks, pk, &m, i, &ahead, MODE, CHROMA, LOD, GRID);
     m.steps_run = i < N ? i : N;
     composite(ks, &m, MODE, CHROMA, out);
+    if (z)
+        *z = vf_select(vm_gt(m.ww, vf_set1(0.0f)), vf_div(m.zw, vf_max(m.ww, vf_set1(1e-30f))),
+                       vf_set1(-1.0f));
     /* a light volume: one light sample a lit step, its fetch */
     const uint64_t light = (GRID ? 1u : (uint64_t)ks->light_steps) * (uint64_t)m.lit;
     st->view += (uint64_t)m.lanes * m.steps_run;
@@ -675,15 +695,15 @@ INLINE void march(const nb_kscene *ks, const packet *pk, const int MODE, const i
     X(7, 1, 0, 0) X(7, 1, 1, 0) X(7, 1, 2, 0) X(7, 1, 0, 1) X(7, 1, 0, 2)
 /* clang-format on */
 #define INSTANCE(M, C, L, G)                                                                       \
-    static void SIMD_NAME(march_##M##_##C##_##L##_##G)(const nb_kscene *ks, const packet *pk,      \
-                                                       vf out[4], nb_kstats *st, uint64_t *ls)     \
+    static void SIMD_NAME(march_##M##_##C##_##L##_##G)(                                            \
+        const nb_kscene *ks, const packet *pk, vf out[4], nb_kstats *st, uint64_t *ls, vf *z)      \
     {                                                                                              \
-        march(ks, pk, M, C, L, G, out, st, ls);                                                    \
+        march(ks, pk, M, C, L, G, out, st, ls, z);                                                 \
     }
 VARIANTS(INSTANCE)
 #undef INSTANCE
 
-typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *, uint64_t *);
+typedef void (*march_fn)(const nb_kscene *, const packet *, vf *, nb_kstats *, uint64_t *, vf *);
 
 #define ENTRY(M, C, L, G) [M][C][L][G] = SIMD_NAME(march_##M##_##C##_##L##_##G),
 static const march_fn SIMD_NAME(variants)[8][2][3][3] = { VARIANTS(ENTRY) };
@@ -718,6 +738,9 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
             const vf bg[4] = { vf_set1(ks->fbackground[0]), vf_set1(ks->fbackground[1]),
                                vf_set1(ks->fbackground[2]), vf_set1(0.0f) };
             vf_store_rgba(rgba + 4 * base, bg, live);
+            if (st->depth)
+                for (int k = 0; k < live; k++)
+                    st->depth[base + k] = -1.0f;
             continue;
         }
         /* Each lane marches from its entry into the box, computed in double:
@@ -743,12 +766,19 @@ static void SIMD_NAME(span)(const nb_kscene *ks, const nb_span *sp, float *rgba,
         pk.t1 = vf_load(t1);
         pk.view = vf_select(pk.active, vf_load(sp->view + base), vf_set1(0.5f));
         pk.light = vf_select(pk.active, vf_load(sp->light + base), vf_set1(0.5f));
-        vf out[4];
+        vf out[4], z;
         uint64_t lane_samples = 0;
-        fn(ks, &pk, out, st, &lane_samples);
+        fn(ks, &pk, out, st, &lane_samples, st->depth ? &z : NULL);
         if (st->cost)
             for (int k = 0; k < live; k++)
                 st->cost[base + k] += bits >> k & 1 ? lane_samples : 0;
+        if (st->depth) {
+            float zs[W];
+            vf_store(zs, z);
+            for (int k = 0; k < live; k++)
+                st->depth[base + k] =
+                    bits >> k & 1 && zs[k] >= 0 ? (float)(sp->tmin[base + k] + zs[k]) : -1.0f;
+        }
         for (int c = 0; c < 4; c++) /* inactive lanes: the background, alpha 0 */
             out[c] = vf_select(pk.active, out[c], vf_set1(c < 3 ? ks->fbackground[c] : 0.0f));
         vf_store_rgba(rgba + 4 * base, out, live);

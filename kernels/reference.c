@@ -201,6 +201,7 @@ static void absorb(const nb_kscene *ks, const double o[3], const double d[3], do
 typedef struct ref_march {
     int nch, ambient;
     double tau[3], sun[3], sky[3];
+    double zw, ww; /* sum w t and sum w, w channel 0's weight of a step */
 } ref_march;
 
 /* The light's optical depth at p, in units of sigma_t: the deep map, the
@@ -221,8 +222,9 @@ static double light_at(const nb_kscene *ks, const double p[3], double light, dou
                                               : ref_light_integral(ks, p, light, jensen);
 }
 
-/* One view step of density rho > 0 at p, of length dt, into m. */
-static void scatter_step(const nb_kscene *ks, const double p[3], double rho, double dt,
+/* One view step of density rho > 0 at p, t along the ray, of length dt,
+ * into m. */
+static void scatter_step(const nb_kscene *ks, const double p[3], double t, double rho, double dt,
                          double light, ref_march *m, nb_kstats *st)
 {
     const double *sig_t = ks->sigma_t;
@@ -245,6 +247,8 @@ static void scatter_step(const nb_kscene *ks, const double p[3], double rho, dou
         if (m->ambient) /* ambient occlusion: its own grid (kernel.h) */
             m->sky[c] += ks->ao ? w[c] * ref_sample_level(&ks->ao_level, p) : w[c];
     }
+    m->zw += w[0] * t;
+    m->ww += w[0];
 }
 
 /* Early termination (kernel.h): past the depth on every channel. */
@@ -290,14 +294,19 @@ static void composite(const nb_kscene *ks, ref_march *m, double out[4])
     }
 }
 
+/* *z: the depth the ray's light comes from (kernel.h's nb_kstats.depth). */
 static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3], double tmin,
-                      double tmax, int hit, double view, double light, double out[4], nb_kstats *st)
+                      double tmax, int hit, double view, double light, double out[4], nb_kstats *st,
+                      double *z)
 {
     const double *B = ks->background;
+    *z = -1;
     if (!hit || !(tmin < tmax)) {
         out[0] = B[0], out[1] = B[1], out[2] = B[2], out[3] = 0;
         return;
     }
+    if (!nb_kstage_scatters(ks->mode))
+        *z = (tmin + tmax) / 2;
     if (ks->mode == 1 || ks->mode == 3) {
         closed_form(ks, o, d, tmin, tmax, out, st);
         return;
@@ -315,10 +324,12 @@ static void ref_trace(const nb_kscene *ks, const double o[3], const double d[3],
                p[3] = { o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2] };
         double rho = ref_sample_level(&ks->level[0], p);
         if (rho != 0) /* a zero adds nothing to tau or color: exact to skip */
-            scatter_step(ks, p, rho, dt, light, &m, st);
+            scatter_step(ks, p, t, rho, dt, light, &m, st);
     }
     st->view += (uint64_t)i;
     composite(ks, &m, out);
+    if (m.ww > 0)
+        *z = m.zw / m.ww;
 }
 
 int nb_slab_ref(const double o[3], const double d[3], const double bmin[3], const double bmax[3],
@@ -347,7 +358,8 @@ void nb_ref_trace_at(const nb_kscene *ks, const double o[3], const double d[3], 
                      double tmax, int hit, double view, double light, double out[4])
 {
     nb_kstats st = { 0 };
-    ref_trace(ks, o, d, tmin, tmax, hit, view, light, out, &st);
+    double z;
+    ref_trace(ks, o, d, tmin, tmax, hit, view, light, out, &st, &z);
 }
 
 static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kstats *st)
@@ -355,8 +367,11 @@ static void ref_span(const nb_kscene *ks, const nb_span *sp, float *rgba, nb_kst
     for (int i = 0; i < sp->n; i++) {
         double out[4];
         uint64_t before = st->view + st->light;
+        double z;
         ref_trace(ks, sp->o, sp->d[i], sp->tmin[i], sp->tmax[i], sp->hit[i], sp->view[i],
-                  sp->light[i], out, st);
+                  sp->light[i], out, st, &z);
+        if (st->depth)
+            st->depth[i] = (float)z;
         if (st->cost)
             st->cost[i] += st->view + st->light - before;
         for (int c = 0; c < 4; c++)

@@ -1,5 +1,5 @@
 # Benchmarks: programs that print tables (see README, "Performance").
-add_executable(nimbus-frames frames.c)
+add_executable(nimbus-frames frames.c orbit.c)
 target_link_libraries(nimbus-frames PRIVATE nb_cli)
 set_target_properties(nimbus-frames PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 

@@ -17,6 +17,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "orbit.h"
 
 static const char usage[] =
     "usage: nimbus-frames [options] [nimbus render's scene options]\n"
@@ -39,7 +40,19 @@ static const char usage[] =
     "                  bricks, or fetch every sample (the same image)\n"
     "  --light LIST    light paths, e.g. march,volume,deep (default march, or render's)\n"
     "  --move-light    turn the light a little every run, as the viewer's animated\n"
-    "                  light does: light volumes are rebuilt in every frame\n";
+    "                  light does: light volumes are rebuilt in every frame\n"
+    "\n"
+    "The viewer's turn, headless (the first size, kernel and thread count):\n"
+    "  --orbit SECONDS the viewer's scripted orbit (yaw + 2 rad/s) on a clock that\n"
+    "                  advances by each frame's time, then the camera still: each\n"
+    "                  mode's frame times, and the error of 16 frames against\n"
+    "                  --spp K of their own camera, beside the practice's single pass\n"
+    "  --temporal LIST on (temporal frames, the viewer's default), off (its previews\n"
+    "                  at 1/2 or 1/4 of the size), or on,off (default on,off)\n"
+    "  --block K       temporal frames' K (default: chosen to hold --budget)\n"
+    "  --budget MS     the frame time K is chosen to hold (default 16.7)\n"
+    "  --still SECONDS the camera still after the turn (default 1.5)\n"
+    "  --reference-spp K  the converged image's passes (default 64)\n";
 
 static int cmp_double(const void *a, const void *b)
 {
@@ -62,6 +75,7 @@ typedef struct options {
     int nkernels;
     char kbuf[256];
     int steps, lsteps, runs, slab, move_light;
+    nb_orbit orbit;
 } options;
 
 typedef struct config {
@@ -82,6 +96,12 @@ static uint64_t hash_image(const float *px, size_t n)
     for (size_t i = 0; i < n * sizeof *px; i++)
         h = (h ^ b[i]) * 1099511628211ull;
     return h;
+}
+
+/* arg is one number in [lo, hi]. */
+static int real_in(const char *arg, double lo, double hi, double *x)
+{
+    return nb_cli_real_list(arg, x, 1) == 1 && *x >= lo && *x <= hi;
 }
 
 /* One of the program's own options (c, getopt_long's value) into o: 1 if
@@ -120,6 +140,31 @@ static int own_option(void *user, int c, const char *arg)
         ok = o->nkernels > 0;
         break;
     case 'g': o->move_light = 1; break;
+    case 'O': ok = real_in(arg, 0.01, 3600, &o->orbit.seconds); break;
+    case 'W': ok = real_in(arg, 0, 3600, &o->orbit.still); break;
+    case 'B': ok = real_in(arg, 0.1, 1e6, &o->orbit.budget_ms); break;
+    case 'K':
+        ok = nb_cli_int_list(arg, one, 1) == 1 && (o->orbit.block = one[0]) >= 1 &&
+             o->orbit.block <= 8;
+        break;
+    case 'R':
+        ok = nb_cli_int_list(arg, one, 1) == 1 && (o->orbit.reference_spp = one[0]) >= 1 &&
+             one[0] <= NB_SPP_MAX;
+        break;
+    case 'e':
+        o->orbit.nmodes = 0;
+        for (const char *p = arg; ok && *p; p += *p == ',') {
+            const size_t n = strcspn(p, ",");
+            if (o->orbit.nmodes < 2 && n == 2 && !strncmp(p, "on", 2))
+                o->orbit.modes[o->orbit.nmodes++] = 1;
+            else if (o->orbit.nmodes < 2 && n == 3 && !strncmp(p, "off", 3))
+                o->orbit.modes[o->orbit.nmodes++] = 0;
+            else
+                ok = 0;
+            p += n;
+        }
+        ok = ok && o->orbit.nmodes > 0;
+        break;
     default: ok = 0;
     }
     return ok;
@@ -128,26 +173,30 @@ static int own_option(void *user, int c, const char *arg)
 /* 0 to go on, 1 after --help, 2 after a usage message. */
 static int parse(int argc, char **argv, options *o)
 {
-    *o = (options){ .sizes = { { 640, 480 } },
-                    .nsizes = 1,
-                    .modes = { 1, 2, 3, 4, 5, 6, 7 },
-                    .nmodes = 7,
-                    .threads = { 1, 2 },
-                    .nthreads = 2,
-                    .tiles = { NB_TILE_DEFAULT },
-                    .ntiles = 1,
-                    .spps = { 1 },
-                    .nspp = 1,
-                    .skips = { 1 },
-                    .nskip = 1,
-                    .nlight = 1,
-                    .runs = 5 };
+    *o =
+        (options){ .sizes = { { 640, 480 } },
+                   .nsizes = 1,
+                   .modes = { 1, 2, 3, 4, 5, 6, 7 },
+                   .nmodes = 7,
+                   .threads = { 1, 2 },
+                   .nthreads = 2,
+                   .tiles = { NB_TILE_DEFAULT },
+                   .ntiles = 1,
+                   .spps = { 1 },
+                   .nspp = 1,
+                   .skips = { 1 },
+                   .nskip = 1,
+                   .nlight = 1,
+                   .runs = 5,
+                   .orbit = { .still = 1.5, .modes = { 1, 0 }, .nmodes = 2, .reference_spp = 64 } };
     /* clang-format off */
     static const struct option opts[] = {
         { "sizes", 1, 0, 's' }, { "modes", 1, 0, 'm' }, { "kernels", 1, 0, 'k' },
         { "threads", 1, 0, 't' }, { "tiles", 1, 0, 'T' }, { "runs", 1, 0, 'r' },
         { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' }, { "skip", 1, 0, 'S' },
         { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' }, { "help", 0, 0, 'h' },
+        { "orbit", 1, 0, 'O' }, { "still", 1, 0, 'W' }, { "budget", 1, 0, 'B' },
+        { "block", 1, 0, 'K' }, { "reference-spp", 1, 0, 'R' }, { "temporal", 1, 0, 'e' },
         { 0, 0, 0, 0 },
     };
     /* clang-format on */
@@ -300,8 +349,21 @@ int main(int argc, char **argv)
     rc = 1;
     if (!cfg || !px)
         fprintf(stderr, "nimbus-frames: out of memory\n");
-    else if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &vol) == 0 &&
-             nb_cli_load_ao(&o.cli, &ao) == 0 && make_configs(&o, cfg) == 0) {
+    else if (o.orbit.seconds > 0) {
+        if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &vol) == 0 &&
+            nb_cli_load_ao(&o.cli, &ao) == 0) {
+            nb_scene sc;
+            nb_cli_scene_mode(&o.cli, o.modes[0], &sc);
+            sc.volume = vol;
+            sc.width = o.sizes[0][0], sc.height = o.sizes[0][1];
+            sc.light = o.lights[0];
+            o.orbit.move_light = o.move_light;
+            o.orbit.threads = o.threads[o.nthreads - 1];
+            o.orbit.kernel = o.kernels[0];
+            rc = nb_orbit_run(&o.orbit, &sc);
+        }
+    } else if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &vol) == 0 &&
+               nb_cli_load_ao(&o.cli, &ao) == 0 && make_configs(&o, cfg) == 0) {
         printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n", o.volume,
                o.steps, o.lsteps, o.slab ? "the slab test" : "Embree", o.runs);
         if (run_all(&o, vol, cfg, ncfg, px) == 0) {

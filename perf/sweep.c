@@ -108,16 +108,6 @@ typedef struct errors {
                             share of them within 2% (NAN otherwise)         */
 } errors;
 
-/* The scattered light of a physical stage 5 or 6 pixel: RGB less the
- * background seen through, B (1 - alpha), summed over the channels. */
-static double scattered(const float *px, const double B[3])
-{
-    double l = 0;
-    for (int c = 0; c < 3; c++)
-        l += px[c] - B[c] * (1 - px[3]);
-    return l;
-}
-
 /* The cloud's pixels: those where the reference scatters light. */
 static void scattered_errors(const nb_scene *sc, const float *a, const float *ref, int npx,
                              errors *e)
@@ -126,19 +116,7 @@ static void scattered_errors(const nb_scene *sc, const float *a, const float *re
     if (sc->composite != NB_COMPOSITE_PHYSICAL || !nb_stage_scatters(sc->mode) ||
         nb_stage_chromatic(sc->mode))
         return;
-    double sum = 0;
-    long n = 0, close = 0;
-    for (int i = 0; i < npx; i++) {
-        double want = scattered(ref + 4 * i, sc->background);
-        if (!(want > 1e-3))
-            continue;
-        double rel = fabs(scattered(a + 4 * i, sc->background) - want) / want;
-        sum += rel;
-        close += rel <= 0.02;
-        n++;
-    }
-    if (n)
-        e->mre = sum / n, e->within2 = (double)close / n;
+    e->mre = nb_report_scattered_error(sc, a, ref, npx, &e->within2);
 }
 
 /* Against the reference, over the RGB of every pixel. */

@@ -29,10 +29,13 @@ typedef struct frame {
     const nb_kernel *kernel;
     const nb_rayq *rayq;
     nb_sequence sequence;
-    int passes;      /* per pixel in this call: 1, or spp   */
-    int first_pass;  /* the sequence's index of the first   */
-    double *accum;   /* NULL, or the accumulated sums       */
-    int accumulated; /* passes in accum after this frame    */
+    int sk, sox, soy; /* the image's pixel (x, y) is the scene's
+                         (sk x + sox, sk y + soy): nb_render_part */
+    float *depth;     /* NULL, or a depth per pixel (nb_kstats)  */
+    int passes;       /* per pixel in this call: 1, or spp   */
+    int first_pass;   /* the sequence's index of the first   */
+    double *accum;    /* NULL, or the accumulated sums       */
+    int accumulated;  /* passes in accum after this frame    */
     nb_worker *workers;
     nb_camera cam;
     int rect[4]; /* the box's footprint on screen: pixels
@@ -84,7 +87,7 @@ static void march_span(const frame *f, nb_worker *w, int x, int y, float *out, d
 {
     nb_span *sp = &w->span;
     const int n4 = 4 * sp->n;
-    if (f->passes == 1 && !sum) {
+    if (f->passes == 1 && !sum && f->first_pass < 0) {
         for (int i = 0; i < sp->n; i++)
             sp->view[i] = sp->light[i] = 0.5f;
         f->kernel->span(f->ks, sp, out, &w->k);
@@ -96,8 +99,10 @@ static void march_span(const frame *f, nb_worker *w, int x, int y, float *out, d
     }
     for (int k = f->first_pass; k < f->first_pass + f->passes; k++) {
         for (int i = 0; i < sp->n; i++)
-            nb_pass_offsets(f->sequence, k, x + i, y, &sp->view[i], &sp->light[i]);
+            nb_pass_offsets(f->sequence, k, f->sk * (x + i) + f->sox, f->sk * y + f->soy,
+                            &sp->view[i], &sp->light[i]);
         f->kernel->span(f->ks, sp, w->pass, &w->k);
+        w->k.depth = NULL; /* (the first pass's) */
         for (int j = 0; j < n4; j++)
             sum[j] += w->pass[j];
     }
@@ -175,6 +180,7 @@ static void render_tile(void *ctx, int job, int worker)
             }
             size_t at = (size_t)y * f->width + x;
             w->k.cost = ex && ex->cost ? ex->cost + at : NULL;
+            w->k.depth = f->depth ? f->depth + at : NULL;
             if (w->k.cost)
                 memset(w->k.cost, 0, (size_t)sp->n * sizeof *w->k.cost);
             march_span(f, w, x, y, f->rgba + 4 * at, f->accum ? f->accum + 4 * at : NULL);
@@ -245,8 +251,10 @@ static nb_status check_tiles(const nb_renderer *r, const nb_scene *s, const nb_r
     return st;
 }
 
-nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_render_extras *ex,
-                       nb_err *err)
+/* The frame of s, or the part of it that part names (NULL: all of it,
+ * the midpoints or the scene's passes, or the next pass accumulated). */
+static nb_status run_frame(nb_renderer *r, const nb_scene *s, float *rgba,
+                           const nb_render_extras *ex, const nb_part *part, nb_err *err)
 {
     const double start = nb_clock_ms();
     if (!s->volume)
@@ -259,7 +267,8 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
         st = check_tiles(r, s, ex, err);
     nb_frame_stats fs = { 0 };
     if (st == NB_OK)
-        st = nb_renderer_update(r, s, ex, &fs, err);
+        st =
+            nb_renderer_update(r, s, ex, part ? part->pass >= 0 : nb_scene_passes(s, ex), &fs, err);
     if (st != NB_OK)
         return st;
     for (int i = 0; i < r->nworkers; i++) {
@@ -267,28 +276,43 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
         w->rays = w->hits = 0;
         w->k = (nb_kstats){ .cancel = &r->cancel };
     }
+    const int k = part ? part->k : 1;
     frame f = { .ks = r->ks,
                 .kernel = r->kernel,
                 .rayq = r->rayq,
                 .sequence = r->sequence,
-                .passes = accumulate ? 1 : s->spp,
-                .first_pass = accumulate ? r->accum_passes : 0,
+                .sk = k,
+                .sox = part ? part->ox : 0,
+                .soy = part ? part->oy : 0,
+                .depth = part ? part->depth : NULL,
+                .passes = accumulate || part ? 1 : s->spp,
+                .first_pass = part         ? part->pass
+                              : accumulate ? r->accum_passes
+                              : s->spp > 1 ? 0
+                                           : -1,
                 .accum = accumulate ? r->accum.buf : NULL,
                 .accumulated = r->accum_passes + 1,
                 .workers = r->workers,
                 .rgba = rgba,
-                .width = s->width,
-                .height = s->height,
+                .width = part ? nb_part_size(s->width, k, part->ox) : s->width,
+                .height = part ? nb_part_size(s->height, k, part->oy) : s->height,
                 .tile = r->tile,
                 .ex = ex,
                 .start_ms = ex && ex->clock_origin_ms ? ex->clock_origin_ms : start,
                 .cancel = &r->cancel };
     nb_camera_setup(s, &f.cam);
-    f.rect[0] = f.rect[1] = 0, f.rect[2] = s->width, f.rect[3] = s->height;
+    if (k > 1) /* pixel (x, y) looks where the scene's (k x + ox, k y + oy) does */
+        for (int a = 0; a < 3; a++) {
+            f.cam.base[a] +=
+                (f.sox + 0.5 - 0.5 * k) * f.cam.ax[a] + (f.soy + 0.5 - 0.5 * k) * f.cam.ay[a];
+            f.cam.ax[a] *= k;
+            f.cam.ay[a] *= k;
+        }
+    f.rect[0] = f.rect[1] = 0, f.rect[2] = f.width, f.rect[3] = f.height;
     if (r->skip)
-        footprint(&f.cam, r->ks->bmin, r->ks->bmax, s->width, s->height, f.rect);
+        footprint(&f.cam, r->ks->bmin, r->ks->bmax, f.width, f.height, f.rect);
     atomic_init(&f.done, 0);
-    const int jobs = ex && ex->tiles ? ex->ntiles : nb_render_tiles(r, s);
+    const int jobs = ex && ex->tiles ? ex->ntiles : nb_tile_count(f.width, f.height, r->tile);
     f.progress_total = jobs;
     if (ex && ex->tile_cost) {
         f.progress_total = 0;
@@ -301,9 +325,23 @@ nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_
             nb_cached_drop(&r->accum.c);
         return nb_fail(err, NB_CANCELLED, "the frame was cancelled");
     }
-    fs.passes = accumulate ? ++r->accum_passes : s->spp;
+    fs.passes = accumulate ? ++r->accum_passes : part ? 1 : s->spp;
     sum_workers(r, &fs);
     fs.ms = nb_clock_ms() - start;
     r->last = fs;
     return NB_OK;
+}
+
+nb_status nb_render_ex(nb_renderer *r, const nb_scene *s, float *rgba, const nb_render_extras *ex,
+                       nb_err *err)
+{
+    return run_frame(r, s, rgba, ex, NULL, err);
+}
+
+nb_status nb_render_part(nb_renderer *r, const nb_scene *s, const nb_part *part, nb_err *err)
+{
+    if (part->k < 1 || part->ox < 0 || part->ox >= part->k || part->oy < 0 || part->oy >= part->k)
+        return nb_fail(err, NB_ERR_ARG, "a part %d/%d,%d is not one of the blocks' pixels", part->k,
+                       part->ox, part->oy);
+    return run_frame(r, s, part->rgba, NULL, part, err);
 }

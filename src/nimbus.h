@@ -310,6 +310,12 @@ typedef struct nb_frame_stats {
                                  $NIMBUS_NO_SKIP=1)                           */
     int passes;               /* passes averaged in the image: the scene's
                                  spp, or those accumulated so far           */
+    int block;                /* nb_render_temporal: K, one pixel of each
+                                 K x K block rendered fresh (1 when still);
+                                 0 for the other frames                     */
+    double reused;            /* nb_render_temporal: of the pixels on the
+                                 box, the share whose history served        */
+    double resolve_ms;        /* of ms, reprojecting and blending           */
 } nb_frame_stats;
 
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err);
@@ -406,6 +412,39 @@ const char *const *nb_kernel_names(void);
  * nb_kernel_auto). */
 int nb_kernel_runs_here(const char *name);
 const char *nb_kernel_auto(void);
+
+/* ---- temporal frames (src/temporal.c) ------------------------------------
+ *
+ * Frames of a moving camera that reuse the earlier ones, as real-time
+ * cloud renderers do: the renderer keeps a history (the last image, per
+ * pixel the fresh samples it holds and the depth its light comes from, and
+ * the camera); each call renders one pixel of each K x K block fresh, each
+ * time a new pass of the progressive sequence, reprojects the history into
+ * the new camera, drops it where it cannot be right (its depth disagrees,
+ * it is off the history's image or off the box, and its colour is clipped
+ * to the range of the fresh pixels around it), and blends.  A change of
+ * anything but the camera and the light starts the history again.  The
+ * same scene twice (the camera stopped) converges as nb_render_extras'
+ * accumulation: after K still calls the image is nb_render's with spp = K,
+ * bit for bit, up to `passes`; calls after that return it again. */
+typedef struct nb_temporal {
+    int block;         /* K, 1..8; 0: the smallest K whose measured cost
+                          holds budget_ms                                */
+    double budget_ms;  /* 0: 1000 / 60                                  */
+    int history;       /* the most fresh samples a pixel's history weighs
+                          (0: 16): the fresh one weighs 1 / (n + 1)      */
+    int light_history; /* the same while the light moves (0: 4)          */
+    int passes;        /* a still camera's passes, at most (0: 64)       */
+    uint8_t *bgra8;    /* NULL, or width * height * 4 bytes: the image in
+                          8 bits, B G R and 255, clamped and rounded as
+                          the PNG writer does, row 0 at the top          */
+} nb_temporal;
+
+/* The next frame of s (its spp aside) into rgba (NULL: only bgra8);
+ * t NULL: the defaults.  nb_renderer_stats has its block, reuse and
+ * times. */
+nb_status nb_render_temporal(nb_renderer *r, const nb_scene *s, float *rgba, const nb_temporal *t,
+                             nb_err *err);
 
 /* ---- images (src/image.c; png.c, exr.c, and image.cpp behind a C interface) */
 

@@ -129,6 +129,7 @@ void nb_renderer_destroy(nb_renderer *r)
     nb_entry_free(&r->accum);
     nb_entry_free(&r->light);
     nb_entry_free(&r->ao);
+    nb_history_free(r->history);
     nb_free(r);
 }
 
@@ -232,12 +233,12 @@ static nb_status update_accum(nb_renderer *r, const nb_scene *s, nb_err *err)
 }
 
 nb_status nb_renderer_update(nb_renderer *r, const nb_scene *s, const nb_render_extras *ex,
-                             nb_frame_stats *fs, nb_err *err)
+                             int passes, nb_frame_stats *fs, nb_err *err)
 {
     const nb_bake b = {
         .pool = r->pool, .kernel = r->kernel, .cancel = &r->cancel, .skip = r->skip
     };
-    nb_status st = update_kscene(r, s, nb_scene_passes(s, ex), err);
+    nb_status st = update_kscene(r, s, passes, err);
     if (st == NB_OK)
         st = nb_bake_light(&b, s, r->ks, &r->light, &fs->light_ms, err);
     if (st == NB_OK)

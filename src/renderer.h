@@ -12,6 +12,9 @@
 #include "pool.h"
 #include "rayq.h"
 
+typedef struct nb_history nb_history;
+void nb_history_free(nb_history *h); /* accepts NULL */
+
 struct nb_renderer {
     nb_pool *pool;
     const nb_kernel *kernel;
@@ -35,13 +38,28 @@ struct nb_renderer {
     nb_entry light;       /* the light volume or deep map: floats          */
     nb_entry ao;          /* computed ambient occlusion: level 0's texel
                              count of floats                               */
+    nb_history *history;  /* temporal frames' (temporal.c), or NULL       */
     nb_frame_stats last;
     atomic_int cancel; /* nb_renderer_cancel                            */
 };
 
 /* Brings every cache entry up to date for a frame of s with extras ex
- * (see cache.c's THE CACHE); fs gets the bakes' times. */
+ * (see cache.c's THE CACHE), its samples passes of the progressive
+ * sequence (passes = 1) or the midpoints (0); fs gets the bakes' times. */
 nb_status nb_renderer_update(nb_renderer *r, const nb_scene *s, const nb_render_extras *ex,
-                             nb_frame_stats *fs, nb_err *err);
+                             int passes, nb_frame_stats *fs, nb_err *err);
+
+/* Part of a frame (src/temporal.c's fresh pixels): the scene's pixels
+ * (k i + ox, k j + oy), one of each k x k block, as an image of
+ * nb_part_size(width, k, ox) x nb_part_size(height, k, oy) pixels, each
+ * pass `pass` of the progressive sequence (-1: the midpoints), and in
+ * depth (or NULL) each pixel's depth (kernel.h's nb_kstats.depth).  With
+ * k = 1 and pass -1 the image is nb_render's with spp 1. */
+typedef struct nb_part {
+    int k, ox, oy, pass;
+    float *rgba, *depth;
+} nb_part;
+static inline int nb_part_size(int n, int k, int o) { return (n - o + k - 1) / k; }
+nb_status nb_render_part(nb_renderer *r, const nb_scene *s, const nb_part *part, nb_err *err);
 
 #endif

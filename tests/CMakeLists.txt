@@ -50,6 +50,11 @@ nb_cases(passes passes CASES stage4_converges_with_passes stage5_constant_box_is
 nb_cases(pool passes CASES passes_follow_the_reference_whatever_the_threads
          accumulated_passes_equal_spp LABELS pool)
 
+nb_program(temporal test_temporal.c)
+nb_cases(temporal temporal CASES depths_follow_the_reference)
+nb_cases(pool temporal CASES still_frames_are_spp_k no_ghost_behind_a_moving_edge
+         threads_and_tiles_change_no_byte LABELS pool)
+
 nb_program(skip test_skip.c)
 target_compile_definitions(test_skip PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(skip skip CASES occupancy_marks_exactly_what_fetches_read long_jumps_over_a_sparse_grid)

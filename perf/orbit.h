@@ -1,0 +1,21 @@
+/* orbit.h: nimbus-frames --orbit (orbit.c). */
+#ifndef NB_ORBIT_H
+#define NB_ORBIT_H
+
+#include "nimbus.h"
+
+typedef struct nb_orbit {
+    double seconds, still; /* the turn, then the camera still               */
+    int modes[2], nmodes;  /* 1 temporal frames, 0 the previews before them  */
+    int reference_spp;     /* the converged image's passes                   */
+    int move_light;        /* the light turns with the clock                 */
+    int block;             /* nb_temporal.block (0: by the budget)           */
+    double budget_ms;
+    int threads;
+    const char *kernel;
+} nb_orbit;
+
+/* Prints each mode's frames along the turn and their errors; 0 or 1. */
+int nb_orbit_run(const nb_orbit *o, const nb_scene *start);
+
+#endif

@@ -1,0 +1,608 @@
+/* temporal.c: frames that reuse earlier ones (nb_render_temporal).
+ *
+ * DESIGN
+ * - The renderer keeps a history: the last image at full size, per pixel
+ *   the fresh samples its value holds (a count) and the depth its light
+ *   comes from (the kernels' nb_kstats.depth), and the scene that made it.
+ * - A frame of a moving camera renders one pixel of each K x K block fresh
+ *   (nb_render_part: the block's pixels in turn, K^2 frames a round, each
+ *   round the next pass of the progressive sequence), then resolves every
+ *   pixel on the pool: its point at the depth of the nearest fresh sample
+ *   is projected into the history's camera and the history read there
+ *   (bilinear); it is dropped where that point is off the history's image,
+ *   where its depth disagrees with the history's, and off the box; what is
+ *   kept is clipped to the range of the 3 x 3 fresh samples around the
+ *   pixel (so a silhouette that moved leaves no ghost) and blended with
+ *   the fresh sample, which weighs 1 / (n + 1) for n the history's count,
+ *   at most `history` (`light_history` while the light moves).  A pixel
+ *   with no history takes the fresh samples' bilinear mean.
+ * - K is chosen from the measured cost: the smallest with which the last
+ *   frames' full-frame cost / K^2, plus the resolve and a light rebuild,
+ *   holds the budget.
+ * - A still camera (the same scene twice) converges as the accumulation
+ *   does: the midpoint frame, then 2, 3, ... passes: after K still calls
+ *   the image is nb_render's with spp = K, bit for bit.
+ * - Each pixel is a function of the scene, the history and its own
+ *   coordinates: no thread count or tile size changes a byte.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "renderer.h"
+
+enum { BLOCK_MAX = 8, BAND = 8 /* rows a resolve task */ };
+
+struct nb_history {
+    int w, h;           /* the image's size (0: nothing yet)              */
+    float *rgba[2];     /* the image, and the next one                    */
+    float *depth[2];    /* a depth per pixel, -1: none (kernel.h)         */
+    uint16_t *count[2]; /* fresh samples the pixel's value holds          */
+    int cur;            /* which of the two is the history                */
+    nb_scene scene;     /* what made it (spp 1)                           */
+    nb_camera cam;
+    int valid;
+    unsigned frame; /* temporal frames since the history started        */
+    int still;      /* calls of this very scene since it stopped        */
+    float *fresh, *fdepth, *lo, *hi, *hf;
+    size_t fresh_px; /* room in them, pixels                             */
+    double full_ms;  /* measured: a whole frame's render, and the resolve */
+    double resolve_ms;
+    double light_ms; /* the last light rebuild                            */
+};
+
+void nb_history_free(nb_history *h)
+{
+    if (!h)
+        return;
+    for (int i = 0; i < 2; i++) {
+        nb_free(h->rgba[i]);
+        nb_free(h->depth[i]);
+        nb_free(h->count[i]);
+    }
+    nb_free(h->fresh);
+    nb_free(h->fdepth);
+    nb_free(h->lo);
+    nb_free(h->hi);
+    nb_free(h->hf);
+    nb_free(h);
+}
+
+/* Room for a w x h history (what it held is dropped when the size changes). */
+static nb_status history_room(nb_renderer *r, int w, int h, nb_err *err)
+{
+    if (!r->history && !(r->history = nb_calloc(1, sizeof *r->history)))
+        return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frames' history");
+    nb_history *H = r->history;
+    if (H->w == w && H->h == h)
+        return NB_OK;
+    const size_t n = (size_t)w * h;
+    for (int i = 0; i < 2; i++) {
+        nb_free(H->rgba[i]);
+        nb_free(H->depth[i]);
+        nb_free(H->count[i]);
+        H->rgba[i] = nb_malloc(n * 4 * sizeof(float));
+        H->depth[i] = nb_malloc(n * sizeof(float));
+        H->count[i] = nb_malloc(n * sizeof(uint16_t));
+    }
+    H->valid = 0;
+    H->w = H->h = 0;
+    for (int i = 0; i < 2; i++)
+        if (!H->rgba[i] || !H->depth[i] || !H->count[i])
+            return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frames' history (%dx%d)", w,
+                           h);
+    H->w = w, H->h = h;
+    return NB_OK;
+}
+
+static nb_status fresh_room(nb_history *H, size_t px, nb_err *err)
+{
+    if (px <= H->fresh_px)
+        return NB_OK;
+    float **b[5] = { &H->fresh, &H->fdepth, &H->lo, &H->hi, &H->hf };
+    const size_t per[5] = { 4, 1, 4, 4, 4 };
+    H->fresh_px = 0;
+    for (int i = 0; i < 5; i++) {
+        nb_free(*b[i]);
+        *b[i] = nb_malloc(px * per[i] * sizeof(float));
+    }
+    for (int i = 0; i < 5; i++)
+        if (!*b[i])
+            return nb_fail(err, NB_ERR_NOMEM, "out of memory for a frame's fresh pixels");
+    H->fresh_px = px;
+    return NB_OK;
+}
+
+/* The scenes differ in the camera or the light only. */
+static int same_but_view(const nb_scene *a, const nb_scene *b)
+{
+    nb_scene c = *b;
+    c.yaw = a->yaw, c.pitch = a->pitch, c.distance = a->distance;
+    memcpy(c.light_dir, a->light_dir, sizeof c.light_dir);
+    return nb_scene_equal(a, &c);
+}
+
+/* Frame f of a round of K^2 visits block pixel (ox, oy): a step through
+ * the K^2 positions coprime to their count, near K^2 / golden ratio, so
+ * that consecutive frames' pixels lie apart. */
+static void block_pixel(int k, unsigned f, int *ox, int *oy)
+{
+    const unsigned n = (unsigned)(k * k);
+    unsigned step = (unsigned)(n * 0.618 + 0.5);
+    for (;; step++) {
+        unsigned a = step, b = n;
+        while (b)
+            a %= b, a ^= b, b ^= a, a ^= b; /* gcd(step, n) in a */
+        if (a == 1 || n == 1)
+            break;
+    }
+    const unsigned p = (f % n) * step % n;
+    *ox = (int)(p % (unsigned)k), *oy = (int)(p / (unsigned)k);
+}
+
+/* ---- the resolve ------------------------------------------------------------ */
+
+/* Projection into a camera: pixel coordinates (u, v), pixel x's centre at
+ * u = x + 1/2, of the point eye + q, by Cramer's rule on q = c (base +
+ * u ax + v ay): c = nc.q, u = nu.q / c, v = nv.q / c. */
+typedef struct projector {
+    float eye[3], nc[3], nu[3], nv[3];
+} projector;
+
+static void cross(const double a[3], const double b[3], double out[3])
+{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static void projector_of(const nb_camera *cam, projector *p)
+{
+    double c[3], u[3], v[3];
+    cross(cam->ax, cam->ay, c);
+    cross(cam->ay, cam->base, u);
+    cross(cam->base, cam->ax, v);
+    const double D = c[0] * cam->base[0] + c[1] * cam->base[1] + c[2] * cam->base[2];
+    for (int a = 0; a < 3; a++) {
+        p->eye[a] = (float)cam->eye[a];
+        p->nc[a] = (float)(c[a] / D), p->nu[a] = (float)(u[a] / D), p->nv[a] = (float)(v[a] / D);
+    }
+}
+
+typedef struct resolve {
+    const nb_history *H;
+    const float *prev, *pdepth; /* the history: image and depth   */
+    const uint16_t *pcount;
+    float *out, *odepth; /* the next history                   */
+    uint16_t *ocount;
+    float *rgba;    /* the caller's, or NULL                  */
+    uint8_t *bgra8; /* the caller's, or NULL                  */
+    const float *fresh, *fdepth, *lo, *hi;
+    float *hf; /* the history at each fresh sample (or the sample) */
+    int w, h, k, ox, oy, fw, fh; /* the image, and the part's        */
+    int use_history;             /* the history is of this scene      */
+    int cap;                     /* the most a history count weighs   */
+    float tol;                   /* depths further apart: dropped     */
+    float bg[3];
+    float bmin[3], bmax[3], centre[3];
+    nb_camera cam; /* the frame's */
+    projector old; /* the history's camera */
+    _Atomic uint64_t kept; /* pixels on the box whose history served */
+    _Atomic uint64_t onbox;
+} resolve;
+
+static int clampi(int v, int lo, int hi) { return v < lo ? lo : v > hi ? hi : v; }
+
+/* The bilinear mean at the image's pixel (x, y) of a value per fresh
+ * sample (4 floats each: the samples, or the history at them). */
+static void fill(const resolve *R, const float *v, int x, int y, float out[4])
+{
+    const float fx = (float)(x - R->ox) / R->k, fy = (float)(y - R->oy) / R->k;
+    int i0 = (int)floorf(fx), j0 = (int)floorf(fy);
+    const float ax = fx - i0, ay = fy - j0;
+    const int i1 = clampi(i0 + 1, 0, R->fw - 1), j1 = clampi(j0 + 1, 0, R->fh - 1);
+    i0 = clampi(i0, 0, R->fw - 1), j0 = clampi(j0, 0, R->fh - 1);
+    const float *a = v + 4 * ((size_t)j0 * R->fw + i0), *b = v + 4 * ((size_t)j0 * R->fw + i1),
+                *c = v + 4 * ((size_t)j1 * R->fw + i0), *d = v + 4 * ((size_t)j1 * R->fw + i1);
+    for (int q = 0; q < 4; q++)
+        out[q] = (1 - ay) * ((1 - ax) * a[q] + ax * b[q]) + ay * ((1 - ax) * c[q] + ax * d[q]);
+}
+
+/* The ray of pixel (x, y) meets the box (float slab test). */
+static int on_box(const resolve *R, const float e[3], const float d[3], float *t0, float *t1)
+{
+    float lo = 0, hi = INFINITY;
+    for (int a = 0; a < 3; a++) {
+        const float inv = 1.0f / d[a];
+        float ta = (R->bmin[a] - e[a]) * inv, tb = (R->bmax[a] - e[a]) * inv;
+        if (ta > tb) {
+            const float s = ta;
+            ta = tb, tb = s;
+        }
+        lo = ta > lo ? ta : lo;
+        hi = tb < hi ? tb : hi;
+    }
+    *t0 = lo, *t1 = hi;
+    return lo <= hi;
+}
+
+/* The Catmull-Rom weights of the 4 pixels around a point t past the
+ * second. */
+static void catmull_rom(float t, float w[4])
+{
+    w[0] = t * (-0.5f + t * (1.0f - 0.5f * t));
+    w[1] = 1.0f + t * t * (-2.5f + 1.5f * t);
+    w[2] = t * (0.5f + t * (2.0f - 1.5f * t));
+    w[3] = t * t * (-0.5f + 0.5f * t);
+}
+
+/* The history at the point e + z d of pixel (x, y): its colour
+ * (Catmull-Rom over 4 x 4 pixels: bilinear blurs more with every frame)
+ * and its nearest pixel's count; 0 where there is none to use. */
+static int history_at(const resolve *R, const float e[3], const float d[3], float z, int check,
+                      float col[4], int *n)
+{
+    const projector *P = &R->old;
+    float q[3];
+    for (int a = 0; a < 3; a++)
+        q[a] = e[a] + z * d[a] - P->eye[a];
+    const float c = P->nc[0] * q[0] + P->nc[1] * q[1] + P->nc[2] * q[2];
+    if (!(c > 0))
+        return 0;
+    const float u = (P->nu[0] * q[0] + P->nu[1] * q[1] + P->nu[2] * q[2]) / c - 0.5f,
+                v = (P->nv[0] * q[0] + P->nv[1] * q[1] + P->nv[2] * q[2]) / c - 0.5f;
+    if (!(u >= 0 && v >= 0 && u <= R->w - 1 && v <= R->h - 1))
+        return 0;
+    const int x0 = (int)u, y0 = (int)v;
+    const int x1 = x0 + 1 < R->w ? x0 + 1 : x0, y1 = y0 + 1 < R->h ? y0 + 1 : y0;
+    const float ax = u - x0, ay = v - y0;
+    const size_t near = (size_t)(ay < 0.5f ? y0 : y1) * R->w + (ax < 0.5f ? x0 : x1);
+    const int m = R->pcount[near];
+    if (m == 0)
+        return 0;
+    if (check) { /* the history's depth there, against this point's */
+        const float zh = R->pdepth[near];
+        if (zh >= 0) {
+            const float dist = sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
+            if (fabsf(dist - zh) > R->tol)
+                return 0;
+        }
+    }
+    float wx[4], wy[4];
+    catmull_rom(ax, wx);
+    catmull_rom(ay, wy);
+    for (int k = 0; k < 4; k++)
+        col[k] = 0;
+    for (int j = 0; j < 4; j++) {
+        const int yy = clampi(y0 - 1 + j, 0, R->h - 1);
+        for (int i = 0; i < 4; i++) {
+            const int xx = clampi(x0 - 1 + i, 0, R->w - 1);
+            const float *p = R->prev + 4 * ((size_t)yy * R->w + xx), wgt = wx[i] * wy[j];
+            for (int k = 0; k < 4; k++)
+                col[k] += wgt * p[k];
+        }
+    }
+    *n = m;
+    return 1;
+}
+
+static uint8_t to8(float v)
+{
+    const float f = v > 0 ? (v < 1 ? v : 1) : 0;
+    return (uint8_t)(int)(f * 255.0f + 0.5f);
+}
+
+/* Pixel (x, y)'s ray from the eye e, unit d, and its interval in the box;
+ * 0 where it misses the box. */
+static int pixel_ray(const resolve *R, int x, int y, float e[3], float d[3], float *t0, float *t1)
+{
+    float n2 = 0;
+    for (int a = 0; a < 3; a++) {
+        d[a] = (float)(R->cam.base[a] + (x + 0.5) * R->cam.ax[a] + (y + 0.5) * R->cam.ay[a]);
+        e[a] = (float)R->cam.eye[a];
+        n2 += d[a] * d[a];
+    }
+    const float inv = 1.0f / sqrtf(n2);
+    for (int a = 0; a < 3; a++)
+        d[a] *= inv;
+    return on_box(R, e, d, t0, t1);
+}
+
+/* Where along the ray the history is looked for: the fresh depth zf, or
+ * where no light came from it, the box's middle. */
+static float guess_depth(const resolve *R, const float e[3], const float d[3], float zf, float t0,
+                         float t1)
+{
+    if (zf >= 0)
+        return zf;
+    float zc = 0;
+    for (int a = 0; a < 3; a++)
+        zc += (R->centre[a] - e[a]) * d[a];
+    return zc < t0 ? t0 : zc > t1 ? t1 : zc;
+}
+
+/* Before the resolve, per fresh sample of rows [job BAND, ...) of the
+ * part: the 3 x 3 fresh samples' range around it, and the history at its
+ * pixel (the sample itself where there is none). */
+static void boxes(void *ctx, int job, int worker)
+{
+    resolve *R = ctx;
+    const int fw = R->fw, fh = R->fh;
+    for (int j = job * BAND; j < (job + 1) * BAND && j < fh; j++)
+        for (int i = 0; i < fw; i++) {
+            const size_t fi = (size_t)j * fw + i;
+            float lo[4], hi[4];
+            for (int c = 0; c < 4; c++)
+                lo[c] = INFINITY, hi[c] = -INFINITY;
+            for (int b = j > 0 ? j - 1 : 0; b <= j + 1 && b < fh; b++)
+                for (int a = i > 0 ? i - 1 : 0; a <= i + 1 && a < fw; a++) {
+                    const float *p = R->fresh + 4 * ((size_t)b * fw + a);
+                    for (int c = 0; c < 4; c++) {
+                        lo[c] = p[c] < lo[c] ? p[c] : lo[c];
+                        hi[c] = p[c] > hi[c] ? p[c] : hi[c];
+                    }
+                }
+            memcpy((float *)R->lo + 4 * fi, lo, sizeof lo);
+            memcpy((float *)R->hi + 4 * fi, hi, sizeof hi);
+            float e[3], d[3], t0, t1, *hf = R->hf + 4 * fi;
+            int n;
+            const float zf = R->fdepth[fi];
+            if (!R->use_history ||
+                !pixel_ray(R, R->k * i + R->ox, R->k * j + R->oy, e, d, &t0, &t1) ||
+                !history_at(R, e, d, guess_depth(R, e, d, zf, t0, t1), zf >= 0, hf, &n))
+                memcpy(hf, R->fresh + 4 * fi, 4 * sizeof *hf);
+        }
+}
+
+/* Pixel (x, y) of the frame into o, its count *n and depth *z: off the box
+ * the background; a fresh one its sample, blended with its history; any
+ * other the fresh samples' bilinear mean plus the history's detail (the
+ * history less the same mean of the history at the fresh samples), so
+ * that what the fresh samples see now is never late; both clipped to the
+ * fresh samples' range around it. */
+static void resolve_pixel(const resolve *R, int x, int y, float o[4], int *n, float *z, int *kept)
+{
+    float e[3], d[3], t0, t1;
+    *n = 0, *z = -1, *kept = 0;
+    if (!pixel_ray(R, x, y, e, d, &t0, &t1)) {
+        o[0] = R->bg[0], o[1] = R->bg[1], o[2] = R->bg[2], o[3] = 0;
+        return;
+    }
+    const int k = R->k;
+    const int i = clampi((x - R->ox + k / 2) / k, 0, R->fw - 1),
+              j = clampi((y - R->oy + k / 2) / k, 0, R->fh - 1);
+    const size_t fi = (size_t)j * R->fw + i;
+    const int fresh = x == k * i + R->ox && y == k * j + R->oy;
+    const float zf = R->fdepth[fi];
+    float h[4];
+    int nh = 0;
+    const int got = R->use_history &&
+                    history_at(R, e, d, guess_depth(R, e, d, zf, t0, t1), zf >= 0, h, &nh);
+    nh = nh < R->cap ? nh : R->cap;
+    *kept = got;
+    *z = zf;
+    if (fresh) {
+        const float *f = R->fresh + 4 * fi, w = 1.0f / (float)(nh + 1);
+        for (int c = 0; c < 4; c++)
+            o[c] = got ? h[c] + (f[c] - h[c]) * w : f[c];
+        *n = nh + 1;
+    } else {
+        fill(R, R->fresh, x, y, o);
+        *n = 1;
+        if (got) {
+            float mean[4];
+            fill(R, R->hf, x, y, mean);
+            for (int c = 0; c < 4; c++)
+                o[c] += h[c] - mean[c];
+            *n = nh;
+        }
+    }
+    const float *lo = R->lo + 4 * fi, *hi = R->hi + 4 * fi;
+    for (int c = 0; c < 4; c++)
+        o[c] = o[c] < lo[c] ? lo[c] : o[c] > hi[c] ? hi[c] : o[c];
+}
+
+static void resolve_rows(void *ctx, int job, int worker)
+{
+    resolve *R = ctx;
+    const int w = R->w;
+    uint64_t kept = 0, onbox = 0;
+    for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++)
+        for (int x = 0; x < w; x++) {
+            const size_t at = (size_t)y * w + x;
+            float o[4], z;
+            int n, got;
+            resolve_pixel(R, x, y, o, &n, &z, &got);
+            kept += (uint64_t)got;
+            onbox += o[3] > 0 || n > 0;
+            memcpy(R->out + 4 * at, o, sizeof o);
+            R->odepth[at] = z;
+            R->ocount[at] = (uint16_t)n;
+            if (R->rgba)
+                memcpy(R->rgba + 4 * at, o, sizeof o);
+            if (R->bgra8) {
+                uint8_t *p = R->bgra8 + 4 * at;
+                p[0] = to8(o[2]), p[1] = to8(o[1]), p[2] = to8(o[0]), p[3] = 255;
+            }
+        }
+    atomic_fetch_add(&R->kept, kept);
+    atomic_fetch_add(&R->onbox, onbox);
+}
+
+/* The still image's copies out, and its counts (rows of BAND). */
+typedef struct still_out {
+    const float *img;
+    uint16_t *count;
+    int w, h, passes;
+    float *rgba;
+    uint8_t *bgra8;
+} still_out;
+
+static void copy_rows(void *ctx, int job, int worker)
+{
+    still_out *S = ctx;
+    const size_t a = (size_t)job * BAND * S->w;
+    size_t b = (size_t)(job + 1) * BAND * S->w;
+    b = b < (size_t)S->w * S->h ? b : (size_t)S->w * S->h;
+    for (size_t i = a; i < b; i++) {
+        const float *o = S->img + 4 * i;
+        S->count[i] = (uint16_t)(S->passes < 65535 ? S->passes : 65535);
+        if (S->rgba)
+            memcpy(S->rgba + 4 * i, o, 4 * sizeof *o);
+        if (S->bgra8) {
+            uint8_t *p = S->bgra8 + 4 * i;
+            p[0] = to8(o[2]), p[1] = to8(o[1]), p[2] = to8(o[0]), p[3] = 255;
+        }
+    }
+}
+
+static int bands(int h) { return (h + BAND - 1) / BAND; }
+
+/* ---- a frame ------------------------------------------------------------------- */
+
+/* The camera stopped: the midpoints, then 2, 3, ... passes accumulated
+ * (the history's image is the accumulation's mean). */
+static nb_status still_frame(nb_renderer *r, const nb_scene *s, float *rgba, const nb_temporal *t,
+                             int max_passes, nb_err *err)
+{
+    nb_history *H = r->history;
+    const double start = nb_clock_ms();
+    nb_status st = NB_OK;
+    int passes = r->last.passes;
+    if (H->still == 0) { /* into the other image: a cancel keeps the history */
+        const nb_part whole = { 1, 0, 0, -1, H->rgba[!H->cur], H->depth[!H->cur] };
+        nb_cached_drop(&r->accum.c); /* the passes start from the first */
+        if ((st = nb_render_part(r, s, &whole, err)) != NB_OK)
+            return st;
+        H->cur = !H->cur;
+        passes = 1;
+    } else if (r->accum_passes < max_passes) {
+        const nb_render_extras ex = { .accumulate = 1 };
+        for (int i = 0; i < (H->still == 1 ? 2 : 1) && st == NB_OK; i++)
+            st = nb_render_ex(r, s, H->rgba[H->cur], &ex, err);
+        if (st != NB_OK) { /* a mean of the passes so far, or of one more: */
+            H->still = 0;  /* start the passes again                       */
+            return st;
+        }
+        passes = r->accum_passes;
+    }
+    nb_frame_stats fs = r->last;
+    H->still++;
+    still_out S = { H->rgba[H->cur], H->count[H->cur], s->width, s->height, passes, rgba,
+                    t->bgra8 };
+    nb_pool_run(r->pool, copy_rows, &S, bands(s->height));
+    fs.passes = passes;
+    fs.block = 1;
+    fs.reused = 0;
+    fs.ms = nb_clock_ms() - start;
+    r->last = fs;
+    return NB_OK;
+}
+
+/* K for this frame: the smallest whose estimated time holds the budget. */
+static int choose_block(const nb_history *H, const nb_temporal *t, int light_moves, int w, int h)
+{
+    int most = w < h ? w : h;
+    most = most < BLOCK_MAX ? most : BLOCK_MAX;
+    if (t->block > 0)
+        return t->block < most ? t->block : most;
+    const double budget = t->budget_ms > 0 ? t->budget_ms : 1000.0 / 60;
+    if (!(H->full_ms > 0))
+        return most < 4 ? most : 4; /* nothing measured yet */
+    for (int k = 1; k < most; k++)
+        if (H->full_ms / (k * k) + H->resolve_ms + (light_moves ? H->light_ms : 0) <= budget)
+            return k;
+    return most;
+}
+
+nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
+                             const nb_temporal *t, nb_err *err)
+{
+    const nb_temporal none = { 0 };
+    t = t ? t : &none;
+    nb_scene s = *scene;
+    s.spp = 1;
+    nb_status st = history_room(r, s.width, s.height, err);
+    if (st != NB_OK)
+        return st;
+    nb_history *H = r->history;
+    const int cap = t->history > 0 ? t->history : 16;
+    const int light_cap = t->light_history > 0 ? t->light_history : 4;
+    const int max_passes = t->passes > 0 ? t->passes : 64;
+    if (H->valid && nb_scene_equal(&s, &H->scene))
+        return still_frame(r, &s, rgba, t, max_passes, err);
+    const double start = nb_clock_ms();
+    const int use = H->valid && same_but_view(&s, &H->scene);
+    const int light_moves = use && memcmp(s.light_dir, H->scene.light_dir, sizeof s.light_dir);
+    if (!use)
+        H->frame = 0;
+    const int k = choose_block(H, t, light_moves, s.width, s.height);
+    int ox, oy;
+    block_pixel(k, H->frame, &ox, &oy);
+    const int fw = nb_part_size(s.width, k, ox), fh = nb_part_size(s.height, k, oy);
+    if ((st = fresh_room(H, (size_t)fw * fh, err)) != NB_OK)
+        return st;
+    const nb_part part = { k, ox, oy, (int)(H->frame / (unsigned)(k * k)), H->fresh, H->fdepth };
+    if ((st = nb_render_part(r, &s, &part, err)) != NB_OK)
+        return st;
+    nb_frame_stats fs = r->last;
+    const double t_resolve = nb_clock_ms();
+    resolve R = { .H = H,
+                  .prev = H->rgba[H->cur],
+                  .pdepth = H->depth[H->cur],
+                  .pcount = H->count[H->cur],
+                  .out = H->rgba[!H->cur],
+                  .odepth = H->depth[!H->cur],
+                  .ocount = H->count[!H->cur],
+                  .rgba = rgba,
+                  .bgra8 = t->bgra8,
+                  .fresh = H->fresh,
+                  .fdepth = H->fdepth,
+                  .lo = H->lo,
+                  .hi = H->hi,
+                  .hf = H->hf,
+                  .w = s.width,
+                  .h = s.height,
+                  .k = k,
+                  .ox = ox,
+                  .oy = oy,
+                  .fw = fw,
+                  .fh = fh,
+                  .use_history = use,
+                  .cap = light_moves ? light_cap : cap };
+    const nb_kscene *ks = r->ks;
+    double diag = 0;
+    for (int a = 0; a < 3; a++) {
+        R.bg[a] = ks->fbackground[a];
+        R.bmin[a] = (float)ks->bmin[a], R.bmax[a] = (float)ks->bmax[a];
+        R.centre[a] = (float)((ks->bmin[a] + ks->bmax[a]) / 2);
+        diag += (ks->bmax[a] - ks->bmin[a]) * (ks->bmax[a] - ks->bmin[a]);
+    }
+    R.tol = (float)(0.1 * sqrt(diag));
+    nb_camera_setup(&s, &R.cam);
+    projector_of(&H->cam, &R.old);
+    atomic_init(&R.kept, 0);
+    atomic_init(&R.onbox, 0);
+    nb_pool_run(r->pool, boxes, &R, bands(fh));
+    nb_pool_run(r->pool, resolve_rows, &R, bands(s.height));
+    const double now = nb_clock_ms();
+    H->cur = !H->cur;
+    H->scene = s;
+    H->cam = R.cam;
+    H->valid = 1;
+    H->still = 0;
+    H->frame++;
+    /* the costs, smoothed over a few frames */
+    const double full = (t_resolve - start - fs.light_ms - fs.ao_ms) * k * k, res = now - t_resolve;
+    H->full_ms = H->full_ms > 0 ? 0.7 * H->full_ms + 0.3 * full : full;
+    H->resolve_ms = H->resolve_ms > 0 ? 0.7 * H->resolve_ms + 0.3 * res : res;
+    if (fs.light_ms > 0)
+        H->light_ms = fs.light_ms;
+    fs.ms = now - start;
+    fs.block = k;
+    fs.passes = 1;
+    const uint64_t onbox = atomic_load(&R.onbox);
+    fs.reused = onbox ? (double)atomic_load(&R.kept) / (double)onbox : 0;
+    fs.resolve_ms = res;
+    r->last = fs;
+    return NB_OK;
+}
