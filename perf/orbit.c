@@ -36,8 +36,7 @@ static void upscale(const float *src, int iw, int ih, float *dst, int w, int h)
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++)
             memcpy(dst + 4 * ((size_t)y * w + x),
-                   src + 4 * ((size_t)((long)y * ih / h) * iw + (long)x * iw / w),
-                   4 * sizeof *src);
+                   src + 4 * ((size_t)((long)y * ih / h) * iw + (long)x * iw / w), 4 * sizeof *src);
 }
 
 static int fail(const nb_err *e)
@@ -174,10 +173,10 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
         printf("%s: %d frames in %.2f s: %.1f fps, median %.1f ms; mean K %.2f, history kept "
                "%.0f%%; error %.2f%% (practice's single pass %.2f%%); still %d frames: after "
                "1 s %.2f%%, after %.1f s (%d passes) %.2f%%\n",
-               name, frames, t, frames / t, frames ? ms[frames / 2] : 0, temporal ? sum_block / frames : 0,
-               100 * sum_reused / frames, 100 * sum_err / (nerr ? nerr : 1),
-               100 * sum_prac / (nerr ? nerr : 1), still_frames, 100 * err_1s, still_t, passes,
-               100 * err_end);
+               name, frames, t, frames / t, frames ? ms[frames / 2] : 0,
+               temporal ? sum_block / frames : 0, 100 * sum_reused / frames,
+               100 * sum_err / (nerr ? nerr : 1), 100 * sum_prac / (nerr ? nerr : 1), still_frames,
+               100 * err_1s, still_t, passes, 100 * err_end);
     }
     for (int i = 0; i < nk; i++)
         free(k[i].img);

@@ -177,15 +177,15 @@ typedef struct resolve {
     float *rgba;    /* the caller's, or NULL                  */
     uint8_t *bgra8; /* the caller's, or NULL                  */
     const float *fresh, *fdepth, *lo, *hi;
-    float *hf; /* the history at each fresh sample (or the sample) */
+    float *hf;                   /* the history at each fresh sample (or the sample) */
     int w, h, k, ox, oy, fw, fh; /* the image, and the part's        */
     int use_history;             /* the history is of this scene      */
     int cap;                     /* the most a history count weighs   */
     float tol;                   /* depths further apart: dropped     */
     float bg[3];
     float bmin[3], bmax[3], centre[3];
-    nb_camera cam; /* the frame's */
-    projector old; /* the history's camera */
+    nb_camera cam;         /* the frame's */
+    projector old;         /* the history's camera */
     _Atomic uint64_t kept; /* pixels on the box whose history served */
     _Atomic uint64_t onbox;
 } resolve;
@@ -375,8 +375,8 @@ static void resolve_pixel(const resolve *R, int x, int y, float o[4], int *n, fl
     const float zf = R->fdepth[fi];
     float h[4];
     int nh = 0;
-    const int got = R->use_history &&
-                    history_at(R, e, d, guess_depth(R, e, d, zf, t0, t1), zf >= 0, h, &nh);
+    const int got =
+        R->use_history && history_at(R, e, d, guess_depth(R, e, d, zf, t0, t1), zf >= 0, h, &nh);
     nh = nh < R->cap ? nh : R->cap;
     *kept = got;
     *z = zf;
@@ -487,8 +487,9 @@ static nb_status still_frame(nb_renderer *r, const nb_scene *s, float *rgba, con
     }
     nb_frame_stats fs = r->last;
     H->still++;
-    still_out S = { H->rgba[H->cur], H->count[H->cur], s->width, s->height, passes, rgba,
-                    t->bgra8 };
+    still_out S = {
+        H->rgba[H->cur], H->count[H->cur], s->width, s->height, passes, rgba, t->bgra8
+    };
     nb_pool_run(r->pool, copy_rows, &S, bands(s->height));
     fs.passes = passes;
     fs.block = 1;
@@ -517,8 +518,21 @@ static int choose_block(const nb_history *H, const nb_temporal *t, int light_mov
 nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
                              const nb_temporal *t, nb_err *err)
 {
+    nb_status st0;
     const nb_temporal none = { 0 };
     t = t ? t : &none;
+    if (t->block < 0 || t->block > BLOCK_MAX || !(t->budget_ms >= 0 && t->budget_ms <= 1e6) ||
+        t->history < 0 || t->history > 65534 || t->light_history < 0 || t->light_history > 65534 ||
+        t->passes < 0 || t->passes > NB_SPP_MAX)
+        return nb_fail(err, NB_ERR_ARG,
+                       "temporal frames: block %d (0..%d), budget %g ms (0..1e6), history %d "
+                       "and %d (0..65534), passes %d (0..%d)",
+                       t->block, BLOCK_MAX, t->budget_ms, t->history, t->light_history, t->passes,
+                       NB_SPP_MAX);
+    if (!scene->volume)
+        return nb_fail(err, NB_ERR_ARG, "the scene has no volume");
+    if ((st0 = nb_scene_validate(scene, err)) != NB_OK)
+        return st0;
     nb_scene s = *scene;
     s.spp = 1;
     nb_status st = history_room(r, s.width, s.height, err);

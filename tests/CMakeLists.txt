@@ -51,7 +51,7 @@ nb_cases(pool passes CASES passes_follow_the_reference_whatever_the_threads
          accumulated_passes_equal_spp LABELS pool)
 
 nb_program(temporal test_temporal.c)
-nb_cases(temporal temporal CASES depths_follow_the_reference)
+nb_cases(temporal temporal CASES depths_follow_the_reference bad_requests_are_refused)
 nb_cases(pool temporal CASES still_frames_are_spp_k no_ghost_behind_a_moving_edge
          threads_and_tiles_change_no_byte LABELS pool)
 

@@ -43,8 +43,7 @@ static void still_frames_are_spp_k(void)
         nb_scene one = s;
         one.spp = k;
         float *want = render_image(&one, NULL, 1, 32);
-        CHECK(want && !memcmp(img, want, n * 4 * sizeof *img), "still call %d is not spp %d", k,
-              k);
+        CHECK(want && !memcmp(img, want, n * 4 * sizeof *img), "still call %d is not spp %d", k, k);
         int bad = 0;
         for (size_t i = 0; want && i < n; i++)
             for (int c = 0; c < 3; c++) {
@@ -183,8 +182,10 @@ static void depths_follow_the_reference(void)
                 }
                 worst = fmax(worst, fabs(ref[i] - got[i]));
             }
-            CHECK(bad == 0, "stage %d, %s: %d pixels have a depth the reference has not (or "
-                  "none where it has)", mode, (*k)->name, bad);
+            CHECK(bad == 0,
+                  "stage %d, %s: %d pixels have a depth the reference has not (or "
+                  "none where it has)",
+                  mode, (*k)->name, bad);
             CHECK(worst <= 1e-3 * sqrt(3.0), "stage %d, %s: depths %g off", mode, (*k)->name,
                   worst);
             nb_renderer_destroy(r);
@@ -196,7 +197,34 @@ static void depths_follow_the_reference(void)
     nb_volume_destroy(v);
 }
 
+/* Bad requests are refused before anything is rendered. */
+static void bad_requests_are_refused(void)
+{
+    nb_volume *v = test_procedural();
+    nb_scene s = small(v, 6, 16, 12);
+    nb_renderer *r = test_renderer(NULL, 1, 8);
+    float img[16 * 12 * 4];
+    nb_err err;
+    const nb_temporal bad[] = {
+        { .block = 9 },       { .block = -1 },         { .budget_ms = -1 },
+        { .history = 65535 }, { .light_history = -2 }, { .passes = 65537 }
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++)
+        CHECK(nb_render_temporal(r, &s, img, &bad[i], &err) == NB_ERR_ARG, "case %zu accepted", i);
+    s.width = 0;
+    CHECK(nb_render_temporal(r, &s, img, NULL, &err) == NB_ERR_ARG, "a 0-wide frame accepted");
+    s.width = 1, s.height = 1; /* smaller than a block: K follows the image */
+    const nb_temporal k4 = { .block = 4 };
+    for (int f = 0; f < 3; f++) {
+        s.yaw += 0.1;
+        CHECK(nb_render_temporal(r, &s, img, &k4, &err) == NB_OK, "%s", err.msg);
+    }
+    nb_renderer_destroy(r);
+    nb_volume_destroy(v);
+}
+
 static const nb_case cases[] = {
+    { "bad_requests_are_refused", bad_requests_are_refused },
     { "still_frames_are_spp_k", still_frames_are_spp_k },
     { "no_ghost_behind_a_moving_edge", no_ghost_behind_a_moving_edge },
     { "threads_and_tiles_change_no_byte", threads_and_tiles_change_no_byte },
