@@ -115,9 +115,11 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
     kept k[KEPT_MAX] = { 0 };
     int nk = 0, frames = 0;
     const size_t npx = (size_t)sc.width * sc.height;
-    double t = 0, *ms = malloc(sizeof(double) * 100000), light_t = 0;
+    /* the clock ran while the still frame rendered: the turn starts moved */
+    double t = full / 1e3, *ms = malloc(sizeof(double) * 100000), light_t = 0;
+    const double t_start = t;
     double sum_block = 0, sum_reused = 0;
-    while (!rc && ms && t < o->seconds && frames < 100000) {
+    while (!rc && ms && t - t_start < o->seconds && frames < 100000) {
         sc.yaw = start->yaw + 2 * t;
         if (o->move_light)
             nb_light_dir_at(light_t, sc.light_dir);
@@ -126,8 +128,9 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
             break;
         ms[frames++] = fs.ms;
         sum_block += fs.block, sum_reused += fs.reused;
-        if (nk < KEPT_MAX && t >= o->seconds * nk / KEPT_MAX) {
-            k[nk] = (kept){ sc, t, fs.ms, fs.reused, fs.block, malloc(npx * 4 * sizeof(float)) };
+        if (nk < KEPT_MAX && t - t_start >= o->seconds * nk / KEPT_MAX) {
+            k[nk] = (kept){ sc,        t - t_start, fs.ms,
+                            fs.reused, fs.block,    malloc(npx * 4 * sizeof(float)) };
             if (!k[nk].img) {
                 rc = 1;
                 break;
@@ -172,11 +175,11 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
         qsort(ms, (size_t)frames, sizeof *ms, cmp_double);
         printf("%s: %d frames in %.2f s: %.1f fps, median %.1f ms; mean K %.2f, history kept "
                "%.0f%%; error %.2f%% (practice's single pass %.2f%%); still %d frames: after "
-               "1 s %.2f%%, after %.1f s (%d passes) %.2f%%\n",
-               name, frames, t, frames / t, frames ? ms[frames / 2] : 0,
+               "%.1f s %.2f%%, after %.1f s (%d passes) %.2f%%\n",
+               name, frames, t - t_start, frames / (t - t_start), frames ? ms[frames / 2] : 0,
                temporal ? sum_block / frames : 0, 100 * sum_reused / frames,
                100 * sum_err / (nerr ? nerr : 1), 100 * sum_prac / (nerr ? nerr : 1), still_frames,
-               100 * err_1s, still_t, passes, 100 * err_end);
+               o->still < 1 ? o->still : 1.0, 100 * err_1s, still_t, passes, 100 * err_end);
     }
     for (int i = 0; i < nk; i++)
         free(k[i].img);

@@ -103,6 +103,10 @@ add_test(NAME cli.hostile_files COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile_test
          $<TARGET_FILE:nimbus-frames> "${NB_SANITIZE}")
 set_tests_properties(cli.hostile_files PROPERTIES TIMEOUT 300)
 
+add_test(NAME perf.orbit_measures_both_modes COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/orbit_test.sh
+         $<TARGET_FILE:nimbus-frames>)
+set_tests_properties(perf.orbit_measures_both_modes PROPERTIES TIMEOUT 300)
+
 nb_program(accuracy test_accuracy.c)
 target_compile_definitions(test_accuracy PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(accuracy accuracy CASES procedural_cloud)
