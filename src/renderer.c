@@ -129,7 +129,8 @@ void nb_renderer_destroy(nb_renderer *r)
     nb_entry_free(&r->accum);
     nb_entry_free(&r->light);
     nb_entry_free(&r->ao);
-    nb_history_free(r->history);
+    if (r->history)
+        r->history_free(r->history);
     nb_free(r);
 }
 

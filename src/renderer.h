@@ -13,7 +13,6 @@
 #include "rayq.h"
 
 typedef struct nb_history nb_history;
-void nb_history_free(nb_history *h); /* accepts NULL */
 
 struct nb_renderer {
     nb_pool *pool;
@@ -25,20 +24,22 @@ struct nb_renderer {
     int nworkers;
     nb_cached boxes; /* rayq's box: see cache.c's THE CACHE           */
     nb_cached kscene;
-    nb_kscene *ks;        /* kscene's value                                */
-    int pack;             /* level 0 through the texel pack (the kernel reads
-                             it, and $NIMBUS_NO_PACK is not set)           */
-    int skip;             /* skip empty bricks ($NIMBUS_NO_SKIP is not set) */
-    nb_sequence sequence; /* the progressive sequence ($NIMBUS_SEQUENCE)   */
-    double jensen;        /* the passes' light gain: < 0 measured per scene
-                             (nb_light_jensen_gain), else $NIMBUS_JENSEN's */
-    nb_entry accum;       /* the accumulated passes: width * height * 4
-                             doubles                                       */
-    int accum_passes;     /* passes in accum                               */
-    nb_entry light;       /* the light volume or deep map: floats          */
-    nb_entry ao;          /* computed ambient occlusion: level 0's texel
-                             count of floats                               */
-    nb_history *history;  /* temporal frames' (temporal.c), or NULL       */
+    nb_kscene *ks;                      /* kscene's value                                */
+    int pack;                           /* level 0 through the texel pack (the kernel reads
+                                           it, and $NIMBUS_NO_PACK is not set)           */
+    int skip;                           /* skip empty bricks ($NIMBUS_NO_SKIP is not set) */
+    nb_sequence sequence;               /* the progressive sequence ($NIMBUS_SEQUENCE)   */
+    double jensen;                      /* the passes' light gain: < 0 measured per scene
+                                           (nb_light_jensen_gain), else $NIMBUS_JENSEN's */
+    nb_entry accum;                     /* the accumulated passes: width * height * 4
+                                           doubles                                       */
+    int accum_passes;                   /* passes in accum                               */
+    nb_entry light;                     /* the light volume or deep map: floats          */
+    nb_entry ao;                        /* computed ambient occlusion: level 0's texel
+                                           count of floats                               */
+    nb_history *history;                /* temporal frames' (temporal.c), or NULL, and */
+    void (*history_free)(nb_history *); /* its destructor (temporal.c
+                                           is a floor above: no call back up to it)  */
     nb_frame_stats last;
     atomic_int cancel; /* nb_renderer_cancel                            */
 };

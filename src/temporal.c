@@ -50,10 +50,8 @@ struct nb_history {
     double light_ms; /* the last light rebuild                            */
 };
 
-void nb_history_free(nb_history *h)
+static void history_free(nb_history *h)
 {
-    if (!h)
-        return;
     for (int i = 0; i < 2; i++) {
         nb_free(h->rgba[i]);
         nb_free(h->depth[i]);
@@ -72,6 +70,7 @@ static nb_status history_room(nb_renderer *r, int w, int h, nb_err *err)
 {
     if (!r->history && !(r->history = nb_calloc(1, sizeof *r->history)))
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frames' history");
+    r->history_free = history_free;
     nb_history *H = r->history;
     if (H->w == w && H->h == h)
         return NB_OK;
