@@ -52,6 +52,11 @@ static const char usage[] =
     "  --block K       temporal frames' K (default: chosen to hold --budget)\n"
     "  --budget MS     the frame time K is chosen to hold (default 16.7)\n"
     "  --still SECONDS the camera still after the turn (default 1.5)\n"
+    "  --turn RAD      radians a second (default 2, the viewer's A and D keys)\n"
+    "  --parallax PX   temporal frames' parallax_px: the history fades out as the\n"
+    "                  box's parallax between frames grows to PX (default 8)\n"
+    "  --frame-ms MS   the clock's step a frame (default: each frame's own time):\n"
+    "                  the errors at a frame rate this machine may not reach\n"
     "  --reference-spp K  the converged image's passes (default 64)\n";
 
 static int cmp_double(const void *a, const void *b)
@@ -143,6 +148,9 @@ static int own_option(void *user, int c, const char *arg)
     case 'O': ok = real_in(arg, 0.01, 3600, &o->orbit.seconds); break;
     case 'W': ok = real_in(arg, 0, 3600, &o->orbit.still); break;
     case 'B': ok = real_in(arg, 0.1, 1e6, &o->orbit.budget_ms); break;
+    case 'F': ok = real_in(arg, 0.1, 1e6, &o->orbit.frame_ms); break;
+    case 'Y': ok = real_in(arg, 0.001, 100, &o->orbit.turn); break;
+    case 'P': ok = real_in(arg, 0.001, 1e6, &o->orbit.parallax_px); break;
     case 'K':
         ok = nb_cli_int_list(arg, one, 1) == 1 && (o->orbit.block = one[0]) >= 1 &&
              o->orbit.block <= 8;
@@ -196,7 +204,8 @@ static int parse(int argc, char **argv, options *o)
         { "intervals", 1, 0, 'i' }, { "spp", 1, 0, 'p' }, { "skip", 1, 0, 'S' },
         { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' }, { "help", 0, 0, 'h' },
         { "orbit", 1, 0, 'O' }, { "still", 1, 0, 'W' }, { "budget", 1, 0, 'B' },
-        { "block", 1, 0, 'K' }, { "reference-spp", 1, 0, 'R' }, { "temporal", 1, 0, 'e' },
+        { "block", 1, 0, 'K' }, { "frame-ms", 1, 0, 'F' }, { "turn", 1, 0, 'Y' },
+        { "parallax", 1, 0, 'P' }, { "reference-spp", 1, 0, 'R' }, { "temporal", 1, 0, 'e' },
         { 0, 0, 0, 0 },
     };
     /* clang-format on */

@@ -50,7 +50,9 @@ static int frame(const nb_orbit *o, nb_renderer *r, int temporal, int scale, con
                  float *img, float *small, nb_frame_stats *fs)
 {
     nb_err err;
-    const nb_temporal t = { .block = o->block, .budget_ms = o->budget_ms };
+    const nb_temporal t = { .block = o->block,
+                            .budget_ms = o->budget_ms,
+                            .parallax_px = o->parallax_px };
     if (temporal) {
         if (nb_render_temporal(r, sc, img, &t, &err) != NB_OK)
             return fail(&err);
@@ -118,16 +120,16 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
     /* the clock ran while the still frame rendered: the turn starts moved */
     double t = full / 1e3, *ms = malloc(sizeof(double) * 100000), light_t = 0;
     const double t_start = t;
-    double sum_block = 0, sum_reused = 0;
+    double sum_block = 0, sum_reused = 0, sum_parallax = 0;
     while (!rc && ms && t - t_start < o->seconds && frames < 100000) {
-        sc.yaw = start->yaw + 2 * t;
+        sc.yaw = start->yaw + (o->turn > 0 ? o->turn : 2) * (t - t_start);
         if (o->move_light)
             nb_light_dir_at(light_t, sc.light_dir);
         rc = frame(o, r, temporal, scale, &sc, img, small, &fs);
         if (rc)
             break;
         ms[frames++] = fs.ms;
-        sum_block += fs.block, sum_reused += fs.reused;
+        sum_block += fs.block, sum_reused += fs.reused, sum_parallax += fs.parallax_px;
         if (nk < KEPT_MAX && t - t_start >= o->seconds * nk / KEPT_MAX) {
             k[nk] = (kept){ sc,        t - t_start, fs.ms,
                             fs.reused, fs.block,    malloc(npx * 4 * sizeof(float)) };
@@ -137,15 +139,16 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
             }
             memcpy(k[nk++].img, img, npx * 4 * sizeof(float));
         }
-        t += fs.ms / 1e3;
-        light_t += fs.ms / 1e3;
+        const double step = o->frame_ms > 0 ? o->frame_ms : fs.ms;
+        t += step / 1e3;
+        light_t += step / 1e3;
     }
     /* the camera stops: the error after 1 second and after --still */
     double still_t = 0, err_1s = NAN, err_end = NAN, practice = NAN;
     int still_frames = 0, passes = 0;
     while (!rc && still_t < o->still) {
         rc = frame(o, r, temporal, 1, &sc, img, small, &fs);
-        still_t += fs.ms / 1e3;
+        still_t += (o->frame_ms > 0 && !temporal ? o->frame_ms : fs.ms) / 1e3;
         still_frames++;
         passes = fs.passes;
         if (!rc && (still_t >= 1 || still_t >= o->still) && isnan(err_1s))
@@ -173,13 +176,15 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
     }
     if (!rc) {
         qsort(ms, (size_t)frames, sizeof *ms, cmp_double);
-        printf("%s: %d frames in %.2f s: %.1f fps, median %.1f ms; mean K %.2f, history kept "
-               "%.0f%%; error %.2f%% (practice's single pass %.2f%%); still %d frames: after "
+        printf("%s: %d frames in %.2f s: %.1f fps, median %.1f ms; mean K %.2f, parallax %.1f px, "
+               "history kept %.0f%%; error %.2f%% (practice's single pass %.2f%%); still %d "
+               "frames: after "
                "%.1f s %.2f%%, after %.1f s (%d passes) %.2f%%\n",
                name, frames, t - t_start, frames / (t - t_start), frames ? ms[frames / 2] : 0,
-               temporal ? sum_block / frames : 0, 100 * sum_reused / frames,
-               100 * sum_err / (nerr ? nerr : 1), 100 * sum_prac / (nerr ? nerr : 1), still_frames,
-               o->still < 1 ? o->still : 1.0, 100 * err_1s, still_t, passes, 100 * err_end);
+               temporal ? sum_block / frames : 0, temporal ? sum_parallax / frames : 0,
+               100 * sum_reused / frames, 100 * sum_err / (nerr ? nerr : 1),
+               100 * sum_prac / (nerr ? nerr : 1), still_frames, o->still < 1 ? o->still : 1.0,
+               100 * err_1s, still_t, passes, 100 * err_end);
     }
     for (int i = 0; i < nk; i++)
         free(k[i].img);

@@ -11,6 +11,10 @@ typedef struct nb_orbit {
     int move_light;        /* the light turns with the clock                 */
     int block;             /* nb_temporal.block (0: by the budget)           */
     double budget_ms;
+    double frame_ms;    /* > 0: the clock's step a frame, whatever the
+                           frame's own time (the error at a frame rate) */
+    double turn;        /* radians a second (0: the viewer's 2)            */
+    double parallax_px; /* nb_temporal.parallax_px                        */
     int threads;
     const char *kernel;
 } nb_orbit;

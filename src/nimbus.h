@@ -316,6 +316,8 @@ typedef struct nb_frame_stats {
     double reused;            /* nb_render_temporal: of the pixels on the
                                  box, the share whose history served        */
     double resolve_ms;        /* of ms, reprojecting and blending           */
+    double parallax_px;       /* nb_render_temporal: the box's parallax since
+                                 the history's camera, pixels (nb_temporal) */
 } nb_frame_stats;
 
 nb_status nb_renderer_create(const nb_renderer_desc *d, nb_renderer **out, nb_err *err);
@@ -428,16 +430,20 @@ const char *nb_kernel_auto(void);
  * accumulation: after K still calls the image is nb_render's with spp = K,
  * bit for bit, up to `passes`; calls after that return it again. */
 typedef struct nb_temporal {
-    int block;         /* K, 1..8; 0: the smallest K whose measured cost
-                          holds budget_ms                                */
-    double budget_ms;  /* 0: 1000 / 60                                  */
-    int history;       /* the most fresh samples a pixel's history weighs
-                          (0: 16): the fresh one weighs 1 / (n + 1)      */
-    int light_history; /* the same while the light moves (0: 4)          */
-    int passes;        /* a still camera's passes, at most (0: 64)       */
-    uint8_t *bgra8;    /* NULL, or width * height * 4 bytes: the image in
-                          8 bits, B G R and 255, clamped and rounded as
-                          the PNG writer does, row 0 at the top          */
+    int block;          /* K, 1..8; 0: the smallest K whose measured cost
+                           holds budget_ms                                */
+    double budget_ms;   /* 0: 1000 / 60                                  */
+    int history;        /* the most fresh samples a pixel's history weighs
+                           (0: 16): the fresh one weighs 1 / (n + 1)      */
+    int light_history;  /* the same while the light moves (0: 4)          */
+    int passes;         /* a still camera's passes, at most (0: 64)       */
+    double parallax_px; /* the history weighs all while the box's corners
+                           move under a pixel against its centre between
+                           the history's camera and the new one, nothing
+                           from this many pixels on (0: 8)                */
+    uint8_t *bgra8;     /* NULL, or width * height * 4 bytes: the image in
+                           8 bits, B G R and 255, clamped and rounded as
+                           the PNG writer does, row 0 at the top          */
 } nb_temporal;
 
 /* The next frame of s (its spp aside) into rgba (NULL: only bgra8);

@@ -26,6 +26,7 @@
  *   coordinates: no thread count or tile size changes a byte.
  */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "renderer.h"
@@ -180,6 +181,7 @@ typedef struct resolve {
     int w, h, k, ox, oy, fw, fh; /* the image, and the part's        */
     int use_history;             /* the history is of this scene      */
     int cap;                     /* the most a history count weighs   */
+    float detail;                /* how much of the history's detail  */
     float tol;                   /* depths further apart: dropped     */
     float bg[3];
     float bmin[3], bmax[3], centre[3];
@@ -379,21 +381,18 @@ static void resolve_pixel(const resolve *R, int x, int y, float o[4], int *n, fl
     nh = nh < R->cap ? nh : R->cap;
     *kept = got;
     *z = zf;
-    if (fresh) {
-        const float *f = R->fresh + 4 * fi, w = 1.0f / (float)(nh + 1);
+    *n = fresh ? nh + 1 : nh > 1 ? nh : 1;
+    fill(R, R->fresh, x, y, o); /* what the fresh samples say now */
+    if (got) {
+        /* now's low frequencies, from the fresh samples (weighing beta
+         * against the history's at them), and the history's detail
+         * (weighing detail): all of the fresh samples where the history
+         * cannot be trusted, 1 / (n + 1) of them where it can */
+        float mean[4];
+        fill(R, R->hf, x, y, mean);
+        const float a = R->detail, beta = 1 - a + a / (float)(nh + 1);
         for (int c = 0; c < 4; c++)
-            o[c] = got ? h[c] + (f[c] - h[c]) * w : f[c];
-        *n = nh + 1;
-    } else {
-        fill(R, R->fresh, x, y, o);
-        *n = 1;
-        if (got) {
-            float mean[4];
-            fill(R, R->hf, x, y, mean);
-            for (int c = 0; c < 4; c++)
-                o[c] += h[c] - mean[c];
-            *n = nh;
-        }
+            o[c] = mean[c] + a * (h[c] - mean[c]) + beta * (o[c] - mean[c]);
     }
     const float *lo = R->lo + 4 * fi, *hi = R->hi + 4 * fi;
     for (int c = 0; c < 4; c++)
@@ -455,6 +454,48 @@ static void copy_rows(void *ctx, int job, int worker)
 }
 
 static int bands(int h) { return (h + BAND - 1) / BAND; }
+
+/* Where the camera c puts world point p: pixel coordinates uv; 0 behind it. */
+static int project(const nb_camera *c, const double p[3], double uv[2])
+{
+    double q[3], nc[3], nu[3], nv[3];
+    for (int a = 0; a < 3; a++)
+        q[a] = p[a] - c->eye[a];
+    cross(c->ax, c->ay, nc);
+    cross(c->ay, c->base, nu);
+    cross(c->base, c->ax, nv);
+    const double D = nc[0] * c->base[0] + nc[1] * c->base[1] + nc[2] * c->base[2];
+    const double w = (nc[0] * q[0] + nc[1] * q[1] + nc[2] * q[2]) / D;
+    if (!(w > 0))
+        return 0;
+    uv[0] = (nu[0] * q[0] + nu[1] * q[1] + nu[2] * q[2]) / D / w;
+    uv[1] = (nv[0] * q[0] + nv[1] * q[1] + nv[2] * q[2]) / D / w;
+    return 1;
+}
+
+/* The parallax between two cameras over the box, in pixels: how far its
+ * corners move on screen against its centre (INFINITY when one is
+ * behind a camera).  A history reprojected by one depth a pixel is out by
+ * about this much where the light comes from another depth. */
+static double parallax(const nb_camera *a, const nb_camera *b, const double bmin[3],
+                       const double bmax[3])
+{
+    const double mid[3] = { (bmin[0] + bmax[0]) / 2, (bmin[1] + bmax[1]) / 2,
+                            (bmin[2] + bmax[2]) / 2 };
+    double ma[2], mb[2], worst = 0;
+    if (!project(a, mid, ma) || !project(b, mid, mb))
+        return INFINITY;
+    for (int k = 0; k < 8; k++) {
+        const double p[3] = { k & 1 ? bmax[0] : bmin[0], k & 2 ? bmax[1] : bmin[1],
+                              k & 4 ? bmax[2] : bmin[2] };
+        double pa[2], pb[2];
+        if (!project(a, p, pa) || !project(b, p, pb))
+            return INFINITY;
+        const double dx = (pa[0] - ma[0]) - (pb[0] - mb[0]), dy = (pa[1] - ma[1]) - (pb[1] - mb[1]);
+        worst = fmax(worst, sqrt(dx * dx + dy * dy));
+    }
+    return worst;
+}
 
 /* ---- a frame ------------------------------------------------------------------- */
 
@@ -522,7 +563,7 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     t = t ? t : &none;
     if (t->block < 0 || t->block > BLOCK_MAX || !(t->budget_ms >= 0 && t->budget_ms <= 1e6) ||
         t->history < 0 || t->history > 65534 || t->light_history < 0 || t->light_history > 65534 ||
-        t->passes < 0 || t->passes > NB_SPP_MAX)
+        t->passes < 0 || t->passes > NB_SPP_MAX || !(t->parallax_px >= 0 && t->parallax_px <= 1e6))
         return nb_fail(err, NB_ERR_ARG,
                        "temporal frames: block %d (0..%d), budget %g ms (0..1e6), history %d "
                        "and %d (0..65534), passes %d (0..%d)",
@@ -593,6 +634,14 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     R.tol = (float)(0.1 * sqrt(diag));
     nb_camera_setup(&s, &R.cam);
     projector_of(&H->cam, &R.old);
+    /* the history's weight: all of it while the box's parallax is under
+     * a pixel, none from parallax_px on (measured: docs/measurements.md) */
+    const double limit = t->parallax_px > 0 ? t->parallax_px : 8;
+    const double px = use ? parallax(&H->cam, &R.cam, ks->bmin, ks->bmax) : INFINITY;
+    const double keep = px >= limit ? 0 : px <= 1 ? 1 : (limit - px) / (limit - 1);
+    R.detail = (float)keep;
+    R.cap = (int)(R.cap * keep);
+    R.use_history = use && keep > 0;
     atomic_init(&R.kept, 0);
     atomic_init(&R.onbox, 0);
     nb_pool_run(r->pool, boxes, &R, bands(fh));
@@ -616,6 +665,7 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     const uint64_t onbox = atomic_load(&R.onbox);
     fs.reused = onbox ? (double)atomic_load(&R.kept) / (double)onbox : 0;
     fs.resolve_ms = res;
+    fs.parallax_px = px;
     r->last = fs;
     return NB_OK;
 }
