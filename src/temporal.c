@@ -182,6 +182,7 @@ typedef struct resolve {
     int use_history;             /* the history is of this scene      */
     int cap;                     /* the most a history count weighs   */
     float detail;                /* how much of the history's detail  */
+    int rect[4];                 /* the box's footprint: x0, y0, x1, y1 */
     float tol;                   /* depths further apart: dropped     */
     float bg[3];
     float bmin[3], bmax[3], centre[3];
@@ -362,9 +363,11 @@ static void boxes(void *ctx, int job, int worker)
  * fresh samples' range around it. */
 static void resolve_pixel(const resolve *R, int x, int y, float o[4], int *n, float *z, int *kept)
 {
-    float e[3], d[3], t0, t1;
+    float e[3], d[3], t0 = 0, t1 = 0;
     *n = 0, *z = -1, *kept = 0;
-    if (!pixel_ray(R, x, y, e, d, &t0, &t1)) {
+    /* (off the box the fresh samples around are all the background, and
+     * so, clipped, is the pixel: the ray is needed for the history only) */
+    if (R->use_history && !pixel_ray(R, x, y, e, d, &t0, &t1)) {
         o[0] = R->bg[0], o[1] = R->bg[1], o[2] = R->bg[2], o[3] = 0;
         return;
     }
@@ -404,12 +407,16 @@ static void resolve_rows(void *ctx, int job, int worker)
     resolve *R = ctx;
     const int w = R->w;
     uint64_t kept = 0, onbox = 0;
+    const float bg[4] = { R->bg[0], R->bg[1], R->bg[2], 0 };
     for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++)
         for (int x = 0; x < w; x++) {
             const size_t at = (size_t)y * w + x;
-            float o[4], z;
-            int n, got;
-            resolve_pixel(R, x, y, o, &n, &z, &got);
+            float o[4], z = -1;
+            int n = 0, got = 0;
+            if (y < R->rect[1] || y >= R->rect[3] || x < R->rect[0] || x >= R->rect[2])
+                memcpy(o, bg, sizeof o); /* off the box's footprint */
+            else
+                resolve_pixel(R, x, y, o, &n, &z, &got);
             kept += (uint64_t)got;
             onbox += o[3] > 0 || n > 0;
             memcpy(R->out + 4 * at, o, sizeof o);
@@ -497,6 +504,30 @@ static double parallax(const nb_camera *a, const nb_camera *b, const double bmin
     return worst;
 }
 
+/* The pixels whose rays can meet the box: its corners' projections' box,
+ * 2 pixels wider each way; all of them when a corner is behind the eye. */
+static void footprint(const nb_camera *c, const double bmin[3], const double bmax[3], int w, int h,
+                      int rect[4])
+{
+    double lo[2] = { INFINITY, INFINITY }, hi[2] = { -INFINITY, -INFINITY };
+    rect[0] = rect[1] = 0, rect[2] = w, rect[3] = h;
+    for (int k = 0; k < 8; k++) {
+        const double p[3] = { k & 1 ? bmax[0] : bmin[0], k & 2 ? bmax[1] : bmin[1],
+                              k & 4 ? bmax[2] : bmin[2] };
+        double uv[2];
+        if (!project(c, p, uv))
+            return;
+        for (int i = 0; i < 2; i++)
+            lo[i] = fmin(lo[i], uv[i]), hi[i] = fmax(hi[i], uv[i]);
+    }
+    const int size[2] = { w, h };
+    for (int i = 0; i < 2; i++) {
+        const double a = floor(lo[i]) - 2, b = ceil(hi[i]) + 2;
+        rect[i] = a < 0 ? 0 : a > size[i] ? size[i] : (int)a;
+        rect[i + 2] = b < 0 ? 0 : b > size[i] ? size[i] : (int)b;
+    }
+}
+
 /* ---- a frame ------------------------------------------------------------------- */
 
 /* The camera stopped: the midpoints, then 2, 3, ... passes accumulated
@@ -539,13 +570,20 @@ static nb_status still_frame(nb_renderer *r, const nb_scene *s, float *rgba, con
     return NB_OK;
 }
 
-/* K for this frame: the smallest whose estimated time holds the budget. */
-static int choose_block(const nb_history *H, const nb_temporal *t, int light_moves, int w, int h)
+/* K for this frame: the smallest whose estimated time holds the budget,
+ * and at most what keeps the error below the practice's single pass at
+ * this parallax (px, pixels), as measured on the Disney cloud at
+ * 1280 x 720 (docs/measurements.md, "Temporal frames"): K = 2 while the
+ * history cannot be used, up to 4 while the parallax is under 1.5 pixels. */
+static int choose_block(const nb_history *H, const nb_temporal *t, int light_moves, double px,
+                        int w, int h)
 {
     int most = w < h ? w : h;
     most = most < BLOCK_MAX ? most : BLOCK_MAX;
     if (t->block > 0)
         return t->block < most ? t->block : most;
+    const int accurate = px <= 1.5 ? 4 : 2;
+    most = most < accurate ? most : accurate;
     const double budget = t->budget_ms > 0 ? t->budget_ms : 1000.0 / 60;
     if (!(H->full_ms > 0))
         return most < 4 ? most : 4; /* nothing measured yet */
@@ -589,7 +627,16 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     const int light_moves = use && memcmp(s.light_dir, H->scene.light_dir, sizeof s.light_dir);
     if (!use)
         H->frame = 0;
-    const int k = choose_block(H, t, light_moves, s.width, s.height);
+    nb_camera cam;
+    nb_camera_setup(&s, &cam);
+    nb_volume_info vi;
+    nb_volume_get_info(s.volume, &vi);
+    /* the history's weight: all of it while the box's parallax is under
+     * a pixel, none from parallax_px on (measured: docs/measurements.md) */
+    const double limit = t->parallax_px > 0 ? t->parallax_px : 8;
+    const double px = use ? parallax(&H->cam, &cam, vi.bbox_min, vi.bbox_max) : INFINITY;
+    const double keep = px >= limit ? 0 : px <= 1 ? 1 : (limit - px) / (limit - 1);
+    const int k = choose_block(H, t, light_moves, px, s.width, s.height);
     int ox, oy;
     block_pixel(k, H->frame, &ox, &oy);
     const int fw = nb_part_size(s.width, k, ox), fh = nb_part_size(s.height, k, oy);
@@ -632,14 +679,10 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
         diag += (ks->bmax[a] - ks->bmin[a]) * (ks->bmax[a] - ks->bmin[a]);
     }
     R.tol = (float)(0.1 * sqrt(diag));
-    nb_camera_setup(&s, &R.cam);
+    R.cam = cam;
     projector_of(&H->cam, &R.old);
-    /* the history's weight: all of it while the box's parallax is under
-     * a pixel, none from parallax_px on (measured: docs/measurements.md) */
-    const double limit = t->parallax_px > 0 ? t->parallax_px : 8;
-    const double px = use ? parallax(&H->cam, &R.cam, ks->bmin, ks->bmax) : INFINITY;
-    const double keep = px >= limit ? 0 : px <= 1 ? 1 : (limit - px) / (limit - 1);
     R.detail = (float)keep;
+    footprint(&R.cam, ks->bmin, ks->bmax, s.width, s.height, R.rect);
     R.cap = (int)(R.cap * keep);
     R.use_history = use && keep > 0;
     atomic_init(&R.kept, 0);
