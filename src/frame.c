@@ -98,9 +98,8 @@ static void march_span(const frame *f, nb_worker *w, int x, int y, float *out, d
         memset(sum, 0, (size_t)n4 * sizeof *sum);
     }
     for (int k = f->first_pass; k < f->first_pass + f->passes; k++) {
-        for (int i = 0; i < sp->n; i++)
-            nb_pass_offsets(f->sequence, k, f->sk * (x + i) + f->sox, f->sk * y + f->soy,
-                            &sp->view[i], &sp->light[i]);
+        nb_pass_offsets_row(f->sequence, k, f->sk * x + f->sox, f->sk, f->sk * y + f->soy, sp->n,
+                            sp->view, sp->light);
         f->kernel->span(f->ks, sp, w->pass, &w->k);
         w->k.depth = NULL; /* (the first pass's) */
         for (int j = 0; j < n4; j++)

@@ -155,6 +155,10 @@ nb_sequence nb_sequence_from_env(void);
 /* Where pass k (k >= 0, of a run of more than one) of pixel (x, y) samples
  * within a view step and a light step, each in [0, 1]. */
 void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *light);
+/* The same for the n pixels (x + i stride, y), the pass's part of the
+ * sum found once: the same values. */
+void nb_pass_offsets_row(nb_sequence seq, int k, int x, int stride, int y, int n, float *view,
+                         float *light);
 
 /* The gain of the passes' second light correction for scene ks (its
  * kernel.h light_jensen), 0..1, measured from the volume along the light

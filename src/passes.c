@@ -99,6 +99,23 @@ void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *l
     *light = (float)c;
 }
 
+void nb_pass_offsets_row(nb_sequence seq, int k, int x, int stride, int y, int n, float *view,
+                         float *light)
+{
+    if (seq != NB_SEQ_HALTON) {
+        for (int i = 0; i < n; i++)
+            nb_pass_offsets(seq, k, x + i * stride, y, &view[i], &light[i]);
+        return;
+    }
+    /* the default's pass part, once: the same arithmetic as nb_pass_offsets */
+    const double p2 = radical_inverse((unsigned)k, 2), p3 = radical_inverse((unsigned)k, 3);
+    for (int i = 0; i < n; i++) {
+        const int px = x + i * stride;
+        view[i] = (float)frac(pixel_hash(px, y, 1) + p2);
+        light[i] = (float)frac(pixel_hash(px, y, 2) + p3);
+    }
+}
+
 /* ---- the light march's second correction: its gain ------------------------
  *
  * A pass's light depth is an offset rule of M steps of ds; after its

@@ -329,8 +329,13 @@ static void boxes(void *ctx, int job, int worker)
 {
     resolve *R = ctx;
     const int fw = R->fw, fh = R->fh;
+    const int k = R->k, m = 2 * k; /* the resolve reads those within k of the footprint */
     for (int j = job * BAND; j < (job + 1) * BAND && j < fh; j++)
         for (int i = 0; i < fw; i++) {
+            const int x = k * i + R->ox, y = k * j + R->oy;
+            if (x < R->rect[0] - m || x >= R->rect[2] + m || y < R->rect[1] - m ||
+                y >= R->rect[3] + m)
+                continue;
             const size_t fi = (size_t)j * fw + i;
             float lo[4], hi[4];
             for (int c = 0; c < 4; c++)
@@ -348,8 +353,7 @@ static void boxes(void *ctx, int job, int worker)
             float e[3], d[3], t0, t1, *hf = R->hf + 4 * fi;
             int n;
             const float zf = R->fdepth[fi];
-            if (!R->use_history ||
-                !pixel_ray(R, R->k * i + R->ox, R->k * j + R->oy, e, d, &t0, &t1) ||
+            if (!R->use_history || !pixel_ray(R, x, y, e, d, &t0, &t1) ||
                 !history_at(R, e, d, guess_depth(R, e, d, zf, t0, t1), zf >= 0, hf, &n))
                 memcpy(hf, R->fresh + 4 * fi, 4 * sizeof *hf);
         }
@@ -402,8 +406,61 @@ static void resolve_pixel(const resolve *R, int x, int y, float o[4], int *n, fl
         o[c] = o[c] < lo[c] ? lo[c] : o[c] > hi[c] ? hi[c] : o[c];
 }
 
+/* floor(a / b) for b > 0 */
+static int floor_div(int a, int b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
+
+/* Where no history is read (the box moved too far on screen), rows of
+ * resolve_pixel's fill alone: each pixel the bilinear mean of the fresh
+ * samples around it clipped to their range, the corners and weights
+ * stepped along the row, not found a pixel at a time. */
+static void fill_rows(resolve *R, int job)
+{
+    const int w = R->w, k = R->k, fw = R->fw, fh = R->fh;
+    const float inv = 1.0f / (float)k, bg[4] = { R->bg[0], R->bg[1], R->bg[2], 0 };
+    for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++) {
+        const int qy = y - R->oy, j = floor_div(qy, k), ry = qy - j * k;
+        const int j0 = clampi(j, 0, fh - 1), j1 = clampi(j + 1, 0, fh - 1),
+                  jn = clampi(ry + k / 2 >= k ? j + 1 : j, 0, fh - 1);
+        const float ay = (float)ry * inv, by = 1 - ay;
+        const float *row0 = R->fresh + 4 * (size_t)j0 * fw, *row1 = R->fresh + 4 * (size_t)j1 * fw;
+        const float *lo = R->lo + 4 * (size_t)jn * fw, *hi = R->hi + 4 * (size_t)jn * fw;
+        const int in_rows = y >= R->rect[1] && y < R->rect[3];
+        int i = floor_div(-R->ox, k), rx = -R->ox - i * k;
+        for (int x = 0; x < w; x++, rx = rx + 1 == k ? 0 : rx + 1, i += rx == 0) {
+            const size_t at = (size_t)y * w + x;
+            float o[4];
+            if (!in_rows || x < R->rect[0] || x >= R->rect[2]) {
+                memcpy(o, bg, sizeof o);
+            } else {
+                const int i0 = clampi(i, 0, fw - 1), i1 = clampi(i + 1, 0, fw - 1),
+                          in = clampi(rx + k / 2 >= k ? i + 1 : i, 0, fw - 1);
+                const float ax = (float)rx * inv, bx = 1 - ax;
+                const float *a = row0 + 4 * i0, *b = row0 + 4 * i1, *c = row1 + 4 * i0,
+                            *d = row1 + 4 * i1, *l = lo + 4 * in, *h = hi + 4 * in;
+                for (int q = 0; q < 4; q++) {
+                    const float v = by * (bx * a[q] + ax * b[q]) + ay * (bx * c[q] + ax * d[q]);
+                    o[q] = v < l[q] ? l[q] : v > h[q] ? h[q] : v;
+                }
+            }
+            memcpy(R->out + 4 * at, o, sizeof o);
+            R->odepth[at] = -1;
+            R->ocount[at] = 1;
+            if (R->rgba)
+                memcpy(R->rgba + 4 * at, o, sizeof o);
+            if (R->bgra8) {
+                uint8_t *p = R->bgra8 + 4 * at;
+                p[0] = to8(o[2]), p[1] = to8(o[1]), p[2] = to8(o[0]), p[3] = 255;
+            }
+        }
+    }
+}
+
 static void resolve_rows(void *ctx, int job, int worker)
 {
+    if (!((resolve *)ctx)->use_history) {
+        fill_rows(ctx, job);
+        return;
+    }
     resolve *R = ctx;
     const int w = R->w;
     uint64_t kept = 0, onbox = 0;
