@@ -681,9 +681,18 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
         return still_frame(r, &s, rgba, t, max_passes, err);
     const double start = nb_clock_ms();
     const int use = H->valid && same_but_view(&s, &H->scene);
-    const int light_moves = use && memcmp(s.light_dir, H->scene.light_dir, sizeof s.light_dir);
-    if (!use)
+    if (!use) { /* nothing to reuse: the whole frame, a still camera's first */
+        H->valid = 0;
+        H->still = 0;
         H->frame = 0;
+        if ((st = still_frame(r, &s, rgba, t, max_passes, err)) != NB_OK)
+            return st;
+        H->scene = s;
+        nb_camera_setup(&s, &H->cam);
+        H->valid = 1;
+        return NB_OK;
+    }
+    const int light_moves = memcmp(s.light_dir, H->scene.light_dir, sizeof s.light_dir) != 0;
     nb_camera cam;
     nb_camera_setup(&s, &cam);
     nb_volume_info vi;
@@ -691,7 +700,7 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     /* the history's weight: all of it while the box's parallax is under
      * a pixel, none from parallax_px on (measured: docs/measurements.md) */
     const double limit = t->parallax_px > 0 ? t->parallax_px : 8;
-    const double px = use ? parallax(&H->cam, &cam, vi.bbox_min, vi.bbox_max) : INFINITY;
+    const double px = parallax(&H->cam, &cam, vi.bbox_min, vi.bbox_max);
     const double keep = px >= limit ? 0 : px <= 1 ? 1 : (limit - px) / (limit - 1);
     const int k = choose_block(H, t, light_moves, px, s.width, s.height);
     int ox, oy;
@@ -725,7 +734,7 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
                   .oy = oy,
                   .fw = fw,
                   .fh = fh,
-                  .use_history = use,
+                  .use_history = 1,
                   .cap = light_moves ? light_cap : cap };
     const nb_kscene *ks = r->ks;
     double diag = 0;
@@ -741,7 +750,7 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     R.detail = (float)keep;
     footprint(&R.cam, ks->bmin, ks->bmax, s.width, s.height, R.rect);
     R.cap = (int)(R.cap * keep);
-    R.use_history = use && keep > 0;
+    R.use_history = keep > 0;
     atomic_init(&R.kept, 0);
     atomic_init(&R.onbox, 0);
     nb_pool_run(r->pool, boxes, &R, bands(fh));

@@ -33,7 +33,7 @@ static void still_frames_are_spp_k(void)
         CHECK(nb_render_temporal(r, &s, img, &t, &err) == NB_OK, "%s", err.msg);
         nb_frame_stats fs;
         nb_renderer_stats(r, &fs);
-        CHECK(fs.block == 2, "frame %d: K %d", f, fs.block);
+        CHECK(fs.block == (f ? 2 : 1), "frame %d: K %d (the first is whole)", f, fs.block);
     }
     for (int k = 1; k <= 4; k++) {
         CHECK(nb_render_temporal(r, &s, img, &t, &err) == NB_OK, "%s", err.msg);

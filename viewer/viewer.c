@@ -48,12 +48,15 @@ typedef struct shared {
     pthread_mutex_t lock;
     pthread_cond_t wake;
     nb_scene want;  /* the newest request                            */
-    int want_scale; /* 1: full; 2 or 4: a preview at 1/s of the size */
+    int want_scale; /* 1: full; 2 or 4: a preview at 1/s of the size;
+                       0: a temporal frame (nb_render_temporal)      */
+    int temporal;   /* moving frames are temporal ones (T, --temporal) */
     unsigned long want_gen, done_gen;
     int quit;
-    float *img;     /* the newest finished frame, img_w x img_h      */
-    size_t img_cap; /* floats img has room for                       */
-    int img_w, img_h, img_scale;
+    float *img;                  /* the newest finished frame, img_w x img_h      */
+    size_t img_cap;              /* floats img has room for                       */
+    int img_w, img_h, img_scale; /* img_scale 0: a temporal frame of K img_block */
+    int img_block;
     unsigned long img_gen, shown_gen; /* published; and blitted by the main thread */
     double img_ms, full_ms;
     nb_scene img_scene;
@@ -86,7 +89,7 @@ typedef struct viewer {
     int script_wait, script_failed;
     double sleep_until;              /* sleep=SECONDS */
     double orbit_until, orbit_start; /* orbit=SECONDS: a measured camera turn */
-    int orbit_frames, orbit_scale;
+    int orbit_frames, orbit_scale, orbit_block;
     double orbit_blit_s; /* main-thread time in blit() during the turn */
 } viewer;
 
@@ -119,11 +122,17 @@ static void *render_main(void *arg)
         nb_scene s = refine ? sh->img_scene : sh->want;
         int scale = refine ? 1 : sh->want_scale;
         unsigned long gen = sh->want_gen;
-        sh->busy = refine ? -1 : scale;
-        nb_renderer_cancel(v->r, 0); /* under the lock: see cancel_frame */
+        /* moving: a temporal frame (still: the full frame, then the passes,
+         * as without them: nb_render's images) */
+        const int temporal = sh->temporal && scale == 0;
+        const nb_temporal tp = { 0 }; /* K chosen to hold 60 fps */
+        sh->busy = refine ? -1 : scale ? scale : 8; /* (8: not cancelled, as a preview) */
+        nb_renderer_cancel(v->r, 0);                /* under the lock: see cancel_frame */
         pthread_mutex_unlock(&sh->lock);
-        s.width = s.width / scale > 0 ? s.width / scale : 1;
-        s.height = s.height / scale > 0 ? s.height / scale : 1;
+        if (scale > 1) {
+            s.width = s.width / scale > 0 ? s.width / scale : 1;
+            s.height = s.height / scale > 0 ? s.height / scale : 1;
+        }
         size_t need = (size_t)s.width * s.height * 4;
         if (need > cap) {
             free(buf);
@@ -132,7 +141,9 @@ static void *render_main(void *arg)
         }
         nb_err err = { "out of memory for a frame" };
         nb_render_extras ex = { .accumulate = refine };
-        nb_status st = buf ? nb_render_ex(v->r, &s, buf, &ex, &err) : NB_ERR_NOMEM;
+        nb_status st = !buf       ? NB_ERR_NOMEM
+                       : temporal ? nb_render_temporal(v->r, &s, buf, &tp, &err)
+                                  : nb_render_ex(v->r, &s, buf, &ex, &err);
         nb_frame_stats fs;
         nb_renderer_stats(v->r, &fs);
         double ms = fs.ms;
@@ -148,6 +159,7 @@ static void *render_main(void *arg)
             sh->img = buf, sh->img_cap = cap;
             buf = t, cap = tc;
             sh->img_w = s.width, sh->img_h = s.height, sh->img_scale = scale;
+            sh->img_block = fs.block;
             sh->img_ms = ms;
             sh->img_scene = s;
             sh->img_passes = fs.passes;
@@ -230,6 +242,11 @@ static void on_key(GLFWwindow *w, int key, int scancode, int action, int mods)
     case GLFW_KEY_O: v->overlay = !v->overlay; break;
     case GLFW_KEY_H: v->help = !v->help; break;
     case GLFW_KEY_L: v->light = (nb_light_path)((v->light + 1) % NB_LIGHT_PATHS); break;
+    case GLFW_KEY_T:
+        pthread_mutex_lock(&v->sh.lock);
+        v->sh.temporal = !v->sh.temporal;
+        pthread_mutex_unlock(&v->sh.lock);
+        break;
     }
 }
 
@@ -550,7 +567,7 @@ static void to_rgba8(const float *src, uint8_t *dst, int n)
 /* What the overlay says of the frame on screen. */
 typedef struct shown {
     double ms;
-    int scale, passes, max_passes;
+    int scale, passes, max_passes, block; /* scale 0: temporal, K block */
 } shown;
 
 /* The newest frame into px8 (window-sized): clamped and rounded as the PNG
@@ -592,7 +609,7 @@ static shown convert_frame(viewer *v, int fw, int fh)
         }
         last = row, last_y = py;
     }
-    const shown f = { sh->img_ms, sh->img_scale, sh->img_passes, sh->max_passes };
+    const shown f = { sh->img_ms, sh->img_scale, sh->img_passes, sh->max_passes, sh->img_block };
     sh->shown_gen = sh->img_gen;
     pthread_cond_signal(&sh->wake); /* the render thread may wait for this to refine */
     pthread_mutex_unlock(&sh->lock);
@@ -608,6 +625,11 @@ static void draw_overlay(viewer *v, int fw, int fh, const shown *f)
     if (f->passes > 1 || (f->scale == 1 && f->max_passes > 1))
         snprintf(pass, sizeof pass, "  PASS %d/%d", f->passes,
                  f->max_passes > f->passes ? f->max_passes : f->passes);
+    char mode[32] = "";
+    if (f->scale == 0)
+        snprintf(mode, sizeof mode, "  TEMPORAL K %d", f->block);
+    else if (f->scale > 1)
+        snprintf(mode, sizeof mode, "  PREVIEW 1/%d", f->scale);
     char path[16];
     snprintf(path, sizeof path, "%s", nb_light_path_name(v->light));
     for (char *c = path; *c; c++) /* the overlay's font is capitals */
@@ -616,8 +638,7 @@ static void draw_overlay(viewer *v, int fw, int fh, const shown *f)
              "%.1f MS  %.0f FPS  STAGE %d  N %d  M %d  LIGHT %s  %s  "
              "%d THREADS%s%s",
              f->ms, v->fps, v->mode, v->steps, v->lsteps, path, nb_renderer_kernel_name(v->r),
-             nb_renderer_threads(v->r),
-             f->scale > 1 ? f->scale == 2 ? "  PREVIEW 1/2" : "  PREVIEW 1/4" : "", pass);
+             nb_renderer_threads(v->r), mode, pass);
     nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 1);
     if (!v->help)
         return;
@@ -625,8 +646,9 @@ static void draw_overlay(viewer *v, int fw, int fh, const shown *f)
         "UP/DOWN ZOOM   A/D YAW   W/S PITCH   DRAG ORBIT   WHEEL ZOOM",
         "1-7 STAGE   [ ] HALVE/DOUBLE N   , . HALVE/DOUBLE M   L LIGHT PATH",
         "SPACE PAUSE LIGHT   P/E SAVE PNG/EXR   O OVERLAY   H HELP   ESC QUIT",
+        "T TEMPORAL FRAMES OR PREVIEWS WHILE MOVING",
     };
-    for (int i = 0; i < 3; i++)
+    for (int i = 0; i < 4; i++)
         nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2, 1);
 }
 
@@ -676,9 +698,16 @@ static void post(viewer *v, const nb_scene *s, int scale)
 }
 
 static const char view_usage[] =
-    "usage: nimbus view [render's scene options] [--passes K] [--script CMDS]\n"
+    "usage: nimbus view [render's scene options] [--passes K] [--temporal on|off]\n"
+    "                   [--script CMDS]\n"
     "\n"
     "An interactive window on the scene; H in the window lists the keys.\n"
+    "  --temporal on|off  while the camera or the light moves, temporal frames\n"
+    "                  (on, the default: one pixel of each 2x2 to 4x4 block\n"
+    "                  rendered fresh at full size, the rest from the fresh\n"
+    "                  pixels and, while the box moves under 8 pixels a frame,\n"
+    "                  the earlier frames) or previews at 1/2 or 1/4 of the size\n"
+    "                  (off); the T key switches\n"
     "  --passes K      once still, refine the frame with up to K passes of the\n"
     "                  progressive sequence (default 64; 1: no refinement); after\n"
     "                  K passes the frame is nimbus render --spp K's\n"
@@ -701,13 +730,23 @@ static int parse_args(viewer *v, int argc, char **argv)
     for (int i = 0; i < argc; i++) {
         if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h"))
             fputs(view_usage, stdout);
-        if ((!strcmp(argv[i], "--script") || !strcmp(argv[i], "--passes")) && i + 1 >= argc) {
+        if ((!strcmp(argv[i], "--script") || !strcmp(argv[i], "--passes") ||
+             !strcmp(argv[i], "--temporal")) &&
+            i + 1 >= argc) {
             fprintf(stderr, "nimbus view: option '%s' needs a value\n", argv[i]);
             free(args);
             return 2;
         }
         if (!strcmp(argv[i], "--script")) {
             v->script = argv[++i];
+        } else if (!strcmp(argv[i], "--temporal")) {
+            const char *a = argv[++i];
+            if (strcmp(a, "on") && strcmp(a, "off")) {
+                fprintf(stderr, "nimbus view: --temporal: '%s' is not on or off\n", a);
+                free(args);
+                return 2;
+            }
+            v->sh.temporal = !strcmp(a, "on");
         } else if (!strcmp(argv[i], "--passes")) {
             char *end;
             long k = strtol(argv[++i], &end, 10);
@@ -798,9 +837,14 @@ static void orbit(viewer *v, double t, double dt)
         return;
     }
     double secs = t - v->orbit_start;
-    printf("moving: %d frames in %.2f s = %.1f fps shown, preview 1/%d, last full "
+    char mode[32];
+    if (v->orbit_scale == 0)
+        snprintf(mode, sizeof mode, "temporal K %d", v->orbit_block);
+    else
+        snprintf(mode, sizeof mode, "preview 1/%d", v->orbit_scale);
+    printf("moving: %d frames in %.2f s = %.1f fps shown, %s, last full "
            "frame %.1f ms; main thread blitting %.1f ms a frame (%.0f%% of one core)\n",
-           v->orbit_frames, secs, v->orbit_frames / secs, v->orbit_scale, full_frame_ms(v),
+           v->orbit_frames, secs, v->orbit_frames / secs, mode, full_frame_ms(v),
            1e3 * v->orbit_blit_s / (v->orbit_frames ? v->orbit_frames : 1),
            100 * v->orbit_blit_s / secs);
     v->orbit_until = 0;
@@ -818,7 +862,7 @@ static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
      * with every pass asked for) */
     int full_now = v->sh.img && v->sh.img_scale == 1 && nb_scene_equal(&v->sh.img_scene, s) &&
                    (v->script_wait != 2 || v->sh.img_passes >= v->sh.max_passes);
-    const int scale = v->sh.img_scale;
+    const int scale = v->sh.img_scale, block = v->sh.img_block;
     pthread_mutex_unlock(&v->sh.lock);
     if (!*fresh && !(full_now && v->script_wait))
         return v->script_wait ? 0 : script_step(v, 0);
@@ -826,6 +870,7 @@ static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
         double ft = now_s();
         v->orbit_frames++;
         v->orbit_scale = scale;
+        v->orbit_block = block;
         v->fps = v->fps_t > 0 ? 1.0 / fmax(ft - v->fps_t, 1e-6) : 0;
         v->fps_t = ft;
     }
@@ -861,9 +906,13 @@ static void run(viewer *v)
         glfwGetFramebufferSize(v->win, &fw, &fh);
         nb_scene s;
         scene_now(v, fw > 0 ? fw : 1, fh > 0 ? fh : 1, &s);
-        /* a preview's scale: about 30 ms at the last full frame's cost */
+        /* moving: a temporal frame, or a preview's scale: about 30 ms at
+         * the last full frame's cost */
         double full = full_frame_ms(v);
-        post(v, &s, !moving ? 1 : full > 120 ? 4 : full > 30 ? 2 : 1);
+        pthread_mutex_lock(&v->sh.lock);
+        const int temporal = v->sh.temporal;
+        pthread_mutex_unlock(&v->sh.lock);
+        post(v, &s, !moving ? 1 : temporal ? 0 : full > 120 ? 4 : full > 30 ? 2 : 1);
         int fresh;
         quit = show(v, &s, fw, fh, &fresh);
         idle = !moving && !fresh && !v->script;
@@ -907,6 +956,7 @@ int nb_viewer_main(int argc, char **argv)
     if (!v)
         return 1;
     v->sh.max_passes = 64;
+    v->sh.temporal = 1;
     int rc = parse_args(v, argc, argv);
     nb_output_handle_signals(); /* a save cut short leaves no temporary behind */
     if (rc == 0 && (rc = open_viewer(v)) == 0)
