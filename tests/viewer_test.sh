@@ -35,6 +35,12 @@ view --width 96 --height 72 --script "pause;overlay=off;key=55;yaw=30;pitch=-10;
 "$nimbus" render --width 96 --height 72 --mode 7 --yaw 30 --pitch -10 --distance 3 -q -o "$work/r2.png"
 cmp -s "$work/v2.png" "$work/r2.png" || fail "stage 7, moved camera: the screenshot differs from nimbus render"
 
+# The same through OpenGL (glDrawPixels), the path where X11 cannot take frames.
+NIMBUS_VIEW_GL=1 DISPLAY=$display timeout 120 "$nimbus" view --width 96 --height 72 \
+    --script "pause;overlay=off;wait;screenshot=$work/v1gl.png;quit" >"$work/out1gl" 2>&1 ||
+    fail "view through OpenGL exited $?: $(tail -2 "$work/out1gl")"
+cmp -s "$work/v1gl.png" "$work/r1.png" || fail "through OpenGL: the screenshot differs from nimbus render"
+
 # The light paths by their key (L = 76): volume, then deep; each frame is render --light's.
 view --width 96 --height 72 --passes 1 --script "pause;overlay=off;key=76;wait;screenshot=$work/v3.png;key=76;wait;screenshot=$work/v4.png;quit" \
     >"$work/out3" 2>&1 || fail "view, key L exited $?: $(tail -2 "$work/out3")"

@@ -1,10 +1,22 @@
 # The interactive viewer: GLFW + OpenGL, a client of nimbus.h.
 find_package(glfw3 3.3)
 find_package(OpenGL)
+# X11 and its shared-memory extension: frames onto the window without
+# OpenGL (display.c); without them, glDrawPixels.
+find_package(PkgConfig)
+if(PkgConfig_FOUND)
+  pkg_check_modules(XLIBS IMPORTED_TARGET x11 xext)
+endif()
 if(glfw3_FOUND AND OPENGL_FOUND)
-  add_library(nb_viewer STATIC viewer.c)
+  add_library(nb_viewer STATIC viewer.c display.c)
   target_include_directories(nb_viewer PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(nb_viewer PUBLIC nb_cli glfw OpenGL::GL Threads::Threads m)
+  if(XLIBS_FOUND)
+    target_compile_definitions(nb_viewer PRIVATE NB_HAVE_X11=1)
+    target_link_libraries(nb_viewer PUBLIC PkgConfig::XLIBS)
+  else()
+    message(STATUS "X11 or Xext not found: nimbus view draws with glDrawPixels")
+  endif()
   set(NB_HAVE_VIEWER 1 PARENT_SCOPE)
 else()
   message(STATUS "GLFW or OpenGL not found: nimbus view is not built")

@@ -36,6 +36,7 @@
 #include <unistd.h>
 
 #include "cli.h"
+#include "display.h"
 #include "report.h"
 #include "viewer.h"
 
@@ -57,6 +58,10 @@ typedef struct shared {
     size_t img_cap;              /* floats img has room for                       */
     int img_w, img_h, img_scale; /* img_scale 0: a temporal frame of K img_block */
     int img_block;
+    uint8_t *img8; /* ... in 8 bits at the window's size (img8_w x img8_h),
+                      B G R A, top row first: made on the render thread */
+    size_t img8_cap;
+    int img8_w, img8_h;
     unsigned long img_gen, shown_gen; /* published; and blitted by the main thread */
     double img_ms, full_ms;
     nb_scene img_scene;
@@ -80,10 +85,10 @@ typedef struct viewer {
     double last_input, drag_x, drag_y;
     int dragging, saves;
     int glfw, sync, running; /* what open_viewer got to: for close_viewer */
-    uint8_t *px8;            /* the blitted frame, window-sized, bottom row first (GL's) */
+    nb_display *display;     /* where frames go (display.c)                   */
+    uint8_t *px8;            /* the frame shown last: px_w x px_h, B G R A, top
+                                row first (the display's; the screenshots')  */
     int px_w, px_h;
-    int *xmap, map_iw, map_fw; /* preview column of each window column */
-    uint8_t *row8;             /* a preview row in 8 bits (map_iw pixels) */
     double fps_t, fps;
     const char *script; /* see nb_viewer_main */
     int script_wait, script_failed;
@@ -96,6 +101,46 @@ typedef struct viewer {
 static double now_s(void) { return nb_clock_ms() / 1e3; }
 
 /* ---- the render thread ---------------------------------------------------- */
+
+/* n pixels to 8 bits B G R A, alpha 255, clamped and rounded as the PNG
+ * writer does (for v in [0, 1], (int)(v * 255 + 0.5) is lround(v * 255)):
+ * loops the compiler vectorises (pixel by pixel, 2/3 of the blit's time
+ * was this conversion at 1280 x 720) */
+static void to_bgra8(const float *src, uint8_t *dst, int n)
+{
+    for (int i = 0; i < 4 * n; i++) {
+        const float f = src[i] > 0 ? (src[i] < 1 ? src[i] : 1) : 0;
+        dst[i] = (uint8_t)(int)(f * 255.0f + 0.5f);
+    }
+    for (int x = 0; x < n; x++) {
+        const uint8_t r = dst[4 * x];
+        dst[4 * x] = dst[4 * x + 2], dst[4 * x + 2] = r, dst[4 * x + 3] = 255;
+    }
+}
+
+/* An iw x ih frame into a w x h window's 8 bits: as it is, or a preview
+ * scaled up by nearest neighbour (each row converted once). */
+static void to_window(const float *src, int iw, int ih, uint8_t *dst, int w, int h)
+{
+    if (iw == w && ih == h) {
+        to_bgra8(src, dst, w * h);
+        return;
+    }
+    long last = -1;
+    for (int y = 0; y < h; y++) {
+        const long py = (long)y * ih / h;
+        uint8_t *row = dst + (size_t)y * w * 4;
+        if (py == last) {
+            memcpy(row, row - (size_t)w * 4, (size_t)w * 4);
+            continue;
+        }
+        to_bgra8(src + 4 * (size_t)py * iw, row + (size_t)(w - iw) * 4, iw); /* (iw <= w) */
+        const uint8_t *conv = row + (size_t)(w - iw) * 4;
+        for (int x = 0; x < w; x++) /* left to right: never over what is still to read */
+            memmove(row + 4 * x, conv + 4 * ((long)x * iw / w), 4);
+        last = py;
+    }
+}
 
 /* A pass is due when the newest image is the still full frame of what the
  * main thread asks for, it is on screen, and passes remain (lock held). */
@@ -111,7 +156,8 @@ static void *render_main(void *arg)
     viewer *v = arg;
     shared *sh = &v->sh;
     float *buf = NULL;
-    size_t cap = 0;
+    size_t cap = 0, cap8 = 0;
+    uint8_t *buf8 = NULL;
     pthread_mutex_lock(&sh->lock);
     for (;;) {
         while (sh->want_gen == sh->done_gen && !sh->quit && !refine_due(sh))
@@ -125,28 +171,37 @@ static void *render_main(void *arg)
         /* moving: a temporal frame (still: the full frame, then the passes,
          * as without them: nb_render's images) */
         const int temporal = sh->temporal && scale == 0;
-        const nb_temporal tp = { 0 }; /* K chosen to hold 60 fps */
         sh->busy = refine ? -1 : scale ? scale : 8; /* (8: not cancelled, as a preview) */
         nb_renderer_cancel(v->r, 0);                /* under the lock: see cancel_frame */
         pthread_mutex_unlock(&sh->lock);
+        const int full_w = s.width, full_h = s.height; /* the window's */
         if (scale > 1) {
             s.width = s.width / scale > 0 ? s.width / scale : 1;
             s.height = s.height / scale > 0 ? s.height / scale : 1;
         }
-        size_t need = (size_t)s.width * s.height * 4;
+        size_t need = (size_t)s.width * s.height * 4, need8 = (size_t)full_w * full_h * 4;
         if (need > cap) {
             free(buf);
             buf = malloc(need * sizeof *buf);
             cap = buf ? need : 0;
         }
+        if (need8 > cap8) {
+            free(buf8);
+            buf8 = malloc(need8);
+            cap8 = buf8 ? need8 : 0;
+        }
         nb_err err = { "out of memory for a frame" };
         nb_render_extras ex = { .accumulate = refine };
-        nb_status st = !buf       ? NB_ERR_NOMEM
-                       : temporal ? nb_render_temporal(v->r, &s, buf, &tp, &err)
-                                  : nb_render_ex(v->r, &s, buf, &ex, &err);
+        /* a temporal frame in 8 bits from the pool (K chosen to hold 60 fps) */
+        const nb_temporal tp = { .bgra8 = buf8 };
+        nb_status st = !buf || !buf8 ? NB_ERR_NOMEM
+                       : temporal    ? nb_render_temporal(v->r, &s, NULL, &tp, &err)
+                                     : nb_render_ex(v->r, &s, buf, &ex, &err);
         nb_frame_stats fs;
         nb_renderer_stats(v->r, &fs);
         double ms = fs.ms;
+        if (st == NB_OK && !temporal && !(refine && fs.passes < 2))
+            to_window(buf, s.width, s.height, buf8, full_w, full_h);
         pthread_mutex_lock(&sh->lock);
         sh->busy = 0;
         if (!refine)
@@ -158,6 +213,11 @@ static void *render_main(void *arg)
             size_t tc = sh->img_cap;
             sh->img = buf, sh->img_cap = cap;
             buf = t, cap = tc;
+            uint8_t *t8 = sh->img8;
+            size_t tc8 = sh->img8_cap;
+            sh->img8 = buf8, sh->img8_cap = cap8;
+            buf8 = t8, cap8 = tc8;
+            sh->img8_w = full_w, sh->img8_h = full_h;
             sh->img_w = s.width, sh->img_h = s.height, sh->img_scale = scale;
             sh->img_block = fs.block;
             sh->img_ms = ms;
@@ -175,6 +235,7 @@ static void *render_main(void *arg)
     }
     pthread_mutex_unlock(&sh->lock);
     free(buf);
+    free(buf8);
     return NULL;
 }
 
@@ -320,22 +381,19 @@ static int script_number(const char *cmd, const char *key, double lo, double hi,
     return cmd[n + 1] && !*end && isfinite(*x) && *x >= lo && *x <= hi ? 1 : -1;
 }
 
-/* What the window shows, read back from GL, to a file. */
+/* What the window shows (the frame put on it last) to a file. */
 static int screenshot(viewer *v, const char *path)
 {
-    int w = v->px_w, h = v->px_h;
-    uint8_t *g = malloc((size_t)w * h * 4);
-    float *f = malloc((size_t)w * h * 4 * sizeof *f);
-    nb_err err = { "out of memory for the screenshot" };
+    const int w = v->px_w, h = v->px_h;
+    float *f = v->px8 && w > 0 && h > 0 ? malloc((size_t)w * h * 4 * sizeof *f) : NULL;
+    nb_err err = { "no frame on the window yet" };
     nb_status st = NB_ERR_NOMEM;
-    if (g && f && w > 0 && h > 0) {
-        glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, g);
-        for (int y = 0; y < h; y++)
-            for (int i = 0; i < w * 4; i++)
-                f[(size_t)(h - 1 - y) * w * 4 + i] = g[(size_t)y * w * 4 + i] / 255.0f;
+    if (f) {
+        for (size_t i = 0; i < (size_t)w * h; i++) /* B G R A to R G B A */
+            for (int c = 0; c < 4; c++)
+                f[4 * i + c] = v->px8[4 * i + (c < 3 ? 2 - c : 3)] / 255.0f;
         st = nb_image_write(path, w, h, f, &err);
     }
-    free(g);
     free(f);
     if (st != NB_OK)
         return script_fail(v, "screenshot=%s: %s", path, err.msg);
@@ -551,64 +609,27 @@ static void scene_now(const viewer *v, int w, int h, nb_scene *s)
         nb_light_dir_at(v->light_t, s->light_dir);
 }
 
-/* n pixels to 8 bits, alpha 255: every channel at once, then the alphas,
- * loops the compiler vectorises (the full frame's rows: 2/3 of the blit's
- * time was this conversion, pixel by pixel, at 1280 x 720) */
-static void to_rgba8(const float *src, uint8_t *dst, int n)
-{
-    for (int i = 0; i < 4 * n; i++) {
-        const float f = src[i] > 0 ? (src[i] < 1 ? src[i] : 1) : 0;
-        dst[i] = (uint8_t)(int)(f * 255.0f + 0.5f);
-    }
-    for (int x = 0; x < n; x++)
-        dst[4 * x + 3] = 255;
-}
-
 /* What the overlay says of the frame on screen. */
 typedef struct shown {
     double ms;
     int scale, passes, max_passes, block; /* scale 0: temporal, K block */
 } shown;
 
-/* The newest frame into px8 (window-sized): clamped and rounded as the PNG
- * writer does (for v in [0, 1], (int)(v * 255 + 0.5) is lround(v * 255)),
- * a preview scaled up by nearest neighbour through a column map made once
- * per size.  Under the lock; marks the frame shown. */
-static shown convert_frame(viewer *v, int fw, int fh)
+/* The newest frame's 8 bits (the render thread made them) into px8,
+ * the window's size (after a resize, the frame's nearest pixels until the
+ * next frame).  Under the lock; marks the frame shown. */
+static shown copy_frame(viewer *v, int fw, int fh)
 {
     shared *sh = &v->sh;
     pthread_mutex_lock(&sh->lock);
-    int iw = sh->img_w, ih = sh->img_h;
-    if (sh->img && (iw != v->map_iw || fw != v->map_fw)) {
-        free(v->xmap);
-        free(v->row8);
-        v->xmap = malloc((size_t)fw * sizeof *v->xmap);
-        v->row8 = malloc((size_t)iw * 4);
-        if (!v->row8) {
-            free(v->xmap);
-            v->xmap = NULL;
-        }
-        for (int x = 0; v->xmap && x < fw; x++)
-            v->xmap[x] = (int)((long)x * iw / fw);
-        v->map_iw = iw, v->map_fw = fw;
-    }
-    const uint8_t *last = NULL; /* the previous window row, and its preview row */
-    long last_y = -1;
-    for (int y = 0; sh->img && v->xmap && y < fh; y++) {
-        const long py = (long)y * ih / fh;
-        const float *src = sh->img + 4 * (size_t)py * iw;
-        uint8_t *row = v->px8 + (size_t)(fh - 1 - y) * fw * 4; /* GL: bottom row first */
-        if (iw == fw) {
-            to_rgba8(src, row, fw);
-        } else if (py == last_y) { /* a preview's row again */
-            memcpy(row, last, (size_t)fw * 4);
-        } else { /* a preview's row, converted once, its pixels repeated */
-            to_rgba8(src, v->row8, iw);
+    const int iw = sh->img8_w, ih = sh->img8_h;
+    if (sh->img8 && iw == fw && ih == fh)
+        memcpy(v->px8, sh->img8, (size_t)fw * fh * 4);
+    else
+        for (int y = 0; sh->img8 && y < fh; y++)
             for (int x = 0; x < fw; x++)
-                memcpy(row + 4 * x, v->row8 + 4 * v->xmap[x], 4);
-        }
-        last = row, last_y = py;
-    }
+                memcpy(v->px8 + 4 * ((size_t)y * fw + x),
+                       sh->img8 + 4 * ((size_t)((long)y * ih / fh) * iw + (long)x * iw / fw), 4);
     const shown f = { sh->img_ms, sh->img_scale, sh->img_passes, sh->max_passes, sh->img_block };
     sh->shown_gen = sh->img_gen;
     pthread_cond_signal(&sh->wake); /* the render thread may wait for this to refine */
@@ -639,7 +660,7 @@ static void draw_overlay(viewer *v, int fw, int fh, const shown *f)
              "%d THREADS%s%s",
              f->ms, v->fps, v->mode, v->steps, v->lsteps, path, nb_renderer_kernel_name(v->r),
              nb_renderer_threads(v->r), mode, pass);
-    nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 1);
+    nb_report_text8(v->px8, fw, fh, 6, 6, line, 2, 0);
     if (!v->help)
         return;
     static const char *const lines[] = {
@@ -649,27 +670,19 @@ static void draw_overlay(viewer *v, int fw, int fh, const shown *f)
         "T TEMPORAL FRAMES OR PREVIEWS WHILE MOVING",
     };
     for (int i = 0; i < 4; i++)
-        nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2, 1);
+        nb_report_text8(v->px8, fw, fh, 6, 24 + 16 * i, lines[i], 2, 0);
 }
 
+/* The newest frame, and the overlay, onto the window (display.c). */
 static void blit(viewer *v, int fw, int fh)
 {
-    if (fw < 1 || fh < 1)
+    if (!(v->px8 = nb_display_frame(v->display, fw, fh)))
         return;
-    if (fw != v->px_w || fh != v->px_h) {
-        free(v->px8);
-        v->px8 = calloc((size_t)fw * fh, 4);
-        v->px_w = fw, v->px_h = fh;
-    }
-    if (!v->px8)
-        return;
-    const shown f = convert_frame(v, fw, fh);
+    v->px_w = fw, v->px_h = fh;
+    const shown f = copy_frame(v, fw, fh);
     if (v->overlay || v->help)
         draw_overlay(v, fw, fh, &f);
-    /* rows are bottom first, as GL's origin is bottom-left: a plain blit */
-    glViewport(0, 0, fw, fh);
-    glRasterPos2f(-1, -1);
-    glDrawPixels(fw, fh, GL_RGBA, GL_UNSIGNED_BYTE, v->px8);
+    nb_display_present(v->display);
 }
 
 /* Stops the frame in progress if it is a full frame or a pass (lock
@@ -790,13 +803,25 @@ static int open_viewer(viewer *v)
         return 1;
     }
     v->glfw = 1;
+    /* an X11 window takes frames without OpenGL (display.c), unless
+     * NIMBUS_VIEW_GL is set (for measuring) */
+    const char *gl = getenv("NIMBUS_VIEW_GL");
+    const int x11 = !(gl && *gl) && nb_display_x11();
+    if (x11)
+        glfwWindowHint(GLFW_CLIENT_API, GLFW_NO_API);
     v->win = glfwCreateWindow(v->c.scene.width, v->c.scene.height, "nimbus", NULL, NULL);
     if (!v->win) {
-        fprintf(stderr, "nimbus view: cannot create an OpenGL window\n");
+        fprintf(stderr, "nimbus view: cannot create a window%s\n", x11 ? "" : " with OpenGL");
         return 1;
     }
-    glfwMakeContextCurrent(v->win);
-    glfwSwapInterval(0);
+    if (!x11) {
+        glfwMakeContextCurrent(v->win);
+        glfwSwapInterval(0);
+    }
+    if (!(v->display = nb_display_open(v->win, x11))) {
+        fprintf(stderr, "nimbus view: out of memory\n");
+        return 1;
+    }
     glfwSetWindowUserPointer(v->win, v);
     glfwSetKeyCallback(v->win, on_key);
     glfwSetMouseButtonCallback(v->win, on_button);
@@ -843,8 +868,9 @@ static void orbit(viewer *v, double t, double dt)
     else
         snprintf(mode, sizeof mode, "preview 1/%d", v->orbit_scale);
     printf("moving: %d frames in %.2f s = %.1f fps shown, %s, last full "
-           "frame %.1f ms; main thread blitting %.1f ms a frame (%.0f%% of one core)\n",
+           "frame %.1f ms; main thread blitting (%s) %.1f ms a frame (%.0f%% of one core)\n",
            v->orbit_frames, secs, v->orbit_frames / secs, mode, full_frame_ms(v),
+           nb_display_kind(v->display),
            1e3 * v->orbit_blit_s / (v->orbit_frames ? v->orbit_frames : 1),
            100 * v->orbit_blit_s / secs);
     v->orbit_until = 0;
@@ -876,12 +902,9 @@ static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
     }
     double b0 = now_s();
     blit(v, fw, fh);
-    glFinish();
     if (v->orbit_until > 0)
         v->orbit_blit_s += now_s() - b0;
-    int quit = script_step(v, full_now);
-    glfwSwapBuffers(v->win);
-    return quit;
+    return script_step(v, full_now); /* (a screenshot reads the frame just put) */
 }
 
 /* The main thread's loop: input, camera and light, requests, blits. */
@@ -934,14 +957,13 @@ static void close_viewer(viewer *v)
         pthread_cond_destroy(&v->sh.wake);
         pthread_mutex_destroy(&v->sh.lock);
     }
+    nb_display_close(v->display); /* (its X11 resources before the window) */
     if (v->win)
         glfwDestroyWindow(v->win);
     if (v->glfw)
         glfwTerminate();
     free(v->sh.img);
-    free(v->px8);
-    free(v->xmap);
-    free(v->row8);
+    free(v->sh.img8);
     nb_renderer_destroy(v->r);
     nb_volume_destroy(v->vol);
     nb_volume_destroy(v->ao);
