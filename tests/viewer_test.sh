@@ -41,6 +41,22 @@ NIMBUS_VIEW_GL=1 DISPLAY=$display timeout 120 "$nimbus" view --width 96 --height
     fail "view through OpenGL exited $?: $(tail -2 "$work/out1gl")"
 cmp -s "$work/v1gl.png" "$work/r1.png" || fail "through OpenGL: the screenshot differs from nimbus render"
 
+# Moving: temporal frames by default, previews with --temporal off; record=DIR
+# writes each frame shown and, in cameras.txt, its nimbus render options.
+mkdir "$work/rec"
+view --width 96 --height 72 --script "pause;overlay=off;wait;record=$work/rec;orbit=0.4;quit" \
+    >"$work/out7" 2>&1 || fail "view, record exited $?: $(tail -2 "$work/out7")"
+grep -q "^moving: .* temporal K [0-9]" "$work/out7" || fail "no temporal frames: $(cat "$work/out7")"
+n=$(ls "$work/rec" | grep -c '^frame-[0-9]*\.exr$')
+[ "$n" -ge 2 ] && [ "$n" = "$(wc -l < "$work/rec/cameras.txt")" ] ||
+    fail "record: $n frames, $(wc -l < "$work/rec/cameras.txt") cameras"
+last=$(tail -n 1 "$work/rec/cameras.txt")
+# shellcheck disable=SC2086
+"$nimbus" render ${last#* } -q -o "$work/rec/ref.exr" || fail "render of a recorded camera: exit $?"
+view --width 96 --height 72 --temporal off --script "pause;overlay=off;wait;orbit=0.3;quit" \
+    >"$work/out8" 2>&1 || fail "view --temporal off exited $?: $(tail -2 "$work/out8")"
+grep -q "^moving: .* preview 1/" "$work/out8" || fail "--temporal off: $(cat "$work/out8")"
+
 # The light paths by their key (L = 76): volume, then deep; each frame is render --light's.
 view --width 96 --height 72 --passes 1 --script "pause;overlay=off;key=76;wait;screenshot=$work/v3.png;key=76;wait;screenshot=$work/v4.png;quit" \
     >"$work/out3" 2>&1 || fail "view, key L exited $?: $(tail -2 "$work/out3")"

@@ -28,10 +28,10 @@ Window glfwGetX11Window(GLFWwindow *window);
 
 struct nb_display {
     GLFWwindow *win;
-    int x11;        /* 1: X11 (no GL context), 0: OpenGL              */
-    int w, h;       /* the frame's size                               */
-    uint8_t *px;    /* the frame: w x h B G R A, top row first        */
-    uint8_t *flip;  /* GL: the frame bottom row first                 */
+    int x11;       /* 1: X11 (no GL context), 0: OpenGL              */
+    int w, h;      /* the frame's size                               */
+    uint8_t *px;   /* the frame: w x h B G R A, top row first        */
+    uint8_t *flip; /* GL: the frame bottom row first                 */
 #ifdef NB_HAVE_X11
     Display *dpy;
     Window xwin;
@@ -127,8 +127,8 @@ static int x11_room(nb_display *d, int w, int h)
     Visual *vis = DefaultVisual(d->dpy, DefaultScreen(d->dpy));
     const int depth = DefaultDepth(d->dpy, DefaultScreen(d->dpy));
     if (XShmQueryExtension(d->dpy)) {
-        d->img = XShmCreateImage(d->dpy, vis, (unsigned)depth, ZPixmap, NULL, &d->shm,
-                                 (unsigned)w, (unsigned)h);
+        d->img = XShmCreateImage(d->dpy, vis, (unsigned)depth, ZPixmap, NULL, &d->shm, (unsigned)w,
+                                 (unsigned)h);
         if (d->img && d->img->bytes_per_line == 4 * w) {
             d->shm.shmid = shmget(IPC_PRIVATE, (size_t)w * h * 4, IPC_CREAT | 0600);
             void *at = d->shm.shmid >= 0 ? shmat(d->shm.shmid, NULL, 0) : (void *)-1;
@@ -210,11 +210,10 @@ void nb_display_present(nb_display *d)
 #ifdef NB_HAVE_X11
     if (d->x11) {
         if (d->shm_on)
-            XShmPutImage(d->dpy, d->xwin, d->gc, d->img, 0, 0, 0, 0, (unsigned)d->w,
-                         (unsigned)d->h, False);
+            XShmPutImage(d->dpy, d->xwin, d->gc, d->img, 0, 0, 0, 0, (unsigned)d->w, (unsigned)d->h,
+                         False);
         else
-            XPutImage(d->dpy, d->xwin, d->gc, d->img, 0, 0, 0, 0, (unsigned)d->w,
-                      (unsigned)d->h);
+            XPutImage(d->dpy, d->xwin, d->gc, d->img, 0, 0, 0, 0, (unsigned)d->w, (unsigned)d->h);
         XSync(d->dpy, False); /* done with the pixels before they change */
         return;
     }

@@ -52,6 +52,7 @@ typedef struct shared {
     int want_scale; /* 1: full; 2 or 4: a preview at 1/s of the size;
                        0: a temporal frame (nb_render_temporal)      */
     int temporal;   /* moving frames are temporal ones (T, --temporal) */
+    int record;     /* temporal frames in floats too (record=DIR)     */
     unsigned long want_gen, done_gen;
     int quit;
     float *img;                  /* the newest finished frame, img_w x img_h      */
@@ -91,6 +92,9 @@ typedef struct viewer {
     int px_w, px_h;
     double fps_t, fps;
     const char *script; /* see nb_viewer_main */
+    char record[4096];  /* record=DIR: every frame shown into DIR (or "") */
+    FILE *cameras;      /* DIR/cameras.txt                                */
+    int recorded;
     int script_wait, script_failed;
     double sleep_until;              /* sleep=SECONDS */
     double orbit_until, orbit_start; /* orbit=SECONDS: a measured camera turn */
@@ -170,7 +174,7 @@ static void *render_main(void *arg)
         unsigned long gen = sh->want_gen;
         /* moving: a temporal frame (still: the full frame, then the passes,
          * as without them: nb_render's images) */
-        const int temporal = sh->temporal && scale == 0;
+        const int temporal = sh->temporal && scale == 0, floats = sh->record;
         sh->busy = refine ? -1 : scale ? scale : 8; /* (8: not cancelled, as a preview) */
         nb_renderer_cancel(v->r, 0);                /* under the lock: see cancel_frame */
         pthread_mutex_unlock(&sh->lock);
@@ -195,7 +199,7 @@ static void *render_main(void *arg)
         /* a temporal frame in 8 bits from the pool (K chosen to hold 60 fps) */
         const nb_temporal tp = { .bgra8 = buf8 };
         nb_status st = !buf || !buf8 ? NB_ERR_NOMEM
-                       : temporal    ? nb_render_temporal(v->r, &s, NULL, &tp, &err)
+                       : temporal    ? nb_render_temporal(v->r, &s, floats ? buf : NULL, &tp, &err)
                                      : nb_render_ex(v->r, &s, buf, &ex, &err);
         nb_frame_stats fs;
         nb_renderer_stats(v->r, &fs);
@@ -381,6 +385,65 @@ static int script_number(const char *cmd, const char *key, double lo, double hi,
     return cmd[n + 1] && !*end && isfinite(*x) && *x >= lo && *x <= hi ? 1 : -1;
 }
 
+/* The scene as nimbus render's options (its own volume options aside:
+ * those the viewer was given). */
+static void print_scene(FILE *f, const viewer *v, const nb_scene *s)
+{
+    const double deg = 180 / NB_PI;
+    fprintf(f, "--volume %s --mode %d --width %d --height %d --steps %d --light-steps %d",
+            v->c.volume ? v->c.volume : "procedural", s->mode, s->width, s->height, s->steps,
+            s->light_steps);
+    const struct {
+        const char *name;
+        const double *x;
+    } rgb[] = { { "absorption", s->absorption },   { "scattering", s->scattering },
+                { "light-color", s->light_color }, { "ambient", s->ambient },
+                { "background", s->background },   { "light-dir", s->light_dir } };
+    for (size_t i = 0; i < sizeof rgb / sizeof rgb[0]; i++)
+        if (rgb[i].x[0] == rgb[i].x[1] && rgb[i].x[1] == rgb[i].x[2] && i != 5)
+            fprintf(f, " --%s %.17g", rgb[i].name, rgb[i].x[0]);
+        else
+            fprintf(f, " --%s %.17g,%.17g,%.17g", rgb[i].name, rgb[i].x[0], rgb[i].x[1],
+                    rgb[i].x[2]);
+    fprintf(f, " --shadow-lod %.17g --light %s --composite %s --min-transmittance %.17g",
+            s->shadow_lod, nb_light_path_name(s->light),
+            s->composite == NB_COMPOSITE_PHYSICAL ? "physical" : "course", s->min_transmittance);
+    if (v->c.ao)
+        fprintf(f, " --ambient-occlusion %s", v->c.ao);
+    fprintf(f, " --distance %.17g --pitch %.17g --yaw %.17g --fov %.17g\n", s->distance,
+            s->pitch * deg, s->yaw * deg, s->fov * deg);
+}
+
+/* record=DIR: the frame just shown, in floats at the window's size, as
+ * DIR/frame-NNNNN.exr, and its scene in DIR/cameras.txt. */
+static int record_frame(viewer *v)
+{
+    shared *sh = &v->sh;
+    pthread_mutex_lock(&sh->lock);
+    const int iw = sh->img_w, ih = sh->img_h, w = sh->img8_w, h = sh->img8_h;
+    nb_scene sc = sh->img_scene;
+    float *f = sh->img && w > 0 ? malloc((size_t)w * h * 4 * sizeof *f) : NULL;
+    for (int y = 0; f && y < h; y++) /* a preview's nearest pixels, as shown */
+        for (int x = 0; x < w; x++)
+            memcpy(f + 4 * ((size_t)y * w + x),
+                   sh->img + 4 * ((size_t)((long)y * ih / h) * iw + (long)x * iw / w),
+                   4 * sizeof *f);
+    pthread_mutex_unlock(&sh->lock);
+    char path[4200];
+    snprintf(path, sizeof path, "%s/frame-%05d.exr", v->record, v->recorded);
+    nb_err err = { "out of memory for a recorded frame" };
+    nb_status st = f ? nb_image_write(path, w, h, f, &err) : NB_ERR_NOMEM;
+    free(f);
+    if (st != NB_OK)
+        return script_fail(v, "record=%s: %s", v->record, err.msg);
+    sc.width = w, sc.height = h;
+    fprintf(v->cameras, "frame-%05d.exr ", v->recorded++);
+    print_scene(v->cameras, v, &sc);
+    if (fflush(v->cameras) != 0)
+        return script_fail(v, "record=%s: %s", v->record, "cannot write cameras.txt");
+    return 0;
+}
+
 /* What the window shows (the frame put on it last) to a file. */
 static int screenshot(viewer *v, const char *path)
 {
@@ -501,6 +564,24 @@ static int cmd_report(viewer *v, const char *arg, double x)
     return GO_ON;
 }
 
+static int cmd_record(viewer *v, const char *arg, double x)
+{
+    char path[4200];
+    snprintf(path, sizeof path, "%s/cameras.txt", arg);
+    if (!*arg || strlen(arg) >= sizeof v->record || !(v->cameras = fopen(path, "w"))) {
+        script_fail(v, "record=%s: %s", arg, *arg ? strerror(errno) : "want record=DIR");
+        return FAILED;
+    }
+    snprintf(v->record, sizeof v->record, "%s", arg);
+    pthread_mutex_lock(&v->sh.lock);
+    v->sh.record = 1;
+    pthread_mutex_unlock(&v->sh.lock);
+    printf("recording every frame shown into %s (cameras.txt: each one's nimbus render "
+           "options)\n",
+           arg);
+    return GO_ON;
+}
+
 static int cmd_screenshot(viewer *v, const char *arg, double x)
 {
     return screenshot(v, arg) ? FAILED : GO_ON;
@@ -530,6 +611,7 @@ static const struct command {
     { "resize", 's', 0, 0, NULL, cmd_resize },
     { "report", 'w', 0, 0, NULL, cmd_report },
     { "screenshot", 's', 0, 0, NULL, cmd_screenshot },
+    { "record", 's', 0, 0, NULL, cmd_record },
 };
 
 /* One command, by the table. */
@@ -729,6 +811,8 @@ static const char view_usage[] =
     "                  distance=D, resize=WxH, wait (for the full frame),\n"
     "                  screenshot=FILE.png, orbit=SECONDS, report, passes=K,\n"
     "                  wait-passes (for the full frame with K passes), sleep=SECONDS,\n"
+    "                  record=DIR (every frame shown from then on as DIR/frame-N.exr,\n"
+    "                  each one's scene as nimbus render options in DIR/cameras.txt),\n"
     "                  quit; a command that fails ends the viewer with status 1\n"
     "\nThe scene options, as for nimbus render (-o, --trace and --cost-map do\n"
     "nothing here):\n\n";
@@ -904,6 +988,8 @@ static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
     blit(v, fw, fh);
     if (v->orbit_until > 0)
         v->orbit_blit_s += now_s() - b0;
+    if (*fresh && v->cameras && record_frame(v))
+        return 1;
     return script_step(v, full_now); /* (a screenshot reads the frame just put) */
 }
 
@@ -957,6 +1043,8 @@ static void close_viewer(viewer *v)
         pthread_cond_destroy(&v->sh.wake);
         pthread_mutex_destroy(&v->sh.lock);
     }
+    if (v->cameras)
+        fclose(v->cameras);
     nb_display_close(v->display); /* (its X11 resources before the window) */
     if (v->win)
         glfwDestroyWindow(v->win);
