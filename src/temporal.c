@@ -26,6 +26,7 @@
  *   coordinates: no thread count or tile size changes a byte.
  */
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -45,8 +46,10 @@ struct nb_history {
     unsigned frame; /* temporal frames since the history started        */
     int still;      /* calls of this very scene since it stopped        */
     float *fresh, *fdepth, *lo, *hi, *hf;
-    size_t fresh_px; /* room in them, pixels                             */
-    double full_ms;  /* measured: a whole frame's render, and the resolve */
+    size_t fresh_px;
+    float *rows;
+    /* the resolve's scratch: per worker 5 rows of 4 w floats */ /* room in them, pixels                             */
+    double full_ms; /* measured: a whole frame's render, and the resolve */
     double resolve_ms;
     double light_ms; /* the last light rebuild                            */
 };
@@ -63,12 +66,15 @@ static void history_free(nb_history *h)
     nb_free(h->lo);
     nb_free(h->hi);
     nb_free(h->hf);
+    nb_free(h->rows);
     nb_free(h);
 }
 
 /* Room for a w x h history (what it held is dropped when the size changes). */
 static nb_status history_room(nb_renderer *r, int w, int h, nb_err *err)
 {
+    if (r->history && r->history->w == w && r->history->h == h)
+        return NB_OK;
     if (!r->history && !(r->history = nb_calloc(1, sizeof *r->history)))
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frames' history");
     r->history_free = history_free;
@@ -86,8 +92,10 @@ static nb_status history_room(nb_renderer *r, int w, int h, nb_err *err)
     }
     H->valid = 0;
     H->w = H->h = 0;
+    nb_free(H->rows);
+    H->rows = nb_malloc((size_t)r->nworkers * 5 * 4 * w * sizeof(float));
     for (int i = 0; i < 2; i++)
-        if (!H->rgba[i] || !H->depth[i] || !H->count[i])
+        if (!H->rgba[i] || !H->depth[i] || !H->count[i] || !H->rows)
             return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frames' history (%dx%d)", w,
                            h);
     H->w = w, H->h = h;
@@ -178,6 +186,7 @@ typedef struct resolve {
     uint8_t *bgra8; /* the caller's, or NULL                  */
     const float *fresh, *fdepth, *lo, *hi;
     float *hf;                   /* the history at each fresh sample (or the sample) */
+    float *rows;                 /* fill_rows' scratch: 5 rows a worker */
     int w, h, k, ox, oy, fw, fh; /* the image, and the part's        */
     int use_history;             /* the history is of this scene      */
     int cap;                     /* the most a history count weighs   */
@@ -409,56 +418,117 @@ static void resolve_pixel(const resolve *R, int x, int y, float o[4], int *n, fl
 /* floor(a / b) for b > 0 */
 static int floor_div(int a, int b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
 
+/* o = a + t (b - a) as (1 - t) a + t b, clipped to [lo, hi]: n floats
+ * (restrict: a loop the compiler vectorises). */
+NB_VECTOR_CLONES static void blend_clip(float t, const float *restrict a, const float *restrict b,
+                                        const float *restrict lo, const float *restrict hi,
+                                        float *restrict o, int n)
+{
+    const float u = 1 - t;
+    for (int q = 0; q < n; q++) {
+        float v = u * a[q] + t * b[q];
+        v = lo[q] > v ? lo[q] : v; /* (maxps, minps) */
+        o[q] = hi[q] < v ? hi[q] : v;
+    }
+}
+
+/* n pixels of R G B A floats to B G R 255 bytes, as to8. */
+NB_VECTOR_CLONES static void to_bgra(const float *restrict o, uint8_t *restrict p, int n)
+{
+    for (int q = 0; q < 4 * n; q++) {
+        float f = o[q] > 0 ? o[q] : 0;
+        f = f < 1 ? f : 1;
+        p[q] = (uint8_t)(int)(f * 255.0f + 0.5f);
+    }
+    for (int x = 0; x < n; x++) { /* swap R and B, alpha 255: a vector of words */
+        uint32_t v;
+        memcpy(&v, p + 4 * x, 4);
+        v = (v & 0x0000ff00u) | (v & 0xffu) << 16 | (v >> 16 & 0xffu) | 0xff000000u;
+        memcpy(p + 4 * x, &v, 4);
+    }
+}
+
+/* A part row (4 fw floats) across the image's w pixels: bilinear (near
+ * 0) or nearest (near 1) between the fresh samples, as resolve_pixel's
+ * fill and clip find them. */
+static void across(const resolve *R, const float *src, int near, float *dst)
+{
+    const int k = R->k, fw = R->fw;
+    const float inv = 1.0f / (float)k;
+    int i = floor_div(-R->ox, k), rx = -R->ox - i * k;
+    for (int x = 0; x < R->w; x++, rx = rx + 1 == k ? 0 : rx + 1, i += rx == 0) {
+        float *o = dst + 4 * x;
+        if (near) {
+            memcpy(o, src + 4 * clampi(rx + k / 2 >= k ? i + 1 : i, 0, fw - 1), 4 * sizeof *o);
+            continue;
+        }
+        const float ax = (float)rx * inv, bx = 1 - ax;
+        const float *a = src + 4 * clampi(i, 0, fw - 1), *b = src + 4 * clampi(i + 1, 0, fw - 1);
+        for (int q = 0; q < 4; q++)
+            o[q] = bx * a[q] + ax * b[q];
+    }
+}
+
 /* Where no history is read (the box moved too far on screen), rows of
  * resolve_pixel's fill alone: each pixel the bilinear mean of the fresh
- * samples around it clipped to their range, the corners and weights
- * stepped along the row, not found a pixel at a time. */
-static void fill_rows(resolve *R, int job)
+ * samples around it, clipped to their range.  Each part row is taken
+ * across the image once (across), then each row of the image is a blend
+ * of two of them: loops the compiler vectorises. */
+static void fill_rows(resolve *R, int job, int worker)
 {
-    const int w = R->w, k = R->k, fw = R->fw, fh = R->fh;
+    const int w = R->w, k = R->k, fh = R->fh, n4 = 4 * w;
+    float *h0 = R->rows + (size_t)worker * 5 * n4, *h1 = h0 + n4, *lo = h1 + n4, *hi = lo + n4,
+          *o = hi + n4;
+    int have0 = -1, have1 = -1, have_n = -1;
     const float inv = 1.0f / (float)k, bg[4] = { R->bg[0], R->bg[1], R->bg[2], 0 };
     for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++) {
+        const size_t at = (size_t)y * w;
         const int qy = y - R->oy, j = floor_div(qy, k), ry = qy - j * k;
         const int j0 = clampi(j, 0, fh - 1), j1 = clampi(j + 1, 0, fh - 1),
                   jn = clampi(ry + k / 2 >= k ? j + 1 : j, 0, fh - 1);
-        const float ay = (float)ry * inv, by = 1 - ay;
-        const float *row0 = R->fresh + 4 * (size_t)j0 * fw, *row1 = R->fresh + 4 * (size_t)j1 * fw;
-        const float *lo = R->lo + 4 * (size_t)jn * fw, *hi = R->hi + 4 * (size_t)jn * fw;
         const int in_rows = y >= R->rect[1] && y < R->rect[3];
-        int i = floor_div(-R->ox, k), rx = -R->ox - i * k;
-        for (int x = 0; x < w; x++, rx = rx + 1 == k ? 0 : rx + 1, i += rx == 0) {
-            const size_t at = (size_t)y * w + x;
-            float o[4];
-            if (!in_rows || x < R->rect[0] || x >= R->rect[2]) {
-                memcpy(o, bg, sizeof o);
-            } else {
-                const int i0 = clampi(i, 0, fw - 1), i1 = clampi(i + 1, 0, fw - 1),
-                          in = clampi(rx + k / 2 >= k ? i + 1 : i, 0, fw - 1);
-                const float ax = (float)rx * inv, bx = 1 - ax;
-                const float *a = row0 + 4 * i0, *b = row0 + 4 * i1, *c = row1 + 4 * i0,
-                            *d = row1 + 4 * i1, *l = lo + 4 * in, *h = hi + 4 * in;
-                for (int q = 0; q < 4; q++) {
-                    const float v = by * (bx * a[q] + ax * b[q]) + ay * (bx * c[q] + ax * d[q]);
-                    o[q] = v < l[q] ? l[q] : v > h[q] ? h[q] : v;
+        int x0 = in_rows ? R->rect[0] : w, x1 = in_rows ? R->rect[2] : w;
+        if (x0 < x1) {
+            if (have0 != j0) { /* (the rows of the last image row, again) */
+                if (have1 == j0) {
+                    float *t = h0;
+                    h0 = h1, h1 = t, have1 = -1;
+                } else {
+                    across(R, R->fresh + 4 * (size_t)j0 * R->fw, 0, h0);
                 }
+                have0 = j0;
             }
-            memcpy(R->out + 4 * at, o, sizeof o);
-            R->odepth[at] = -1;
-            R->ocount[at] = 1;
-            if (R->rgba)
-                memcpy(R->rgba + 4 * at, o, sizeof o);
-            if (R->bgra8) {
-                uint8_t *p = R->bgra8 + 4 * at;
-                p[0] = to8(o[2]), p[1] = to8(o[1]), p[2] = to8(o[0]), p[3] = 255;
+            if (have1 != j1) {
+                across(R, R->fresh + 4 * (size_t)j1 * R->fw, 0, h1);
+                have1 = j1;
             }
+            if (have_n != jn) {
+                across(R, R->lo + 4 * (size_t)jn * R->fw, 1, lo);
+                across(R, R->hi + 4 * (size_t)jn * R->fw, 1, hi);
+                have_n = jn;
+            }
+            blend_clip((float)ry * inv, h0 + 4 * x0, h1 + 4 * x0, lo + 4 * x0, hi + 4 * x0,
+                       o + 4 * x0, 4 * (x1 - x0));
         }
+        for (int x = 0; x < w; x++) /* off the box's footprint */
+            if (x < x0 || x >= x1)
+                memcpy(o + 4 * x, bg, sizeof bg);
+        memcpy(R->out + 4 * at, o, (size_t)n4 * sizeof *o);
+        for (int x = 0; x < w; x++) {
+            R->odepth[at + x] = -1;
+            R->ocount[at + x] = 1;
+        }
+        if (R->rgba)
+            memcpy(R->rgba + 4 * at, o, (size_t)n4 * sizeof *o);
+        if (R->bgra8)
+            to_bgra(o, R->bgra8 + 4 * at, w);
     }
 }
 
 static void resolve_rows(void *ctx, int job, int worker)
 {
     if (!((resolve *)ctx)->use_history) {
-        fill_rows(ctx, job);
+        fill_rows(ctx, job, worker);
         return;
     }
     resolve *R = ctx;
@@ -727,6 +797,7 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
                   .lo = H->lo,
                   .hi = H->hi,
                   .hf = H->hf,
+                  .rows = H->rows,
                   .w = s.width,
                   .h = s.height,
                   .k = k,
