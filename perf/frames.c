@@ -49,12 +49,15 @@ static const char usage[] =
     "                  --spp K of their own camera, beside the practice's single pass\n"
     "  --temporal LIST on (temporal frames, the viewer's default), off (its previews\n"
     "                  at 1/2 or 1/4 of the size), or on,off (default on,off)\n"
-    "  --block K       temporal frames' K (default: chosen to hold --budget)\n"
+    "  --block K       temporal frames' K (default: chosen to hold --budget, within\n"
+    "                  the error cap of nb_temporal.block)\n"
     "  --budget MS     the frame time K is chosen to hold (default 16.7)\n"
     "  --still SECONDS the camera still after the turn (default 1.5)\n"
     "  --turn RAD      radians a second (default 2, the viewer's A and D keys)\n"
     "  --parallax PX   temporal frames' parallax_px: the history fades out as the\n"
     "                  box's parallax between frames grows to PX (default 8)\n"
+    "  --light-history N  temporal frames' light_history: the most a pixel's history\n"
+    "                  weighs while the light moves (default 4)\n"
     "  --frame-ms MS   the clock's step a frame (default: each frame's own time):\n"
     "                  the errors at a frame rate this machine may not reach\n"
     "  --reference-spp K  the converged image's passes (default 64)\n";
@@ -149,6 +152,10 @@ static int own_option(void *user, int c, const char *arg)
     case 'W': ok = real_in(arg, 0, 3600, &o->orbit.still); break;
     case 'B': ok = real_in(arg, 0.1, 1e6, &o->orbit.budget_ms); break;
     case 'F': ok = real_in(arg, 0.1, 1e6, &o->orbit.frame_ms); break;
+    case 'H':
+        ok = nb_cli_int_list(arg, one, 1) == 1 && (o->orbit.light_history = one[0]) >= 1 &&
+             one[0] <= 65534;
+        break;
     case 'Y': ok = real_in(arg, 0.001, 100, &o->orbit.turn); break;
     case 'P': ok = real_in(arg, 0.001, 1e6, &o->orbit.parallax_px); break;
     case 'K':
@@ -205,7 +212,7 @@ static int parse(int argc, char **argv, options *o)
         { "light", 1, 0, 'L' }, { "move-light", 0, 0, 'g' }, { "help", 0, 0, 'h' },
         { "orbit", 1, 0, 'O' }, { "still", 1, 0, 'W' }, { "budget", 1, 0, 'B' },
         { "block", 1, 0, 'K' }, { "frame-ms", 1, 0, 'F' }, { "turn", 1, 0, 'Y' },
-        { "parallax", 1, 0, 'P' }, { "reference-spp", 1, 0, 'R' }, { "temporal", 1, 0, 'e' },
+        { "parallax", 1, 0, 'P' }, { "light-history", 1, 0, 'H' }, { "reference-spp", 1, 0, 'R' }, { "temporal", 1, 0, 'e' },
         { 0, 0, 0, 0 },
     };
     /* clang-format on */

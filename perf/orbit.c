@@ -52,7 +52,8 @@ static int frame(const nb_orbit *o, nb_renderer *r, int temporal, int scale, con
     nb_err err;
     const nb_temporal t = { .block = o->block,
                             .budget_ms = o->budget_ms,
-                            .parallax_px = o->parallax_px };
+                            .parallax_px = o->parallax_px,
+                            .light_history = o->light_history };
     if (temporal) {
         if (nb_render_temporal(r, sc, img, &t, &err) != NB_OK)
             return fail(&err);

@@ -15,6 +15,7 @@ typedef struct nb_orbit {
                            frame's own time (the error at a frame rate) */
     double turn;        /* radians a second (0: the viewer's 2)            */
     double parallax_px; /* nb_temporal.parallax_px                        */
+    int light_history;  /* nb_temporal.light_history                      */
     int threads;
     const char *kernel;
 } nb_orbit;

@@ -423,15 +423,20 @@ const char *nb_kernel_auto(void);
  * the camera); each call renders one pixel of each K x K block fresh, each
  * time a new pass of the progressive sequence, reprojects the history into
  * the new camera, drops it where it cannot be right (its depth disagrees,
- * it is off the history's image or off the box, and its colour is clipped
- * to the range of the fresh pixels around it), and blends.  A change of
- * anything but the camera and the light starts the history again.  The
- * same scene twice (the camera stopped) converges as nb_render_extras'
- * accumulation: after K still calls the image is nb_render's with spp = K,
- * bit for bit, up to `passes`; calls after that return it again. */
+ * it is off the history's image or off the box, the box moved too far on
+ * screen: parallax_px), and takes the fresh pixels' low frequencies and
+ * the history's detail, clipped to the range of the fresh pixels around.
+ * The first frame, and a change of anything but the camera and the light,
+ * is rendered whole.  The same scene twice (the camera stopped) converges
+ * as nb_render_extras' accumulation: the k-th call of one scene is
+ * nb_render's image with spp = k, bit for bit, up to `passes`; calls after
+ * that return it again. */
 typedef struct nb_temporal {
     int block;          /* K, 1..8; 0: the smallest K whose measured cost
-                           holds budget_ms                                */
+                           holds budget_ms, at most one per 2.5 pixels of
+                           a texel on screen (1.5 while the box's parallax
+                           is under 1.5 pixels): larger K is further off
+                           than the practice's single pass              */
     double budget_ms;   /* 0: 1000 / 60                                  */
     int history;        /* the most fresh samples a pixel's history weighs
                            (0: 16): the fresh one weighs 1 / (n + 1)      */

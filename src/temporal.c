@@ -7,18 +7,26 @@
  * - A frame of a moving camera renders one pixel of each K x K block fresh
  *   (nb_render_part: the block's pixels in turn, K^2 frames a round, each
  *   round the next pass of the progressive sequence), then resolves every
- *   pixel on the pool: its point at the depth of the nearest fresh sample
- *   is projected into the history's camera and the history read there
- *   (bilinear); it is dropped where that point is off the history's image,
- *   where its depth disagrees with the history's, and off the box; what is
- *   kept is clipped to the range of the 3 x 3 fresh samples around the
- *   pixel (so a silhouette that moved leaves no ghost) and blended with
- *   the fresh sample, which weighs 1 / (n + 1) for n the history's count,
- *   at most `history` (`light_history` while the light moves).  A pixel
- *   with no history takes the fresh samples' bilinear mean.
- * - K is chosen from the measured cost: the smallest with which the last
- *   frames' full-frame cost / K^2, plus the resolve and a light rebuild,
- *   holds the budget.
+ *   pixel on the pool (resolve_pixel): its point at the depth of the
+ *   nearest fresh sample is projected into the history's camera and the
+ *   history read there (Catmull-Rom); it is dropped where that point is off
+ *   the history's image, where its depth disagrees with the history's, and
+ *   off the box.  The pixel takes the fresh samples' low frequencies (their
+ *   bilinear mean) and the history's detail; both are clipped to the range
+ *   of the 3 x 3 fresh samples around it, so a silhouette that moved
+ *   leaves no ghost.
+ * - The history weighs less as the box's parallax between the two cameras
+ *   grows (parallax: one depth a pixel reprojects a thick cloud only that
+ *   well), nothing from parallax_px on; then the resolve is the fill alone
+ *   (fill_rows).  Where it holds, the fresh samples weigh 1 / (n + 1), n
+ *   the history's count, at most `history` (`light_history` while the
+ *   light moves).
+ * - K is the smallest whose measured cost (the last frames' full-frame
+ *   cost / K^2, the resolve and a light rebuild) holds the budget, at most
+ *   what keeps the error under the practice's single pass at this parallax
+ *   and this many pixels a texel
+ *   (choose_block; docs/measurements.md, "Temporal frames").
+ * - A frame with nothing to reuse (the first, or another scene) is whole.
  * - A still camera (the same scene twice) converges as the accumulation
  *   does: the midpoint frame, then 2, 3, ... passes: after K still calls
  *   the image is nb_render's with spp = K, bit for bit.
@@ -26,8 +34,6 @@
  *   coordinates: no thread count or tile size changes a byte.
  */
 #include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "renderer.h"
@@ -698,18 +704,19 @@ static nb_status still_frame(nb_renderer *r, const nb_scene *s, float *rgba, con
 }
 
 /* K for this frame: the smallest whose estimated time holds the budget,
- * and at most what keeps the error below the practice's single pass at
- * this parallax (px, pixels), as measured on the Disney cloud at
- * 1280 x 720 (docs/measurements.md, "Temporal frames"): K = 2 while the
- * history cannot be used, up to 4 while the parallax is under 1.5 pixels. */
+ * and at most what keeps the error under the practice's single pass, as
+ * measured on the Disney cloud (docs/measurements.md, "Temporal frames"):
+ * without history (px, the parallax, over 1.5 pixels) one fresh pixel per
+ * 2.5 pixels a texel (ppt) on screen along each axis; with it, one per 1.5. */
 static int choose_block(const nb_history *H, const nb_temporal *t, int light_moves, double px,
-                        int w, int h)
+                        double ppt, int w, int h)
 {
     int most = w < h ? w : h;
     most = most < BLOCK_MAX ? most : BLOCK_MAX;
     if (t->block > 0)
         return t->block < most ? t->block : most;
-    const int accurate = px <= 1.5 ? 4 : 2;
+    const double a = floor(ppt / (px <= 1.5 ? 1.5 : 2.5));
+    const int accurate = a < 1 ? 1 : a > 4 ? 4 : (int)a;
     most = most < accurate ? most : accurate;
     const double budget = t->budget_ms > 0 ? t->budget_ms : 1000.0 / 60;
     if (!(H->full_ms > 0))
@@ -772,7 +779,12 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     const double limit = t->parallax_px > 0 ? t->parallax_px : 8;
     const double px = parallax(&H->cam, &cam, vi.bbox_min, vi.bbox_max);
     const double keep = px >= limit ? 0 : px <= 1 ? 1 : (limit - px) / (limit - 1);
-    const int k = choose_block(H, t, light_moves, px, s.width, s.height);
+    /* the box's pixels per texel of level 0, along its diagonal */
+    int rc[4];
+    footprint(&cam, vi.bbox_min, vi.bbox_max, s.width, s.height, rc);
+    const double ppt = hypot(rc[2] - rc[0], rc[3] - rc[1]) /
+                       sqrt((double)vi.nx * vi.nx + (double)vi.ny * vi.ny + (double)vi.nz * vi.nz);
+    const int k = choose_block(H, t, light_moves, keep > 0 ? px : INFINITY, ppt, s.width, s.height);
     int ox, oy;
     block_pixel(k, H->frame, &ox, &oy);
     const int fw = nb_part_size(s.width, k, ox), fh = nb_part_size(s.height, k, oy);

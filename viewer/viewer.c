@@ -798,7 +798,7 @@ static const char view_usage[] =
     "\n"
     "An interactive window on the scene; H in the window lists the keys.\n"
     "  --temporal on|off  while the camera or the light moves, temporal frames\n"
-    "                  (on, the default: one pixel of each 2x2 to 4x4 block\n"
+    "                  (on, the default: one pixel of each KxK block, K 1 to 4\n"
     "                  rendered fresh at full size, the rest from the fresh\n"
     "                  pixels and, while the box moves under 8 pixels a frame,\n"
     "                  the earlier frames) or previews at 1/2 or 1/4 of the size\n"
