@@ -49,13 +49,12 @@ struct nb_history {
     nb_scene scene;     /* what made it (spp 1)                           */
     nb_camera cam;
     int valid;
-    unsigned frame; /* temporal frames since the history started        */
-    int still;      /* calls of this very scene since it stopped        */
-    float *fresh, *fdepth, *lo, *hi, *hf;
-    size_t fresh_px;
-    float *rows;
-    /* the resolve's scratch: per worker 5 rows of 4 w floats */ /* room in them, pixels                             */
-    double full_ms; /* measured: a whole frame's render, and the resolve */
+    unsigned frame;                       /* temporal frames since the history started        */
+    int still;                            /* calls of this very scene since it stopped        */
+    float *fresh, *fdepth, *lo, *hi, *hf; /* the part's: resolve's fields */
+    size_t fresh_px;                      /* room in them, pixels         */
+    float *rows;                          /* resolve's rows: fill_rows    */
+    double full_ms;                       /* measured: a whole frame's render, and the resolve */
     double resolve_ms;
     double light_ms; /* the last light rebuild                            */
 };
@@ -85,8 +84,6 @@ static nb_status history_room(nb_renderer *r, int w, int h, nb_err *err)
         return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frames' history");
     r->history_free = history_free;
     nb_history *H = r->history;
-    if (H->w == w && H->h == h)
-        return NB_OK;
     const size_t n = (size_t)w * h;
     for (int i = 0; i < 2; i++) {
         nb_free(H->rgba[i]);
