@@ -120,7 +120,7 @@ int nb_app_convert(int argc, char **argv)
     nb_volume_destroy(v);
     if (s != NB_OK) {
         fprintf(stderr, "nimbus convert: %s\n", err.msg);
-        return s == NB_ERR_UNSUPPORTED ? 2 : 1;
+        return s == NB_ERR_UNSUPPORTED || s == NB_ERR_ARG ? 2 : 1;
     }
     printf("%s (%d x %d x %d, %s) -> %s: read %.0f ms, written %.0f ms\n", in, vi.nx, vi.ny, vi.nz,
            vi.type == NB_U8 ? "uint8" : "float", out, t1 - t0, t2 - t1);

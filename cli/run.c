@@ -18,22 +18,25 @@
 #include "report.h"
 
 /* Every file the run will write, before anything is loaded: names,
- * directories, permissions (exit 1), and two outputs on one file (exit 2). */
-static int check_outputs(const nb_cli *c)
+ * directories, permissions (exit 1), and two outputs on one file (exit 2);
+ * once more after loading (loaded 1), when the files read are known: what
+ * it finds is an output that is one of them (exit 2). */
+static int check_outputs(const nb_cli *c, int loaded)
 {
     nb_err err;
     char path[4096];
-    for (int i = 0; i < c->frames; i++) {
+    nb_status st = NB_OK;
+    for (int i = 0; i < c->frames && st == NB_OK; i++) {
         nb_cli_output_name(c, i, path, sizeof path);
-        if (nb_image_check_path(path, &err) != NB_OK) {
-            nb_cli_say(&c->voice, "%s\n", err.msg);
-            return 1;
-        }
+        st = nb_image_check_path(path, &err);
     }
-    if ((c->trace && nb_output_check(c->trace, &err) != NB_OK) ||
-        (c->cost_map && nb_image_check_path(c->cost_map, &err) != NB_OK)) {
+    if (st == NB_OK && c->trace)
+        st = nb_output_check(c->trace, &err);
+    if (st == NB_OK && c->cost_map)
+        st = nb_image_check_path(c->cost_map, &err);
+    if (st != NB_OK) {
         nb_cli_say(&c->voice, "%s\n", err.msg);
-        return 1;
+        return loaded && st == NB_ERR_ARG ? 2 : 1;
     }
     const char *name[3] = { "-o", "--trace", "--cost-map" };
     const char *file[3] = { c->output, c->trace, c->cost_map };
@@ -344,7 +347,7 @@ int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
         return rc < 0 ? 0 : rc;
     /* a sequence's ranks write their frames, a still's rank 0 */
     if (!sh || sh->rank == 0 || c.frames > 1)
-        rc = check_outputs(&c);
+        rc = check_outputs(&c, 0);
     c.voice.mute = 0;
     nb_volume *vol = NULL, *ao = NULL;
     nb_renderer *r = NULL;
@@ -359,6 +362,8 @@ int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
     double t0 = nb_clock_ms();
     if ((rc = nb_cli_load_volume(&c.voice, c.volume, &c.open, &vol)) ||
         (rc = nb_cli_load_ao(&c, &ao)))
+        goto agree;
+    if ((!sh || sh->rank == 0 || c.frames > 1) && (rc = check_outputs(&c, 1)))
         goto agree;
     c.scene.volume = vol;
     t.volume = nb_clock_ms() - t0;

@@ -18,8 +18,9 @@
  * pixels, N and M (each with the least-squares line ms = a + b x and its
  * R^2), and one against two threads.
  */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE
 #include <errno.h>
+#include <fcntl.h>
 #include <getopt.h>
 #include <math.h>
 #include <spawn.h>
@@ -214,14 +215,18 @@ static void mark_pareto(point *p, int n)
     }
 }
 
-/* s as the inside of a gnuplot single-quoted string: ' doubled. */
+/* s as the inside of a gnuplot single-quoted string: ' doubled, and every
+ * control character (a newline would end the string and the command, and
+ * what follows it would run) a space.  Only titles go through it: gnuplot
+ * is given no file name a user chose (run_gnuplot). */
 static void gp_quote(const char *s, char *out, size_t cap)
 {
     size_t n = 0;
     for (; *s && n + 2 < cap; s++) {
-        if (*s == '\'')
+        const unsigned char c = (unsigned char)*s;
+        if (c == '\'')
             out[n++] = '\'';
-        out[n++] = *s;
+        out[n++] = c < 0x20 || c == 0x7f ? ' ' : (char)c;
     }
     out[n] = '\0';
 }
@@ -248,16 +253,26 @@ static int close_out(nb_output *o)
     return -1;
 }
 
-/* Runs gnuplot on the script at path, its output into the file png, without
- * a shell (the paths may hold any character); 0 when it exits 0. */
-static int run_gnuplot(const char *path, const char *png)
+/* Runs gnuplot on sweep.gp in the folder dir, its plot into the file tmp
+ * (the output's temporary).  No name a user chose reaches gnuplot, the
+ * second interpreter: it runs in dir (the script's files are named there,
+ * by nimbus) and writes to its descriptor 3, tmp opened here.  No shell.
+ * 0 when it exits 0. */
+static int run_gnuplot(const char *dir, const char *tmp)
 {
-    char out[2400], q[2300];
-    gp_quote(png, q, sizeof q);
-    snprintf(out, sizeof out, "out='%s'", q);
-    char *const argv[] = { "gnuplot", "-e", out, (char *)path, NULL };
+    int fd = open(tmp, O_WRONLY | O_CLOEXEC);
+    if (fd < 0)
+        return -1;
+    char *const argv[] = { "gnuplot", "-e", "out='/dev/fd/3'", "sweep.gp", NULL };
+    posix_spawn_file_actions_t fa;
     pid_t pid;
-    if (posix_spawnp(&pid, "gnuplot", NULL, NULL, argv, environ) != 0)
+    int ok = posix_spawn_file_actions_init(&fa) == 0;
+    ok = ok && posix_spawn_file_actions_adddup2(&fa, fd, 3) == 0 &&
+         posix_spawn_file_actions_addchdir_np(&fa, dir) == 0 &&
+         posix_spawnp(&pid, "gnuplot", &fa, NULL, argv, environ) == 0;
+    posix_spawn_file_actions_destroy(&fa);
+    close(fd);
+    if (!ok)
         return -1;
     int status;
     while (waitpid(pid, &status, 0) < 0)
@@ -266,12 +281,29 @@ static int run_gnuplot(const char *path, const char *png)
     return WIFEXITED(status) && WEXITSTATUS(status) == 0 ? 0 : -1;
 }
 
+/* Whether the file at path is a whole PNG: its signature, and its last
+ * chunk IEND (gnuplot exits 0 when its writes fail, a full disk leaving a
+ * truncated plot). */
+static int whole_png(const char *path)
+{
+    static const unsigned char sig[8] = { 0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n' };
+    static const unsigned char iend[12] = {
+        0, 0, 0, 0, 'I', 'E', 'N', 'D', 0xae, 0x42, 0x60, 0x82
+    };
+    unsigned char head[8], tail[12];
+    FILE *f = fopen(path, "rb");
+    int ok = f && fread(head, 1, 8, f) == 8 && !memcmp(head, sig, 8) &&
+             fseek(f, -12, SEEK_END) == 0 && fread(tail, 1, 12, f) == 12 && !memcmp(tail, iend, 12);
+    if (f)
+        fclose(f);
+    return ok;
+}
+
 /* sweep.gp and pareto.csv, then sweep.png by gnuplot (into a temporary
- * that is put in place when gnuplot succeeded). */
+ * that is put in place when gnuplot succeeded and wrote a whole PNG). */
 static int write_plot(const char *out_dir, const point *p, int n, const char *out_title)
 {
-    char dir[2200], title[600];
-    gp_quote(out_dir, dir, sizeof dir);
+    char title[600];
     gp_quote(out_title, title, sizeof title);
     char path[1100];
     snprintf(path, sizeof path, "%s/sweep.gp", out_dir);
@@ -280,18 +312,18 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
     if (!f)
         return -1;
     fprintf(f,
+            "# nimbus-sweep's plot: gnuplot sweep.gp, in this folder\n"
             "set terminal pngcairo size 1000,700 font 'DejaVu Sans,11' noenhanced\n"
-            "if (!exists('out')) out = '%s/sweep.png'\n"
+            "if (!exists('out')) out = 'sweep.png'\n"
             "set output out\n"
             "set title '%s'\nset xlabel 'frame time (ms, median)'\n"
             "set ylabel 'RMS error against the converged reference'\n"
             "set logscale xy\nset grid\nset key top right\n"
             "set datafile separator ','\n",
-            dir, title);
+            title);
     /* The Pareto front: its points sorted by time, in a file of its own. */
-    char front[1100], qfront[2200];
+    char front[1100];
     snprintf(front, sizeof front, "%s/pareto.csv", out_dir);
-    gp_quote(front, qfront, sizeof qfront);
     FILE *pf = open_out(front, &po);
     if (!pf) {
         nb_output_discard(go);
@@ -313,35 +345,43 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
         nb_output_discard(go);
         return -1;
     }
-    /* column 15, the light path: 0 march, 1 volume, 2 deep */
-    fprintf(f,
-            "plot '%s/sweep.csv' every ::1 using ($3==0&&$12==1&&$15==0?$4:1/0):9 with points pt 7 "
-            "ps 1.2 "
-            "lc rgb '#3060c0' title 'N x M', \\\n"
-            "     '%s/sweep.csv' every ::1 using "
-            "($3==0&&$12==1&&$15==0?$4:1/0):9:(sprintf('%%d/%%d', int($1), int($2))) "
-            "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
-            "     '%s/sweep.csv' every ::1 using ($12>1&&$15==0?$4:1/0):9 with points pt 9 ps 1.3 "
-            "lc rgb '#a030a0' title 'N x M x K passes', \\\n"
-            "     '%s/sweep.csv' every ::1 using ($12>1&&$15==0?$4:1/0):9:(sprintf('%%d/%%d/%%d', "
-            "int($1), int($2), int($12))) "
-            "with labels offset 0.6,0.6 font ',8' notitle, \\\n"
-            "     '%s/sweep.csv' every ::1 using ($15==1?$4:1/0):9 with points pt 13 ps 1.3 "
-            "lc rgb '#c08000' title 'light volume', \\\n"
-            "     '%s/sweep.csv' every ::1 using ($15==1?$4:1/0):9:(sprintf('%%d/%%d/%%d', "
-            "int($1), int($2), int($12))) "
-            "with labels offset 0.6,-0.6 font ',8' notitle, \\\n"
-            "     '%s/sweep.csv' every ::1 using ($15==2?$4:1/0):9 with points pt 11 ps 1.3 "
-            "lc rgb '#008080' title 'deep shadow map', \\\n"
-            "     '%s/sweep.csv' every ::1 using ($15==2?$4:1/0):9:(sprintf('%%d/%%d', int($1), "
-            "int($12))) "
-            "with labels offset 0.6,-0.6 font ',8' notitle, \\\n"
-            "     '%s' using 1:2 with lines lw 2 lc rgb '#d04020' title 'Pareto front', \\\n"
-            "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9 with points pt 5 ps 1.4 "
-            "lc rgb '#20a040' title 'shadow LOD (64/16)', \\\n"
-            "     '%s/sweep.csv' every ::1 using ($3>0?$4:1/0):9:(sprintf('lod %%g', $3)) "
-            "with labels offset 0.6,-0.6 font ',8' notitle\n",
-            dir, dir, dir, dir, dir, dir, dir, dir, qfront, dir, dir);
+    /* Each kind of point that the sweep has, its points and their labels
+     * (gnuplot 5.4 crashes on labels with no valid point beside a series
+     * that has some); column 15 is the light path: 0 march, 1 volume, 2
+     * deep. */
+    static const struct {
+        const char *when, *style, *title, *label, *offset;
+    } kinds[] = {
+        { "$3==0&&$12==1&&$15==0", "pt 7 ps 1.2 lc rgb '#3060c0'", "N x M",
+          "sprintf('%d/%d', int($1), int($2))", "0.6,0.6" },
+        { "$12>1&&$15==0", "pt 9 ps 1.3 lc rgb '#a030a0'", "N x M x K passes",
+          "sprintf('%d/%d/%d', int($1), int($2), int($12))", "0.6,0.6" },
+        { "$15==1", "pt 13 ps 1.3 lc rgb '#c08000'", "light volume",
+          "sprintf('%d/%d/%d', int($1), int($2), int($12))", "0.6,-0.6" },
+        { "$15==2", "pt 11 ps 1.3 lc rgb '#008080'", "deep shadow map",
+          "sprintf('%d/%d', int($1), int($12))", "0.6,-0.6" },
+        { "$3>0", "pt 5 ps 1.4 lc rgb '#20a040'", "shadow LOD (64/16)", "sprintf('lod %g', $3)",
+          "0.6,-0.6" },
+    };
+    int has[5] = { 0 };
+    for (int i = 0; i < n; i++) {
+        const int march = p[i].light == NB_LIGHT_MARCH;
+        has[0] |= p[i].lod == 0 && p[i].spp == 1 && march;
+        has[1] |= p[i].spp > 1 && march;
+        has[2] |= p[i].light == NB_LIGHT_VOLUME;
+        has[3] |= p[i].light == NB_LIGHT_DEEP;
+        has[4] |= p[i].lod > 0;
+    }
+    fputs("plot 'pareto.csv' using 1:2 with lines lw 2 lc rgb '#d04020' title 'Pareto front'", f);
+    for (int i = 0; i < 5; i++)
+        if (has[i])
+            fprintf(f,
+                    ", \\\n     'sweep.csv' every ::1 using (%s?$4:1/0):9 with points %s title "
+                    "'%s', \\\n     'sweep.csv' every ::1 using (%s?$4:1/0):9:(%s) with labels "
+                    "offset %s font ',8' notitle",
+                    kinds[i].when, kinds[i].style, kinds[i].title, kinds[i].when, kinds[i].label,
+                    kinds[i].offset);
+    fputs("\n", f);
     if (close_out(go) != 0)
         return -1;
     char png[1100];
@@ -352,7 +392,13 @@ static int write_plot(const char *out_dir, const point *p, int n, const char *ou
         fprintf(stderr, "nimbus-sweep: %s\n", err.msg);
         return -1;
     }
-    if (run_gnuplot(path, nb_output_temp(img)) != 0) {
+    if (run_gnuplot(out_dir, nb_output_temp(img)) != 0) {
+        fprintf(stderr, "nimbus-sweep: %s: gnuplot failed\n", png);
+        nb_output_discard(img);
+        return -1;
+    }
+    if (!whole_png(nb_output_temp(img))) {
+        fprintf(stderr, "nimbus-sweep: %s: gnuplot wrote no whole PNG (a full disk?)\n", png);
         nb_output_discard(img);
         return -1;
     }
@@ -618,7 +664,7 @@ static int write_points(const options *o, const point *pts, int np, const nb_sce
     if (system("command -v gnuplot >/dev/null 2>&1") != 0)
         printf("\nno gnuplot: no plot (apt-get install gnuplot-nox); the CSV is in %s\n", o->out);
     else if (write_plot(o->out, pts, np, title) != 0)
-        fprintf(stderr, "nimbus-sweep: gnuplot failed; the CSV is in %s\n", o->out);
+        return fprintf(stderr, "nimbus-sweep: no plot; the CSV is in %s\n", o->out), -1;
     else
         printf("\nplot: %s/sweep.png\n", o->out);
     return 0;
@@ -723,7 +769,7 @@ agree:
     if (rank0 && write_points(&o, pts, np, &rs, sw.kernel) != 0)
         rc = 1;
     else if (rank0)
-        heatmap(&sw, &o), rc = 0; /* a missing error image is said, not fatal */
+        rc = heatmap(&sw, &o) != 0; /* every file asked for, or exit 1 */
     else
         rc = 0;
     if (sh)

@@ -3,6 +3,7 @@
 #include <dlfcn.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
@@ -85,6 +86,41 @@ int nb_module_load(const char *file, const char *built, const char *const *names
     return 0;
 }
 
+/* The files read so far (by device and inode): outputs may not be one.  A
+ * ring: past INPUTS_MAX files the oldest are forgotten. */
+enum { INPUTS_MAX = 256 };
+static struct {
+    pthread_mutex_t lock;
+    int used, next;
+    dev_t dev[INPUTS_MAX];
+    ino_t ino[INPUTS_MAX];
+} inputs = { .lock = PTHREAD_MUTEX_INITIALIZER };
+
+static void note_input(const struct stat *st)
+{
+    pthread_mutex_lock(&inputs.lock);
+    int known = 0;
+    for (int i = 0; i < inputs.used && !known; i++)
+        known = inputs.dev[i] == st->st_dev && inputs.ino[i] == st->st_ino;
+    if (!known) {
+        inputs.dev[inputs.next] = st->st_dev;
+        inputs.ino[inputs.next] = st->st_ino;
+        inputs.next = (inputs.next + 1) % INPUTS_MAX;
+        inputs.used += inputs.used < INPUTS_MAX;
+    }
+    pthread_mutex_unlock(&inputs.lock);
+}
+
+int nb_is_input(const struct stat *st)
+{
+    pthread_mutex_lock(&inputs.lock);
+    int known = 0;
+    for (int i = 0; i < inputs.used && !known; i++)
+        known = inputs.dev[i] == st->st_dev && inputs.ino[i] == st->st_ino;
+    pthread_mutex_unlock(&inputs.lock);
+    return known;
+}
+
 FILE *nb_open_read(const char *path, const char **why)
 {
     /* O_NONBLOCK: a FIFO with no writer would block open() forever */
@@ -104,6 +140,7 @@ FILE *nb_open_read(const char *path, const char **why)
         errno = S_ISDIR(st.st_mode) ? EISDIR : EINVAL;
         return NULL;
     }
+    note_input(&st);
     int flags = fcntl(fd, F_GETFL);
     FILE *f = flags >= 0 && fcntl(fd, F_SETFL, flags & ~O_NONBLOCK) == 0 ? fdopen(fd, "rb") : NULL;
     if (!f) {

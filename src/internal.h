@@ -44,6 +44,10 @@ int nb_module_load(const char *file, const char *built, const char *const *names
  * with the reason in *why (strerror's, or "is a directory", ...) and in
  * errno (EISDIR or EINVAL for those). */
 FILE *nb_open_read(const char *path, const char **why);
+/* Whether the file of st (its device and inode) was opened by
+ * nb_open_read in this process: an input, which no output may replace. */
+struct stat;
+int nb_is_input(const struct stat *st);
 
 /* v / |v| into out, computed without overflow or underflow; 0 when v is
  * zero or not finite. */

@@ -530,8 +530,10 @@ void nb_output_discard(nb_output *o);
 
 /* Removes every temporary not yet committed or discarded: async-signal-
  * safe, for a signal handler.  nb_output_handle_signals installs one for
- * SIGINT, SIGTERM and SIGHUP (not where they are ignored) that removes
- * them, then dies of the signal as before. */
+ * every signal whose default ends the process (not where one is ignored;
+ * for faults, not where a handler is already installed) that removes them,
+ * then dies of the signal as before; and ignores SIGPIPE and SIGXFSZ, so a
+ * write to a closed pipe or past a file-size limit fails with a message. */
 void nb_output_remove_temps(void);
 void nb_output_handle_signals(void);
 

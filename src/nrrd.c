@@ -478,13 +478,21 @@ nb_status nb_nrrd_save(const nb_volume *v, const char *path, nb_voxel_type type,
     const size_t stem = strlen(path) - strlen(".nhdr");
     snprintf(raw, sizeof raw, "%.*s.raw", (int)stem, path);
     const char *raw_name = strrchr(raw, '/') ? strrchr(raw, '/') + 1 : raw;
+    for (const char *c = raw_name; *c; c++)
+        if ((unsigned char)*c < 0x20 || *c == 0x7f)
+            return nb_fail(err, NB_ERR_ARG,
+                           "%s: a NRRD header names its data file on one line: a name with a "
+                           "line break or other control character cannot be written",
+                           path);
+    /* the data put in place before the header (o[0] first): a header never
+     * names data that is not there (nb_output_commit_all: no signal between) */
     nb_output *o[2] = { NULL, NULL };
-    nb_status s = nb_output_begin(path, &o[0], err);
+    nb_status s = nb_output_begin(raw, &o[0], err);
     if (s == NB_OK)
-        s = nb_output_begin(raw, &o[1], err);
-    FILE *h = s == NB_OK ? nb_output_stream(o[0], err) : NULL;
-    FILE *d = h ? nb_output_stream(o[1], err) : NULL;
-    if (!d) {
+        s = nb_output_begin(path, &o[1], err);
+    FILE *d = s == NB_OK ? nb_output_stream(o[0], err) : NULL;
+    FILE *h = d ? nb_output_stream(o[1], err) : NULL;
+    if (!h) {
         nb_output_discard(o[0]);
         nb_output_discard(o[1]);
         return s != NB_OK ? s : NB_ERR_IO;

@@ -12,15 +12,19 @@
  *   a regular file with several hard links: copied into the file in place
  *     (space reserved first), so the links stay one file;
  *   a device, pipe or socket: copied into it, never replaced (/dev/null
- *     stays a device, /dev/stdout prints).
+ *     stays a device, /dev/stdout prints); a FIFO's reader is waited for
+ *     3 s at most.
  *
  * A failure anywhere removes the temporary and leaves the target as it was
  * (except a hard-linked file whose in-place copy fails after its space was
  * reserved, which the message says).  Temporaries not yet committed are
  * listed in a fixed table, so a signal handler can remove them
  * (nb_output_remove_temps, async-signal-safe; nb_output_handle_signals
- * installs one for SIGINT, SIGTERM and SIGHUP); an exit() with some left
- * (libjpeg exits on a full disk) removes them too.
+ * installs one for every signal that ends a process, and ignores SIGPIPE
+ * and SIGXFSZ so that such writes fail and are reported); an exit() with
+ * some left (libjpeg exits on a full disk) removes them too.  A commit of
+ * several files (a NRRD's header and data) installs them with those
+ * signals blocked: a signal leaves both or neither.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -33,12 +37,13 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "internal.h"
 #include "nimbus_test.h"
 
-enum { PATH_CAP = 4096 + 64, SLOTS = 64, LINKS_MAX = 40 };
+enum { PATH_CAP = 4096 + 64, SLOTS = 64, LINKS_MAX = 40, FIFO_WAIT_MS = 3000 };
 
 typedef enum kind { NEW_FILE, REGULAR, LINKED, STREAM } kind;
 
@@ -90,8 +95,17 @@ void nb_output_remove_temps(void)
             unlink(slots[i].tmp); /* async-signal-safe */
 }
 
-/* The signals whose default action would leave temporaries behind. */
-static const int fatal_signals[] = { SIGINT, SIGTERM, SIGHUP };
+/* The signals whose default action ends the process, which would leave
+ * temporaries behind: the ones another process sends (a handler is
+ * installed unless the signal is ignored, as under nohup), and the faults
+ * a crash raises (a handler only where none is: a sanitizer keeps its
+ * own).  SIGPIPE and SIGXFSZ are ignored instead, so a write to a closed
+ * pipe or past a file-size limit fails, and is reported, rather than
+ * killing the process mid-write. */
+static const int sent_signals[] = { SIGHUP,  SIGINT,    SIGQUIT, SIGTERM, SIGUSR1, SIGUSR2,
+                                    SIGALRM, SIGVTALRM, SIGPROF, SIGXCPU, SIGPOLL, SIGPWR };
+static const int fault_signals[] = { SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGTRAP, SIGSYS };
+#define COUNT(a) (sizeof(a) / sizeof((a)[0]))
 
 static void on_signal(int sig)
 {
@@ -100,17 +114,43 @@ static void on_signal(int sig)
     raise(sig);
 }
 
+static void install(int sig, int only_over_default)
+{
+    struct sigaction sa, old;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    if (sigaction(sig, NULL, &old) != 0)
+        return;
+    if (only_over_default ? old.sa_handler == SIG_DFL : old.sa_handler != SIG_IGN)
+        sigaction(sig, &sa, NULL);
+}
+
 void nb_output_handle_signals(void)
 {
-    for (size_t i = 0; i < sizeof fatal_signals / sizeof fatal_signals[0]; i++) {
-        struct sigaction sa, old;
-        memset(&sa, 0, sizeof sa);
-        sa.sa_handler = on_signal;
-        sigemptyset(&sa.sa_mask);
-        /* a signal the caller ignores (nohup) stays ignored */
-        if (sigaction(fatal_signals[i], NULL, &old) == 0 && old.sa_handler != SIG_IGN)
-            sigaction(fatal_signals[i], &sa, NULL);
-    }
+    for (size_t i = 0; i < COUNT(sent_signals); i++)
+        install(sent_signals[i], 0);
+    for (int sig = SIGRTMIN; sig <= SIGRTMAX; sig++)
+        install(sig, 1); /* real-time signals end a process too */
+    for (size_t i = 0; i < COUNT(fault_signals); i++)
+        install(fault_signals[i], 1);
+    signal(SIGPIPE, SIG_IGN);
+    signal(SIGXFSZ, SIG_IGN);
+}
+
+/* Blocks (how SIG_BLOCK) or restores every signal the handler removes
+ * temporaries for: between a temporary's creation and its slot's marking,
+ * and while a commit puts several files in place (a NRRD's header and
+ * data: both or neither). */
+static void block_signals(sigset_t *was)
+{
+    sigset_t block;
+    sigemptyset(&block);
+    for (size_t i = 0; i < COUNT(sent_signals); i++)
+        sigaddset(&block, sent_signals[i]);
+    for (int sig = SIGRTMIN; sig <= SIGRTMAX; sig++)
+        sigaddset(&block, sig);
+    pthread_sigmask(SIG_BLOCK, &block, was);
 }
 
 /* ---- the test hook ------------------------------------------------------ */
@@ -206,6 +246,11 @@ static nb_status check(const char *path, char *target, kind *k, struct stat *st,
     if (s != NB_OK)
         return s;
     *k = kind_of(exists, st);
+    if (exists && S_ISREG(st->st_mode) && nb_is_input(st))
+        return nb_fail(err, NB_ERR_ARG,
+                       "%s: is a file this run reads (a volume, its data file or an occlusion "
+                       "grid): writing it would destroy it; choose another name",
+                       path);
     if (exists && S_ISDIR(st->st_mode))
         return nb_fail(err, NB_ERR_IO, "%s: is a directory", path);
     if (exists && access(target, W_OK) != 0)
@@ -302,11 +347,8 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
                            base);
     /* no signal between the temporary's creation and its slot's marking,
      * or the handler would not know to remove it */
-    sigset_t block, was;
-    sigemptyset(&block);
-    for (size_t i = 0; i < sizeof fatal_signals / sizeof fatal_signals[0]; i++)
-        sigaddset(&block, fatal_signals[i]);
-    pthread_sigmask(SIG_BLOCK, &block, &was);
+    sigset_t was;
+    block_signals(&was);
     errno = ENAMETOOLONG;
     o->fd = n > 0 && n < PATH_CAP ? mkostemp(o->tmp, O_CLOEXEC) : -1;
     const int e = errno;
@@ -446,7 +488,25 @@ static nb_status install_rename(nb_output *o, nb_err *err)
 /* A hard-linked file or a stream: the bytes copied in. */
 static nb_status install_copy(nb_output *o, nb_err *err)
 {
-    int to = open(o->target, O_WRONLY | O_CLOEXEC | O_NOCTTY);
+    int to;
+    if (o->kind == STREAM && S_ISFIFO(o->st.st_mode)) {
+        /* a FIFO: its reader waited for FIFO_WAIT_MS, not forever (open(2)
+         * blocks until one comes), then the bytes written as to a pipe */
+        for (int waited = 0;; waited += 20) {
+            to = open(o->target, O_WRONLY | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
+            if (to >= 0 || errno != ENXIO || waited >= FIFO_WAIT_MS)
+                break;
+            nanosleep(&(struct timespec){ 0, 20 * 1000 * 1000 }, NULL);
+        }
+        if (to < 0 && errno == ENXIO)
+            return nb_fail(err, NB_ERR_IO, "%s: a FIFO that nothing reads (waited %d s)", o->path,
+                           FIFO_WAIT_MS / 1000);
+        int flags = to >= 0 ? fcntl(to, F_GETFL) : -1;
+        if (flags >= 0)
+            fcntl(to, F_SETFL, flags & ~O_NONBLOCK);
+    } else {
+        to = open(o->target, O_WRONLY | O_CLOEXEC | O_NOCTTY);
+    }
     if (to < 0)
         return fail_errno(o, "cannot write", err);
     off_t size = 0;
@@ -479,12 +539,19 @@ nb_status nb_output_commit_all(nb_output *const *o, int n, nb_err *err)
     for (int i = 0; i < n && s == NB_OK; i++)
         if (o[i])
             s = finish(o[i], err);
+    /* no signal between the files' installs: all of them, or (a failure)
+     * those before it; a signal that came meanwhile acts after */
+    sigset_t was;
+    if (n > 1)
+        block_signals(&was);
     for (int i = 0; i < n && s == NB_OK; i++)
         if (o[i] && (o[i]->kind == LINKED || o[i]->kind == STREAM))
             s = install_copy(o[i], err);
     for (int i = 0; i < n && s == NB_OK; i++)
         if (o[i] && (o[i]->kind == NEW_FILE || o[i]->kind == REGULAR))
             s = install_rename(o[i], err);
+    if (n > 1)
+        pthread_sigmask(SIG_SETMASK, &was, NULL);
     for (int i = 0; i < n; i++)
         if (o[i])
             release(o[i]);

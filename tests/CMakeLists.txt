@@ -102,6 +102,9 @@ set_tests_properties(cli.convert_and_info PROPERTIES TIMEOUT 300 SKIP_RETURN_COD
 add_test(NAME cli.hostile_files COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile_test.sh $<TARGET_FILE:nimbus_cmd>
          $<TARGET_FILE:nimbus-frames> "${NB_SANITIZE}")
 set_tests_properties(cli.hostile_files PROPERTIES TIMEOUT 300)
+add_test(NAME cli.hostile_round_3 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile3_test.sh
+         $<TARGET_FILE:nimbus_cmd> $<TARGET_FILE:nimbus-sweep>)
+set_tests_properties(cli.hostile_round_3 PROPERTIES TIMEOUT 300)
 
 add_test(NAME perf.orbit_measures_both_modes COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/orbit_test.sh
          $<TARGET_FILE:nimbus-frames>)

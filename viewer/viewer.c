@@ -33,6 +33,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include "cli.h"
@@ -451,6 +452,12 @@ static int screenshot(viewer *v, const char *path)
     float *f = v->px8 && w > 0 && h > 0 ? malloc((size_t)w * h * 4 * sizeof *f) : NULL;
     nb_err err = { "no frame on the window yet" };
     nb_status st = NB_ERR_NOMEM;
+    struct stat fs;
+    if (stat(path, &fs) == 0 && S_ISFIFO(fs.st_mode)) { /* the window would wait on its reader */
+        snprintf(err.msg, sizeof err.msg, "a FIFO: a screenshot is written to a file");
+        free(f);
+        f = NULL;
+    }
     if (f) {
         for (size_t i = 0; i < (size_t)w * h; i++) /* B G R A to R G B A */
             for (int c = 0; c < 4; c++)
@@ -560,7 +567,10 @@ static int cmd_report(viewer *v, const char *arg, double x)
     const int w = v->sh.img_w, h = v->sh.img_h;
     const double ms = v->sh.full_ms;
     pthread_mutex_unlock(&v->sh.lock);
-    printf("still: full frame %dx%d in %.1f ms (%.1f fps)\n", w, h, ms, 1000 / ms);
+    if (w <= 0 || h <= 0 || !(ms > 0))
+        printf("still: no full frame yet\n");
+    else
+        printf("still: full frame %dx%d in %.1f ms (%.1f fps)\n", w, h, ms, 1000 / ms);
     return GO_ON;
 }
 
@@ -836,6 +846,12 @@ static int parse_args(viewer *v, int argc, char **argv)
         }
         if (!strcmp(argv[i], "--script")) {
             v->script = argv[++i];
+            if (!*v->script) {
+                fprintf(stderr, "nimbus view: --script: an empty script (leave the option out "
+                                "to use the window by hand)\n");
+                free(args);
+                return 2;
+            }
         } else if (!strcmp(argv[i], "--temporal")) {
             const char *a = argv[++i];
             if (strcmp(a, "on") && strcmp(a, "off")) {

@@ -1,0 +1,140 @@
+#!/usr/bin/env bash
+# hostile3_test.sh NIMBUS NIMBUS-SWEEP: the third round of what a hostile user
+# tries (issue 26): names that would run commands in the sweep's plots, outputs
+# that are inputs, FIFOs that nothing reads, signals and write limits that would
+# leave temporaries behind, a NRRD pair cut short.  Each family: a clear
+# message, the documented exit status, nothing run, lost or left behind.
+# Cases that need root (a tmpfs to fill) are skipped without it.
+set -u
+nimbus=$(realpath "$1") sweep=$(realpath "$2")
+work=$(mktemp -d)
+cleanup() { mountpoint -q "$work/full" 2>/dev/null && umount -l "$work/full"; rm -rf "$work"; }
+trap cleanup EXIT
+cd "$work" || exit 1
+mkdir tmp
+export TMPDIR=$work/tmp # the temporaries of streams and FIFOs: none may be left here
+fails=0
+fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
+render() { "$nimbus" render --width 16 --height 12 -q "$@"; }
+listing() { ls -A "${1:-.}" | sort | tr '\n' ' '; }
+nl=$'\n'
+: >err
+
+# 1. No user text runs in gnuplot: an output folder and a volume file whose
+#    names hold a newline and a gnuplot command.
+"$nimbus" convert procedural:16 v.vdb >/dev/null || fail "convert procedural:16 v.vdb"
+evil_vol="v'${nl}system(\"touch PWNED_VOLUME\")${nl}'.vdb"
+evil_out="o'${nl}system(\"touch PWNED_FOLDER\")${nl}print '"
+cp v.vdb "$evil_vol"
+"$sweep" --volume "$evil_vol" --size 16x12 --n 4,8 --m 2 --lod 0 --runs 1 --ref-n 16 --ref-m 4 \
+    --out "$evil_out" >sweep.txt 2>&1 || fail "the sweep with odd names exited $?: $(tail -3 sweep.txt)"
+for p in PWNED_VOLUME PWNED_FOLDER; do
+    [ -e "$p" ] || [ -e "$evil_out/$p" ] && fail "a name ran as a gnuplot command ($p)"
+done
+if command -v gnuplot >/dev/null 2>&1; then
+    [ -s "$evil_out/sweep.png" ] || fail "no plot in the odd folder: $(tail -3 sweep.txt)"
+    # the script names only files nimbus chose, and runs where it lies
+    grep -q "PWNED" "$evil_out/sweep.gp" && ! grep -q "^set title '.*PWNED" "$evil_out/sweep.gp" &&
+        fail "user text outside the title in sweep.gp"
+    [ "$(grep -c PWNED "$evil_out/sweep.gp")" -le 1 ] || fail "the title spans lines in sweep.gp"
+    (cd "$evil_out" && gnuplot -e "out='again.png'" sweep.gp 2>/dev/null) &&
+        [ -s "$evil_out/again.png" ] || fail "sweep.gp does not run in its folder"
+fi
+
+# 2. An output that is an input: refused (exit 2) before rendering, the input
+#    untouched: the format is read from the bytes, so a VDB may be named .exr.
+"$nimbus" convert procedural:16 p.nhdr >/dev/null || fail "convert procedural:16 p.nhdr"
+cp v.vdb v.exr
+ln p.raw hard.png
+cp p.raw keep.raw
+for args in "--volume v.exr -o v.exr" "--volume p.nhdr -o hard.png" \
+            "--volume p.nhdr -o x.png --trace p.nhdr" "--volume p.nhdr -o x.png --trace p.raw" \
+            "--volume p.nhdr --mode 6 --ambient-occlusion v.exr -o v.exr" \
+            "--volume p.nhdr --mode 6 --ambient-occlusion p.nhdr -o x.png --trace $work/p.raw"; do
+    before=$(listing)
+    # shellcheck disable=SC2086
+    render $args 2>err; rc=$?
+    [ $rc = 2 ] && grep -q "is a file this run reads" err && [ "$(listing)" = "$before" ] ||
+        fail "$args: exit $rc, $(cat err), files: $(listing)"
+done
+cmp -s v.vdb v.exr && cmp -s p.raw keep.raw || fail "an input was changed"
+"$nimbus" convert p.nhdr p.nhdr 2>err; rc=$?
+[ $rc = 2 ] && grep -q "reads" err && cmp -s p.raw keep.raw || fail "convert onto itself: exit $rc, $(cat err)"
+# a NRRD header names its data file on one line
+"$nimbus" convert procedural:16 "bad${nl}name.nhdr" 2>err; rc=$?
+[ $rc = 2 ] && grep -q "line break" err && [ ! -e "bad${nl}name.raw" ] ||
+    fail "a NRRD name with a newline: exit $rc, $(cat err)"
+
+# 3. A FIFO that nothing reads is not waited on forever; one that is read
+#    gets the image.
+mkfifo f.png
+start=$(date +%s)
+render -o f.png 2>err; rc=$?
+[ $rc = 1 ] && grep -q "FIFO that nothing reads" err && [ $(($(date +%s) - start)) -lt 20 ] ||
+    fail "-o FIFO with no reader: exit $rc, $(cat err)"
+(timeout 20 head -c 8 f.png >fifo_head) &
+render -o f.png 2>err || fail "-o FIFO with a reader: $(cat err)"
+wait
+[ "$(od -An -c -N4 fifo_head | tr -d ' ')" = "211PNG" ] || fail "the FIFO's reader got no PNG"
+[ -z "$(listing tmp)" ] || fail "FIFO writes left temporaries: $(listing tmp)"
+
+# 4. Signals: every one that ends the process removes the temporaries (a
+#    render waiting on a FIFO holds one); SIGPIPE and a file-size limit are
+#    failed writes, reported (exit 1), the old file kept.
+set -m # background jobs keep SIGINT and SIGQUIT (without job control they ignore them)
+for sig in QUIT INT USR1 USR2 ALRM TERM; do
+    "$nimbus" render --width 16 --height 12 -q -o f.png 2>/dev/null &
+    pid=$!
+    for _ in $(seq 50); do [ -n "$(listing tmp)" ] && break; sleep 0.1; done
+    [ -n "$(listing tmp)" ] || fail "SIG$sig: no temporary to remove"
+    kill -"$sig" $pid
+    wait $pid 2>/dev/null
+    [ -z "$(listing tmp)" ] || fail "SIG$sig left $(listing tmp)"
+    rm -f tmp/.nimbus.*
+done
+set +m
+render -o old.png || fail "render -o old.png"
+cp old.png keep.png
+rm -f ok.png
+"$nimbus" render --width 320 --height 240 --tile 4 --mode 1 -q --trace /dev/stdout -o ok.png 2>err |
+    head -c 20 >/dev/null
+rc=${PIPESTATUS[0]}
+[ "$rc" = 1 ] && grep -q "Broken pipe" err && [ ! -e ok.png ] && [ -z "$(listing tmp)" ] ||
+    fail "--trace into a closed pipe: exit $rc, $(cat err), ok.png $(ls ok.png 2>&1), tmp $(listing tmp)"
+(ulimit -f 2; "$nimbus" render --width 320 --height 240 -q -o old.png 2>err); rc=$?
+[ $rc = 1 ] && grep -q "too large" err && cmp -s old.png keep.png ||
+    fail "a file-size limit: exit $rc, $(cat err)"
+ls -A | grep -q '^\.old\.png\.' && fail "a file-size limit left a temporary"
+
+# 5. A NRRD pair: the data before the header, no signal between: a header
+#    never stands without its data, over nothing or over an old pair.
+for try in 1 2 3 4 5 6; do
+    "$nimbus" convert procedural:160 big.nhdr >/dev/null 2>&1 &
+    pid=$!
+    for _ in $(seq 400); do [ -e big.nhdr ] || ls -A | grep -q '^\.big\.nhdr\.' && break; sleep 0.005; done
+    kill -INT $pid 2>/dev/null
+    wait $pid 2>/dev/null
+    [ ! -e big.nhdr ] || [ -e big.raw ] || fail "try $try: big.nhdr without big.raw"
+    ls -A | grep -q '^\.big\.' && fail "try $try: temporaries left: $(listing)"
+    [ -e big.nhdr ] && { "$nimbus" info big.nhdr >/dev/null 2>&1 || fail "try $try: big.nhdr does not read"; }
+    rm -f big.nhdr big.raw
+done
+
+# 6. The sweep's plot on a full disk: exit 1, the old plot kept (root: a tmpfs).
+if [ "$(id -u)" = 0 ] && command -v gnuplot >/dev/null && mkdir full &&
+    mount -t tmpfs -o size=256k tmpfs full 2>/dev/null; then
+    sw() { "$sweep" --size 16x12 --n 4,8 --m 2 --lod 0 --runs 1 --ref-n 16 --ref-m 4 --out full/s; }
+    sw >/dev/null 2>&1 || fail "the sweep on an empty tmpfs"
+    cp full/s/sweep.png keep_sweep.png
+    avail=$(df --output=avail -B1 full | tail -1)
+    head -c $((avail - 16384)) /dev/zero >full/filler 2>/dev/null
+    sw >out.txt 2>&1; rc=$?
+    [ $rc = 1 ] && cmp -s full/s/sweep.png keep_sweep.png || fail "sweep on a full disk: exit $rc, $(tail -2 out.txt)"
+    ls -A full/s | grep -q '^\.' && fail "sweep on a full disk left $(listing full/s)"
+    umount -l full
+else
+    echo "skipped: the sweep on a full disk (needs root, gnuplot and a tmpfs)"
+fi
+
+[ $fails = 0 ] && echo "1 passed, 0 failed" || echo "0 passed, 1 failed"
+[ $fails = 0 ]
