@@ -475,7 +475,8 @@ int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_v
     case NB_CLI_GRID: return text(v, "--grid", arg, "a grid's name", &rq->grid);
     case NB_CLI_DENSITY_SCALE:
         return parse_real(v, "--density-scale", arg, 1e-30, 1e30, &rq->density_scale);
-    case NB_CLI_DOWNSAMPLE: return parse_int(v, "--downsample", arg, 1, 64, &rq->downsample);
+    case NB_CLI_DOWNSAMPLE:
+        return parse_int(v, "--downsample", arg, 1, NB_DOWNSAMPLE_MAX, &rq->downsample);
     }
     double gib = 0;
     int rc = parse_real(v, "--max-memory", arg, 1e-6, 1e6, &gib);

@@ -31,8 +31,15 @@ if(NB_OPENVDB_INCLUDE AND NB_BOOST_INCLUDE AND NB_OPENVDB_LIB AND NB_IMATH_LIB A
   target_include_directories(nb_vdb PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_include_directories(nb_vdb SYSTEM PRIVATE ${NB_OPENVDB_INCLUDE} ${NB_BOOST_INCLUDE})
   target_link_libraries(nb_vdb PRIVATE ${NB_OPENVDB_LIB} ${NB_IMATH_LIB} TBB::tbb)
-  target_compile_definitions(nimbus PRIVATE NB_HAVE_VDB=1 NB_VDB_MODULE="$<TARGET_FILE:nb_vdb>")
-  add_dependencies(nimbus nb_vdb)
+  # The process that reads VDB files for nimbus (vdb_reader.c: OpenVDB's
+  # reader is not hardened against damaged files).
+  add_executable(nimbus-vdb-reader vdb_reader.c)
+  set_target_properties(nimbus-vdb-reader PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+  target_include_directories(nimbus-vdb-reader PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(nimbus-vdb-reader PRIVATE ${CMAKE_DL_LIBS})
+  target_compile_definitions(nimbus PRIVATE NB_HAVE_VDB=1 NB_VDB_MODULE="$<TARGET_FILE:nb_vdb>"
+                             NB_VDB_READER="$<TARGET_FILE:nimbus-vdb-reader>")
+  add_dependencies(nimbus nb_vdb nimbus-vdb-reader)
 else()
   target_compile_definitions(nimbus PRIVATE NB_HAVE_VDB=0)
   message(STATUS "OpenVDB not found: nimbus will refuse VDB files (apt-get install libopenvdb-dev)")

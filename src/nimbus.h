@@ -36,6 +36,7 @@ enum {
     NB_GRID_SIDE_MAX = 65536            /* texels along one axis                  */
 };
 #define NB_GRID_TEXELS_MAX (1LL << 31) /* texels in a grid: indices fit 32 bits  */
+#define NB_DOWNSAMPLE_MAX  64         /* --downsample K: K at most            */
 #define NB_SIGMA_MAX 1e9               /* absorption and scattering, per unit     */
 #define NB_DENSITY_MAX 1e20            /* float texels above it are read as it:
                                           sigma rho stays finite in float, and

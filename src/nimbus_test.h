@@ -30,7 +30,9 @@ enum {
     NB_VDB_ODD_NEGATIVE,   /* of -0.5                                   */
     NB_VDB_ODD_INF,        /* of +inf                                   */
     NB_VDB_ODD_TWO_FLOATS, /* smoke and heat, no density                */
-    NB_VDB_ODD_NAMED       /* an int grid and a float grid named smoke  */
+    NB_VDB_ODD_NAMED,      /* an int grid and a float grid named smoke  */
+    NB_VDB_ODD_HUGE_BOX,   /* voxels 1e306 wide at index 1000: no finite box */
+    NB_VDB_ODD_FAR_APART   /* two active voxels, at 0 and near 2^31     */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 

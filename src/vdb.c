@@ -10,13 +10,20 @@
  * will need for it against the limit; the values are checked as a float
  * NRRD's are (finite, not negative).
  */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE
 #include <dlfcn.h>
+#include <errno.h>
+#include <fcntl.h>
 #include <math.h>
+#include <poll.h>
 #include <pthread.h>
+#include <signal.h>
+#include <spawn.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include "internal.h"
@@ -74,6 +81,297 @@ double nb_memory_default(void)
 
 static double gib(double bytes) { return bytes / (1024.0 * 1024.0 * 1024.0); }
 
+#if NB_HAVE_VDB
+/* ---- the reader's own process ---------------------------------------------
+ *
+ * A VDB file is read by nimbus-vdb-reader (vdb_reader.c), not here: a
+ * damaged file can make OpenVDB crash or allocate without end, and then
+ * that process dies, not nimbus.  It runs with its address space limited
+ * to what --max-memory allows (and READER_SLACK for its libraries), and
+ * is given READER_BASE_S seconds plus time for the file's bytes (at
+ * READ_RATE), then, once it says how large the dense grid will be, time
+ * for its texels (DENSE_RATE) and for sending them (SEND_RATE); past that
+ * it is killed.  Its messages (OpenVDB prints warnings, in colour, on
+ * stdout) come to stderr, plainly.  NIMBUS_VDB_IN_PROCESS=1 reads in this
+ * process instead (the fuzzer's way: it looks for OpenVDB's faults). */
+#define READER_NAME   "nimbus-vdb-reader"
+#define READER_SLACK  (768.0 * (1 << 20))
+#define READER_BASE_S 5.0
+#define READ_RATE     20e6  /* file bytes a second  */
+#define DENSE_RATE    50e6  /* texels a second      */
+#define SEND_RATE     200e6 /* grid bytes a second  */
+
+typedef struct child {
+    pid_t pid;
+    int res, chat;   /* its result and its messages, read ends */
+    double deadline; /* nb_clock_ms                            */
+    char said[4096]; /* its messages, the first 4 KiB          */
+    size_t nsaid;
+} child;
+
+/* Reads n bytes of the child's result into p before the deadline, taking
+ * its messages meanwhile: 0, or -1 (it ended, or the time is up: *late). */
+static int child_read(child *c, void *p, size_t n, int *late)
+{
+    char *at = p;
+    while (n > 0) {
+        const double left = c->deadline - nb_clock_ms();
+        if (left <= 0) {
+            *late = 1;
+            return -1;
+        }
+        struct pollfd fds[2] = { { c->res, POLLIN, 0 }, { c->chat, POLLIN, 0 } };
+        int k = poll(fds, c->chat >= 0 ? 2 : 1, left > 1e6 ? 1000000 : (int)left + 1);
+        if (k < 0 && errno == EINTR)
+            continue;
+        if (k < 0)
+            return -1;
+        if (c->chat >= 0 && fds[1].revents) {
+            char buf[1024];
+            ssize_t r = read(c->chat, buf, sizeof buf);
+            if (r <= 0) {
+                close(c->chat);
+                c->chat = -1;
+            }
+            for (ssize_t i = 0; i < r && c->nsaid < sizeof c->said - 1; i++)
+                c->said[c->nsaid++] = buf[i];
+        }
+        if (fds[0].revents) {
+            ssize_t r = read(c->res, at, n);
+            if (r < 0 && errno == EINTR)
+                continue;
+            if (r <= 0)
+                return -1;
+            at += r, n -= (size_t)r;
+        }
+    }
+    return 0;
+}
+
+/* The child's messages to stderr: its lines, without terminal escapes. */
+static void child_say(const child *c, const char *path)
+{
+    char line[4096];
+    size_t n = 0;
+    for (size_t i = 0; i <= c->nsaid; i++) {
+        const char ch = i < c->nsaid ? c->said[i] : '\n';
+        if (ch == 0x1b) { /* ESC [ ... letter */
+            while (i + 1 < c->nsaid && !((c->said[i + 1] >= 'A' && c->said[i + 1] <= 'Z') ||
+                                         (c->said[i + 1] >= 'a' && c->said[i + 1] <= 'z')))
+                i++;
+            i++;
+            continue;
+        }
+        if (ch == '\n') {
+            line[n] = '\0';
+            if (n)
+                fprintf(stderr, "nimbus: %s: OpenVDB: %s\n", path, line);
+            n = 0;
+        } else if (n < sizeof line - 1 && (unsigned char)ch >= 0x20) {
+            line[n++] = ch;
+        }
+    }
+}
+
+/* Where nimbus-vdb-reader is: beside the running executable, else where
+ * the build put it. */
+static void reader_path(char *out, size_t cap)
+{
+    ssize_t n = readlink("/proc/self/exe", out, cap - sizeof READER_NAME - 1);
+    if (n > 0) {
+        out[n] = '\0';
+        char *slash = strrchr(out, '/');
+        if (slash) {
+            strcpy(slash + 1, READER_NAME);
+            if (access(out, X_OK) == 0)
+                return;
+        }
+    }
+    snprintf(out, cap, "%s", NB_VDB_READER);
+}
+
+static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb_grid *g,
+                               nb_err *err)
+{
+    memset(g, 0, sizeof *g);
+    Dl_info info;
+    char exe[4096], module[4096], scale[32], down[16], max[32], as[32], cpu[32];
+    if (!dladdr((void *)vdb_read, &info) || !info.dli_fname)
+        return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: cannot find the OpenVDB module", path);
+    snprintf(module, sizeof module, "%s", info.dli_fname);
+    reader_path(exe, sizeof exe);
+    struct stat st;
+    const double bytes = stat(path, &st) == 0 ? (double)st.st_size : 0;
+    snprintf(scale, sizeof scale, "%.17g", q->density_scale);
+    snprintf(down, sizeof down, "%d", q->downsample);
+    snprintf(max, sizeof max, "%.17g", q->max_bytes);
+    snprintf(as, sizeof as, "%.0f", q->max_bytes + READER_SLACK);
+    snprintf(cpu, sizeof cpu, "%.0f", 60 + 2 * (bytes / READ_RATE + q->max_bytes / 4 / DENSE_RATE));
+    char *const argv[] = { READER_NAME, module, (char *)path, (char *)(q->grid ? q->grid : ""),
+                           scale,       down,   max,          as,
+                           cpu,         NULL };
+    int res[2], chat[2];
+    if (pipe2(res, O_CLOEXEC) != 0)
+        return nb_fail(err, NB_ERR_IO, "%s: %s", path, strerror(errno));
+    if (pipe2(chat, O_CLOEXEC) != 0) {
+        close(res[0]), close(res[1]);
+        return nb_fail(err, NB_ERR_IO, "%s: %s", path, strerror(errno));
+    }
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
+    posix_spawn_file_actions_adddup2(&fa, chat[1], 1);
+    posix_spawn_file_actions_adddup2(&fa, chat[1], 2);
+    posix_spawn_file_actions_adddup2(&fa, res[1], 3);
+    child c = { .res = res[0], .chat = chat[0] };
+    int e = posix_spawn(&c.pid, exe, &fa, NULL, argv, environ);
+    posix_spawn_file_actions_destroy(&fa);
+    close(res[1]), close(chat[1]);
+    if (e != 0) {
+        close(res[0]), close(chat[0]);
+        return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: cannot run %s, which reads VDB files: %s",
+                       path, exe, strerror(e));
+    }
+    c.deadline = nb_clock_ms() + 1e3 * (READER_BASE_S + bytes / READ_RATE);
+    nb_vdb_record r;
+    int late = 0, got = 0;
+    nb_status s = NB_OK;
+    while ((got = child_read(&c, &r, sizeof r, &late) == 0) && r.magic == NB_VDB_RECORD_MAGIC &&
+           r.kind == 'P')
+        c.deadline = nb_clock_ms() +
+                     1e3 * (READER_BASE_S + r.texels / DENSE_RATE + 4 * r.texels / SEND_RATE);
+    const int ok = got && r.magic == NB_VDB_RECORD_MAGIC && r.kind == 'R';
+    if (ok) {
+        s = r.status;
+        *g = r.grid;
+        g->data = NULL, g->boxes = NULL;
+        snprintf(err->msg, sizeof err->msg, "%s", r.err.msg);
+        const double texels = (double)g->n[0] * g->n[1] * g->n[2];
+        int sane = g->n[0] >= 0 && g->n[1] >= 0 && g->n[2] >= 0 && texels <= NB_GRID_TEXELS_MAX &&
+                   g->nboxes >= 0 && g->nboxes <= (long)(texels + 1);
+        if (sane && r.has_data) {
+            const size_t count = (size_t)texels;
+            sane = texels > 0 && nb_vdb_bytes_needed(g->n) <= q->max_bytes &&
+                   (g->data = nb_malloc(count * sizeof(float) + NB_VDB_PAD)) != NULL;
+            if (g->data)
+                memset((char *)g->data + count * sizeof(float), 0, NB_VDB_PAD);
+            sane = sane && child_read(&c, g->data, count * sizeof(float), &late) == 0;
+        }
+        if (sane && r.has_boxes)
+            sane = (g->boxes = nb_malloc((size_t)g->nboxes * 6 * sizeof(int))) != NULL &&
+                   child_read(&c, g->boxes, (size_t)g->nboxes * 6 * sizeof(int), &late) == 0;
+        if (!sane) {
+            nb_free(g->data), nb_free(g->boxes);
+            g->data = NULL, g->boxes = NULL;
+            s = nb_fail(err, NB_ERR_FORMAT, "%s: the VDB reader sent a grid nimbus cannot take",
+                        path);
+        }
+    }
+    if (!ok || late)
+        kill(c.pid, SIGKILL);
+    int status = 0;
+    while (waitpid(c.pid, &status, 0) < 0 && errno == EINTR)
+        ;
+    close(c.res);
+    if (c.chat >= 0) { /* what is left of its messages */
+        int l2 = 0;
+        char tail;
+        c.deadline = nb_clock_ms() + 100;
+        while (child_read(&(child){ .res = c.chat, .chat = -1, .deadline = c.deadline }, &tail, 1,
+                          &l2) == 0 &&
+               c.nsaid < sizeof c.said - 1)
+            c.said[c.nsaid++] = tail;
+        close(c.chat);
+    }
+    child_say(&c, path);
+    if (ok && !late)
+        return s;
+    nb_free(g->data), nb_free(g->boxes);
+    memset(g, 0, sizeof *g);
+    if (late)
+        return nb_fail(err, NB_ERR_FORMAT,
+                       "%s: reading it took longer than a file of its size can (a damaged file?); "
+                       "stopped",
+                       path);
+    if (WIFSIGNALED(status))
+        return nb_fail(err, NB_ERR_FORMAT,
+                       "%s: OpenVDB failed reading it (%s in the reader's process): a damaged "
+                       "file%s",
+                       path, strsignal(WTERMSIG(status)),
+                       WTERMSIG(status) == SIGXCPU ? ", or one that takes too long" : "");
+    return nb_fail(err, NB_ERR_FORMAT,
+                   "%s: OpenVDB failed reading it (the reader's process exited %d): a damaged "
+                   "file, or more memory than --max-memory allows",
+                   path, WIFEXITED(status) ? WEXITSTATUS(status) : -1);
+}
+#endif
+
+/* The bytes nimbus needs for the grid of full voxels averaged k^3 (as
+ * nb_vdb_bytes_needed, in double: the sides may pass an int). */
+static double bytes_at(const long long full[3], int k, double side[3])
+{
+    double texels = 1;
+    for (int a = 0; a < 3; a++)
+        texels *= side[a] = ceil((double)full[a] / k);
+    const int one[3] = { 1, 1, 1 };
+    return texels * nb_vdb_bytes_needed(one);
+}
+
+/* A memory size for people: 12.3 GiB, 456.7 MiB, 89.0 KiB. */
+static void size_text(double bytes, char *out, size_t cap)
+{
+    if (bytes >= 0.95 * (1 << 30))
+        snprintf(out, cap, "%.1f GiB", gib(bytes));
+    else if (bytes >= 0.95 * (1 << 20))
+        snprintf(out, cap, "%.1f MiB", bytes / (1 << 20));
+    else
+        snprintf(out, cap, "%.1f KiB", bytes / 1024);
+}
+
+/* A grid refused for its size: the real reason (a side past nimbus's
+ * most, the texels past 2^31, or the memory past --max-memory) and the
+ * least downsample that fits all three. */
+static nb_status too_large(const char *path, const nb_vdb_request *q, const nb_vdb_grid *g,
+                           nb_err *err)
+{
+    double side[3];
+    const double need = bytes_at(g->full, q->downsample, side);
+    char why[512], have[32], limit[32], fits[32];
+    size_text(need, have, sizeof have);
+    size_text(q->max_bytes, limit, sizeof limit);
+    const double longest = fmax(side[0], fmax(side[1], side[2]));
+    if (longest > NB_GRID_SIDE_MAX)
+        snprintf(why, sizeof why, "a side of %.0f texels, over nimbus's %d", longest,
+                 NB_GRID_SIDE_MAX);
+    else if (side[0] * side[1] * side[2] > (double)NB_GRID_TEXELS_MAX)
+        snprintf(why, sizeof why, "%.4g texels, over nimbus's 2^31", side[0] * side[1] * side[2]);
+    else
+        snprintf(why, sizeof why, "%s in nimbus, over the limit of %s (--max-memory)", have, limit);
+    int k = q->downsample;
+    double n[3];
+    for (;; k++) {
+        const double b = bytes_at(g->full, k, n);
+        if (b <= q->max_bytes && n[0] * n[1] * n[2] <= (double)NB_GRID_TEXELS_MAX &&
+            fmax(n[0], fmax(n[1], n[2])) <= NB_GRID_SIDE_MAX) {
+            size_text(b, fits, sizeof fits);
+            break;
+        }
+        if (k >= NB_DOWNSAMPLE_MAX)
+            return nb_fail(err, NB_ERR_NOMEM,
+                           "%s: grid '%s' is %lld x %lld x %lld voxels%s: %s; not even "
+                           "--downsample %d (the most) makes it fit",
+                           path, g->grid, g->full[0], g->full[1], g->full[2],
+                           q->downsample > 1 ? " before the downsample" : "", why,
+                           NB_DOWNSAMPLE_MAX);
+    }
+    return nb_fail(err, NB_ERR_NOMEM,
+                   "%s: grid '%s' is %lld x %lld x %lld voxels%s: %s; --downsample %d averages "
+                   "%d^3 voxels (%.0f x %.0f x %.0f texels, %s)",
+                   path, g->grid, g->full[0], g->full[1], g->full[2],
+                   q->downsample > 1 ? " before the downsample" : "", why, k, k, n[0], n[1], n[2],
+                   fits);
+}
+
 nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out, nb_err *err)
 {
     *out = NULL;
@@ -87,26 +385,14 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
                          .max_bytes =
                              rq && rq->max_bytes > 0 ? rq->max_bytes : nb_memory_default() };
     nb_vdb_grid g;
+#if NB_HAVE_VDB
+    const char *here = getenv("NIMBUS_VDB_IN_PROCESS");
+    s = here && !strcmp(here, "1") ? vdb_read(path, &q, &g, err) : read_in_child(path, &q, &g, err);
+#else
     s = vdb_read(path, &q, &g, err);
-    if (s == NB_ERR_NOMEM && !g.data && g.n[0] > 0) {
-        /* too large: say how large, and the downsample that fits */
-        int k = q.downsample;
-        int n[3] = { g.n[0], g.n[1], g.n[2] };
-        while (k < 64 && (nb_vdb_bytes_needed(n) > q.max_bytes ||
-                          (double)n[0] * n[1] * n[2] > (double)NB_GRID_TEXELS_MAX)) {
-            k++;
-            for (int a = 0; a < 3; a++)
-                n[a] = (int)((g.full[a] + k - 1) / k);
-        }
-        return nb_fail(err, NB_ERR_NOMEM,
-                       "%s: grid '%s' is %lld x %lld x %lld voxels%s: %.1f GiB "
-                       "in nimbus, over the limit of %.1f GiB (--max-memory); --downsample %d "
-                       "averages %d^3 voxels (%d x %d x %d, %.1f GiB)",
-                       path, g.grid, g.full[0], g.full[1], g.full[2],
-                       q.downsample > 1 ? " before the downsample" : "",
-                       gib(nb_vdb_bytes_needed(g.n)), gib(q.max_bytes), k, k, n[0], n[1], n[2],
-                       gib(nb_vdb_bytes_needed(n)));
-    }
+#endif
+    if (s == NB_ERR_NOMEM && !g.data && g.n[0] > 0)
+        return too_large(path, &q, &g, err);
     if (s != NB_OK)
         return s;
     long long count = (long long)g.n[0] * g.n[1] * g.n[2];

@@ -308,7 +308,15 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
         // cells: index lo - 1/2 .. lo + K n - 1/2 (a partial last block spans K voxels too)
         out->bmin[a] = m(3, a) + m(a, a) * ((double)lo[a] - 0.5);
         out->bmax[a] = m(3, a) + m(a, a) * ((double)lo[a] + (double)K * n[a] - 0.5);
+        if (!std::isfinite(out->bmin[a]) || !std::isfinite(out->bmax[a]) ||
+            !std::isfinite(out->bmax[a] - out->bmin[a]) || !(out->bmax[a] > out->bmin[a]))
+            return fail(err, NB_ERR_UNSUPPORTED,
+                        p + ": grid '" + out->grid +
+                            "': its transform puts the box out of range (not finite: "
+                            "voxel size times index past 1e308)");
     }
+    if (rq->densifying)
+        rq->densifying(rq->ctx, texels);
     const size_t count = (size_t)texels;
     // out's from here on: freed by nb_vdb_read if OpenVDB throws
     float *data = out->data = (float *)rq->alloc(count * sizeof(float) + NB_VDB_PAD);
@@ -389,6 +397,22 @@ void write_odd(const char *path, int what)
     case NB_VDB_ODD_NAN: grids.push_back(fog("density", NAN)); break;
     case NB_VDB_ODD_NEGATIVE: grids.push_back(fog("density", -0.5f)); break;
     case NB_VDB_ODD_INF: grids.push_back(fog("density", INFINITY)); break;
+    case NB_VDB_ODD_HUGE_BOX: {
+        openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
+        g->setName("density");
+        g->fill(openvdb::CoordBBox(openvdb::Coord(1000), openvdb::Coord(1003)), 0.5f, true);
+        g->setTransform(openvdb::math::Transform::createLinearTransform(1e306));
+        grids.push_back(g);
+        break;
+    }
+    case NB_VDB_ODD_FAR_APART: {
+        openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
+        g->setName("density");
+        g->tree().setValue(openvdb::Coord(0), 0.5f);
+        g->tree().setValue(openvdb::Coord(2147483000, 0, 0), 0.5f);
+        grids.push_back(g);
+        break;
+    }
     case NB_VDB_ODD_TWO_FLOATS:
         grids.push_back(fog("smoke", 0.5f));
         grids.push_back(fog("heat", 0.25f));

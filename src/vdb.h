@@ -24,6 +24,11 @@ typedef struct nb_vdb_request {
     double max_bytes;         /* refuse (NB_ERR_NOMEM, data NULL) past this  */
     void *(*alloc)(size_t n); /* the library's allocator (nb_malloc): the
                                  grid's data and boxes come from it        */
+    /* NULL, or called once the file is read, before the grid is made dense
+     * (texels: its size): the reader's process (vdb_reader.c) tells its
+     * parent how much longer it may take */
+    void (*densifying)(void *ctx, double texels);
+    void *ctx;
 } nb_vdb_request;
 
 /* What a read gives: the active bounding box, densified. */
@@ -51,6 +56,18 @@ static inline double nb_vdb_bytes_needed(const int n[3])
 {
     return (double)n[0] * n[1] * n[2] * (4.0 + 4.0 / 7.0 + 2.0 + 4.0);
 }
+
+/* What nimbus-vdb-reader (vdb_reader.c) sends its parent (vdb.c). */
+#define NB_VDB_RECORD_MAGIC 0x5242564e /* "NVBR" */
+typedef struct nb_vdb_record {
+    uint32_t magic;
+    int kind;      /* 'P': about to densify texels; 'R': the result           */
+    double texels; /* 'P'                                                     */
+    nb_status status;
+    nb_vdb_grid grid; /* its pointers: whether data and boxes follow          */
+    int has_data, has_boxes;
+    nb_err err;
+} nb_vdb_record;
 
 typedef nb_status (*nb_vdb_read_fn)(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out,
                                     nb_err *err);

@@ -103,8 +103,9 @@ add_test(NAME cli.hostile_files COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile_test
          $<TARGET_FILE:nimbus-frames> "${NB_SANITIZE}")
 set_tests_properties(cli.hostile_files PROPERTIES TIMEOUT 300)
 add_test(NAME cli.hostile_round_3 COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile3_test.sh
-         $<TARGET_FILE:nimbus_cmd> $<TARGET_FILE:nimbus-sweep>)
-set_tests_properties(cli.hostile_round_3 PROPERTIES TIMEOUT 300)
+         $<TARGET_FILE:nimbus_cmd> $<TARGET_FILE:nimbus-sweep> "${NB_SANITIZE}")
+set_tests_properties(cli.hostile_round_3 PROPERTIES TIMEOUT 300
+                     ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")
 
 add_test(NAME perf.orbit_measures_both_modes COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/orbit_test.sh
          $<TARGET_FILE:nimbus-frames>)

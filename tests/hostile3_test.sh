@@ -6,7 +6,7 @@
 # message, the documented exit status, nothing run, lost or left behind.
 # Cases that need root (a tmpfs to fill) are skipped without it.
 set -u
-nimbus=$(realpath "$1") sweep=$(realpath "$2")
+nimbus=$(realpath "$1") sweep=$(realpath "$2") sanitized=${3:-}
 work=$(mktemp -d)
 cleanup() { mountpoint -q "$work/full" 2>/dev/null && umount -l "$work/full"; rm -rf "$work"; }
 trap cleanup EXIT
@@ -119,6 +119,42 @@ for try in 1 2 3 4 5 6; do
     [ -e big.nhdr ] && { "$nimbus" info big.nhdr >/dev/null 2>&1 || fail "try $try: big.nhdr does not read"; }
     rm -f big.nhdr big.raw
 done
+
+# 7. Damaged VDB files: one byte changed (the offsets that made OpenVDB crash
+#    or allocate without end, and a spread of others) is refused with a
+#    message or read, within seconds, in bounded memory (not checked under a
+#    sanitizer, whose shadow memory the reader's limit cannot hold): nimbus
+#    reads VDB files in a process of its own (vdb.c), which alone dies.
+if "$nimbus" info v.vdb >/dev/null 2>&1; then
+    python3 - "$nimbus" v.vdb "$sanitized" <<'PY' || fails=$((fails + 1))
+import resource, subprocess, sys, time
+nimbus, path, sanitized = sys.argv[1], sys.argv[2], sys.argv[3]
+src = open(path, "rb").read()
+offsets = sorted({135, 702, 12001} | set(range(0, len(src), 211)))
+worst, runs, odd = 0.0, 0, []
+for off in offsets:
+    for v in (0x7F, 0x80):
+        b = bytearray(src)
+        b[off] = v
+        open("m.vdb", "wb").write(b)
+        t = time.time()
+        try:
+            p = subprocess.run([nimbus, "info", "m.vdb", "--max-memory", "0.25"],
+                               capture_output=True, timeout=60)
+            rc, err = p.returncode, p.stderr.decode(errors="replace")
+        except subprocess.TimeoutExpired:
+            rc, err = "timeout", ""
+        worst = max(worst, time.time() - t)
+        runs += 1
+        if rc not in (0, 1) or (rc == 1 and "m.vdb" not in err) or "\x1b" in err:
+            odd.append((off, v, rc, err.strip()[-120:]))
+rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss // 1024
+assert not odd, f"{len(odd)} of {runs} damaged files: {odd[:5]}"
+assert worst < 30, f"a damaged file took {worst:.1f} s"
+assert sanitized or rss < 1024, f"a damaged file's read took {rss} MB (the limit: 0.25 GiB and the reader's own)"
+print(f"{runs} damaged VDB files: each read or refused, the slowest in {worst:.2f} s, at most {rss} MB")
+PY
+fi
 
 # 6. The sweep's plot on a full disk: exit 1, the old plot kept (root: a tmpfs).
 if [ "$(id -u)" = 0 ] && command -v gnuplot >/dev/null && mkdir full &&

@@ -154,6 +154,8 @@ static void odd_files_are_refused(void)
         { NB_VDB_ODD_NEGATIVE, "must be finite and >= 0" },
         { NB_VDB_ODD_INF, "must be finite" },
         { NB_VDB_ODD_TWO_FLOATS, "--grid" },
+        { NB_VDB_ODD_HUGE_BOX, "box out of range" },
+        { NB_VDB_ODD_FAR_APART, "a side of 2147483001 texels" },
     };
     nb_err err;
     for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {

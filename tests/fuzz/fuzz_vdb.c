@@ -18,6 +18,9 @@ static nb_renderer *renderer;
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     if (!renderer) {
+        /* OpenVDB's own faults are what this looks for: read in this
+         * process, not in nimbus-vdb-reader's (vdb.c) */
+        setenv("NIMBUS_VDB_IN_PROCESS", "1", 1);
         renderer = fuzz_setup(dir);
         snprintf(path, sizeof path, "%s/in.vdb", dir);
     }
