@@ -333,6 +333,40 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
     return rc;
 }
 
+/* Whether every rank of sh renders the same: its options and the bytes of
+ * its volumes (a rank given other options, or a stale copy of the data,
+ * would put another scene's tiles or frames in the output).  0, or 2
+ * after saying which rank differs. */
+static int same_everywhere(const nb_cli_share *sh, int argc, char **argv, const nb_volume *vol,
+                           const nb_volume *ao, const nb_cli_voice *voice)
+{
+    uint64_t h = nb_volume_checksum(vol) * 31 + nb_volume_checksum(ao);
+    for (int i = 0; i < argc; i++)
+        for (const char *c = argv[i];; c++) {
+            h = (h ^ (unsigned char)*c) * 0x100000001b3ull;
+            if (!*c)
+                break;
+        }
+    /* agree gives the most of every rank's: the most of each 31-bit part
+     * and of its complement is every rank's only when all are equal */
+    int differs = 0;
+    for (int part = 0; part < 2; part++) {
+        const int x = (int)(h >> (31 * part) & 0x7fffffff);
+        const int most = sh->agree(sh->user, x); /* (both called on every rank) */
+        const int least = 0x7fffffff - sh->agree(sh->user, 0x7fffffff - x);
+        differs |= most != x || least != x;
+    }
+    const int any = sh->agree(sh->user, differs);
+    if (any && (differs || sh->rank == 0))
+        fprintf(stderr,
+                "%s: the ranks would render different scenes: %s (other options, another "
+                "volume, or another copy of its file); every rank must be given the same\n",
+                voice->prog,
+                differs ? "this rank's options or volume differ from another's"
+                        : "another rank's options or volume differ");
+    return any ? 2 : 0;
+}
+
 int nb_cli_render(int argc, char **argv) { return nb_cli_render_with(argc, argv, NULL); }
 
 int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
@@ -343,6 +377,21 @@ int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
                            .help = "nimbus render --help",
                            .mute = sh && sh->rank > 0 }; /* every rank finds the same faults */
     int rc = nb_cli_parse(argc, argv, &voice, &c);
+    if (sh) { /* every rank ends, with the message of the one that failed */
+        const int all = sh->agree(sh->user, rc > 0 ? rc : 0);
+        const int first = sh->agree(sh->user, sh->rank == 0 && rc > 0 ? rc : 0);
+        if (all && !first && rc > 0) { /* rank 0 was content, and said nothing */
+            voice.mute = 0;
+            nb_cli_parse(argc, argv, &voice, &c);
+        }
+        if (all && !rc && sh->rank == 0)
+            fprintf(stderr,
+                    "%s: stopped: another rank's options were refused (its message says "
+                    "why)\n",
+                    voice.prog);
+        if (all)
+            return all;
+    }
     if (rc)
         return rc < 0 ? 0 : rc;
     /* a sequence's ranks write their frames, a still's rank 0 */
@@ -360,10 +409,18 @@ int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
         goto agree;
     nb_output_handle_signals(); /* Ctrl-C leaves no temporary behind */
     double t0 = nb_clock_ms();
-    if ((rc = nb_cli_load_volume(&c.voice, c.volume, &c.open, &vol)) ||
-        (rc = nb_cli_load_ao(&c, &ao)))
-        goto agree;
-    if ((!sh || sh->rank == 0 || c.frames > 1) && (rc = check_outputs(&c, 1)))
+    if (!(rc = nb_cli_load_volume(&c.voice, c.volume, &c.open, &vol)) &&
+        !(rc = nb_cli_load_ao(&c, &ao)) && (!sh || sh->rank == 0 || c.frames > 1))
+        rc = check_outputs(&c, 1);
+    if (sh) { /* (collective: every rank calls agree as often) */
+        const int all = sh->agree(sh->user, rc);
+        if (all && !rc)
+            nb_cli_say(&c.voice, "stopped: another rank failed (its message says why)\n");
+        rc = all ? all : same_everywhere(sh, argc, argv, vol, ao, &c.voice);
+        if (rc)
+            goto done;
+    }
+    if (rc)
         goto agree;
     c.scene.volume = vol;
     t.volume = nb_clock_ms() - t0;

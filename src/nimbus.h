@@ -164,6 +164,10 @@ nb_status nb_volume_procedural_sized(int size, nb_volume **out, nb_err *err);
 
 void nb_volume_destroy(nb_volume *v); /* accepts NULL */
 void nb_volume_get_info(const nb_volume *v, nb_volume_info *info);
+/* A checksum of the volume: its size, box and level 0's texels (the same
+ * volume in two processes gives the same; any changed texel, almost
+ * surely another).  0 for NULL. */
+uint64_t nb_volume_checksum(const nb_volume *v);
 
 /* Density at world point p, sampled as docs/spec.md says (trilinear over texel
  * centres, clamp to edge) at mip level lod (fractional levels blend the two

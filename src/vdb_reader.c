@@ -18,12 +18,12 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <malloc.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/prctl.h>
 #include <sys/resource.h>
-#include <signal.h>
 #include <unistd.h>
 
 #include "vdb.h"
@@ -85,9 +85,9 @@ int main(int argc, char **argv)
     const size_t count = r.grid.data ? (size_t)r.grid.n[0] * r.grid.n[1] * r.grid.n[2] : 0;
     r.has_data = r.grid.data != NULL;
     r.has_boxes = r.grid.boxes != NULL;
-    const int bad = send_all(&r, sizeof r) ||
-                    (count && send_all(r.grid.data, count * sizeof(float))) ||
-                    (r.has_boxes && send_all(r.grid.boxes, (size_t)r.grid.nboxes * 6 * sizeof(int)));
+    const int bad =
+        send_all(&r, sizeof r) || (count && send_all(r.grid.data, count * sizeof(float))) ||
+        (r.has_boxes && send_all(r.grid.boxes, (size_t)r.grid.nboxes * 6 * sizeof(int)));
     free(r.grid.data);
     free(r.grid.boxes);
     return bad;

@@ -366,6 +366,34 @@ void nb_volume_destroy(nb_volume *v)
 
 void nb_volume_get_info(const nb_volume *v, nb_volume_info *info) { *info = v->info; }
 
+/* h mixed with the n bytes at p, 8 at a time (a multiply-xorshift hash). */
+static uint64_t mix(uint64_t h, const void *p, size_t n)
+{
+    const unsigned char *c = p;
+    for (; n >= 8; c += 8, n -= 8) {
+        uint64_t w;
+        memcpy(&w, c, 8);
+        h = (h ^ w) * 0x9e3779b97f4a7c15ull;
+        h ^= h >> 29;
+    }
+    uint64_t w = 0;
+    memcpy(&w, c, n);
+    h = (h ^ w ^ n) * 0x9e3779b97f4a7c15ull;
+    return h ^ h >> 32;
+}
+
+uint64_t nb_volume_checksum(const nb_volume *v)
+{
+    if (!v)
+        return 0;
+    const nb_klevel *l = &v->lv[0];
+    const size_t count = (size_t)l->n[0] * l->n[1] * l->n[2];
+    uint64_t h = mix(0x6e696d627573ull, l->n, sizeof l->n);
+    h = mix(h, v->info.bbox_min, sizeof v->info.bbox_min);
+    h = mix(h, v->info.bbox_max, sizeof v->info.bbox_max);
+    return l->u8 ? mix(h, l->u8, count) : mix(h, l->f, count * sizeof(float));
+}
+
 nb_status nb_volume_pack(const nb_volume *cv, const uint64_t **pack, nb_err *err)
 {
     nb_volume *v = (nb_volume *)cv; /* the pack is derived: built once, under the lock */

@@ -14,6 +14,10 @@ cd "$work" || exit 1
 fails=0 checked=0
 fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
 command -v mpirun >/dev/null || { echo "skipped: no mpirun"; exit 77; }
+# OpenMPI's hardware discovery (hwloc's GL plugin) connects to X displays:
+# the ranks keep off the viewer test's Xvfb, which may come and go meanwhile
+unset DISPLAY
+export HWLOC_COMPONENTS=-gl
 run=(mpirun --oversubscribe)
 [ "$(id -u)" = 0 ] && run+=(--allow-run-as-root)
 
@@ -93,6 +97,38 @@ rc=$?
 rc=$?
 [ $rc = 2 ] && [ "$(grep -c "steps" err)" = 1 ] || fail "--steps 0 over 2 ranks: exit $rc, $(cat err)"
 "${run[@]}" -np 1 "$mpi" render --help | grep -q "share dynamic" || fail "--help"
+
+# ranks that would render different scenes (MPMD: other stages, yaws,
+# frame counts, or another copy of the volume): exit 2, nothing written
+"$nimbus" convert procedural:16 a.nhdr >/dev/null && "$nimbus" convert procedural:24 b.nhdr >/dev/null ||
+    fail "convert procedural"
+for pair in "--mode 5|--mode 1" "--yaw 10|--yaw 20" "--yaw 0:90:4 -o s_%d.png|--yaw 0:90:3 -o s_%d.png" \
+            "--volume a.nhdr|--volume b.nhdr"; do
+    checked=$((checked + 1))
+    rm -f x.png s_*.png
+    IFS='|' read -r one two <<<"$pair"
+    # shellcheck disable=SC2086
+    timeout 120 "${run[@]}" -np 1 "$mpi" render -q "${small[@]}" -o x.png $one : \
+        -np 1 "$mpi" render -q "${small[@]}" -o x.png $two >out 2>err
+    rc=$?
+    [ $rc = 2 ] && grep -q "different scenes" err && [ -z "$(ls x.png s_*.png 2>/dev/null)" ] ||
+        fail "ranks given $one and $two: exit $rc, $(cat err)"
+done
+cp a.raw stale.raw
+sed 's/a.raw/stale.raw/' a.nhdr > stale.nhdr
+printf '\001' | dd of=stale.raw bs=1 seek=100 conv=notrunc 2>/dev/null
+checked=$((checked + 1))
+timeout 120 "${run[@]}" -np 1 "$mpi" render -q "${small[@]}" --volume a.nhdr -o x.png : \
+    -np 1 "$mpi" render -q "${small[@]}" --volume a.nhdr -o x.png >out 2>err ||
+    fail "two ranks given the same volume: $(cat err)"
+# a bad option on one rank only: every rank ends, exit 2, its message said
+checked=$((checked + 1))
+rm -f x.png
+timeout 120 "${run[@]}" -np 1 "$mpi" render -q "${small[@]}" -o x.png : \
+    -np 1 "$mpi" render -q "${small[@]}" --steps 0 -o x.png >out 2>err
+rc=$?
+[ $rc = 2 ] && grep -q "steps" err && grep -q "another rank's options" err && [ ! -e x.png ] ||
+    fail "a bad option on rank 1 only: exit $rc, $(cat err)"
 
 # --max-seconds: refused before, or stopped during, the frame on every
 # rank together; said once; nothing written
