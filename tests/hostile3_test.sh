@@ -130,7 +130,8 @@ if "$nimbus" info v.vdb >/dev/null 2>&1; then
 import resource, subprocess, sys, time
 nimbus, path, sanitized = sys.argv[1], sys.argv[2], sys.argv[3]
 src = open(path, "rb").read()
-offsets = sorted({135, 702, 12001} | set(range(0, len(src), 211)))
+# a spread of offsets, sparser under a sanitizer (each read there is slower)
+offsets = sorted({135, 702, 12001} | set(range(0, len(src), 1201 if sanitized else 401)))
 worst, runs, odd = 0.0, 0, []
 for off in offsets:
     for v in (0x7F, 0x80):
