@@ -19,6 +19,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
 #include <iostream>
 #include <mutex>
 #include <sstream>
@@ -355,11 +356,22 @@ nb_status write_file(const char *tmp, const char *path, const char *name, const 
     openvdb::MaskGrid box(false);
     box.fill(bb, true, true);
     grid->tree().topologyUnion(box.tree());
-    openvdb::io::File file(tmp);
-    file.setCompression(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK);
-    file.write({ grid });
-    file.close();
-    (void)path;
+    // Through a stream of ours whose every failure throws: io::File does not
+    // report a failed write (a full disk left a truncated file, exit 0).
+    // io::File reads what io::Stream writes.
+    std::ofstream os(tmp, std::ios::binary | std::ios::trunc);
+    if (!os)
+        return fail(err, NB_ERR_IO, std::string(path) + ": cannot write: " + std::strerror(errno));
+    os.exceptions(std::ios::failbit | std::ios::badbit);
+    try {
+        openvdb::io::Stream stream(os);
+        stream.setCompression(openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK);
+        stream.write({ grid });
+        os.flush();
+        os.close();
+    } catch (const std::ios::failure &) {
+        return fail(err, NB_ERR_IO, std::string(path) + ": cannot write: " + std::strerror(errno));
+    }
     return NB_OK;
 }
 

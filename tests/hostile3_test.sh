@@ -173,5 +173,18 @@ else
     echo "skipped: the sweep on a full disk (needs root, gnuplot and a tmpfs)"
 fi
 
+# 8. nimbus convert to VDB on a full disk: exit 1, the old file kept (root:
+#    a tmpfs; OpenVDB's own writer did not report the failed write).
+if [ "$(id -u)" = 0 ] && mkdir -p full && mount -t tmpfs -o size=64k tmpfs full 2>/dev/null; then
+    "$nimbus" convert procedural:16 full/v.vdb >/dev/null || fail "convert to an empty tmpfs"
+    cp full/v.vdb keep_v.vdb
+    "$nimbus" convert procedural:48 full/v.vdb >/dev/null 2>err; rc=$?
+    [ $rc = 1 ] && grep -q "No space left" err && cmp -s full/v.vdb keep_v.vdb &&
+        [ "$(ls -A full)" = v.vdb ] || fail "convert to VDB on a full disk: exit $rc, $(cat err), $(listing full)"
+    umount -l full
+else
+    echo "skipped: convert on a full disk (needs root and a tmpfs)"
+fi
+
 [ $fails = 0 ] && echo "1 passed, 0 failed" || echo "0 passed, 1 failed"
 [ $fails = 0 ]
