@@ -627,7 +627,8 @@ static int frame_pattern_ok(const char *p)
     const char *q = pc + 1;
     while (*q >= '0' && *q <= '9')
         q++;
-    return *q == 'd' && !strchr(q, '%');
+    /* a width of at most 2 digits: frame_%0999999d would be a name of spaces */
+    return *q == 'd' && q - pc <= 3 && !strchr(q, '%');
 }
 
 void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap)
@@ -651,7 +652,7 @@ static int check_frames(nb_cli *c)
     if (c->frames > 1 && !frame_pattern_ok(c->output)) {
         nb_cli_say(&c->voice,
                    "-o %s: a sequence of %d frames needs a file name with one %%d "
-                   "for the frame number (e.g. frame_%%04d.png)\n",
+                   "for the frame number, of width 99 at most (e.g. frame_%%04d.png)\n",
                    c->output, c->frames);
         return 2;
     }

@@ -50,6 +50,9 @@ static int ends_with(const char *s, const char *ext)
 
 nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type type, nb_err *err)
 {
+    const char *base = strrchr(path, '/') ? strrchr(path, '/') + 1 : path;
+    if (!strcasecmp(base, ".nhdr") || !strcasecmp(base, ".vdb"))
+        return nb_fail(err, NB_ERR_ARG, "%s: a name is needed before the extension", path);
     if (ends_with(path, ".nhdr"))
         return nb_nrrd_save(v, path, type, err);
     if (ends_with(path, ".vdb"))

@@ -165,6 +165,15 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
     if (s->ambient_occlusion != NB_AO_OFF && s->ambient_occlusion != NB_AO_GRID &&
         s->ambient_occlusion != NB_AO_COMPUTE)
         return nb_fail(err, NB_ERR_ARG, "unknown ambient occlusion %d", (int)s->ambient_occlusion);
+    if (s->ambient_occlusion == NB_AO_GRID && s->ao_volume) {
+        nb_volume_info ai;
+        nb_volume_get_info(s->ao_volume, &ai);
+        if (!(ai.vmax <= 1))
+            return nb_fail(err, NB_ERR_ARG,
+                           "%s: an occlusion grid holds fractions, 0..1; this one holds values "
+                           "up to %g (refused, not clamped: it is likely not an occlusion)",
+                           ai.name, ai.vmax);
+    }
     if (!finite_in(s->min_transmittance, 0, 1))
         return nb_fail(err, NB_ERR_ARG, "min transmittance must be 0..1 (got %g)",
                        s->min_transmittance);

@@ -65,6 +65,21 @@ cmp -s v.vdb v.exr && cmp -s p.raw keep.raw || fail "an input was changed"
 [ $rc = 2 ] && grep -q "line break" err && [ ! -e "bad${nl}name.raw" ] ||
     fail "a NRRD name with a newline: exit $rc, $(cat err)"
 
+# A name that is only an extension, an absurd frame-number width, an
+# occlusion grid that holds no fractions.
+for ext in .vdb .nhdr; do
+    "$nimbus" convert procedural:16 "$ext" 2>err; rc=$?
+    [ $rc = 2 ] && grep -q "name is needed" err && [ ! -e "$ext" ] && [ ! -e .raw ] ||
+        fail "convert to $ext: exit $rc, $(cat err)"
+done
+render --yaw 0:90:3 -o 'f_%999999d.png' 2>err; rc=$?
+[ $rc = 2 ] && [ "$(wc -c <err)" -lt 300 ] && grep -q "width 99 at most" err ||
+    fail "an absurd frame-number width: exit $rc, $(head -c 300 err)"
+python3 -c "import struct; open('ao5.raw','wb').write(struct.pack('<2048f', *[5.0] * 2048))"
+printf 'NRRD0004\ntype: float\ndimension: 3\nsizes: 16 8 16\nspacings: 0.1 0.1 0.1\nendian: little\nencoding: raw\ndata file: ao5.raw\n' >ao5.nhdr
+render --mode 6 --ambient-occlusion ao5.nhdr -o ao.png 2>err; rc=$?
+[ $rc = 1 ] && grep -q "fractions, 0..1" err && [ ! -e ao.png ] || fail "an occlusion of 5: exit $rc, $(cat err)"
+
 # 3. A FIFO that nothing reads is not waited on forever; one that is read
 #    gets the image.
 mkfifo f.png
