@@ -31,6 +31,15 @@ check '[ $? != 0 ]' "a wrong cloud.data was accepted"
 check '[ ! -e "$work/e/cloud.data" ]' "a wrong cloud.data was written"
 check '[ -z "$(ls -A "$work/e" | grep "^\.")" ]' "partial files left: $(ls -A "$work/e")"
 check 'grep -q "SHA-256" "$work/log"' "no checksum message: $(cat "$work/log")"
+# a wrong file already there and the mirror unreachable: it is not left
+# where nimbus reads it (moved to NAME.bad), and get-data fails
+mkdir -p "$work/g"
+cp "$shared/bunny.data" "$work/g/bunny.data"
+printf 'x' | dd of="$work/g/bunny.data" bs=1 seek=100 conv=notrunc 2>/dev/null
+NIMBUS_DATA_URL=file://$work/nowhere "$get" "$work/g" >"$work/log" 2>&1
+check '[ $? != 0 ] && [ ! -e "$work/g/bunny.data" ] && [ -e "$work/g/bunny.data.bad" ]' \
+    "a wrong bunny.data stayed: $(ls -A "$work/g"), $(cat "$work/log")"
+check '[ -z "$(ls -A "$work/g" | grep "^\.")" ]' "failed downloads left $(ls -A "$work/g")"
 # a mirror that lacks a file
 rm "$work/bad/bunny.data"
 NIMBUS_DATA_URL=file://$work/bad "$get" "$work/f" >"$work/log" 2>&1
