@@ -37,7 +37,8 @@ mkdir -p "$work/g"
 cp "$shared/bunny.data" "$work/g/bunny.data"
 printf 'x' | dd of="$work/g/bunny.data" bs=1 seek=100 conv=notrunc 2>/dev/null
 NIMBUS_DATA_URL=file://$work/nowhere "$get" "$work/g" >"$work/log" 2>&1
-check '[ $? != 0 ] && [ ! -e "$work/g/bunny.data" ] && [ -e "$work/g/bunny.data.bad" ]' \
+rc=$?
+check '[ $rc != 0 ] && [ ! -e "$work/g/bunny.data" ] && [ -e "$work/g/bunny.data.bad" ]' \
     "a wrong bunny.data stayed: $(ls -A "$work/g"), $(cat "$work/log")"
 check '[ -z "$(ls -A "$work/g" | grep "^\.")" ]' "failed downloads left $(ls -A "$work/g")"
 # a mirror that lacks a file
