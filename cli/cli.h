@@ -133,11 +133,20 @@ typedef struct nb_cli_share {
 
 int nb_cli_render_with(int argc, char **argv, nb_cli_share *share);
 
+/* The one number reader of every option: a plain decimal at the start of
+ * s, with a sign, and for a real (whole 0) a fraction and an exponent: no
+ * spaces, no hexadecimal, no inf or nan; finite (an underflow to a
+ * denormal or 0 is a number).  The end of the number, or s when there is
+ * none; *out its value. */
+const char *nb_cli_number(const char *s, int whole, double *out);
+
 /* The lists perf/'s options take, e.g. "1,2,5-7", "0,0.5,1", "640x480,1280x720":
  * whole numbers >= 0 (with a-b ranges), reals >= 0, image sizes within the
  * limits.  The count, or -1 when s is empty, malformed or longer than max. */
 int nb_cli_int_list(const char *s, int *out, int max);
 int nb_cli_real_list(const char *s, double *out, int max);
+/* nb_cli_int_list with every value in [lo, hi], or -1. */
+int nb_cli_int_list_in(const char *s, int *out, int max, int lo, int hi);
 int nb_cli_size_list(const char *s, int (*out)[2], int max);
 
 /* A list of light paths, e.g. "march,deep"; the count, or -1. */

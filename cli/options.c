@@ -141,15 +141,55 @@ static int bad_kernel(const nb_cli_voice *v, const char *arg)
     return bad(v, "--kernel", arg, list);
 }
 
-/* A number of option opt in [lo, hi]: a whole one (strtol) or a finite
- * real (strtod). */
+const char *nb_cli_number(const char *s, int whole, double *out)
+{
+    const char *p = s;
+    p += *p == '+' || *p == '-';
+    const char *digits = p;
+    while (*p >= '0' && *p <= '9')
+        p++;
+    int any = p > digits;
+    if (!whole && *p == '.') {
+        const char *frac = ++p;
+        while (*p >= '0' && *p <= '9')
+            p++;
+        any |= p > frac;
+    }
+    if (!any)
+        return s;
+    if (!whole && (*p == 'e' || *p == 'E')) {
+        const char *e = p + 1;
+        e += *e == '+' || *e == '-';
+        const char *ed = e;
+        while (*e >= '0' && *e <= '9')
+            e++;
+        if (e > ed)
+            p = e;
+    }
+    /* the span is plain decimal: strtod reads just it (no hex, no inf, no
+     * spaces); an underflow (a denormal, or 0) is a number, an overflow
+     * is not finite */
+    char buf[128];
+    if ((size_t)(p - s) >= sizeof buf)
+        return s;
+    memcpy(buf, s, (size_t)(p - s));
+    buf[p - s] = '\0';
+    errno = 0;
+    const double x = strtod(buf, NULL);
+    if (!isfinite(x) || (whole && fabs(x) > 9007199254740992.0))
+        return s;
+    *out = x;
+    return p;
+}
+
+/* A number of option opt in [lo, hi]: a whole one or a finite real, as
+ * nb_cli_number reads them. */
 static int parse_in(const nb_cli_voice *v, const char *opt, const char *s, double lo, double hi,
                     int whole, double *out)
 {
-    char *end;
-    errno = 0;
-    const double x = whole ? (double)strtol(s, &end, 10) : strtod(s, &end);
-    if (!*s || *end || !isfinite(x) || errno == ERANGE)
+    double x = 0;
+    const char *end = nb_cli_number(s, whole, &x);
+    if (end == s || *end)
         return bad(v, opt, s, whole ? "a whole number" : "a finite number");
     if (x < lo || x > hi) {
         if (whole)
@@ -740,16 +780,17 @@ int nb_cli_int_list(const char *s, int *out, int max)
 {
     int n = 0;
     while (*s) {
-        char *end;
-        errno = 0;
-        long a = strtol(s, &end, 10), b = a;
-        if (end == s || a < 0 || errno)
+        double x, y;
+        const char *end = nb_cli_number(s, 1, &x);
+        if (end == s || *s == '-' || *s == '+' || x > INT_MAX)
             return -1;
+        long a = (long)x, b = a;
         if (*end == '-') {
             const char *from = end + 1;
-            b = strtol(from, &end, 10);
-            if (end == from || b < a || errno)
+            end = nb_cli_number(from, 1, &y);
+            if (end == from || *from == '-' || *from == '+' || y < a || y > INT_MAX)
                 return -1;
+            b = (long)y;
         }
         if (*end && *end != ',')
             return -1;
@@ -763,13 +804,22 @@ int nb_cli_int_list(const char *s, int *out, int max)
     return n > 0 ? n : -1;
 }
 
+int nb_cli_int_list_in(const char *s, int *out, int max, int lo, int hi)
+{
+    const int n = nb_cli_int_list(s, out, max);
+    for (int i = 0; i < n; i++)
+        if (out[i] < lo || out[i] > hi)
+            return -1;
+    return n;
+}
+
 int nb_cli_real_list(const char *s, double *out, int max)
 {
     int n = 0;
     while (*s) {
-        char *end;
-        double v = strtod(s, &end);
-        if (end == s || !(v >= 0) || !isfinite(v) || (*end && *end != ',') || n == max)
+        double v = 0;
+        const char *end = nb_cli_number(s, 0, &v);
+        if (end == s || !(v >= 0) || (*end && *end != ',') || n == max)
             return -1;
         out[n++] = v;
         s = *end ? end + 1 : end;
@@ -781,12 +831,12 @@ int nb_cli_size_list(const char *s, int (*out)[2], int max)
 {
     int n = 0;
     while (*s) {
-        char *end;
-        long w = strtol(s, &end, 10), h = 0;
+        double w = 0, h = 0;
+        const char *end = nb_cli_number(s, 1, &w);
         if (end == s || *end != 'x')
             return -1;
         const char *hs = end + 1;
-        h = strtol(hs, &end, 10);
+        end = nb_cli_number(hs, 1, &h);
         if (end == hs || (*end && *end != ',') || n == max || w < 1 || h < 1 || w > NB_SIZE_MAX ||
             h > NB_SIZE_MAX)
             return -1;

@@ -127,10 +127,17 @@ static int own_option(void *user, int c, const char *arg)
         ok = !strcmp(arg, "embree") || !strcmp(arg, "slab");
         o->slab = !strcmp(arg, "slab");
         break;
-    case 'm': ok = (o->nmodes = nb_cli_int_list(arg, o->modes, MAX_LIST)) > 0; break;
-    case 't': ok = (o->nthreads = nb_cli_int_list(arg, o->threads, MAX_LIST)) > 0; break;
-    case 'T': ok = (o->ntiles = nb_cli_int_list(arg, o->tiles, MAX_LIST)) > 0; break;
-    case 'p': ok = (o->nspp = nb_cli_int_list(arg, o->spps, MAX_LIST)) > 0; break;
+    case 'm':
+        ok =
+            (o->nmodes = nb_cli_int_list_in(arg, o->modes, MAX_LIST, NB_MODE_MIN, NB_MODE_MAX)) > 0;
+        break;
+    case 't':
+        ok = (o->nthreads = nb_cli_int_list_in(arg, o->threads, MAX_LIST, 1, NB_THREADS_MAX)) > 0;
+        break;
+    case 'T':
+        ok = (o->ntiles = nb_cli_int_list_in(arg, o->tiles, MAX_LIST, 1, NB_TILE_MAX)) > 0;
+        break;
+    case 'p': ok = (o->nspp = nb_cli_int_list_in(arg, o->spps, MAX_LIST, 1, NB_SPP_MAX)) > 0; break;
     case 'S':
         o->nskip = 0;
         if (!strcmp(arg, "on") || !strcmp(arg, "off"))

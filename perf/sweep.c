@@ -502,8 +502,8 @@ static int own_option(void *user, int c, const char *arg)
     case 'r':
         ok = nb_cli_int_list(arg, one, 1) == 1 && (sw->runs = one[0]) >= 1 && sw->runs <= 64;
         break;
-    case 'n': ok = (o->nn = nb_cli_int_list(arg, o->ns, 16)) > 0; break;
-    case 'm': ok = (o->nm = nb_cli_int_list(arg, o->ms, 16)) > 0; break;
+    case 'n': ok = (o->nn = nb_cli_int_list_in(arg, o->ns, 16, 1, NB_STEPS_MAX)) > 0; break;
+    case 'm': ok = (o->nm = nb_cli_int_list_in(arg, o->ms, 16, 1, NB_STEPS_MAX)) > 0; break;
     case 'l': ok = (o->nl = nb_cli_real_list(arg, o->lods, 8)) > 0; break;
     case 'T': ok = nb_cli_real_list(arg, tol, 1) == 1 && (o->tol = tol[0]) > 0; break;
     case 'N': ok = nb_cli_int_list(arg, one, 1) == 1 && (o->ref_n = one[0]) > 0; break;
@@ -512,7 +512,7 @@ static int own_option(void *user, int c, const char *arg)
     case 'o': o->out = arg; break;
     case 'S': o->scaling = 1; break;
     case 'P':
-        ok = (o->nspp = nb_cli_int_list(arg, o->spps, 8)) > 0;
+        ok = (o->nspp = nb_cli_int_list_in(arg, o->spps, 8, 1, NB_SPP_MAX)) > 0;
         for (int i = 0; ok && i < o->nspp; i++)
             ok = o->spps[i] >= 1 && o->spps[i] <= NB_SPP_MAX;
         break;

@@ -80,6 +80,23 @@ printf 'NRRD0004\ntype: float\ndimension: 3\nsizes: 16 8 16\nspacings: 0.1 0.1 0
 render --mode 6 --ambient-occlusion ao5.nhdr -o ao.png 2>err; rc=$?
 [ $rc = 1 ] && grep -q "fractions, 0..1" err && [ ! -e ao.png ] || fail "an occlusion of 5: exit $rc, $(cat err)"
 
+# One number parser for every option: no hexadecimal, no spaces either side,
+# no inf; a denormal is a number.  perf/'s tools refuse values out of range
+# (exit 2) before printing anything.
+for args in "--density-scale 0x10" "--steps ' 8'" "--steps '8 '" "--fov inf" "--steps 1e2"; do
+    eval "render $args -o n.png" 2>err; rc=$?
+    [ $rc = 2 ] && grep -q "not a" err && [ ! -e n.png ] || fail "$args: exit $rc, $(cat err)"
+done
+render --light-dir 1e-320,0,0 -o d.png 2>err || fail "a denormal light direction: $(cat err)"
+frames=$(dirname "$sweep")/nimbus-frames
+for args in "--modes 0-3" "--threads 1000000" "--tiles 0" "--spp 0"; do
+    # shellcheck disable=SC2086
+    "$frames" $args --runs 1 --sizes 8x6 >out 2>err; rc=$?
+    [ $rc = 2 ] && [ ! -s out ] || fail "nimbus-frames $args: exit $rc, $(head -c 200 out)"
+done
+"$sweep" --n 0 --out sw0 >out 2>err; rc=$?
+[ $rc = 2 ] && [ ! -s out ] && [ ! -e sw0 ] || fail "nimbus-sweep --n 0: exit $rc, $(head -c 200 out)"
+
 # 3. A FIFO that nothing reads is not waited on forever; one that is read
 #    gets the image.
 mkfifo f.png

@@ -381,9 +381,8 @@ static int script_number(const char *cmd, const char *key, double lo, double hi,
     size_t n = strlen(key);
     if (strncmp(cmd, key, n) || cmd[n] != '=')
         return 0;
-    char *end;
-    *x = strtod(cmd + n + 1, &end);
-    return cmd[n + 1] && !*end && isfinite(*x) && *x >= lo && *x <= hi ? 1 : -1;
+    const char *end = nb_cli_number(cmd + n + 1, 0, x);
+    return end != cmd + n + 1 && !*end && *x >= lo && *x <= hi ? 1 : -1;
 }
 
 /* The scene as nimbus render's options (its own volume options aside:
@@ -861,8 +860,8 @@ static int parse_args(viewer *v, int argc, char **argv)
             }
             v->sh.temporal = !strcmp(a, "on");
         } else if (!strcmp(argv[i], "--passes")) {
-            char *end;
-            long k = strtol(argv[++i], &end, 10);
+            double k = 0;
+            const char *end = nb_cli_number(argv[++i], 1, &k);
             if (*end || end == argv[i] || k < 1 || k > NB_SPP_MAX) {
                 fprintf(stderr, "nimbus view: --passes: '%s' is not 1..%d\n", argv[i], NB_SPP_MAX);
                 free(args);
