@@ -18,10 +18,13 @@ typedef struct nb_cli_given {
     double light_time;
 } nb_cli_given;
 
-/* A scene option that runs START + i (STOP - START) / frames, i < frames. */
+/* A scene option that runs START + i (STOP - START) / frames, i < frames
+ * (a real: STOP is the next turn's start), or, for a whole-number option,
+ * START + i (STOP - START) / (frames - 1) rounded: STOP is the last frame's. */
 typedef struct nb_cli_range {
     int opt;
     double start, stop;
+    int whole;
 } nb_cli_range;
 
 enum { NB_CLI_RANGES_MAX = 16, NB_CLI_FRAMES_MAX = 100000 };

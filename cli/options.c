@@ -30,9 +30,11 @@ static const char usage[] =
     "Renders a frame of a volume, or a sequence of frames, and writes each as an image.\n"
     "\n"
     "Every numeric option of the scene below also takes a range START:STOP:COUNT: COUNT\n"
-    "frames with the value START + i (STOP - START) / COUNT in frame i (whole-number\n"
-    "options rounded), e.g. --yaw 0:360:36 for a turntable.  Ranges of one run share\n"
-    "COUNT, and -o then needs one %d for the frame number (-o frame_%04d.png).\n"
+    "frames with the value START + i (STOP - START) / COUNT in frame i, e.g. --yaw\n"
+    "0:360:36 for a turntable (STOP is where a next frame would be); a whole-number\n"
+    "option runs from START to STOP, both rendered, each value rounded: --mode 1:7:7\n"
+    "renders each stage once, --steps 16:256:4 gives 16, 96, 176, 256.  Ranges of one\n"
+    "run share COUNT, and -o then needs one %d for the frame number (-o frame_%04d.png).\n"
     "\n"
     "Stage and medium (defaults are docs/spec.md's, by mode):\n"
     "  --mode K             stage 1..7: 1 thickness, 2 constant absorption, 3 mid-point\n"
@@ -398,7 +400,7 @@ static int parse_range(const struct numeric *n, const char *arg, nb_cli *c)
     }
     if (c->nranges == NB_CLI_RANGES_MAX)
         return bad(&c->voice, n->name, arg, "one range too many");
-    c->ranges[c->nranges++] = (nb_cli_range){ n->opt, start, stop };
+    c->ranges[c->nranges++] = (nb_cli_range){ n->opt, start, stop, n->kind == 'i' };
     c->frames = count;
     return 0;
 }
@@ -561,7 +563,9 @@ void nb_cli_scene_at(const nb_cli *c, int frame, nb_scene *s)
     nb_cli_given g = c->given;
     for (int i = 0; i < c->nranges; i++) {
         const nb_cli_range *r = &c->ranges[i];
-        set_number(&g, r->opt, r->start + frame * (r->stop - r->start) / c->frames);
+        const int steps = r->whole ? c->frames - 1 : c->frames;
+        set_number(&g, r->opt,
+                   steps > 0 ? r->start + frame * (r->stop - r->start) / steps : r->start);
     }
     apply_given(c, &g, s);
 }

@@ -150,9 +150,9 @@ seq_expect 0 --yaw 0:90:3 --steps 8:40:3 --light-time 0:1:3
 checked=$((checked + 1))
 [ -s f_00.png ] && [ -s f_01.png ] && [ -s f_02.png ] && [ ! -e f_03.png ] ||
     { echo "FAIL: a 3-frame sequence wrote $(ls f_*.png 2>/dev/null | wc -l) files"; fails=$((fails + 1)); }
-for f in 0 2; do # frame i has yaw 30 i, steps 8 + 32 i / 3 (rounded), light time i / 3
+for f in 0 2; do # frame i has yaw 30 i, steps 8 + 32 i / 2 (a whole number: 8 to 40), light time i / 3
     checked=$((checked + 1))
-    yaw=$((30 * f)); steps=$(python3 -c "print(round(8 + 32 * $f / 3))")
+    yaw=$((30 * f)); steps=$(python3 -c "print(round(8 + 32 * $f / 2))")
     lt=$(python3 -c "print(repr($f / 3))")
     "$nimbus" render --width 8 --height 6 -q -o one.png --yaw "$yaw" --steps "$steps" --light-time "$lt"
     cmp -s one.png "f_0$f.png" || { echo "FAIL: frame $f differs from its single render"; fails=$((fails + 1)); }

@@ -97,6 +97,13 @@ done
 "$sweep" --n 0 --out sw0 >out 2>err; rc=$?
 [ $rc = 2 ] && [ ! -s out ] && [ ! -e sw0 ] || fail "nimbus-sweep --n 0: exit $rc, $(head -c 200 out)"
 
+# A whole-number range renders START to STOP, each value once: --mode 1:7:7
+# is the seven stages; 1:8:7 would render a stage 8, refused.
+render --mode 1:7:7 -o 'm_%d.png' || fail "--mode 1:7:7"
+[ "$(md5sum m_?.png 2>/dev/null | cut -d' ' -f1 | sort -u | wc -l)" = 7 ] || fail "--mode 1:7:7: not 7 stages"
+render --mode 1:8:7 -o 'n_%d.png' 2>err; rc=$?
+[ $rc = 2 ] && grep -q "8 is out of range" err && ! ls n_* >/dev/null 2>&1 || fail "--mode 1:8:7: exit $rc"
+
 # 3. A FIFO that nothing reads is not waited on forever; one that is read
 #    gets the image.
 mkfifo f.png
