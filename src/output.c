@@ -255,8 +255,25 @@ static nb_status check(const char *path, char *target, kind *k, struct stat *st,
         return nb_fail(err, NB_ERR_IO, "%s: is a directory", path);
     if (exists && access(target, W_OK) != 0)
         return nb_fail(err, NB_ERR_IO, "%s: cannot write: %s", path, strerror(errno));
-    if (*k == STREAM)
+    if (*k == STREAM) { /* its temporary goes in $TMPDIR: there, and writable? */
+        const char *t = getenv("TMPDIR");
+        const char *tdir = t && *t ? t : "/tmp";
+        struct stat ts;
+        if (stat(tdir, &ts) != 0 || !S_ISDIR(ts.st_mode) || access(tdir, W_OK | X_OK) != 0)
+            return nb_fail(err, NB_ERR_IO,
+                           "%s: its temporary goes in %s (TMPDIR), which is %s", path, tdir,
+                           stat(tdir, &ts) != 0   ? "missing"
+                           : !S_ISDIR(ts.st_mode) ? "not a directory"
+                                                  : "not writable");
         return NB_OK;
+    }
+    /* the temporary, .NAME.XXXXXX beside it, must be a legal name too */
+    const size_t base = strlen(target + dir_len(target));
+    if (base + 8 > NAME_MAX)
+        return nb_fail(err, NB_ERR_ARG,
+                       "%s: a name of %zu bytes: at most %d, for the temporary it is written "
+                       "to first (.NAME.XXXXXX)",
+                       path, base, NAME_MAX - 8);
     char dir[PATH_CAP];
     size_t d = dir_len(target);
     snprintf(dir, sizeof dir, "%.*s", d ? (int)d : 1, d ? target : ".");

@@ -104,6 +104,14 @@ render --mode 1:7:7 -o 'm_%d.png' || fail "--mode 1:7:7"
 render --mode 1:8:7 -o 'n_%d.png' 2>err; rc=$?
 [ $rc = 2 ] && grep -q "8 is out of range" err && ! ls n_* >/dev/null 2>&1 || fail "--mode 1:8:7: exit $rc"
 
+# Names the temporary could not have, and a missing TMPDIR: said before
+# rendering (no output at all).
+long=$(printf 'a%.0s' $(seq 246)).png
+render -o "$long" 2>err; rc=$?
+[ $rc = 1 ] && grep -q "at most 247" err && [ -z "$(ls -A | grep aaaa)" ] || fail "a 250-byte name: exit $rc, $(cat err)"
+TMPDIR=$work/none "$nimbus" render --width 16 --height 12 -q -o ok2.png --trace /dev/null 2>err; rc=$?
+[ $rc = 1 ] && grep -q "TMPDIR" err && [ ! -e ok2.png ] || fail "a missing TMPDIR: exit $rc, $(cat err)"
+
 # 3. A FIFO that nothing reads is not waited on forever; one that is read
 #    gets the image.
 mkfifo f.png
