@@ -33,6 +33,7 @@
 #include <pthread.h>
 #include <signal.h>
 #include <stdatomic.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -260,8 +261,8 @@ static nb_status check(const char *path, char *target, kind *k, struct stat *st,
         const char *tdir = t && *t ? t : "/tmp";
         struct stat ts;
         if (stat(tdir, &ts) != 0 || !S_ISDIR(ts.st_mode) || access(tdir, W_OK | X_OK) != 0)
-            return nb_fail(err, NB_ERR_IO,
-                           "%s: its temporary goes in %s (TMPDIR), which is %s", path, tdir,
+            return nb_fail(err, NB_ERR_IO, "%s: its temporary goes in %s (TMPDIR), which is %s",
+                           path, tdir,
                            stat(tdir, &ts) != 0   ? "missing"
                            : !S_ISDIR(ts.st_mode) ? "not a directory"
                                                   : "not writable");
@@ -287,12 +288,64 @@ static nb_status check(const char *path, char *target, kind *k, struct stat *st,
     return NB_OK;
 }
 
+/* What nb_output_check saw of each name (the last CHECKED_MAX), so that
+ * nb_output_begin, minutes of rendering later, writes only to the file
+ * that was checked: a file that took another's place at the name
+ * meanwhile (a link planted in a shared directory) is refused. */
+enum { CHECKED_MAX = 64 };
+static struct {
+    pthread_mutex_t lock;
+    int next;
+    struct {
+        uint64_t name; /* a hash of the name, 0: free */
+        int exists;
+        dev_t dev;
+        ino_t ino;
+    } e[CHECKED_MAX];
+} checked = { .lock = PTHREAD_MUTEX_INITIALIZER };
+
+static uint64_t name_hash(const char *p)
+{
+    uint64_t h = 0xcbf29ce484222325ull;
+    for (; *p; p++)
+        h = (h ^ (unsigned char)*p) * 0x100000001b3ull;
+    return h | 1;
+}
+
 nb_status nb_output_check(const char *path, nb_err *err)
 {
     char target[PATH_CAP];
     kind k;
     struct stat st;
-    return check(path, target, &k, &st, err);
+    nb_status s = check(path, target, &k, &st, err);
+    if (s == NB_OK && k != STREAM) {
+        pthread_mutex_lock(&checked.lock);
+        const uint64_t h = name_hash(path);
+        int i = 0;
+        while (i < CHECKED_MAX && checked.e[i].name != h)
+            i++;
+        if (i == CHECKED_MAX)
+            i = checked.next, checked.next = (checked.next + 1) % CHECKED_MAX;
+        checked.e[i].name = h;
+        checked.e[i].exists = k != NEW_FILE;
+        checked.e[i].dev = st.st_dev, checked.e[i].ino = st.st_ino;
+        pthread_mutex_unlock(&checked.lock);
+    }
+    return s;
+}
+
+/* Whether path, checked before as existing, is now another file. */
+static int changed_since_check(const char *path, kind k, const struct stat *st)
+{
+    pthread_mutex_lock(&checked.lock);
+    const uint64_t h = name_hash(path);
+    int changed = 0;
+    for (int i = 0; i < CHECKED_MAX; i++)
+        if (checked.e[i].name == h && checked.e[i].exists)
+            changed = k == NEW_FILE || k == STREAM || checked.e[i].dev != st->st_dev ||
+                      checked.e[i].ino != st->st_ino;
+    pthread_mutex_unlock(&checked.lock);
+    return changed;
 }
 
 int nb_output_same(const char *a, const char *b)
@@ -350,6 +403,9 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
     }
     snprintf(o->path, sizeof o->path, "%s", path);
     nb_status s = check(path, o->target, &o->kind, &o->st, err);
+    if (s == NB_OK && changed_since_check(path, o->kind, &o->st))
+        s = nb_fail(err, NB_ERR_IO,
+                    "%s: another file took its name after it was checked: not written", path);
     if (s != NB_OK) {
         release(o);
         return s;
@@ -522,10 +578,20 @@ static nb_status install_copy(nb_output *o, nb_err *err)
         if (flags >= 0)
             fcntl(to, F_SETFL, flags & ~O_NONBLOCK);
     } else {
-        to = open(o->target, O_WRONLY | O_CLOEXEC | O_NOCTTY);
+        to =
+            open(o->target, O_WRONLY | O_CLOEXEC | O_NOCTTY | (o->kind == LINKED ? O_NOFOLLOW : 0));
     }
     if (to < 0)
         return fail_errno(o, "cannot write", err);
+    struct stat now;
+    if (o->kind == LINKED && (fstat(to, &now) != 0 || now.st_dev != o->st.st_dev ||
+                              now.st_ino != o->st.st_ino)) { /* another file at the name */
+        close(to);
+        return nb_fail(err, NB_ERR_IO,
+                       "%s: another file took its name while it was written: "
+                       "not written",
+                       o->path);
+    }
     off_t size = 0;
     struct stat tst;
     if (o->kind == LINKED && fstat(o->fd, &tst) == 0 && tst.st_size > 0 &&

@@ -112,6 +112,17 @@ render -o "$long" 2>err; rc=$?
 TMPDIR=$work/none "$nimbus" render --width 16 --height 12 -q -o ok2.png --trace /dev/null 2>err; rc=$?
 [ $rc = 1 ] && grep -q "TMPDIR" err && [ ! -e ok2.png ] || fail "a missing TMPDIR: exit $rc, $(cat err)"
 
+# A hard-linked output whose name is given to another file mid-render (a
+# link planted in a shared directory): that file is not written.
+echo old >linked.png && ln linked.png linked_too.png && echo precious >precious.txt
+"$nimbus" render --width 320 --height 240 --steps 1024 --light-steps 64 --threads 1 -q -o linked.png 2>err &
+pid=$!
+sleep 0.3
+ln -f precious.txt linked.png
+wait $pid; rc=$?
+[ "$(cat precious.txt)" = precious ] || fail "a file planted at a hard-linked output's name was written"
+[ $rc = 1 ] && grep -q "another file took its name" err || echo "note: the render ended before the swap (exit $rc)"
+
 # 3. A FIFO that nothing reads is not waited on forever; one that is read
 #    gets the image.
 mkfifo f.png
