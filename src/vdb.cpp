@@ -77,11 +77,33 @@ openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *wa
                        list_grids(grids));
         return nullptr;
     }
+    // NAME#K: the K-th float grid of that name (a file may hold several)
+    int nth = 0;
+    const size_t hash = name.rfind('#');
+    if (hash != std::string::npos && hash + 1 < name.size() &&
+        name.find_first_not_of("0123456789", hash + 1) == std::string::npos &&
+        name.size() - hash <= 6) {
+        nth = std::atoi(name.c_str() + hash + 1);
+        name = name.substr(0, hash);
+    }
+    std::vector<openvdb::FloatGrid::Ptr> same;
     for (const auto &g : *grids)
         if (g->getName() == name && g->isType<openvdb::FloatGrid>())
-            return openvdb::gridPtrCast<openvdb::FloatGrid>(g);
+            same.push_back(openvdb::gridPtrCast<openvdb::FloatGrid>(g));
+    if (same.size() == 1 && nth <= 1)
+        return same[0];
+    if (same.size() > 1 && nth >= 1 && nth <= (int)same.size())
+        return same[(size_t)nth - 1];
+    if (same.size() > 1) {
+        *st = fail(err, NB_ERR_ARG,
+                   path + ": " + std::to_string(same.size()) + " float grids are named '" + name +
+                       "': pick one with --grid '" + name + "#1' .. '" + name + "#" +
+                       std::to_string(same.size()) + "' (in the file's order)");
+        return nullptr;
+    }
     *st = fail(err, NB_ERR_ARG,
-               path + ": no float grid '" + name + "'; its grids: " + list_grids(grids));
+               path + ": no float grid '" + name + (nth ? "#" + std::to_string(nth) : "") +
+                   "'; its grids: " + list_grids(grids));
     return nullptr;
 }
 
@@ -409,6 +431,10 @@ void write_odd(const char *path, int what)
     case NB_VDB_ODD_NAN: grids.push_back(fog("density", NAN)); break;
     case NB_VDB_ODD_NEGATIVE: grids.push_back(fog("density", -0.5f)); break;
     case NB_VDB_ODD_INF: grids.push_back(fog("density", INFINITY)); break;
+    case NB_VDB_ODD_TWO_DENSITIES:
+        grids.push_back(fog("density", 0.25f));
+        grids.push_back(fog("density", 0.75f));
+        break;
     case NB_VDB_ODD_HUGE_BOX: {
         openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
         g->setName("density");

@@ -156,6 +156,7 @@ static void odd_files_are_refused(void)
         { NB_VDB_ODD_TWO_FLOATS, "--grid" },
         { NB_VDB_ODD_HUGE_BOX, "box out of range" },
         { NB_VDB_ODD_FAR_APART, "a side of 2147483001 texels" },
+        { NB_VDB_ODD_TWO_DENSITIES, "--grid 'density#1' .. 'density#2'" },
     };
     nb_err err;
     for (size_t i = 0; i < sizeof rows / sizeof rows[0]; i++) {
@@ -168,6 +169,22 @@ static void odd_files_are_refused(void)
                   !strchr(err.msg, '\n'),
               "case %d: status %d, '%s', want '%s'", rows[i].what, s, err.msg, rows[i].want);
         nb_volume_destroy(v);
+    }
+    /* two grids of one name: each reached by NAME#K */
+    const char *two = path_in("two.vdb");
+    CHECK(nb_vdb_write_odd(two, NB_VDB_ODD_TWO_DENSITIES, &err) == NB_OK, "%s", err.msg);
+    for (int k = 1; k <= 2; k++) {
+        char want[32];
+        snprintf(want, sizeof want, "density#%d", k);
+        nb_volume_request rk = { .grid = want };
+        nb_volume *vk = NULL;
+        nb_volume_info ik;
+        CHECK(nb_volume_open_ex(two, &rk, &vk, &err) == NB_OK, "%s: %s", want, err.msg);
+        if (vk) {
+            nb_volume_get_info(vk, &ik);
+            CHECK(fabs(ik.vmax - (k == 1 ? 0.25 : 0.75)) < 1e-6, "%s: max %g", want, ik.vmax);
+        }
+        nb_volume_destroy(vk);
     }
     /* a float grid picked by name, or the only one; a missing name lists them */
     const char *p = path_in("named.vdb");
