@@ -215,6 +215,16 @@ print(f"{runs} damaged VDB files: each read or refused, the slowest in {worst:.2
 PY
 fi
 
+# OpenVDB's chatter (a version byte changed: a warning it printed on stdout,
+# in colour) comes to stderr, plainly; stdout holds nimbus's own lines.
+if "$nimbus" info v.vdb >/dev/null 2>&1; then
+    python3 -c "
+b = bytearray(open('v.vdb', 'rb').read()); b[8] = 0xff; open('ver.vdb', 'wb').write(b)"
+    "$nimbus" info ver.vdb >out 2>err
+    ! grep -q WARN out && grep -q "OpenVDB: .*WARN" err && ! grep -q $'\x1b' out err ||
+        fail "OpenVDB's warning: stdout $(head -c 200 out | od -c | head -3), stderr $(cat err)"
+fi
+
 # 6. The sweep's plot on a full disk: exit 1, the old plot kept (root: a tmpfs).
 if [ "$(id -u)" = 0 ] && command -v gnuplot >/dev/null && mkdir full &&
     mount -t tmpfs -o size=256k tmpfs full 2>/dev/null; then
