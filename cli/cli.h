@@ -52,7 +52,9 @@ typedef struct nb_cli {
     const char *ao;      /* --ambient-occlusion: NULL, "compute", or a volume as
                             for --volume (loaded into scene.ao_volume)     */
     const char *kernel;  /* NULL: the default                   */
-    const char *output;
+    const char *output;  /* a pattern with %d when frames > 1; a range of one
+                            frame: its name, in one_name                 */
+    char one_name[4200];
     const char *trace;    /* NULL: no trace */
     const char *cost_map; /* NULL: no cost map */
     int threads, tile, quiet, timings;

@@ -694,6 +694,14 @@ static int check_frames(nb_cli *c)
 {
     if (c->frames < 1)
         c->frames = 1;
+    if (c->frames == 1 && c->nranges && frame_pattern_ok(c->output)) {
+        /* a range of one frame: frame 0's name, not the pattern's text */
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wformat-nonliteral"
+        snprintf(c->one_name, sizeof c->one_name, c->output, 0);
+#pragma GCC diagnostic pop
+        c->output = c->one_name;
+    }
     if (c->frames > 1 && !frame_pattern_ok(c->output)) {
         nb_cli_say(&c->voice,
                    "-o %s: a sequence of %d frames needs a file name with one %%d "

@@ -101,6 +101,8 @@ done
 # is the seven stages; 1:8:7 would render a stage 8, refused.
 render --mode 1:7:7 -o 'm_%d.png' || fail "--mode 1:7:7"
 [ "$(md5sum m_?.png 2>/dev/null | cut -d' ' -f1 | sort -u | wc -l)" = 7 ] || fail "--mode 1:7:7: not 7 stages"
+render --yaw 0:90:1 -o 'one_%02d.png' || fail "a range of one frame"
+[ -e one_00.png ] && [ ! -e 'one_%02d.png' ] || fail "a range of one frame wrote $(ls one_*)"
 render --mode 1:8:7 -o 'n_%d.png' 2>err; rc=$?
 [ $rc = 2 ] && grep -q "8 is out of range" err && ! ls n_* >/dev/null 2>&1 || fail "--mode 1:8:7: exit $rc"
 
