@@ -96,13 +96,19 @@ static struct {
     ino_t ino[INPUTS_MAX];
 } inputs = { .lock = PTHREAD_MUTEX_INITIALIZER };
 
+/* Whether st's file is in the ring (inputs.lock held). */
+static int known_input(const struct stat *st)
+{
+    for (int i = 0; i < inputs.used; i++)
+        if (inputs.dev[i] == st->st_dev && inputs.ino[i] == st->st_ino)
+            return 1;
+    return 0;
+}
+
 static void note_input(const struct stat *st)
 {
     pthread_mutex_lock(&inputs.lock);
-    int known = 0;
-    for (int i = 0; i < inputs.used && !known; i++)
-        known = inputs.dev[i] == st->st_dev && inputs.ino[i] == st->st_ino;
-    if (!known) {
+    if (!known_input(st)) {
         inputs.dev[inputs.next] = st->st_dev;
         inputs.ino[inputs.next] = st->st_ino;
         inputs.next = (inputs.next + 1) % INPUTS_MAX;
@@ -114,9 +120,7 @@ static void note_input(const struct stat *st)
 int nb_is_input(const struct stat *st)
 {
     pthread_mutex_lock(&inputs.lock);
-    int known = 0;
-    for (int i = 0; i < inputs.used && !known; i++)
-        known = inputs.dev[i] == st->st_dev && inputs.ino[i] == st->st_ino;
+    const int known = known_input(st);
     pthread_mutex_unlock(&inputs.lock);
     return known;
 }

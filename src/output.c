@@ -139,8 +139,8 @@ void nb_output_handle_signals(void)
     signal(SIGXFSZ, SIG_IGN);
 }
 
-/* Blocks (how SIG_BLOCK) or restores every signal the handler removes
- * temporaries for: between a temporary's creation and its slot's marking,
+/* Blocks every signal sent to end the process (the old mask into *was):
+ * between a temporary's creation and its slot's marking,
  * and while a commit puts several files in place (a NRRD's header and
  * data: both or neither). */
 static void block_signals(sigset_t *was)
@@ -260,12 +260,13 @@ static nb_status check(const char *path, char *target, kind *k, struct stat *st,
         const char *t = getenv("TMPDIR");
         const char *tdir = t && *t ? t : "/tmp";
         struct stat ts;
-        if (stat(tdir, &ts) != 0 || !S_ISDIR(ts.st_mode) || access(tdir, W_OK | X_OK) != 0)
+        const char *why = stat(tdir, &ts) != 0        ? "missing"
+                          : !S_ISDIR(ts.st_mode)      ? "not a directory"
+                          : access(tdir, W_OK | X_OK) ? "not writable"
+                                                      : NULL;
+        if (why)
             return nb_fail(err, NB_ERR_IO, "%s: its temporary goes in %s (TMPDIR), which is %s",
-                           path, tdir,
-                           stat(tdir, &ts) != 0   ? "missing"
-                           : !S_ISDIR(ts.st_mode) ? "not a directory"
-                                                  : "not writable");
+                           path, tdir, why);
         return NB_OK;
     }
     /* the temporary, .NAME.XXXXXX beside it, must be a legal name too */

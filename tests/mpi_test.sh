@@ -114,13 +114,22 @@ for pair in "--mode 5|--mode 1" "--yaw 10|--yaw 20" "--yaw 0:90:4 -o s_%d.png|--
     [ $rc = 2 ] && grep -q "different scenes" err && [ -z "$(ls x.png s_*.png 2>/dev/null)" ] ||
         fail "ranks given $one and $two: exit $rc, $(cat err)"
 done
-cp a.raw stale.raw
-sed 's/a.raw/stale.raw/' a.nhdr > stale.nhdr
-printf '\001' | dd of=stale.raw bs=1 seek=100 conv=notrunc 2>/dev/null
+# the same options, each rank in its own folder: the same copy of the data
+# renders; a copy with one byte changed (a stale copy) is refused
+mkdir -p r0 r1
+cp a.nhdr a.raw r0/ && cp a.nhdr a.raw r1/
 checked=$((checked + 1))
-timeout 120 "${run[@]}" -np 1 "$mpi" render -q "${small[@]}" --volume a.nhdr -o x.png : \
-    -np 1 "$mpi" render -q "${small[@]}" --volume a.nhdr -o x.png >out 2>err ||
-    fail "two ranks given the same volume: $(cat err)"
+timeout 120 "${run[@]}" -np 1 -wdir r0 "$mpi" render -q "${small[@]}" --volume a.nhdr -o x.png : \
+    -np 1 -wdir r1 "$mpi" render -q "${small[@]}" --volume a.nhdr -o x.png >out 2>err &&
+    [ -s r0/x.png ] || fail "two ranks given copies of one volume: $(cat err)"
+rm -f r0/x.png
+printf '\001' | dd of=r1/a.raw bs=1 seek=100 conv=notrunc 2>/dev/null
+checked=$((checked + 1))
+timeout 120 "${run[@]}" -np 1 -wdir r0 "$mpi" render -q "${small[@]}" --volume a.nhdr -o x.png : \
+    -np 1 -wdir r1 "$mpi" render -q "${small[@]}" --volume a.nhdr -o x.png >out 2>err
+rc=$?
+[ $rc = 2 ] && grep -q "different scenes" err && [ ! -e r0/x.png ] ||
+    fail "a rank with a stale copy of the data: exit $rc, $(cat err)"
 # a bad option on one rank only: every rank ends, exit 2, its message said
 checked=$((checked + 1))
 rm -f x.png
