@@ -23,17 +23,18 @@ void nb_output_fail_at(int n, int at_sync);
  * tests (the only C++ stays in vdb.cpp): NB_ERR_UNSUPPORTED without
  * OpenVDB. */
 enum {
-    NB_VDB_ODD_NO_FLOAT,     /* only an int grid                          */
-    NB_VDB_ODD_EMPTY,        /* a float grid with no active voxel         */
-    NB_VDB_ODD_ROTATED,      /* a rotated transform                       */
-    NB_VDB_ODD_NAN,          /* 4^3 voxels of NaN                         */
-    NB_VDB_ODD_NEGATIVE,     /* of -0.5                                   */
-    NB_VDB_ODD_INF,          /* of +inf                                   */
-    NB_VDB_ODD_TWO_FLOATS,   /* smoke and heat, no density                */
-    NB_VDB_ODD_NAMED,        /* an int grid and a float grid named smoke  */
-    NB_VDB_ODD_HUGE_BOX,     /* voxels 1e306 wide at index 1000: no finite box */
-    NB_VDB_ODD_FAR_APART,    /* two active voxels, at 0 and near 2^31     */
-    NB_VDB_ODD_TWO_DENSITIES /* two float grids named density: 0.25, 0.75 */
+    NB_VDB_ODD_NO_FLOAT,      /* only an int grid                          */
+    NB_VDB_ODD_EMPTY,         /* a float grid with no active voxel         */
+    NB_VDB_ODD_ROTATED,       /* a rotated transform                       */
+    NB_VDB_ODD_NAN,           /* 4^3 voxels of NaN                         */
+    NB_VDB_ODD_NEGATIVE,      /* of -0.5                                   */
+    NB_VDB_ODD_INF,           /* of +inf                                   */
+    NB_VDB_ODD_TWO_FLOATS,    /* smoke and heat, no density                */
+    NB_VDB_ODD_NAMED,         /* an int grid and a float grid named smoke  */
+    NB_VDB_ODD_HUGE_BOX,      /* voxels 1e306 wide at index 1000: no finite box */
+    NB_VDB_ODD_FAR_APART,     /* two active voxels, at 0 and 2^30          */
+    NB_VDB_ODD_TWO_DENSITIES, /* two float grids named density: 0.25, 0.75 */
+    NB_VDB_ODD_AT_EDGE        /* one active voxel at 2147483000            */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 

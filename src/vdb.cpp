@@ -312,6 +312,18 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     if (bb.empty() || out->active == 0)
         return fail(err, NB_ERR_FORMAT,
                     p + ": grid '" + out->grid + "' is empty (no active voxel)");
+    // OpenVDB's root node tiles 4096 voxels a side from a multiple of 4096:
+    // a voxel within 4096 of 2^31 makes copyToDense's loops overflow (one
+    // written at 2147483000 crashed it), so indices are kept to +-2^30
+    for (int a = 0; a < 3; a++)
+        if (bb.min()[a] < -NB_VDB_INDEX_MAX || bb.max()[a] > NB_VDB_INDEX_MAX) {
+            const int far = bb.max()[a] > NB_VDB_INDEX_MAX ? bb.max()[a] : bb.min()[a];
+            return fail(err, NB_ERR_UNSUPPORTED,
+                        p + ": grid '" + out->grid + "' has an active voxel at index " +
+                            std::to_string(far) + " (axis " + "xyz"[a] + "), past +-" +
+                            std::to_string(NB_VDB_INDEX_MAX) +
+                            ": OpenVDB cannot copy voxels out that far");
+        }
     const int K = rq->downsample > 1 ? rq->downsample : 1;
     long long n[3], lo[3];
     for (int a = 0; a < 3; a++) {
@@ -447,6 +459,13 @@ void write_odd(const char *path, int what)
         openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
         g->setName("density");
         g->tree().setValue(openvdb::Coord(0), 0.5f);
+        g->tree().setValue(openvdb::Coord(NB_VDB_INDEX_MAX, 0, 0), 0.5f);
+        grids.push_back(g);
+        break;
+    }
+    case NB_VDB_ODD_AT_EDGE: {
+        openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
+        g->setName("density");
         g->tree().setValue(openvdb::Coord(2147483000, 0, 0), 0.5f);
         grids.push_back(g);
         break;

@@ -16,6 +16,10 @@ extern "C" {
  * reads texel pairs). */
 #define NB_VDB_PAD 8
 
+/* An active voxel's index, at most this far from 0 on each axis (2^30):
+ * OpenVDB's copyToDense overflows within 4096 of 2^31. */
+#define NB_VDB_INDEX_MAX 1073741824
+
 /* What a read asks for (nb_volume_request's, checked by vdb.c). */
 typedef struct nb_vdb_request {
     const char *grid;         /* NULL: "density", else the only float grid */

@@ -155,7 +155,8 @@ static void odd_files_are_refused(void)
         { NB_VDB_ODD_INF, "must be finite" },
         { NB_VDB_ODD_TWO_FLOATS, "--grid" },
         { NB_VDB_ODD_HUGE_BOX, "box out of range" },
-        { NB_VDB_ODD_FAR_APART, "a side of 2147483001 texels" },
+        { NB_VDB_ODD_FAR_APART, "a side of 1073741825 texels" },
+        { NB_VDB_ODD_AT_EDGE, "active voxel at index 2147483000 (axis x), past +-1073741824" },
         { NB_VDB_ODD_TWO_DENSITIES, "--grid 'density#1' .. 'density#2'" },
     };
     nb_err err;
