@@ -44,6 +44,9 @@ enum {
                                           1e-20 of a unit at any sigma >= 1e-9 */
 #define NB_VALUE_MAX 1e30              /* light colour, ambient, background, and
                                           each component of the light direction    */
+#define NB_BOX_MAX 1e30               /* a volume's box within +-it on each axis:
+                                         past it a step's rho dt saturates
+                                         (docs/extremes.md) */
 #define NB_DISTANCE_MAX 1e7            /* camera distance, world units            */
 #define NB_ANGLE_MAX 1e6               /* |pitch| and |yaw|, radians              */
 /* clang-format on */

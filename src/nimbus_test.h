@@ -34,7 +34,8 @@ enum {
     NB_VDB_ODD_HUGE_BOX,      /* voxels 1e306 wide at index 1000: no finite box */
     NB_VDB_ODD_FAR_APART,     /* two active voxels, at 0 and 2^30          */
     NB_VDB_ODD_TWO_DENSITIES, /* two float grids named density: 0.25, 0.75 */
-    NB_VDB_ODD_AT_EDGE        /* one active voxel at 2147483000            */
+    NB_VDB_ODD_AT_EDGE,       /* one active voxel at 2147483000            */
+    NB_VDB_ODD_PAST_BOX_MAX   /* 4^3 voxels 1e30 wide: past NB_BOX_MAX     */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 

@@ -10,11 +10,20 @@
 
 enum { MAX_BOXES = 64 };
 
+/* Embree drops a primitive whose bounds pass +-1.844e18 (its FLT_LARGE)
+ * from the scene: a box of 1e19 with the camera inside rendered as
+ * background.  Boxes are scaled to within 2^60 (1.15e18). */
+#define EMBREE_RANGE 0x1p60
+
 struct nb_rayq {
     RTCDevice device;
     RTCScene scene;
     int nboxes;
     double bmin[MAX_BOXES][3], bmax[MAX_BOXES][3];
+    /* What Embree sees: the boxes, and each ray's origin and direction,
+     * times scale, a power of two <= 1 that brings the boxes within
+     * EMBREE_RANGE (a ray's t is the same: o s + t d s) */
+    double scale;
     float fmin[MAX_BOXES][3], fmax[MAX_BOXES][3];
     char error[256];
 };
@@ -28,10 +37,10 @@ static void on_error(void *user, enum RTCError code, const char *str)
 static void box_bounds(const struct RTCBoundsFunctionArguments *args)
 {
     const nb_rayq *q = args->geometryUserPtr;
-    const double *lo = q->bmin[args->primID], *hi = q->bmax[args->primID];
+    const float *lo = q->fmin[args->primID], *hi = q->fmax[args->primID];
     struct RTCBounds *b = args->bounds_o;
-    b->lower_x = (float)lo[0], b->lower_y = (float)lo[1], b->lower_z = (float)lo[2];
-    b->upper_x = (float)hi[0], b->upper_y = (float)hi[1], b->upper_z = (float)hi[2];
+    b->lower_x = lo[0], b->lower_y = lo[1], b->lower_z = lo[2];
+    b->upper_x = hi[0], b->upper_y = hi[1], b->upper_z = hi[2];
 }
 
 /* RTCRayHitN is structure-of-arrays: field f of ray i at [f * N + i]. */
@@ -147,9 +156,18 @@ nb_status nb_rayq_set_boxes(nb_rayq *q, int n, const double (*bmin)[3], const do
     q->error[0] = '\0';
     memcpy(q->bmin, bmin, n * sizeof *bmin);
     memcpy(q->bmax, bmax, n * sizeof *bmax);
+    double far = 0;
     for (int b = 0; b < n; b++)
         for (int a = 0; a < 3; a++)
-            q->fmin[b][a] = (float)bmin[b][a], q->fmax[b][a] = (float)bmax[b][a];
+            far = fmax(far, fmax(fabs(bmin[b][a]), fabs(bmax[b][a])));
+    q->scale = 1;
+    while (far * q->scale > EMBREE_RANGE) /* at most ~900 halvings: far is finite */
+        q->scale *= 0.5;
+    for (int b = 0; b < n; b++)
+        for (int a = 0; a < 3; a++) {
+            q->fmin[b][a] = (float)(bmin[b][a] * q->scale);
+            q->fmax[b][a] = (float)(bmax[b][a] * q->scale);
+        }
     q->nboxes = n;
     RTCScene scene = rtcNewScene(q->device);
     RTCGeometry g = rtcNewGeometry(q->device, RTC_GEOMETRY_TYPE_USER);
@@ -184,7 +202,8 @@ NB_VECTOR_CLONES void nb_rayq_intervals16(const nb_rayq *q, const double o[3], i
     assert(n >= 1 && n <= 16);
     _Alignas(64) struct RTCRayHit16 rh;
     _Alignas(64) int valid[16];
-    const float ox = (float)o[0], oy = (float)o[1], oz = (float)o[2];
+    const double sc = q->scale;
+    const float ox = (float)(o[0] * sc), oy = (float)(o[1] * sc), oz = (float)(o[2] * sc);
     for (int i = 0; i < 16; i++) { /* loops the compiler vectorises */
         valid[i] = i < n ? -1 : 0;
         rh.ray.org_x[i] = ox, rh.ray.org_y[i] = oy, rh.ray.org_z[i] = oz;
@@ -199,8 +218,8 @@ NB_VECTOR_CLONES void nb_rayq_intervals16(const nb_rayq *q, const double o[3], i
     }
     for (int i = 0; i < 16; i++) {
         const int k = i < n ? i : 0;
-        rh.ray.dir_x[i] = (float)d[k][0], rh.ray.dir_y[i] = (float)d[k][1];
-        rh.ray.dir_z[i] = (float)d[k][2];
+        rh.ray.dir_x[i] = (float)(d[k][0] * sc), rh.ray.dir_y[i] = (float)(d[k][1] * sc);
+        rh.ray.dir_z[i] = (float)(d[k][2] * sc);
     }
     struct RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);

@@ -463,6 +463,12 @@ void write_odd(const char *path, int what)
         grids.push_back(g);
         break;
     }
+    case NB_VDB_ODD_PAST_BOX_MAX: {
+        openvdb::FloatGrid::Ptr g = fog("density", 0.5f);
+        g->setTransform(openvdb::math::Transform::createLinearTransform(1e30));
+        grids.push_back(g);
+        break;
+    }
     case NB_VDB_ODD_AT_EDGE: {
         openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
         g->setName("density");

@@ -240,6 +240,11 @@ nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void 
                                const int *boxes, long nboxes, nb_volume **out, nb_err *err)
 {
     *out = NULL;
+    nb_status st = nb_grid_check_box(bmin, bmax, name, err); /* every reader's box */
+    if (st != NB_OK) {
+        nb_free(data);
+        return st;
+    }
     nb_volume *v = nb_calloc(1, sizeof *v);
     if (!v) {
         nb_free(data);
@@ -305,6 +310,12 @@ nb_status nb_grid_check_box(const double bmin[3], const double bmax[3], const ch
                            "%s: the box must have bbox_min < bbox_max, finite, on every axis "
                            "(axis %c: %g .. %g)",
                            name, "xyz"[a], bmin[a], bmax[a]);
+    for (int a = 0; a < 3; a++)
+        if (bmin[a] < -NB_BOX_MAX || bmax[a] > NB_BOX_MAX)
+            return nb_fail(err, NB_ERR_UNSUPPORTED,
+                           "%s: the box reaches %g on axis %c; nimbus takes boxes within "
+                           "+-%g (past it its float kernels' steps saturate)",
+                           name, bmin[a] < -NB_BOX_MAX ? bmin[a] : bmax[a], "xyz"[a], NB_BOX_MAX);
     return NB_OK;
 }
 

@@ -435,6 +435,42 @@ static void float_grids_at_the_extremes(void)
     }
 }
 
+/* A float NRRD's spacings can make a box of 1e18 .. 2e30 (NB_BOX_MAX on
+ * each side of 0) with the camera (|eye| <= 1e7) inside it: Embree
+ * dropped boxes past 1.8e18 (rayq.c scales them).  Past NB_BOX_MAX a box
+ * of 1e34 was 0.94 off: a step's rho dt saturates (NB_TAU_STEP_MAX).  A ramp of densities, sigma_s / size for optical
+ * depths of a few, every light path. */
+static void huge_boxes_the_camera_inside(void)
+{
+    header();
+    const double sizes[] = { 1e18, 1e19, 1e22, 1e26, 1e30, 2 * NB_BOX_MAX }; /* past it: refused */
+    static const struct {
+        int mode;
+        nb_light_path light;
+        const char *what;
+    } paths[] = { { 5, NB_LIGHT_MARCH, "stage 5" },
+                  { 6, NB_LIGHT_VOLUME, "stage 6, light volume" },
+                  { 6, NB_LIGHT_DEEP, "stage 6, deep shadow map" },
+                  { 7, NB_LIGHT_MARCH, "stage 7" } };
+    for (size_t i = 0; i < sizeof sizes / sizeof sizes[0]; i++) {
+        nb_volume *v = vol_float(8, 1.0f, 2, sizes[i] / 2);
+        for (size_t p = 0; p < sizeof paths / sizeof paths[0]; p++) {
+            char name[96];
+            snprintf(name, sizeof name, "float ramp 0..1, box of %g, the camera inside, %s",
+                     sizes[i], paths[p].what);
+            xcase x = { name, paths[p].mode, 0, 0, 0, 0, 0, 8 / sizes[i], 0, 0, DEF, { 0 }, v,
+                        1.0 / 4096, paths[p].light, 0 };
+            float *ref = run(&x);
+            if (ref && i == 0 && p == 0) /* not all black or all background */
+                CHECK(ref[(9 * 24 + 12) * 4] > 1e-3 && ref[(9 * 24 + 12) * 4 + 3] < 0.999,
+                      "%s: centre pixel %g, alpha %g", name, ref[(9 * 24 + 12) * 4],
+                      ref[(9 * 24 + 12) * 4 + 3]);
+            free(ref);
+        }
+        nb_volume_destroy(v);
+    }
+}
+
 /* clang-format on */
 
 static const nb_case cases[] = {
@@ -450,5 +486,6 @@ static const nb_case cases[] = {
     { "light_paths_and_stopping", light_paths_and_stopping },
     { "hdr_light_to_exr_and_png", hdr_light_to_exr_and_png },
     { "float_grids_at_the_extremes", float_grids_at_the_extremes },
+    { "huge_boxes_the_camera_inside", huge_boxes_the_camera_inside },
 };
 NB_TEST_MAIN(cases)

@@ -156,6 +156,7 @@ static void odd_files_are_refused(void)
         { NB_VDB_ODD_TWO_FLOATS, "--grid" },
         { NB_VDB_ODD_HUGE_BOX, "box out of range" },
         { NB_VDB_ODD_FAR_APART, "a side of 1073741825 texels" },
+        { NB_VDB_ODD_PAST_BOX_MAX, "reaches 3.5e+30 on axis x; nimbus takes boxes within +-1e+30" },
         { NB_VDB_ODD_AT_EDGE, "active voxel at index 2147483000 (axis x), past +-1073741824" },
         { NB_VDB_ODD_TWO_DENSITIES, "--grid 'density#1' .. 'density#2'" },
     };
