@@ -131,6 +131,13 @@ typedef struct nb_cli_share {
     nb_status (*render_still)(void *user, nb_renderer *r, const nb_scene *s, float *rgba,
                               nb_render_extras *ex, nb_err *err);
     int (*agree)(void *user, int rc);
+    /* A sequence's rounds (frames R K .. R K + K - 1, one a rank): called
+     * by every rank after each round, last set after the final one.  The
+     * largest rc of the round before (0 the first time), every rank's: a
+     * rank that failed stops the others a round later, and one that died
+     * stops them there (the job is ended while they wait), not frames
+     * later.  NULL: no such check. */
+    int (*round)(void *user, int rc, int last);
     const int *tile_rank; /* set by render_still on rank 0: each tile's rank
                              (--trace's process tracks), or NULL           */
     void *user;

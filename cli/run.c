@@ -267,10 +267,54 @@ static void print_summary(const nb_cli *c, const nb_renderer *r, double *ms, int
 
 /* Every frame of c (of a shared run: this rank's share) rendered and
  * written; the summary line after the others are done too. */
+/* Frame i (the still when c->frames is 1): rendered and written; 0 or 1
+ * after saying why. */
+static int one_frame(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex, int ntiles,
+                     timings *t, nb_cli_share *sh, int i, double *ms, nb_progress *bar)
+{
+    nb_err err;
+    const int rank = sh ? sh->rank : 0;
+    nb_scene s;
+    nb_cli_scene_at(c, i, &s);
+    nb_frame_stats fs;
+    double r0 = nb_clock_ms();
+    nb_status st = sh && c->frames == 1 ? sh->render_still(sh->user, r, &s, rgba, ex, &err)
+                                        : nb_render_ex(r, &s, rgba, ex, &err);
+    if (st == NB_CANCELLED) {
+        if (bar->shown)
+            fputc('\n', stderr), bar->shown = 0;
+        if (rank == 0 || c->frames > 1) /* a still's ranks stop together */
+            nb_cli_say(&c->voice, "stopped after %g s (--max-seconds): nothing written%s\n",
+                       c->max_seconds, c->frames > 1 ? " for this frame and the rest" : "");
+        return 1;
+    }
+    if (st != NB_OK) {
+        nb_cli_say(&c->voice, "%s\n", err.msg);
+        return 1;
+    }
+    nb_renderer_stats(r, &fs);
+    /* a shared frame's time is the whole of it, not this rank's last part */
+    t->frames += *ms = sh && c->frames == 1 ? nb_clock_ms() - r0 : fs.ms;
+    char path[4096];
+    nb_cli_output_name(c, i, path, sizeof path);
+    double w0 = nb_clock_ms();
+    int rc = 0;
+    if (c->frames == 1) {
+        if (rank == 0)
+            rc = write_single(c, r, rgba, ex, ntiles, sh);
+    } else if (nb_image_write(path, s.width, s.height, rgba, &err) != NB_OK) {
+        nb_cli_say(&c->voice, "%s\n", err.msg);
+        rc = 1;
+    }
+    t->images += nb_clock_ms() - w0;
+    if (c->frames > 1)
+        nb_progress_update(bar, i + 1, c->frames);
+    return rc;
+}
+
 static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extras *ex, int ntiles,
                          timings *t, nb_cli_share *sh)
 {
-    nb_err err;
     const int rank = sh ? sh->rank : 0, ranks = sh ? sh->ranks : 1;
     double *ms = malloc((size_t)c->frames * sizeof *ms);
     if (!ms) {
@@ -283,46 +327,32 @@ static int render_frames(nb_cli *c, nb_renderer *r, float *rgba, nb_render_extra
         ex->progress = nb_progress_update;
         ex->progress_user = &bar;
     }
-    char path[4096];
-    int rc = 0, mine = 0;
-    for (int i = 0; i < c->frames && !rc; i++) {
-        if (c->frames > 1 && i % ranks != rank)
-            continue; /* another rank's */
-        nb_scene s;
-        nb_cli_scene_at(c, i, &s);
-        nb_frame_stats fs;
-        double r0 = nb_clock_ms();
-        nb_status st = sh && c->frames == 1 ? sh->render_still(sh->user, r, &s, rgba, ex, &err)
-                                            : nb_render_ex(r, &s, rgba, ex, &err);
-        if (st == NB_CANCELLED) {
-            if (bar.shown)
-                fputc('\n', stderr), bar.shown = 0;
-            if (rank == 0 || c->frames > 1) /* a still's ranks stop together */
-                nb_cli_say(&c->voice, "stopped after %g s (--max-seconds): nothing written%s\n",
-                           c->max_seconds, c->frames > 1 ? " for this frame and the rest" : "");
-            rc = 1;
+    /* A sequence goes in rounds of a frame a rank (frame i is rank i mod
+     * ranks'), each rank checking the round before with the others: a
+     * rank that fails takes part in the rounds, rendering nothing, until
+     * all have heard of it (a round later), so every rank stops at the
+     * same round. */
+    const int pulse = c->frames > 1 && sh && sh->round;
+    const int rounds = c->frames > 1 ? (c->frames + ranks - 1) / ranks : 1;
+    int rc = 0, mine = 0, others = 0;
+    for (int round = 0; round < rounds && !others; round++) {
+        const int i = c->frames > 1 ? round * ranks + rank : 0;
+        if (!rc && i < c->frames)
+            rc = one_frame(c, r, rgba, ex, ntiles, t, sh, i, &ms[mine++], &bar);
+        if (pulse)
+            others = sh->round(sh->user, rc, 0);
+        else if (rc)
             break;
-        }
-        if (st != NB_OK) {
-            nb_cli_say(&c->voice, "%s\n", err.msg);
-            rc = 1;
-            break;
-        }
-        nb_renderer_stats(r, &fs);
-        /* a shared frame's time is the whole of it, not this rank's last part */
-        t->frames += ms[mine++] = sh && c->frames == 1 ? nb_clock_ms() - r0 : fs.ms;
-        nb_cli_output_name(c, i, path, sizeof path);
-        double w0 = nb_clock_ms();
-        if (c->frames == 1) {
-            if (rank == 0)
-                rc = write_single(c, r, rgba, ex, ntiles, sh);
-        } else if (nb_image_write(path, s.width, s.height, rgba, &err) != NB_OK) {
-            nb_cli_say(&c->voice, "%s\n", err.msg);
-            rc = 1;
-        }
-        t->images += nb_clock_ms() - w0;
-        if (c->frames > 1)
-            nb_progress_update(&bar, i + 1, c->frames);
+    }
+    if (pulse && !others)
+        others = sh->round(sh->user, rc, 1);
+    else if (pulse)
+        sh->round(sh->user, rc, 1); /* the round still under way */
+    if (others && !rc) {
+        if (bar.shown)
+            fputc('\n', stderr), bar.shown = 0;
+        nb_cli_say(&c->voice, "stopped: another rank failed (its message says why)\n");
+        rc = others;
     }
     nb_progress_end(&bar);
     if (sh)

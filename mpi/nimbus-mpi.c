@@ -20,7 +20,9 @@
  * as one process's, bit for bit, since no pixel depends on which process,
  * thread or tile renders it.
  *
- * A sequence: frame i is rank i mod K's, rendered whole and written by it.
+ * A sequence: frame i is rank i mod K's, rendered whole and written by it,
+ * in rounds of one frame a rank, each checked a round later by every rank
+ * (round_check): a rank that failed or died stops the others there.
  * A sweep: rank 0 finds the reference and sends it; point i is rank
  * i mod K's; rank 0 gathers the points and writes the CSV and the plots.
  *
@@ -28,8 +30,9 @@
  * after the first 0.5 ms, not MPI's blocking calls, which spin a core that
  * a rank's threads need.
  * A rank that fails says why and all ranks exit 1 (the callbacks' agree);
- * a rank that dies makes mpirun end the job, and rank 0's signal handler
- * removes its temporaries: no partial file is left.
+ * a rank that dies makes mpirun end the job, and each rank's signal
+ * handler removes its temporaries, or, after a SIGKILL, its reaper
+ * (nb_output_reap_on_kill): no partial file is left.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <limits.h>
@@ -75,7 +78,9 @@ typedef struct run {
     nb_cli_share cli;
     nb_sweep_share sweep;
     int rank, ranks, dynamic, balance;
-    int *tile_rank; /* rank 0: each tile's rank, for the trace */
+    int *tile_rank;       /* rank 0: each tile's rank, for the trace */
+    MPI_Request round_rq; /* a sequence's round under way (nb_cli_share.round) */
+    int round_rc, round_all;
 } run;
 
 /* ---- waiting without spinning ------------------------------------------ */
@@ -131,6 +136,21 @@ static int agree(void *user, int rc)
     MPI_Iallreduce(&rc, &all, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD, &rq);
     wait_for(&rq);
     return all;
+}
+
+/* The round before's largest rc, and this round's begun (not if last). */
+static int round_check(void *user, int rc, int last)
+{
+    run *m = user;
+    wait_for(&m->round_rq); /* at once when none is under way */
+    const int before = m->round_all;
+    m->round_all = 0;
+    if (!last) {
+        m->round_rc = rc;
+        MPI_Iallreduce(&m->round_rc, &m->round_all, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD,
+                       &m->round_rq);
+    }
+    return before;
 }
 
 static int bcast(void *user, void *buf, size_t n)
@@ -740,9 +760,10 @@ static int own_options(int *argc, char **argv, run *m)
 int main(int argc, char **argv)
 {
     int provided;
+    nb_output_reap_on_kill(); /* before MPI's threads: a fork is safe here */
     /* rank 0's answering thread calls MPI while the main thread does not */
     MPI_Init_thread(&argc, &argv, MPI_THREAD_SERIALIZED, &provided);
-    run m = { .dynamic = 1 };
+    run m = { .dynamic = 1, .round_rq = MPI_REQUEST_NULL };
     MPI_Comm_rank(MPI_COMM_WORLD, &m.rank);
     MPI_Comm_size(MPI_COMM_WORLD, &m.ranks);
     if (provided < MPI_THREAD_SERIALIZED) {
@@ -766,7 +787,8 @@ int main(int argc, char **argv)
         rc = own_options(&n, argv + 1, &m);
         /* clang-format off */
         m.cli = (nb_cli_share){ .rank = m.rank, .ranks = m.ranks, .program = who,
-                                .render_still = render_still, .agree = agree, .user = &m };
+                                .render_still = render_still, .agree = agree,
+                                .round = round_check, .user = &m };
         /* clang-format on */
         if (rc == 0)
             rc = nb_cli_render_with(n, argv + 1, &m.cli);

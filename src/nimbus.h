@@ -544,6 +544,12 @@ void nb_output_discard(nb_output *o);
  * write to a closed pipe or past a file-size limit fails with a message. */
 void nb_output_remove_temps(void);
 void nb_output_handle_signals(void);
+/* Forks, once, a small process that outlives this one by a moment: when
+ * this one ends, however (SIGKILL, which no handler sees), it removes the
+ * temporaries still listed.  nb_output_handle_signals calls it; a program
+ * that starts threads or other libraries first (nimbus-mpi: before
+ * MPI_Init) calls it before them. */
+void nb_output_reap_on_kill(void);
 
 #ifdef __cplusplus
 }

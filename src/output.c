@@ -24,7 +24,9 @@
  * and SIGXFSZ so that such writes fail and are reported); an exit() with
  * some left (libjpeg exits on a full disk) removes them too.  A commit of
  * several files (a NRRD's header and data) installs them with those
- * signals blocked: a signal leaves both or neither.
+ * signals blocked: a signal leaves both or neither.  A SIGKILL, which no
+ * handler sees, is answered by a process of its own that removes what is
+ * left once this one is gone (nb_output_reap_on_kill).
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -37,6 +39,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
+#include <sys/prctl.h>
 #include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
@@ -65,10 +69,15 @@ struct nb_output {
 
 /* ---- the temporaries a signal may have to remove --------------------- */
 
-static struct {
+typedef struct slot {
     atomic_int state; /* 0 free, 1 taken, 2 tmp names a file to remove */
     char tmp[PATH_CAP];
-} slots[SLOTS];
+} slot;
+
+static slot own_slots[SLOTS];
+/* the table: own_slots, or the same in memory shared with the reaper */
+static slot *_Atomic slots_at = own_slots;
+static inline slot *slots(void) { return atomic_load(&slots_at); }
 
 static void at_exit(void) { nb_output_remove_temps(); }
 
@@ -83,17 +92,80 @@ static int take_slot(void)
     pthread_once(&once, register_exit);
     for (int i = 0; i < SLOTS; i++) {
         int free_ = 0;
-        if (atomic_compare_exchange_strong(&slots[i].state, &free_, 1))
+        if (atomic_compare_exchange_strong(&slots()[i].state, &free_, 1))
             return i;
     }
     return -1;
 }
 
+/* ---- the reaper: what a SIGKILL leaves --------------------------------- */
+
+/* A process of its own, forked before any output begins, sharing the table
+ * with this one: it waits for the end of a pipe whose other end only this
+ * process holds (close-on-exec), so it sees this one end however it ends,
+ * SIGKILL included, then removes the temporaries still listed.  It keeps
+ * no other descriptor (a pipe a caller reads to its end stays closable)
+ * and ignores the signals a terminal or a job launcher sends a group.
+ * Its command line is its parent's; its name (ps -o comm) nimbus-reaper. */
+static void reap_after_parent(int fd, const slot *table)
+{
+    prctl(PR_SET_NAME, "nimbus-reaper"); /* what ps and top show */
+    for (int sig = 1; sig < NSIG; sig++)
+        if (sig != SIGKILL && sig != SIGSTOP && sig != SIGCHLD)
+            signal(sig, SIG_IGN);
+    if (fd > 0)
+        close_range(0, (unsigned)fd - 1, 0);
+    close_range((unsigned)fd + 1, ~0u, 0);
+    char c;
+    while (read(fd, &c, 1) != 0 && errno == EINTR)
+        ;
+    for (int i = 0; i < SLOTS; i++)
+        if (atomic_load(&table[i].state) == 2)
+            unlink(table[i].tmp);
+    _exit(0);
+}
+
+static void start_reaper(void)
+{
+    slot *shared =
+        mmap(NULL, sizeof own_slots, PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0);
+    if (shared == MAP_FAILED)
+        return; /* best effort: the signal handlers still remove them */
+    int p[2];
+    if (pipe2(p, O_CLOEXEC) != 0) {
+        munmap(shared, sizeof own_slots);
+        return;
+    }
+    const pid_t pid = fork();
+    if (pid == 0) {
+        close(p[1]);
+        reap_after_parent(p[0], shared);
+    }
+    close(p[0]);
+    if (pid < 0) {
+        close(p[1]);
+        munmap(shared, sizeof own_slots);
+        return;
+    }
+    /* p[1] stays open, unnamed, until this process ends */
+    for (int i = 0; i < SLOTS; i++) { /* none is taken yet: the order of the calls */
+        memcpy(shared[i].tmp, own_slots[i].tmp, PATH_CAP);
+        atomic_store(&shared[i].state, atomic_load(&own_slots[i].state));
+    }
+    atomic_store(&slots_at, shared);
+}
+
+void nb_output_reap_on_kill(void)
+{
+    static pthread_once_t once = PTHREAD_ONCE_INIT;
+    pthread_once(&once, start_reaper);
+}
+
 void nb_output_remove_temps(void)
 {
     for (int i = 0; i < SLOTS; i++)
-        if (atomic_load(&slots[i].state) == 2)
-            unlink(slots[i].tmp); /* async-signal-safe */
+        if (atomic_load(&slots()[i].state) == 2)
+            unlink(slots()[i].tmp); /* async-signal-safe */
 }
 
 /* The signals whose default action ends the process, which would leave
@@ -129,6 +201,7 @@ static void install(int sig, int only_over_default)
 
 void nb_output_handle_signals(void)
 {
+    nb_output_reap_on_kill();
     for (size_t i = 0; i < COUNT(sent_signals); i++)
         install(sent_signals[i], 0);
     for (int sig = SIGRTMIN; sig <= SIGRTMAX; sig++)
@@ -382,9 +455,9 @@ static void release(nb_output *o)
     if (o->full_fd >= 0)
         close(o->full_fd);
     if (o->slot >= 0) {
-        if (atomic_load(&slots[o->slot].state) == 2)
+        if (atomic_load(&slots()[o->slot].state) == 2)
             unlink(o->tmp);
-        atomic_store(&slots[o->slot].state, 0);
+        atomic_store(&slots()[o->slot].state, 0);
     }
     nb_free(o);
 }
@@ -412,7 +485,7 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
         return s;
     }
     /* the temporary: .NAME.XXXXXX beside the target, or in $TMPDIR */
-    o->tmp = slots[o->slot].tmp;
+    o->tmp = slots()[o->slot].tmp;
     const char *base = o->target + dir_len(o->target);
     const char *t = getenv("TMPDIR");
     int n = o->kind == STREAM
@@ -427,10 +500,10 @@ nb_status nb_output_begin(const char *path, nb_output **out, nb_err *err)
     o->fd = n > 0 && n < PATH_CAP ? mkostemp(o->tmp, O_CLOEXEC) : -1;
     const int e = errno;
     if (o->fd >= 0)
-        atomic_store(&slots[o->slot].state, 2);
+        atomic_store(&slots()[o->slot].state, 2);
     pthread_sigmask(SIG_SETMASK, &was, NULL);
     if (o->fd < 0) {
-        atomic_store(&slots[o->slot].state, 0);
+        atomic_store(&slots()[o->slot].state, 0);
         o->slot = -1;
         release(o);
         return nb_fail(err, NB_ERR_IO, "%s: cannot write: %s", path, strerror(e));
@@ -547,7 +620,7 @@ static nb_status install_rename(nb_output *o, nb_err *err)
 {
     if (rename(o->tmp, o->target) != 0)
         return fail_errno(o, "cannot put the finished file in place", err);
-    atomic_store(&slots[o->slot].state, 1); /* nothing left to remove */
+    atomic_store(&slots()[o->slot].state, 1); /* nothing left to remove */
     char dir[PATH_CAP];
     size_t d = dir_len(o->target);
     snprintf(dir, sizeof dir, "%.*s", d ? (int)d : 1, d ? o->target : ".");

@@ -139,16 +139,18 @@ wait
 [ -z "$(listing tmp)" ] || fail "FIFO writes left temporaries: $(listing tmp)"
 
 # 4. Signals: every one that ends the process removes the temporaries (a
-#    render waiting on a FIFO holds one); SIGPIPE and a file-size limit are
+#    render waiting on a FIFO holds one), SIGKILL too (the reaper does, a
+#    moment after); SIGPIPE and a file-size limit are
 #    failed writes, reported (exit 1), the old file kept.
 set -m # background jobs keep SIGINT and SIGQUIT (without job control they ignore them)
-for sig in QUIT INT USR1 USR2 ALRM TERM; do
+for sig in QUIT INT USR1 USR2 ALRM TERM KILL; do
     "$nimbus" render --width 16 --height 12 -q -o f.png 2>/dev/null &
     pid=$!
     for _ in $(seq 50); do [ -n "$(listing tmp)" ] && break; sleep 0.1; done
     [ -n "$(listing tmp)" ] || fail "SIG$sig: no temporary to remove"
     kill -"$sig" $pid
     wait $pid 2>/dev/null
+    for _ in $(seq 20); do [ -z "$(listing tmp)" ] && break; sleep 0.1; done
     [ -z "$(listing tmp)" ] || fail "SIG$sig left $(listing tmp)"
     rm -f tmp/.nimbus.*
 done

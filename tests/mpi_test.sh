@@ -5,7 +5,9 @@
 # the trace and the cost map too); a sequence over 2 ranks writes the same
 # files; a sweep over 2 ranks gives the same figures (times aside); a rank
 # that fails stops every rank cleanly; a rank killed mid-frame ends the
-# job within a bounded time with no file left.
+# job within a bounded time with no file left; a rank killed mid-sequence,
+# while its frame's temporary exists, ends the job within a round, and its
+# temporary is removed (nimbus's reaper).
 set -u
 nimbus=$1 mpi=$2 sweep=$3
 work=$(mktemp -d)
@@ -13,6 +15,16 @@ trap 'rm -rf "$work"' EXIT
 cd "$work" || exit 1
 fails=0 checked=0
 fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
+# The pid of rank R of the job whose command line holds PATTERN (not its
+# reaper, which has the rank's command line and environment too).
+rank_pid() {
+    local p
+    for p in $(pgrep -f "$2"); do
+        [ "$(cat /proc/"$p"/comm 2>/dev/null)" = nimbus-mpi ] &&
+            tr '\0' '\n' </proc/"$p"/environ 2>/dev/null | grep -qx "OMPI_COMM_WORLD_RANK=$1" &&
+            echo "$p" && return
+    done
+}
 command -v mpirun >/dev/null || { echo "skipped: no mpirun"; exit 77; }
 # OpenMPI's hardware discovery (hwloc's GL plugin) connects to X displays:
 # the ranks keep off the viewer test's Xvfb, which may come and go meanwhile
@@ -158,9 +170,7 @@ job=$!
 victim=
 for _ in $(seq 100); do
     sleep 0.1
-    for p in $(pgrep -f "nimbus-mpi render --width 640"); do
-        tr '\0' '\n' </proc/"$p"/environ 2>/dev/null | grep -qx "OMPI_COMM_WORLD_RANK=1" && victim=$p
-    done
+    victim=$(rank_pid 1 "nimbus-mpi render --width 640")
     [ -n "$victim" ] && break
 done
 sleep 1
@@ -172,6 +182,48 @@ took=$(($(date +%s) - start))
     fail "the killed rank: pid ${victim:-none}, exit $rc after $took s: $(tail -3 err)"
 ls -A | grep -q killed && fail "the killed job left $(ls -A | grep killed)"
 pgrep -f "nimbus-mpi render --width 640" && fail "ranks are still running"
+
+# a rank failing mid-sequence (frame 1 a FIFO nobody reads: refused after
+# 3 s) stops the other a round later: frames 0 and 2 of 400, exit 1, each
+# rank's message once
+checked=$((checked + 1))
+mkdir fifo && mkfifo fifo/f_001.png
+timeout 120 "${run[@]}" -np 2 "$mpi" render -q --width 64 --height 48 --steps 16 --light-steps 4 \
+    --yaw 0:360:400 -o fifo/f_%03d.png >out 2>err
+rc=$?
+frames=$(cd fifo && ls -A | grep -v f_001.png | tr '\n' ' ')
+[ $rc = 1 ] && [ "$frames" = "f_000.png f_002.png " ] && [ "$(grep -c "f_001.png" err)" = 1 ] &&
+    [ "$(grep -c "another rank failed" err)" = 1 ] ||
+    fail "a rank failing mid-sequence: exit $rc, frames $frames; $(cat err)"
+
+# a rank killed mid-sequence, its frame's temporary there: frame 1 (rank
+# 1's first) is a FIFO, so rank 1 waits for a reader with the frame in a
+# temporary in TMPDIR (.nimbus.XXXXXX; OpenMPI keeps its session there too).  Rank 0 goes a round further, then waits on rank 1:
+# frames 0 and 2 of 400 are written, no others; the kill ends the job; the
+# temporary is gone.
+checked=$((checked + 1))
+mkdir seq tmp && mkfifo seq/f_001.png
+start=$(date +%s)
+TMPDIR=$work/tmp timeout 120 "${run[@]}" -np 2 "$mpi" render --width 64 --height 48 --steps 16 \
+    --light-steps 4 --yaw 0:360:400 -o seq/f_%03d.png >out 2>err &
+job=$!
+victim=
+for _ in $(seq 100); do
+    sleep 0.1
+    victim=$(rank_pid 1 "nimbus-mpi render --width 64")
+    [ -n "$victim" ] && ls -A tmp | grep -q '^\.nimbus\.' && break
+done
+left=$(ls -A tmp | grep '^\.nimbus\.')
+[ -n "$victim" ] && kill -KILL "$victim"
+wait $job
+rc=$?
+took=$(($(date +%s) - start))
+sleep 0.5 # the reaper's moment
+frames=$(cd seq && ls -A | grep -v f_001.png | tr '\n' ' ')
+[ -n "$victim" ] && [ -n "$left" ] && [ $rc != 0 ] && [ $rc != 124 ] && [ $took -lt 60 ] &&
+    [ "$frames" = "f_000.png f_002.png " ] && ! ls -A tmp | grep -q '^\.nimbus\.' ||
+    fail "a rank killed mid-sequence: pid ${victim:-none}, temporary '${left}', exit $rc after" \
+        "$took s; frames: $frames; left in TMPDIR: $(ls -A tmp | grep '^\.nimbus\.'); $(tail -3 err)"
 
 echo "$((checked - fails)) passed, $fails failed"
 [ $fails = 0 ]
