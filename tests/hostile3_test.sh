@@ -115,11 +115,16 @@ TMPDIR=$work/none "$nimbus" render --width 16 --height 12 -q -o ok2.png --trace 
 [ $rc = 1 ] && grep -q "TMPDIR" err && [ ! -e ok2.png ] || fail "a missing TMPDIR: exit $rc, $(cat err)"
 
 # A hard-linked output whose name is given to another file mid-render (a
-# link planted in a shared directory): that file is not written.
+# link planted in a shared directory): that file is not written.  The swap
+# comes once the render has used 0.3 s of CPU: its outputs were checked
+# before it began (a swap before the check is a name the user gave).
 echo old >linked.png && ln linked.png linked_too.png && echo precious >precious.txt
-"$nimbus" render --width 320 --height 240 --steps 1024 --light-steps 64 --threads 1 -q -o linked.png 2>err &
+"$nimbus" render --width 320 --height 240 --steps 2048 --light-steps 64 --threads 1 -q -o linked.png 2>err &
 pid=$!
-sleep 0.3
+for _ in $(seq 200); do
+    [ "$(awk '{print $14}' /proc/$pid/stat 2>/dev/null || echo 0)" -ge 30 ] && break
+    sleep 0.05
+done
 ln -f precious.txt linked.png
 wait $pid; rc=$?
 [ "$(cat precious.txt)" = precious ] || fail "a file planted at a hard-linked output's name was written"
