@@ -21,7 +21,7 @@ static const char convert_usage[] =
     "                       clamped to [0, 1] and rounded for uint8)\n"
     "  --grid NAME          IN's grid, for a VDB (default density, else its only\n"
     "                       float grid)\n"
-    "  --density-scale S    IN's densities times S, for a VDB (default 1)\n"
+    "  --density-scale S    IN's densities times S (default 1)\n"
     "  --downsample K       IN as the mean of K^3 voxels (a float grid)\n"
     "  --max-memory GIB     refuse a VDB grid that needs more (default: half the\n"
     "                       machine's memory)\n"
@@ -156,6 +156,13 @@ int nb_app_info(int argc, char **argv)
                vi.bbox_min[0], vi.bbox_min[1], vi.bbox_min[2], vi.bbox_max[0], vi.bbox_max[1],
                vi.bbox_max[2], vi.vmin, vi.vmax, vi.empty_bricks, vi.bricks, vi.brick,
                vi.bricks ? 100.0 * vi.empty_bricks / vi.bricks : 0.0, vi.bytes / (1 << 20), ms);
+        nb_framing f;
+        nb_volume_framing(v, &f);
+        printf("  framing     scale %g: the camera orbits (%.6g, %.6g, %.6g) at distance %.6g",
+               f.scale, f.target[0], f.target[1], f.target[2], f.distance);
+        if (f.scale != 1 && !(rq.density_scale > 0))
+            printf(", densities times %g", 1 / f.scale);
+        printf("\n");
         nb_volume_destroy(v);
     }
     return rc;

@@ -60,6 +60,8 @@ typedef struct nb_cli {
     int threads, tile, quiet, timings;
     double max_seconds;     /* --max-seconds: 0 no limit */
     nb_volume_request open; /* --grid, --density-scale, --downsample, --max-memory */
+    int framed;             /* nb_cli_frame: framing holds the volume's      */
+    nb_framing framing;
 } nb_cli;
 
 /* Parses `render`'s options; voice says who speaks (NULL: nimbus render).
@@ -110,6 +112,14 @@ enum { NB_CLI_GRID, NB_CLI_DENSITY_SCALE, NB_CLI_DOWNSAMPLE, NB_CLI_MAX_MEMORY }
 /* Option `which` (NB_CLI_GRID ...) of those into rq: render's and convert's
  * and info's one parser of them.  0, or 2 after a one-line message. */
 int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_volume_request *rq);
+/* Frames the loaded volume (nb_volume_framing): every scene's camera then
+ * orbits its box's centre at the framing's distance (--look-at and
+ * --distance override them), and unless --density-scale was given its
+ * densities are scaled by 1 / the framing's scale.  Says so unless the
+ * framing is the practice's (centre 0, scale 1) or c is quiet.  0, or 1
+ * after a message. */
+int nb_cli_frame(nb_cli *c, nb_volume *vol);
+
 /* Loads --ambient-occlusion's volume, if it names one, into *out and
  * c->scene.ao_volume; prints the error and returns 1 on failure. */
 int nb_cli_load_ao(nb_cli *c, nb_volume **out);

@@ -72,7 +72,12 @@ static const char usage[] =
     "\n"
     "Camera and light:\n"
     "  --width W, --height H   image size in pixels (default 640 x 480)\n"
-    "  --distance D         camera distance from the origin (default 2.5)\n"
+    "  --distance D         camera distance from the point it orbits (default 2.5 times\n"
+    "                       the volume's scale: 2.5 for the practice's volumes; the\n"
+    "                       scale is the least power of two K with the box's half\n"
+    "                       diagonal at most 2.45 K)\n"
+    "  --look-at x,y,z      the point the camera orbits and faces (default: the\n"
+    "                       volume's box centre)\n"
     "  --pitch DEG          camera pitch in degrees (default 15)\n"
     "  --yaw DEG            camera yaw in degrees (default 90)\n"
     "  --fov DEG            vertical field of view in degrees (default 90)\n"
@@ -87,8 +92,9 @@ static const char usage[] =
     "                       volumes/ (disney_cloud, disney_cloud_ao, bunny, cloud)\n"
     "  --grid NAME          a VDB's grid (default density, else its only float grid);\n"
     "                       NAME#K the K-th of several grids of one name\n"
-    "  --density-scale S    a VDB's densities times S (default 1; densities are per\n"
-    "                       world unit, as sigma_a and sigma_s multiply them)\n"
+    "  --density-scale S    the volume's densities times S (default 1 / its scale, 1\n"
+    "                       for the practice's volumes; densities are per world unit,\n"
+    "                       as sigma_a and sigma_s multiply them)\n"
     "  --downsample K       the volume as the mean of K^3 voxels (default 1)\n"
     "  --max-memory GIB     refuse a VDB grid that needs more, naming the downsample\n"
     "                       that fits (default: half the machine's memory)\n"
@@ -212,7 +218,7 @@ static int parse_rgb(const nb_cli_voice *v, const char *opt, const char *s, doub
 enum {
     /* clang-format off */
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
-    O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_VOL, O_KERNEL, O_THREADS, O_TILE,
+    O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_LOOK, O_VOL, O_KERNEL, O_THREADS, O_TILE,
     O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO, O_MAXS, O_GRID, O_DSCALE,
     O_DOWN, O_MAXMEM
     /* clang-format on */
@@ -240,6 +246,7 @@ static const struct option options[] = {
     { "fov", required_argument, 0, O_FOV },
     { "light-time", required_argument, 0, O_LTIME },
     { "light-dir", required_argument, 0, O_LDIR },
+    { "look-at", required_argument, 0, O_LOOK },
     { "volume", required_argument, 0, O_VOL },
     { "kernel", required_argument, 0, O_KERNEL },
     { "threads", required_argument, 0, O_THREADS },
@@ -447,6 +454,8 @@ static int parse_one(int o, const char *arg, nb_cli *c)
         if (g->v.light_dir[0] == 0 && g->v.light_dir[1] == 0 && g->v.light_dir[2] == 0)
             return bad(&c->voice, "--light-dir", arg, "a non-zero direction");
         return 0;
+    case O_LOOK:
+        return parse_rgb(&c->voice, "--look-at", arg, -NB_BOX_MAX, NB_BOX_MAX, g->v.target, 0);
     case O_VOL: return text(&c->voice, "--volume", arg, "a volume name or file", &c->volume);
     case O_KERNEL:
         for (const char *const *k = nb_kernel_names(); *k; k++)
@@ -503,6 +512,9 @@ static void apply_given(const nb_cli *c, const nb_cli_given *gp, nb_scene *s)
     if (SET(&g, O_COMP)) s->composite = g.v.composite;
     if (SET(&g, O_W)) s->width = g.v.width;
     if (SET(&g, O_H)) s->height = g.v.height;
+    if (c->framed) memcpy(s->target, c->framing.target, sizeof s->target);
+    if (c->framed) s->distance = c->framing.distance;
+    if (SET(&g, O_LOOK)) memcpy(s->target, g.v.target, sizeof s->target);
     if (SET(&g, O_DIST)) s->distance = g.v.distance;
     if (SET(&g, O_PITCH)) s->pitch = g.v.pitch * DEG;
     if (SET(&g, O_YAW)) s->yaw = g.v.yaw * DEG;
@@ -765,13 +777,17 @@ int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_
     int size = 128;
     char tail;
     if (!strcmp(spec, "procedural") || sscanf(spec, "procedural:%d%c", &size, &tail) == 1) {
-        s = rq && (rq->grid || rq->density_scale > 0)
-                ? nb_fail_msg(&err, "--grid and --density-scale are for VDB files")
-                : nb_volume_procedural_sized(size, out, &err);
+        s = rq && rq->grid ? nb_fail_msg(&err, "--grid is for VDB files")
+                           : nb_volume_procedural_sized(size, out, &err);
         if (s == NB_OK && rq && rq->downsample > 1) {
             nb_volume *full = *out;
             s = nb_volume_downsample(full, rq->downsample, out, &err);
             nb_volume_destroy(full);
+        }
+        if (s == NB_OK && rq && rq->density_scale > 0 && rq->density_scale != 1 &&
+            (s = nb_volume_scale_densities(*out, rq->density_scale, &err)) != NB_OK) {
+            nb_volume_destroy(*out);
+            *out = NULL;
         }
     } else if (strchr(spec, '/') || strchr(spec, '.')) {
         s = nb_volume_open_ex(spec, rq, out, &err);
@@ -787,6 +803,33 @@ int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_
         nb_cli_say(v, "%s\n", err.msg);
         return 1;
     }
+    return 0;
+}
+
+int nb_cli_frame(nb_cli *c, nb_volume *vol)
+{
+    nb_volume_framing(vol, &c->framing);
+    const nb_framing *f = &c->framing;
+    const int scaled = !(c->open.density_scale > 0) && f->scale != 1;
+    nb_err err;
+    if (scaled && nb_volume_scale_densities(vol, 1 / f->scale, &err) != NB_OK) {
+        nb_cli_say(&c->voice, "%s\n", err.msg);
+        return 1;
+    }
+    c->framed = 1;
+    nb_scene s; /* frame 0's, framed */
+    nb_cli_scene_at(c, 0, &s);
+    c->scene = s;
+    if (c->quiet || (f->scale == 1 && !f->target[0] && !f->target[1] && !f->target[2]))
+        return 0;
+    char dens[64] = "";
+    if (scaled)
+        snprintf(dens, sizeof dens, ", densities times %g", 1 / f->scale);
+    nb_cli_say(&c->voice,
+               "framed on the volume's box, %g times the practice's: the camera orbits "
+               "(%g, %g, %g) at distance %g%s (--look-at, --distance and --density-scale "
+               "set them)\n",
+               f->scale, f->target[0], f->target[1], f->target[2], f->distance, dens);
     return 0;
 }
 

@@ -440,7 +440,8 @@ int nb_cli_render_with(int argc, char **argv, nb_cli_share *sh)
     nb_output_handle_signals(); /* Ctrl-C leaves no temporary behind */
     double t0 = nb_clock_ms();
     if (!(rc = nb_cli_load_volume(&c.voice, c.volume, &c.open, &vol)) &&
-        !(rc = nb_cli_load_ao(&c, &ao)) && (!sh || sh->rank == 0 || c.frames > 1))
+        !(rc = nb_cli_frame(&c, vol)) && !(rc = nb_cli_load_ao(&c, &ao)) &&
+        (!sh || sh->rank == 0 || c.frames > 1))
         rc = check_outputs(&c, 1);
     if (sh) { /* (collective: every rank calls agree as often) */
         const int all = sh->agree(sh->user, rc);

@@ -374,7 +374,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "nimbus-frames: out of memory\n");
     else if (o.orbit.seconds > 0) {
         if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &vol) == 0 &&
-            nb_cli_load_ao(&o.cli, &ao) == 0) {
+            nb_cli_frame(&o.cli, vol) == 0 && nb_cli_load_ao(&o.cli, &ao) == 0) {
             nb_scene sc;
             nb_cli_scene_mode(&o.cli, o.modes[0], &sc);
             sc.volume = vol;
@@ -386,7 +386,8 @@ int main(int argc, char **argv)
             rc = nb_orbit_run(&o.orbit, &sc);
         }
     } else if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &vol) == 0 &&
-               nb_cli_load_ao(&o.cli, &ao) == 0 && make_configs(&o, cfg) == 0) {
+               nb_cli_frame(&o.cli, vol) == 0 && nb_cli_load_ao(&o.cli, &ao) == 0 &&
+               make_configs(&o, cfg) == 0) {
         printf("volume %s, N=%d M=%d, intervals from %s, %d runs each, interleaved\n\n", o.volume,
                o.steps, o.lsteps, o.slab ? "the slab test" : "Embree", o.runs);
         if (run_all(&o, vol, cfg, ncfg, px) == 0) {

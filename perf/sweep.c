@@ -733,7 +733,7 @@ int nb_sweep_main(int argc, char **argv, nb_sweep_share *sh)
         goto agree;
     }
     if (nb_cli_load_volume(&o.cli.voice, o.volume, &o.cli.open, &sw.vol) ||
-        nb_cli_load_ao(&o.cli, &ao))
+        nb_cli_frame(&o.cli, sw.vol) || nb_cli_load_ao(&o.cli, &ao))
         goto agree;
     sw.base = o.cli.scene;
     sw.base.volume = sw.vol;

@@ -120,7 +120,7 @@ nb_status nb_volume_open(const char *path, nb_volume **out, nb_err *err);
 typedef struct nb_volume_request {
     const char *grid;     /* a VDB file's grid: NULL "density", else its
                              only float grid                               */
-    double density_scale; /* a VDB's densities times this (0: 1)           */
+    double density_scale; /* the densities times this, any format (0: 1)   */
     int downsample;       /* K >= 2: the grid as the mean of K^3 voxels    */
     double max_bytes;     /* refuse a VDB grid that would need more (0:
                              half the machine's memory), saying how much
@@ -171,6 +171,24 @@ void nb_volume_get_info(const nb_volume *v, nb_volume_info *info);
  * volume in two processes gives the same; any changed texel, almost
  * surely another).  0 for NULL. */
 uint64_t nb_volume_checksum(const nb_volume *v);
+
+/* How a volume is framed by default: the practice's camera (distance 2.5
+ * from the origin, densities per world unit) scaled to the box.  scale is
+ * the least power of two k with the box's bounding-sphere radius at most
+ * sqrt(6) k: the practice's boxes (radii 1.7 .. 2.45) have k = 1 and keep
+ * their images exactly, and the camera is always outside the sphere
+ * (distance / radius 1.02 .. 2.04).  The camera orbits the box's centre at
+ * 2.5 k (at most NB_DISTANCE_MAX), and densities times 1 / k keep the
+ * practice's optical depths across the box.  A centre within 1e-9 of the
+ * box's size of 0 is 0. */
+typedef struct nb_framing {
+    double target[3], distance, scale;
+} nb_framing;
+void nb_volume_framing(const nb_volume *v, nb_framing *f);
+
+/* Every density of v times s (> 0; the densest at most NB_DENSITY_MAX
+ * after): --density-scale for a volume of any format. */
+nb_status nb_volume_scale_densities(nb_volume *v, double s, nb_err *err);
 
 /* Density at world point p, sampled as docs/spec.md says (trilinear over texel
  * centres, clamp to edge) at mip level lod (fractional levels blend the two
@@ -235,6 +253,9 @@ typedef struct nb_scene {
     double min_transmittance;   /* stages 4-7: a view ray stops once e^-tau is
                                    below it (0, the default: never); 0..1        */
     nb_composite composite;
+    double target[3];            /* the point the camera orbits and looks at
+                                    (default 0; nb_volume_framing's: the box's
+                                    centre), within +-NB_BOX_MAX                */
     double distance, pitch, yaw; /* camera, world units and radians           */
     double fov;                  /* vertical field of view, radians                */
     int spp;                     /* passes averaged per pixel, 1..NB_SPP_MAX: 1 is

@@ -513,12 +513,12 @@ nb_status nb_nrrd_save(const nb_volume *v, const char *path, nb_voxel_type type,
             org[1], org[2], sp[0], sp[1], sp[2], type == NB_U8 ? "" : "endian: little\n", raw_name);
     const size_t count = (size_t)l->n[0] * l->n[1] * l->n[2];
     for (size_t i = 0; i < count; i++) {
-        double x = l->f ? l->f[i] : l->u8[i] * l->vscale;
+        double x = (l->f ? l->f[i] : l->u8[i]) * l->vscale; /* --density-scale's too */
         if (type == NB_U8) {
             double t = x > 0 ? (x < 1 ? x : 1) : 0;
             fputc((int)(t * 255 + 0.5), d);
         } else {
-            float fv = l->f ? l->f[i] : (float)x;
+            float fv = (float)x;
             fwrite(&fv, sizeof fv, 1, d); /* little-endian: x86 and arm64 */
         }
     }

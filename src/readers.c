@@ -9,21 +9,24 @@
 
 #include "internal.h"
 
-/* A NRRD takes a downsample; a grid and a scale are a VDB's. */
+/* A NRRD takes a downsample and a density scale; a grid is a VDB's. */
 static nb_status nrrd_load(const char *path, const nb_volume_request *rq, nb_volume **out,
                            nb_err *err)
 {
-    if (rq && (rq->grid || (rq->density_scale > 0 && rq->density_scale != 1)))
-        return nb_fail(err, NB_ERR_ARG,
-                       "%s: --grid and --density-scale are for VDB files (for "
-                       "a NRRD, scale sigma_a and sigma_s instead)",
+    if (rq && rq->grid)
+        return nb_fail(err, NB_ERR_ARG, "%s: --grid is for VDB files (a NRRD holds one grid)",
                        path);
     nb_status s = nb_nrrd_load(path, out, err);
-    if (s != NB_OK || !rq || rq->downsample <= 1)
-        return s;
-    nb_volume *full = *out;
-    s = nb_volume_downsample(full, rq->downsample, out, err);
-    nb_volume_destroy(full);
+    if (s == NB_OK && rq && rq->downsample > 1) {
+        nb_volume *full = *out;
+        s = nb_volume_downsample(full, rq->downsample, out, err);
+        nb_volume_destroy(full);
+    }
+    if (s == NB_OK && rq && rq->density_scale > 0 && rq->density_scale != 1 &&
+        (s = nb_volume_scale_densities(*out, rq->density_scale, err)) != NB_OK) {
+        nb_volume_destroy(*out);
+        *out = NULL;
+    }
     return s;
 }
 

@@ -75,7 +75,7 @@ void nb_camera_setup(const nb_scene *s, nb_camera *cam)
     /* x_ndc = 2 (px + 1/2) / W - 1, y_ndc = 1 - 2 (py + 1/2) / H */
     const double vbase[3] = { -th * W / H, th, -1 }, vx = 2 * th / H, vy = -2 * th / H;
     for (int a = 0; a < 3; a++) {
-        cam->eye[a] = m[a][2] * s->distance;
+        cam->eye[a] = s->target[a] + m[a][2] * s->distance;
         cam->base[a] = m[a][0] * vbase[0] + m[a][1] * vbase[1] + m[a][2] * vbase[2];
         cam->ax[a] = m[a][0] * vx;
         cam->ay[a] = m[a][1] * vy;
@@ -181,6 +181,8 @@ nb_status nb_scene_validate(const nb_scene *s, nb_err *err)
         return nb_fail(err, NB_ERR_ARG, "unknown light path %d", (int)s->light);
     if (s->composite != NB_COMPOSITE_COURSE && s->composite != NB_COMPOSITE_PHYSICAL)
         return nb_fail(err, NB_ERR_ARG, "unknown compositing rule %d", (int)s->composite);
+    if ((st = check3(s->target, -NB_BOX_MAX, NB_BOX_MAX, "the camera's target (--look-at)", err)))
+        return st;
     if (!finite_in(s->distance, 0, NB_DISTANCE_MAX))
         return nb_fail(err, NB_ERR_ARG, "distance must be finite, 0..%g (got %g)", NB_DISTANCE_MAX,
                        s->distance);
@@ -209,8 +211,8 @@ int nb_scene_equal(const nb_scene *a, const nb_scene *b)
            same3(a->light_color, b->light_color) && same3(a->ambient, b->ambient) &&
            same3(a->background, b->background) && same3(a->light_dir, b->light_dir) &&
            a->shadow_lod == b->shadow_lod && a->composite == b->composite &&
-           a->distance == b->distance && a->pitch == b->pitch && a->yaw == b->yaw &&
-           a->fov == b->fov && a->spp == b->spp && a->light == b->light &&
+           same3(a->target, b->target) && a->distance == b->distance && a->pitch == b->pitch &&
+           a->yaw == b->yaw && a->fov == b->fov && a->spp == b->spp && a->light == b->light &&
            a->min_transmittance == b->min_transmittance &&
            a->ambient_occlusion == b->ambient_occlusion && a->ao_volume == b->ao_volume;
 }

@@ -434,11 +434,11 @@ nb_status nb_vdb_save(const nb_volume *v, const char *path, nb_err *err)
     nb_volume_get_info(v, &vi);
     const size_t count = (size_t)l->n[0] * l->n[1] * l->n[2];
     float *f = NULL;
-    if (!l->f) { /* 8-bit texels: densities t / 255 */
+    if (!l->f || l->vscale != 1) { /* 8-bit texels (t / 255), or scaled floats */
         if (!(f = nb_malloc(count * sizeof *f)))
             return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory", path);
         for (size_t i = 0; i < count; i++)
-            f[i] = (float)(l->u8[i] * l->vscale);
+            f[i] = (float)((l->f ? l->f[i] : l->u8[i]) * l->vscale);
     }
     nb_output *o;
     s = nb_output_begin(path, &o, err);

@@ -228,6 +228,13 @@ int nb_grid_count(int nx, int ny, int nz, long long *count)
 
 size_t nb_grid_type_size(nb_voxel_type t) { return t == NB_U8 ? 1 : 4; }
 
+/* A serial no volume had: what caches of a volume's derived data key on. */
+static uint64_t next_serial(void)
+{
+    static atomic_uint_fast64_t serials;
+    return atomic_fetch_add(&serials, 1) + 1;
+}
+
 nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
                          const double bmin[3], const double bmax[3], const char *name,
                          nb_volume **out, nb_err *err)
@@ -250,8 +257,7 @@ nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void 
         nb_free(data);
         return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory", name);
     }
-    static atomic_uint_fast64_t serials;
-    v->serial = atomic_fetch_add(&serials, 1) + 1;
+    v->serial = next_serial();
     snprintf(v->info.name, sizeof v->info.name, "%s", name);
     v->info.nx = nx, v->info.ny = ny, v->info.nz = nz;
     v->info.type = type;
@@ -376,6 +382,40 @@ void nb_volume_destroy(nb_volume *v)
 }
 
 void nb_volume_get_info(const nb_volume *v, nb_volume_info *info) { *info = v->info; }
+
+void nb_volume_framing(const nb_volume *v, nb_framing *f)
+{
+    const nb_volume_info *i = &v->info;
+    double r2 = 0;
+    for (int a = 0; a < 3; a++) {
+        const double h = 0.5 * i->bbox_max[a] - 0.5 * i->bbox_min[a];
+        f->target[a] = 0.5 * i->bbox_min[a] + 0.5 * i->bbox_max[a];
+        if (fabs(f->target[a]) <= 1e-9 * h) /* a box meant centred (the Disney cloud's */
+            f->target[a] = 0;               /* centre is 1.1e-16 off, from its texels) */
+        r2 += h * h;
+    }
+    const double R = sqrt(r2);
+    f->scale = 1;
+    while (R > sqrt(6.0) * f->scale) /* boxes are within +-NB_BOX_MAX: ~100 steps at most */
+        f->scale *= 2;
+    while (f->scale > 0x1p-1000 && R <= sqrt(6.0) * f->scale * 0.5)
+        f->scale *= 0.5;
+    f->distance = fmin(2.5 * f->scale, NB_DISTANCE_MAX);
+}
+
+nb_status nb_volume_scale_densities(nb_volume *v, double s, nb_err *err)
+{
+    if (!(s > 0) || !isfinite(s) || !(v->info.vmax * s <= NB_DENSITY_MAX))
+        return nb_fail(err, NB_ERR_ARG,
+                       "%s: densities times %g: the scale must be > 0 and leave the densest "
+                       "(%g) at most %g",
+                       v->info.name, s, v->info.vmax, NB_DENSITY_MAX);
+    for (int l = 0; l < v->nlevels; l++)
+        v->lv[l].vscale *= s;
+    v->info.vmin *= s, v->info.vmax *= s;
+    v->serial = next_serial(); /* what was derived from the old densities is not this */
+    return NB_OK;
+}
 
 /* h mixed with the n bytes at p, 8 at a time (a multiply-xorshift hash). */
 static uint64_t mix(uint64_t h, const void *p, size_t n)

@@ -55,6 +55,11 @@ nb_cases(temporal temporal CASES depths_follow_the_reference bad_requests_are_re
 nb_cases(pool temporal CASES still_frames_are_spp_k no_ghost_behind_a_moving_edge
          threads_and_tiles_change_no_byte LABELS pool)
 
+nb_program(framing test_framing.c)
+nb_cases(framing framing CASES the_practice_keeps_its_camera the_scale_is_the_least_power_of_two
+         a_moved_larger_box_renders_the_same densities_scale_as_sigma_does
+         the_target_moves_the_camera)
+
 nb_program(skip test_skip.c)
 target_compile_definitions(test_skip PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(skip skip CASES occupancy_marks_exactly_what_fetches_read long_jumps_over_a_sparse_grid)

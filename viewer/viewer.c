@@ -410,8 +410,10 @@ static void print_scene(FILE *f, const viewer *v, const nb_scene *s)
             s->composite == NB_COMPOSITE_PHYSICAL ? "physical" : "course", s->min_transmittance);
     if (v->c.ao)
         fprintf(f, " --ambient-occlusion %s", v->c.ao);
-    fprintf(f, " --distance %.17g --pitch %.17g --yaw %.17g --fov %.17g\n", s->distance,
-            s->pitch * deg, s->yaw * deg, s->fov * deg);
+    fprintf(f,
+            " --look-at %.17g,%.17g,%.17g --distance %.17g --pitch %.17g --yaw %.17g --fov %.17g\n",
+            s->target[0], s->target[1], s->target[2], s->distance, s->pitch * deg, s->yaw * deg,
+            s->fov * deg);
 }
 
 /* record=DIR: the frame just shown, in floats at the window's size, as
@@ -882,6 +884,8 @@ static int parse_args(viewer *v, int argc, char **argv)
 static int open_viewer(viewer *v)
 {
     int rc = nb_cli_load_volume(&v->c.voice, v->c.volume, &v->c.open, &v->vol);
+    if (!rc) /* the controls orbit the box's centre, as render's camera does */
+        rc = nb_cli_frame(&v->c, v->vol);
     if (!rc)
         rc = nb_cli_load_ao(&v->c, &v->ao);
     if (rc)
