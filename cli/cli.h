@@ -101,13 +101,14 @@ int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_
 
 /* The options of opening a volume, for a getopt_long table: the four
  * entries, their values first .. first + 3 in this order. */
-enum { NB_CLI_GRID, NB_CLI_DENSITY_SCALE, NB_CLI_DOWNSAMPLE, NB_CLI_MAX_MEMORY };
+enum { NB_CLI_GRID, NB_CLI_DENSITY_SCALE, NB_CLI_DOWNSAMPLE, NB_CLI_MAX_MEMORY, NB_CLI_NEGATIVE };
 #define NB_CLI_VOLUME_OPTIONS(first)                                                               \
     { "grid", required_argument, 0, (first) + NB_CLI_GRID },                                       \
         { "density-scale", required_argument, 0, (first) + NB_CLI_DENSITY_SCALE },                 \
         { "downsample", required_argument, 0, (first) + NB_CLI_DOWNSAMPLE },                       \
+        { "max-memory", required_argument, 0, (first) + NB_CLI_MAX_MEMORY },                       \
     {                                                                                              \
-        "max-memory", required_argument, 0, (first) + NB_CLI_MAX_MEMORY                            \
+        "negative", required_argument, 0, (first) + NB_CLI_NEGATIVE                                \
     }
 /* Option `which` (NB_CLI_GRID ...) of those into rq: render's and convert's
  * and info's one parser of them.  0, or 2 after a one-line message. */

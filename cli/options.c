@@ -98,6 +98,8 @@ static const char usage[] =
     "  --downsample K       the volume as the mean of K^3 voxels (default 1)\n"
     "  --max-memory GIB     refuse a VDB grid that needs more, naming the downsample\n"
     "                       that fits (default: half the machine's memory)\n"
+    "  --negative zero|refuse  a VDB's values below 0: read as 0, counted and said\n"
+    "                       (default), or refused\n"
     "  --kernel K           auto (default: the widest this CPU runs), avx512, avx2,\n"
     "                       scalar (portable float) or reference (double precision);\n"
     "                       $NIMBUS_KERNEL sets the default\n"
@@ -220,11 +222,11 @@ enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_LOOK, O_VOL, O_KERNEL, O_THREADS, O_TILE,
     O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO, O_MAXS, O_GRID, O_DSCALE,
-    O_DOWN, O_MAXMEM
+    O_DOWN, O_MAXMEM, O_NEG
     /* clang-format on */
 };
 _Static_assert(O_AO - O_MODE < 32, "an option's bit in nb_cli_given.set");
-_Static_assert(O_MAXMEM - O_GRID == NB_CLI_MAX_MEMORY,
+_Static_assert(O_MAXMEM - O_GRID == NB_CLI_MAX_MEMORY && O_NEG - O_GRID == NB_CLI_NEGATIVE,
                "the volume options in nb_cli_volume_option's order");
 
 static const struct option options[] = {
@@ -474,7 +476,8 @@ static int parse_one(int o, const char *arg, nb_cli *c)
     case O_GRID:
     case O_DSCALE:
     case O_DOWN:
-    case O_MAXMEM: return nb_cli_volume_option(&c->voice, o - O_GRID, arg, &c->open);
+    case O_MAXMEM:
+    case O_NEG: return nb_cli_volume_option(&c->voice, o - O_GRID, arg, &c->open);
     case 'q': c->quiet = 1; return 0;
     }
     return 2;
@@ -488,6 +491,11 @@ int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_v
         return parse_real(v, "--density-scale", arg, 1e-30, 1e30, &rq->density_scale);
     case NB_CLI_DOWNSAMPLE:
         return parse_int(v, "--downsample", arg, 1, NB_DOWNSAMPLE_MAX, &rq->downsample);
+    case NB_CLI_NEGATIVE:
+        if (strcmp(arg, "zero") && strcmp(arg, "refuse"))
+            return bad(v, "--negative", arg, "zero or refuse");
+        rq->refuse_negative = !strcmp(arg, "refuse");
+        return 0;
     }
     double gib = 0;
     int rc = parse_real(v, "--max-memory", arg, 1e-6, 1e6, &gib);
@@ -803,6 +811,13 @@ int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_
         nb_cli_say(v, "%s\n", err.msg);
         return 1;
     }
+    nb_volume_info i;
+    nb_volume_get_info(*out, &i);
+    if (i.negatives)
+        nb_cli_say(v,
+                   "%s: %lld value%s below 0 (the lowest %g) read as 0 (--negative refuse "
+                   "refuses them)\n",
+                   i.name, i.negatives, i.negatives == 1 ? "" : "s", i.lowest);
     return 0;
 }
 

@@ -16,6 +16,8 @@ nb_status nb_fail(nb_err *err, nb_status s, const char *fmt, ...)
 /* nb_volume_wrap, level 0's occupancy marked from `boxes` (nboxes of
  * lo[3], hi[3] texel boxes that hold every non-zero texel: a VDB's leaves
  * and tiles) instead of from the texels. */
+/* What a VDB's reader read as 0 (nb_volume_info.negatives). */
+void nb_volume_note_negatives(nb_volume *v, long long n, double lowest);
 nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void *data,
                                const double bmin[3], const double bmax[3], const char *name,
                                const int *boxes, long nboxes, nb_volume **out, nb_err *err);

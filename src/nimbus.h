@@ -100,6 +100,9 @@ typedef struct nb_volume_info {
     double bytes;           /* what nimbus needs for it, at most (its mips, a
                                light volume, the texel pack if 8-bit)        */
     char name[160];         /* for messages: the file's name                 */
+    long long negatives;    /* a VDB's texels below 0, read as 0 (simulations
+                               leave small ones), and the lowest of them      */
+    double lowest;
 } nb_volume_info;
 
 /* Loads a detached NRRD header (.nhdr) and its raw data file.  The data file
@@ -125,6 +128,8 @@ typedef struct nb_volume_request {
     double max_bytes;     /* refuse a VDB grid that would need more (0:
                              half the machine's memory), saying how much
                              and the downsample that fits                  */
+    int refuse_negative;  /* a VDB's values below 0: refused, not read as
+                             0 (nb_volume_info.negatives)                  */
 } nb_volume_request;
 
 /* nb_volume_open with a request: the reader by the file's first bytes

@@ -14,6 +14,7 @@
 #include <dlfcn.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <float.h>
 #include <math.h>
 #include <poll.h>
 #include <pthread.h>
@@ -372,6 +373,36 @@ static nb_status too_large(const char *path, const nb_vdb_request *q, const nb_v
                    fits);
 }
 
+/* A grid's values: NaN and infinities refused, named by their voxel's
+ * index in the file (the first voxel of a downsampled texel's block);
+ * values below 0 (a simulation's fog leaves small ones) read as 0 and
+ * counted, or refused when asked. */
+static nb_status check_values(const char *path, nb_vdb_grid *g, int K, int refuse_negative,
+                              long long *negatives, float *lowest, nb_err *err)
+{
+    const long long count = (long long)g->n[0] * g->n[1] * g->n[2];
+    for (long long i = 0; i < count; i++) {
+        const float v = g->data[i];
+        if (v >= 0 && v <= FLT_MAX)
+            continue;
+        const long long x = i % g->n[0], y = i / g->n[0] % g->n[1], z = i / g->n[0] / g->n[1];
+        const long long at[3] = { g->lo[0] + K * x, g->lo[1] + K * y, g->lo[2] + K * z };
+        if (!isfinite(v) || refuse_negative)
+            return nb_fail(err, NB_ERR_FORMAT,
+                           "%s: grid '%s': the value at index (%lld, %lld, %lld)%s is %g; "
+                           "densities must be finite%s",
+                           path, g->grid, at[0], at[1], at[2], K > 1 ? " (its block's mean)" : "",
+                           (double)v,
+                           isfinite(v) ? " and >= 0 (--negative refuse; the default reads "
+                                         "them as 0)"
+                                       : "");
+        *lowest = v < *lowest ? v : *lowest;
+        ++*negatives;
+        g->data[i] = 0;
+    }
+    return NB_OK;
+}
+
 nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out, nb_err *err)
 {
     *out = NULL;
@@ -395,10 +426,11 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
         return too_large(path, &q, &g, err);
     if (s != NB_OK)
         return s;
-    long long count = (long long)g.n[0] * g.n[1] * g.n[2];
+    long long negatives = 0;
     char name[160];
     snprintf(name, sizeof name, "%s", path);
-    s = nb_grid_check_densities(g.data, count, g.n, name, err);
+    float lowest = 0;
+    s = check_values(path, &g, q.downsample, rq && rq->refuse_negative, &negatives, &lowest, err);
     if (s != NB_OK) {
         nb_free(g.data);
         nb_free(g.boxes);
@@ -407,6 +439,8 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
     /* the occupancy map from the grid's own leaves and tiles */
     s = nb_volume_wrap_boxes(g.n[0], g.n[1], g.n[2], NB_F32, g.data, g.bmin, g.bmax, name, g.boxes,
                              g.nboxes, out, err);
+    if (s == NB_OK && negatives)
+        nb_volume_note_negatives(*out, negatives, lowest);
     nb_free(g.boxes);
     return s;
 }

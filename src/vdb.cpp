@@ -327,7 +327,7 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     const int K = rq->downsample > 1 ? rq->downsample : 1;
     long long n[3], lo[3];
     for (int a = 0; a < 3; a++) {
-        lo[a] = bb.min()[a];
+        out->lo[a] = lo[a] = bb.min()[a];
         long long full = (long long)bb.max()[a] - bb.min()[a] + 1;
         out->full[a] = full;
         n[a] = (full + K - 1) / K;

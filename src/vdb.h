@@ -39,6 +39,7 @@ typedef struct nb_vdb_request {
 typedef struct nb_vdb_grid {
     int n[3];                /* texels after downsampling, x fastest        */
     long long full[3];       /* the active box's voxels before              */
+    long long lo[3];         /* the index of texel 0's first voxel          */
     double bmin[3], bmax[3]; /* the box, world units (the voxels' cells)  */
     float *data;             /* rq->alloc'd, n[0] n[1] n[2] values + pad; NULL
                                 when refused for its size                   */

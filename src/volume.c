@@ -383,6 +383,11 @@ void nb_volume_destroy(nb_volume *v)
 
 void nb_volume_get_info(const nb_volume *v, nb_volume_info *info) { *info = v->info; }
 
+void nb_volume_note_negatives(nb_volume *v, long long n, double lowest)
+{
+    v->info.negatives = n, v->info.lowest = lowest;
+}
+
 void nb_volume_framing(const nb_volume *v, nb_framing *f)
 {
     const nb_volume_info *i = &v->info;

@@ -21,8 +21,7 @@ static nb_volume *grid(const double lo[3], const double hi[3])
     }
     nb_volume *v = NULL;
     nb_err err;
-    CHECK(nb_volume_create(NX, NY, NZ, NB_U8, t, lo, hi, "grid", &v, &err) == NB_OK, "%s",
-          err.msg);
+    CHECK(nb_volume_create(NX, NY, NZ, NB_U8, t, lo, hi, "grid", &v, &err) == NB_OK, "%s", err.msg);
     return v;
 }
 
@@ -30,7 +29,9 @@ static nb_volume *grid(const double lo[3], const double hi[3])
  * the procedural cloud itself: scale 1, target 0, distance 2.5. */
 static void the_practice_keeps_its_camera(void)
 {
-    const double half[][3] = { { 1, 1, 1 }, { 2, 1, 1 }, { 1.26, 0.86, 1.54 }, { 1.28, 0.64, 1.28 } };
+    const double half[][3] = {
+        { 1, 1, 1 }, { 2, 1, 1 }, { 1.26, 0.86, 1.54 }, { 1.28, 0.64, 1.28 }
+    };
     for (int b = 0; b < 4; b++) {
         /* the Disney cloud's box as its header makes it: -1.25 - 0.01 .. */
         const double lo[3] = { -half[b][0], -half[b][1] + 1e-17, -half[b][2] },
@@ -68,7 +69,8 @@ static void the_scale_is_the_least_power_of_two(void)
         nb_framing f;
         nb_volume_framing(v, &f);
         const double r = sqrt(3.0) * h, k = f.scale;
-        CHECK(r <= sqrt(6.0) * k * (1 + 1e-12) && r > sqrt(6.0) * k / 2 && frexp(k, &(int){ 0 }) == 0.5,
+        CHECK(r <= sqrt(6.0) * k * (1 + 1e-12) && r > sqrt(6.0) * k / 2 &&
+                  frexp(k, &(int){ 0 }) == 0.5,
               "R %g: scale %g", r, k);
         if (2.5 * k <= NB_DISTANCE_MAX)
             CHECK(f.distance == 2.5 * k && f.distance > r, "R %g: distance %g", r, f.distance);
@@ -116,7 +118,8 @@ static void a_moved_larger_box_renders_the_same(void)
         for (int k = 0; k < 4; k++) {
             if (k > 0 && !nb_kernel_find(kernels[k], NULL))
                 continue;
-            float *ia = render_image(&sa, kernels[k], 2, 8), *ib = render_image(&sb, kernels[k], 2, 8);
+            float *ia = render_image(&sa, kernels[k], 2, 8),
+                  *ib = render_image(&sb, kernels[k], 2, 8);
             if (ia && ib) {
                 image_diff d = diff_images(ib, ia, (size_t)32 * 24 * 4);
                 printf("| %d | %s | %.2e |\n", mode, kernels[k], d.max);
@@ -150,7 +153,8 @@ static void densities_scale_as_sigma_does(void)
         sb.volume = b;
         for (int c = 0; c < 3; c++)
             sb.absorption[c] *= 4, sb.scattering[c] *= 4;
-        float *ia = render_image(&sa, "reference", 2, 8), *ib = render_image(&sb, "reference", 2, 8);
+        float *ia = render_image(&sa, "reference", 2, 8),
+              *ib = render_image(&sb, "reference", 2, 8);
         if (ia && ib) {
             image_diff d = diff_images(ib, ia, (size_t)32 * 24 * 4);
             CHECK(d.max <= 1e-12, "stage %d: %g", mode, d.max);

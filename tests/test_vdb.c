@@ -150,9 +150,9 @@ static void odd_files_are_refused(void)
         { NB_VDB_ODD_NO_FLOAT, "no float grid" },
         { NB_VDB_ODD_EMPTY, "empty" },
         { NB_VDB_ODD_ROTATED, "rotated or sheared" },
-        { NB_VDB_ODD_NAN, "must be finite" },
-        { NB_VDB_ODD_NEGATIVE, "must be finite and >= 0" },
-        { NB_VDB_ODD_INF, "must be finite" },
+        { NB_VDB_ODD_NAN,
+          "grid 'density': the value at index (0, 0, 0) is nan; densities must be finite" },
+        { NB_VDB_ODD_INF, "the value at index (0, 0, 0) is inf; densities must be finite" },
         { NB_VDB_ODD_TWO_FLOATS, "--grid" },
         { NB_VDB_ODD_HUGE_BOX, "box out of range" },
         { NB_VDB_ODD_FAR_APART, "a side of 1073741825 texels" },
@@ -172,6 +172,26 @@ static void odd_files_are_refused(void)
               "case %d: status %d, '%s', want '%s'", rows[i].what, s, err.msg, rows[i].want);
         nb_volume_destroy(v);
     }
+    /* values below 0: read as 0 and counted, or refused on request, at
+     * their index */
+    const char *neg = path_in("neg.vdb");
+    CHECK(nb_vdb_write_odd(neg, NB_VDB_ODD_NEGATIVE, &err) == NB_OK, "%s", err.msg);
+    nb_volume *vn = NULL;
+    CHECK(nb_volume_open(neg, &vn, &err) == NB_OK, "%s", err.msg);
+    if (vn) {
+        nb_volume_info in;
+        nb_volume_get_info(vn, &in);
+        CHECK(in.negatives == 64 && in.lowest == -0.5 && in.vmin == 0 && in.vmax == 0,
+              "negatives %lld, lowest %g, densities %g .. %g", in.negatives, in.lowest, in.vmin,
+              in.vmax);
+    }
+    nb_volume_destroy(vn);
+    vn = NULL;
+    nb_volume_request refuse = { .refuse_negative = 1 };
+    CHECK(nb_volume_open_ex(neg, &refuse, &vn, &err) != NB_OK && !vn &&
+              strstr(err.msg, "index (0, 0, 0) is -0.5; densities must be finite and >= 0 "
+                              "(--negative refuse"),
+          "%s", err.msg);
     /* two grids of one name: each reached by NAME#K */
     const char *two = path_in("two.vdb");
     CHECK(nb_vdb_write_odd(two, NB_VDB_ODD_TWO_DENSITIES, &err) == NB_OK, "%s", err.msg);
