@@ -25,6 +25,8 @@ static const char convert_usage[] =
     "  --downsample K       IN as the mean of K^3 voxels (a float grid)\n"
     "  --negative zero|refuse  IN's values below 0, for a VDB: read as 0 (default),\n"
     "                       or refused\n"
+    "  --level-set fog|refuse  IN's level set, for a VDB: read as a fog volume, or\n"
+    "                       refused (default)\n"
     "  --max-memory GIB     refuse a VDB grid that needs more (default: half the\n"
     "                       machine's memory)\n"
     "  -h, --help           this text\n";
@@ -32,12 +34,13 @@ static const char convert_usage[] =
 static const char info_usage[] =
     "usage: nimbus info FILE... [--grid NAME] [--density-scale S] [--downsample K]\n"
     "                           [--max-memory GIB] [--negative zero|refuse]\n"
+    "                           [--level-set fog|refuse]\n"
     "\n"
     "For each volume (a .nhdr, a .vdb, a name in volumes/, or procedural): its\n"
     "texels, type, box, value range, the share of empty occupancy bricks, and the\n"
     "memory nimbus needs for it.\n";
 
-enum { O_TYPE = 300, O_VOLUME /* .. O_VOLUME + 4: cli.h's NB_CLI_VOLUME_OPTIONS */ };
+enum { O_TYPE = 300, O_VOLUME /* .. O_VOLUME + 5: cli.h's NB_CLI_VOLUME_OPTIONS */ };
 
 static const struct option options[] = {
     { "type", required_argument, 0, O_TYPE },
@@ -71,6 +74,7 @@ static int parse(const nb_cli_voice *voice, const char *usage, int argc, char **
         case O_VOLUME + NB_CLI_DOWNSAMPLE:
         case O_VOLUME + NB_CLI_MAX_MEMORY:
         case O_VOLUME + NB_CLI_NEGATIVE:
+        case O_VOLUME + NB_CLI_LEVEL_SET:
             if (nb_cli_volume_option(voice, o - O_VOLUME, optarg, rq))
                 return 2;
             break;

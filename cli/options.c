@@ -100,6 +100,8 @@ static const char usage[] =
     "                       that fits (default: half the machine's memory)\n"
     "  --negative zero|refuse  a VDB's values below 0: read as 0, counted and said\n"
     "                       (default), or refused\n"
+    "  --level-set fog|refuse  a VDB level set: read as a fog volume (1 inside, to 0\n"
+    "                       across its narrow band), or refused (default)\n"
     "  --kernel K           auto (default: the widest this CPU runs), avx512, avx2,\n"
     "                       scalar (portable float) or reference (double precision);\n"
     "                       $NIMBUS_KERNEL sets the default\n"
@@ -222,11 +224,12 @@ enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_LOOK, O_VOL, O_KERNEL, O_THREADS, O_TILE,
     O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO, O_MAXS, O_GRID, O_DSCALE,
-    O_DOWN, O_MAXMEM, O_NEG
+    O_DOWN, O_MAXMEM, O_NEG, O_LSET
     /* clang-format on */
 };
 _Static_assert(O_AO - O_MODE < 32, "an option's bit in nb_cli_given.set");
-_Static_assert(O_MAXMEM - O_GRID == NB_CLI_MAX_MEMORY && O_NEG - O_GRID == NB_CLI_NEGATIVE,
+_Static_assert(O_MAXMEM - O_GRID == NB_CLI_MAX_MEMORY && O_NEG - O_GRID == NB_CLI_NEGATIVE &&
+                   O_LSET - O_GRID == NB_CLI_LEVEL_SET,
                "the volume options in nb_cli_volume_option's order");
 
 static const struct option options[] = {
@@ -477,7 +480,8 @@ static int parse_one(int o, const char *arg, nb_cli *c)
     case O_DSCALE:
     case O_DOWN:
     case O_MAXMEM:
-    case O_NEG: return nb_cli_volume_option(&c->voice, o - O_GRID, arg, &c->open);
+    case O_NEG:
+    case O_LSET: return nb_cli_volume_option(&c->voice, o - O_GRID, arg, &c->open);
     case 'q': c->quiet = 1; return 0;
     }
     return 2;
@@ -495,6 +499,11 @@ int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_v
         if (strcmp(arg, "zero") && strcmp(arg, "refuse"))
             return bad(v, "--negative", arg, "zero or refuse");
         rq->refuse_negative = !strcmp(arg, "refuse");
+        return 0;
+    case NB_CLI_LEVEL_SET:
+        if (strcmp(arg, "fog") && strcmp(arg, "refuse"))
+            return bad(v, "--level-set", arg, "fog or refuse");
+        rq->level_set_fog = !strcmp(arg, "fog");
         return 0;
     }
     double gib = 0;

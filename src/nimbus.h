@@ -130,6 +130,8 @@ typedef struct nb_volume_request {
                              and the downsample that fits                  */
     int refuse_negative;  /* a VDB's values below 0: refused, not read as
                              0 (nb_volume_info.negatives)                  */
+    int level_set_fog;    /* a VDB level set read as a fog volume (OpenVDB's
+                             sdfToFogVolume), not refused                  */
 } nb_volume_request;
 
 /* nb_volume_open with a request: the reader by the file's first bytes

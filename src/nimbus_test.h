@@ -35,7 +35,10 @@ enum {
     NB_VDB_ODD_FAR_APART,     /* two active voxels, at 0 and 2^30          */
     NB_VDB_ODD_TWO_DENSITIES, /* two float grids named density: 0.25, 0.75 */
     NB_VDB_ODD_AT_EDGE,       /* one active voxel at 2147483000            */
-    NB_VDB_ODD_PAST_BOX_MAX   /* 4^3 voxels 1e30 wide: past NB_BOX_MAX     */
+    NB_VDB_ODD_PAST_BOX_MAX,  /* 4^3 voxels 1e30 wide: past NB_BOX_MAX     */
+    NB_VDB_ODD_LEVEL_SET,     /* a sphere's level set, radius 1, voxels 0.1 */
+    NB_VDB_ODD_DOUBLE,        /* a double grid density: 4^3 voxels of 0.5  */
+    NB_VDB_ODD_HALF           /* a float grid saved as half: 4^3 of 0.5    */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 

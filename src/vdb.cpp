@@ -12,6 +12,8 @@
 #include <openvdb/io/Stream.h>
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/Dense.h>
+#include <openvdb/tools/LevelSetSphere.h>
+#include <openvdb/tools/LevelSetUtil.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -53,13 +55,32 @@ std::string list_grids(const openvdb::GridPtrVecPtr &grids)
     return s.empty() ? "none" : s;
 }
 
+// A grid nimbus reads: a float grid, or a double one (its values cast).
+bool readable(const openvdb::GridBase::Ptr &g)
+{
+    return g->isType<openvdb::FloatGrid>() || g->isType<openvdb::DoubleGrid>();
+}
+
+openvdb::FloatGrid::Ptr as_float(const openvdb::GridBase::Ptr &g)
+{
+    if (g->isType<openvdb::FloatGrid>())
+        return openvdb::gridPtrCast<openvdb::FloatGrid>(g);
+    const openvdb::DoubleGrid::Ptr d = openvdb::gridPtrCast<openvdb::DoubleGrid>(g);
+    openvdb::FloatGrid::Ptr f =
+        openvdb::FloatGrid::create(std::make_shared<openvdb::FloatTree>(d->tree()));
+    f->setTransform(d->transform().copy());
+    f->setName(d->getName());
+    f->setGridClass(d->getGridClass());
+    return f;
+}
+
 // The grid to read: by name, else "density", else the only float grid.
 openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *want,
                              const std::string &path, nb_status *st, nb_err *err)
 {
     std::vector<std::string> floats;
     for (const auto &g : *grids)
-        if (g->isType<openvdb::FloatGrid>())
+        if (readable(g))
             floats.push_back(g->getName());
     std::string name;
     if (want && *want) {
@@ -86,14 +107,14 @@ openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *wa
         nth = std::atoi(name.c_str() + hash + 1);
         name = name.substr(0, hash);
     }
-    std::vector<openvdb::FloatGrid::Ptr> same;
+    std::vector<openvdb::GridBase::Ptr> same;
     for (const auto &g : *grids)
-        if (g->getName() == name && g->isType<openvdb::FloatGrid>())
-            same.push_back(openvdb::gridPtrCast<openvdb::FloatGrid>(g));
+        if (g->getName() == name && readable(g))
+            same.push_back(g);
     if (same.size() == 1 && nth <= 1)
-        return same[0];
+        return as_float(same[0]);
     if (same.size() > 1 && nth >= 1 && nth <= (int)same.size())
-        return same[(size_t)nth - 1];
+        return as_float(same[(size_t)nth - 1]);
     if (same.size() > 1) {
         *st = fail(err, NB_ERR_ARG,
                    path + ": " + std::to_string(same.size()) + " float grids are named '" + name +
@@ -304,6 +325,15 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     if (!grid)
         return st;
     std::snprintf(out->grid, sizeof out->grid, "%s", grid->getName().c_str());
+    if (grid->getGridClass() == openvdb::GRID_LEVEL_SET) {
+        if (!rq->level_set_fog)
+            return fail(err, NB_ERR_UNSUPPORTED,
+                        p + ": grid '" + out->grid +
+                            "' is a level set (a distance to a surface, not a density): "
+                            "--level-set fog reads it as a fog volume (1 inside, fading to 0 "
+                            "across the narrow band: OpenVDB's sdfToFogVolume)");
+        openvdb::tools::sdfToFogVolume(*grid);
+    }
     openvdb::Mat4d m;
     if ((st = check_transform(*grid, p, out->grid, &m, err)) != NB_OK)
         return st;
@@ -460,6 +490,26 @@ void write_odd(const char *path, int what)
         g->setName("density");
         g->tree().setValue(openvdb::Coord(0), 0.5f);
         g->tree().setValue(openvdb::Coord(NB_VDB_INDEX_MAX, 0, 0), 0.5f);
+        grids.push_back(g);
+        break;
+    }
+    case NB_VDB_ODD_LEVEL_SET: {
+        openvdb::FloatGrid::Ptr g =
+            openvdb::tools::createLevelSetSphere<openvdb::FloatGrid>(1.0f, openvdb::Vec3f(0), 0.1f);
+        g->setName("surface");
+        grids.push_back(g);
+        break;
+    }
+    case NB_VDB_ODD_DOUBLE: {
+        openvdb::DoubleGrid::Ptr g = openvdb::DoubleGrid::create(0.0);
+        g->setName("density");
+        g->fill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(3)), 0.5, true);
+        grids.push_back(g);
+        break;
+    }
+    case NB_VDB_ODD_HALF: {
+        openvdb::FloatGrid::Ptr g = fog("density", 0.5f);
+        g->setSaveFloatAsHalf(true);
         grids.push_back(g);
         break;
     }

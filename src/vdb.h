@@ -26,6 +26,7 @@ typedef struct nb_vdb_request {
     double density_scale;     /* every value times this                     */
     int downsample;           /* K: the mean of K^3 voxels (1: as it is)    */
     double max_bytes;         /* refuse (NB_ERR_NOMEM, data NULL) past this  */
+    int level_set_fog;        /* a level set as a fog volume (else refused)  */
     void *(*alloc)(size_t n); /* the library's allocator (nb_malloc): the
                                  grid's data and boxes come from it        */
     /* NULL, or called once the file is read, before the grid is made dense

@@ -172,6 +172,41 @@ static void odd_files_are_refused(void)
               "case %d: status %d, '%s', want '%s'", rows[i].what, s, err.msg, rows[i].want);
         nb_volume_destroy(v);
     }
+    /* a level set: refused, saying how to read it; as fog: 1 inside.  A
+     * double grid and a float grid saved as half read as floats. */
+    const char *ls = path_in("ls.vdb");
+    CHECK(nb_vdb_write_odd(ls, NB_VDB_ODD_LEVEL_SET, &err) == NB_OK, "%s", err.msg);
+    nb_volume *vl = NULL;
+    CHECK(nb_volume_open(ls, &vl, &err) == NB_ERR_UNSUPPORTED && !vl &&
+              strstr(err.msg, "grid 'surface' is a level set") &&
+              strstr(err.msg, "--level-set fog"),
+          "%s", err.msg);
+    nb_volume_request fog = { .level_set_fog = 1 };
+    CHECK(nb_volume_open_ex(ls, &fog, &vl, &err) == NB_OK, "%s", err.msg);
+    if (vl) {
+        nb_volume_info il;
+        nb_volume_get_info(vl, &il);
+        CHECK(il.vmin == 0 && il.vmax == 1 && il.bbox_max[0] > 0.9 && il.bbox_max[0] < 1.5,
+              "the sphere as fog: %g .. %g, box to %g", il.vmin, il.vmax, il.bbox_max[0]);
+        CHECK(nb_volume_sample(vl, 0, (double[3]){ 0, 0, 0 }) == 1 &&
+                  nb_volume_sample(vl, 0, (double[3]){ 0.5, 0, 0 }) == 1,
+              "inside the sphere: not 1");
+    }
+    nb_volume_destroy(vl);
+    const int kinds[2] = { NB_VDB_ODD_DOUBLE, NB_VDB_ODD_HALF };
+    for (int k = 0; k < 2; k++) {
+        const char *pk = path_in("kind.vdb");
+        CHECK(nb_vdb_write_odd(pk, kinds[k], &err) == NB_OK, "%s", err.msg);
+        nb_volume *vk = NULL;
+        CHECK(nb_volume_open(pk, &vk, &err) == NB_OK, "%s: %s", k ? "half" : "double", err.msg);
+        if (vk) {
+            nb_volume_info ik;
+            nb_volume_get_info(vk, &ik);
+            CHECK(ik.nx == 4 && ik.vmin == 0.5 && ik.vmax == 0.5, "%s: %d texels, %g .. %g",
+                  k ? "half" : "double", ik.nx, ik.vmin, ik.vmax);
+        }
+        nb_volume_destroy(vk);
+    }
     /* values below 0: read as 0 and counted, or refused on request, at
      * their index */
     const char *neg = path_in("neg.vdb");
