@@ -37,8 +37,10 @@ static const char info_usage[] =
     "                           [--level-set fog|refuse]\n"
     "\n"
     "For each volume (a .nhdr, a .vdb, a name in volumes/, or procedural): its\n"
-    "texels, type, box, value range, the share of empty occupancy bricks, and the\n"
-    "memory nimbus needs for it.\n";
+    "texels, type, box, value range, the share of empty occupancy bricks, the\n"
+    "memory nimbus needs for it and how render frames it; for a VDB, the grid read\n"
+    "and every grid of the file: type, class, voxel size, active voxels, values and\n"
+    "the memory nimbus would need for it.\n";
 
 enum { O_TYPE = 300, O_VOLUME /* .. O_VOLUME + 5: cli.h's NB_CLI_VOLUME_OPTIONS */ };
 
@@ -144,6 +146,7 @@ int nb_app_info(int argc, char **argv)
         fprintf(stderr, "nimbus info: want a FILE (see nimbus info --help)\n");
         return 2;
     }
+    rq.list_grids = 1;
     for (int i = first; i < argc; i++) {
         nb_volume *v = NULL;
         double t0 = nb_clock_ms();
@@ -170,6 +173,13 @@ int nb_app_info(int argc, char **argv)
         if (f.scale != 1 && !(rq.density_scale > 0))
             printf(", densities times %g", 1 / f.scale);
         printf("\n");
+        const char *grids = nb_volume_grids(v);
+        for (const char *l = grids; l && *l;) { /* a VDB's: the one read, then the file's */
+            const char *e = strchr(l, '\n');
+            const int n = e ? (int)(e - l) : (int)strlen(l);
+            printf("  %s%.*s\n", l == grids ? "" : "  ", n, l);
+            l += n + (e != NULL);
+        }
         nb_volume_destroy(v);
     }
     return rc;

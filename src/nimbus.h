@@ -132,6 +132,7 @@ typedef struct nb_volume_request {
                              0 (nb_volume_info.negatives)                  */
     int level_set_fog;    /* a VDB level set read as a fog volume (OpenVDB's
                              sdfToFogVolume), not refused                  */
+    int list_grids;       /* a VDB's grids listed (nb_volume_grids)        */
 } nb_volume_request;
 
 /* nb_volume_open with a request: the reader by the file's first bytes
@@ -192,6 +193,11 @@ typedef struct nb_framing {
     double target[3], distance, scale;
 } nb_framing;
 void nb_volume_framing(const nb_volume *v, nb_framing *f);
+
+/* A VDB's grids, a line each (name, type, class, voxel size, active
+ * voxels, values, the memory nimbus would need), when opened with
+ * list_grids; else NULL.  Owned by v. */
+const char *nb_volume_grids(const nb_volume *v);
 
 /* Every density of v times s (> 0; the densest at most NB_DENSITY_MAX
  * after): --density-scale for a volume of any format. */

@@ -196,7 +196,7 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
 {
     memset(g, 0, sizeof *g);
     Dl_info info;
-    char exe[4096], module[4096], scale[32], down[16], max[32], as[32], cpu[32], fog[4];
+    char exe[4096], module[4096], scale[32], down[16], max[32], as[32], cpu[32], fog[4], list[4];
     if (!dladdr((void *)vdb_read, &info) || !info.dli_fname)
         return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: cannot find the OpenVDB module", path);
     snprintf(module, sizeof module, "%s", info.dli_fname);
@@ -206,12 +206,13 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
     snprintf(scale, sizeof scale, "%.17g", q->density_scale);
     snprintf(down, sizeof down, "%d", q->downsample);
     snprintf(fog, sizeof fog, "%d", q->level_set_fog ? 1 : 0);
+    snprintf(list, sizeof list, "%d", q->list ? 1 : 0);
     snprintf(max, sizeof max, "%.17g", q->max_bytes);
     snprintf(as, sizeof as, "%.0f", q->max_bytes + READER_SLACK);
     snprintf(cpu, sizeof cpu, "%.0f", 60 + 2 * (bytes / READ_RATE + q->max_bytes / 4 / DENSE_RATE));
     char *const argv[] = { READER_NAME, module, (char *)path, (char *)(q->grid ? q->grid : ""),
                            scale,       down,   max,          as,
-                           cpu,         fog,    NULL };
+                           cpu,         fog,    list,         NULL };
     int res[2], chat[2];
     if (pipe2(res, O_CLOEXEC) != 0)
         return nb_fail(err, NB_ERR_IO, "%s: %s", path, strerror(errno));
@@ -415,6 +416,7 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
                          .density_scale = rq && rq->density_scale > 0 ? rq->density_scale : 1,
                          .downsample = rq && rq->downsample > 1 ? rq->downsample : 1,
                          .level_set_fog = rq && rq->level_set_fog,
+                         .list = rq && rq->list_grids,
                          .max_bytes =
                              rq && rq->max_bytes > 0 ? rq->max_bytes : nb_memory_default() };
     nb_vdb_grid g;
@@ -443,6 +445,13 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
                              g.nboxes, out, err);
     if (s == NB_OK && negatives)
         nb_volume_note_negatives(*out, negatives, lowest);
+    g.listing[sizeof g.listing - 1] = '\0'; /* (the reader's process sent it) */
+    if (s == NB_OK && q.list && g.listing[0]) {
+        char text[sizeof g.listing + 256];
+        g.grid[sizeof g.grid - 1] = '\0';
+        snprintf(text, sizeof text, "the grid read: %s; the file's grids:\n%s", g.grid, g.listing);
+        (void)nb_volume_note_grids(*out, text); /* out of memory: info goes without it */
+    }
     nb_free(g.boxes);
     return s;
 }

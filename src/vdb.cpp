@@ -11,6 +11,7 @@
 // a NRRD box spans its texels' cells.
 #include <openvdb/io/Stream.h>
 #include <openvdb/openvdb.h>
+#include <openvdb/tools/Count.h>
 #include <openvdb/tools/Dense.h>
 #include <openvdb/tools/LevelSetSphere.h>
 #include <openvdb/tools/LevelSetUtil.h>
@@ -53,6 +54,43 @@ std::string list_grids(const openvdb::GridPtrVecPtr &grids)
     for (const auto &g : *grids)
         s += (s.empty() ? "" : ", ") + g->getName() + " (" + g->valueType() + ")";
     return s.empty() ? "none" : s;
+}
+
+bool readable(const openvdb::GridBase::Ptr &g);
+
+// The grids, a line each, for nimbus info: what a user picks among.
+template <typename G> void value_range(const openvdb::GridBase::Ptr &g, char *buf, size_t cap)
+{
+    const auto mm = openvdb::tools::minMax(openvdb::gridPtrCast<G>(g)->tree());
+    std::snprintf(buf, cap, ", values %.6g .. %.6g", (double)mm.min(), (double)mm.max());
+}
+
+void list_into(const openvdb::GridPtrVecPtr &grids, char *out, size_t cap)
+{
+    size_t at = 0;
+    for (const auto &g : *grids) {
+        const openvdb::CoordBBox bb = g->evalActiveVoxelBoundingBox();
+        const openvdb::Vec3d vs = g->voxelSize();
+        char range[96] = "";
+        if (g->isType<openvdb::FloatGrid>())
+            value_range<openvdb::FloatGrid>(g, range, sizeof range);
+        else if (g->isType<openvdb::DoubleGrid>())
+            value_range<openvdb::DoubleGrid>(g, range, sizeof range);
+        const int n[3] = { bb.empty() ? 0 : bb.dim()[0], bb.empty() ? 0 : bb.dim()[1],
+                           bb.empty() ? 0 : bb.dim()[2] };
+        const double need = nb_vdb_bytes_needed(n) / (1 << 20);
+        int k =
+            std::snprintf(out + at, cap - at,
+                          "%s (%s, %s): voxels %.6g x %.6g x %.6g, %llu active in %d x %d x "
+                          "%d%s%s%.1f MiB dense in nimbus\n",
+                          g->getName().c_str(), g->valueType().c_str(),
+                          openvdb::GridBase::gridClassToString(g->getGridClass()).c_str(), vs[0],
+                          vs[1], vs[2], (unsigned long long)g->activeVoxelCount(), n[0], n[1], n[2],
+                          range, readable(g) ? ", " : ", not read by nimbus; ", need);
+        if (k < 0 || (size_t)k >= cap - at)
+            break;
+        at += (size_t)k;
+    }
 }
 
 // A grid nimbus reads: a float grid, or a double one (its values cast).
@@ -321,7 +359,10 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     init();
     const std::string p(path);
     nb_status st = NB_OK;
-    openvdb::FloatGrid::Ptr grid = pick(read_grids(p), rq->grid, p, &st, err);
+    const openvdb::GridPtrVecPtr grids = read_grids(p);
+    if (rq->list)
+        list_into(grids, out->listing, sizeof out->listing);
+    openvdb::FloatGrid::Ptr grid = pick(grids, rq->grid, p, &st, err);
     if (!grid)
         return st;
     std::snprintf(out->grid, sizeof out->grid, "%s", grid->getName().c_str());

@@ -27,6 +27,7 @@ typedef struct nb_vdb_request {
     int downsample;           /* K: the mean of K^3 voxels (1: as it is)    */
     double max_bytes;         /* refuse (NB_ERR_NOMEM, data NULL) past this  */
     int level_set_fog;        /* a level set as a fog volume (else refused)  */
+    int list;                 /* the file's grids into nb_vdb_grid.listing   */
     void *(*alloc)(size_t n); /* the library's allocator (nb_malloc): the
                                  grid's data and boxes come from it        */
     /* NULL, or called once the file is read, before the grid is made dense
@@ -53,6 +54,9 @@ typedef struct nb_vdb_grid {
                                 comes from these                            */
     long nboxes;
     char grid[128]; /* the grid read                               */
+    /* rq->list: the file's grids, a line each: name, type, class, voxel
+     * size, active voxels, values, what nimbus would need */
+    char listing[4096];
 } nb_vdb_grid;
 
 /* The bytes a float grid of n texels needs in nimbus: level 0, its mip

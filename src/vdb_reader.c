@@ -55,7 +55,7 @@ static void limit(int what, double v)
 
 int main(int argc, char **argv)
 {
-    if (argc != 10) {
+    if (argc != 11) {
         fprintf(stderr, "nimbus-vdb-reader: nimbus's own helper (vdb.c runs it)\n");
         return 2;
     }
@@ -80,6 +80,7 @@ int main(int argc, char **argv)
                          .downsample = atoi(argv[5]),
                          .max_bytes = atof(argv[6]),
                          .level_set_fog = atoi(argv[9]),
+                         .list = atoi(argv[10]),
                          .alloc = malloc,
                          .densifying = densifying };
     r.status = read(argv[2], &q, &r.grid, &r.err);

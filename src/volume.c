@@ -29,6 +29,7 @@ struct nb_volume {
     pthread_mutex_t pack_lock;   /* guards pack, built on first request */
     uint64_t *pack;              /* owned: level 0's packed neighbourhoods, or NULL */
     uint8_t *near;               /* owned: nb_volume_near's mask, built on request */
+    char *grids;                 /* owned: a VDB's grid listing, or NULL */
 };
 
 /* 8-bit grids up to this many texels may have the 8-byte neighbourhood
@@ -377,6 +378,7 @@ void nb_volume_destroy(nb_volume *v)
     }
     nb_free(v->pack);
     nb_free(v->near);
+    nb_free(v->grids);
     pthread_mutex_destroy(&v->pack_lock);
     nb_free(v);
 }
@@ -387,6 +389,18 @@ void nb_volume_note_negatives(nb_volume *v, long long n, double lowest)
 {
     v->info.negatives = n, v->info.lowest = lowest;
 }
+
+nb_status nb_volume_note_grids(nb_volume *v, const char *text)
+{
+    const size_t n = strlen(text) + 1;
+    nb_free(v->grids);
+    if (!(v->grids = nb_malloc(n)))
+        return NB_ERR_NOMEM;
+    memcpy(v->grids, text, n);
+    return NB_OK;
+}
+
+const char *nb_volume_grids(const nb_volume *v) { return v->grids; }
 
 void nb_volume_framing(const nb_volume *v, nb_framing *f)
 {

@@ -32,8 +32,10 @@ checked=$((checked + 1))
     [ "$(stat -c %s f.raw)" = $((128 * 64 * 128 * 4)) ] || fail "a float NRRD"
 # info on both formats
 checked=$((checked + 1))
-"$nimbus" info p.vdb procedural >info.txt 2>&1 && [ "$(grep -c "128 x 64 x 128" info.txt)" = 2 ] &&
-    grep -q "occupancy" info.txt && grep -q "memory" info.txt || fail "info: $(cat info.txt)"
+"$nimbus" info p.vdb procedural >info.txt 2>&1 && [ "$(grep -c "texels *128 x 64 x 128" info.txt)" = 2 ] &&
+    grep -q "occupancy" info.txt && grep -q "memory" info.txt && grep -q "framing *scale 1:" info.txt &&
+    grep -q "density (float, fog volume): voxels 0.02 x 0.02 x 0.02, .* active in 128 x 64 x 128" info.txt ||
+    fail "info: $(cat info.txt)"
 # a downsampled read
 checked=$((checked + 1))
 "$nimbus" info p.vdb --downsample 2 | grep -q "64 x 32 x 64" || fail "info --downsample 2"

@@ -211,7 +211,8 @@ victim=
 for _ in $(seq 100); do
     sleep 0.1
     victim=$(rank_pid 1 "nimbus-mpi render --width 64")
-    [ -n "$victim" ] && ls -A tmp | grep -q '^\.nimbus\.' && break
+    # rank 1 waits on its FIFO with the temporary; rank 0 has written frame 2
+    [ -n "$victim" ] && ls -A tmp | grep -q '^\.nimbus\.' && [ -e seq/f_002.png ] && break
 done
 left=$(ls -A tmp | grep '^\.nimbus\.')
 [ -n "$victim" ] && kill -KILL "$victim"

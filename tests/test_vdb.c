@@ -248,6 +248,19 @@ static void odd_files_are_refused(void)
     CHECK(nb_vdb_write_odd(p, NB_VDB_ODD_NAMED, &err) == NB_OK, "%s", err.msg);
     nb_volume *v = NULL;
     CHECK(nb_volume_open(p, &v, &err) == NB_OK, "the only float grid: %s", err.msg);
+    CHECK(!v || !nb_volume_grids(v), "grids listed unasked");
+    nb_volume_destroy(v);
+    v = NULL;
+    /* listed (nimbus info): the grid read, then each with its type and class */
+    nb_volume_request listed = { .list_grids = 1 };
+    CHECK(nb_volume_open_ex(p, &listed, &v, &err) == NB_OK, "%s", err.msg);
+    const char *lines = v ? nb_volume_grids(v) : NULL;
+    CHECK(lines && strstr(lines, "the grid read: smoke;") &&
+              strstr(lines, "labels (int32, unknown): voxels 1 x 1 x 1, 0 active") &&
+              strstr(lines, "not read by nimbus") &&
+              strstr(lines, "smoke (float, unknown): voxels 1 x 1 x 1, 64 active in 4 x 4 x 4, "
+                            "values 0.5 .. 0.5"),
+          "the listing: %s", lines ? lines : "(none)");
     nb_volume_destroy(v);
     v = NULL;
     nb_volume_request rq = { .grid = "fog" };
