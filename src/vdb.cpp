@@ -491,6 +491,14 @@ void write_odd(const char *path, int what)
         g->fill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(3)), v, true);
         return g;
     };
+    // a density grid with 0.5 at each of the voxels
+    auto voxels = [](std::initializer_list<openvdb::Coord> at) {
+        openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
+        g->setName("density");
+        for (const openvdb::Coord &c : at)
+            g->tree().setValue(c, 0.5f);
+        return g;
+    };
     switch (what) {
     case NB_VDB_ODD_NO_FLOAT: {
         openvdb::Int32Grid::Ptr g = openvdb::Int32Grid::create(0);
@@ -526,14 +534,9 @@ void write_odd(const char *path, int what)
         grids.push_back(g);
         break;
     }
-    case NB_VDB_ODD_FAR_APART: {
-        openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
-        g->setName("density");
-        g->tree().setValue(openvdb::Coord(0), 0.5f);
-        g->tree().setValue(openvdb::Coord(NB_VDB_INDEX_MAX, 0, 0), 0.5f);
-        grids.push_back(g);
+    case NB_VDB_ODD_FAR_APART:
+        grids.push_back(voxels({ openvdb::Coord(0), openvdb::Coord(NB_VDB_INDEX_MAX, 0, 0) }));
         break;
-    }
     case NB_VDB_ODD_LEVEL_SET: {
         openvdb::FloatGrid::Ptr g =
             openvdb::tools::createLevelSetSphere<openvdb::FloatGrid>(1.0f, openvdb::Vec3f(0), 0.1f);
@@ -560,13 +563,7 @@ void write_odd(const char *path, int what)
         grids.push_back(g);
         break;
     }
-    case NB_VDB_ODD_AT_EDGE: {
-        openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
-        g->setName("density");
-        g->tree().setValue(openvdb::Coord(2147483000, 0, 0), 0.5f);
-        grids.push_back(g);
-        break;
-    }
+    case NB_VDB_ODD_AT_EDGE: grids.push_back(voxels({ openvdb::Coord(2147483000, 0, 0) })); break;
     case NB_VDB_ODD_TWO_FLOATS:
         grids.push_back(fog("smoke", 0.5f));
         grids.push_back(fog("heat", 0.25f));
