@@ -63,8 +63,9 @@ void nb_light_dir_at(double t, double dir[3])
     dir[2] = z / n;
 }
 
-/* view = T(0, 0, -distance) . Rx(pitch) . Ry(yaw), so world = Ry^T Rx^T view:
- * m is that product, eye its image of the view-space origin.  The view
+/* view = T(0, 0, -distance) . Rx(pitch) . Ry(yaw) . T(-target), so world =
+ * target + Ry^T Rx^T view: m is that product, eye its image of the
+ * view-space origin.  The view
  * direction through pixel (px, py) is (x_ndc th W/H, y_ndc th, -1), affine
  * in px and py; so is its world image: base + (px + 1/2) ax + (py + 1/2) ay. */
 void nb_camera_setup(const nb_scene *s, nb_camera *cam)
