@@ -170,8 +170,10 @@ int nb_app_info(int argc, char **argv)
         nb_volume_framing(v, &f);
         printf("  framing     scale %g: the camera orbits (%.6g, %.6g, %.6g) at distance %.6g",
                f.scale, f.target[0], f.target[1], f.target[2], f.distance);
-        if (f.scale != 1 && !(rq.density_scale > 0))
-            printf(", densities times %g", 1 / f.scale);
+        if (f.density != 1 && !(rq.density_scale > 0))
+            printf(", densities times %g", f.density);
+        if (f.own_units && !(rq.density_scale > 0))
+            printf(" (99.9%% of them under %g)", f.dense);
         printf("\n");
         const char *grids = nb_volume_grids(v);
         for (const char *l = grids; l && *l;) { /* a VDB's: the one read, then the file's */

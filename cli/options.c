@@ -834,9 +834,9 @@ int nb_cli_frame(nb_cli *c, nb_volume *vol)
 {
     nb_volume_framing(vol, &c->framing);
     const nb_framing *f = &c->framing;
-    const int scaled = !(c->open.density_scale > 0) && f->scale != 1;
+    const int scaled = !(c->open.density_scale > 0) && f->density != 1;
     nb_err err;
-    if (scaled && nb_volume_scale_densities(vol, 1 / f->scale, &err) != NB_OK) {
+    if (scaled && nb_volume_scale_densities(vol, f->density, &err) != NB_OK) {
         nb_cli_say(&c->voice, "%s\n", err.msg);
         return 1;
     }
@@ -844,11 +844,13 @@ int nb_cli_frame(nb_cli *c, nb_volume *vol)
     nb_scene s; /* frame 0's, framed */
     nb_cli_scene_at(c, 0, &s);
     c->scene = s;
-    if (c->quiet || (f->scale == 1 && !f->target[0] && !f->target[1] && !f->target[2]))
+    if (c->quiet || (!scaled && f->scale == 1 && !f->target[0] && !f->target[1] && !f->target[2]))
         return 0;
-    char dens[64] = "";
+    char dens[160] = "", why[96] = "";
+    if (f->own_units)
+        snprintf(why, sizeof why, " (99.9%% of them were under %g: brought to 1)", f->dense);
     if (scaled)
-        snprintf(dens, sizeof dens, ", densities times %g", 1 / f->scale);
+        snprintf(dens, sizeof dens, ", densities times %g%s", f->density, why);
     nb_cli_say(&c->voice,
                "framed on the volume's box, %g times the practice's: the camera orbits "
                "(%g, %g, %g) at distance %g%s (--look-at, --distance and --density-scale "

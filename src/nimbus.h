@@ -188,9 +188,17 @@ uint64_t nb_volume_checksum(const nb_volume *v);
  * (distance / radius 1.02 .. 2.04).  The camera orbits the box's centre at
  * 2.5 k (at most NB_DISTANCE_MAX), and densities times 1 / k keep the
  * practice's optical depths across the box.  A centre within 1e-9 of the
- * box's size of 0 is 0. */
+ * box's size of 0 is 0.  A float grid whose dense is past 1/4 .. 4 (its
+ * own units: 0..50 from a simulation, 0..0.01 a thin fog) is brought to
+ * the practice's densities, at most 1: density has 1 / dense too. */
 typedef struct nb_framing {
     double target[3], distance, scale;
+    double dense;   /* a float grid's densest: the power of two that 99.9% of
+                       its non-zero densities are under (1 for an 8-bit
+                       grid, whose densities are at most 1)                */
+    int own_units;  /* dense past 1/4 .. 4                                 */
+    double density; /* the densities' default factor: 1 / scale, and
+                       1 / dense in own units                              */
 } nb_framing;
 void nb_volume_framing(const nb_volume *v, nb_framing *f);
 

@@ -420,6 +420,31 @@ void nb_volume_framing(const nb_volume *v, nb_framing *f)
     while (f->scale > 0x1p-1000 && R <= sqrt(6.0) * f->scale * 0.5)
         f->scale *= 0.5;
     f->distance = fmin(2.5 * f->scale, NB_DISTANCE_MAX);
+    /* a float grid's own units: the power of two 2^e that 99.9% of its
+     * non-zero texels are under, by a histogram of their exponents */
+    f->dense = f->density = 1;
+    f->own_units = 0;
+    const nb_klevel *l = &v->lv[0];
+    f->density = 1 / f->scale;
+    if (!l->f)
+        return;
+    long long bins[300] = { 0 }, nonzero = 0;
+    const long long count = (long long)l->n[0] * l->n[1] * l->n[2];
+    for (long long t = 0; t < count; t++)
+        if (l->f[t] > 0) {
+            int e;
+            frexp(l->f[t] * l->vscale, &e); /* f = m 2^e, 1/2 <= m < 1 */
+            bins[e < -149 ? 0 : e > 129 ? 278 : e + 149]++, nonzero++;
+        }
+    long long below = 0;
+    for (int b = 0; b < 279 && nonzero; b++)
+        if ((below += bins[b]) >= 0.999 * (double)nonzero) {
+            f->dense = ldexp(1.0, b - 149);
+            break;
+        }
+    f->own_units = f->dense < 0.25 || f->dense > 4;
+    if (f->own_units)
+        f->density /= f->dense;
 }
 
 nb_status nb_volume_scale_densities(nb_volume *v, double s, nb_err *err)

@@ -57,7 +57,8 @@ nb_cases(pool temporal CASES still_frames_are_spp_k no_ghost_behind_a_moving_edg
 
 nb_program(framing test_framing.c)
 nb_cases(framing framing CASES the_practice_keeps_its_camera the_scale_is_the_least_power_of_two
-         a_moved_larger_box_renders_the_same densities_scale_as_sigma_does
+         a_moved_larger_box_renders_the_same own_units_are_brought_to_the_practice
+         densities_scale_as_sigma_does
          the_target_moves_the_camera)
 
 nb_program(skip test_skip.c)

@@ -88,8 +88,8 @@ static void framed_scene(nb_volume *v, int mode, nb_scene *s)
     nb_framing f;
     nb_volume_framing(v, &f);
     nb_err err;
-    if (f.scale != 1)
-        CHECK(nb_volume_scale_densities(v, 1 / f.scale, &err) == NB_OK, "%s", err.msg);
+    if (f.density != 1)
+        CHECK(nb_volume_scale_densities(v, f.density, &err) == NB_OK, "%s", err.msg);
     nb_scene_defaults(s, mode);
     s->volume = v;
     s->width = 32, s->height = 24;
@@ -132,6 +132,44 @@ static void a_moved_larger_box_renders_the_same(void)
         nb_volume_destroy(a);
         nb_volume_destroy(b);
     }
+}
+
+/* A float grid in its own units: 99.9% of its non-zero densities under
+ * dense, a power of two; past 1/4 .. 4 its default density factor brings
+ * them to 1 (a simulation's 0..50, a thin fog's 0..0.01), within it
+ * nothing changes; an 8-bit grid is 1.  One texel in a thousand far
+ * denser does not move it. */
+static void own_units_are_brought_to_the_practice(void)
+{
+    enum { N = 4000 };
+    static float t[N];
+    const double lo[3] = { -1, -1, -1 }, hi[3] = { 1, 1, 1 };
+    const struct {
+        double top, dense, density;
+    } rows[] = { { 50, 64, 1.0 / 64 }, { 0.01, 1.0 / 64, 64 }, { 0.9, 1, 1 }, { 3.5, 4, 1 } };
+    for (int r = 0; r < 4; r++) {
+        for (int i = 0; i < N; i++) /* 0 .. top, a zero in ten, one in 2000 100 x top */
+            t[i] = i % 10 ? (float)(rows[r].top * (i % 97) / 96.0) : 0.0f;
+        t[7] = t[1999] = (float)(100 * rows[r].top);
+        nb_volume *v = NULL;
+        nb_err err;
+        CHECK(nb_volume_create(20, 20, 10, NB_F32, t, lo, hi, "own", &v, &err) == NB_OK, "%s",
+              err.msg);
+        nb_framing f;
+        nb_volume_framing(v, &f);
+        printf("densities 0 .. %g: dense %g, own units %d, density factor %g\n", rows[r].top,
+               f.dense, f.own_units, f.density);
+        CHECK(f.dense == rows[r].dense && f.density == rows[r].density, "0 .. %g: dense %g, %g",
+              rows[r].top, f.dense, f.density);
+        nb_volume_destroy(v);
+    }
+    nb_volume *p;
+    nb_err err;
+    CHECK(nb_volume_procedural(&p, &err) == NB_OK, "%s", err.msg);
+    nb_framing f;
+    nb_volume_framing(p, &f);
+    CHECK(f.dense == 1 && !f.own_units && f.density == 1, "8-bit: %g", f.density);
+    nb_volume_destroy(p);
 }
 
 /* Densities times s render as sigma_a and sigma_s times s (stages 4-7's
@@ -209,6 +247,7 @@ static const nb_case cases[] = {
     { "the_practice_keeps_its_camera", the_practice_keeps_its_camera },
     { "the_scale_is_the_least_power_of_two", the_scale_is_the_least_power_of_two },
     { "a_moved_larger_box_renders_the_same", a_moved_larger_box_renders_the_same },
+    { "own_units_are_brought_to_the_practice", own_units_are_brought_to_the_practice },
     { "densities_scale_as_sigma_does", densities_scale_as_sigma_does },
     { "the_target_moves_the_camera", the_target_moves_the_camera },
 };
