@@ -26,7 +26,8 @@ static nb_volume *grid(const double lo[3], const double hi[3])
 }
 
 /* The practice's four boxes (bunny, cloud, Disney cloud, procedural) and
- * the procedural cloud itself: scale 1, target 0, distance 2.5. */
+ * the procedural cloud itself: scale 1, target 0, distance 2.5; an 8-bit
+ * grid's densities kept. */
 static void the_practice_keeps_its_camera(void)
 {
     const double half[][3] = {
@@ -52,8 +53,9 @@ static void the_practice_keeps_its_camera(void)
     CHECK(nb_volume_procedural(&p, &err) == NB_OK, "%s", err.msg);
     nb_framing f;
     nb_volume_framing(p, &f);
-    CHECK(f.scale == 1 && f.distance == 2.5 && !f.target[0] && !f.target[1] && !f.target[2],
-          "procedural: scale %g", f.scale);
+    CHECK(f.scale == 1 && f.distance == 2.5 && !f.target[0] && !f.target[1] && !f.target[2] &&
+              f.dense == 1 && !f.own_units && f.density == 1, /* 8-bit: its values kept */
+          "procedural: scale %g, density factor %g", f.scale, f.density);
     nb_volume_destroy(p);
 }
 
@@ -137,8 +139,8 @@ static void a_moved_larger_box_renders_the_same(void)
 /* A float grid in its own units: 99.9% of its non-zero densities under
  * dense, a power of two; past 1/4 .. 4 its default density factor brings
  * them to 1 (a simulation's 0..50, a thin fog's 0..0.01), within it
- * nothing changes; an 8-bit grid is 1.  One texel in a thousand far
- * denser does not move it. */
+ * nothing changes (8-bit grids: the_practice_keeps_its_camera).  A texel
+ * in 2000 a hundred times denser does not move it. */
 static void own_units_are_brought_to_the_practice(void)
 {
     enum { N = 4000 };
@@ -163,13 +165,6 @@ static void own_units_are_brought_to_the_practice(void)
               rows[r].top, f.dense, f.density);
         nb_volume_destroy(v);
     }
-    nb_volume *p;
-    nb_err err;
-    CHECK(nb_volume_procedural(&p, &err) == NB_OK, "%s", err.msg);
-    nb_framing f;
-    nb_volume_framing(p, &f);
-    CHECK(f.dense == 1 && !f.own_units && f.density == 1, "8-bit: %g", f.density);
-    nb_volume_destroy(p);
 }
 
 /* Densities times s render as sigma_a and sigma_s times s (stages 4-7's
