@@ -796,16 +796,8 @@ int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_
     if (!strcmp(spec, "procedural") || sscanf(spec, "procedural:%d%c", &size, &tail) == 1) {
         s = rq && rq->grid ? nb_fail_msg(&err, "--grid is for VDB files")
                            : nb_volume_procedural_sized(size, out, &err);
-        if (s == NB_OK && rq && rq->downsample > 1) {
-            nb_volume *full = *out;
-            s = nb_volume_downsample(full, rq->downsample, out, &err);
-            nb_volume_destroy(full);
-        }
-        if (s == NB_OK && rq && rq->density_scale > 0 && rq->density_scale != 1 &&
-            (s = nb_volume_scale_densities(*out, rq->density_scale, &err)) != NB_OK) {
-            nb_volume_destroy(*out);
-            *out = NULL;
-        }
+        if (s == NB_OK)
+            s = nb_volume_finish_request(out, rq, &err);
     } else if (strchr(spec, '/') || strchr(spec, '.')) {
         s = nb_volume_open_ex(spec, rq, out, &err);
     } else {
@@ -827,35 +819,6 @@ int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_
                    "%s: %lld value%s below 0 (the lowest %g) read as 0 (--negative refuse "
                    "refuses them)\n",
                    i.name, i.negatives, i.negatives == 1 ? "" : "s", i.lowest);
-    return 0;
-}
-
-int nb_cli_frame(nb_cli *c, nb_volume *vol)
-{
-    nb_volume_framing(vol, &c->framing);
-    const nb_framing *f = &c->framing;
-    const int scaled = !(c->open.density_scale > 0) && f->density != 1;
-    nb_err err;
-    if (scaled && nb_volume_scale_densities(vol, f->density, &err) != NB_OK) {
-        nb_cli_say(&c->voice, "%s\n", err.msg);
-        return 1;
-    }
-    c->framed = 1;
-    nb_scene s; /* frame 0's, framed */
-    nb_cli_scene_at(c, 0, &s);
-    c->scene = s;
-    if (c->quiet || (!scaled && f->scale == 1 && !f->target[0] && !f->target[1] && !f->target[2]))
-        return 0;
-    char dens[160] = "", why[96] = "";
-    if (f->own_units)
-        snprintf(why, sizeof why, " (99.9%% of them were under %g: brought to 1)", f->dense);
-    if (scaled)
-        snprintf(dens, sizeof dens, ", densities times %g%s", f->density, why);
-    nb_cli_say(&c->voice,
-               "framed on the volume's box, %g times the practice's: the camera orbits "
-               "(%g, %g, %g) at distance %g%s (--look-at, --distance and --density-scale "
-               "set them)\n",
-               f->scale, f->target[0], f->target[1], f->target[2], f->distance, dens);
     return 0;
 }
 

@@ -139,7 +139,8 @@ typedef struct nb_volume_request {
  * (NRRD's "NRRD000n", OpenVDB's magic number).  A VDB file's grid is
  * densified over its active bounding box; its transform must be a scale
  * and a translation (rotated or sheared grids are refused).  For a NRRD,
- * grid and scale are refused; a downsample is nb_volume_downsample's. */
+ * a grid is refused; its downsample and scale are
+ * nb_volume_finish_request's. */
 nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
                             nb_err *err);
 
@@ -201,6 +202,12 @@ typedef struct nb_framing {
                        1 / dense in own units                              */
 } nb_framing;
 void nb_volume_framing(const nb_volume *v, nb_framing *f);
+
+/* A volume read whole (a NRRD's, the procedural cloud) made what rq asks:
+ * downsampled (rq->downsample), then its densities scaled
+ * (rq->density_scale).  *v replaced; on failure destroyed and NULL.  A
+ * VDB's reader does both as it reads. */
+nb_status nb_volume_finish_request(nb_volume **v, const nb_volume_request *rq, nb_err *err);
 
 /* A VDB's grids, a line each (name, type, class, voxel size, active
  * voxels, values, the memory nimbus would need), when opened with

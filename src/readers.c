@@ -17,17 +17,7 @@ static nb_status nrrd_load(const char *path, const nb_volume_request *rq, nb_vol
         return nb_fail(err, NB_ERR_ARG, "%s: --grid is for VDB files (a NRRD holds one grid)",
                        path);
     nb_status s = nb_nrrd_load(path, out, err);
-    if (s == NB_OK && rq && rq->downsample > 1) {
-        nb_volume *full = *out;
-        s = nb_volume_downsample(full, rq->downsample, out, err);
-        nb_volume_destroy(full);
-    }
-    if (s == NB_OK && rq && rq->density_scale > 0 && rq->density_scale != 1 &&
-        (s = nb_volume_scale_densities(*out, rq->density_scale, err)) != NB_OK) {
-        nb_volume_destroy(*out);
-        *out = NULL;
-    }
-    return s;
+    return s == NB_OK ? nb_volume_finish_request(out, rq, err) : s;
 }
 
 /* The readers nb_volume_open chooses from, by the file's first bytes. */
@@ -64,6 +54,22 @@ nb_status nb_volume_save(const nb_volume *v, const char *path, nb_voxel_type typ
                    "%s: a volume is written as NAME.nhdr (a NRRD "
                    "header and NAME.raw) or NAME.vdb",
                    path);
+}
+
+nb_status nb_volume_finish_request(nb_volume **v, const nb_volume_request *rq, nb_err *err)
+{
+    nb_status s = NB_OK;
+    if (rq && rq->downsample > 1) {
+        nb_volume *full = *v;
+        s = nb_volume_downsample(full, rq->downsample, v, err);
+        nb_volume_destroy(full);
+    }
+    if (s == NB_OK && rq && rq->density_scale > 0 && rq->density_scale != 1 &&
+        (s = nb_volume_scale_densities(*v, rq->density_scale, err)) != NB_OK) {
+        nb_volume_destroy(*v);
+        *v = NULL;
+    }
+    return s;
 }
 
 nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
