@@ -23,24 +23,33 @@ void nb_output_fail_at(int n, int at_sync);
  * tests (the only C++ stays in vdb.cpp): NB_ERR_UNSUPPORTED without
  * OpenVDB. */
 enum {
-    NB_VDB_ODD_NO_FLOAT,      /* only an int grid                          */
-    NB_VDB_ODD_EMPTY,         /* a float grid with no active voxel         */
-    NB_VDB_ODD_ROTATED,       /* a rotated transform                       */
-    NB_VDB_ODD_NAN,           /* 4^3 voxels of NaN                         */
-    NB_VDB_ODD_NEGATIVE,      /* of -0.5                                   */
-    NB_VDB_ODD_INF,           /* of +inf                                   */
-    NB_VDB_ODD_TWO_FLOATS,    /* smoke and heat, no density                */
-    NB_VDB_ODD_NAMED,         /* an int grid and a float grid named smoke  */
-    NB_VDB_ODD_HUGE_BOX,      /* voxels 1e306 wide at index 1000: no finite box */
-    NB_VDB_ODD_FAR_APART,     /* two active voxels, at 0 and 2^30          */
-    NB_VDB_ODD_TWO_DENSITIES, /* two float grids named density: 0.25, 0.75 */
-    NB_VDB_ODD_AT_EDGE,       /* one active voxel at 2147483000            */
-    NB_VDB_ODD_PAST_BOX_MAX,  /* 4^3 voxels 1e30 wide: past NB_BOX_MAX     */
-    NB_VDB_ODD_LEVEL_SET,     /* a sphere's level set, radius 1, voxels 0.1 */
-    NB_VDB_ODD_DOUBLE,        /* a double grid density: 4^3 voxels of 0.5  */
-    NB_VDB_ODD_HALF           /* a float grid saved as half: 4^3 of 0.5    */
+    NB_VDB_ODD_NO_FLOAT,          /* only an int grid                          */
+    NB_VDB_ODD_EMPTY,             /* a float grid with no active voxel         */
+    NB_VDB_ODD_ROTATED,           /* a rotated transform                       */
+    NB_VDB_ODD_NAN,               /* 4^3 voxels of NaN                         */
+    NB_VDB_ODD_NEGATIVE,          /* of -0.5                                   */
+    NB_VDB_ODD_INF,               /* of +inf                                   */
+    NB_VDB_ODD_TWO_FLOATS,        /* smoke and heat, no density                */
+    NB_VDB_ODD_NAMED,             /* an int grid and a float grid named smoke  */
+    NB_VDB_ODD_HUGE_BOX,          /* voxels 1e306 wide at index 1000: no finite box */
+    NB_VDB_ODD_FAR_APART,         /* two active voxels, at 0 and 2^30          */
+    NB_VDB_ODD_TWO_DENSITIES,     /* two float grids named density: 0.25, 0.75 */
+    NB_VDB_ODD_AT_EDGE,           /* one active voxel at 2147483000            */
+    NB_VDB_ODD_PAST_BOX_MAX,      /* 4^3 voxels 1e30 wide: past NB_BOX_MAX     */
+    NB_VDB_ODD_LEVEL_SET,         /* a sphere's level set, radius 1, voxels 0.1 */
+    NB_VDB_ODD_DOUBLE,            /* a double grid density: 4^3 voxels of 0.5  */
+    NB_VDB_ODD_HALF,              /* a float grid saved as half: 4^3 of 0.5    */
+    NB_VDB_ODD_BIG_EXTRAS,        /* density, 8^3 of 0.5, then three float grids of
+                                     160^3 voxels of noise (io::File: offsets)   */
+    NB_VDB_ODD_BIG_EXTRAS_STREAM, /* the same written by io::Stream: no offsets */
+    NB_VDB_ODD_BIG_DENSITY,       /* density: 160^3 voxels of noise            */
+    NB_VDB_ODD_INSTANCE           /* smoke, 4^3 of 0.5, and density sharing its
+                                     tree (written as an instance of it)       */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
+/* The peak resident memory (VmHWM, bytes) of the last VDB reader's process,
+ * read or refused; 0 before any. */
+double nb_vdb_reader_peak(void);
 
 /* How often a renderer has made each of its cache entries (src/cache.c,
  * THE CACHE). */

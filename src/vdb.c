@@ -74,6 +74,9 @@ static nb_status module_ready(const char *path, nb_err *err)
 #endif
 }
 
+static _Atomic double last_reader_peak;
+double nb_vdb_reader_peak(void) { return last_reader_peak; }
+
 double nb_memory_default(void)
 {
     long pages = sysconf(_SC_PHYS_PAGES), size = sysconf(_SC_PAGE_SIZE);
@@ -247,6 +250,7 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
     if (ok) {
         s = r.status;
         *g = r.grid;
+        last_reader_peak = isfinite(g->reader_peak) ? g->reader_peak : 0;
         g->data = NULL, g->boxes = NULL;
         snprintf(err->msg, sizeof err->msg, "%s", r.err.msg);
         const double texels = (double)g->n[0] * g->n[1] * g->n[2];

@@ -9,12 +9,19 @@
 // (OpenVDB's row-vector matrices).  nimbus's box spans the voxels' cells:
 // from world(lo - 1/2) to world(hi + 1/2) over the active bounding box, as
 // a NRRD box spans its texels' cells.
+#include <openvdb/io/Archive.h>
+#include <openvdb/io/GridDescriptor.h>
 #include <openvdb/io/Stream.h>
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/Count.h>
 #include <openvdb/tools/Dense.h>
 #include <openvdb/tools/LevelSetSphere.h>
 #include <openvdb/tools/LevelSetUtil.h>
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -23,6 +30,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <mutex>
 #include <sstream>
@@ -48,10 +56,12 @@ void init()
     std::call_once(once, [] { openvdb::initialize(); });
 }
 
-std::string list_grids(const openvdb::GridPtrVecPtr &grids)
+using heads = std::vector<openvdb::GridBase::Ptr>; // a file's grids, their trees not read
+
+std::string list_grids(const heads &grids)
 {
     std::string s;
-    for (const auto &g : *grids)
+    for (const auto &g : grids)
         s += (s.empty() ? "" : ", ") + g->getName() + " (" + g->valueType() + ")";
     return s.empty() ? "none" : s;
 }
@@ -65,28 +75,45 @@ template <typename G> void value_range(const openvdb::GridBase::Ptr &g, char *bu
     std::snprintf(buf, cap, ", values %.6g .. %.6g", (double)mm.min(), (double)mm.max());
 }
 
-void list_into(const openvdb::GridPtrVecPtr &grids, char *out, size_t cap)
+// read(i, check): grid i read whole, unless check, given it with its
+// topology only, says no (one grid at a time: one grid's memory at most).
+// A grid whose tree would take more than max_bytes (8 bytes a value of its
+// leaves) is listed from its topology, its values not read.
+using read_fn = std::function<openvdb::GridBase::Ptr(
+    size_t, const std::function<bool(const openvdb::GridBase &)> &)>;
+void list_into(const heads &grids, const read_fn &read, double max_bytes, char *out, size_t cap)
 {
     size_t at = 0;
-    for (const auto &g : *grids) {
-        const openvdb::CoordBBox bb = g->evalActiveVoxelBoundingBox();
-        const openvdb::Vec3d vs = g->voxelSize();
+    for (size_t i = 0; i < grids.size(); i++) {
+        const openvdb::GridBase &h = *grids[i];
+        openvdb::CoordBBox bb;
+        unsigned long long active = 0;
+        double tree = 0;
+        const openvdb::GridBase::Ptr g = read(i, [&](const openvdb::GridBase &t) {
+            bb = t.evalActiveVoxelBoundingBox();
+            active = (unsigned long long)t.activeVoxelCount();
+            tree = (double)t.baseTree().leafCount() * 512 * 8;
+            return tree <= max_bytes;
+        });
+        const openvdb::Vec3d vs = h.voxelSize();
         char range[96] = "";
-        if (g->isType<openvdb::FloatGrid>())
+        if (!g)
+            std::snprintf(range, sizeof range, ", values not read (a tree of %.0f MiB)",
+                          tree / (1 << 20));
+        else if (g->isType<openvdb::FloatGrid>())
             value_range<openvdb::FloatGrid>(g, range, sizeof range);
         else if (g->isType<openvdb::DoubleGrid>())
             value_range<openvdb::DoubleGrid>(g, range, sizeof range);
         const int n[3] = { bb.empty() ? 0 : bb.dim()[0], bb.empty() ? 0 : bb.dim()[1],
                            bb.empty() ? 0 : bb.dim()[2] };
         const double need = nb_vdb_bytes_needed(n) / (1 << 20);
-        int k =
-            std::snprintf(out + at, cap - at,
-                          "%s (%s, %s): voxels %.6g x %.6g x %.6g, %llu active in %d x %d x "
-                          "%d%s%s%.1f MiB dense in nimbus\n",
-                          g->getName().c_str(), g->valueType().c_str(),
-                          openvdb::GridBase::gridClassToString(g->getGridClass()).c_str(), vs[0],
-                          vs[1], vs[2], (unsigned long long)g->activeVoxelCount(), n[0], n[1], n[2],
-                          range, readable(g) ? ", " : ", not read by nimbus; ", need);
+        int k = std::snprintf(out + at, cap - at,
+                              "%s (%s, %s): voxels %.6g x %.6g x %.6g, %llu active in %d x %d x "
+                              "%d%s%s%.1f MiB dense in nimbus\n",
+                              h.getName().c_str(), h.valueType().c_str(),
+                              openvdb::GridBase::gridClassToString(h.getGridClass()).c_str(), vs[0],
+                              vs[1], vs[2], active, n[0], n[1], n[2], range,
+                              readable(grids[i]) ? ", " : ", not read by nimbus; ", need);
         if (k < 0 || (size_t)k >= cap - at)
             break;
         at += (size_t)k;
@@ -112,12 +139,12 @@ openvdb::FloatGrid::Ptr as_float(const openvdb::GridBase::Ptr &g)
     return f;
 }
 
-// The grid to read: by name, else "density", else the only float grid.
-openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *want,
-                             const std::string &path, nb_status *st, nb_err *err)
+// The grid to read: by name, else "density", else the only float grid; its
+// index in grids, or -1 (refused: *st and err say why).
+long pick(const heads &grids, const char *want, const std::string &path, nb_status *st, nb_err *err)
 {
     std::vector<std::string> floats;
-    for (const auto &g : *grids)
+    for (const auto &g : grids)
         if (readable(g))
             floats.push_back(g->getName());
     std::string name;
@@ -134,7 +161,7 @@ openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *wa
                                        : ": several float grids and none named density "
                                          "(pick one with --grid); its grids: ") +
                        list_grids(grids));
-        return nullptr;
+        return -1;
     }
     // NAME#K: the K-th float grid of that name (a file may hold several)
     int nth = 0;
@@ -145,25 +172,25 @@ openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *wa
         nth = std::atoi(name.c_str() + hash + 1);
         name = name.substr(0, hash);
     }
-    std::vector<openvdb::GridBase::Ptr> same;
-    for (const auto &g : *grids)
-        if (g->getName() == name && readable(g))
-            same.push_back(g);
+    std::vector<long> same;
+    for (size_t i = 0; i < grids.size(); i++)
+        if (grids[i]->getName() == name && readable(grids[i]))
+            same.push_back((long)i);
     if (same.size() == 1 && nth <= 1)
-        return as_float(same[0]);
+        return same[0];
     if (same.size() > 1 && nth >= 1 && nth <= (int)same.size())
-        return as_float(same[(size_t)nth - 1]);
+        return same[(size_t)nth - 1];
     if (same.size() > 1) {
         *st = fail(err, NB_ERR_ARG,
                    path + ": " + std::to_string(same.size()) + " float grids are named '" + name +
                        "': pick one with --grid '" + name + "#1' .. '" + name + "#" +
                        std::to_string(same.size()) + "' (in the file's order)");
-        return nullptr;
+        return -1;
     }
     *st = fail(err, NB_ERR_ARG,
                path + ": no float grid '" + name + (nth ? "#" + std::to_string(nth) : "") +
                    "'; its grids: " + list_grids(grids));
-    return nullptr;
+    return -1;
 }
 
 // A file's bytes as a stream that, past its end, gives zeros (up to 1 MiB,
@@ -171,14 +198,14 @@ openvdb::FloatGrid::Ptr pick(const openvdb::GridPtrVecPtr &grids, const char *wa
 // past the end of a truncated file its numbers were whatever the memory
 // held (a file 2 bytes short loaded with garbage up to 1e20, and a chunk
 // size read from nowhere asked for 140 TB).  Zeros make those reads
-// harmless; the overrun refuses the file.
+// harmless; the overrun refuses the file.  The bytes are given a window of
+// WINDOW at a time; of a mapped file, the pages of a window left are
+// dropped from this process's memory (they stay in the page cache), so
+// reading through a file costs a window, not the file.
 class bytes_buf : public std::streambuf
 {
   public:
-    explicit bytes_buf(std::string &b) : bytes_(b)
-    {
-        setg(bytes_.data(), bytes_.data(), bytes_.data() + bytes_.size());
-    }
+    bytes_buf(char *p, size_t n, bool mapped) : p_(p), n_(n), mapped_(mapped) { show(0, 0); }
     bool overran() const { return overran_; }
 
   protected:
@@ -186,74 +213,228 @@ class bytes_buf : public std::streambuf
     {
         if (gptr() < egptr())
             return traits_type::to_int_type(*gptr());
+        if (eback() != zero_ && egptr() < p_ + n_) {
+            show((size_t)(egptr() - p_), (size_t)(egptr() - p_));
+            return traits_type::to_int_type(*gptr());
+        }
         if (zeros_ >= (1u << 20))
             return traits_type::eof();
         overran_ = true;
         zeros_ += sizeof zero_;
+        leave();
         setg(zero_, zero_, zero_ + sizeof zero_);
         return 0;
     }
     pos_type seekoff(off_type off, std::ios_base::seekdir dir, std::ios_base::openmode) override
     {
         off_type at = dir == std::ios_base::beg   ? off
-                      : dir == std::ios_base::end ? (off_type)bytes_.size() + off
+                      : dir == std::ios_base::end ? (off_type)n_ + off
                                                   : position() + off;
         return seekpos(at, std::ios_base::in);
     }
     pos_type seekpos(pos_type at, std::ios_base::openmode) override
     {
-        if (at < 0 || at > (off_type)bytes_.size()) {
+        if (at < 0 || at > (off_type)n_) {
             overran_ = true;
             return pos_type(off_type(-1));
         }
-        setg(bytes_.data(), bytes_.data() + (off_type)at, bytes_.data() + bytes_.size());
+        show((size_t)(off_type)at / WINDOW * WINDOW, (size_t)(off_type)at);
         return at;
     }
 
   private:
-    off_type position() const
+    static constexpr size_t WINDOW = 8u << 20;
+    off_type position() const { return eback() == zero_ ? (off_type)n_ : (off_type)(gptr() - p_); }
+    // The window from byte `from`, read on from `at`.
+    void show(size_t from, size_t at)
     {
-        return eback() == zero_ ? (off_type)bytes_.size() : (off_type)(gptr() - eback());
+        if (eback() != p_ + from)
+            leave();
+        setg(p_ + from, p_ + at, p_ + std::min(n_, from + WINDOW));
     }
-    std::string &bytes_;
+    void leave()
+    {
+        if (mapped_ && eback() && eback() != zero_) {
+            const uintptr_t page = (uintptr_t)sysconf(_SC_PAGESIZE);
+            const uintptr_t lo = (uintptr_t)eback() / page * page;
+            madvise((void *)lo, (uintptr_t)egptr() - lo, MADV_DONTNEED);
+        }
+    }
+    char *p_;
+    size_t n_;
+    bool mapped_;
     char zero_[4096] = {};
     size_t zeros_ = 0;
     bool overran_ = false;
 };
 
-// The file's grids, read from its bytes in memory: a file that runs out
-// (truncated) is refused.
-openvdb::GridPtrVecPtr read_grids(const std::string &path)
+// A file's bytes: mapped (a regular file: only the pages a read touches
+// come into memory, those of the grid read and the others' headers), else
+// read whole (a pipe).
+class file_bytes
 {
-    std::FILE *f = std::fopen(path.c_str(), "rb");
-    if (!f)
-        throw std::runtime_error(std::strerror(errno));
-    std::string bytes;
-    char buf[1 << 16];
-    for (size_t n; (n = std::fread(buf, 1, sizeof buf, f)) > 0;)
-        bytes.append(buf, n);
-    bool bad = std::ferror(f);
-    std::fclose(f);
-    if (bad)
-        throw std::runtime_error("read error");
-    bytes_buf mem(bytes);
-    std::istream in(&mem);
-    // OpenVDB warns about damaged files on std::cerr; the status says it
-    std::ostringstream quiet;
-    struct restore {
-        std::streambuf *old;
-        ~restore() { std::cerr.rdbuf(old); }
-    } keep{ std::cerr.rdbuf(quiet.rdbuf()) };
-    openvdb::io::Stream stream(in, false);
-    openvdb::GridPtrVecPtr grids = stream.getGrids();
-    if (mem.overran() || !in.good() || !grids)
-        throw std::runtime_error("the file is truncated or damaged");
-    return grids;
-}
+  public:
+    explicit file_bytes(const std::string &path)
+    {
+        const int fd = open(path.c_str(), O_RDONLY | O_CLOEXEC);
+        if (fd < 0)
+            throw std::runtime_error(std::strerror(errno));
+        struct stat st;
+        if (fstat(fd, &st) == 0 && S_ISREG(st.st_mode) && st.st_size > 0) {
+            void *m = mmap(nullptr, (size_t)st.st_size, PROT_READ, MAP_PRIVATE, fd, 0);
+            if (m != MAP_FAILED) {
+                map_ = (char *)m, n_ = (size_t)st.st_size;
+                close(fd);
+                return;
+            }
+        }
+        char buf[1 << 16];
+        ssize_t r;
+        while ((r = read(fd, buf, sizeof buf)) > 0 || (r < 0 && errno == EINTR))
+            if (r > 0)
+                copy_.append(buf, (size_t)r);
+        close(fd);
+        if (r < 0)
+            throw std::runtime_error("read error");
+        n_ = copy_.size();
+    }
+    ~file_bytes()
+    {
+        if (map_)
+            munmap(map_, n_);
+    }
+    file_bytes(const file_bytes &) = delete;
+    file_bytes &operator=(const file_bytes &) = delete;
+    char *data() { return map_ ? map_ : copy_.data(); }
+    size_t size() const { return n_; }
+    bool mapped() const { return map_ != nullptr; }
+
+  private:
+    char *map_ = nullptr;
+    std::string copy_;
+    size_t n_ = 0;
+};
+
+// A VDB archive read a grid at a time (io::Stream reads every grid at
+// once): its header, then each grid's descriptor, metadata and transform,
+// and a grid's topology and voxels only when asked, so a file's other grids
+// cost nothing and a grid too large is refused from its topology, before
+// its voxels are read.  A file io::File wrote says where each grid ends and
+// the scan skips over the rest; in one without those offsets (io::Stream
+// writes so) the scan reads each grid's topology to find where its voxels
+// end, and skips them.
+class archive : public openvdb::io::Archive
+{
+  public:
+    struct entry {
+        openvdb::io::GridDescriptor gd;
+        openvdb::GridBase::Ptr head; // metadata and transform, an empty tree
+        std::streamoff at;           // where the grid starts
+    };
+    std::vector<entry> grids;
+
+    archive(std::istream &is, std::streamoff size) : is_(is)
+    {
+        readHeader(is);
+        file_meta_ = std::make_shared<openvdb::io::StreamMetadata>();
+        openvdb::io::setStreamMetadataPtr(is, file_meta_, /*transfer=*/false);
+        openvdb::io::setVersion(is, libraryVersion(), fileVersion());
+        openvdb::io::setDataCompression(is, compression());
+        openvdb::MetaMap().readMeta(is);
+        const int32_t count = readGridCount(is);
+        if (count < 0 || count > 1 << 20)
+            throw std::runtime_error("the file is damaged (a grid count of " +
+                                     std::to_string(count) + ")");
+        for (int32_t i = 0; i < count && is.good(); i++) {
+            entry e;
+            e.head = e.gd.read(is);
+            if (!e.head)
+                throw std::runtime_error("the file is damaged (a grid of no type)");
+            e.at = is.tellg();
+            const bool ends =
+                inputHasGridOffsets() && e.gd.getEndPos() > e.at && e.gd.getEndPos() <= size;
+            if (ends || e.gd.isInstance()) {
+                read_head(*e.head);
+                if (ends)
+                    is.seekg(e.gd.getEndPos());
+            } else { // the only way past it: its topology, its voxels skipped
+                e.head = openvdb::GridBase::createGrid(e.gd.gridType());
+                e.head->setSaveFloatAsHalf(e.gd.saveFloatAsHalf());
+                read_head(*e.head);
+                e.head->readTopology(is);
+                e.head->readBuffers(is, openvdb::CoordBBox()); // (clipped to nothing)
+            }
+            openvdb::io::setStreamMetadataPtr(is, file_meta_, false);
+            grids.push_back(e);
+        }
+    }
+
+    // Grid i whole: its topology, then, unless check (given the grid with
+    // its topology only) says no, its voxels.  NULL when check said no.
+    openvdb::GridBase::Ptr read(size_t i,
+                                const std::function<bool(const openvdb::GridBase &)> &check)
+    {
+        const entry &e = grids.at(i);
+        openvdb::GridBase::Ptr g;
+        if (e.gd.isInstance()) { // its tree is its parent's, which comes before it
+            size_t p = 0;
+            while (p < i && grids[p].gd.uniqueName() != e.gd.instanceParentName())
+                p++;
+            if (p == i)
+                throw std::runtime_error("the file is damaged (an instance of no grid before it)");
+            openvdb::GridBase::Ptr parent = read(p, check);
+            if (!parent)
+                return nullptr;
+            g = e.head->copyGridWithNewTree();
+            g->setTree(parent->baseTreePtr());
+            return g;
+        }
+        is_.seekg(e.at);
+        g = read_whole(e, &check);
+        openvdb::io::setStreamMetadataPtr(is_, file_meta_, false);
+        return g;
+    }
+
+  private:
+    // What Archive::readGrid does (Archive.cc's doReadGrid), in two: the
+    // grid's compression, metadata and transform, each stream metadata of
+    // it tagged on the stream as there ...
+    void read_head(openvdb::GridBase &g)
+    {
+        readGridCompression(is_);
+        grid_meta_ = std::make_shared<openvdb::io::StreamMetadata>(*file_meta_);
+        grid_meta_->setHalfFloat(g.saveFloatAsHalf());
+        openvdb::io::setStreamMetadataPtr(is_, grid_meta_, /*transfer=*/false);
+        openvdb::io::setGridClass(is_, openvdb::GRID_UNKNOWN);
+        openvdb::io::setGridBackgroundValuePtr(is_, nullptr);
+        g.readMeta(is_);
+        grid_meta_->gridMetadata() = static_cast<openvdb::MetaMap &>(g);
+        openvdb::io::setGridClass(is_, g.getGridClass());
+        grid_meta_->setLeaf(0);
+        if (g[openvdb::GridBase::META_FILE_DELAYED_LOAD])
+            g.removeMeta(openvdb::GridBase::META_FILE_DELAYED_LOAD);
+        g.readTransform(is_);
+    }
+    // ... then its topology and its voxels (the stream at the grid's start).
+    openvdb::GridBase::Ptr read_whole(const entry &e,
+                                      const std::function<bool(const openvdb::GridBase &)> *check)
+    {
+        openvdb::GridBase::Ptr g = openvdb::GridBase::createGrid(e.gd.gridType());
+        g->setSaveFloatAsHalf(e.gd.saveFloatAsHalf());
+        read_head(*g);
+        g->readTopology(is_);
+        if (check && *check && !(*check)(*g))
+            return nullptr;
+        g->readBuffers(is_);
+        return g;
+    }
+    std::istream &is_;
+    openvdb::io::StreamMetadata::Ptr file_meta_, grid_meta_;
+};
 
 // The transform: a scale per axis and a translation, nothing else; its
 // matrix into m.
-nb_status check_transform(const openvdb::FloatGrid &grid, const std::string &p, const char *name,
+nb_status check_transform(const openvdb::GridBase &grid, const std::string &p, const char *name,
                           openvdb::Mat4d *m, nb_err *err)
 {
     const openvdb::math::Transform &xf = grid.transform();
@@ -354,62 +535,122 @@ void scale_values(float *data, size_t count, double scale, nb_vdb_grid *out)
     out->vmin = vmin, out->vmax = vmax;
 }
 
+// The active box bb at a downsample of K into out (lo, full, n): whether
+// nimbus has room for its texels (rq->max_bytes, its sides and count).
+bool size_fits(const openvdb::CoordBBox &bb, const nb_vdb_request *rq, nb_vdb_grid *out)
+{
+    const int K = rq->downsample > 1 ? rq->downsample : 1;
+    double texels = 1;
+    bool sides = true;
+    for (int a = 0; a < 3; a++) {
+        out->lo[a] = bb.min()[a];
+        out->full[a] = (long long)bb.max()[a] - bb.min()[a] + 1;
+        const long long n = (out->full[a] + K - 1) / K;
+        out->n[a] = (int)std::min<long long>(n, 1 << 30);
+        texels *= (double)n;
+        sides = sides && n <= NB_GRID_SIDE_MAX;
+    }
+    return sides && texels <= (double)NB_GRID_TEXELS_MAX &&
+           nb_vdb_bytes_needed(out->n) <= rq->max_bytes;
+}
+
+// OpenVDB's root node tiles 4096 voxels a side from a multiple of 4096: a
+// voxel within 4096 of 2^31 makes copyToDense's loops overflow (one written
+// at 2147483000 crashed it), so indices are kept to +-2^30.
+nb_status check_index(const openvdb::CoordBBox &bb, const std::string &p, const char *name,
+                      nb_err *err)
+{
+    for (int a = 0; a < 3; a++)
+        if (bb.min()[a] < -NB_VDB_INDEX_MAX || bb.max()[a] > NB_VDB_INDEX_MAX) {
+            const int far = bb.max()[a] > NB_VDB_INDEX_MAX ? bb.max()[a] : bb.min()[a];
+            return fail(err, NB_ERR_UNSUPPORTED,
+                        p + ": grid '" + name + "' has an active voxel at index " +
+                            std::to_string(far) + " (axis " + "xyz"[a] + "), past +-" +
+                            std::to_string(NB_VDB_INDEX_MAX) +
+                            ": OpenVDB cannot copy voxels out that far");
+        }
+    return NB_OK;
+}
+
 nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out, nb_err *err)
 {
     init();
     const std::string p(path);
     nb_status st = NB_OK;
-    const openvdb::GridPtrVecPtr grids = read_grids(p);
+    file_bytes bytes(p);
+    bytes_buf mem(bytes.data(), bytes.size(), bytes.mapped());
+    std::istream in(&mem);
+    // OpenVDB warns about damaged files on std::cerr; the status says it
+    std::ostringstream quiet;
+    struct restore {
+        std::streambuf *old;
+        ~restore() { std::cerr.rdbuf(old); }
+    } keep{ std::cerr.rdbuf(quiet.rdbuf()) };
+    archive ar(in, (std::streamoff)bytes.size());
+    const auto intact = [&] { // a file that runs out (truncated) is refused
+        if (mem.overran() || !in.good())
+            throw std::runtime_error("the file is truncated or damaged");
+    };
+    intact();
+    heads grids;
+    for (const archive::entry &e : ar.grids)
+        grids.push_back(e.head);
     if (rq->list)
-        list_into(grids, out->listing, sizeof out->listing);
-    openvdb::FloatGrid::Ptr grid = pick(grids, rq->grid, p, &st, err);
-    if (!grid)
+        list_into(
+            grids,
+            [&](size_t i, const std::function<bool(const openvdb::GridBase &)> &check) {
+                openvdb::GridBase::Ptr g = ar.read(i, check);
+                intact();
+                return g;
+            },
+            rq->max_bytes, out->listing, sizeof out->listing);
+    const long pick_at = pick(grids, rq->grid, p, &st, err);
+    if (pick_at < 0)
         return st;
-    std::snprintf(out->grid, sizeof out->grid, "%s", grid->getName().c_str());
-    if (grid->getGridClass() == openvdb::GRID_LEVEL_SET) {
-        if (!rq->level_set_fog)
-            return fail(err, NB_ERR_UNSUPPORTED,
-                        p + ": grid '" + out->grid +
-                            "' is a level set (a distance to a surface, not a density): "
-                            "--level-set fog reads it as a fog volume (1 inside, fading to 0 "
-                            "across the narrow band: OpenVDB's sdfToFogVolume)");
-        openvdb::tools::sdfToFogVolume(*grid);
-    }
+    const openvdb::GridBase &head = *grids[(size_t)pick_at];
+    std::snprintf(out->grid, sizeof out->grid, "%s", head.getName().c_str());
+    const bool level_set = head.getGridClass() == openvdb::GRID_LEVEL_SET;
+    if (level_set && !rq->level_set_fog)
+        return fail(err, NB_ERR_UNSUPPORTED,
+                    p + ": grid '" + out->grid +
+                        "' is a level set (a distance to a surface, not a density): "
+                        "--level-set fog reads it as a fog volume (1 inside, fading to 0 "
+                        "across the narrow band: OpenVDB's sdfToFogVolume)");
     openvdb::Mat4d m;
-    if ((st = check_transform(*grid, p, out->grid, &m, err)) != NB_OK)
+    if ((st = check_transform(head, p, out->grid, &m, err)) != NB_OK)
         return st;
+    // its topology, then its voxels only if nimbus has room for its box
+    bool fits = true;
+    nb_status far = NB_OK;
+    openvdb::GridBase::Ptr whole = ar.read((size_t)pick_at, [&](const openvdb::GridBase &g) {
+        const openvdb::CoordBBox bb = g.evalActiveVoxelBoundingBox();
+        if (bb.empty())
+            return true;
+        if ((far = check_index(bb, p, out->grid, err)) != NB_OK)
+            return false;
+        return fits = size_fits(bb, rq, out);
+    });
+    intact();
+    if (far != NB_OK)
+        return far;
+    if (!fits)
+        return NB_ERR_NOMEM; // vdb.c says how much, and the way out
+    openvdb::FloatGrid::Ptr grid = as_float(whole);
+    whole.reset();
+    if (level_set) // (the fog's active box lies within the band's)
+        openvdb::tools::sdfToFogVolume(*grid);
     const openvdb::CoordBBox bb = grid->evalActiveVoxelBoundingBox();
     out->active = (long long)grid->activeVoxelCount();
     if (bb.empty() || out->active == 0)
         return fail(err, NB_ERR_FORMAT,
                     p + ": grid '" + out->grid + "' is empty (no active voxel)");
-    // OpenVDB's root node tiles 4096 voxels a side from a multiple of 4096:
-    // a voxel within 4096 of 2^31 makes copyToDense's loops overflow (one
-    // written at 2147483000 crashed it), so indices are kept to +-2^30
-    for (int a = 0; a < 3; a++)
-        if (bb.min()[a] < -NB_VDB_INDEX_MAX || bb.max()[a] > NB_VDB_INDEX_MAX) {
-            const int far = bb.max()[a] > NB_VDB_INDEX_MAX ? bb.max()[a] : bb.min()[a];
-            return fail(err, NB_ERR_UNSUPPORTED,
-                        p + ": grid '" + out->grid + "' has an active voxel at index " +
-                            std::to_string(far) + " (axis " + "xyz"[a] + "), past +-" +
-                            std::to_string(NB_VDB_INDEX_MAX) +
-                            ": OpenVDB cannot copy voxels out that far");
-        }
+    if ((st = check_index(bb, p, out->grid, err)) != NB_OK)
+        return st;
+    if (!size_fits(bb, rq, out))
+        return NB_ERR_NOMEM;
     const int K = rq->downsample > 1 ? rq->downsample : 1;
-    long long n[3], lo[3];
-    for (int a = 0; a < 3; a++) {
-        out->lo[a] = lo[a] = bb.min()[a];
-        long long full = (long long)bb.max()[a] - bb.min()[a] + 1;
-        out->full[a] = full;
-        n[a] = (full + K - 1) / K;
-        out->n[a] = (int)std::min<long long>(n[a], 1 << 30);
-    }
+    const long long n[3] = { out->n[0], out->n[1], out->n[2] }, *lo = out->lo;
     const double texels = (double)n[0] * n[1] * n[2];
-    if (n[0] > NB_GRID_SIDE_MAX || n[1] > NB_GRID_SIDE_MAX || n[2] > NB_GRID_SIDE_MAX ||
-        texels > (double)NB_GRID_TEXELS_MAX || nb_vdb_bytes_needed(out->n) > rq->max_bytes) {
-        out->data = nullptr;
-        return NB_ERR_NOMEM; // vdb.c says how much, and the way out
-    }
     for (int a = 0; a < 3; a++) {
         // cells: index lo - 1/2 .. lo + K n - 1/2 (a partial last block spans K voxels too)
         out->bmin[a] = m(3, a) + m(a, a) * ((double)lo[a] - 0.5);
@@ -491,6 +732,22 @@ void write_odd(const char *path, int what)
         g->fill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(3)), v, true);
         return g;
     };
+    // 160^3 voxels of values in 0.01 .. 1, each different: a leaf each 8^3
+    auto noise = [](const char *name) {
+        const int n = 160;
+        std::vector<float> v((size_t)n * n * n);
+        uint32_t h = 12345;
+        for (float &x : v) {
+            h = h * 1664525u + 1013904223u;
+            x = 0.01f + 0.99f * (float)(h >> 8) / (float)(1u << 24);
+        }
+        openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
+        g->setName(name);
+        const openvdb::tools::Dense<const float, openvdb::tools::LayoutXYZ> dense(
+            openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(n - 1)), v.data());
+        openvdb::tools::copyFromDense(dense, *g, 0.0f);
+        return g;
+    };
     // a density grid with 0.5 at each of the voxels
     auto voxels = [](std::initializer_list<openvdb::Coord> at) {
         openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.0f);
@@ -564,6 +821,30 @@ void write_odd(const char *path, int what)
         break;
     }
     case NB_VDB_ODD_AT_EDGE: grids.push_back(voxels({ openvdb::Coord(2147483000, 0, 0) })); break;
+    case NB_VDB_ODD_BIG_EXTRAS:
+    case NB_VDB_ODD_BIG_EXTRAS_STREAM: {
+        openvdb::FloatGrid::Ptr d = openvdb::FloatGrid::create(0.0f);
+        d->setName("density");
+        d->fill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(7)), 0.5f, true);
+        grids.push_back(d);
+        for (const char *name : { "heat", "temperature", "flame" })
+            grids.push_back(noise(name));
+        if (what == NB_VDB_ODD_BIG_EXTRAS_STREAM) {
+            std::ofstream os(path, std::ios::binary | std::ios::trunc);
+            openvdb::io::Stream(os).write(grids);
+            return;
+        }
+        break;
+    }
+    case NB_VDB_ODD_BIG_DENSITY: grids.push_back(noise("density")); break;
+    case NB_VDB_ODD_INSTANCE: {
+        openvdb::FloatGrid::Ptr g = fog("smoke", 0.5f);
+        openvdb::GridBase::Ptr d = g->copyGrid(); // the same tree
+        d->setName("density");
+        grids.push_back(g);
+        grids.push_back(d);
+        break;
+    }
     case NB_VDB_ODD_TWO_FLOATS:
         grids.push_back(fog("smoke", 0.5f));
         grids.push_back(fog("heat", 0.25f));

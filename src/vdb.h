@@ -53,7 +53,9 @@ typedef struct nb_vdb_grid {
                                 a non-zero background): the occupancy map
                                 comes from these                            */
     long nboxes;
-    char grid[128]; /* the grid read                               */
+    char grid[128];     /* the grid read                               */
+    double reader_peak; /* nimbus-vdb-reader's peak resident memory (its
+                           VmHWM, bytes), or 0                      */
     /* rq->list: the file's grids, a line each: name, type, class, voxel
      * size, active voxels, values, what nimbus would need */
     char listing[4096];

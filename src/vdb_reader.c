@@ -47,6 +47,20 @@ static void densifying(void *ctx, double texels)
     send_all(&r, sizeof r);
 }
 
+/* This process's peak resident memory since its exec (VmHWM), bytes. */
+static double peak_bytes(void)
+{
+    FILE *f = fopen("/proc/self/status", "r");
+    char line[256];
+    double kb = 0;
+    while (f && fgets(line, sizeof line, f))
+        if (sscanf(line, "VmHWM: %lf", &kb) == 1)
+            break;
+    if (f)
+        fclose(f);
+    return kb * 1024;
+}
+
 static void limit(int what, double v)
 {
     struct rlimit rl = { .rlim_cur = (rlim_t)v, .rlim_max = (rlim_t)v };
@@ -84,6 +98,9 @@ int main(int argc, char **argv)
                          .alloc = malloc,
                          .densifying = densifying };
     r.status = read(argv[2], &q, &r.grid, &r.err);
+    malloc_trim(0); /* the tree's memory back, before the grid is sent (and the
+                       parent holds it too) */
+    r.grid.reader_peak = peak_bytes();
     const size_t count = r.grid.data ? (size_t)r.grid.n[0] * r.grid.n[1] * r.grid.n[2] : 0;
     r.has_data = r.grid.data != NULL;
     r.has_boxes = r.grid.boxes != NULL;

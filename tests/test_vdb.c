@@ -428,7 +428,81 @@ static void data_sets_as_vdb(void)
         each_data_set(data_set_as_vdb);
 }
 
+/* The last reader's process's peak resident memory, MB. */
+static double reader_mb(void) { return nb_vdb_reader_peak() / (1 << 20); }
+
+/* Only the grid rendered is read: beside three grids of 160^3 voxels
+ * (16 MB each dense, in the file and in OpenVDB's tree), a small density
+ * costs the reader's process what a small file does, in a file with grid
+ * offsets (io::File's) and in one without (io::Stream's, whose grids are
+ * skipped by their topology).  A grid past --max-memory is refused from its
+ * topology, before its voxels are read.  (Not under a sanitizer: its
+ * shadow and quarantine are memory of their own.) */
+static void only_the_rendered_grid_is_read(void)
+{
+    if (!have_vdb())
+        return;
+    nb_err err;
+    nb_volume *v = NULL;
+    const char *small = path_in("small.vdb");
+    CHECK(nb_vdb_write_odd(small, NB_VDB_ODD_HALF, &err) == NB_OK, "%s", err.msg);
+    CHECK(nb_volume_open(small, &v, &err) == NB_OK, "%s", err.msg);
+    nb_volume_destroy(v);
+    const double base = reader_mb();
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+    const int measured = 0;
+#else
+    const int measured = 1;
+#endif
+    /* a grid written as an instance of another reads its tree */
+    const char *inst = path_in("instance.vdb");
+    CHECK(nb_vdb_write_odd(inst, NB_VDB_ODD_INSTANCE, &err) == NB_OK, "%s", err.msg);
+    CHECK(nb_volume_open(inst, &v, &err) == NB_OK, "%s", err.msg);
+    if (v) {
+        nb_volume_info vi;
+        nb_volume_get_info(v, &vi);
+        CHECK(vi.nx == 4 && vi.vmin == 0.5f && vi.vmax == 0.5f, "the instance: %dx%dx%d, %g .. %g",
+              vi.nx, vi.ny, vi.nz, vi.vmin, vi.vmax);
+    }
+    nb_volume_destroy(v);
+    const int kinds[] = { NB_VDB_ODD_BIG_EXTRAS, NB_VDB_ODD_BIG_EXTRAS_STREAM };
+    for (int k = 0; k < 2; k++) {
+        const char *p = path_in(k ? "extras_stream.vdb" : "extras.vdb");
+        CHECK(nb_vdb_write_odd(p, kinds[k], &err) == NB_OK, "%s", err.msg);
+        v = NULL;
+        CHECK(nb_volume_open(p, &v, &err) == NB_OK, "%s", err.msg);
+        if (v) {
+            nb_volume_info vi;
+            nb_volume_get_info(v, &vi);
+            CHECK(vi.nx == 8 && vi.ny == 8 && vi.nz == 8 && vi.vmax == 0.5f,
+                  "%s: density read (%dx%dx%d, up to %g)", p, vi.nx, vi.ny, vi.nz, vi.vmax);
+        }
+        nb_volume_destroy(v);
+        const double mb = reader_mb();
+        printf("%s: the reader's process at most %.1f MB, %.1f MB over a small file's\n", p, mb,
+               mb - base);
+        CHECK(!measured || mb - base < 16, "%s: the reader took %.1f MB over a small file's", p,
+              mb - base);
+    }
+    const char *big = path_in("big.vdb");
+    CHECK(nb_vdb_write_odd(big, NB_VDB_ODD_BIG_DENSITY, &err) == NB_OK, "%s", err.msg);
+    nb_volume_request rq = { .max_bytes = 20e6 };
+    v = NULL;
+    CHECK(nb_volume_open_ex(big, &rq, &v, &err) == NB_ERR_NOMEM && !v &&
+              strstr(err.msg, "160 x 160 x 160"),
+          "past the limit: %s", err.msg);
+    const double mb = reader_mb();
+    printf("refused: the reader's process at most %.1f MB, %.1f MB over a small file's\n", mb,
+           mb - base);
+    CHECK(!measured || mb - base < 8, "refused, the reader took %.1f MB over a small file's",
+          mb - base);
+    rq.max_bytes = 0;
+    CHECK(nb_volume_open_ex(big, &rq, &v, &err) == NB_OK, "%s", err.msg); /* (it is readable) */
+    nb_volume_destroy(v);
+}
+
 static const nb_case cases[] = {
+    { "only_the_rendered_grid_is_read", only_the_rendered_grid_is_read },
     { "data_sets_as_vdb", data_sets_as_vdb },
     { "the_occupancy_is_the_grids_own", the_occupancy_is_the_grids_own },
     { "a_grid_reads_back_the_same", a_grid_reads_back_the_same },
