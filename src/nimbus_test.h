@@ -43,13 +43,20 @@ enum {
                                      160^3 voxels of noise (io::File: offsets)   */
     NB_VDB_ODD_BIG_EXTRAS_STREAM, /* the same written by io::Stream: no offsets */
     NB_VDB_ODD_BIG_DENSITY,       /* density: 160^3 voxels of noise            */
-    NB_VDB_ODD_INSTANCE           /* smoke, 4^3 of 0.5, and density sharing its
+    NB_VDB_ODD_INSTANCE,          /* smoke, 4^3 of 0.5, and density sharing its
                                      tree (written as an instance of it)       */
+    NB_VDB_ODD_OFF_ORIGIN         /* density: 12^3 voxels of noise at index
+                                     (5, -3, 7), voxels 0.25 wide, translated
+                                     by (1, 2, -0.5)                           */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 /* The peak resident memory (VmHWM, bytes) of the last VDB reader's process,
  * read or refused; 0 before any. */
 double nb_vdb_reader_peak(void);
+/* OpenVDB's own trilinear sample (tools::BoxSampler, world space) of the
+ * file's first float grid at n world points: the truth for nimbus's edges. */
+nb_status nb_vdb_box_sample(const char *path, int n, const double (*p)[3], double *out,
+                            nb_err *err);
 
 /* How often a renderer has made each of its cache entries (src/cache.c,
  * THE CACHE). */

@@ -43,18 +43,21 @@ static pthread_once_t once = PTHREAD_ONCE_INIT;
 static nb_vdb_read_fn vdb_read;
 static nb_vdb_write_fn vdb_write;
 static nb_vdb_odd_fn vdb_odd;
+static nb_vdb_box_sample_fn vdb_box_sample;
 static char load_error[400];
 
 static void load(void)
 {
-    /* the third is the tests' (nb_vdb_write_odd) */
-    static const char *const names[] = { "nb_vdb_read", "nb_vdb_write", "nb_vdb_write_odd" };
-    nb_module_fn f[3];
-    if (nb_module_load(MODULE_NAME, NB_VDB_MODULE, names, f, 3, 2, load_error, sizeof load_error) ==
+    /* the third and fourth are the tests' (nimbus_test.h) */
+    static const char *const names[] = { "nb_vdb_read", "nb_vdb_write", "nb_vdb_write_odd",
+                                         "nb_vdb_box_sample" };
+    nb_module_fn f[4];
+    if (nb_module_load(MODULE_NAME, NB_VDB_MODULE, names, f, 4, 2, load_error, sizeof load_error) ==
         0) {
         vdb_read = (nb_vdb_read_fn)f[0];
         vdb_write = (nb_vdb_write_fn)f[1];
         vdb_odd = (nb_vdb_odd_fn)f[2];
+        vdb_box_sample = (nb_vdb_box_sample_fn)f[3];
     }
 }
 #endif
@@ -254,7 +257,9 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
         g->data = NULL, g->boxes = NULL;
         snprintf(err->msg, sizeof err->msg, "%s", r.err.msg);
         const double texels = (double)g->n[0] * g->n[1] * g->n[2];
-        int sane = g->n[0] >= 0 && g->n[1] >= 0 && g->n[2] >= 0 && texels <= NB_GRID_TEXELS_MAX &&
+        /* (a grid refused for its size has sides past nimbus's: its message's) */
+        int sane = g->n[0] >= 0 && g->n[1] >= 0 && g->n[2] >= 0 &&
+                   (texels <= NB_GRID_TEXELS_MAX || (!r.has_data && !r.has_boxes)) &&
                    g->nboxes >= 0 && g->nboxes <= (long)(texels + 1);
         if (sane && r.has_data) {
             const size_t count = (size_t)texels;
@@ -468,6 +473,18 @@ nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err)
         s = vdb_odd ? vdb_odd(path, what, err) : NB_ERR_UNSUPPORTED;
 #else
     (void)what;
+#endif
+    return s;
+}
+
+nb_status nb_vdb_box_sample(const char *path, int n, const double (*p)[3], double *out, nb_err *err)
+{
+    nb_status s = module_ready(path, err);
+#if NB_HAVE_VDB
+    if (s == NB_OK)
+        s = vdb_box_sample ? vdb_box_sample(path, n, p, out, err) : NB_ERR_UNSUPPORTED;
+#else
+    (void)n, (void)p, (void)out;
 #endif
     return s;
 }

@@ -7,14 +7,16 @@
 //
 // A grid's index (i, j, k) is the centre of a voxel; world = index * M
 // (OpenVDB's row-vector matrices).  nimbus's box spans the voxels' cells:
-// from world(lo - 1/2) to world(hi + 1/2) over the active bounding box, as
-// a NRRD box spans its texels' cells.
+// from world(lo - 1/2) to world(hi + 1/2) over the voxels read (read_box:
+// the active bounding box and one voxel more each side), as a NRRD box
+// spans its texels' cells.
 #include <openvdb/io/Archive.h>
 #include <openvdb/io/GridDescriptor.h>
 #include <openvdb/io/Stream.h>
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/Count.h>
 #include <openvdb/tools/Dense.h>
+#include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/LevelSetSphere.h>
 #include <openvdb/tools/LevelSetUtil.h>
 
@@ -75,6 +77,28 @@ template <typename G> void value_range(const openvdb::GridBase::Ptr &g, char *bu
     std::snprintf(buf, cap, ", values %.6g .. %.6g", (double)mm.min(), (double)mm.max());
 }
 
+// The voxels nimbus reads: those of the box a VDB nimbus wrote declares (its
+// texels, margins of zeros included: nimbus_index_min, nimbus_index_max)
+// where it holds the active voxels; else the active box and one voxel more
+// on each side, so that values fade to the background past the last active
+// voxel as OpenVDB's trilinear sampler (tools::BoxSampler) has them, where
+// nimbus's texel-centre rule would hold the last voxel's value to the box.
+openvdb::CoordBBox read_box(const openvdb::GridBase &g, const openvdb::CoordBBox &active)
+{
+    const auto lo = g.getMetadata<openvdb::Vec3IMetadata>("nimbus_index_min");
+    const auto hi = g.getMetadata<openvdb::Vec3IMetadata>("nimbus_index_max");
+    if (lo && hi) {
+        const openvdb::CoordBBox d(openvdb::Coord(lo->value()), openvdb::Coord(hi->value()));
+        if (!d.empty() && (active.empty() || d.isInside(active)))
+            return d;
+    }
+    if (active.empty())
+        return active;
+    openvdb::CoordBBox b = active;
+    b.expand(1);
+    return b;
+}
+
 // read(i, check): grid i read whole, unless check, given it with its
 // topology only, says no (one grid at a time: one grid's memory at most).
 // A grid whose tree would take more than max_bytes (8 bytes a value of its
@@ -86,11 +110,12 @@ void list_into(const heads &grids, const read_fn &read, double max_bytes, char *
     size_t at = 0;
     for (size_t i = 0; i < grids.size(); i++) {
         const openvdb::GridBase &h = *grids[i];
-        openvdb::CoordBBox bb;
+        openvdb::CoordBBox bb, rb; // active, and what nimbus reads
         unsigned long long active = 0;
         double tree = 0;
         const openvdb::GridBase::Ptr g = read(i, [&](const openvdb::GridBase &t) {
             bb = t.evalActiveVoxelBoundingBox();
+            rb = read_box(t, bb);
             active = (unsigned long long)t.activeVoxelCount();
             tree = (double)t.baseTree().leafCount() * 512 * 8;
             return tree <= max_bytes;
@@ -104,16 +129,21 @@ void list_into(const heads &grids, const read_fn &read, double max_bytes, char *
             value_range<openvdb::FloatGrid>(g, range, sizeof range);
         else if (g->isType<openvdb::DoubleGrid>())
             value_range<openvdb::DoubleGrid>(g, range, sizeof range);
-        const int n[3] = { bb.empty() ? 0 : bb.dim()[0], bb.empty() ? 0 : bb.dim()[1],
-                           bb.empty() ? 0 : bb.dim()[2] };
-        const double need = nb_vdb_bytes_needed(n) / (1 << 20);
-        int k = std::snprintf(out + at, cap - at,
-                              "%s (%s, %s): voxels %.6g x %.6g x %.6g, %llu active in %d x %d x "
-                              "%d%s%s%.1f MiB dense in nimbus\n",
-                              h.getName().c_str(), h.valueType().c_str(),
-                              openvdb::GridBase::gridClassToString(h.getGridClass()).c_str(), vs[0],
-                              vs[1], vs[2], active, n[0], n[1], n[2], range,
-                              readable(grids[i]) ? ", " : ", not read by nimbus; ", need);
+        int n[3], r[3];
+        for (int a = 0; a < 3; a++) {
+            n[a] = bb.empty() ? 0 : bb.dim()[a];
+            r[a] = rb.empty() ? 0 : rb.dim()[a];
+        }
+        const double need = nb_vdb_bytes_needed(r) / (1 << 20);
+        int k = std::snprintf(
+            out + at, cap - at,
+            "%s (%s, %s): voxels %.6g x %.6g x %.6g, %llu active in %d x %d x %d%s%s%d x %d x "
+            "%d texels, %.1f MiB in nimbus\n",
+            h.getName().c_str(), h.valueType().c_str(),
+            openvdb::GridBase::gridClassToString(h.getGridClass()).c_str(), vs[0], vs[1], vs[2],
+            active, n[0], n[1], n[2], range,
+            readable(grids[i]) ? ", read as " : ", not read by nimbus; it would be ", r[0], r[1],
+            r[2], need);
         if (k < 0 || (size_t)k >= cap - at)
             break;
         at += (size_t)k;
@@ -623,10 +653,10 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     bool fits = true;
     nb_status far = NB_OK;
     openvdb::GridBase::Ptr whole = ar.read((size_t)pick_at, [&](const openvdb::GridBase &g) {
-        const openvdb::CoordBBox bb = g.evalActiveVoxelBoundingBox();
+        const openvdb::CoordBBox active = g.evalActiveVoxelBoundingBox(), bb = read_box(g, active);
         if (bb.empty())
             return true;
-        if ((far = check_index(bb, p, out->grid, err)) != NB_OK)
+        if ((far = check_index(active, p, out->grid, err)) != NB_OK)
             return false;
         return fits = size_fits(bb, rq, out);
     });
@@ -639,12 +669,13 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     whole.reset();
     if (level_set) // (the fog's active box lies within the band's)
         openvdb::tools::sdfToFogVolume(*grid);
-    const openvdb::CoordBBox bb = grid->evalActiveVoxelBoundingBox();
+    const openvdb::CoordBBox active = grid->evalActiveVoxelBoundingBox(),
+                             bb = read_box(*grid, active);
     out->active = (long long)grid->activeVoxelCount();
-    if (bb.empty() || out->active == 0)
+    if (bb.empty())
         return fail(err, NB_ERR_FORMAT,
                     p + ": grid '" + out->grid + "' is empty (no active voxel)");
-    if ((st = check_index(bb, p, out->grid, err)) != NB_OK)
+    if ((st = check_index(active, p, out->grid, err)) != NB_OK)
         return st;
     if (!size_fits(bb, rq, out))
         return NB_ERR_NOMEM;
@@ -695,13 +726,13 @@ nb_status write_file(const char *tmp, const char *path, const char *name, const 
     const openvdb::CoordBBox bb(openvdb::Coord(0, 0, 0),
                                 openvdb::Coord(n[0] - 1, n[1] - 1, n[2] - 1));
     openvdb::tools::Dense<const float, openvdb::tools::LayoutXYZ> dense(bb, data);
-    openvdb::tools::copyFromDense(dense, *grid, 0.0f); // zeros become the background
-    // The whole box stays active (as tiles where it is empty: a few bytes),
-    // so the active bounding box is the grid's own and it reads back as the
-    // same grid, margins of zeros included.
-    openvdb::MaskGrid box(false);
-    box.fill(bb, true, true);
-    grid->tree().topologyUnion(box.tree());
+    // zeros become the background, inactive: only the occupied voxels are
+    // active (what other tools skip empty space by); the box, margins of
+    // zeros included, is in the metadata, and reads back as it was
+    openvdb::tools::copyFromDense(dense, *grid, 0.0f);
+    grid->insertMeta("nimbus_index_min", openvdb::Vec3IMetadata(openvdb::Vec3i(0, 0, 0)));
+    grid->insertMeta("nimbus_index_max",
+                     openvdb::Vec3IMetadata(openvdb::Vec3i(n[0] - 1, n[1] - 1, n[2] - 1)));
     // Through a stream of ours whose every failure throws: io::File does not
     // report a failed write (a full disk left a truncated file, exit 0).
     // io::File reads what io::Stream writes.
@@ -732,9 +763,8 @@ void write_odd(const char *path, int what)
         g->fill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(3)), v, true);
         return g;
     };
-    // 160^3 voxels of values in 0.01 .. 1, each different: a leaf each 8^3
-    auto noise = [](const char *name) {
-        const int n = 160;
+    // n^3 voxels of values in 0.01 .. 1, each different: a leaf each 8^3
+    auto noise = [](const char *name, int n = 160) {
         std::vector<float> v((size_t)n * n * n);
         uint32_t h = 12345;
         for (float &x : v) {
@@ -837,6 +867,17 @@ void write_odd(const char *path, int what)
         break;
     }
     case NB_VDB_ODD_BIG_DENSITY: grids.push_back(noise("density")); break;
+    case NB_VDB_ODD_OFF_ORIGIN: {
+        openvdb::FloatGrid::Ptr g = noise("density", 12), h = openvdb::FloatGrid::create(0.0f);
+        h->setName("density");
+        for (auto v = g->cbeginValueOn(); v; ++v)
+            h->tree().setValue(v.getCoord().offsetBy(5, -3, 7), *v);
+        openvdb::math::Transform::Ptr xf = openvdb::math::Transform::createLinearTransform(0.25);
+        xf->postTranslate(openvdb::Vec3d(1, 2, -0.5));
+        h->setTransform(xf);
+        grids.push_back(h);
+        break;
+    }
     case NB_VDB_ODD_INSTANCE: {
         openvdb::FloatGrid::Ptr g = fog("smoke", 0.5f);
         openvdb::GridBase::Ptr d = g->copyGrid(); // the same tree
@@ -868,6 +909,29 @@ extern "C" nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err)
     try {
         write_odd(path, what);
         return NB_OK;
+    } catch (const std::exception &e) {
+        return fail(err, NB_ERR_IO, std::string(path) + ": " + e.what());
+    }
+}
+
+extern "C" nb_status nb_vdb_box_sample(const char *path, int n, const double (*p)[3], double *out,
+                                       nb_err *err)
+{
+    try {
+        init();
+        openvdb::io::File f(path);
+        f.open(false);
+        const openvdb::GridPtrVecPtr grids = f.getGrids();
+        f.close();
+        for (const auto &g : *grids)
+            if (g->isType<openvdb::FloatGrid>()) {
+                const openvdb::FloatGrid::Ptr fg = openvdb::gridPtrCast<openvdb::FloatGrid>(g);
+                openvdb::tools::GridSampler<openvdb::FloatGrid, openvdb::tools::BoxSampler> s(*fg);
+                for (int i = 0; i < n; i++)
+                    out[i] = s.wsSample(openvdb::Vec3d(p[i][0], p[i][1], p[i][2]));
+                return NB_OK;
+            }
+        return fail(err, NB_ERR_FORMAT, std::string(path) + ": no float grid");
     } catch (const std::exception &e) {
         return fail(err, NB_ERR_IO, std::string(path) + ": " + e.what());
     }

@@ -91,6 +91,8 @@ typedef nb_status (*nb_vdb_write_fn)(const char *tmp, const char *path, const ch
 
 nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out, nb_err *err);
 typedef nb_status (*nb_vdb_odd_fn)(const char *path, int what, nb_err *err);
+typedef nb_status (*nb_vdb_box_sample_fn)(const char *path, int n, const double (*p)[3],
+                                          double *out, nb_err *err);
 nb_status nb_vdb_write(const char *tmp, const char *path, const char *name, const int n[3],
                        const float *data, const double bmin[3], const double bmax[3], nb_err *err);
 

@@ -34,8 +34,14 @@ checked=$((checked + 1))
 checked=$((checked + 1))
 "$nimbus" info p.vdb procedural >info.txt 2>&1 && [ "$(grep -c "texels *128 x 64 x 128" info.txt)" = 2 ] &&
     grep -q "occupancy" info.txt && grep -q "memory" info.txt && grep -q "framing *scale 1:" info.txt &&
-    grep -q "density (float, fog volume): voxels 0.02 x 0.02 x 0.02, .* active in 128 x 64 x 128" info.txt ||
+    grep -q "density (float, fog volume): voxels 0.02 x 0.02 x 0.02, .* active in .*, read as 128 x 64 x 128 texels" info.txt ||
     fail "info: $(cat info.txt)"
+# a VDB written sparse: only its occupied voxels active (443 of the 16 x 8 x
+# 16 texels of procedural:16), its box kept (in its metadata)
+checked=$((checked + 1))
+"$nimbus" convert procedural:16 s16.vdb >/dev/null && "$nimbus" info s16.vdb >s16.txt &&
+    grep -q "density (float, fog volume): .*, 443 active in 14 x 6 x 13, .* read as 16 x 8 x 16 texels" s16.txt ||
+    fail "a sparse VDB: $(cat s16.txt)"
 # a downsampled read
 checked=$((checked + 1))
 "$nimbus" info p.vdb --downsample 2 | grep -q "64 x 32 x 64" || fail "info --downsample 2"

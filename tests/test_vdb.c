@@ -155,8 +155,9 @@ static void odd_files_are_refused(void)
         { NB_VDB_ODD_INF, "the value at index (0, 0, 0) is inf; densities must be finite" },
         { NB_VDB_ODD_TWO_FLOATS, "--grid" },
         { NB_VDB_ODD_HUGE_BOX, "box out of range" },
-        { NB_VDB_ODD_FAR_APART, "a side of 1073741825 texels" },
-        { NB_VDB_ODD_PAST_BOX_MAX, "reaches 3.5e+30 on axis x; nimbus takes boxes within +-1e+30" },
+        { NB_VDB_ODD_FAR_APART, "a side of 1073741827 texels" },
+        { NB_VDB_ODD_PAST_BOX_MAX,
+          "reaches -1.5e+30 on axis x; nimbus takes boxes within +-1e+30" },
         { NB_VDB_ODD_AT_EDGE, "active voxel at index 2147483000 (axis x), past +-1073741824" },
         { NB_VDB_ODD_TWO_DENSITIES, "--grid 'density#1' .. 'density#2'" },
     };
@@ -202,8 +203,9 @@ static void odd_files_are_refused(void)
         if (vk) {
             nb_volume_info ik;
             nb_volume_get_info(vk, &ik);
-            CHECK(ik.nx == 4 && ik.vmin == 0.5 && ik.vmax == 0.5, "%s: %d texels, %g .. %g",
-                  k ? "half" : "double", ik.nx, ik.vmin, ik.vmax);
+            CHECK(ik.nx == 6 && ik.vmin == 0 && ik.vmax == 0.5 &&
+                      nb_volume_texel(vk, 0, 1, 1, 1) == 0.5f,
+                  "%s: %d texels, %g .. %g", k ? "half" : "double", ik.nx, ik.vmin, ik.vmax);
         }
         nb_volume_destroy(vk);
     }
@@ -461,8 +463,8 @@ static void only_the_rendered_grid_is_read(void)
     if (v) {
         nb_volume_info vi;
         nb_volume_get_info(v, &vi);
-        CHECK(vi.nx == 4 && vi.vmin == 0.5f && vi.vmax == 0.5f, "the instance: %dx%dx%d, %g .. %g",
-              vi.nx, vi.ny, vi.nz, vi.vmin, vi.vmax);
+        CHECK(vi.nx == 6 && vi.vmax == 0.5f && nb_volume_texel(v, 0, 4, 4, 4) == 0.5f,
+              "the instance: %dx%dx%d, %g .. %g", vi.nx, vi.ny, vi.nz, vi.vmin, vi.vmax);
     }
     nb_volume_destroy(v);
     const int kinds[] = { NB_VDB_ODD_BIG_EXTRAS, NB_VDB_ODD_BIG_EXTRAS_STREAM };
@@ -474,7 +476,7 @@ static void only_the_rendered_grid_is_read(void)
         if (v) {
             nb_volume_info vi;
             nb_volume_get_info(v, &vi);
-            CHECK(vi.nx == 8 && vi.ny == 8 && vi.nz == 8 && vi.vmax == 0.5f,
+            CHECK(vi.nx == 10 && vi.ny == 10 && vi.nz == 10 && vi.vmax == 0.5f,
                   "%s: density read (%dx%dx%d, up to %g)", p, vi.nx, vi.ny, vi.nz, vi.vmax);
         }
         nb_volume_destroy(v);
@@ -489,7 +491,7 @@ static void only_the_rendered_grid_is_read(void)
     nb_volume_request rq = { .max_bytes = 20e6 };
     v = NULL;
     CHECK(nb_volume_open_ex(big, &rq, &v, &err) == NB_ERR_NOMEM && !v &&
-              strstr(err.msg, "160 x 160 x 160"),
+              strstr(err.msg, "162 x 162 x 162"),
           "past the limit: %s", err.msg);
     const double mb = reader_mb();
     printf("refused: the reader's process at most %.1f MB, %.1f MB over a small file's\n", mb,
@@ -501,7 +503,53 @@ static void only_the_rendered_grid_is_read(void)
     nb_volume_destroy(v);
 }
 
+/* A VDB from elsewhere (off the origin, voxels 0.25 wide) reads with
+ * OpenVDB's edges: nimbus's samples, across the box and half a voxel past
+ * it, are OpenVDB's own trilinear samples (tools::BoxSampler), the values
+ * fading to 0 past the last active voxel. */
+static void edges_are_openvdbs(void)
+{
+    if (!have_vdb())
+        return;
+    nb_err err;
+    const char *p = path_in("off.vdb");
+    CHECK(nb_vdb_write_odd(p, NB_VDB_ODD_OFF_ORIGIN, &err) == NB_OK, "%s", err.msg);
+    nb_volume *v = NULL;
+    CHECK(nb_volume_open(p, &v, &err) == NB_OK, "%s", err.msg);
+    if (!v)
+        return;
+    nb_volume_info vi;
+    nb_volume_get_info(v, &vi);
+    /* active voxels 5..16 (x): cells from 1 + 0.25 (4 - 1/2) to 1 + 0.25 (17 + 1/2) */
+    CHECK(vi.nx == 14 && vi.ny == 14 && vi.nz == 14, "%dx%dx%d texels", vi.nx, vi.ny, vi.nz);
+    CHECK_NEAR(vi.bbox_min[0], 1 + 0.25 * 3.5, 1e-12, "the box's x");
+    CHECK_NEAR(vi.bbox_max[1], 2 + 0.25 * (-3 + 11 + 1.5), 1e-12, "the box's y");
+    enum { N = 4000 };
+    static double pts[N][3], want[N];
+    uint32_t h = 7;
+    for (int i = 0; i < N; i++)
+        for (int a = 0; a < 3; a++) { /* the box and 0.125 past it, each side */
+            h = h * 1664525u + 1013904223u;
+            const double u = (h >> 8) / (double)(1u << 24);
+            pts[i][a] = vi.bbox_min[a] - 0.125 + u * (vi.bbox_max[a] - vi.bbox_min[a] + 0.25);
+        }
+    CHECK(nb_vdb_box_sample(p, N, (const double(*)[3])pts, want, &err) == NB_OK, "%s", err.msg);
+    double worst = 0, edge = 0;
+    for (int i = 0; i < N; i++) {
+        const double got = nb_volume_sample(v, 0, pts[i]);
+        worst = fmax(worst, fabs(got - want[i]));
+        edge = fmax(edge, want[i] * (pts[i][0] < vi.bbox_min[0] + 0.25)); /* the first voxel */
+    }
+    printf("nimbus against OpenVDB's BoxSampler at %d points: worst %.3g (OpenVDB up to %.3g "
+           "within a voxel of the box's low x face)\n",
+           N, worst, edge);
+    CHECK(worst < 1e-6, "nimbus's samples differ from OpenVDB's by %g", worst);
+    CHECK(edge > 0.05, "the test reaches no density at the edge (%g)", edge);
+    nb_volume_destroy(v);
+}
+
 static const nb_case cases[] = {
+    { "edges_are_openvdbs", edges_are_openvdbs },
     { "only_the_rendered_grid_is_read", only_the_rendered_grid_is_read },
     { "data_sets_as_vdb", data_sets_as_vdb },
     { "the_occupancy_is_the_grids_own", the_occupancy_is_the_grids_own },
