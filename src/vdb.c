@@ -27,6 +27,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "downsample.h"
 #include "internal.h"
 #include "vdb.h"
 
@@ -397,7 +398,12 @@ static nb_status check_values(const char *path, nb_vdb_grid *g, int K, int refus
         if (v >= 0 && v <= FLT_MAX)
             continue;
         const long long x = i % g->n[0], y = i / g->n[0] % g->n[1], z = i / g->n[0] / g->n[1];
-        const long long at[3] = { g->lo[0] + K * x, g->lo[1] + K * y, g->lo[2] + K * z };
+        const long long t[3] = { x, y, z };
+        long long at[3], last;
+        for (int a = 0; a < 3; a++) { /* a downsampled texel's first voxel */
+            nb_downsample_cells(t[a], g->full[a], g->n[a], &at[a], &last);
+            at[a] += g->lo[a];
+        }
         if (!isfinite(v) || refuse_negative)
             return nb_fail(err, NB_ERR_FORMAT,
                            "%s: grid '%s': the value at index (%lld, %lld, %lld)%s is %g; "

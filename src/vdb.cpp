@@ -40,6 +40,7 @@
 #include <string>
 #include <vector>
 
+#include "downsample.h"
 #include "vdb.h"
 
 namespace
@@ -487,8 +488,8 @@ nb_status check_transform(const openvdb::GridBase &grid, const std::string &p, c
     return NB_OK;
 }
 
-// The active box bb densified into data (n texels a side, lower corner lo):
-// as it is, or the mean of each K^3 block (past the box: the background).
+// The voxels of the box bb densified into data (n texels a side, lower
+// corner lo): as they are, or downsampled over the same box (downsample.h).
 void densify(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb, const long long lo[3],
              const long long n[3], int K, float *data)
 {
@@ -498,18 +499,25 @@ void densify(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb, const
         return;
     }
     auto acc = grid.getConstAccessor();
-    const double w = 1.0 / ((double)K * K * K);
+    const long long full[3] = { bb.dim()[0], bb.dim()[1], bb.dim()[2] };
     for (long long z = 0; z < n[2]; z++)
         for (long long y = 0; y < n[1]; y++)
             for (long long x = 0; x < n[0]; x++) {
+                long long c0[3], c1[3];
+                const long long t[3] = { x, y, z };
+                for (int a = 0; a < 3; a++)
+                    nb_downsample_cells(t[a], full[a], n[a], &c0[a], &c1[a]);
                 double sum = 0;
-                for (int dz = 0; dz < K; dz++)
-                    for (int dy = 0; dy < K; dy++)
-                        for (int dx = 0; dx < K; dx++)
-                            sum += acc.getValue(openvdb::Coord((int)(lo[0] + K * x + dx),
-                                                               (int)(lo[1] + K * y + dy),
-                                                               (int)(lo[2] + K * z + dz)));
-                data[(size_t)((z * n[1] + y) * n[0] + x)] = (float)(sum * w);
+                for (long long k = c0[2]; k <= c1[2]; k++)
+                    for (long long j = c0[1]; j <= c1[1]; j++) {
+                        const double wzy = nb_downsample_weight(z, k, full[2], n[2]) *
+                                           nb_downsample_weight(y, j, full[1], n[1]);
+                        for (long long i = c0[0]; i <= c1[0]; i++)
+                            sum += wzy * nb_downsample_weight(x, i, full[0], n[0]) *
+                                   acc.getValue(openvdb::Coord((int)(lo[0] + i), (int)(lo[1] + j),
+                                                               (int)(lo[2] + k)));
+                    }
+                data[(size_t)((z * n[1] + y) * n[0] + x)] = (float)sum;
             }
 }
 
@@ -575,7 +583,7 @@ bool size_fits(const openvdb::CoordBBox &bb, const nb_vdb_request *rq, nb_vdb_gr
     for (int a = 0; a < 3; a++) {
         out->lo[a] = bb.min()[a];
         out->full[a] = (long long)bb.max()[a] - bb.min()[a] + 1;
-        const long long n = (out->full[a] + K - 1) / K;
+        const long long n = nb_downsample_n(out->full[a], K);
         out->n[a] = (int)std::min<long long>(n, 1 << 30);
         texels *= (double)n;
         sides = sides && n <= NB_GRID_SIDE_MAX;
@@ -683,9 +691,9 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     const long long n[3] = { out->n[0], out->n[1], out->n[2] }, *lo = out->lo;
     const double texels = (double)n[0] * n[1] * n[2];
     for (int a = 0; a < 3; a++) {
-        // cells: index lo - 1/2 .. lo + K n - 1/2 (a partial last block spans K voxels too)
+        // cells: index lo - 1/2 .. lo + full - 1/2, downsampled or not
         out->bmin[a] = m(3, a) + m(a, a) * ((double)lo[a] - 0.5);
-        out->bmax[a] = m(3, a) + m(a, a) * ((double)lo[a] + (double)K * n[a] - 0.5);
+        out->bmax[a] = m(3, a) + m(a, a) * ((double)lo[a] + (double)out->full[a] - 0.5);
         if (!std::isfinite(out->bmin[a]) || !std::isfinite(out->bmax[a]) ||
             !std::isfinite(out->bmax[a] - out->bmin[a]) || !(out->bmax[a] > out->bmin[a]))
             return fail(err, NB_ERR_UNSUPPORTED,

@@ -17,6 +17,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "downsample.h"
 #include "internal.h"
 
 struct nb_volume {
@@ -583,34 +584,35 @@ nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_er
         return nb_fail(err, NB_ERR_ARG, "%s: a downsample of %d is not 1..64", v->info.name, k);
     const nb_klevel *l = &v->lv[0];
     int n[3];
-    double bmin[3], bmax[3];
-    for (int a = 0; a < 3; a++) {
-        n[a] = (l->n[a] + k - 1) / k;
-        const double h = (v->info.bbox_max[a] - v->info.bbox_min[a]) / l->n[a];
-        bmin[a] = v->info.bbox_min[a];
-        bmax[a] = bmin[a] + h * k * n[a]; /* a partial last block spans k texels too */
-    }
+    for (int a = 0; a < 3; a++)
+        n[a] = (int)nb_downsample_n(l->n[a], k); /* over the same box (downsample.h) */
     const size_t count = (size_t)n[0] * n[1] * n[2];
     float *f = nb_malloc_large(count * sizeof *f + NB_GRID_PAD);
     if (!f)
         return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the downsampled grid",
                        v->info.name);
     memset((char *)f + count * sizeof *f, 0, NB_GRID_PAD);
-    const double w = 1.0 / ((double)k * k * k);
     for (int z = 0; z < n[2]; z++)
         for (int y = 0; y < n[1]; y++)
             for (int x = 0; x < n[0]; x++) {
-                double sum = 0; /* texels past the grid are 0, as past a VDB's box */
-                for (int dz = 0; dz < k && z * k + dz < l->n[2]; dz++)
-                    for (int dy = 0; dy < k && y * k + dy < l->n[1]; dy++)
-                        for (int dx = 0; dx < k && x * k + dx < l->n[0]; dx++)
-                            sum += raw_texel(l, (x * k + dx) + (long)l->n[0] *
-                                                                   ((y * k + dy) +
-                                                                    (long)l->n[1] * (z * k + dz))) *
-                                   l->vscale;
-                f[x + (size_t)n[0] * (y + (size_t)n[1] * z)] = (float)(sum * w);
+                long long c0[3], c1[3];
+                const int t[3] = { x, y, z };
+                for (int a = 0; a < 3; a++)
+                    nb_downsample_cells(t[a], l->n[a], n[a], &c0[a], &c1[a]);
+                double sum = 0;
+                for (long long k2 = c0[2]; k2 <= c1[2]; k2++)
+                    for (long long j = c0[1]; j <= c1[1]; j++) {
+                        const double wzy = nb_downsample_weight(z, k2, l->n[2], n[2]) *
+                                           nb_downsample_weight(y, j, l->n[1], n[1]);
+                        for (long long i = c0[0]; i <= c1[0]; i++)
+                            sum +=
+                                wzy * nb_downsample_weight(x, i, l->n[0], n[0]) *
+                                raw_texel(l, (long)(i + l->n[0] * (j + (long long)l->n[1] * k2)));
+                    }
+                f[x + (size_t)n[0] * (y + (size_t)n[1] * z)] = (float)(sum * l->vscale);
             }
     char name[160];
     snprintf(name, sizeof name, "%s", v->info.name);
-    return nb_volume_wrap(n[0], n[1], n[2], NB_F32, f, bmin, bmax, name, out, err);
+    return nb_volume_wrap(n[0], n[1], n[2], NB_F32, f, v->info.bbox_min, v->info.bbox_max, name,
+                          out, err);
 }

@@ -323,14 +323,25 @@ static void the_memory_limit_names_the_way_out(void)
         nb_volume_get_info(v, &vi);
         CHECK(vi.nx == 11 && vi.ny == 7 && vi.nz == 9, "downsampled to %dx%dx%d", vi.nx, vi.ny,
               vi.nz);
+        /* texel (4, 2, 3) spans voxels 84/11 .. 105/11 in x (21 voxels in 11
+         * texels), 26/7 .. 39/7 in y (13 in 7), 51/9 .. 68/9 in z (17 in 9):
+         * the mean of what lies under it, voxel by voxel */
+        const int full[3] = { 21, 13, 17 }, n[3] = { 11, 7, 9 }, t[3] = { 4, 2, 3 };
         double sum = 0;
-        for (int k = 0; k < 2; k++)
-            for (int j = 0; j < 2; j++)
-                for (int i = 0; i < 2; i++)
-                    sum += nb_volume_texel(g, 0, 8 + i, 4 + j, 6 + k);
-        CHECK_NEAR(nb_volume_texel(v, 0, 4, 2, 3), sum / 8, 1e-6, "a 2^3 mean");
-        CHECK_NEAR(vi.bbox_max[0] - vi.bbox_min[0], 22 * 2.1 / 21, 1e-12,
-                   "the box spans 22 voxels");
+        for (int k = 0; k < 17; k++)
+            for (int j = 0; j < 13; j++)
+                for (int i = 0; i < 21; i++) {
+                    const int c[3] = { i, j, k };
+                    double w = 1;
+                    for (int a = 0; a < 3; a++) { /* the overlap of [c, c+1] and the texel */
+                        const double lo = fmax(c[a], t[a] * (double)full[a] / n[a]),
+                                     hi = fmin(c[a] + 1, (t[a] + 1) * (double)full[a] / n[a]);
+                        w *= hi > lo ? (hi - lo) * n[a] / full[a] : 0;
+                    }
+                    sum += w * nb_volume_texel(g, 0, i, j, k);
+                }
+        CHECK_NEAR(nb_volume_texel(v, 0, 4, 2, 3), sum, 1e-6, "a box filter's mean");
+        CHECK_NEAR(vi.bbox_max[0] - vi.bbox_min[0], 2.1, 1e-12, "the box still spans 21 voxels");
     }
     /* a NRRD downsampled is the same grid as its VDB downsampled */
     nb_volume *w = NULL;
