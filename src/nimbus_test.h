@@ -45,9 +45,16 @@ enum {
     NB_VDB_ODD_BIG_DENSITY,       /* density: 160^3 voxels of noise            */
     NB_VDB_ODD_INSTANCE,          /* smoke, 4^3 of 0.5, and density sharing its
                                      tree (written as an instance of it)       */
-    NB_VDB_ODD_OFF_ORIGIN         /* density: 12^3 voxels of noise at index
+    NB_VDB_ODD_OFF_ORIGIN,        /* density: 12^3 voxels of noise at index
                                      (5, -3, 7), voxels 0.25 wide, translated
                                      by (1, 2, -0.5)                           */
+    NB_VDB_ODD_PLUME,             /* a Houdini-like smoke: a plume 40 x 90 x 40
+                                     voxels 0.48 wide at index (200, 10, -60),
+                                     densities to 2 saved as half, small negatives
+                                     at its fringe; temperature and vel beside */
+    NB_VDB_ODD_PYRO               /* a small sim in its own units: a ball of 48^3
+                                     voxels 0.004 wide at (0.3, 1.2, 0.1),
+                                     densities to 80                           */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 /* The peak resident memory (VmHWM, bytes) of the last VDB reader's process,

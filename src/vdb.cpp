@@ -886,6 +886,54 @@ void write_odd(const char *path, int what)
         grids.push_back(h);
         break;
     }
+    case NB_VDB_ODD_PLUME: {
+        openvdb::FloatGrid::Ptr d = openvdb::FloatGrid::create(0.0f),
+                                t = openvdb::FloatGrid::create(0.0f);
+        openvdb::Vec3SGrid::Ptr vel = openvdb::Vec3SGrid::create();
+        d->setName("density"), t->setName("temperature"), vel->setName("vel");
+        auto da = d->getAccessor();
+        auto ta = t->getAccessor();
+        auto va = vel->getAccessor();
+        for (int y = 0; y < 90; y++) { // a column widening as it rises
+            const double r = 6 + 12 * y / 90.0;
+            for (int z = 0; z < 40; z++)
+                for (int x = 0; x < 40; x++) {
+                    const double q = std::hypot(x - 19.5, z - 19.5) / r;
+                    if (q > 1.1)
+                        continue;
+                    const openvdb::Coord c(200 + x, 10 + y, -60 + z);
+                    // the fringe (q past 1): a solver's small negatives
+                    da.setValue(c, q > 1 ? -1e-3f : (float)(2 * (1 - q * q) * (1 - 0.6 * y / 90)));
+                    ta.setValue(c, (float)(300 + 900 * (1 - q)));
+                    va.setValue(c, openvdb::Vec3s(0, 1, 0));
+                }
+        }
+        for (openvdb::GridBase::Ptr g : { openvdb::GridBase::Ptr(d), openvdb::GridBase::Ptr(t),
+                                          openvdb::GridBase::Ptr(vel) }) {
+            g->setTransform(openvdb::math::Transform::createLinearTransform(0.48));
+            g->setGridClass(openvdb::GRID_FOG_VOLUME);
+            grids.push_back(g);
+        }
+        d->setSaveFloatAsHalf(true);
+        break;
+    }
+    case NB_VDB_ODD_PYRO: {
+        openvdb::FloatGrid::Ptr d = openvdb::FloatGrid::create(0.0f);
+        d->setName("density");
+        auto da = d->getAccessor();
+        for (int z = 0; z < 48; z++)
+            for (int y = 0; y < 48; y++)
+                for (int x = 0; x < 48; x++) {
+                    const double q = std::hypot(x - 23.5, y - 23.5, z - 23.5) / 24;
+                    if (q < 1)
+                        da.setValue(openvdb::Coord(x, y, z), (float)(80 * (1 - q)));
+                }
+        openvdb::math::Transform::Ptr xf = openvdb::math::Transform::createLinearTransform(0.004);
+        xf->postTranslate(openvdb::Vec3d(0.3, 1.2, 0.1));
+        d->setTransform(xf);
+        grids.push_back(d);
+        break;
+    }
     case NB_VDB_ODD_INSTANCE: {
         openvdb::FloatGrid::Ptr g = fog("smoke", 0.5f);
         openvdb::GridBase::Ptr d = g->copyGrid(); // the same tree

@@ -6,6 +6,7 @@
 #define _GNU_SOURCE
 #include <unistd.h>
 
+#include "cli.h"
 #include "ktest.h"
 #include "nimbus_test.h"
 
@@ -559,7 +560,97 @@ static void edges_are_openvdbs(void)
     nb_volume_destroy(v);
 }
 
+/* A corpus of the kinds of file users bring: each opens, as `nimbus render
+ * --volume FILE --mode 6` does it (no camera option), framed and lit: the
+ * camera outside the box, the volume covering between 1% and 90% of the
+ * frame, not cut by its edges (every border pixel's alpha under 0.5), and
+ * lit (its brightest covered pixel 0.1 above the background). */
+static void a_corpus_opens_framed(void)
+{
+    if (!have_vdb())
+        return;
+    static const struct {
+        int what;
+        const char *name, *extra;
+    } files[] = {
+        { NB_VDB_ODD_PLUME, "a Houdini-like plume (0.48 voxels, off-origin, half, negatives)",
+          NULL },
+        { NB_VDB_ODD_PYRO, "a small sim in its own units (0.004 voxels, densities to 80)", NULL },
+        { NB_VDB_ODD_OFF_ORIGIN, "noise off the origin (0.25 voxels)", NULL },
+        { NB_VDB_ODD_LEVEL_SET, "a level set, as fog", "fog" },
+        { NB_VDB_ODD_DOUBLE, "a double grid", NULL },
+        { NB_VDB_ODD_HALF, "a half grid", NULL },
+        { NB_VDB_ODD_NAMED, "a float grid named smoke beside an int grid", NULL },
+    };
+    nb_err err;
+    nb_renderer *r = NULL;
+    CHECK(nb_renderer_create(&(nb_renderer_desc){ .threads = 1 }, &r, &err) == NB_OK, "%s",
+          err.msg);
+    enum { W = 160, H = 120 };
+    static float px[W * H * 4];
+    for (size_t f = 0; r && f < sizeof files / sizeof files[0]; f++) {
+        const char *p = path_in("corpus.vdb");
+        CHECK(nb_vdb_write_odd(p, files[f].what, &err) == NB_OK, "%s", err.msg);
+        char *argv[] = { "render",
+                         "--volume",
+                         (char *)p,
+                         "--mode",
+                         "6",
+                         "--width",
+                         "160",
+                         "--height",
+                         "120",
+                         "--level-set",
+                         files[f].extra ? (char *)files[f].extra : "refuse",
+                         "-q",
+                         NULL };
+        nb_cli c;
+        nb_volume *v = NULL;
+        const int opened = nb_cli_parse(12, argv, NULL, &c) == 0 &&
+                           nb_cli_load_volume(&c.voice, c.volume, &c.open, &v) == 0 &&
+                           nb_cli_frame(&c, v) == 0;
+        CHECK(opened, "%s: not opened", files[f].name);
+        if (!opened) {
+            nb_volume_destroy(v);
+            continue;
+        }
+        nb_scene s = c.scene;
+        s.volume = v;
+        nb_volume_info vi;
+        nb_volume_get_info(v, &vi);
+        double r2 = 0; /* the box's bounding sphere, which the camera orbits outside */
+        for (int a = 0; a < 3; a++)
+            r2 += 0.25 * (vi.bbox_max[a] - vi.bbox_min[a]) * (vi.bbox_max[a] - vi.bbox_min[a]);
+        const int inside = !(s.distance > sqrt(r2));
+        CHECK(nb_render(r, &s, px, &err) == NB_OK, "%s: %s", files[f].name, err.msg);
+        int covered = 0;
+        double border = 0, bright = 0;
+        for (int y = 0; y < H; y++)
+            for (int x = 0; x < W; x++) {
+                const float *q = px + 4 * (y * W + x);
+                if (x == 0 || y == 0 || x == W - 1 || y == H - 1)
+                    border = fmax(border, q[3]);
+                if (q[3] > 0.05) {
+                    covered++;
+                    for (int ch = 0; ch < 3; ch++)
+                        bright = fmax(bright, q[ch] - s.background[ch]);
+                }
+            }
+        printf("%-64s framed x%g: covers %4.1f%%, border alpha %.3f, brightest +%.2f\n",
+               files[f].name, c.framing.scale, 100.0 * covered / (W * H), border, bright);
+        CHECK(!inside, "%s: the camera is inside the box", files[f].name);
+        CHECK(covered >= 0.01 * W * H && covered <= 0.9 * W * H, "%s: covers %.1f%% of the frame",
+              files[f].name, 100.0 * covered / (W * H));
+        CHECK(border < 0.5, "%s: cut by the frame's edge (alpha %.2f there)", files[f].name,
+              border);
+        CHECK(bright > 0.1, "%s: not lit (+%.3f)", files[f].name, bright);
+        nb_volume_destroy(v);
+    }
+    nb_renderer_destroy(r);
+}
+
 static const nb_case cases[] = {
+    { "a_corpus_opens_framed", a_corpus_opens_framed },
     { "edges_are_openvdbs", edges_are_openvdbs },
     { "only_the_rendered_grid_is_read", only_the_rendered_grid_is_read },
     { "data_sets_as_vdb", data_sets_as_vdb },
