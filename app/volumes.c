@@ -42,7 +42,7 @@ static const char info_usage[] =
     "and every grid of the file: type, class, voxel size, active voxels, values and\n"
     "the memory nimbus would need for it.\n";
 
-enum { O_TYPE = 300, O_VOLUME /* .. O_VOLUME + 5: cli.h's NB_CLI_VOLUME_OPTIONS */ };
+enum { O_TYPE = 300, O_VOLUME /* .. O_VOLUME + 6: cli.h's NB_CLI_VOLUME_OPTIONS */ };
 
 static const struct option options[] = {
     { "type", required_argument, 0, O_TYPE },
@@ -77,6 +77,7 @@ static int parse(const nb_cli_voice *voice, const char *usage, int argc, char **
         case O_VOLUME + NB_CLI_MAX_MEMORY:
         case O_VOLUME + NB_CLI_NEGATIVE:
         case O_VOLUME + NB_CLI_LEVEL_SET:
+        case O_VOLUME + NB_CLI_STORAGE:
             if (nb_cli_volume_option(voice, o - O_VOLUME, optarg, rq))
                 return 2;
             break;

@@ -99,15 +99,16 @@ void nb_cli_output_name(const nb_cli *c, int frame, char *out, size_t cap);
 int nb_cli_load_volume(const nb_cli_voice *v, const char *spec, const nb_volume_request *rq,
                        nb_volume **out);
 
-/* The options of opening a volume, for a getopt_long table: the four
- * entries, their values first .. first + 3 in this order. */
+/* The options of opening a volume, for a getopt_long table: the seven
+ * entries, their values first .. first + 6 in this order. */
 enum {
     NB_CLI_GRID,
     NB_CLI_DENSITY_SCALE,
     NB_CLI_DOWNSAMPLE,
     NB_CLI_MAX_MEMORY,
     NB_CLI_NEGATIVE,
-    NB_CLI_LEVEL_SET
+    NB_CLI_LEVEL_SET,
+    NB_CLI_STORAGE
 };
 #define NB_CLI_VOLUME_OPTIONS(first)                                                               \
     { "grid", required_argument, 0, (first) + NB_CLI_GRID },                                       \
@@ -115,8 +116,9 @@ enum {
         { "downsample", required_argument, 0, (first) + NB_CLI_DOWNSAMPLE },                       \
         { "max-memory", required_argument, 0, (first) + NB_CLI_MAX_MEMORY },                       \
         { "negative", required_argument, 0, (first) + NB_CLI_NEGATIVE },                           \
+        { "level-set", required_argument, 0, (first) + NB_CLI_LEVEL_SET },                         \
     {                                                                                              \
-        "level-set", required_argument, 0, (first) + NB_CLI_LEVEL_SET                              \
+        "storage", required_argument, 0, (first) + NB_CLI_STORAGE                                  \
     }
 /* Option `which` (NB_CLI_GRID ...) of those into rq: render's and convert's
  * and info's one parser of them.  0, or 2 after a one-line message. */

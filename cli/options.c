@@ -95,13 +95,16 @@ static const char usage[] =
     "  --density-scale S    the volume's densities times S (default 1 / its scale, 1\n"
     "                       for the practice's volumes; densities are per world unit,\n"
     "                       as sigma_a and sigma_s multiply them)\n"
-    "  --downsample K       the volume as the mean of K^3 voxels (default 1)\n"
+    "  --downsample K       the volume as the mean of K^3 voxels, over the same box\n"
+    "                       (default 1)\n"
     "  --max-memory GIB     refuse a VDB grid that needs more, naming the downsample\n"
     "                       that fits (default: half the machine's memory)\n"
     "  --negative zero|refuse  a VDB's values below 0: read as 0, counted and said\n"
     "                       (default), or refused\n"
     "  --level-set fog|refuse  a VDB level set: read as a fog volume (1 inside, to 0\n"
     "                       across its narrow band), or refused (default)\n"
+    "  --storage dense|bricks  the grid kept dense (default), or as its occupied\n"
+    "                       bricks of 16^3 texels: the same images\n"
     "  --kernel K           auto (default: the widest this CPU runs), avx512, avx2,\n"
     "                       scalar (portable float) or reference (double precision);\n"
     "                       $NIMBUS_KERNEL sets the default\n"
@@ -224,12 +227,12 @@ enum {
     O_MODE = 256, O_STEPS, O_LSTEPS, O_ABS, O_SCAT, O_LCOL, O_AMB, O_BG, O_LOD, O_COMP, O_W, O_H,
     O_DIST, O_PITCH, O_YAW, O_FOV, O_LTIME, O_LDIR, O_LOOK, O_VOL, O_KERNEL, O_THREADS, O_TILE,
     O_TRACE, O_COST, O_TIMINGS, O_SPP, O_LIGHT, O_MINT, O_AO, O_MAXS, O_GRID, O_DSCALE,
-    O_DOWN, O_MAXMEM, O_NEG, O_LSET
+    O_DOWN, O_MAXMEM, O_NEG, O_LSET, O_STORAGE
     /* clang-format on */
 };
 _Static_assert(O_AO - O_MODE < 32, "an option's bit in nb_cli_given.set");
 _Static_assert(O_MAXMEM - O_GRID == NB_CLI_MAX_MEMORY && O_NEG - O_GRID == NB_CLI_NEGATIVE &&
-                   O_LSET - O_GRID == NB_CLI_LEVEL_SET,
+                   O_LSET - O_GRID == NB_CLI_LEVEL_SET && O_STORAGE - O_GRID == NB_CLI_STORAGE,
                "the volume options in nb_cli_volume_option's order");
 
 static const struct option options[] = {
@@ -481,7 +484,8 @@ static int parse_one(int o, const char *arg, nb_cli *c)
     case O_DOWN:
     case O_MAXMEM:
     case O_NEG:
-    case O_LSET: return nb_cli_volume_option(&c->voice, o - O_GRID, arg, &c->open);
+    case O_LSET:
+    case O_STORAGE: return nb_cli_volume_option(&c->voice, o - O_GRID, arg, &c->open);
     case 'q': c->quiet = 1; return 0;
     }
     return 2;
@@ -504,6 +508,11 @@ int nb_cli_volume_option(const nb_cli_voice *v, int which, const char *arg, nb_v
         if (strcmp(arg, "fog") && strcmp(arg, "refuse"))
             return bad(v, "--level-set", arg, "fog or refuse");
         rq->level_set_fog = !strcmp(arg, "fog");
+        return 0;
+    case NB_CLI_STORAGE:
+        if (strcmp(arg, "dense") && strcmp(arg, "bricks"))
+            return bad(v, "--storage", arg, "dense or bricks");
+        rq->bricks = !strcmp(arg, "bricks");
         return 0;
     }
     double gib = 0;

@@ -40,7 +40,42 @@ typedef struct nb_klevel {
     float fmargin[3]; /* derived: how far inside a brick's faces a jump
                          over empty steps stops, in texels: more than
                          the float error of a sample's coordinate     */
+    /* NULL: u8, f and pack hold the n[0] n[1] n[2] texels, x fastest.  Or
+     * bricked: they hold the occupancy's bricks (B^3 lower corners each),
+     * every brick as its (B + 1)^3 texels, x fastest, those of its upper
+     * faces the next brick's (clamped to the grid), so one fetch reads one
+     * brick; brick[b] is the index of brick b's first texel, 0 (a brick of
+     * zeros) for the empty ones.  Then the steps are 1, B + 1, (B + 1)^2. */
+    const uint32_t *brick;
 } nb_klevel;
+
+/* The index in u8, f or pack of lower corner (i, j, k) (each within 0 ..
+ * imax): the definition every kernel mirrors. */
+static inline long nb_klevel_corner(const nb_klevel *l, int i, int j, int k)
+{
+    if (!l->brick)
+        return i + (long)l->n[0] * (j + (long)l->n[1] * k);
+    const int sh = l->oshift, m = (1 << sh) - 1, e = (1 << sh) + 1;
+    const long b = (i >> sh) + (long)l->onb[0] * ((j >> sh) + (long)l->onb[1] * (k >> sh));
+    return (long)l->brick[b] + (i & m) + e * ((j & m) + (long)e * (k & m));
+}
+
+/* Texel (x, y, z)'s raw value (each within 0 .. n - 1), either layout. */
+static inline double nb_klevel_texel(const nb_klevel *l, int x, int y, int z)
+{
+    long idx;
+    if (!l->brick) {
+        idx = x + (long)l->n[0] * (y + (long)l->n[1] * z);
+    } else { /* in the brick of the corner below it, or at it */
+        const int c[3] = { x < l->n[0] - 1 || x == 0 ? x : x - 1,
+                           y < l->n[1] - 1 || y == 0 ? y : y - 1,
+                           z < l->n[2] - 1 || z == 0 ? z : z - 1 };
+        const long e = (1 << l->oshift) + 1;
+        idx =
+            nb_klevel_corner(l, c[0], c[1], c[2]) + (x - c[0]) + e * ((y - c[1]) + e * (z - c[2]));
+    }
+    return l->u8 ? (double)l->u8[idx] : (double)l->f[idx];
+}
 
 enum { NB_MAX_LEVELS = 24 };
 

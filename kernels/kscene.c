@@ -31,9 +31,10 @@ void nb_klevel_prepare(nb_klevel *l)
         l->imax[a] = l->n[a] > 1 ? l->n[a] - 2 : 0;
     }
     l->fvscale = (float)l->vscale;
+    const int32_t e = l->brick ? (1 << l->oshift) + 1 : 0;
     l->sx = l->n[0] > 1;
-    l->sy = l->n[1] > 1 ? l->n[0] : 0;
-    l->sz = l->n[2] > 1 ? l->n[0] * l->n[1] : 0;
+    l->sy = l->n[1] > 1 ? (l->brick ? e : l->n[0]) : 0;
+    l->sz = l->n[2] > 1 ? (l->brick ? e * e : l->n[0] * l->n[1]) : 0;
 }
 
 void nb_kscene_jensen(nb_kscene *ks, double gain)

@@ -136,7 +136,30 @@ INLINE float empty_steps(const nb_klevel *l, const vf raw[3], const vi i[3], con
 /* The trilinear fetch at lower corners i, fractions f: GL_LINEAR. */
 INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
 {
-    vi idx = vi_add(i[0], vi_mul(vi_add(i[1], vi_mul(i[2], vi_set1(l->n[1]))), vi_set1(l->n[0])));
+    vi idx;
+    if (!l->brick) {
+        idx = vi_add(i[0], vi_mul(vi_add(i[1], vi_mul(i[2], vi_set1(l->n[1]))), vi_set1(l->n[0])));
+    } else { /* nb_klevel_corner: the brick's first texel, then within it */
+        const int sh = l->oshift;
+        const vi m = vi_set1((1 << sh) - 1), e = vi_set1((1 << sh) + 1);
+        vi b = vi_add(vi_srl(i[0], sh),
+                      vi_mul(vi_add(vi_srl(i[1], sh), vi_mul(vi_srl(i[2], sh), vi_set1(l->onb[1]))),
+                             vi_set1(l->onb[0])));
+        /* neighbouring rays are mostly in one brick: then one load */
+        const int32_t b0 = vi_first(b);
+        vi base;
+        if (vm_bits(vi_eq(b, vi_set1(b0))) == (1u << W) - 1) {
+            base = vi_set1((int32_t)l->brick[b0]);
+        } else {
+            int32_t id[W];
+            vi_store(id, b);
+            for (int k = 0; k < W; k++)
+                id[k] = (int32_t)l->brick[id[k]];
+            base = vi_load(id);
+        }
+        idx = vi_add(base, vi_add(vi_and(i[0], m),
+                                  vi_mul(vi_add(vi_and(i[1], m), vi_mul(vi_and(i[2], m), e)), e)));
+    }
     const int32_t sy = l->sy, sz = l->sz;
     vf c[8];
 #ifdef SIMD_FETCH_PACK

@@ -68,8 +68,10 @@ static double ref_sample_level(const nb_klevel *lv, const double p[3])
     double f[3];
     for (int a = 0; a < 3; a++)
         ref_axis(p[a] * lv->scale[a] + lv->offset[a], lv->n[a], &i[a], &s[a], &f[a]);
-    const long sx = s[0], sy = (long)s[1] * lv->n[0], sz = (long)s[2] * lv->n[0] * lv->n[1];
-    const long base = i[0] + (long)lv->n[0] * (i[1] + (long)lv->n[1] * i[2]);
+    const long e = lv->brick ? (1 << lv->oshift) + 1 : 0;
+    const long sx = s[0], sy = (long)s[1] * (lv->brick ? e : lv->n[0]),
+               sz = (long)s[2] * (lv->brick ? e * e : (long)lv->n[0] * lv->n[1]);
+    const long base = nb_klevel_corner(lv, i[0], i[1], i[2]);
     double c[8];
     for (int k = 0; k < 8; k++) {
         long idx = base + ((k & 1) ? sx : 0) + ((k & 2) ? sy : 0) + ((k & 4) ? sz : 0);

@@ -107,7 +107,8 @@ static void bake_slice(void *ctx, int z, int worker)
 static nb_klevel level0_grid(const nb_kscene *ks, const float *f)
 {
     nb_klevel l = ks->level[0];
-    l.u8 = NULL, l.pack = NULL, l.occ = NULL;
+    l.u8 = NULL, l.pack = NULL, l.occ = NULL, l.brick = NULL;
+    nb_klevel_prepare(&l); /* (dense: its steps) */
     l.f = f;
     l.vscale = 1.0, l.fvscale = 1.0f;
     return l;

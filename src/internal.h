@@ -20,6 +20,11 @@ nb_status nb_fail(nb_err *err, nb_status s, const char *fmt, ...)
 void nb_volume_note_negatives(nb_volume *v, long long n, double lowest);
 /* Keeps a copy of a VDB's grid listing (nb_volume_grids). */
 nb_status nb_volume_note_grids(nb_volume *v, const char *text);
+/* Level 0 kept as its occupied bricks (kernel.h's bricked layout;
+ * nb_volume_request.bricks), before any renderer has used the volume: the
+ * same texels, another layout. */
+nb_status nb_volume_brick(nb_volume *v, nb_err *err);
+
 nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void *data,
                                const double bmin[3], const double bmax[3], const char *name,
                                const int *boxes, long nboxes, nb_volume **out, nb_err *err);

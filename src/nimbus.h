@@ -133,6 +133,9 @@ typedef struct nb_volume_request {
     int level_set_fog;    /* a VDB level set read as a fog volume (OpenVDB's
                              sdfToFogVolume), not refused                  */
     int list_grids;       /* a VDB's grids listed (nb_volume_grids)        */
+    int bricks;           /* level 0 kept as its occupied bricks of the
+                             occupancy map (16^3 texels, each with its upper
+                             faces), not dense: the same texels and images */
 } nb_volume_request;
 
 /* nb_volume_open with a request: the reader by the file's first bytes
@@ -144,9 +147,10 @@ typedef struct nb_volume_request {
 nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_volume **out,
                             nb_err *err);
 
-/* Level 0 as a float grid of the means of k^3 texels (texels past the
- * grid count as 0), over the box of the blocks: what --downsample gives a
- * NRRD or the procedural cloud (a VDB is downsampled as it is read). */
+/* Level 0 as a float grid of ceil(n / k) texels a side over the same box,
+ * each the mean of the texels under it (a box filter: src/downsample.h):
+ * what --downsample gives a NRRD or the procedural cloud (a VDB is
+ * downsampled as it is read, by the same rule). */
 nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_err *err);
 
 /* Writes level 0 as a file, its format by the extension: .nhdr a detached

@@ -60,6 +60,7 @@ nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 /* The peak resident memory (VmHWM, bytes) of the last VDB reader's process,
  * read or refused; 0 before any. */
 double nb_vdb_reader_peak(void);
+
 /* OpenVDB's own trilinear sample (tools::BoxSampler, world space) of the
  * file's first float grid at n world points: the truth for nimbus's edges. */
 nb_status nb_vdb_box_sample(const char *path, int n, const double (*p)[3], double *out,

@@ -511,16 +511,18 @@ nb_status nb_nrrd_save(const nb_volume *v, const char *path, nb_voxel_type type,
             "data file: %s\n",
             nb_version(), type == NB_U8 ? "uint8" : "float", l->n[0], l->n[1], l->n[2], org[0],
             org[1], org[2], sp[0], sp[1], sp[2], type == NB_U8 ? "" : "endian: little\n", raw_name);
-    const size_t count = (size_t)l->n[0] * l->n[1] * l->n[2];
-    for (size_t i = 0; i < count; i++) {
-        double x = (l->f ? l->f[i] : l->u8[i]) * l->vscale; /* --density-scale's too */
-        if (type == NB_U8) {
-            double t = x > 0 ? (x < 1 ? x : 1) : 0;
-            fputc((int)(t * 255 + 0.5), d);
-        } else {
-            float fv = (float)x;
-            fwrite(&fv, sizeof fv, 1, d); /* little-endian: x86 and arm64 */
-        }
-    }
+    for (int z = 0; z < l->n[2]; z++)
+        for (int y = 0; y < l->n[1]; y++)
+            for (int i = 0; i < l->n[0]; i++) {
+                const double x =
+                    nb_klevel_texel(l, i, y, z) * l->vscale; /* --density-scale's too */
+                if (type == NB_U8) {
+                    double t = x > 0 ? (x < 1 ? x : 1) : 0;
+                    fputc((int)(t * 255 + 0.5), d);
+                } else {
+                    float fv = (float)x;
+                    fwrite(&fv, sizeof fv, 1, d); /* little-endian: x86 and arm64 */
+                }
+            }
     return nb_output_commit_all(o, 2, err);
 }

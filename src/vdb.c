@@ -506,11 +506,14 @@ nb_status nb_vdb_save(const nb_volume *v, const char *path, nb_err *err)
     nb_volume_get_info(v, &vi);
     const size_t count = (size_t)l->n[0] * l->n[1] * l->n[2];
     float *f = NULL;
-    if (!l->f || l->vscale != 1) { /* 8-bit texels (t / 255), or scaled floats */
+    if (!l->f || l->vscale != 1 || l->brick) { /* 8-bit texels (t / 255), scaled floats, bricks */
         if (!(f = nb_malloc(count * sizeof *f)))
             return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory", path);
-        for (size_t i = 0; i < count; i++)
-            f[i] = (float)((l->f ? l->f[i] : l->u8[i]) * l->vscale);
+        size_t i = 0;
+        for (int z = 0; z < l->n[2]; z++)
+            for (int y = 0; y < l->n[1]; y++)
+                for (int x = 0; x < l->n[0]; x++)
+                    f[i++] = (float)(nb_klevel_texel(l, x, y, z) * l->vscale);
     }
     nb_output *o;
     s = nb_output_begin(path, &o, err);

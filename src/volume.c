@@ -29,6 +29,8 @@ struct nb_volume {
     uint8_t *occ[NB_MAX_LEVELS]; /* owned occupancy maps (make_occupancy) */
     pthread_mutex_t pack_lock;   /* guards pack, built on first request */
     uint64_t *pack;              /* owned: level 0's packed neighbourhoods, or NULL */
+    uint32_t *brick;             /* owned: level 0's brick table when bricked (kernel.h) */
+    size_t texels;               /* level 0's texels as stored (bricked: with aprons) */
     uint8_t *near;               /* owned: nb_volume_near's mask, built on request */
     char *grids;                 /* owned: a VDB's grid listing, or NULL */
 };
@@ -43,6 +45,28 @@ struct nb_volume {
 /* For every texel, its 2x2x2 neighbourhood (upper neighbours clamped to
  * the grid) in one 64-bit word: one load fetches a trilinear sample's
  * eight corners (the AVX-512 kernel reads it; docs/measurements.md). */
+static uint64_t *make_pack_bricked(const nb_klevel *l, size_t texels)
+{
+    uint64_t *pk = nb_calloc(texels, sizeof *pk);
+    const long e = (1 << l->oshift) + 1, B = 1 << l->oshift;
+    const long nb = (long)l->onb[0] * l->onb[1] * l->onb[2];
+    for (long b = 0; pk && b < nb; b++) {
+        if (!l->brick[b])
+            continue; /* the brick of zeros: its pack is zeros */
+        for (long z = 0; z < B; z++)
+            for (long y = 0; y < B; y++)
+                for (long x = 0; x < B; x++) {
+                    const size_t i = l->brick[b] + x + e * (y + e * z);
+                    const uint8_t *t = l->u8 + i;
+                    pk[i] = (uint64_t)t[0] | (uint64_t)t[1] << 8 | (uint64_t)t[e] << 16 |
+                            (uint64_t)t[e + 1] << 24 | (uint64_t)t[e * e] << 32 |
+                            (uint64_t)t[e * e + 1] << 40 | (uint64_t)t[e * e + e] << 48 |
+                            (uint64_t)t[e * e + e + 1] << 56;
+                }
+    }
+    return pk;
+}
+
 static uint64_t *make_pack(const nb_klevel *l)
 {
     const int nx = l->n[0], ny = l->n[1], nz = l->n[2];
@@ -158,9 +182,9 @@ static nb_status build_occupancy(nb_volume *v, const int *boxes, long nboxes, nb
 
 /* ---- the mip pyramid ---------------------------------------------------- */
 
-static double raw_texel(const nb_klevel *l, long idx)
+static double raw_texel(const nb_klevel *l, int x, int y, int z)
 {
-    return l->u8 ? (double)l->u8[idx] : (double)l->f[idx];
+    return nb_klevel_texel(l, x, y, z);
 }
 
 /* Level k+1 from level k: the mean of the 2x2x2 block, indices clamped. */
@@ -176,7 +200,7 @@ static void downsample(const nb_klevel *src, float *dst, const int n[3])
                     x = x < m[0] ? x : m[0] - 1;
                     y = y < m[1] ? y : m[1] - 1;
                     z = z < m[2] ? z : m[2] - 1;
-                    sum += raw_texel(src, x + (long)m[0] * (y + (long)m[1] * z));
+                    sum += raw_texel(src, x, y, z);
                 }
                 dst[i + (long)n[0] * (j + (long)n[1] * k)] = (float)(sum / 8);
             }
@@ -378,6 +402,7 @@ void nb_volume_destroy(nb_volume *v)
         nb_free(v->occ[i]);
     }
     nb_free(v->pack);
+    nb_free(v->brick);
     nb_free(v->near);
     nb_free(v->grids);
     pthread_mutex_destroy(&v->pack_lock);
@@ -430,13 +455,16 @@ void nb_volume_framing(const nb_volume *v, nb_framing *f)
     if (!l->f)
         return;
     long long bins[300] = { 0 }, nonzero = 0;
-    const long long count = (long long)l->n[0] * l->n[1] * l->n[2];
-    for (long long t = 0; t < count; t++)
-        if (l->f[t] > 0) {
-            int e;
-            frexp(l->f[t] * l->vscale, &e); /* f = m 2^e, 1/2 <= m < 1 */
-            bins[e < -149 ? 0 : e > 129 ? 278 : e + 149]++, nonzero++;
-        }
+    for (int z = 0; z < l->n[2]; z++)
+        for (int y = 0; y < l->n[1]; y++)
+            for (int x = 0; x < l->n[0]; x++) {
+                const double t = nb_klevel_texel(l, x, y, z);
+                if (t > 0) {
+                    int e;
+                    frexp(t * l->vscale, &e); /* t = m 2^e, 1/2 <= m < 1 */
+                    bins[e < -149 ? 0 : e > 129 ? 278 : e + 149]++, nonzero++;
+                }
+            }
     long long below = 0;
     for (int b = 0; b < 279 && nonzero; b++)
         if ((below += bins[b]) >= 0.999 * (double)nonzero) {
@@ -487,7 +515,94 @@ uint64_t nb_volume_checksum(const nb_volume *v)
     uint64_t h = mix(0x6e696d627573ull, l->n, sizeof l->n);
     h = mix(h, v->info.bbox_min, sizeof v->info.bbox_min);
     h = mix(h, v->info.bbox_max, sizeof v->info.bbox_max);
-    return l->u8 ? mix(h, l->u8, count) : mix(h, l->f, count * sizeof(float));
+    if (!l->brick)
+        return l->u8 ? mix(h, l->u8, count) : mix(h, l->f, count * sizeof(float));
+    /* bricked: the texels in the dense order (the same checksum), made dense
+     * for the hash (out of memory: 0, which no volume has otherwise) */
+    const size_t size = l->u8 ? 1 : sizeof(float);
+    char *d = nb_malloc_large(count * size);
+    if (!d)
+        return 0;
+    size_t i = 0;
+    for (int z = 0; z < l->n[2]; z++)
+        for (int y = 0; y < l->n[1]; y++)
+            for (int x = 0; x < l->n[0]; x++, i++) {
+                const double t = nb_klevel_texel(l, x, y, z);
+                if (l->u8)
+                    d[i] = (char)(uint8_t)t;
+                else
+                    ((float *)d)[i] = (float)t;
+            }
+    h = mix(h, d, count * size);
+    nb_free(d);
+    return h;
+}
+
+/* Level 0 kept as its occupied bricks (kernel.h's bricked layout): the
+ * occupancy's bricks, each with its upper faces' texels; the empty ones
+ * share brick 0, of zeros.  The texels, and so every fetch, are the same. */
+nb_status nb_volume_brick(nb_volume *v, nb_err *err)
+{
+    nb_klevel *l = &v->lv[0];
+    if (l->brick || v->pack)
+        return NB_OK;
+    const long B = 1 << l->oshift, e = B + 1, e3 = e * e * e;
+    const long nb = (long)l->onb[0] * l->onb[1] * l->onb[2];
+    long full = 0;
+    for (long b = 0; b < nb; b++)
+        full += l->occ[b] != 0;
+    const double texels = (double)(full + 1) * (double)e3;
+    if (texels > 2147483647.0 - NB_GRID_PAD)
+        return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: %ld occupied bricks: past 2^31 texels",
+                       v->info.name, full);
+    const size_t size = l->u8 ? 1 : sizeof(float), count = (size_t)texels;
+    char *d = nb_malloc_large(count * size + NB_GRID_PAD);
+    uint32_t *table = nb_malloc((size_t)nb * sizeof *table);
+    if (!d || !table) {
+        nb_free(d);
+        nb_free(table);
+        return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the bricks", v->info.name);
+    }
+    memset(d, 0, (size_t)e3 * size); /* brick 0: zeros */
+    memset(d + count * size, 0, NB_GRID_PAD);
+    long next = 1;
+    for (int bz = 0; bz < l->onb[2]; bz++)
+        for (int by = 0; by < l->onb[1]; by++)
+            for (int bx = 0; bx < l->onb[0]; bx++) {
+                const long b = bx + (long)l->onb[0] * (by + (long)l->onb[1] * bz);
+                if (!l->occ[b]) {
+                    table[b] = 0;
+                    continue;
+                }
+                const size_t base = (size_t)(next++ * e3);
+                table[b] = (uint32_t)base;
+                for (long z = 0; z < e; z++)
+                    for (long y = 0; y < e; y++)
+                        for (long x = 0; x < e; x++) {
+                            const int t[3] = { (int)(bx * B + x), (int)(by * B + y),
+                                               (int)(bz * B + z) };
+                            int c[3];
+                            for (int a = 0; a < 3; a++)
+                                c[a] = t[a] < l->n[a] ? t[a] : l->n[a] - 1;
+                            const size_t i = base + (size_t)(x + e * (y + e * z));
+                            const double val = nb_klevel_texel(l, c[0], c[1], c[2]);
+                            if (l->u8)
+                                ((uint8_t *)d)[i] = (uint8_t)val;
+                            else
+                                ((float *)d)[i] = (float)val;
+                        }
+            }
+    nb_free(v->data[0]);
+    v->data[0] = d;
+    v->brick = table;
+    v->texels = count;
+    if (l->u8)
+        l->u8 = (const uint8_t *)d;
+    else
+        l->f = (const float *)d;
+    l->brick = table;
+    nb_klevel_prepare(l);
+    return NB_OK;
 }
 
 nb_status nb_volume_pack(const nb_volume *cv, const uint64_t **pack, nb_err *err)
@@ -499,7 +614,7 @@ nb_status nb_volume_pack(const nb_volume *cv, const uint64_t **pack, nb_err *err
         return NB_OK;
     pthread_mutex_lock(&v->pack_lock);
     if (!v->pack)
-        v->pack = make_pack(l);
+        v->pack = l->brick ? make_pack_bricked(l, v->texels) : make_pack(l);
     *pack = v->pack;
     pthread_mutex_unlock(&v->pack_lock);
     return *pack ? NB_OK
@@ -518,8 +633,11 @@ static uint8_t *make_near(const nb_klevel *l)
         nb_free(b);
         return NULL;
     }
-    for (size_t i = 0; i < n; i++)
-        b[i] = l->u8 ? l->u8[i] != 0 : l->f[i] != 0.0f;
+    size_t at = 0;
+    for (int z = 0; z < nz; z++)
+        for (int y = 0; y < ny; y++)
+            for (int x = 0; x < nx; x++)
+                b[at++] = nb_klevel_texel(l, x, y, z) != 0;
     const size_t stride[3] = { 1, (size_t)nx, (size_t)nx * ny };
     for (int axis = 0; axis < 3; axis++) {
         const uint8_t *src = axis % 2 ? a : b;
@@ -574,7 +692,7 @@ void nb_volume_level_size(const nb_volume *v, int level, int size[3])
 double nb_volume_texel(const nb_volume *v, int level, int i, int j, int k)
 {
     const nb_klevel *l = &v->lv[level];
-    return raw_texel(l, i + (long)l->n[0] * (j + (long)l->n[1] * k)) * l->vscale;
+    return raw_texel(l, i, j, k) * l->vscale;
 }
 
 nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_err *err)
@@ -605,9 +723,8 @@ nb_status nb_volume_downsample(const nb_volume *v, int k, nb_volume **out, nb_er
                         const double wzy = nb_downsample_weight(z, k2, l->n[2], n[2]) *
                                            nb_downsample_weight(y, j, l->n[1], n[1]);
                         for (long long i = c0[0]; i <= c1[0]; i++)
-                            sum +=
-                                wzy * nb_downsample_weight(x, i, l->n[0], n[0]) *
-                                raw_texel(l, (long)(i + l->n[0] * (j + (long long)l->n[1] * k2)));
+                            sum += wzy * nb_downsample_weight(x, i, l->n[0], n[0]) *
+                                   raw_texel(l, (int)i, (int)j, (int)k2);
                     }
                 f[x + (size_t)n[0] * (y + (size_t)n[1] * z)] = (float)(sum * l->vscale);
             }

@@ -63,7 +63,8 @@ nb_cases(framing framing CASES the_practice_keeps_its_camera the_scale_is_the_le
 
 nb_program(skip test_skip.c)
 target_compile_definitions(test_skip PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
-nb_cases(skip skip CASES occupancy_marks_exactly_what_fetches_read long_jumps_over_a_sparse_grid)
+nb_cases(skip skip CASES occupancy_marks_exactly_what_fetches_read long_jumps_over_a_sparse_grid
+         bricks_give_the_same_frames)
 nb_cases(pool skip CASES frames_are_the_same_on_the_procedural_cloud LABELS pool)
 nb_cases(data skip CASES frames_are_the_same_on_the_data_sets LABELS data)
 

@@ -7,6 +7,7 @@
  * sums' block ends, shadow levels of detail, lights along the axes and at
  * grazing angles, a camera inside the box, passes, threads and tiles, and
  * the light volume baked only where density can read it. */
+#include "internal.h"
 #include "ktest.h"
 
 /* A renderer with skipping on or off. */
@@ -246,7 +247,86 @@ static void frames_on_a_data_set(const char *name, const nb_volume *v)
 
 static void frames_are_the_same_on_the_data_sets(void) { each_data_set(frames_on_a_data_set); }
 
+/* Renders s over volume a and over b (the same texels, another layout)
+ * and checks every bit is the same. */
+static void same_over(const char *what, nb_scene s, const nb_volume *a, const nb_volume *b,
+                      const char *kernel)
+{
+    const size_t n = (size_t)s.width * s.height * 4;
+    float *img[2] = { malloc(n * sizeof(float)), malloc(n * sizeof(float)) };
+    for (int k = 0; k < 2; k++) {
+        nb_renderer *r = renderer(kernel, 2, 16, 1);
+        nb_err err;
+        s.volume = k ? b : a;
+        CHECK(r && nb_render(r, &s, img[k], &err) == NB_OK, "%s: %s", what,
+              r ? err.msg : "no renderer");
+        nb_renderer_destroy(r);
+    }
+    size_t first = n;
+    for (size_t i = 0; i < n && first == n; i++)
+        if (memcmp(&img[0][i], &img[1][i], sizeof(float)))
+            first = i;
+    CHECK(first == n, "%s, %s, stage %d, light path %d: pixel %zu channel %zu differs (%.9g, %.9g)",
+          what, kernel, s.mode, (int)s.light, first / 4, first % 4, first < n ? img[0][first] : 0.0,
+          first < n ? img[1][first] : 0.0);
+    free(img[0]), free(img[1]);
+}
+
+/* Level 0 as bricks (nb_volume_brick) samples the texels the dense grid
+ * does: every kernel, every stage, each light path, shadow levels, passes
+ * and a camera inside the box give the same frames, bit for bit, on the
+ * procedural cloud (8-bit: the AVX-512 kernel's pack, bricked too) and on
+ * a float grid of odd sides (one of them a single texel). */
+static void bricks_give_the_same_frames(void)
+{
+    nb_err err;
+    nb_volume *dense[2] = { procedural(), NULL }, *bricked[2] = { procedural(), NULL };
+    enum { NX = 37, NY = 1, NZ = 23 };
+    static float t[NX * NY * NZ];
+    unsigned h = 99;
+    for (int i = 0; i < NX * NY * NZ; i++) {
+        h = h * 1664525u + 1013904223u;
+        t[i] = i % NX < 20 ? 0 : (float)(h >> 8) / (1 << 24); /* the low x empty */
+    }
+    const double lo[3] = { -1, -0.2, -0.8 }, hi[3] = { 1, 0.2, 0.8 };
+    for (int k = 0; k < 2; k++)
+        CHECK(nb_volume_create(NX, NY, NZ, NB_F32, t, lo, hi, "odd", k ? &bricked[1] : &dense[1],
+                               &err) == NB_OK,
+              "%s", err.msg);
+    for (int v = 0; v < 2; v++)
+        CHECK(bricked[v] && nb_volume_brick(bricked[v], &err) == NB_OK, "%s", err.msg);
+    const char *names[8];
+    const int nk = kernels(names);
+    for (int v = 0; v < 2 && dense[v] && bricked[v]; v++) {
+        CHECK(nb_volume_checksum(dense[v]) == nb_volume_checksum(bricked[v]),
+              "volume %d: the checksum differs bricked", v);
+        for (int k = 0; k < nk; k++)
+            for (int mode = 1; mode <= 7; mode++) {
+                nb_scene s = test_scene(dense[v], mode, 40);
+                s.light_steps = 12;
+                s.width = 29, s.height = 23;
+                if (mode == 7)
+                    s.scattering[1] *= 0.5, s.absorption[2] *= 2;
+                same_over(v ? "odd floats" : "procedural", s, dense[v], bricked[v], names[k]);
+                if (!nb_stage_scatters(mode))
+                    continue;
+                const nb_light_path paths[] = { NB_LIGHT_VOLUME, NB_LIGHT_DEEP };
+                for (int p = 0; p < 2; p++) {
+                    s.light = paths[p];
+                    same_over("a light grid", s, dense[v], bricked[v], names[k]);
+                }
+                s.light = NB_LIGHT_MARCH, s.shadow_lod = 1.5;
+                same_over("shadow level 1.5", s, dense[v], bricked[v], names[k]);
+                s.shadow_lod = 0, s.spp = 3, s.distance = 0.3;
+                same_over("passes, inside", s, dense[v], bricked[v], names[k]);
+            }
+        nb_volume_destroy(dense[v]);
+        nb_volume_destroy(bricked[v]);
+    }
+}
+
 static const nb_case cases[] = {
+    { "bricks_give_the_same_frames", bricks_give_the_same_frames },
     { "occupancy_marks_exactly_what_fetches_read", occupancy_marks_exactly_what_fetches_read },
     { "frames_are_the_same_on_the_procedural_cloud", frames_are_the_same_on_the_procedural_cloud },
     { "long_jumps_over_a_sparse_grid", long_jumps_over_a_sparse_grid },
