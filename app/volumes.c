@@ -27,6 +27,8 @@ static const char convert_usage[] =
     "                       or refused\n"
     "  --level-set fog|refuse  IN's level set, for a VDB: read as a fog volume, or\n"
     "                       refused (default)\n"
+    "  --storage dense|bricks  IN's level 0 dense (default, where it fits), or as\n"
+    "                       its occupied bricks\n"
     "  --max-memory GIB     refuse a VDB grid that needs more (default: half the\n"
     "                       machine's memory)\n"
     "  -h, --help           this text\n";
@@ -34,7 +36,7 @@ static const char convert_usage[] =
 static const char info_usage[] =
     "usage: nimbus info FILE... [--grid NAME] [--density-scale S] [--downsample K]\n"
     "                           [--max-memory GIB] [--negative zero|refuse]\n"
-    "                           [--level-set fog|refuse]\n"
+    "                           [--level-set fog|refuse] [--storage dense|bricks]\n"
     "\n"
     "For each volume (a .nhdr, a .vdb, a name in volumes/, or procedural): its\n"
     "texels, type, box, value range, the share of empty occupancy bricks, the\n"
@@ -167,6 +169,9 @@ int nb_app_info(int argc, char **argv)
                vi.bbox_min[0], vi.bbox_min[1], vi.bbox_min[2], vi.bbox_max[0], vi.bbox_max[1],
                vi.bbox_max[2], vi.vmin, vi.vmax, vi.empty_bricks, vi.bricks, vi.brick,
                vi.bricks ? 100.0 * vi.empty_bricks / vi.bricks : 0.0, vi.bytes / (1 << 20), ms);
+        if (vi.stored > 0)
+            printf("  storage     bricks: %.4g texels stored, %.2f%% of the box's (--storage)\n",
+                   vi.stored, 100 * vi.stored / ((double)vi.nx * vi.ny * vi.nz));
         nb_framing f;
         nb_volume_framing(v, &f);
         printf("  framing     scale %g: the camera orbits (%.6g, %.6g, %.6g) at distance %.6g",

@@ -320,6 +320,26 @@ static size_t deep_room(const nb_kscene *ks, const deep_bake *b)
     return room < DEEP_TEXELS_MAX ? (size_t)room : DEEP_TEXELS_MAX;
 }
 
+/* A light volume and computed occlusion are dense over level 0's texels
+ * (with the mask of texels near density): for a volume kept as bricks
+ * (nb_volume_request.bricks) whose box is mostly empty, refused once that
+ * would pass 256 MiB and four times the bricks. */
+static nb_status dense_room(const nb_scene *s, const char *what, nb_err *err)
+{
+    int nl;
+    const nb_klevel *l0 = nb_volume_levels(s->volume, &nl);
+    nb_volume_info vi;
+    nb_volume_get_info(s->volume, &vi);
+    const double bytes = 5.0 * l0->n[0] * l0->n[1] * l0->n[2];
+    if (!l0->brick || bytes <= 256.0 * (1 << 20) || bytes <= 4 * 4.0 * vi.stored)
+        return NB_OK;
+    return nb_fail(err, NB_ERR_NOMEM,
+                   "%s: kept as bricks (%.3g of the %.3g texels of its box stored), but %s is "
+                   "dense over its box: %.1f GiB; --light march or --light deep render it",
+                   vi.name, vi.stored, (double)l0->n[0] * l0->n[1] * l0->n[2], what,
+                   bytes / (1 << 30));
+}
+
 /* ---- building and attaching ----------------------------------------------- */
 
 static nb_status cancelled(const nb_bake *b, nb_err *err)
@@ -402,6 +422,9 @@ nb_status nb_bake_light(const nb_bake *b, const nb_scene *s, nb_kscene *ks, nb_e
     nb_key k = { 0 };
     nb_key_light(&k, s);
     if (nb_cached_stale(&e->c, &k)) {
+        nb_status room_st = deep ? NB_OK : dense_room(s, "a light volume", err);
+        if (room_st != NB_OK)
+            return room_st;
         const double t0 = nb_clock_ms();
         const size_t n =
             deep ? (size_t)db.n[0] * db.n[1] * db.n[2] : (size_t)l0->n[0] * l0->n[1] * l0->n[2];
@@ -441,7 +464,9 @@ static nb_status bake_ao(const nb_bake *b, const nb_scene *s, const nb_kscene *k
                    .sigma = (float)(s->absorption[0] + s->scattering[0]),
                    .cancel = b->cancel };
     nb_kscene *dirs = NULL;
-    nb_status st = nb_volume_near(s->volume, &ab.near, err);
+    nb_status st = dense_room(s, "computed ambient occlusion", err);
+    if (st == NB_OK)
+        st = nb_volume_near(s->volume, &ab.near, err);
     if (st != NB_OK)
         return st;
     if (!nb_entry_room(e, n * sizeof(float), n * sizeof(float)) ||

@@ -24,6 +24,12 @@ nb_status nb_volume_note_grids(nb_volume *v, const char *text);
  * nb_volume_request.bricks), before any renderer has used the volume: the
  * same texels, another layout. */
 nb_status nb_volume_brick(nb_volume *v, nb_err *err);
+/* A volume of n texels from its bricks (kernel.h's bricked layout): data,
+ * `texels` floats (brick 0 of zeros first), and the brick table; both
+ * nb_malloc'd, owned by the volume (freed on failure too). */
+nb_status nb_volume_wrap_bricked(const int n[3], float *data, size_t texels, uint32_t *table,
+                                 const double bmin[3], const double bmax[3], const char *name,
+                                 nb_volume **out, nb_err *err);
 
 nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void *data,
                                const double bmin[3], const double bmax[3], const char *name,

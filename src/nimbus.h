@@ -99,6 +99,9 @@ typedef struct nb_volume_info {
     double vmin, vmax;      /* level 0's densities                           */
     double bytes;           /* what nimbus needs for it, at most (its mips, a
                                light volume, the texel pack if 8-bit)        */
+    double stored;          /* 0: level 0 dense; else kept as bricks of the
+                               occupancy map: the texels stored (with the
+                               bricks' faces; nb_volume_request.bricks)     */
     char name[160];         /* for messages: the file's name                 */
     long long negatives;    /* a VDB's texels below 0, read as 0 (simulations
                                leave small ones), and the lowest of them      */

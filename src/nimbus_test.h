@@ -52,9 +52,14 @@ enum {
                                      voxels 0.48 wide at index (200, 10, -60),
                                      densities to 2 saved as half, small negatives
                                      at its fringe; temperature and vel beside */
-    NB_VDB_ODD_PYRO               /* a small sim in its own units: a ball of 48^3
+    NB_VDB_ODD_PYRO,              /* a small sim in its own units: a ball of 48^3
                                      voxels 0.004 wide at (0.3, 1.2, 0.1),
                                      densities to 80                           */
+    NB_VDB_ODD_SPARSE,            /* two noisy balls of radius 12 voxels, at 0
+                                     and (130, 90, 140): a box mostly empty    */
+    NB_VDB_ODD_SPARSE_HUGE        /* three such balls, radius 24, at 0, (1500,
+                                     40, 700) and (800, 1900, 1200): a box of
+                                     3.7 G texels, 39 GB dense in nimbus       */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 /* The peak resident memory (VmHWM, bytes) of the last VDB reader's process,

@@ -29,6 +29,7 @@
 
 #include "downsample.h"
 #include "internal.h"
+#include "occupancy.h"
 #include "vdb.h"
 
 #define MODULE_NAME "libnb_vdb.so"
@@ -203,7 +204,8 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
 {
     memset(g, 0, sizeof *g);
     Dl_info info;
-    char exe[4096], module[4096], scale[32], down[16], max[32], as[32], cpu[32], fog[4], list[4];
+    char exe[4096], module[4096], scale[32], down[16], max[32], as[32], cpu[32], fog[4], list[4],
+        bricks[4];
     if (!dladdr((void *)vdb_read, &info) || !info.dli_fname)
         return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: cannot find the OpenVDB module", path);
     snprintf(module, sizeof module, "%s", info.dli_fname);
@@ -214,12 +216,14 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
     snprintf(down, sizeof down, "%d", q->downsample);
     snprintf(fog, sizeof fog, "%d", q->level_set_fog ? 1 : 0);
     snprintf(list, sizeof list, "%d", q->list ? 1 : 0);
+    snprintf(bricks, sizeof bricks, "%d", q->bricks ? 1 : 0);
     snprintf(max, sizeof max, "%.17g", q->max_bytes);
     snprintf(as, sizeof as, "%.0f", q->max_bytes + READER_SLACK);
     snprintf(cpu, sizeof cpu, "%.0f", 60 + 2 * (bytes / READ_RATE + q->max_bytes / 4 / DENSE_RATE));
     char *const argv[] = { READER_NAME, module, (char *)path, (char *)(q->grid ? q->grid : ""),
                            scale,       down,   max,          as,
-                           cpu,         fog,    list,         NULL };
+                           cpu,         fog,    list,         bricks,
+                           NULL };
     int res[2], chat[2];
     if (pipe2(res, O_CLOEXEC) != 0)
         return nb_fail(err, NB_ERR_IO, "%s: %s", path, strerror(errno));
@@ -255,14 +259,34 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
         s = r.status;
         *g = r.grid;
         last_reader_peak = isfinite(g->reader_peak) ? g->reader_peak : 0;
-        g->data = NULL, g->boxes = NULL;
+        g->data = NULL, g->boxes = NULL, g->table = NULL;
         snprintf(err->msg, sizeof err->msg, "%s", r.err.msg);
         const double texels = (double)g->n[0] * g->n[1] * g->n[2];
         /* (a grid refused for its size has sides past nimbus's: its message's) */
+        const long e3 =
+            ((1 << NB_OCC_SHIFT) + 1) * ((1 << NB_OCC_SHIFT) + 1) * ((1 << NB_OCC_SHIFT) + 1);
         int sane = g->n[0] >= 0 && g->n[1] >= 0 && g->n[2] >= 0 &&
-                   (texels <= NB_GRID_TEXELS_MAX || (!r.has_data && !r.has_boxes)) &&
-                   g->nboxes >= 0 && g->nboxes <= (long)(texels + 1);
-        if (sane && r.has_data) {
+                   (texels <= NB_GRID_TEXELS_MAX || (!r.has_data && !r.has_boxes) || r.has_table) &&
+                   g->nboxes >= 0 && g->nboxes <= (long)(texels + 1) &&
+                   (!r.has_table ||
+                    (r.has_data && !r.has_boxes && g->n[0] > 0 && g->n[1] > 0 && g->n[2] > 0 &&
+                     g->n[0] <= NB_GRID_SIDE_MAX && g->n[1] <= NB_GRID_SIDE_MAX &&
+                     g->n[2] <= NB_GRID_SIDE_MAX && g->stored >= e3 &&
+                     g->stored < 2147483647LL - NB_VDB_PAD && g->stored % e3 == 0 &&
+                     nb_vdb_brick_bytes((double)g->stored, 1) <= q->max_bytes));
+        if (sane && r.has_table) { /* bricks: the floats, then the table (checked) */
+            const size_t count = (size_t)g->stored;
+            const size_t nb =
+                (size_t)nb_occ_bricks(g->n[0]) * nb_occ_bricks(g->n[1]) * nb_occ_bricks(g->n[2]);
+            sane = (g->data = nb_malloc_large(count * sizeof(float) + NB_VDB_PAD)) != NULL &&
+                   (g->table = nb_malloc(nb * sizeof *g->table)) != NULL;
+            if (g->data)
+                memset((char *)g->data + count * sizeof(float), 0, NB_VDB_PAD);
+            sane = sane && child_read(&c, g->data, count * sizeof(float), &late) == 0 &&
+                   child_read(&c, g->table, nb * sizeof *g->table, &late) == 0;
+            for (size_t b = 0; sane && b < nb; b++)
+                sane = g->table[b] % e3 == 0 && g->table[b] <= (uint64_t)g->stored - e3;
+        } else if (sane && r.has_data) {
             const size_t count = (size_t)texels;
             sane = texels > 0 && nb_vdb_bytes_needed(g->n) <= q->max_bytes &&
                    (g->data = nb_malloc(count * sizeof(float) + NB_VDB_PAD)) != NULL;
@@ -274,8 +298,8 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
             sane = (g->boxes = nb_malloc((size_t)g->nboxes * 6 * sizeof(int))) != NULL &&
                    child_read(&c, g->boxes, (size_t)g->nboxes * 6 * sizeof(int), &late) == 0;
         if (!sane) {
-            nb_free(g->data), nb_free(g->boxes);
-            g->data = NULL, g->boxes = NULL;
+            nb_free(g->data), nb_free(g->boxes), nb_free(g->table);
+            g->data = NULL, g->boxes = NULL, g->table = NULL;
             s = nb_fail(err, NB_ERR_FORMAT, "%s: the VDB reader sent a grid nimbus cannot take",
                         path);
         }
@@ -299,7 +323,7 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
     child_say(&c, path);
     if (ok && !late)
         return s;
-    nb_free(g->data), nb_free(g->boxes);
+    nb_free(g->data), nb_free(g->boxes), nb_free(g->table);
     memset(g, 0, sizeof *g);
     if (late)
         return nb_fail(err, NB_ERR_FORMAT,
@@ -389,16 +413,41 @@ static nb_status too_large(const char *path, const nb_vdb_request *q, const nb_v
  * index in the file (the first voxel of a downsampled texel's block);
  * values below 0 (a simulation's fog leaves small ones) read as 0 and
  * counted, or refused when asked. */
+/* The texel stored at i of bricks (kernel.h's layout): its coordinates t
+ * (clamped to the grid, as stored), and whether this is its home (the
+ * brick nb_klevel_texel reads it from; a texel on a brick's upper faces,
+ * or clamped past the grid, is stored more than once). */
+static int brick_texel(const nb_vdb_grid *g, long long i, long long t[3])
+{
+    const long long B = 1 << NB_OCC_SHIFT, e = B + 1, e3 = e * e * e;
+    const int onb[3] = { nb_occ_bricks(g->n[0]), nb_occ_bricks(g->n[1]), nb_occ_bricks(g->n[2]) };
+    const long long nb = (long long)onb[0] * onb[1] * onb[2];
+    long long b = 0;
+    while (b < nb && g->table[b] != (uint32_t)(i / e3 * e3))
+        b++;
+    const long long local = i % e3,
+                    at[3] = { b % onb[0], b / onb[0] % onb[1], b / onb[0] / onb[1] };
+    const long long l[3] = { local % e, local / e % e, local / e / e };
+    int home = 1;
+    for (int a = 0; a < 3; a++) {
+        const long long u = at[a] * B + l[a];
+        t[a] = u < g->n[a] ? u : g->n[a] - 1;
+        home = home && u < g->n[a] && (l[a] < B || u == g->n[a] - 1);
+    }
+    return home;
+}
+
 static nb_status check_values(const char *path, nb_vdb_grid *g, int K, int refuse_negative,
                               long long *negatives, float *lowest, nb_err *err)
 {
-    const long long count = (long long)g->n[0] * g->n[1] * g->n[2];
+    const long long count = g->table ? g->stored : (long long)g->n[0] * g->n[1] * g->n[2];
+    long long counted = 0; /* (bricks: a texel on a brick's faces is stored twice) */
     for (long long i = 0; i < count; i++) {
         const float v = g->data[i];
         if (v >= 0 && v <= FLT_MAX)
             continue;
-        const long long x = i % g->n[0], y = i / g->n[0] % g->n[1], z = i / g->n[0] / g->n[1];
-        const long long t[3] = { x, y, z };
+        long long t[3] = { i % g->n[0], i / g->n[0] % g->n[1], i / g->n[0] / g->n[1] };
+        const int home = g->table ? brick_texel(g, i, t) : 1;
         long long at[3], last;
         for (int a = 0; a < 3; a++) { /* a downsampled texel's first voxel */
             nb_downsample_cells(t[a], g->full[a], g->n[a], &at[a], &last);
@@ -414,9 +463,10 @@ static nb_status check_values(const char *path, nb_vdb_grid *g, int K, int refus
                                          "them as 0)"
                                        : "");
         *lowest = v < *lowest ? v : *lowest;
-        ++*negatives;
+        counted += home; /* (bricks: once, at its home) */
         g->data[i] = 0;
     }
+    *negatives += counted;
     return NB_OK;
 }
 
@@ -432,6 +482,7 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
                          .downsample = rq && rq->downsample > 1 ? rq->downsample : 1,
                          .level_set_fog = rq && rq->level_set_fog,
                          .list = rq && rq->list_grids,
+                         .bricks = rq && rq->bricks,
                          .max_bytes =
                              rq && rq->max_bytes > 0 ? rq->max_bytes : nb_memory_default() };
     nb_vdb_grid g;
@@ -453,11 +504,16 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
     if (s != NB_OK) {
         nb_free(g.data);
         nb_free(g.boxes);
+        nb_free(g.table);
         return s;
     }
-    /* the occupancy map from the grid's own leaves and tiles */
-    s = nb_volume_wrap_boxes(g.n[0], g.n[1], g.n[2], NB_F32, g.data, g.bmin, g.bmax, name, g.boxes,
-                             g.nboxes, out, err);
+    /* the occupancy map from the grid's own leaves and tiles (bricks: those stored) */
+    if (g.table)
+        s = nb_volume_wrap_bricked(g.n, g.data, (size_t)g.stored, g.table, g.bmin, g.bmax, name,
+                                   out, err);
+    else
+        s = nb_volume_wrap_boxes(g.n[0], g.n[1], g.n[2], NB_F32, g.data, g.bmin, g.bmax, name,
+                                 g.boxes, g.nboxes, out, err);
     if (s == NB_OK && negatives)
         nb_volume_note_negatives(*out, negatives, lowest);
     g.listing[sizeof g.listing - 1] = '\0'; /* (the reader's process sent it) */

@@ -41,6 +41,7 @@
 #include <vector>
 
 #include "downsample.h"
+#include "occupancy.h"
 #include "vdb.h"
 
 namespace
@@ -610,6 +611,126 @@ nb_status check_index(const openvdb::CoordBBox &bb, const std::string &p, const 
     return NB_OK;
 }
 
+// The occupancy bricks (occupancy.h) of the voxels of bb (n texels a side)
+// that may hold density: a grid's leaves (with its topology only: every
+// leaf; with its values: those holding a non-zero value) and its tiles with
+// a non-zero value.
+template <typename G>
+std::vector<uint8_t> brick_mask(const G &grid, const openvdb::CoordBBox &bb, const int n[3],
+                                const int onb[3], bool values)
+{
+    std::vector<uint8_t> occ((size_t)onb[0] * onb[1] * onb[2]);
+    auto mark = [&](const openvdb::CoordBBox &b) {
+        openvdb::CoordBBox c = b;
+        c.intersect(bb);
+        if (c.empty())
+            return;
+        int lo[3], hi[3];
+        for (int a = 0; a < 3; a++)
+            lo[a] = c.min()[a] - bb.min()[a], hi[a] = c.max()[a] - bb.min()[a];
+        nb_occ_mark(occ.data(), n, onb, lo, hi);
+    };
+    for (auto leaf = grid.tree().cbeginLeaf(); leaf; ++leaf) {
+        bool any = !values;
+        for (openvdb::Index i = 0; i < G::TreeType::LeafNodeType::SIZE && !any; i++)
+            any = leaf->getValue(i) != 0;
+        if (any)
+            mark(leaf->getNodeBoundingBox());
+    }
+    auto tile = grid.tree().cbeginValueAll();
+    tile.setMaxDepth(G::TreeType::ValueAllCIter::LEAF_DEPTH - 1); // tiles, not voxels
+    for (; tile; ++tile)
+        if (*tile != 0) {
+            openvdb::CoordBBox b;
+            tile.getBoundingBox(b);
+            mark(b);
+        }
+    return occ;
+}
+
+// The texels stored for the bricks of mask: (marked + 1) (B + 1)^3.
+double bricks_stored(const std::vector<uint8_t> &mask)
+{
+    const double e = (1 << NB_OCC_SHIFT) + 1;
+    return (double)(std::count(mask.begin(), mask.end(), 1) + 1) * e * e * e;
+}
+
+// Whether grid g, its topology only, fits as bricks.
+bool bricks_fit(const openvdb::GridBase &g, const openvdb::CoordBBox &bb, const nb_vdb_request *rq,
+                const int n[3])
+{
+    int onb[3];
+    double bricks = 1;
+    for (int a = 0; a < 3; a++) {
+        if (n[a] > NB_GRID_SIDE_MAX)
+            return false;
+        bricks *= onb[a] = nb_occ_bricks(n[a]);
+    }
+    if (nb_vdb_brick_bytes(0, bricks) > rq->max_bytes) // the table alone
+        return false;
+    std::vector<uint8_t> mask;
+    if (g.isType<openvdb::FloatGrid>())
+        mask = brick_mask(static_cast<const openvdb::FloatGrid &>(g), bb, n, onb, false);
+    else if (g.isType<openvdb::DoubleGrid>())
+        mask = brick_mask(static_cast<const openvdb::DoubleGrid &>(g), bb, n, onb, false);
+    else
+        return false;
+    const double stored = bricks_stored(mask);
+    return stored < 2147483647.0 - NB_VDB_PAD &&
+           nb_vdb_brick_bytes(stored, (double)mask.size()) <= rq->max_bytes;
+}
+
+// The grid's voxels over bb as bricks (kernel.h's bricked layout) into out:
+// the bricks its values occupy, each with its upper faces (clamped to the
+// grid), the others brick 0 (zeros).
+nb_status densify_bricks(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb,
+                         const nb_vdb_request *rq, const std::string &p, nb_vdb_grid *out,
+                         nb_err *err)
+{
+    int onb[3];
+    for (int a = 0; a < 3; a++)
+        onb[a] = nb_occ_bricks(out->n[a]);
+    const std::vector<uint8_t> mask = brick_mask(grid, bb, out->n, onb, true);
+    const double stored = bricks_stored(mask);
+    if (!(stored < 2147483647.0 - NB_VDB_PAD) ||
+        nb_vdb_brick_bytes(stored, (double)mask.size()) > rq->max_bytes)
+        return NB_ERR_NOMEM;
+    const long B = 1 << NB_OCC_SHIFT, e = B + 1, e3 = e * e * e;
+    if (rq->densifying)
+        rq->densifying(rq->ctx, stored);
+    out->table = (uint32_t *)rq->alloc(mask.size() * sizeof(uint32_t) + 1);
+    out->data = (float *)rq->alloc((size_t)stored * sizeof(float) + NB_VDB_PAD);
+    if (!out->table || !out->data)
+        return fail(err, NB_ERR_NOMEM, p + ": out of memory for the grid's bricks");
+    out->stored = (long long)stored;
+    std::memset(out->data, 0, (size_t)e3 * sizeof(float));
+    std::memset((char *)out->data + (size_t)stored * sizeof(float), 0, NB_VDB_PAD);
+    auto acc = grid.getConstAccessor();
+    long next = 1;
+    for (int bz = 0; bz < onb[2]; bz++)
+        for (int by = 0; by < onb[1]; by++)
+            for (int bx = 0; bx < onb[0]; bx++) {
+                const size_t b = bx + (size_t)onb[0] * (by + (size_t)onb[1] * bz);
+                if (!mask[b]) {
+                    out->table[b] = 0;
+                    continue;
+                }
+                const size_t base = (size_t)(next++ * e3);
+                out->table[b] = (uint32_t)base;
+                float *d = out->data + base;
+                for (long z = 0; z < e; z++)
+                    for (long y = 0; y < e; y++)
+                        for (long x = 0; x < e; x++) {
+                            const long t[3] = { bx * B + x, by * B + y, bz * B + z };
+                            int c[3];
+                            for (int a = 0; a < 3; a++)
+                                c[a] = (int)(bb.min()[a] + std::min<long>(t[a], out->n[a] - 1));
+                            *d++ = acc.getValue(openvdb::Coord(c[0], c[1], c[2]));
+                        }
+            }
+    return NB_OK;
+}
+
 nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out, nb_err *err)
 {
     init();
@@ -657,8 +778,9 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     openvdb::Mat4d m;
     if ((st = check_transform(head, p, out->grid, &m, err)) != NB_OK)
         return st;
-    // its topology, then its voxels only if nimbus has room for its box
-    bool fits = true;
+    // its topology, then its voxels only if nimbus has room for its box,
+    // dense or as bricks
+    bool fits = true, bricked = false;
     nb_status far = NB_OK;
     openvdb::GridBase::Ptr whole = ar.read((size_t)pick_at, [&](const openvdb::GridBase &g) {
         const openvdb::CoordBBox active = g.evalActiveVoxelBoundingBox(), bb = read_box(g, active);
@@ -666,7 +788,9 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
             return true;
         if ((far = check_index(active, p, out->grid, err)) != NB_OK)
             return false;
-        return fits = size_fits(bb, rq, out);
+        const bool dense = size_fits(bb, rq, out);
+        bricked = rq->downsample <= 1 && (rq->bricks || !dense) && bricks_fit(g, bb, rq, out->n);
+        return fits = dense || bricked;
     });
     intact();
     if (far != NB_OK)
@@ -685,7 +809,7 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
                     p + ": grid '" + out->grid + "' is empty (no active voxel)");
     if ((st = check_index(active, p, out->grid, err)) != NB_OK)
         return st;
-    if (!size_fits(bb, rq, out))
+    if (!size_fits(bb, rq, out) && !bricked)
         return NB_ERR_NOMEM;
     const int K = rq->downsample > 1 ? rq->downsample : 1;
     const long long n[3] = { out->n[0], out->n[1], out->n[2] }, *lo = out->lo;
@@ -700,6 +824,12 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
                         p + ": grid '" + out->grid +
                             "': its transform puts the box out of range (not finite: "
                             "voxel size times index past 1e308)");
+    }
+    if (bricked) {
+        if ((st = densify_bricks(*grid, bb, rq, p, out, err)) != NB_OK)
+            return st;
+        scale_values(out->data, (size_t)out->stored, rq->density_scale, out);
+        return NB_OK;
     }
     if (rq->densifying)
         rq->densifying(rq->ctx, texels);
@@ -934,6 +1064,31 @@ void write_odd(const char *path, int what)
         grids.push_back(d);
         break;
     }
+    case NB_VDB_ODD_SPARSE:
+    case NB_VDB_ODD_SPARSE_HUGE: {
+        openvdb::FloatGrid::Ptr d = openvdb::FloatGrid::create(0.0f);
+        d->setName("density");
+        auto da = d->getAccessor();
+        const bool huge = what == NB_VDB_ODD_SPARSE_HUGE;
+        const int r = huge ? 24 : 12;
+        const openvdb::Coord at[3] = { openvdb::Coord(0),
+                                       huge ? openvdb::Coord(1500, 40, 700)
+                                            : openvdb::Coord(130, 90, 140),
+                                       huge ? openvdb::Coord(800, 1900, 1200) : openvdb::Coord(0) };
+        uint32_t h = 5;
+        for (int c = 0; c < (huge ? 3 : 2); c++)
+            for (int z = -r; z <= r; z++)
+                for (int y = -r; y <= r; y++)
+                    for (int x = -r; x <= r; x++) {
+                        const double q = std::sqrt((double)(x * x + y * y + z * z)) / r;
+                        h = h * 1664525u + 1013904223u;
+                        if (q < 1)
+                            da.setValue(at[c].offsetBy(x, y, z),
+                                        (float)((1 - q) * (0.5 + (h >> 8) / (double)(1u << 25))));
+                    }
+        grids.push_back(d);
+        break;
+    }
     case NB_VDB_ODD_INSTANCE: {
         openvdb::FloatGrid::Ptr g = fog("smoke", 0.5f);
         openvdb::GridBase::Ptr d = g->copyGrid(); // the same tree
@@ -1002,14 +1157,18 @@ extern "C" nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_
     } catch (const std::exception &e) {
         std::free(out->data);
         std::free(out->boxes);
+        std::free(out->table);
         out->data = nullptr;
         out->boxes = nullptr;
+        out->table = nullptr;
         return fail(err, NB_ERR_FORMAT, std::string(path) + ": cannot read: " + e.what());
     } catch (...) {
         std::free(out->data);
         std::free(out->boxes);
+        std::free(out->table);
         out->data = nullptr;
         out->boxes = nullptr;
+        out->table = nullptr;
         return fail(err, NB_ERR_FORMAT, std::string(path) + ": cannot read: unknown error");
     }
 }

@@ -28,6 +28,10 @@ typedef struct nb_vdb_request {
     double max_bytes;         /* refuse (NB_ERR_NOMEM, data NULL) past this  */
     int level_set_fog;        /* a level set as a fog volume (else refused)  */
     int list;                 /* the file's grids into nb_vdb_grid.listing   */
+    int bricks;               /* 1: as bricks (nimbus's occupancy bricks, each
+                                 with its upper faces: kernel.h); 0: dense, or
+                                 bricks where dense passes max_bytes and they
+                                 do not (K = 1)                              */
     void *(*alloc)(size_t n); /* the library's allocator (nb_malloc): the
                                  grid's data and boxes come from it        */
     /* NULL, or called once the file is read, before the grid is made dense
@@ -53,6 +57,10 @@ typedef struct nb_vdb_grid {
                                 a non-zero background): the occupancy map
                                 comes from these                            */
     long nboxes;
+    uint32_t *table;    /* rq->alloc'd, or NULL (dense): read as bricks, each
+                           brick's first texel in data (0: brick 0, zeros),
+                           for the nb_occ_bricks(n) of each axis          */
+    long long stored;   /* bricks: the floats in data                   */
     char grid[128];     /* the grid read                               */
     double reader_peak; /* nimbus-vdb-reader's peak resident memory (its
                            VmHWM, bytes), or 0                      */
@@ -69,6 +77,15 @@ static inline double nb_vdb_bytes_needed(const int n[3])
     return (double)n[0] * n[1] * n[2] * (4.0 + 4.0 / 7.0 + 2.0 + 4.0);
 }
 
+/* The bytes a grid of `stored` texels as bricks (and `bricks` in its table)
+ * needs at most: the bricks, mip levels of at most 8/7 as much (volume.c
+ * builds them only where they cost less than level 0), the table and the
+ * occupancy map.  (A light volume or computed occlusion is dense.) */
+static inline double nb_vdb_brick_bytes(double stored, double bricks)
+{
+    return 4.0 * stored * (1.0 + 8.0 / 7.0) + 5.0 * bricks;
+}
+
 /* What nimbus-vdb-reader (vdb_reader.c) sends its parent (vdb.c). */
 #define NB_VDB_RECORD_MAGIC 0x5242564e /* "NVBR" */
 typedef struct nb_vdb_record {
@@ -76,8 +93,8 @@ typedef struct nb_vdb_record {
     int kind;      /* 'P': about to densify texels; 'R': the result           */
     double texels; /* 'P'                                                     */
     nb_status status;
-    nb_vdb_grid grid; /* its pointers: whether data and boxes follow          */
-    int has_data, has_boxes;
+    nb_vdb_grid grid; /* its pointers: whether data, boxes and table follow  */
+    int has_data, has_boxes, has_table;
     nb_err err;
 } nb_vdb_record;
 

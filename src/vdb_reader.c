@@ -5,14 +5,16 @@
  * time, and its parent gives up on it past a deadline (vdb.c).
  *
  *   nimbus-vdb-reader MODULE FILE GRID SCALE DOWNSAMPLE MAX-BYTES AS-BYTES CPU-SECONDS
+ *                     FOG LIST BRICKS
  *
  * MODULE is the OpenVDB module (libnb_vdb.so) whose nb_vdb_read reads FILE
  * as nb_vdb_request asks (GRID "" for the default; MAX-BYTES the limit of
  * what nimbus will need).  AS-BYTES and CPU-SECONDS limit this process.
  * What it writes on descriptor 3 (vdb.h's nb_vdb_record):
  *   'P' record: the file is read, the grid is about to be made dense;
- *   'R' record: the result, then the grid's values (n floats) and its boxes
- *   (nboxes x 6 ints) when it has them.
+ *   'R' record: the result, then the grid's values (n floats, or as bricks
+ *   its stored floats), its boxes (nboxes x 6 ints) and its brick table
+ *   (a uint32 a brick) when it has them.
  * Its stdout and stderr (OpenVDB's warnings) go where the parent says.
  */
 #define _GNU_SOURCE
@@ -26,6 +28,7 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include "occupancy.h"
 #include "vdb.h"
 
 static int send_all(const void *p, size_t n)
@@ -69,7 +72,7 @@ static void limit(int what, double v)
 
 int main(int argc, char **argv)
 {
-    if (argc != 11) {
+    if (argc != 12) {
         fprintf(stderr, "nimbus-vdb-reader: nimbus's own helper (vdb.c runs it)\n");
         return 2;
     }
@@ -95,19 +98,28 @@ int main(int argc, char **argv)
                          .max_bytes = atof(argv[6]),
                          .level_set_fog = atoi(argv[9]),
                          .list = atoi(argv[10]),
+                         .bricks = atoi(argv[11]),
                          .alloc = malloc,
                          .densifying = densifying };
     r.status = read(argv[2], &q, &r.grid, &r.err);
     malloc_trim(0); /* the tree's memory back, before the grid is sent (and the
                        parent holds it too) */
     r.grid.reader_peak = peak_bytes();
-    const size_t count = r.grid.data ? (size_t)r.grid.n[0] * r.grid.n[1] * r.grid.n[2] : 0;
+    const size_t count = !r.grid.data   ? 0
+                         : r.grid.table ? (size_t)r.grid.stored
+                                        : (size_t)r.grid.n[0] * r.grid.n[1] * r.grid.n[2];
+    const size_t table = r.grid.table ? (size_t)nb_occ_bricks(r.grid.n[0]) *
+                                            nb_occ_bricks(r.grid.n[1]) * nb_occ_bricks(r.grid.n[2])
+                                      : 0;
     r.has_data = r.grid.data != NULL;
     r.has_boxes = r.grid.boxes != NULL;
+    r.has_table = r.grid.table != NULL;
     const int bad =
         send_all(&r, sizeof r) || (count && send_all(r.grid.data, count * sizeof(float))) ||
-        (r.has_boxes && send_all(r.grid.boxes, (size_t)r.grid.nboxes * 6 * sizeof(int)));
+        (r.has_boxes && send_all(r.grid.boxes, (size_t)r.grid.nboxes * 6 * sizeof(int))) ||
+        (table && send_all(r.grid.table, table * sizeof(uint32_t)));
     free(r.grid.data);
     free(r.grid.boxes);
+    free(r.grid.table);
     return bad;
 }

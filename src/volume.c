@@ -19,6 +19,7 @@
 
 #include "downsample.h"
 #include "internal.h"
+#include "occupancy.h"
 
 struct nb_volume {
     nb_volume_info info;
@@ -94,30 +95,6 @@ static uint64_t *make_pack(const nb_klevel *l)
 
 /* ---- occupancy ---------------------------------------------------------- */
 
-/* Bricks of 2^OCC_SHIFT lower corners per axis: chosen by measurement
- * (docs/measurements.md, 'Empty space'). */
-#ifndef NB_OCC_SHIFT
-#define NB_OCC_SHIFT 4
-#endif
-
-/* Marks the bricks whose fetches can read a texel of the box lo..hi
- * (inclusive).  The occupancy map of a level (kernel.h): a texel t is read
- * by the fetches whose lower corner is t - 1 or t on each axis (within
- * 0 .. imax), so a non-zero texel marks the bricks of those corners. */
-static void mark_texels(const nb_klevel *l, uint8_t *occ, const int nc[3], const int lo[3],
-                        const int hi[3])
-{
-    int b[3][2];
-    for (int a = 0; a < 3; a++) {
-        b[a][0] = (lo[a] > 0 ? lo[a] - 1 : 0) >> NB_OCC_SHIFT;
-        b[a][1] = (hi[a] < nc[a] ? hi[a] : nc[a] - 1) >> NB_OCC_SHIFT;
-    }
-    for (int k = b[2][0]; k <= b[2][1]; k++)
-        for (int j = b[1][0]; j <= b[1][1]; j++)
-            for (int i = b[0][0]; i <= b[0][1]; i++)
-                occ[i + (size_t)l->onb[0] * (j + (size_t)l->onb[1] * k)] = 1;
-}
-
 /* Level l's occupancy; from `boxes` (nboxes of lo[3], hi[3] texel boxes
  * that may hold density: a VDB's leaves and tiles) when given, else from
  * its texels. */
@@ -126,7 +103,7 @@ static uint8_t *make_occupancy(nb_klevel *l, const int *boxes, long nboxes)
     int nc[3];
     for (int a = 0; a < 3; a++) {
         nc[a] = l->n[a] > 1 ? l->n[a] - 1 : 1; /* lower corners: 0 .. imax */
-        l->onb[a] = ((nc[a] - 1) >> NB_OCC_SHIFT) + 1;
+        l->onb[a] = nb_occ_bricks(l->n[a]);
     }
     l->oshift = NB_OCC_SHIFT;
     uint8_t *occ = nb_calloc((size_t)l->onb[0] * l->onb[1] * l->onb[2], 1);
@@ -134,7 +111,7 @@ static uint8_t *make_occupancy(nb_klevel *l, const int *boxes, long nboxes)
         return NULL;
     if (boxes) {
         for (long i = 0; i < nboxes; i++)
-            mark_texels(l, occ, nc, boxes + 6 * i, boxes + 6 * i + 3);
+            nb_occ_mark(occ, l->n, l->onb, boxes + 6 * i, boxes + 6 * i + 3);
         return occ;
     }
     const int nx = l->n[0], ny = l->n[1], nz = l->n[2];
@@ -162,10 +139,25 @@ static uint8_t *make_occupancy(nb_klevel *l, const int *boxes, long nboxes)
     return occ;
 }
 
+/* A bricked level's occupancy: its bricks stored (those not brick 0). */
+static uint8_t *bricks_occupancy(nb_klevel *l)
+{
+    for (int a = 0; a < 3; a++)
+        l->onb[a] = nb_occ_bricks(l->n[a]);
+    l->oshift = NB_OCC_SHIFT;
+    const size_t nb = (size_t)l->onb[0] * l->onb[1] * l->onb[2];
+    uint8_t *occ = nb_malloc(nb);
+    for (size_t b = 0; occ && b < nb; b++)
+        occ[b] = l->brick[b] != 0;
+    return occ;
+}
+
 static nb_status build_occupancy(nb_volume *v, const int *boxes, long nboxes, nb_err *err)
 {
     for (int k = 0; k < v->nlevels; k++) {
-        if (!(v->occ[k] = make_occupancy(&v->lv[k], k == 0 ? boxes : NULL, nboxes)))
+        if (!(v->occ[k] = v->lv[k].brick
+                              ? bricks_occupancy(&v->lv[k])
+                              : make_occupancy(&v->lv[k], k == 0 ? boxes : NULL, nboxes)))
             return nb_fail(err, NB_ERR_NOMEM, "%s: out of memory for the occupancy of level %d",
                            v->info.name, k);
         v->lv[k].occ = v->occ[k];
@@ -221,6 +213,12 @@ static nb_status build_levels(nb_volume *v, nb_err *err)
     while (v->nlevels < NB_MAX_LEVELS) {
         const nb_klevel *src = &v->lv[v->nlevels - 1];
         if (src->n[0] == 1 && src->n[1] == 1 && src->n[2] == 1)
+            break;
+        /* a bricked level 0 has mip levels (dense) only where they cost less
+         * than it: a sparse grid in a vast box has none (its shadow levels
+         * of detail read level 0) */
+        if (src->brick && (double)(src->n[0] / 2 + 1) * (src->n[1] / 2 + 1) * (src->n[2] / 2 + 1) >
+                              (double)v->texels)
             break;
         nb_klevel *l = &v->lv[v->nlevels];
         for (int a = 0; a < 3; a++)
@@ -328,6 +326,63 @@ nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void 
         nb_volume_destroy(v);
         return s;
     }
+    *out = v;
+    return NB_OK;
+}
+
+nb_status nb_volume_wrap_bricked(const int n[3], float *data, size_t texels, uint32_t *table,
+                                 const double bmin[3], const double bmax[3], const char *name,
+                                 nb_volume **out, nb_err *err)
+{
+    *out = NULL;
+    nb_status st = nb_grid_check_box(bmin, bmax, name, err);
+    nb_volume *v = st == NB_OK ? nb_calloc(1, sizeof *v) : NULL;
+    if (!v) {
+        nb_free(data);
+        nb_free(table);
+        return st != NB_OK ? st : nb_fail(err, NB_ERR_NOMEM, "%s: out of memory", name);
+    }
+    v->serial = next_serial();
+    snprintf(v->info.name, sizeof v->info.name, "%s", name);
+    v->info.nx = n[0], v->info.ny = n[1], v->info.nz = n[2];
+    v->info.type = NB_F32;
+    memcpy(v->info.bbox_min, bmin, sizeof v->info.bbox_min);
+    memcpy(v->info.bbox_max, bmax, sizeof v->info.bbox_max);
+    nb_klevel *l = &v->lv[0];
+    memcpy(l->n, n, sizeof l->n);
+    l->f = data;
+    l->vscale = 1.0;
+    l->brick = table;
+    l->oshift = NB_OCC_SHIFT;
+    for (int a = 0; a < 3; a++)
+        l->onb[a] = nb_occ_bricks(n[a]);
+    double lo = INFINITY, hi = -INFINITY;
+    for (size_t i = 0; i < texels; i++) {
+        data[i] = data[i] > (float)NB_DENSITY_MAX ? (float)NB_DENSITY_MAX : data[i];
+        lo = data[i] < lo ? data[i] : lo;
+        hi = data[i] > hi ? data[i] : hi;
+    }
+    v->info.vmin = lo, v->info.vmax = hi;
+    v->data[0] = data;
+    v->brick = table;
+    v->texels = texels;
+    v->nlevels = 1;
+    level_transform(l, bmin, bmax);
+    nb_klevel_prepare(l);
+    pthread_mutex_init(&v->pack_lock, NULL);
+    nb_status s = build_levels(v, err);
+    if (s == NB_OK)
+        s = build_occupancy(v, NULL, 0, err);
+    if (s != NB_OK) {
+        nb_volume_destroy(v);
+        return s;
+    }
+    /* the bricks, the mip levels (at most as much again) and the table */
+    double mips = 0;
+    for (int k = 1; k < v->nlevels; k++)
+        mips += (double)v->lv[k].n[0] * v->lv[k].n[1] * v->lv[k].n[2];
+    v->info.bytes = 4.0 * ((double)texels + mips) + 5.0 * (double)l->onb[0] * l->onb[1] * l->onb[2];
+    v->info.stored = (double)texels;
     *out = v;
     return NB_OK;
 }
@@ -455,15 +510,29 @@ void nb_volume_framing(const nb_volume *v, nb_framing *f)
     if (!l->f)
         return;
     long long bins[300] = { 0 }, nonzero = 0;
-    for (int z = 0; z < l->n[2]; z++)
-        for (int y = 0; y < l->n[1]; y++)
-            for (int x = 0; x < l->n[0]; x++) {
-                const double t = nb_klevel_texel(l, x, y, z);
-                if (t > 0) {
-                    int e;
-                    frexp(t * l->vscale, &e); /* t = m 2^e, 1/2 <= m < 1 */
-                    bins[e < -149 ? 0 : e > 129 ? 278 : e + 149]++, nonzero++;
+    /* (bricked: the texels of the stored bricks, each once; the others are 0) */
+    const int B = l->brick ? 1 << l->oshift : 0;
+    for (int bz = 0; bz < (l->brick ? l->onb[2] : 1); bz++)
+        for (int by = 0; by < (l->brick ? l->onb[1] : 1); by++)
+            for (int bx = 0; bx < (l->brick ? l->onb[0] : 1); bx++) {
+                int r[3][2]; /* the texels whose home (nb_klevel_texel) is this brick */
+                const int bb[3] = { bx, by, bz };
+                for (int a = 0; a < 3; a++) {
+                    r[a][0] = B * bb[a];
+                    r[a][1] = !B || bb[a] == l->onb[a] - 1 ? l->n[a] : B * bb[a] + B;
                 }
+                if (B && !l->brick[bx + (long)l->onb[0] * (by + (long)l->onb[1] * bz)])
+                    continue;
+                for (int z = r[2][0]; z < r[2][1]; z++)
+                    for (int y = r[1][0]; y < r[1][1]; y++)
+                        for (int x = r[0][0]; x < r[0][1]; x++) {
+                            const double t = nb_klevel_texel(l, x, y, z);
+                            if (t > 0) {
+                                int e;
+                                frexp(t * l->vscale, &e); /* t = m 2^e, 1/2 <= m < 1 */
+                                bins[e < -149 ? 0 : e > 129 ? 278 : e + 149]++, nonzero++;
+                            }
+                        }
             }
     long long below = 0;
     for (int b = 0; b < 279 && nonzero; b++)
@@ -517,25 +586,10 @@ uint64_t nb_volume_checksum(const nb_volume *v)
     h = mix(h, v->info.bbox_max, sizeof v->info.bbox_max);
     if (!l->brick)
         return l->u8 ? mix(h, l->u8, count) : mix(h, l->f, count * sizeof(float));
-    /* bricked: the texels in the dense order (the same checksum), made dense
-     * for the hash (out of memory: 0, which no volume has otherwise) */
-    const size_t size = l->u8 ? 1 : sizeof(float);
-    char *d = nb_malloc_large(count * size);
-    if (!d)
-        return 0;
-    size_t i = 0;
-    for (int z = 0; z < l->n[2]; z++)
-        for (int y = 0; y < l->n[1]; y++)
-            for (int x = 0; x < l->n[0]; x++, i++) {
-                const double t = nb_klevel_texel(l, x, y, z);
-                if (l->u8)
-                    d[i] = (char)(uint8_t)t;
-                else
-                    ((float *)d)[i] = (float)t;
-            }
-    h = mix(h, d, count * size);
-    nb_free(d);
-    return h;
+    /* bricked: its table and its bricks (another checksum than its dense
+     * form's) */
+    h = mix(h, l->brick, sizeof *l->brick * (size_t)l->onb[0] * l->onb[1] * l->onb[2]);
+    return l->u8 ? mix(h, l->u8, v->texels) : mix(h, l->f, v->texels * sizeof(float));
 }
 
 /* Level 0 kept as its occupied bricks (kernel.h's bricked layout): the
@@ -602,6 +656,7 @@ nb_status nb_volume_brick(nb_volume *v, nb_err *err)
         l->f = (const float *)d;
     l->brick = table;
     nb_klevel_prepare(l);
+    v->info.stored = (double)count;
     return NB_OK;
 }
 

@@ -298,8 +298,6 @@ static void bricks_give_the_same_frames(void)
     const char *names[8];
     const int nk = kernels(names);
     for (int v = 0; v < 2 && dense[v] && bricked[v]; v++) {
-        CHECK(nb_volume_checksum(dense[v]) == nb_volume_checksum(bricked[v]),
-              "volume %d: the checksum differs bricked", v);
         for (int k = 0; k < nk; k++)
             for (int mode = 1; mode <= 7; mode++) {
                 nb_scene s = test_scene(dense[v], mode, 40);

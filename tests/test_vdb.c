@@ -649,7 +649,103 @@ static void a_corpus_opens_framed(void)
     nb_renderer_destroy(r);
 }
 
+/* A grid mostly empty is kept as bricks (nimbus's occupancy bricks):
+ * asked for, it renders the dense grid's frames bit for bit, every kernel;
+ * and a grid whose box would take 39 GB dense opens as bricks by itself,
+ * within a few MB, and renders its clouds. */
+static void a_sparse_grid_is_kept_as_bricks(void)
+{
+    if (!have_vdb())
+        return;
+    nb_err err;
+    const char *p = path_in("sparse.vdb");
+    CHECK(nb_vdb_write_odd(p, NB_VDB_ODD_SPARSE, &err) == NB_OK, "%s", err.msg);
+    nb_volume *dense = NULL, *bricks = NULL;
+    nb_volume_request rq = { .bricks = 1 };
+    CHECK(nb_volume_open(p, &dense, &err) == NB_OK, "%s", err.msg);
+    CHECK(nb_volume_open_ex(p, &rq, &bricks, &err) == NB_OK, "%s", err.msg);
+    if (dense && bricks) {
+        nb_volume_info di, bi;
+        nb_volume_get_info(dense, &di);
+        nb_volume_get_info(bricks, &bi);
+        const double box = (double)bi.nx * bi.ny * bi.nz;
+        printf("sparse: %d x %d x %d texels, %.0f stored as bricks (%.1f%%), %.1f MiB against "
+               "%.1f MiB dense\n",
+               bi.nx, bi.ny, bi.nz, bi.stored, 100 * bi.stored / box, bi.bytes / (1 << 20),
+               di.bytes / (1 << 20));
+        CHECK(di.stored == 0 && bi.stored > 0 && bi.stored < 0.2 * box && di.nx == bi.nx &&
+                  di.vmax == bi.vmax && di.vmin == bi.vmin,
+              "bricks: %g stored of %g", bi.stored, box);
+        for (const nb_kernel *const *k = nb_kernels_available(); *k; k++)
+            for (int mode = 4; mode <= 6; mode++) {
+                nb_scene s = test_scene(dense, mode, 96);
+                s.width = 40, s.height = 30, s.light_steps = 8;
+                float a[40 * 30 * 4], b[40 * 30 * 4];
+                nb_renderer *r = NULL;
+                CHECK(nb_renderer_create(&(nb_renderer_desc){ .threads = 2, .kernel = (*k)->name },
+                                         &r, &err) == NB_OK &&
+                          nb_render(r, &s, a, &err) == NB_OK,
+                      "%s", err.msg);
+                nb_renderer_destroy(r);
+                s.volume = bricks;
+                CHECK(nb_renderer_create(&(nb_renderer_desc){ .threads = 2, .kernel = (*k)->name },
+                                         &r, &err) == NB_OK &&
+                          nb_render(r, &s, b, &err) == NB_OK,
+                      "%s", err.msg);
+                nb_renderer_destroy(r);
+                CHECK(!memcmp(a, b, sizeof a), "%s stage %d: the bricks' frame differs", (*k)->name,
+                      mode);
+            }
+    }
+    nb_volume_destroy(dense);
+    nb_volume_destroy(bricks);
+    /* 3.7 G texels: bricks by themselves (dense would pass the default limit) */
+    const char *hp = path_in("huge.vdb");
+    CHECK(nb_vdb_write_odd(hp, NB_VDB_ODD_SPARSE_HUGE, &err) == NB_OK, "%s", err.msg);
+    nb_volume *v = NULL;
+    nb_volume_request big = { .max_bytes = 2e9 };
+    CHECK(nb_volume_open_ex(hp, &big, &v, &err) == NB_OK, "%s", err.msg);
+    if (!v)
+        return;
+    nb_volume_info vi;
+    nb_volume_get_info(v, &vi);
+    const double box = (double)vi.nx * vi.ny * vi.nz;
+    printf("huge: %d x %d x %d texels (%.1f GB dense in nimbus), %.3g stored as bricks, %.1f MiB "
+           "in nimbus, the reader's process at most %.1f MB\n",
+           vi.nx, vi.ny, vi.nz, box * 10.57 / 1e9, vi.stored, vi.bytes / (1 << 20), reader_mb());
+    CHECK(box * 10.57 > 16e9 && vi.stored > 0 && vi.stored < 1e-3 * box && vi.bytes < 64e6,
+          "huge: %g of %g texels stored, %g bytes", vi.stored, box, vi.bytes);
+#if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+    CHECK(reader_mb() < 256, "huge: the reader took %.1f MB", reader_mb());
+#endif
+    /* the camera on the cloud at (800, 1900, 1200): it shows */
+    nb_scene s = test_scene(v, 5, 64);
+    s.width = 32, s.height = 24;
+    for (int a = 0; a < 3; a++)
+        s.target[a] = vi.bbox_min[a] + (vi.bbox_max[a] - vi.bbox_min[a]) *
+                                           ((double[]){ 824.5, 1925.5, 1225.5 })[a] / (&vi.nx)[a];
+    s.distance = 120;
+    static float px[32 * 24 * 4];
+    nb_renderer *r = NULL;
+    CHECK(nb_renderer_create(&(nb_renderer_desc){ .threads = 2 }, &r, &err) == NB_OK &&
+              nb_render(r, &s, px, &err) == NB_OK,
+          "%s", err.msg);
+    nb_renderer_destroy(r);
+    double most = 0;
+    for (int i = 0; i < 32 * 24; i++)
+        most = fmax(most, px[4 * i + 3]);
+    CHECK(most > 0.1, "huge: the cloud does not show (alpha at most %g)", most);
+    nb_scene sv = s;
+    sv.mode = 6, sv.light = NB_LIGHT_VOLUME;
+    CHECK(nb_renderer_create(&(nb_renderer_desc){ .threads = 2 }, &r, &err) == NB_OK &&
+              nb_render(r, &sv, px, &err) == NB_ERR_NOMEM && strstr(err.msg, "--light march"),
+          "huge, a light volume: %s", err.msg);
+    nb_renderer_destroy(r);
+    nb_volume_destroy(v);
+}
+
 static const nb_case cases[] = {
+    { "a_sparse_grid_is_kept_as_bricks", a_sparse_grid_is_kept_as_bricks },
     { "a_corpus_opens_framed", a_corpus_opens_framed },
     { "edges_are_openvdbs", edges_are_openvdbs },
     { "only_the_rendered_grid_is_read", only_the_rendered_grid_is_read },
