@@ -522,6 +522,28 @@ void densify(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb, const
             }
 }
 
+// fn(box) for each of the grid's leaves holding a non-zero value (with
+// `values` false, its topology only: every leaf) and each of its tiles with
+// a non-zero value: where its density may be.
+template <typename G, typename F> void each_occupied(const G &grid, bool values, const F &fn)
+{
+    for (auto leaf = grid.tree().cbeginLeaf(); leaf; ++leaf) {
+        bool any = !values;
+        for (openvdb::Index i = 0; i < G::TreeType::LeafNodeType::SIZE && !any; i++)
+            any = leaf->getValue(i) != 0;
+        if (any)
+            fn(leaf->getNodeBoundingBox());
+    }
+    auto tile = grid.tree().cbeginValueAll();
+    tile.setMaxDepth(G::TreeType::ValueAllCIter::LEAF_DEPTH - 1); // tiles, not voxels
+    for (; tile; ++tile)
+        if (*tile != 0) {
+            openvdb::CoordBBox b;
+            tile.getBoundingBox(b);
+            fn(b);
+        }
+}
+
 // The grid's own occupancy: its leaves with a non-zero value (active or
 // not) and its tiles with one, as texel boxes of the dense grid of the box
 // bb (lower corner lo), into out->boxes (NULL when it cannot be had).
@@ -539,21 +561,7 @@ void leaf_boxes(const openvdb::FloatGrid &grid, const openvdb::CoordBBox &bb, co
         for (int a = 0; a < 3; a++)
             boxes.push_back(c.max()[a] - (int)lo[a]);
     };
-    for (auto leaf = grid.tree().cbeginLeaf(); leaf; ++leaf) {
-        bool any = false;
-        for (openvdb::Index i = 0; i < openvdb::FloatTree::LeafNodeType::SIZE && !any; i++)
-            any = leaf->getValue(i) != 0.0f;
-        if (any)
-            add(leaf->getNodeBoundingBox());
-    }
-    auto tile = grid.tree().cbeginValueAll();
-    tile.setMaxDepth(openvdb::FloatTree::ValueAllCIter::LEAF_DEPTH - 1); // tiles, not voxels
-    for (; tile; ++tile)
-        if (*tile != 0.0f) {
-            openvdb::CoordBBox b;
-            tile.getBoundingBox(b);
-            add(b);
-        }
+    each_occupied(grid, true, add);
     out->boxes = (int *)rq->alloc((boxes.size() + 1) * sizeof(int));
     if (out->boxes) {
         std::memcpy(out->boxes, boxes.data(), boxes.size() * sizeof(int));
@@ -630,21 +638,7 @@ std::vector<uint8_t> brick_mask(const G &grid, const openvdb::CoordBBox &bb, con
             lo[a] = c.min()[a] - bb.min()[a], hi[a] = c.max()[a] - bb.min()[a];
         nb_occ_mark(occ.data(), n, onb, lo, hi);
     };
-    for (auto leaf = grid.tree().cbeginLeaf(); leaf; ++leaf) {
-        bool any = !values;
-        for (openvdb::Index i = 0; i < G::TreeType::LeafNodeType::SIZE && !any; i++)
-            any = leaf->getValue(i) != 0;
-        if (any)
-            mark(leaf->getNodeBoundingBox());
-    }
-    auto tile = grid.tree().cbeginValueAll();
-    tile.setMaxDepth(G::TreeType::ValueAllCIter::LEAF_DEPTH - 1); // tiles, not voxels
-    for (; tile; ++tile)
-        if (*tile != 0) {
-            openvdb::CoordBBox b;
-            tile.getBoundingBox(b);
-            mark(b);
-        }
+    each_occupied(grid, values, mark);
     return occ;
 }
 
