@@ -356,8 +356,14 @@ nb_status nb_volume_wrap_bricked(const int n[3], float *data, size_t texels, uin
     l->oshift = NB_OCC_SHIFT;
     for (int a = 0; a < 3; a++)
         l->onb[a] = nb_occ_bricks(n[a]);
+    /* the range of the bricks stored, and 0 if a brick is empty */
+    const size_t e = ((size_t)1 << NB_OCC_SHIFT) + 1,
+                 nb = (size_t)l->onb[0] * l->onb[1] * l->onb[2];
     double lo = INFINITY, hi = -INFINITY;
-    for (size_t i = 0; i < texels; i++) {
+    for (size_t b = 0; b < nb; b++)
+        if (!table[b])
+            lo = hi = 0;
+    for (size_t i = e * e * e; i < texels; i++) {
         data[i] = data[i] > (float)NB_DENSITY_MAX ? (float)NB_DENSITY_MAX : data[i];
         lo = data[i] < lo ? data[i] : lo;
         hi = data[i] > hi ? data[i] : hi;
