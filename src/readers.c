@@ -88,14 +88,8 @@ nb_status nb_volume_open_ex(const char *path, const nb_volume_request *rq, nb_vo
     size_t n = fread(head, 1, sizeof head, f);
     fclose(f);
     for (size_t i = 0; i < sizeof readers / sizeof readers[0]; i++)
-        if (readers[i].sniff(head, n)) {
-            nb_status s = readers[i].load(path, rq, out, err);
-            if (s == NB_OK && rq && rq->bricks && (s = nb_volume_brick(*out, err)) != NB_OK) {
-                nb_volume_destroy(*out);
-                *out = NULL;
-            }
-            return s;
-        }
+        if (readers[i].sniff(head, n))
+            return readers[i].load(path, rq, out, err);
     return nb_fail(err, NB_ERR_UNSUPPORTED,
                    "%s: not a volume nimbus reads (a detached NRRD "
                    "header, .nhdr, or an OpenVDB file, .vdb)",

@@ -409,65 +409,78 @@ static nb_status too_large(const char *path, const nb_vdb_request *q, const nb_v
                    fits);
 }
 
-/* A grid's values: NaN and infinities refused, named by their voxel's
- * index in the file (the first voxel of a downsampled texel's block);
- * values below 0 (a simulation's fog leaves small ones) read as 0 and
- * counted, or refused when asked. */
-/* The texel stored at i of bricks (kernel.h's layout): its coordinates t
- * (clamped to the grid, as stored), and whether this is its home (the
- * brick nb_klevel_texel reads it from; a texel on a brick's upper faces,
- * or clamped past the grid, is stored more than once). */
-static int brick_texel(const nb_vdb_grid *g, long long i, long long t[3])
+/* One value, *v, of texel t: NaN and infinities refused, named by their
+ * voxel's index in the file (the first voxel of a downsampled texel's
+ * block); below 0 (a simulation's fog leaves small ones) read as 0 and
+ * counted where `counts` (a texel stored twice counts once), or refused
+ * when asked. */
+static nb_status check_value(const char *path, const nb_vdb_grid *g, int K, int refuse_negative,
+                             float *v, const long long t[3], int counts, long long *negatives,
+                             float *lowest, nb_err *err)
 {
-    const long long B = 1 << NB_OCC_SHIFT, e = B + 1, e3 = e * e * e;
-    const int onb[3] = { nb_occ_bricks(g->n[0]), nb_occ_bricks(g->n[1]), nb_occ_bricks(g->n[2]) };
-    const long long nb = (long long)onb[0] * onb[1] * onb[2];
-    long long b = 0;
-    while (b < nb && g->table[b] != (uint32_t)(i / e3 * e3))
-        b++;
-    const long long local = i % e3,
-                    at[3] = { b % onb[0], b / onb[0] % onb[1], b / onb[0] / onb[1] };
-    const long long l[3] = { local % e, local / e % e, local / e / e };
-    int home = 1;
-    for (int a = 0; a < 3; a++) {
-        const long long u = at[a] * B + l[a];
-        t[a] = u < g->n[a] ? u : g->n[a] - 1;
-        home = home && u < g->n[a] && (l[a] < B || u == g->n[a] - 1);
+    if (*v >= 0 && *v <= FLT_MAX)
+        return NB_OK;
+    long long at[3], last;
+    for (int a = 0; a < 3; a++) { /* a downsampled texel's first voxel */
+        nb_downsample_cells(t[a], g->full[a], g->n[a], &at[a], &last);
+        at[a] += g->lo[a];
     }
-    return home;
+    if (!isfinite(*v) || refuse_negative)
+        return nb_fail(err, NB_ERR_FORMAT,
+                       "%s: grid '%s': the value at index (%lld, %lld, %lld)%s is %g; "
+                       "densities must be finite%s",
+                       path, g->grid, at[0], at[1], at[2], K > 1 ? " (its block's mean)" : "",
+                       (double)*v,
+                       isfinite(*v) ? " and >= 0 (--negative refuse; the default reads "
+                                      "them as 0)"
+                                    : "");
+    *lowest = *v < *lowest ? *v : *lowest;
+    *negatives += counts;
+    *v = 0;
+    return NB_OK;
 }
 
+/* The grid's values, each checked (check_value): dense, or its bricks
+ * (kernel.h's layout) by the table, each texel at its coordinates, counted
+ * at its home (the brick nb_klevel_texel reads it from: a texel on a
+ * brick's upper faces, or clamped past the grid, is stored more than
+ * once); brick 0 is zeros whatever was sent. */
 static nb_status check_values(const char *path, nb_vdb_grid *g, int K, int refuse_negative,
                               long long *negatives, float *lowest, nb_err *err)
 {
-    const long long count = g->table ? g->stored : (long long)g->n[0] * g->n[1] * g->n[2];
-    long long counted = 0; /* (bricks: a texel on a brick's faces is stored twice) */
-    for (long long i = 0; i < count; i++) {
-        const float v = g->data[i];
-        if (v >= 0 && v <= FLT_MAX)
-            continue;
-        long long t[3] = { i % g->n[0], i / g->n[0] % g->n[1], i / g->n[0] / g->n[1] };
-        const int home = g->table ? brick_texel(g, i, t) : 1;
-        long long at[3], last;
-        for (int a = 0; a < 3; a++) { /* a downsampled texel's first voxel */
-            nb_downsample_cells(t[a], g->full[a], g->n[a], &at[a], &last);
-            at[a] += g->lo[a];
+    nb_status s = NB_OK;
+    if (!g->table) {
+        const long long count = (long long)g->n[0] * g->n[1] * g->n[2];
+        for (long long i = 0; i < count && s == NB_OK; i++) {
+            const long long t[3] = { i % g->n[0], i / g->n[0] % g->n[1], i / g->n[0] / g->n[1] };
+            s = check_value(path, g, K, refuse_negative, &g->data[i], t, 1, negatives, lowest, err);
         }
-        if (!isfinite(v) || refuse_negative)
-            return nb_fail(err, NB_ERR_FORMAT,
-                           "%s: grid '%s': the value at index (%lld, %lld, %lld)%s is %g; "
-                           "densities must be finite%s",
-                           path, g->grid, at[0], at[1], at[2], K > 1 ? " (its block's mean)" : "",
-                           (double)v,
-                           isfinite(v) ? " and >= 0 (--negative refuse; the default reads "
-                                         "them as 0)"
-                                       : "");
-        *lowest = v < *lowest ? v : *lowest;
-        counted += home; /* (bricks: once, at its home) */
-        g->data[i] = 0;
+        return s;
     }
-    *negatives += counted;
-    return NB_OK;
+    const long long B = 1 << NB_OCC_SHIFT, e = B + 1;
+    const int onb[3] = { nb_occ_bricks(g->n[0]), nb_occ_bricks(g->n[1]), nb_occ_bricks(g->n[2]) };
+    memset(g->data, 0, (size_t)(e * e * e) * sizeof *g->data);
+    for (long long b = 0; b < (long long)onb[0] * onb[1] * onb[2] && s == NB_OK; b++) {
+        if (!g->table[b])
+            continue;
+        const long long at[3] = { b % onb[0], b / onb[0] % onb[1], b / onb[0] / onb[1] };
+        float *v = g->data + g->table[b];
+        for (long long z = 0; z < e; z++)
+            for (long long y = 0; y < e; y++)
+                for (long long x = 0; x < e && s == NB_OK; x++, v++) {
+                    const long long l[3] = { x, y, z };
+                    long long t[3];
+                    int home = 1;
+                    for (int a = 0; a < 3; a++) {
+                        const long long u = at[a] * B + l[a];
+                        t[a] = u < g->n[a] ? u : g->n[a] - 1;
+                        home = home && u < g->n[a] && (l[a] < B || u == g->n[a] - 1);
+                    }
+                    s = check_value(path, g, K, refuse_negative, v, t, home, negatives, lowest,
+                                    err);
+                }
+    }
+    return s;
 }
 
 nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume **out, nb_err *err)
@@ -514,6 +527,11 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
     else
         s = nb_volume_wrap_boxes(g.n[0], g.n[1], g.n[2], NB_F32, g.data, g.bmin, g.bmax, name,
                                  g.boxes, g.nboxes, out, err);
+    /* --storage bricks on a grid the reader sent dense (a downsample) */
+    if (s == NB_OK && rq && rq->bricks && !g.table && (s = nb_volume_brick(*out, err)) != NB_OK) {
+        nb_volume_destroy(*out);
+        *out = NULL;
+    }
     if (s == NB_OK && negatives)
         nb_volume_note_negatives(*out, negatives, lowest);
     g.listing[sizeof g.listing - 1] = '\0'; /* (the reader's process sent it) */

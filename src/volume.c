@@ -489,6 +489,16 @@ nb_status nb_volume_note_grids(nb_volume *v, const char *text)
 
 const char *nb_volume_grids(const nb_volume *v) { return v->grids; }
 
+/* A density's binary exponent into bins (the framing's histogram), if > 0. */
+static void tally(long long bins[300], long long *nonzero, double d)
+{
+    if (d > 0) {
+        int e;
+        frexp(d, &e); /* d = m 2^e, 1/2 <= m < 1 */
+        bins[e < -149 ? 0 : e > 129 ? 278 : e + 149]++, ++*nonzero;
+    }
+}
+
 void nb_volume_framing(const nb_volume *v, nb_framing *f)
 {
     const nb_volume_info *i = &v->info;
@@ -516,30 +526,29 @@ void nb_volume_framing(const nb_volume *v, nb_framing *f)
     if (!l->f)
         return;
     long long bins[300] = { 0 }, nonzero = 0;
-    /* (bricked: the texels of the stored bricks, each once; the others are 0) */
-    const int B = l->brick ? 1 << l->oshift : 0;
-    for (int bz = 0; bz < (l->brick ? l->onb[2] : 1); bz++)
-        for (int by = 0; by < (l->brick ? l->onb[1] : 1); by++)
-            for (int bx = 0; bx < (l->brick ? l->onb[0] : 1); bx++) {
-                int r[3][2]; /* the texels whose home (nb_klevel_texel) is this brick */
-                const int bb[3] = { bx, by, bz };
-                for (int a = 0; a < 3; a++) {
-                    r[a][0] = B * bb[a];
-                    r[a][1] = !B || bb[a] == l->onb[a] - 1 ? l->n[a] : B * bb[a] + B;
+    if (!l->brick) {
+        const long long count = (long long)l->n[0] * l->n[1] * l->n[2];
+        for (long long t = 0; t < count; t++)
+            tally(bins, &nonzero, l->f[t] * l->vscale);
+    } else { /* the stored bricks' texels, each at its home (the others are 0) */
+        const int B = 1 << l->oshift;
+        for (int bz = 0; bz < l->onb[2]; bz++)
+            for (int by = 0; by < l->onb[1]; by++)
+                for (int bx = 0; bx < l->onb[0]; bx++) {
+                    if (!l->brick[bx + (long)l->onb[0] * (by + (long)l->onb[1] * bz)])
+                        continue;
+                    int r[3][2]; /* the texels whose home (nb_klevel_texel) is this brick */
+                    const int bb[3] = { bx, by, bz };
+                    for (int a = 0; a < 3; a++) {
+                        r[a][0] = B * bb[a];
+                        r[a][1] = bb[a] == l->onb[a] - 1 ? l->n[a] : B * bb[a] + B;
+                    }
+                    for (int z = r[2][0]; z < r[2][1]; z++)
+                        for (int y = r[1][0]; y < r[1][1]; y++)
+                            for (int x = r[0][0]; x < r[0][1]; x++)
+                                tally(bins, &nonzero, nb_klevel_texel(l, x, y, z) * l->vscale);
                 }
-                if (B && !l->brick[bx + (long)l->onb[0] * (by + (long)l->onb[1] * bz)])
-                    continue;
-                for (int z = r[2][0]; z < r[2][1]; z++)
-                    for (int y = r[1][0]; y < r[1][1]; y++)
-                        for (int x = r[0][0]; x < r[0][1]; x++) {
-                            const double t = nb_klevel_texel(l, x, y, z);
-                            if (t > 0) {
-                                int e;
-                                frexp(t * l->vscale, &e); /* t = m 2^e, 1/2 <= m < 1 */
-                                bins[e < -149 ? 0 : e > 129 ? 278 : e + 149]++, nonzero++;
-                            }
-                        }
-            }
+    }
     long long below = 0;
     for (int b = 0; b < 279 && nonzero; b++)
         if ((below += bins[b]) >= 0.999 * (double)nonzero) {
@@ -694,11 +703,16 @@ static uint8_t *make_near(const nb_klevel *l)
         nb_free(b);
         return NULL;
     }
-    size_t at = 0;
-    for (int z = 0; z < nz; z++)
-        for (int y = 0; y < ny; y++)
-            for (int x = 0; x < nx; x++)
-                b[at++] = nb_klevel_texel(l, x, y, z) != 0;
+    if (!l->brick) {
+        for (size_t i = 0; i < n; i++)
+            b[i] = l->u8 ? l->u8[i] != 0 : l->f[i] != 0.0f;
+    } else {
+        size_t at = 0;
+        for (int z = 0; z < nz; z++)
+            for (int y = 0; y < ny; y++)
+                for (int x = 0; x < nx; x++)
+                    b[at++] = nb_klevel_texel(l, x, y, z) != 0;
+    }
     const size_t stride[3] = { 1, (size_t)nx, (size_t)nx * ny };
     for (int axis = 0; axis < 3; axis++) {
         const uint8_t *src = axis % 2 ? a : b;
