@@ -120,6 +120,7 @@ int nb_app_convert(int argc, char **argv)
     nb_output_handle_signals();
     nb_volume *v = NULL;
     double t0 = nb_clock_ms();
+    rq.light_paths = 1u << NB_LIGHT_MARCH; /* nothing baked: the grid's memory */
     if ((rc = nb_cli_load_volume(&convert_voice, in, &rq, &v)))
         return rc;
     double t1 = nb_clock_ms();
@@ -150,6 +151,12 @@ int nb_app_info(int argc, char **argv)
         return 2;
     }
     rq.list_grids = 1;
+    /* read as render reads it by default (the march, its default light);
+     * the listing gives each light path's memory */
+    nb_scene defaults;
+    nb_scene_defaults(&defaults, 5);
+    rq.light_paths = 1u << defaults.light;
+    memcpy(rq.light_dir, defaults.light_dir, sizeof rq.light_dir);
     for (int i = first; i < argc; i++) {
         nb_volume *v = NULL;
         double t0 = nb_clock_ms();

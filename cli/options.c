@@ -97,7 +97,8 @@ static const char usage[] =
     "                       as sigma_a and sigma_s multiply them)\n"
     "  --downsample K       the volume as the mean of K^3 voxels, over the same box\n"
     "                       (default 1)\n"
-    "  --max-memory GIB     refuse a VDB grid that needs more, naming the downsample\n"
+    "  --max-memory GIB     refuse a VDB grid that needs more (with the reader's tree\n"
+    "                       and the --light path's grid), naming the downsample\n"
     "                       that fits (default: half the machine's memory)\n"
     "  --negative zero|refuse  a VDB's values below 0: read as 0, counted and said\n"
     "                       (default), or refused\n"
@@ -763,6 +764,17 @@ int nb_cli_parse(int argc, char **argv, const nb_cli_voice *voice, nb_cli *c)
         nb_cli_say(&c->voice, "unexpected argument '%s' (see %s)\n", argv[optind], c->voice.help);
         return 2;
     }
+    /* the memory --max-memory checks: the light path and direction given
+     * (a viewer, a benchmark that changes them says any) */
+    nb_scene s;
+    apply_given(c, &c->given, &s);
+    c->open.light_paths = 1u << s.light;
+    memcpy(c->open.light_dir, s.light_dir, sizeof s.light_dir);
+    for (int i = 0; i < c->nranges; i++)
+        if (c->ranges[i].opt == O_LTIME) /* a sequence's light turns */
+            memset(c->open.light_dir, 0, sizeof c->open.light_dir);
+    if (s.ambient_occlusion == NB_AO_COMPUTE)
+        c->open.light_paths |= 1u << NB_LIGHT_VOLUME;
     return check_frames(c);
 }
 

@@ -228,6 +228,8 @@ static int parse(int argc, char **argv, options *o)
     const int rc = nb_cli_split(argc, argv, "nimbus-frames", opts, &nown, &own, &o->cli);
     if (rc)
         return rc;
+    o->cli.open.light_paths = 0; /* its light paths: any (the memory estimate) */
+    memset(o->cli.open.light_dir, 0, sizeof o->cli.open.light_dir);
     o->volume = o->cli.volume;
     o->steps = o->cli.scene.steps, o->lsteps = o->cli.scene.light_steps;
     o->spps[0] = o->cli.scene.spp;

@@ -554,6 +554,8 @@ static int parse(int argc, char **argv, options *o, sweep *sw)
     const int rc = nb_cli_split(argc, argv, "nimbus-sweep", opts, &nown, &own, &o->cli);
     if (rc)
         return rc;
+    o->cli.open.light_paths = 0; /* its light paths: any (the memory estimate) */
+    memset(o->cli.open.light_dir, 0, sizeof o->cli.open.light_dir);
     o->volume = o->cli.volume;
     o->mode = o->cli.scene.mode;
     o->physical = o->cli.scene.composite == NB_COMPOSITE_PHYSICAL;

@@ -18,6 +18,7 @@
 #include <string.h>
 
 #include "bake.h"
+#include "footprint.h"
 #include "internal.h"
 
 enum { BAKE_BATCH = 64 };
@@ -179,7 +180,7 @@ typedef struct deep_bake {
     double h, e[3][3], lo[3]; /* e[0], e[1] across, e[2] = L; lo: the grid's origin */
 } deep_bake;
 
-enum { DEEP_BATCH = 256, DEEP_TEXELS_MAX = 1 << 27 };
+enum { DEEP_BATCH = 256 };
 
 /* Task j: the columns (i, j), i = 0 .. n[0] - 1.  Samples k h along a
  * column inside the box's interval [t0, t1]; the depth at the top sample
@@ -269,22 +270,7 @@ static void dilate_deep_row(void *ctx, int j, int worker)
 /* The deep map's axes, extent and size for the box and light of ks. */
 static void deep_layout(const nb_kscene *ks, const nb_klevel *l0, deep_bake *b)
 {
-    const double *L = ks->light_dir;
-    int least = 0; /* the axis L leans on least: a helper for e1 */
-    for (int a = 1; a < 3; a++)
-        least = fabs(L[a]) < fabs(L[least]) ? a : least;
-    double u[3] = { 0, 0, 0 }, e1[3], n1 = 0;
-    u[least] = 1;
-    for (int a = 0; a < 3; a++) {
-        e1[a] = L[(a + 1) % 3] * u[(a + 2) % 3] - L[(a + 2) % 3] * u[(a + 1) % 3];
-        n1 += e1[a] * e1[a];
-    }
-    for (int a = 0; a < 3; a++) {
-        b->e[0][a] = e1[a] / sqrt(n1);
-        b->e[2][a] = L[a];
-    }
-    for (int a = 0; a < 3; a++)
-        b->e[1][a] = L[(a + 1) % 3] * b->e[0][(a + 2) % 3] - L[(a + 2) % 3] * b->e[0][(a + 1) % 3];
+    nb_deep_frame(ks->light_dir, b->e);
     b->h = INFINITY;
     for (int a = 0; a < 3; a++)
         b->h = fmin(b->h, (ks->bmax[a] - ks->bmin[a]) / l0->n[a]);
@@ -296,28 +282,19 @@ static void deep_layout(const nb_kscene *ks, const nb_klevel *l0, deep_bake *b)
                 x += (c >> a & 1 ? ks->bmax[a] : ks->bmin[a]) * b->e[k][a];
             lo[k] = fmin(lo[k], x), hi[k] = fmax(hi[k], x);
         }
-    for (;;) { /* coarser when the map would be too large */
-        double count = 1;
-        for (int k = 0; k < 3; k++) {
-            b->n[k] = (int)ceil((hi[k] - lo[k]) / b->h) + 1;
-            count *= b->n[k];
-        }
-        if (count <= DEEP_TEXELS_MAX)
-            break;
-        b->h *= 1.25;
-    }
+    const double span[3] = { hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2] };
+    nb_deep_size(span, &b->h, b->n);
     memcpy(b->lo, lo, sizeof lo);
 }
 
 /* The texels a deep map of b's texel size needs at most, whatever the light
- * direction: at most the box's diagonal across, on each axis. */
+ * direction (footprint.h). */
 static size_t deep_room(const nb_kscene *ks, const deep_bake *b)
 {
-    double diag = 0;
+    double ext[3];
     for (int a = 0; a < 3; a++)
-        diag += (ks->bmax[a] - ks->bmin[a]) * (ks->bmax[a] - ks->bmin[a]);
-    const double side = ceil(sqrt(diag) / b->h) + 1, room = side * side * side;
-    return room < DEEP_TEXELS_MAX ? (size_t)room : DEEP_TEXELS_MAX;
+        ext[a] = ks->bmax[a] - ks->bmin[a];
+    return (size_t)nb_deep_room(ext, b->h);
 }
 
 /* A light volume and computed occlusion are dense over level 0's texels
@@ -330,8 +307,8 @@ static nb_status dense_room(const nb_scene *s, const char *what, nb_err *err)
     const nb_klevel *l0 = nb_volume_levels(s->volume, &nl);
     nb_volume_info vi;
     nb_volume_get_info(s->volume, &vi);
-    const double bytes = 5.0 * l0->n[0] * l0->n[1] * l0->n[2];
-    if (!l0->brick || bytes <= 256.0 * (1 << 20) || bytes <= 4 * 4.0 * vi.stored)
+    const double texels = (double)l0->n[0] * l0->n[1] * l0->n[2], bytes = 5.0 * texels;
+    if (!l0->brick || nb_dense_light_allowed(texels, vi.stored))
         return NB_OK;
     return nb_fail(err, NB_ERR_NOMEM,
                    "%s: kept as bricks (%.3g of the %.3g texels of its box stored), but %s is "

@@ -97,8 +97,10 @@ typedef struct nb_volume_info {
     long long bricks;       /* level 0's bricks, and those where every fetch */
     long long empty_bricks; /* reads zeros (skipped: the occupancy map)      */
     double vmin, vmax;      /* level 0's densities                           */
-    double bytes;           /* what nimbus needs for it, at most (its mips, a
-                               light volume, the texel pack if 8-bit)        */
+    double bytes;           /* what nimbus needs for it, at most, whatever
+                               the light path (footprint.h: its mips, a
+                               light volume or a deep map, the texel pack
+                               if 8-bit)                                     */
     double stored;          /* 0: level 0 dense; else kept as bricks of the
                                occupancy map: the texels stored (with the
                                bricks' faces; nb_volume_request.bricks)     */
@@ -139,6 +141,12 @@ typedef struct nb_volume_request {
     int bricks;           /* level 0 kept as its occupied bricks of the
                              occupancy map (16^3 texels, each with its upper
                              faces), not dense: the same texels and images */
+    unsigned light_paths; /* 1 << NB_LIGHT_*: the light paths it will be
+                             rendered with, for max_bytes's estimate
+                             (computed occlusion counts as NB_LIGHT_VOLUME);
+                             0: any                                       */
+    double light_dir[3];  /* toward the light, for a deep map's size; 0: any
+                             direction (the most)                         */
 } nb_volume_request;
 
 /* nb_volume_open with a request: the reader by the file's first bytes

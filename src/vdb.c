@@ -205,7 +205,7 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
     memset(g, 0, sizeof *g);
     Dl_info info;
     char exe[4096], module[4096], scale[32], down[16], max[32], as[32], cpu[32], fog[4], list[4],
-        bricks[4];
+        bricks[4], paths[16], dir[96];
     if (!dladdr((void *)vdb_read, &info) || !info.dli_fname)
         return nb_fail(err, NB_ERR_UNSUPPORTED, "%s: cannot find the OpenVDB module", path);
     snprintf(module, sizeof module, "%s", info.dli_fname);
@@ -217,13 +217,16 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
     snprintf(fog, sizeof fog, "%d", q->level_set_fog ? 1 : 0);
     snprintf(list, sizeof list, "%d", q->list ? 1 : 0);
     snprintf(bricks, sizeof bricks, "%d", q->bricks ? 1 : 0);
+    snprintf(paths, sizeof paths, "%u", q->light_paths);
+    snprintf(dir, sizeof dir, "%.17g,%.17g,%.17g", q->light_dir[0], q->light_dir[1],
+             q->light_dir[2]);
     snprintf(max, sizeof max, "%.17g", q->max_bytes);
     snprintf(as, sizeof as, "%.0f", q->max_bytes + READER_SLACK);
     snprintf(cpu, sizeof cpu, "%.0f", 60 + 2 * (bytes / READ_RATE + q->max_bytes / 4 / DENSE_RATE));
     char *const argv[] = { READER_NAME, module, (char *)path, (char *)(q->grid ? q->grid : ""),
                            scale,       down,   max,          as,
                            cpu,         fog,    list,         bricks,
-                           NULL };
+                           paths,       dir,    NULL };
     int res[2], chat[2];
     if (pipe2(res, O_CLOEXEC) != 0)
         return nb_fail(err, NB_ERR_IO, "%s: %s", path, strerror(errno));
@@ -273,7 +276,8 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
                      g->n[0] <= NB_GRID_SIDE_MAX && g->n[1] <= NB_GRID_SIDE_MAX &&
                      g->n[2] <= NB_GRID_SIDE_MAX && g->stored >= e3 &&
                      g->stored < 2147483647LL - NB_VDB_PAD && g->stored % e3 == 0 &&
-                     nb_vdb_brick_bytes((double)g->stored, 1) <= q->max_bytes));
+                     nb_vdb_bytes(g->n, g->voxel, (double)g->stored, 1, 0, 1u << NB_LIGHT_MARCH,
+                                  NULL) <= q->max_bytes));
         if (sane && r.has_table) { /* bricks: the floats, then the table (checked) */
             const size_t count = (size_t)g->stored;
             const size_t nb =
@@ -288,8 +292,10 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
                 sane = g->table[b] % e3 == 0 && g->table[b] <= (uint64_t)g->stored - e3;
         } else if (sane && r.has_data) {
             const size_t count = (size_t)texels;
-            sane = texels > 0 && nb_vdb_bytes_needed(g->n) <= q->max_bytes &&
-                   (g->data = nb_malloc(count * sizeof(float) + NB_VDB_PAD)) != NULL;
+            sane =
+                texels > 0 &&
+                nb_vdb_bytes(g->n, g->voxel, 0, 0, 0, 1u << NB_LIGHT_MARCH, NULL) <= q->max_bytes &&
+                (g->data = nb_malloc(count * sizeof(float) + NB_VDB_PAD)) != NULL;
             if (g->data)
                 memset((char *)g->data + count * sizeof(float), 0, NB_VDB_PAD);
             sane = sane && child_read(&c, g->data, count * sizeof(float), &late) == 0;
@@ -343,15 +349,20 @@ static nb_status read_in_child(const char *path, const nb_vdb_request *q, nb_vdb
 }
 #endif
 
-/* The bytes nimbus needs for the grid of full voxels averaged k^3 (as
- * nb_vdb_bytes_needed, in double: the sides may pass an int). */
-static double bytes_at(const long long full[3], int k, double side[3])
+/* The bytes nimbus needs for g's voxels averaged k^3, dense (as
+ * nb_vdb_bytes, in double: the sides may pass an int). */
+static double bytes_at(const nb_vdb_request *q, const nb_vdb_grid *g, int k, double side[3])
 {
-    double texels = 1;
-    for (int a = 0; a < 3; a++)
-        texels *= side[a] = ceil((double)full[a] / k);
-    const int one[3] = { 1, 1, 1 };
-    return texels * nb_vdb_bytes_needed(one);
+    double texels = 1, ext[3];
+    for (int a = 0; a < 3; a++) {
+        texels *= side[a] = ceil((double)g->full[a] / k);
+        ext[a] = (double)g->full[a] * g->voxel[a];
+    }
+    const nb_footprint f = { .texels = texels,
+                             .tree = g->tree,
+                             .deep = nb_deep_of(ext, side, q->light_dir),
+                             .paths = q->light_paths };
+    return nb_footprint_bytes(&f);
 }
 
 /* A memory size for people: 12.3 GiB, 456.7 MiB, 89.0 KiB. */
@@ -372,7 +383,7 @@ static nb_status too_large(const char *path, const nb_vdb_request *q, const nb_v
                            nb_err *err)
 {
     double side[3];
-    const double need = bytes_at(g->full, q->downsample, side);
+    const double need = bytes_at(q, g, q->downsample, side);
     char why[512], have[32], limit[32], fits[32];
     size_text(need, have, sizeof have);
     size_text(q->max_bytes, limit, sizeof limit);
@@ -387,19 +398,25 @@ static nb_status too_large(const char *path, const nb_vdb_request *q, const nb_v
     int k = q->downsample;
     double n[3];
     for (;; k++) {
-        const double b = bytes_at(g->full, k, n);
+        const double b = bytes_at(q, g, k, n);
         if (b <= q->max_bytes && n[0] * n[1] * n[2] <= (double)NB_GRID_TEXELS_MAX &&
             fmax(n[0], fmax(n[1], n[2])) <= NB_GRID_SIDE_MAX) {
             size_text(b, fits, sizeof fits);
             break;
         }
-        if (k >= NB_DOWNSAMPLE_MAX)
+        if (k >= NB_DOWNSAMPLE_MAX) {
+            char tree[96] = "";
+            if (g->tree > 0.5 * q->max_bytes) {
+                size_text(g->tree, fits, sizeof fits);
+                snprintf(tree, sizeof tree, ": OpenVDB reads its tree whole (%s) first", fits);
+            }
             return nb_fail(err, NB_ERR_NOMEM,
                            "%s: grid '%s' is %lld x %lld x %lld voxels%s: %s; not even "
-                           "--downsample %d (the most) makes it fit",
+                           "--downsample %d (the most) makes it fit%s",
                            path, g->grid, g->full[0], g->full[1], g->full[2],
                            q->downsample > 1 ? " before the downsample" : "", why,
-                           NB_DOWNSAMPLE_MAX);
+                           NB_DOWNSAMPLE_MAX, tree);
+        }
     }
     return nb_fail(err, NB_ERR_NOMEM,
                    "%s: grid '%s' is %lld x %lld x %lld voxels%s: %s; --downsample %d averages "
@@ -496,6 +513,9 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
                          .level_set_fog = rq && rq->level_set_fog,
                          .list = rq && rq->list_grids,
                          .bricks = rq && rq->bricks,
+                         .light_paths = rq ? rq->light_paths : 0,
+                         .light_dir = { rq ? rq->light_dir[0] : 0, rq ? rq->light_dir[1] : 0,
+                                        rq ? rq->light_dir[2] : 0 },
                          .max_bytes =
                              rq && rq->max_bytes > 0 ? rq->max_bytes : nb_memory_default() };
     nb_vdb_grid g;

@@ -101,13 +101,22 @@ openvdb::CoordBBox read_box(const openvdb::GridBase &g, const openvdb::CoordBBox
     return b;
 }
 
+// The bytes grid g's tree holds once read (its topology is enough): its
+// leaves' values and masks (a double grid's and their float copy).
+double tree_bytes(const openvdb::GridBase &g)
+{
+    const double value = g.isType<openvdb::DoubleGrid>() ? 8.0 + 4.0 : 4.0;
+    return (double)g.baseTree().leafCount() * (512.0 * value + 128.0);
+}
+
 // read(i, check): grid i read whole, unless check, given it with its
 // topology only, says no (one grid at a time: one grid's memory at most).
 // A grid whose tree would take more than max_bytes (8 bytes a value of its
 // leaves) is listed from its topology, its values not read.
 using read_fn = std::function<openvdb::GridBase::Ptr(
     size_t, const std::function<bool(const openvdb::GridBase &)> &)>;
-void list_into(const heads &grids, const read_fn &read, double max_bytes, char *out, size_t cap)
+void list_into(const heads &grids, const read_fn &read, const nb_vdb_request *rq, char *out,
+               size_t cap)
 {
     size_t at = 0;
     for (size_t i = 0; i < grids.size(); i++) {
@@ -119,8 +128,8 @@ void list_into(const heads &grids, const read_fn &read, double max_bytes, char *
             bb = t.evalActiveVoxelBoundingBox();
             rb = read_box(t, bb);
             active = (unsigned long long)t.activeVoxelCount();
-            tree = (double)t.baseTree().leafCount() * 512 * 8;
-            return tree <= max_bytes;
+            tree = tree_bytes(t);
+            return tree <= rq->max_bytes;
         });
         const openvdb::Vec3d vs = h.voxelSize();
         char range[96] = "";
@@ -136,16 +145,20 @@ void list_into(const heads &grids, const read_fn &read, double max_bytes, char *
             n[a] = bb.empty() ? 0 : bb.dim()[a];
             r[a] = rb.empty() ? 0 : rb.dim()[a];
         }
-        const double need = nb_vdb_bytes_needed(r) / (1 << 20);
+        const double voxel[3] = { vs[0], vs[1], vs[2] };
+        double need[NB_LIGHT_PATHS]; // MiB, each light path's (its default direction)
+        for (int l = 0; l < NB_LIGHT_PATHS; l++)
+            need[l] = nb_vdb_bytes(r, voxel, 0, 0, tree, 1u << l, rq->light_dir) / (1 << 20);
         int k = std::snprintf(
             out + at, cap - at,
             "%s (%s, %s): voxels %.6g x %.6g x %.6g, %llu active in %d x %d x %d%s%s%d x %d x "
-            "%d texels, %.1f MiB in nimbus\n",
+            "%d texels, %.1f MiB in nimbus (%.1f with --light volume, %.1f with --light "
+            "deep)\n",
             h.getName().c_str(), h.valueType().c_str(),
             openvdb::GridBase::gridClassToString(h.getGridClass()).c_str(), vs[0], vs[1], vs[2],
             active, n[0], n[1], n[2], range,
             readable(grids[i]) ? ", read as " : ", not read by nimbus; it would be ", r[0], r[1],
-            r[2], need);
+            r[2], need[NB_LIGHT_MARCH], need[NB_LIGHT_VOLUME], need[NB_LIGHT_DEEP]);
         if (k < 0 || (size_t)k >= cap - at)
             break;
         at += (size_t)k;
@@ -583,7 +596,8 @@ void scale_values(float *data, size_t count, double scale, nb_vdb_grid *out)
 }
 
 // The active box bb at a downsample of K into out (lo, full, n): whether
-// nimbus has room for its texels (rq->max_bytes, its sides and count).
+// nimbus has room for its texels (rq->max_bytes with the reader's tree:
+// out->tree, out->voxel; its sides and count).
 bool size_fits(const openvdb::CoordBBox &bb, const nb_vdb_request *rq, nb_vdb_grid *out)
 {
     const int K = rq->downsample > 1 ? rq->downsample : 1;
@@ -598,7 +612,8 @@ bool size_fits(const openvdb::CoordBBox &bb, const nb_vdb_request *rq, nb_vdb_gr
         sides = sides && n <= NB_GRID_SIDE_MAX;
     }
     return sides && texels <= (double)NB_GRID_TEXELS_MAX &&
-           nb_vdb_bytes_needed(out->n) <= rq->max_bytes;
+           nb_vdb_bytes(out->n, out->voxel, 0, 0, out->tree, rq->light_paths, rq->light_dir) <=
+               rq->max_bytes;
 }
 
 // OpenVDB's root node tiles 4096 voxels a side from a multiple of 4096: a
@@ -651,8 +666,9 @@ double bricks_stored(const std::vector<uint8_t> &mask)
 
 // Whether grid g, its topology only, fits as bricks.
 bool bricks_fit(const openvdb::GridBase &g, const openvdb::CoordBBox &bb, const nb_vdb_request *rq,
-                const int n[3])
+                const nb_vdb_grid *out)
 {
+    const int *n = out->n;
     int onb[3];
     double bricks = 1;
     for (int a = 0; a < 3; a++) {
@@ -660,8 +676,8 @@ bool bricks_fit(const openvdb::GridBase &g, const openvdb::CoordBBox &bb, const 
             return false;
         bricks *= onb[a] = nb_occ_bricks(n[a]);
     }
-    if (nb_vdb_brick_bytes(0, bricks) > rq->max_bytes) // the table alone
-        return false;
+    if (nb_vdb_bytes(n, out->voxel, 0, bricks, 0, 1u << NB_LIGHT_MARCH, NULL) > rq->max_bytes)
+        return false; // the table alone
     std::vector<uint8_t> mask;
     if (g.isType<openvdb::FloatGrid>())
         mask = brick_mask(static_cast<const openvdb::FloatGrid &>(g), bb, n, onb, false);
@@ -671,7 +687,8 @@ bool bricks_fit(const openvdb::GridBase &g, const openvdb::CoordBBox &bb, const 
         return false;
     const double stored = bricks_stored(mask);
     return stored < 2147483647.0 - NB_VDB_PAD &&
-           nb_vdb_brick_bytes(stored, (double)mask.size()) <= rq->max_bytes;
+           nb_vdb_bytes(n, out->voxel, stored, (double)mask.size(), out->tree, rq->light_paths,
+                        rq->light_dir) <= rq->max_bytes;
 }
 
 // The grid's voxels over bb as bricks (kernel.h's bricked layout) into out:
@@ -687,7 +704,8 @@ nb_status densify_bricks(const openvdb::FloatGrid &grid, const openvdb::CoordBBo
     const std::vector<uint8_t> mask = brick_mask(grid, bb, out->n, onb, true);
     const double stored = bricks_stored(mask);
     if (!(stored < 2147483647.0 - NB_VDB_PAD) ||
-        nb_vdb_brick_bytes(stored, (double)mask.size()) > rq->max_bytes)
+        nb_vdb_bytes(out->n, out->voxel, stored, (double)mask.size(), out->tree, rq->light_paths,
+                     rq->light_dir) > rq->max_bytes)
         return NB_ERR_NOMEM;
     const long B = 1 << NB_OCC_SHIFT, e = B + 1, e3 = e * e * e;
     if (rq->densifying)
@@ -756,7 +774,7 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
                 intact();
                 return g;
             },
-            rq->max_bytes, out->listing, sizeof out->listing);
+            rq, out->listing, sizeof out->listing);
     const long pick_at = pick(grids, rq->grid, p, &st, err);
     if (pick_at < 0)
         return st;
@@ -782,8 +800,12 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
             return true;
         if ((far = check_index(active, p, out->grid, err)) != NB_OK)
             return false;
+        out->tree = tree_bytes(g);
+        const openvdb::Vec3d vs = g.voxelSize();
+        for (int a = 0; a < 3; a++)
+            out->voxel[a] = vs[a];
         const bool dense = size_fits(bb, rq, out);
-        bricked = rq->downsample <= 1 && (rq->bricks || !dense) && bricks_fit(g, bb, rq, out->n);
+        bricked = rq->downsample <= 1 && (rq->bricks || !dense) && bricks_fit(g, bb, rq, out);
         return fits = dense || bricked;
     });
     intact();

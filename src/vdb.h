@@ -5,6 +5,7 @@
 
 #include <stdint.h>
 
+#include "footprint.h"
 #include "nimbus.h"
 #include "nimbus_test.h"
 
@@ -26,6 +27,8 @@ typedef struct nb_vdb_request {
     double density_scale;     /* every value times this                     */
     int downsample;           /* K: the mean of K^3 voxels (1: as it is)    */
     double max_bytes;         /* refuse (NB_ERR_NOMEM, data NULL) past this  */
+    unsigned light_paths;     /* nb_volume_request's                        */
+    double light_dir[3];      /* nb_volume_request's                        */
     int level_set_fog;        /* a level set as a fog volume (else refused)  */
     int list;                 /* the file's grids into nb_vdb_grid.listing   */
     int bricks;               /* 1: as bricks (nimbus's occupancy bricks, each
@@ -62,6 +65,8 @@ typedef struct nb_vdb_grid {
                            for the nb_occ_bricks(n) of each axis          */
     long long stored;   /* bricks: the floats in data                   */
     char grid[128];     /* the grid read                               */
+    double tree;        /* the bytes of the grid's tree once read         */
+    double voxel[3];    /* a texel's size before the downsample, world  */
     double reader_peak; /* nimbus-vdb-reader's peak resident memory (its
                            VmHWM, bytes), or 0                      */
     /* rq->list: the file's grids, a line each: name, type, class, voxel
@@ -69,21 +74,25 @@ typedef struct nb_vdb_grid {
     char listing[4096];
 } nb_vdb_grid;
 
-/* The bytes a float grid of n texels needs in nimbus: level 0, its mip
- * levels (1/7 more), the mask of texels near density (2 bytes while it
- * is built) and a light volume or ambient occlusion grid (4). */
-static inline double nb_vdb_bytes_needed(const int n[3])
+/* The bytes a float grid of n texels of `voxel` sizes needs at its peak
+ * (footprint.h), dense or as `stored` floats in `bricks` (0: dense), read
+ * from a tree of `tree` bytes (0: what the parent holds), rendered with
+ * the light paths `paths` and light_dir (nb_footprint's). */
+static inline double nb_vdb_bytes(const int n[3], const double voxel[3], double stored,
+                                  double bricks, double tree, unsigned paths,
+                                  const double *light_dir)
 {
-    return (double)n[0] * n[1] * n[2] * (4.0 + 4.0 / 7.0 + 2.0 + 4.0);
-}
-
-/* The bytes a grid of `stored` texels as bricks (and `bricks` in its table)
- * needs at most: the bricks, mip levels of at most 8/7 as much (volume.c
- * builds them only where they cost less than level 0), the table and the
- * occupancy map.  (A light volume or computed occlusion is dense.) */
-static inline double nb_vdb_brick_bytes(double stored, double bricks)
-{
-    return 4.0 * stored * (1.0 + 8.0 / 7.0) + 5.0 * bricks;
+    double ext[3], side[3];
+    for (int a = 0; a < 3; a++)
+        ext[a] = n[a] * voxel[a], side[a] = n[a];
+    const nb_footprint f = { .texels = (double)n[0] * n[1] * n[2],
+                             .stored = stored,
+                             .bricks = bricks,
+                             .u8 = 0,
+                             .tree = tree,
+                             .deep = nb_deep_of(ext, side, light_dir),
+                             .paths = paths };
+    return nb_footprint_bytes(&f);
 }
 
 /* What nimbus-vdb-reader (vdb_reader.c) sends its parent (vdb.c). */

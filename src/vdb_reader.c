@@ -72,7 +72,7 @@ static void limit(int what, double v)
 
 int main(int argc, char **argv)
 {
-    if (argc != 12) {
+    if (argc != 14) {
         fprintf(stderr, "nimbus-vdb-reader: nimbus's own helper (vdb.c runs it)\n");
         return 2;
     }
@@ -99,8 +99,11 @@ int main(int argc, char **argv)
                          .level_set_fog = atoi(argv[9]),
                          .list = atoi(argv[10]),
                          .bricks = atoi(argv[11]),
+                         .light_paths = (unsigned)strtoul(argv[12], NULL, 10),
                          .alloc = malloc,
                          .densifying = densifying };
+    if (sscanf(argv[13], "%lf,%lf,%lf", &q.light_dir[0], &q.light_dir[1], &q.light_dir[2]) != 3)
+        q.light_dir[0] = q.light_dir[1] = q.light_dir[2] = 0;
     r.status = read(argv[2], &q, &r.grid, &r.err);
     malloc_trim(0); /* the tree's memory back, before the grid is sent (and the
                        parent holds it too) */

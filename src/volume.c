@@ -18,6 +18,7 @@
 #include <string.h>
 
 #include "downsample.h"
+#include "footprint.h"
 #include "internal.h"
 #include "occupancy.h"
 
@@ -312,9 +313,14 @@ nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void 
         }
     }
     v->info.vmin = lo, v->info.vmax = hi;
-    /* level 0, its mips (1/7 more, float), the near mask (2 bytes while
-     * built), a light volume (4) and, 8-bit, the texel pack (8) */
-    v->info.bytes = (double)count * ((type == NB_U8 ? 1.0 + 8.0 : 4.0) + 4.0 / 7.0 + 2.0 + 4.0);
+    double ext[3];
+    for (int a = 0; a < 3; a++)
+        ext[a] = bmax[a] - bmin[a];
+    const nb_footprint f = { .texels = (double)count,
+                             .u8 = type == NB_U8,
+                             .deep =
+                                 nb_deep_of(ext, (double[3]){ l->n[0], l->n[1], l->n[2] }, NULL) };
+    v->info.bytes = nb_footprint_bytes(&f);
     level_transform(l, bmin, bmax);
     v->data[0] = data;
     v->nlevels = 1;
@@ -383,11 +389,15 @@ nb_status nb_volume_wrap_bricked(const int n[3], float *data, size_t texels, uin
         nb_volume_destroy(v);
         return s;
     }
-    /* the bricks, the mip levels (at most as much again) and the table */
-    double mips = 0;
-    for (int k = 1; k < v->nlevels; k++)
-        mips += (double)v->lv[k].n[0] * v->lv[k].n[1] * v->lv[k].n[2];
-    v->info.bytes = 4.0 * ((double)texels + mips) + 5.0 * (double)l->onb[0] * l->onb[1] * l->onb[2];
+    double ext[3];
+    for (int a = 0; a < 3; a++)
+        ext[a] = bmax[a] - bmin[a];
+    const nb_footprint f = { .texels = (double)l->n[0] * l->n[1] * l->n[2],
+                             .stored = (double)texels,
+                             .bricks = (double)l->onb[0] * l->onb[1] * l->onb[2],
+                             .deep =
+                                 nb_deep_of(ext, (double[3]){ l->n[0], l->n[1], l->n[2] }, NULL) };
+    v->info.bytes = nb_footprint_bytes(&f);
     v->info.stored = (double)texels;
     *out = v;
     return NB_OK;

@@ -313,7 +313,10 @@ static void the_memory_limit_names_the_way_out(void)
         return;
     nb_volume *g = grid8_as_vdb("m.vdb"), *v = NULL;
     nb_err err;
-    nb_volume_request rq = { .max_bytes = 21 * 13 * 17 * 10.6 / 4 };
+    /* rendered with the march: the reader holds the tree (12 leaves of
+     * 2,176 bytes) and the 21 x 13 x 17 float texels (18.6 KB): over 36 KB;
+     * downsampled 2, 11 x 7 x 9 of them (2.8 KB) fit */
+    nb_volume_request rq = { .max_bytes = 36e3, .light_paths = 1u << NB_LIGHT_MARCH };
     CHECK(nb_volume_open_ex(path_in("m.vdb"), &rq, &v, &err) == NB_ERR_NOMEM && !v &&
               strstr(err.msg, "21 x 13 x 17") && strstr(err.msg, "--downsample 2"),
           "over the limit: %s", err.msg);
@@ -713,7 +716,9 @@ static void a_sparse_grid_is_kept_as_bricks(void)
     printf("huge: %d x %d x %d texels (%.1f GB dense in nimbus), %.3g stored as bricks, %.1f MiB "
            "in nimbus, the reader's process at most %.1f MB\n",
            vi.nx, vi.ny, vi.nz, box * 10.57 / 1e9, vi.stored, vi.bytes / (1 << 20), reader_mb());
-    CHECK(box * 10.57 > 16e9 && vi.stored > 0 && vi.stored < 1e-3 * box && vi.bytes < 64e6,
+    /* (with a deep map of at most 2^27 texels, whatever the box) */
+    CHECK(box * 10.57 > 16e9 && vi.stored > 0 && vi.stored < 1e-3 * box &&
+              vi.bytes < 64e6 + 4.0 * (1 << 27),
           "huge: %g of %g texels stored, %g bytes", vi.stored, box, vi.bytes);
 #if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
     CHECK(reader_mb() < 256, "huge: the reader took %.1f MB", reader_mb());

@@ -877,6 +877,8 @@ static int parse_args(viewer *v, int argc, char **argv)
     static const nb_cli_voice voice = { .prog = "nimbus view", .help = "nimbus view --help" };
     int rc = nb_cli_parse(n, args, &voice, &v->c);
     free(args);
+    v->c.open.light_paths = 0; /* keys change the light path and turn it: any */
+    memset(v->c.open.light_dir, 0, sizeof v->c.open.light_dir);
     return rc;
 }
 
