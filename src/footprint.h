@@ -106,14 +106,14 @@ static inline int nb_dense_light_allowed(double texels, double stored)
 }
 
 typedef struct nb_footprint {
-    double texels;    /* level 0's box, in texels                          */
-    double stored;    /* bricks: the floats they store (0: dense)          */
-    double bricks;    /* bricks: the table's entries                       */
-    int u8;           /* 8-bit texels (and their 8-byte pack), not float   */
-    double tree;      /* the bytes of the reader's OpenVDB tree (0: none)  */
-    double deep;      /* the deep map's texels (nb_deep_of)                */
-    unsigned paths;   /* 1 << NB_LIGHT_*: the light paths it may be rendered
-                         with (computed occlusion as NB_LIGHT_VOLUME); 0: any */
+    double texels;  /* level 0's box, in texels                          */
+    double stored;  /* bricks: the floats they store (0: dense)          */
+    double bricks;  /* bricks: the table's entries                       */
+    int u8;         /* 8-bit texels (and their 8-byte pack), not float   */
+    double tree;    /* the bytes of the reader's OpenVDB tree (0: none)  */
+    double deep;    /* the deep map's texels (nb_deep_of)                */
+    unsigned paths; /* 1 << NB_LIGHT_*: the light paths it may be rendered
+                       with (computed occlusion as NB_LIGHT_VOLUME); 0: any */
 } nb_footprint;
 
 /* The bytes at the peak: the reader's (its tree and the grid it makes,

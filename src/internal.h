@@ -20,6 +20,11 @@ nb_status nb_fail(nb_err *err, nb_status s, const char *fmt, ...)
 void nb_volume_note_negatives(nb_volume *v, long long n, double lowest);
 /* Keeps a copy of a VDB's grid listing (nb_volume_grids). */
 nb_status nb_volume_note_grids(nb_volume *v, const char *text);
+/* Keeps a copy of what the file said of its grid, n bytes the reader's
+ * (vdb.c: nb_vdb_source, which nimbus convert writes back), and gives it
+ * (NULL, *n 0: none). */
+nb_status nb_volume_keep_source(nb_volume *v, const void *p, size_t n);
+const void *nb_volume_kept_source(const nb_volume *v, size_t *n);
 /* Level 0 kept as its occupied bricks (kernel.h's bricked layout;
  * nb_volume_request.bricks), before any renderer has used the volume: the
  * same texels, another layout. */

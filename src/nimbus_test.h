@@ -57,9 +57,13 @@ enum {
                                      densities to 80                           */
     NB_VDB_ODD_SPARSE,            /* two noisy balls of radius 12 voxels, at 0
                                      and (130, 90, 140): a box mostly empty    */
-    NB_VDB_ODD_SPARSE_HUGE        /* three such balls, radius 24, at 0, (1500,
+    NB_VDB_ODD_SPARSE_HUGE,       /* three such balls, radius 24, at 0, (1500,
                                      40, 700) and (800, 1900, 1200): a box of
                                      3.7 G texels, 39 GB dense in nimbus       */
+    NB_VDB_ODD_KEEPSAKE           /* OFF_ORIGIN's grid named smoke, saved as
+                                     half, with metadata: creator "Houdini
+                                     20.0.547", frame 42, units "meters", wind
+                                     (1.5, 0, -2)                              */
 };
 nb_status nb_vdb_write_odd(const char *path, int what, nb_err *err);
 /* The peak resident memory (VmHWM, bytes) of the last VDB reader's process,

@@ -554,6 +554,11 @@ nb_status nb_vdb_load(const char *path, const nb_volume_request *rq, nb_volume *
     }
     if (s == NB_OK && negatives)
         nb_volume_note_negatives(*out, negatives, lowest);
+    if (s == NB_OK && (s = nb_volume_keep_source(*out, &g.source, sizeof g.source)) != NB_OK) {
+        nb_volume_destroy(*out);
+        *out = NULL;
+        return nb_fail(err, s, "%s: out of memory", path);
+    }
     g.listing[sizeof g.listing - 1] = '\0'; /* (the reader's process sent it) */
     if (s == NB_OK && q.list && g.listing[0]) {
         char text[sizeof g.listing + 256];
@@ -611,9 +616,12 @@ nb_status nb_vdb_save(const nb_volume *v, const char *path, nb_err *err)
     }
     nb_output *o;
     s = nb_output_begin(path, &o, err);
-    if (s == NB_OK)
-        s = vdb_write(nb_output_temp(o), path, "density", l->n, f ? f : l->f, vi.bbox_min,
-                      vi.bbox_max, err);
+    if (s == NB_OK) {
+        size_t ns;
+        const void *src = nb_volume_kept_source(v, &ns);
+        s = vdb_write(nb_output_temp(o), path, ns == sizeof(nb_vdb_source) ? src : NULL, l->n,
+                      f ? f : l->f, vi.bbox_min, vi.bbox_max, err);
+    }
     s = s == NB_OK ? nb_output_commit(o, err) : (nb_output_discard(o), s);
     nb_free(f);
     return s;

@@ -72,6 +72,50 @@ std::string list_grids(const heads &grids)
 
 bool readable(const openvdb::GridBase::Ptr &g);
 
+// A grid's own metadata: what its author put there (a creator, a frame, a
+// simulation's units), not what OpenVDB writes itself (its name, class,
+// half-float flag, file_* figures) or nimbus (its box).
+openvdb::MetaMap user_meta(const openvdb::MetaMap &g)
+{
+    static const char *const own[] = {
+        openvdb::GridBase::META_GRID_CLASS,
+        openvdb::GridBase::META_GRID_NAME,
+        openvdb::GridBase::META_SAVE_HALF_FLOAT,
+        openvdb::GridBase::META_IS_LOCAL_SPACE,
+        openvdb::GridBase::META_FILE_BBOX_MIN,
+        openvdb::GridBase::META_FILE_BBOX_MAX,
+        openvdb::GridBase::META_FILE_COMPRESSION,
+        openvdb::GridBase::META_FILE_MEM_BYTES,
+        openvdb::GridBase::META_FILE_VOXEL_COUNT,
+        openvdb::GridBase::META_FILE_DELAYED_LOAD,
+        "nimbus_index_min",
+        "nimbus_index_max",
+    };
+    openvdb::MetaMap m;
+    for (auto it = g.beginMeta(); it != g.endMeta(); ++it) {
+        bool mine = true;
+        for (const char *o : own)
+            mine = mine && it->first != o;
+        if (mine && it->second)
+            m.insertMeta(it->first, *it->second);
+    }
+    return m;
+}
+
+// "; metadata: name=value, ..." for nimbus info, or "".
+std::string meta_text(const openvdb::MetaMap &g)
+{
+    const openvdb::MetaMap m = user_meta(g);
+    std::string s;
+    for (auto it = m.beginMeta(); it != m.endMeta(); ++it) {
+        std::string v = it->second->str();
+        if (v.size() > 40)
+            v = v.substr(0, 37) + "...";
+        s += (s.empty() ? "; metadata: " : ", ") + it->first + "=" + v;
+    }
+    return s;
+}
+
 // The grids, a line each, for nimbus info: what a user picks among.
 template <typename G> void value_range(const openvdb::GridBase::Ptr &g, char *buf, size_t cap)
 {
@@ -149,16 +193,21 @@ void list_into(const heads &grids, const read_fn &read, const nb_vdb_request *rq
         double need[NB_LIGHT_PATHS]; // MiB, each light path's (its default direction)
         for (int l = 0; l < NB_LIGHT_PATHS; l++)
             need[l] = nb_vdb_bytes(r, voxel, 0, 0, tree, 1u << l, rq->light_dir) / (1 << 20);
+        char index[96] = "";
+        if (!bb.empty())
+            std::snprintf(index, sizeof index, " (index %d, %d, %d .. %d, %d, %d)", bb.min()[0],
+                          bb.min()[1], bb.min()[2], bb.max()[0], bb.max()[1], bb.max()[2]);
         int k = std::snprintf(
             out + at, cap - at,
-            "%s (%s, %s): voxels %.6g x %.6g x %.6g, %llu active in %d x %d x %d%s%s%d x %d x "
-            "%d texels, %.1f MiB in nimbus (%.1f with --light volume, %.1f with --light "
-            "deep)\n",
-            h.getName().c_str(), h.valueType().c_str(),
+            "%s (%s%s, %s): voxels %.6g x %.6g x %.6g, %llu active in %d x %d x %d%s%s%s%d x "
+            "%d x %d texels, %.1f MiB in nimbus (%.1f with --light volume, %.1f with --light "
+            "deep)%s\n",
+            h.getName().c_str(), h.valueType().c_str(), h.saveFloatAsHalf() ? " saved as half" : "",
             openvdb::GridBase::gridClassToString(h.getGridClass()).c_str(), vs[0], vs[1], vs[2],
-            active, n[0], n[1], n[2], range,
+            active, n[0], n[1], n[2], index, range,
             readable(grids[i]) ? ", read as " : ", not read by nimbus; it would be ", r[0], r[1],
-            r[2], need[NB_LIGHT_MARCH], need[NB_LIGHT_VOLUME], need[NB_LIGHT_DEEP]);
+            r[2], need[NB_LIGHT_MARCH], need[NB_LIGHT_VOLUME], need[NB_LIGHT_DEEP],
+            meta_text(h).c_str());
         if (k < 0 || (size_t)k >= cap - at)
             break;
         at += (size_t)k;
@@ -743,6 +792,24 @@ nb_status densify_bricks(const openvdb::FloatGrid &grid, const openvdb::CoordBBo
     return NB_OK;
 }
 
+// What nimbus convert writes back of grid head, read at a downsample of K
+// with texel 0 at voxel out->lo.
+void keep_source(const openvdb::GridBase &head, int K, nb_vdb_grid *out)
+{
+    nb_vdb_source *s = &out->source;
+    std::snprintf(s->grid, sizeof s->grid, "%s", head.getName().c_str());
+    s->half = head.saveFloatAsHalf();
+    s->has_index = K == 1;
+    for (int a = 0; a < 3; a++)
+        s->lo[a] = out->lo[a];
+    std::ostringstream os;
+    user_meta(head).writeMeta(os);
+    const std::string b = os.str();
+    s->nmeta = b.size() <= sizeof s->meta ? (int)b.size() : -1;
+    if (s->nmeta > 0)
+        std::memcpy(s->meta, b.data(), b.size());
+}
+
 nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out, nb_err *err)
 {
     init();
@@ -841,6 +908,7 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
                             "': its transform puts the box out of range (not finite: "
                             "voxel size times index past 1e308)");
     }
+    keep_source(head, K, out);
     if (bricked) {
         if ((st = densify_bricks(*grid, bb, rq, p, out, err)) != NB_OK)
             return st;
@@ -862,31 +930,45 @@ nb_status read_file(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out
     return NB_OK;
 }
 
-nb_status write_file(const char *tmp, const char *path, const char *name, const int n[3],
+nb_status write_file(const char *tmp, const char *path, const nb_vdb_source *src, const int n[3],
                      const float *data, const double bmin[3], const double bmax[3], nb_err *err)
 {
     init();
     openvdb::FloatGrid::Ptr grid = openvdb::FloatGrid::create(0.0f);
-    // voxel (0, 0, 0)'s centre at bmin + h / 2
+    // texel 0 at voxel lo (the source's index, or 0), its centre at bmin + h / 2
+    openvdb::Coord lo(0, 0, 0);
+    if (src && src->has_index)
+        for (int a = 0; a < 3; a++)
+            lo[a] = (int)std::max<long long>(-NB_VDB_INDEX_MAX,
+                                             std::min<long long>(src->lo[a], NB_VDB_INDEX_MAX));
     openvdb::Mat4d m = openvdb::Mat4d::identity();
     for (int a = 0; a < 3; a++) {
         const double h = (bmax[a] - bmin[a]) / n[a];
         m(a, a) = h;
-        m(3, a) = bmin[a] + 0.5 * h;
+        m(3, a) = bmin[a] + 0.5 * h - h * lo[a];
     }
     grid->setTransform(openvdb::math::Transform::createLinearTransform(m));
-    grid->setName(name && *name ? name : "density");
+    if (src && src->nmeta > 0) { // the source's own metadata first: what follows is nimbus's
+        std::istringstream is(std::string((const char *)src->meta,
+                                          (size_t)std::min<int>(src->nmeta, NB_VDB_META_MAX)));
+        openvdb::MetaMap meta;
+        meta.readMeta(is);
+        for (auto it = meta.beginMeta(); it != meta.endMeta(); ++it)
+            if (it->second)
+                grid->insertMeta(it->first, *it->second);
+    }
+    grid->setName(src && src->grid[0] ? std::string(src->grid, strnlen(src->grid, sizeof src->grid))
+                                      : "density");
     grid->setGridClass(openvdb::GRID_FOG_VOLUME);
-    const openvdb::CoordBBox bb(openvdb::Coord(0, 0, 0),
-                                openvdb::Coord(n[0] - 1, n[1] - 1, n[2] - 1));
+    grid->setSaveFloatAsHalf(src && src->half);
+    const openvdb::CoordBBox bb(lo, lo.offsetBy(n[0] - 1, n[1] - 1, n[2] - 1));
     openvdb::tools::Dense<const float, openvdb::tools::LayoutXYZ> dense(bb, data);
     // zeros become the background, inactive: only the occupied voxels are
     // active (what other tools skip empty space by); the box, margins of
     // zeros included, is in the metadata, and reads back as it was
     openvdb::tools::copyFromDense(dense, *grid, 0.0f);
-    grid->insertMeta("nimbus_index_min", openvdb::Vec3IMetadata(openvdb::Vec3i(0, 0, 0)));
-    grid->insertMeta("nimbus_index_max",
-                     openvdb::Vec3IMetadata(openvdb::Vec3i(n[0] - 1, n[1] - 1, n[2] - 1)));
+    grid->insertMeta("nimbus_index_min", openvdb::Vec3IMetadata(bb.min().asVec3i()));
+    grid->insertMeta("nimbus_index_max", openvdb::Vec3IMetadata(bb.max().asVec3i()));
     // Through a stream of ours whose every failure throws: io::File does not
     // report a failed write (a full disk left a truncated file, exit 0).
     // io::File reads what io::Stream writes.
@@ -1021,9 +1103,17 @@ void write_odd(const char *path, int what)
         break;
     }
     case NB_VDB_ODD_BIG_DENSITY: grids.push_back(noise("density")); break;
-    case NB_VDB_ODD_OFF_ORIGIN: {
+    case NB_VDB_ODD_OFF_ORIGIN:
+    case NB_VDB_ODD_KEEPSAKE: {
         openvdb::FloatGrid::Ptr g = noise("density", 12), h = openvdb::FloatGrid::create(0.0f);
-        h->setName("density");
+        h->setName(what == NB_VDB_ODD_KEEPSAKE ? "smoke" : "density");
+        if (what == NB_VDB_ODD_KEEPSAKE) {
+            h->setSaveFloatAsHalf(true);
+            h->setCreator("Houdini 20.0.547");
+            h->insertMeta("frame", openvdb::Int32Metadata(42));
+            h->insertMeta("units", openvdb::StringMetadata("meters"));
+            h->insertMeta("wind", openvdb::Vec3DMetadata(openvdb::Vec3d(1.5, 0, -2)));
+        }
         for (auto v = g->cbeginValueOn(); v; ++v)
             h->tree().setValue(v.getCoord().offsetBy(5, -3, 7), *v);
         openvdb::math::Transform::Ptr xf = openvdb::math::Transform::createLinearTransform(0.25);
@@ -1189,12 +1279,12 @@ extern "C" nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_
     }
 }
 
-extern "C" nb_status nb_vdb_write(const char *tmp, const char *path, const char *name,
+extern "C" nb_status nb_vdb_write(const char *tmp, const char *path, const nb_vdb_source *src,
                                   const int n[3], const float *data, const double bmin[3],
                                   const double bmax[3], nb_err *err)
 {
     try {
-        return write_file(tmp, path, name, n, data, bmin, bmax, err);
+        return write_file(tmp, path, src, n, data, bmin, bmax, err);
     } catch (const std::exception &e) {
         return fail(err, NB_ERR_IO, std::string(path) + ": cannot write: " + e.what());
     } catch (...) {

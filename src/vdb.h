@@ -44,6 +44,20 @@ typedef struct nb_vdb_request {
     void *ctx;
 } nb_vdb_request;
 
+/* What a grid came with that nimbus convert writes back to a VDB. */
+#define NB_VDB_META_MAX 8192
+typedef struct nb_vdb_source {
+    char grid[128]; /* its name                                          */
+    int half;       /* saved as 16-bit floats                            */
+    int has_index;  /* lo is texel 0's voxel index (not downsampled)     */
+    long long lo[3];
+    int nmeta; /* bytes of meta: OpenVDB's MetaMap::writeMeta of its
+                  own metadata (not what OpenVDB or nimbus writes
+                  itself: nb_vdb's user_meta); 0: none; -1: past
+                  NB_VDB_META_MAX, not kept                          */
+    unsigned char meta[NB_VDB_META_MAX];
+} nb_vdb_source;
+
 /* What a read gives: the active bounding box, densified. */
 typedef struct nb_vdb_grid {
     int n[3];                /* texels after downsampling, x fastest        */
@@ -60,12 +74,13 @@ typedef struct nb_vdb_grid {
                                 a non-zero background): the occupancy map
                                 comes from these                            */
     long nboxes;
-    uint32_t *table;    /* rq->alloc'd, or NULL (dense): read as bricks, each
-                           brick's first texel in data (0: brick 0, zeros),
-                           for the nb_occ_bricks(n) of each axis          */
-    long long stored;   /* bricks: the floats in data                   */
-    char grid[128];     /* the grid read                               */
-    double tree;        /* the bytes of the grid's tree once read         */
+    uint32_t *table;  /* rq->alloc'd, or NULL (dense): read as bricks, each
+                         brick's first texel in data (0: brick 0, zeros),
+                         for the nb_occ_bricks(n) of each axis          */
+    long long stored; /* bricks: the floats in data                   */
+    char grid[128];   /* the grid read                               */
+    double tree;      /* the bytes of the grid's tree once read         */
+    nb_vdb_source source;
     double voxel[3];    /* a texel's size before the downsample, world  */
     double reader_peak; /* nimbus-vdb-reader's peak resident memory (its
                            VmHWM, bytes), or 0                      */
@@ -109,9 +124,10 @@ typedef struct nb_vdb_record {
 
 typedef nb_status (*nb_vdb_read_fn)(const char *path, const nb_vdb_request *rq, nb_vdb_grid *out,
                                     nb_err *err);
-/* Writes a float grid named `name` of n texels over the box to tmp
- * (messages name path); zeros are the background, not stored. */
-typedef nb_status (*nb_vdb_write_fn)(const char *tmp, const char *path, const char *name,
+/* Writes a float grid of n texels over the box to tmp (messages name
+ * path); zeros are the background, not stored; with what src (or NULL: a
+ * grid named density at index 0) says of the grid it was read from. */
+typedef nb_status (*nb_vdb_write_fn)(const char *tmp, const char *path, const nb_vdb_source *src,
                                      const int n[3], const float *data, const double bmin[3],
                                      const double bmax[3], nb_err *err);
 
@@ -119,7 +135,7 @@ nb_status nb_vdb_read(const char *path, const nb_vdb_request *rq, nb_vdb_grid *o
 typedef nb_status (*nb_vdb_odd_fn)(const char *path, int what, nb_err *err);
 typedef nb_status (*nb_vdb_box_sample_fn)(const char *path, int n, const double (*p)[3],
                                           double *out, nb_err *err);
-nb_status nb_vdb_write(const char *tmp, const char *path, const char *name, const int n[3],
+nb_status nb_vdb_write(const char *tmp, const char *path, const nb_vdb_source *src, const int n[3],
                        const float *data, const double bmin[3], const double bmax[3], nb_err *err);
 
 #ifdef __cplusplus

@@ -35,6 +35,8 @@ struct nb_volume {
     size_t texels;               /* level 0's texels as stored (bricked: with aprons) */
     uint8_t *near;               /* owned: nb_volume_near's mask, built on request */
     char *grids;                 /* owned: a VDB's grid listing, or NULL */
+    void *source;                /* owned: nb_volume_keep_source's, or NULL */
+    size_t nsource;
 };
 
 /* 8-bit grids up to this many texels may have the 8-byte neighbourhood
@@ -476,6 +478,7 @@ void nb_volume_destroy(nb_volume *v)
     nb_free(v->brick);
     nb_free(v->near);
     nb_free(v->grids);
+    nb_free(v->source);
     pthread_mutex_destroy(&v->pack_lock);
     nb_free(v);
 }
@@ -498,6 +501,23 @@ nb_status nb_volume_note_grids(nb_volume *v, const char *text)
 }
 
 const char *nb_volume_grids(const nb_volume *v) { return v->grids; }
+
+nb_status nb_volume_keep_source(nb_volume *v, const void *p, size_t n)
+{
+    nb_free(v->source);
+    v->nsource = 0;
+    if (!(v->source = nb_malloc(n)))
+        return NB_ERR_NOMEM;
+    memcpy(v->source, p, n);
+    v->nsource = n;
+    return NB_OK;
+}
+
+const void *nb_volume_kept_source(const nb_volume *v, size_t *n)
+{
+    *n = v->nsource;
+    return v->source;
+}
 
 /* A density's binary exponent into bins (the framing's histogram), if > 0. */
 static void tally(long long bins[300], long long *nonzero, double d)

@@ -93,7 +93,7 @@ target_compile_definitions(test_vdb PRIVATE NB_DATA_DIR="${NB_DATA_DIR}")
 nb_cases(vdb vdb CASES a_grid_reads_back_the_same a_vdb_renders_the_nrrd_image
          odd_files_are_refused the_memory_limit_names_the_way_out the_occupancy_is_the_grids_own
          only_the_rendered_grid_is_read edges_are_openvdbs a_corpus_opens_framed
-         a_sparse_grid_is_kept_as_bricks)
+         a_sparse_grid_is_kept_as_bricks convert_keeps_the_source)
 nb_cases(data vdb CASES data_sets_as_vdb LABELS data)
 set_tests_properties(vdb.odd_files_are_refused PROPERTIES
                      ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp")

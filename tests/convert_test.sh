@@ -40,7 +40,7 @@ checked=$((checked + 1))
 # 16 texels of procedural:16), its box kept (in its metadata)
 checked=$((checked + 1))
 "$nimbus" convert procedural:16 s16.vdb >/dev/null && "$nimbus" info s16.vdb >s16.txt &&
-    grep -q "density (float, fog volume): .*, 443 active in 14 x 6 x 13, .* read as 16 x 8 x 16 texels" s16.txt ||
+    grep -q "density (float, fog volume): .*, 443 active in 14 x 6 x 13 (index 1, 1, 2 \.\. 14, 6, 14), .* read as 16 x 8 x 16 texels" s16.txt ||
     fail "a sparse VDB: $(cat s16.txt)"
 # a downsampled read
 checked=$((checked + 1))

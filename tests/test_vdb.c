@@ -261,7 +261,9 @@ static void odd_files_are_refused(void)
     CHECK(lines && strstr(lines, "the grid read: smoke;") &&
               strstr(lines, "labels (int32, unknown): voxels 1 x 1 x 1, 0 active") &&
               strstr(lines, "not read by nimbus") &&
-              strstr(lines, "smoke (float, unknown): voxels 1 x 1 x 1, 64 active in 4 x 4 x 4, "
+              strstr(lines, "smoke (float, unknown): voxels 1 x 1 x 1, 64 active in 4 x 4 x 4 "
+                            "(index 0, 0, 0 .. "
+                            "3, 3, 3), "
                             "values 0.5 .. 0.5"),
           "the listing: %s", lines ? lines : "(none)");
     nb_volume_destroy(v);
@@ -749,7 +751,58 @@ static void a_sparse_grid_is_kept_as_bricks(void)
     nb_volume_destroy(v);
 }
 
+/* The text of a listing's line for grid `name` from `from` on, or "". */
+static void listing_part(const char *listing, const char *name, const char *from, char *out,
+                         size_t cap)
+{
+    out[0] = '\0';
+    const char *line = listing ? strstr(listing, name) : NULL;
+    const char *at = line ? strstr(line, from) : NULL, *end = line ? strchr(line, '\n') : NULL;
+    if (at && (!end || at < end))
+        snprintf(out, cap, "%.*s", (int)(end ? end - at : (long)strlen(at)), at);
+}
+
+/* What convert writes of a VDB it read: its grid's name, index (texel 0 at
+ * the same voxel), half floats and its author's metadata; the same texels
+ * over the same box. */
+static void convert_keeps_the_source(void)
+{
+    if (!have_vdb())
+        return;
+    nb_err err;
+    const char *kp = path_in("keepsake.vdb"), *cp = path_in("converted.vdb");
+    CHECK(nb_vdb_write_odd(kp, NB_VDB_ODD_KEEPSAKE, &err) == NB_OK, "%s", err.msg);
+    nb_volume_request rq = { .grid = "smoke", .list_grids = 1 };
+    nb_volume *a = NULL, *b = NULL;
+    CHECK(nb_volume_open_ex(kp, &rq, &a, &err) == NB_OK, "%s", err.msg);
+    CHECK(a && nb_vdb_save(a, cp, &err) == NB_OK, "%s", err.msg);
+    CHECK(a && nb_volume_open_ex(cp, &rq, &b, &err) == NB_OK, "%s", err.msg);
+    if (!a || !b) {
+        nb_volume_destroy(a);
+        return;
+    }
+    same_grid(a, b, 0, "converted"); /* (halves to float and back: exact) */
+    const char *la = nb_volume_grids(a), *lb = nb_volume_grids(b);
+    char ia[128], ib[128], ma[256], mb[256];
+    listing_part(la, "smoke (", "(index", ia, sizeof ia);
+    listing_part(lb, "smoke (", "(index", ib, sizeof ib);
+    listing_part(la, "smoke (", "; metadata", ma, sizeof ma);
+    listing_part(lb, "smoke (", "; metadata", mb, sizeof mb);
+    printf("source: %s\nconverted: %s\n", la, lb);
+    CHECK(lb && strstr(lb, "smoke (float saved as half, fog volume)"), "converted: %s", lb);
+    CHECK(!strncmp(ib, "(index 5, -3, 7 .. 16, 8, 18)", 29) &&
+              !strncmp(ia, "(index 5, -3, 7 .. 16, 8, 18)", 29),
+          "the index: '%s' from '%s'", ib, ia);
+    CHECK(!strcmp(ma, "; metadata: creator=Houdini 20.0.547, frame=42, units=meters, "
+                      "wind=[1.5, 0, -2]") &&
+              !strcmp(mb, ma),
+          "the metadata: '%s' from '%s'", mb, ma);
+    nb_volume_destroy(b);
+    nb_volume_destroy(a);
+}
+
 static const nb_case cases[] = {
+    { "convert_keeps_the_source", convert_keeps_the_source },
     { "a_sparse_grid_is_kept_as_bricks", a_sparse_grid_is_kept_as_bricks },
     { "a_corpus_opens_framed", a_corpus_opens_framed },
     { "edges_are_openvdbs", edges_are_openvdbs },
