@@ -196,9 +196,18 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
          * at width 16 6-8% faster than scalar loads (stage 5 with the deep
          * map, N = 256, 640 x 480: 45 against 48 ms), at width 8 no faster */
         const int32_t sx = l->sx;
-        const int32_t off[8] = { 0, sx, sy, sy + sx, sz, sz + sx, sz + sy, sz + sy + sx };
-        for (int q = 0; q < 8; q++)
-            c[q] = vf_gather(l->f, vi_add(idx, vi_set1(off[q])));
+#ifdef SIMD_GATHER_PAIR
+        if (sx == 1) { /* corners x and x + 1 side by side: a pair a gather element */
+            const int32_t off[4] = { 0, sy, sz, sz + sy };
+            for (int q = 0; q < 4; q++)
+                vf_gather_pair(l->f, vi_add(idx, vi_set1(off[q])), &c[2 * q], &c[2 * q + 1]);
+        } else
+#endif
+        {
+            const int32_t off[8] = { 0, sx, sy, sy + sx, sz, sz + sx, sz + sy, sz + sy + sx };
+            for (int q = 0; q < 8; q++)
+                c[q] = vf_gather(l->f, vi_add(idx, vi_set1(off[q])));
+        }
 #else
         uint32_t id[W];
         vi_store((int32_t *)id, idx);

@@ -75,6 +75,21 @@ static inline vi vi_trunc(vf a) { return _mm512_cvttps_epi32(a); }
 static inline vf vf_from_vi(vi a) { return _mm512_cvtepi32_ps(a); }
 #define SIMD_GATHER_FLOAT 1 /* fetch float texels with vf_gather (march_simd.h) */
 static inline vf vf_gather(const float *base, vi idx) { return _mm512_i32gather_ps(idx, base, 4); }
+/* Texels idx and idx + 1 of every lane into lo and hi: one 64-bit gather
+ * element a lane (two gathers of 8), half the elements of two vf_gather,
+ * then the pairs split (vpermt2ps). */
+#define SIMD_GATHER_PAIR 1
+static inline void vf_gather_pair(const float *base, vi idx, vf *lo, vf *hi)
+{
+    const __m512 a = _mm512_castsi512_ps(
+        _mm512_i32gather_epi64(_mm512_castsi512_si256(idx), (const void *)base, 4));
+    const __m512 b = _mm512_castsi512_ps(
+        _mm512_i32gather_epi64(_mm512_extracti64x4_epi64(idx, 1), (const void *)base, 4));
+    const __m512i even =
+        _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    *lo = _mm512_permutex2var_ps(a, even, b);
+    *hi = _mm512_permutex2var_ps(a, _mm512_add_epi32(even, _mm512_set1_epi32(1)), b);
+}
 
 /* The eight corners of W trilinear samples from the 8-byte neighbourhood
  * pack (kernel.h): one 64-bit load per lane, then vpermt2b gathers byte c
