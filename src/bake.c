@@ -272,8 +272,16 @@ static void deep_layout(const nb_kscene *ks, const nb_klevel *l0, deep_bake *b)
 {
     nb_deep_frame(ks->light_dir, b->e);
     b->h = INFINITY;
-    for (int a = 0; a < 3; a++)
+    double diag = 0;
+    for (int a = 0; a < 3; a++) {
         b->h = fmin(b->h, (ks->bmax[a] - ks->bmin[a]) / l0->n[a]);
+        diag += (ks->bmax[a] - ks->bmin[a]) * (ks->bmax[a] - ks->bmin[a]);
+    }
+    /* level 0's smallest texel, or up to twice it where the view step is
+     * longer (the box's diagonal over N): a finer map than the view ray's
+     * step changes its error little and costs its rebuild 4-7 times
+     * (docs/measurements.md, "The deep map's texel") */
+    b->h = fmax(b->h, fmin(2 * b->h, sqrt(diag) / (ks->steps > 0 ? ks->steps : 1)));
     double lo[3] = { INFINITY, INFINITY, INFINITY }, hi[3] = { -INFINITY, -INFINITY, -INFINITY };
     for (int c = 0; c < 8; c++)
         for (int k = 0; k < 3; k++) {

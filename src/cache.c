@@ -115,7 +115,10 @@ void nb_key_accum(nb_key *k, const nb_scene *s)
 void nb_key_light(nb_key *k, const nb_scene *s)
 {
     nb_key_volume(k, s);
-    const double path[2] = { s->light, s->light == NB_LIGHT_VOLUME ? s->light_steps : 0 };
+    /* (a deep map's texel follows N: bake.c's deep_layout) */
+    const double path[2] = { s->light, s->light == NB_LIGHT_VOLUME ? s->light_steps
+                                       : s->light == NB_LIGHT_DEEP ? s->steps
+                                                                   : 0 };
     nb_key_add(k, path, 2);
     nb_key_add(k, s->light_dir, 3);
     nb_key_add(k, &s->shadow_lod, 1);

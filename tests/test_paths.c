@@ -160,8 +160,8 @@ static void deep_shadow_map_converges(void)
     nb_volume *box = test_grid(32, constant);
     const double lights[][3] = { { 0, 1, 0 }, { 0.3, 0.9, -0.2 }, { -1, -1, 1 }, { 1, 1e-3, 0 } };
     for (int l = 0; l < 4; l++) {
-        nb_scene s = test_scene(box, 5, 48);
-        s.light_steps = 8; /* exact on a constant density */
+        nb_scene s = test_scene(box, 5, 64); /* (N = 64: the map's texel is the grid's) */
+        s.light_steps = 8;                   /* exact on a constant density */
         s.width = 24, s.height = 18;
         memcpy(s.light_dir, lights[l], sizeof s.light_dir);
         nb_renderer *r = test_renderer(NULL, 2, 16);
@@ -182,12 +182,14 @@ static void deep_shadow_map_converges(void)
     }
     /* on lumps: the map's error (against M = 512 on the same grid) falls
      * as the grid's texels shrink, at second order (interpolation across
-     * the light's columns and trapezoids along them) */
+     * the light's columns and trapezoids along them); N = 160 keeps the
+     * map's texel level 0's on every grid (the view step, the diagonal
+     * over N, is under a texel: bake.c's deep_layout) */
     for (int l = 0; l < 3; l++) {
         double prev = 0;
         for (int g = 0; g < 3; g++) {
             nb_volume *v = test_grid(20 << g, lumps);
-            nb_scene s = test_scene(v, 5, 96);
+            nb_scene s = test_scene(v, 5, 160);
             s.width = 32, s.height = 24, s.distance = 2.2, s.composite = NB_COMPOSITE_PHYSICAL;
             memcpy(s.light_dir, lights[l], sizeof s.light_dir);
             nb_renderer *r = test_renderer(NULL, 2, 16);
@@ -235,7 +237,8 @@ static void light_volume_kernels_match_the_reference(void)
 }
 
 /* Built once per light: the camera, the medium and the stage (of 5-7) do
- * not rebuild it; the light's direction, M and the shadow level do. */
+ * not rebuild it; the light's direction, M and the shadow level do, and
+ * for a deep map N (its texel follows the view step: bake.c). */
 static void light_volume_is_kept_across_frames(void)
 {
     nb_volume *v = test_grid(24, lumps);
@@ -246,11 +249,11 @@ static void light_volume_is_kept_across_frames(void)
     struct {
         const char *what;
         unsigned builds;
-    } steps[] = { { "first", 1 },      { "yaw", 1 },        { "scattering", 1 },
-                  { "stage 6", 1 },    { "light", 2 },      { "light steps", 3 },
-                  { "shadow lod", 4 }, { "march", 4 },      { "volume again", 4 },
-                  { "deep", 5 },       { "deep, pitch", 5 } };
-    for (int i = 0; i < 11; i++) {
+    } steps[] = { { "first", 1 },      { "yaw", 1 },         { "scattering", 1 },
+                  { "stage 6", 1 },    { "light", 2 },       { "light steps", 3 },
+                  { "shadow lod", 4 }, { "march", 4 },       { "volume again", 4 },
+                  { "deep", 5 },       { "deep, pitch", 5 }, { "deep, N", 6 } };
+    for (int i = 0; i < 12; i++) {
         switch (i) {
         case 1: s.yaw += 0.3; break;
         case 2: s.scattering[0] = s.scattering[1] = s.scattering[2] = 7; break;
@@ -262,6 +265,7 @@ static void light_volume_is_kept_across_frames(void)
         case 8: s.light = NB_LIGHT_VOLUME; break;
         case 9: s.light = NB_LIGHT_DEEP; break;
         case 10: s.pitch += 0.2; break;
+        case 11: s.steps = 8; break; /* the map's texel twice the grid's */
         }
         nb_frame_stats fs;
         free(frame(r, &s, &fs));
