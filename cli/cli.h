@@ -184,6 +184,8 @@ int nb_cli_size_list(const char *s, int (*out)[2], int max);
 
 /* A list of light paths, e.g. "march,deep"; the count, or -1. */
 int nb_cli_light_list(const char *s, nb_light_path *out, int max);
+/* Whether --light was given (else the scene has its mode's default). */
+int nb_cli_light_given(const nb_cli *c);
 
 /* perf/'s answer to a bad option: the usage on stderr; returns 2. */
 int nb_cli_usage_error(const char *program, const char *usage_text);

@@ -778,6 +778,8 @@ int nb_cli_parse(int argc, char **argv, const nb_cli_voice *voice, nb_cli *c)
     return check_frames(c);
 }
 
+int nb_cli_light_given(const nb_cli *c) { return SET(&c->given, O_LIGHT) != 0; }
+
 int nb_cli_light_list(const char *s, nb_light_path *out, int max)
 {
     char buf[128];

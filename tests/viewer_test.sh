@@ -24,15 +24,21 @@ for _ in $(seq 200); do [ -s "$work/display" ] && break; sleep 0.05; done
 display=:$(head -n 1 "$work/display")
 view() { DISPLAY=$display timeout 120 "$nimbus" view "$@"; }
 
-# The default view, then stage 7 by its key and a moved camera.
+# The default view (the viewer's light path is the deep map unless --light
+# says), then stage 7 by its key and a moved camera.
 view --width 96 --height 72 --script "pause;overlay=off;wait;screenshot=$work/v1.png;quit" \
     >"$work/out1" 2>&1 || fail "view exited $?: $(tail -2 "$work/out1")"
-"$nimbus" render --width 96 --height 72 -q -o "$work/r1.png"
-cmp -s "$work/v1.png" "$work/r1.png" || fail "default view: the screenshot differs from nimbus render"
+"$nimbus" render --width 96 --height 72 --light deep -q -o "$work/r1.png"
+cmp -s "$work/v1.png" "$work/r1.png" || fail "default view: the screenshot differs from nimbus render --light deep"
+view --width 96 --height 72 --light march --script "pause;overlay=off;wait;screenshot=$work/v0.png;quit" \
+    >"$work/out0" 2>&1 || fail "view --light march exited $?: $(tail -2 "$work/out0")"
+"$nimbus" render --width 96 --height 72 -q -o "$work/r0.png"
+cmp -s "$work/v0.png" "$work/r0.png" || fail "view --light march: the screenshot differs from nimbus render"
+cmp -s "$work/r0.png" "$work/r1.png" && fail "the deep map gave the march's image"
 
 view --width 96 --height 72 --script "pause;overlay=off;key=55;yaw=30;pitch=-10;distance=3;wait;screenshot=$work/v2.png;quit" \
     >"$work/out2" 2>&1 || fail "view exited $?: $(tail -2 "$work/out2")"
-"$nimbus" render --width 96 --height 72 --mode 7 --yaw 30 --pitch -10 --distance 3 -q -o "$work/r2.png"
+"$nimbus" render --width 96 --height 72 --mode 7 --yaw 30 --pitch -10 --distance 3 --light deep -q -o "$work/r2.png"
 cmp -s "$work/v2.png" "$work/r2.png" || fail "stage 7, moved camera: the screenshot differs from nimbus render"
 
 # The same through OpenGL (glDrawPixels), the path where X11 cannot take frames.
@@ -57,25 +63,26 @@ view --width 96 --height 72 --temporal off --script "pause;overlay=off;wait;orbi
     >"$work/out8" 2>&1 || fail "view --temporal off exited $?: $(tail -2 "$work/out8")"
 grep -q "^moving: .* preview 1/" "$work/out8" || fail "--temporal off: $(cat "$work/out8")"
 
-# The light paths by their key (L = 76): volume, then deep; each frame is render --light's.
+# The light paths by their key (L = 76): from the deep map the march, then the
+# light volume; each frame is render --light's.
 view --width 96 --height 72 --passes 1 --script "pause;overlay=off;key=76;wait;screenshot=$work/v3.png;key=76;wait;screenshot=$work/v4.png;quit" \
     >"$work/out3" 2>&1 || fail "view, key L exited $?: $(tail -2 "$work/out3")"
-"$nimbus" render --width 96 --height 72 --light volume -q -o "$work/r3.png"
-"$nimbus" render --width 96 --height 72 --light deep -q -o "$work/r4.png"
-cmp -s "$work/v3.png" "$work/r3.png" || fail "key L once: the screenshot differs from render --light volume"
-cmp -s "$work/v4.png" "$work/r4.png" || fail "key L twice: the screenshot differs from render --light deep"
-cmp -s "$work/r3.png" "$work/r1.png" && fail "the light volume gave the march's image"
+"$nimbus" render --width 96 --height 72 --light march -q -o "$work/r3.png"
+"$nimbus" render --width 96 --height 72 --light volume -q -o "$work/r4.png"
+cmp -s "$work/v3.png" "$work/r3.png" || fail "key L once: the screenshot differs from render --light march"
+cmp -s "$work/v4.png" "$work/r4.png" || fail "key L twice: the screenshot differs from render --light volume"
+cmp -s "$work/r4.png" "$work/r3.png" && fail "the light volume gave the march's image"
 
 # Still, the frame refines: after K passes it is render --spp K's (stage 6 by its key,
 # a moved camera).
 view --width 96 --height 72 --passes 4 --script "pause;overlay=off;key=54;yaw=20;wait-passes;screenshot=$work/v5.png;quit" \
     >"$work/out5" 2>&1 || fail "view --passes 4 exited $?: $(tail -2 "$work/out5")"
-"$nimbus" render --width 96 --height 72 --mode 6 --yaw 20 --spp 4 -q -o "$work/r5.png"
+"$nimbus" render --width 96 --height 72 --mode 6 --yaw 20 --spp 4 --light deep -q -o "$work/r5.png"
 cmp -s "$work/v5.png" "$work/r5.png" || fail "after 4 passes: the screenshot differs from render --spp 4"
 cmp -s "$work/v5.png" "$work/r1.png" && fail "4 passes gave the one-pass image"
 view --width 96 --height 72 --script "pause;overlay=off;key=54;yaw=20;passes=3;wait-passes;screenshot=$work/v6.png;quit" \
     >"$work/out6" 2>&1 || fail "passes=3 exited $?: $(tail -2 "$work/out6")"
-"$nimbus" render --width 96 --height 72 --mode 6 --yaw 20 --spp 3 -q -o "$work/r6.png"
+"$nimbus" render --width 96 --height 72 --mode 6 --yaw 20 --spp 3 --light deep -q -o "$work/r6.png"
 cmp -s "$work/v6.png" "$work/r6.png" || fail "after 3 passes: the screenshot differs from render --spp 3"
 
 # Resize to 1x1 and back; the frame afterwards is still the render's.
@@ -101,7 +108,7 @@ view --width 32 --height 24 --script "overlay=off;wait;quit" >"$work/outh" 2>&1 
     fail "wait with the light moving: exit $?, $(tail -2 "$work/outh")"
 # A frame of minutes (N = M = 4096 at 640 x 480): Esc (key 256) does not wait for it.
 start=$(date +%s%N)
-view --width 640 --height 480 --steps 4096 --light-steps 4096 --script "pause;sleep=1;key=256" \
+view --width 640 --height 480 --steps 4096 --light-steps 4096 --light march --script "pause;sleep=1;key=256" \
     >"$work/outh" 2>&1 || fail "a long frame, then quit: exit $?, $(tail -2 "$work/outh")"
 ms=$(( ($(date +%s%N) - start) / 1000000 ))
 [ "$ms" -lt 20000 ] || fail "quit during a long frame took $ms ms"

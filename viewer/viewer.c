@@ -83,7 +83,7 @@ typedef struct viewer {
     pthread_t thread;
     double yaw, pitch, distance, light_t;
     int paused, overlay, help, mode, steps, lsteps;
-    nb_light_path light; /* L cycles march, volume, deep */
+    nb_light_path light; /* --light's, else deep; L cycles march, volume, deep */
     double last_input, drag_x, drag_y;
     int dragging, saves;
     int glfw, sync, running; /* what open_viewer got to: for close_viewer */
@@ -807,7 +807,8 @@ static const char view_usage[] =
     "usage: nimbus view [render's scene options] [--passes K] [--temporal on|off]\n"
     "                   [--script CMDS]\n"
     "\n"
-    "An interactive window on the scene; H in the window lists the keys.\n"
+    "An interactive window on the scene; H in the window lists the keys.  Its\n"
+    "light path is the deep map unless --light says (the L key cycles them).\n"
     "  --temporal on|off  while the camera or the light moves, temporal frames\n"
     "                  (on, the default: one pixel of each KxK block, K 1 to 4\n"
     "                  rendered fresh at full size, the rest from the fresh\n"
@@ -934,7 +935,10 @@ static int open_viewer(viewer *v)
     glfwSetScrollCallback(v->win, on_scroll);
     v->yaw = v->c.scene.yaw, v->pitch = v->c.scene.pitch, v->distance = v->c.scene.distance;
     v->mode = v->c.scene.mode, v->steps = v->c.scene.steps, v->lsteps = v->c.scene.light_steps;
-    v->light = v->c.scene.light;
+    /* the light path: --light's, else the deep map, measured the fastest
+     * of the three at the defaults and the nearest the converged image
+     * (README, "nimbus view") */
+    v->light = nb_cli_light_given(&v->c) ? v->c.scene.light : NB_LIGHT_DEEP;
     v->overlay = 1;
     pthread_mutex_init(&v->sh.lock, NULL);
     pthread_cond_init(&v->sh.wake, NULL);
