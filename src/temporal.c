@@ -334,6 +334,49 @@ static float guess_depth(const resolve *R, const float e[3], const float d[3], f
     return zc < t0 ? t0 : zc > t1 ? t1 : zc;
 }
 
+/* o = the least (most: 1) of a, b and c, n floats (restrict: loops the
+ * compiler vectorises). */
+NB_VECTOR_CLONES static void least3(const float *restrict a, const float *restrict b,
+                                    const float *restrict c, float *restrict o, int n)
+{
+    for (int q = 0; q < n; q++) {
+        const float l = b[q] < a[q] ? b[q] : a[q];
+        o[q] = c[q] < l ? c[q] : l;
+    }
+}
+
+NB_VECTOR_CLONES static void most3(const float *restrict a, const float *restrict b,
+                                   const float *restrict c, float *restrict o, int n)
+{
+    for (int q = 0; q < n; q++) {
+        const float h = b[q] > a[q] ? b[q] : a[q];
+        o[q] = c[q] > h ? c[q] : h;
+    }
+}
+
+/* Row j's 3 x 3 ranges of the fresh samples (those past the part's edges
+ * left out) into lo and hi, 4 fw floats each: the three rows' range,
+ * then three columns' of that; v: scratch of 8 fw floats. */
+static void row_ranges(const resolve *R, int j, float *v, float *lo, float *hi)
+{
+    const int fw = R->fw, n4 = 4 * fw;
+    const float *up = R->fresh + (size_t)n4 * (j > 0 ? j - 1 : j), *at = R->fresh + (size_t)n4 * j,
+                *down = R->fresh + (size_t)n4 * (j + 1 < R->fh ? j + 1 : j);
+    float *vlo = v, *vhi = v + n4;
+    least3(up, at, down, vlo, n4);
+    most3(up, at, down, vhi, n4);
+    if (fw == 1) {
+        memcpy(lo, vlo, 4 * sizeof *lo), memcpy(hi, vhi, 4 * sizeof *hi);
+        return;
+    }
+    least3(vlo, vlo + 4, vlo + 8, lo + 4, n4 - 8); /* (a column's neighbours are 4 floats off) */
+    most3(vhi, vhi + 4, vhi + 8, hi + 4, n4 - 8);
+    least3(vlo, vlo, vlo + 4, lo, 4); /* the first and last columns: two */
+    most3(vhi, vhi, vhi + 4, hi, 4);
+    least3(vlo + n4 - 8, vlo + n4 - 4, vlo + n4 - 4, lo + n4 - 4, 4);
+    most3(vhi + n4 - 8, vhi + n4 - 4, vhi + n4 - 4, hi + n4 - 4, 4);
+}
+
 /* Before the resolve, per fresh sample of rows [job BAND, ...) of the
  * part: the 3 x 3 fresh samples' range around it, and the history at its
  * pixel (the sample itself where there is none). */
@@ -342,26 +385,16 @@ static void boxes(void *ctx, int job, int worker)
     resolve *R = ctx;
     const int fw = R->fw, fh = R->fh;
     const int k = R->k, m = 2 * k; /* the resolve reads those within k of the footprint */
-    for (int j = job * BAND; j < (job + 1) * BAND && j < fh; j++)
+    float *v = R->rows + (size_t)worker * 5 * 4 * R->w; /* (fill_rows' scratch: 20 w floats) */
+    for (int j = job * BAND; j < (job + 1) * BAND && j < fh; j++) {
+        row_ranges(R, j, v, (float *)R->lo + 4 * (size_t)j * fw,
+                   (float *)R->hi + 4 * (size_t)j * fw);
         for (int i = 0; i < fw; i++) {
             const int x = k * i + R->ox, y = k * j + R->oy;
             if (x < R->rect[0] - m || x >= R->rect[2] + m || y < R->rect[1] - m ||
                 y >= R->rect[3] + m)
                 continue;
             const size_t fi = (size_t)j * fw + i;
-            float lo[4], hi[4];
-            for (int c = 0; c < 4; c++)
-                lo[c] = INFINITY, hi[c] = -INFINITY;
-            for (int b = j > 0 ? j - 1 : 0; b <= j + 1 && b < fh; b++)
-                for (int a = i > 0 ? i - 1 : 0; a <= i + 1 && a < fw; a++) {
-                    const float *p = R->fresh + 4 * ((size_t)b * fw + a);
-                    for (int c = 0; c < 4; c++) {
-                        lo[c] = p[c] < lo[c] ? p[c] : lo[c];
-                        hi[c] = p[c] > hi[c] ? p[c] : hi[c];
-                    }
-                }
-            memcpy((float *)R->lo + 4 * fi, lo, sizeof lo);
-            memcpy((float *)R->hi + 4 * fi, hi, sizeof hi);
             float e[3], d[3], t0, t1, *hf = R->hf + 4 * fi;
             int n;
             const float zf = R->fdepth[fi];
@@ -369,6 +402,7 @@ static void boxes(void *ctx, int job, int worker)
                 !history_at(R, e, d, guess_depth(R, e, d, zf, t0, t1), zf >= 0, hf, &n))
                 memcpy(hf, R->fresh + 4 * fi, 4 * sizeof *hf);
         }
+    }
 }
 
 /* Pixel (x, y) of the frame into o, its count *n and depth *z: off the box
