@@ -734,7 +734,7 @@ static nb_status still_frame(nb_renderer *r, const nb_scene *s, float *rgba, con
  * and at most what keeps the error under the practice's single pass, as
  * measured on the Disney cloud (docs/measurements.md, "Temporal frames"):
  * without history (px, the parallax, over 1.5 pixels) one fresh pixel per
- * 2.5 pixels a texel (ppt) on screen along each axis; with it, one per 1.5. */
+ * 2.2 pixels a texel (ppt) on screen along each axis; with it, one per 1.5. */
 static int choose_block(const nb_history *H, const nb_temporal *t, int light_moves, double px,
                         double ppt, int w, int h)
 {
@@ -742,7 +742,7 @@ static int choose_block(const nb_history *H, const nb_temporal *t, int light_mov
     most = most < BLOCK_MAX ? most : BLOCK_MAX;
     if (t->block > 0)
         return t->block < most ? t->block : most;
-    const double a = floor(ppt / (px <= 1.5 ? 1.5 : 2.5));
+    const double a = floor(ppt / (px <= 1.5 ? 1.5 : 2.2));
     const int accurate = a < 1 ? 1 : a > 4 ? 4 : (int)a;
     most = most < accurate ? most : accurate;
     const double budget = t->budget_ms > 0 ? t->budget_ms : 1000.0 / 60;
