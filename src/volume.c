@@ -262,6 +262,23 @@ static uint64_t next_serial(void)
     return atomic_fetch_add(&serials, 1) + 1;
 }
 
+/* nb_volume_info.bytes: footprint.h's peak for level 0 l over the box,
+ * whatever the light path (stored, bricks: as nb_footprint's). */
+static double bytes_at_most(const nb_klevel *l, const double bmin[3], const double bmax[3],
+                            double stored, double bricks, int u8)
+{
+    double ext[3];
+    for (int a = 0; a < 3; a++)
+        ext[a] = bmax[a] - bmin[a];
+    const nb_footprint f = { .texels = (double)l->n[0] * l->n[1] * l->n[2],
+                             .stored = stored,
+                             .bricks = bricks,
+                             .u8 = u8,
+                             .deep =
+                                 nb_deep_of(ext, (double[3]){ l->n[0], l->n[1], l->n[2] }, NULL) };
+    return nb_footprint_bytes(&f);
+}
+
 nb_status nb_volume_wrap(int nx, int ny, int nz, nb_voxel_type type, void *data,
                          const double bmin[3], const double bmax[3], const char *name,
                          nb_volume **out, nb_err *err)
@@ -315,14 +332,7 @@ nb_status nb_volume_wrap_boxes(int nx, int ny, int nz, nb_voxel_type type, void 
         }
     }
     v->info.vmin = lo, v->info.vmax = hi;
-    double ext[3];
-    for (int a = 0; a < 3; a++)
-        ext[a] = bmax[a] - bmin[a];
-    const nb_footprint f = { .texels = (double)count,
-                             .u8 = type == NB_U8,
-                             .deep =
-                                 nb_deep_of(ext, (double[3]){ l->n[0], l->n[1], l->n[2] }, NULL) };
-    v->info.bytes = nb_footprint_bytes(&f);
+    v->info.bytes = bytes_at_most(l, bmin, bmax, 0, 0, type == NB_U8);
     level_transform(l, bmin, bmax);
     v->data[0] = data;
     v->nlevels = 1;
@@ -391,15 +401,8 @@ nb_status nb_volume_wrap_bricked(const int n[3], float *data, size_t texels, uin
         nb_volume_destroy(v);
         return s;
     }
-    double ext[3];
-    for (int a = 0; a < 3; a++)
-        ext[a] = bmax[a] - bmin[a];
-    const nb_footprint f = { .texels = (double)l->n[0] * l->n[1] * l->n[2],
-                             .stored = (double)texels,
-                             .bricks = (double)l->onb[0] * l->onb[1] * l->onb[2],
-                             .deep =
-                                 nb_deep_of(ext, (double[3]){ l->n[0], l->n[1], l->n[2] }, NULL) };
-    v->info.bytes = nb_footprint_bytes(&f);
+    v->info.bytes =
+        bytes_at_most(l, bmin, bmax, (double)texels, (double)l->onb[0] * l->onb[1] * l->onb[2], 0);
     v->info.stored = (double)texels;
     *out = v;
     return NB_OK;
