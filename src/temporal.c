@@ -389,7 +389,7 @@ static void boxes(void *ctx, int job, int worker)
     for (int j = job * BAND; j < (job + 1) * BAND && j < fh; j++) {
         row_ranges(R, j, v, (float *)R->lo + 4 * (size_t)j * fw,
                    (float *)R->hi + 4 * (size_t)j * fw);
-        for (int i = 0; i < fw; i++) {
+        for (int i = 0; R->use_history && i < fw; i++) { /* (hf: the history's only) */
             const int x = k * i + R->ox, y = k * j + R->oy;
             if (x < R->rect[0] - m || x >= R->rect[2] + m || y < R->rect[1] - m ||
                 y >= R->rect[3] + m)
@@ -398,7 +398,7 @@ static void boxes(void *ctx, int job, int worker)
             float e[3], d[3], t0, t1, *hf = R->hf + 4 * fi;
             int n;
             const float zf = R->fdepth[fi];
-            if (!R->use_history || !pixel_ray(R, x, y, e, d, &t0, &t1) ||
+            if (!pixel_ray(R, x, y, e, d, &t0, &t1) ||
                 !history_at(R, e, d, guess_depth(R, e, d, zf, t0, t1), zf >= 0, hf, &n))
                 memcpy(hf, R->fresh + 4 * fi, 4 * sizeof *hf);
         }
@@ -487,22 +487,27 @@ NB_VECTOR_CLONES static void to_bgra(const float *restrict o, uint8_t *restrict 
 
 /* A part row (4 fw floats) across the image's w pixels: bilinear (near
  * 0) or nearest (near 1) between the fresh samples, as resolve_pixel's
- * fill and clip find them. */
+ * fill and clip find them.  It walks the fresh samples, each with the
+ * pixels from it to the next: the weights once a row, not an index and
+ * a clamp a pixel (1.3-1.5 times faster here, the same floats). */
 static void across(const resolve *R, const float *src, int near, float *dst)
 {
-    const int k = R->k, fw = R->fw;
+    const int k = R->k, fw = R->fw, w = R->w;
     const float inv = 1.0f / (float)k;
+    float ax[BLOCK_MAX], bx[BLOCK_MAX];
+    for (int r = 0; r < k; r++)
+        ax[r] = (float)r * inv, bx[r] = 1 - ax[r];
     int i = floor_div(-R->ox, k), rx = -R->ox - i * k;
-    for (int x = 0; x < R->w; x++, rx = rx + 1 == k ? 0 : rx + 1, i += rx == 0) {
-        float *o = dst + 4 * x;
-        if (near) {
-            memcpy(o, src + 4 * clampi(rx + k / 2 >= k ? i + 1 : i, 0, fw - 1), 4 * sizeof *o);
-            continue;
-        }
-        const float ax = (float)rx * inv, bx = 1 - ax;
+    for (int x = 0; x < w; i++, rx = 0) {
         const float *a = src + 4 * clampi(i, 0, fw - 1), *b = src + 4 * clampi(i + 1, 0, fw - 1);
-        for (int q = 0; q < 4; q++)
-            o[q] = bx * a[q] + ax * b[q];
+        const int end = k < rx + w - x ? k : rx + w - x;
+        if (near)
+            for (int r = rx; r < end; r++, x++)
+                memcpy(dst + 4 * x, r + k / 2 >= k ? b : a, 4 * sizeof *dst);
+        else
+            for (int r = rx; r < end; r++, x++)
+                for (int q = 0; q < 4; q++)
+                    dst[4 * x + q] = bx[r] * a[q] + ax[r] * b[q];
     }
 }
 
@@ -734,7 +739,8 @@ static nb_status still_frame(nb_renderer *r, const nb_scene *s, float *rgba, con
  * and at most what keeps the error under the practice's single pass, as
  * measured on the Disney cloud (docs/measurements.md, "Temporal frames"):
  * without history (px, the parallax, over 1.5 pixels) one fresh pixel per
- * 2.2 pixels a texel (ppt) on screen along each axis; with it, one per 1.5. */
+ * 2 pixels a texel (ppt) on screen along each axis, K at most 3; with it,
+ * one per 1.5, K at most 4. */
 static int choose_block(const nb_history *H, const nb_temporal *t, int light_moves, double px,
                         double ppt, int w, int h)
 {
@@ -742,8 +748,9 @@ static int choose_block(const nb_history *H, const nb_temporal *t, int light_mov
     most = most < BLOCK_MAX ? most : BLOCK_MAX;
     if (t->block > 0)
         return t->block < most ? t->block : most;
-    const double a = floor(ppt / (px <= 1.5 ? 1.5 : 2.2));
-    const int accurate = a < 1 ? 1 : a > 4 ? 4 : (int)a;
+    const int kept = px <= 1.5;
+    const double a = floor(ppt / (kept ? 1.5 : 2.0));
+    const int accurate = a < 1 ? 1 : a > 3 + kept ? 3 + kept : (int)a;
     most = most < accurate ? most : accurate;
     const double budget = t->budget_ms > 0 ? t->budget_ms : 1000.0 / 60;
     if (!(H->full_ms > 0))

@@ -210,7 +210,8 @@ static void accumulated_passes_equal_spp(void)
 }
 
 /* A pixel's offsets depend on its coordinates and the pass only, and lie
- * in [0, 1]; the even prefixes of the default sequence are symmetric. */
+ * in [0, 1]; the even prefixes of the default sequence are symmetric; a
+ * row of them (nb_pass_offsets_row) is its pixels'. */
 static void offsets_are_the_pixels_own(void)
 {
     for (int k = 0; k < 64; k++)
@@ -236,6 +237,21 @@ static void offsets_are_the_pixels_own(void)
     }
     for (int i = 0; i < 16; i++)
         CHECK(seen[i] == 1, "stratum %d holds %d of the first 16 even passes", i, seen[i]);
+    /* a row's offsets are each pixel's, bit for bit, whatever the stride */
+    const nb_sequence seqs[] = { NB_SEQ_HALTON, NB_SEQ_ANTITHETIC, NB_SEQ_GOLDEN, NB_SEQ_RANDOM };
+    for (int q = 0; q < 4; q++)
+        for (int k = 0; k < 70; k += 3)
+            for (int stride = 1; stride <= 4; stride++) {
+                enum { N = 67 };
+                const int x = 13 * k + stride, y = k * 977 + 16383 * q;
+                float v[N], l[N];
+                nb_pass_offsets_row(seqs[q], k, x, stride, y, N, v, l);
+                for (int i = 0; i < N; i++) {
+                    float v1, l1;
+                    nb_pass_offsets(seqs[q], k, x + i * stride, y, &v1, &l1);
+                    CHECK(v[i] == v1 && l[i] == l1, "sequence %d pass %d: row pixel %d", q, k, i);
+                }
+            }
 }
 
 /* Noise: a hash per block of `noise_block` texels of a grid of noise_n. */

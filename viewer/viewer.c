@@ -100,7 +100,8 @@ typedef struct viewer {
     double sleep_until;              /* sleep=SECONDS */
     double orbit_until, orbit_start; /* orbit=SECONDS: a measured camera turn */
     int orbit_frames, orbit_scale, orbit_block;
-    double orbit_blit_s; /* main-thread time in blit() during the turn */
+    double orbit_blit_s;           /* main-thread time in blit() during the turn */
+    double orbit_ms, orbit_blocks; /* the shown frames' render times and K, summed */
 } viewer;
 
 static double now_s(void) { return nb_clock_ms() / 1e3; }
@@ -481,6 +482,7 @@ static int cmd_orbit(viewer *v, const char *arg, double x)
     v->orbit_until = v->orbit_start + x;
     v->orbit_frames = 0;
     v->orbit_blit_s = 0;
+    v->orbit_ms = v->orbit_blocks = 0;
     return YIELD;
 }
 
@@ -976,12 +978,13 @@ static void orbit(viewer *v, double t, double dt)
         snprintf(mode, sizeof mode, "temporal K %d", v->orbit_block);
     else
         snprintf(mode, sizeof mode, "preview 1/%d", v->orbit_scale);
-    printf("moving: %d frames in %.2f s = %.1f fps shown, %s, last full "
-           "frame %.1f ms; main thread blitting (%s) %.1f ms a frame (%.0f%% of one core)\n",
-           v->orbit_frames, secs, v->orbit_frames / secs, mode, full_frame_ms(v),
-           nb_display_kind(v->display),
-           1e3 * v->orbit_blit_s / (v->orbit_frames ? v->orbit_frames : 1),
-           100 * v->orbit_blit_s / secs);
+    const int n = v->orbit_frames ? v->orbit_frames : 1;
+    printf("moving: %d frames in %.2f s = %.1f fps shown, %s (mean K %.2f, %.1f ms a frame's "
+           "render), last full frame %.1f ms; main thread blitting (%s) %.1f ms a frame (%.0f%% of "
+           "one core)\n",
+           v->orbit_frames, secs, v->orbit_frames / secs, mode, v->orbit_blocks / n,
+           v->orbit_ms / n, full_frame_ms(v), nb_display_kind(v->display),
+           1e3 * v->orbit_blit_s / n, 100 * v->orbit_blit_s / secs);
     v->orbit_until = 0;
     v->script_wait = 1;
 }
@@ -998,6 +1001,7 @@ static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
     int full_now = v->sh.img && v->sh.img_scale == 1 && nb_scene_equal(&v->sh.img_scene, s) &&
                    (v->script_wait != 2 || v->sh.img_passes >= v->sh.max_passes);
     const int scale = v->sh.img_scale, block = v->sh.img_block;
+    const double ms = v->sh.img_ms;
     pthread_mutex_unlock(&v->sh.lock);
     if (!*fresh && !(full_now && v->script_wait))
         return v->script_wait ? 0 : script_step(v, 0);
@@ -1006,6 +1010,8 @@ static int show(viewer *v, const nb_scene *s, int fw, int fh, int *fresh)
         v->orbit_frames++;
         v->orbit_scale = scale;
         v->orbit_block = block;
+        v->orbit_ms += ms;
+        v->orbit_blocks += scale == 0 ? block : 1;
         v->fps = v->fps_t > 0 ? 1.0 / fmax(ft - v->fps_t, 1e-6) : 0;
         v->fps_t = ft;
     }
