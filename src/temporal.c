@@ -53,7 +53,7 @@ struct nb_history {
     int still;                            /* calls of this very scene since it stopped        */
     float *fresh, *fdepth, *lo, *hi, *hf; /* the part's: resolve's fields */
     size_t fresh_px;                      /* room in them, pixels         */
-    float *rows;                          /* resolve's rows: fill_rows    */
+    float *rows;                          /* boxes' scratch: row_ranges      */
     double full_ms;                       /* measured: a whole frame's render, and the resolve */
     double resolve_ms;
     double light_ms; /* the last light rebuild                            */
@@ -96,7 +96,7 @@ static nb_status history_room(nb_renderer *r, int w, int h, nb_err *err)
     H->valid = 0;
     H->w = H->h = 0;
     nb_free(H->rows);
-    H->rows = nb_malloc((size_t)r->nworkers * 5 * 4 * w * sizeof(float));
+    H->rows = nb_malloc((size_t)r->nworkers * 2 * 4 * w * sizeof(float));
     for (int i = 0; i < 2; i++)
         if (!H->rgba[i] || !H->depth[i] || !H->count[i] || !H->rows)
             return nb_fail(err, NB_ERR_NOMEM, "out of memory for the frames' history (%dx%d)", w,
@@ -189,7 +189,7 @@ typedef struct resolve {
     uint8_t *bgra8; /* the caller's, or NULL                  */
     const float *fresh, *fdepth, *lo, *hi;
     float *hf;                   /* the history at each fresh sample (or the sample) */
-    float *rows;                 /* fill_rows' scratch: 5 rows a worker */
+    float *rows;                 /* boxes' scratch: 2 rows a worker */
     int w, h, k, ox, oy, fw, fh; /* the image, and the part's        */
     int use_history;             /* the history is of this scene      */
     int cap;                     /* the most a history count weighs   */
@@ -385,7 +385,7 @@ static void boxes(void *ctx, int job, int worker)
     resolve *R = ctx;
     const int fw = R->fw, fh = R->fh;
     const int k = R->k, m = 2 * k; /* the resolve reads those within k of the footprint */
-    float *v = R->rows + (size_t)worker * 5 * 4 * R->w; /* (fill_rows' scratch: 20 w floats) */
+    float *v = R->rows + (size_t)worker * 2 * 4 * R->w; /* (row_ranges' 8 fw floats) */
     for (int j = job * BAND; j < (job + 1) * BAND && j < fh; j++) {
         row_ranges(R, j, v, (float *)R->lo + 4 * (size_t)j * fw,
                    (float *)R->hi + 4 * (size_t)j * fw);
@@ -455,20 +455,6 @@ static void resolve_pixel(const resolve *R, int x, int y, float o[4], int *n, fl
 /* floor(a / b) for b > 0 */
 static int floor_div(int a, int b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
 
-/* o = a + t (b - a) as (1 - t) a + t b, clipped to [lo, hi]: n floats
- * (restrict: a loop the compiler vectorises). */
-NB_VECTOR_CLONES static void blend_clip(float t, const float *restrict a, const float *restrict b,
-                                        const float *restrict lo, const float *restrict hi,
-                                        float *restrict o, int n)
-{
-    const float u = 1 - t;
-    for (int q = 0; q < n; q++) {
-        float v = u * a[q] + t * b[q];
-        v = lo[q] > v ? lo[q] : v; /* (maxps, minps) */
-        o[q] = hi[q] < v ? hi[q] : v;
-    }
-}
-
 /* n pixels of R G B A floats to B G R 255 bytes, as to8: a word a pixel
  * (one loop the compiler vectorises: 5-6 times faster here than bytes
  * first and a swap after, the same bytes). */
@@ -485,83 +471,81 @@ NB_VECTOR_CLONES static void to_bgra(const float *restrict o, uint8_t *restrict 
     }
 }
 
-/* A part row (4 fw floats) across the image's w pixels: bilinear (near
- * 0) or nearest (near 1) between the fresh samples, as resolve_pixel's
- * fill and clip find them.  It walks the fresh samples, each with the
- * pixels from it to the next: the weights once a row, not an index and
- * a clamp a pixel (1.3-1.5 times faster here, the same floats). */
-static void across(const resolve *R, const float *src, int near, float *dst)
+/* Four floats, a pixel's R G B A, in one register (GCC's and clang's
+ * vector extension: each lane IEEE as the scalar arithmetic). */
+typedef float v4 __attribute__((vector_size(16)));
+typedef int32_t vm4 __attribute__((vector_size(16)));
+/* per lane: m ? a : b (m from a comparison: all ones or none) */
+static v4 pick4(vm4 m, v4 a, v4 b) { return (v4)((m & (vm4)a) | (~m & (vm4)b)); }
+static v4 load4(const float *p)
 {
-    const int k = R->k, fw = R->fw, w = R->w;
-    const float inv = 1.0f / (float)k;
-    float ax[BLOCK_MAX], bx[BLOCK_MAX];
-    for (int r = 0; r < k; r++)
-        ax[r] = (float)r * inv, bx[r] = 1 - ax[r];
-    int i = floor_div(-R->ox, k), rx = -R->ox - i * k;
-    for (int x = 0; x < w; i++, rx = 0) {
-        const float *a = src + 4 * clampi(i, 0, fw - 1), *b = src + 4 * clampi(i + 1, 0, fw - 1);
-        const int end = k < rx + w - x ? k : rx + w - x;
-        if (near)
-            for (int r = rx; r < end; r++, x++)
-                memcpy(dst + 4 * x, r + k / 2 >= k ? b : a, 4 * sizeof *dst);
-        else
-            for (int r = rx; r < end; r++, x++)
-                for (int q = 0; q < 4; q++)
-                    dst[4 * x + q] = bx[r] * a[q] + ax[r] * b[q];
+    v4 v;
+    memcpy(&v, p, sizeof v);
+    return v;
+}
+
+/* Pixels [x0, x1) of image row y, the row's blend t between part rows
+ * j0 and j1 (jn nearest), into o: each the bilinear mean of the fresh
+ * samples around it, clipped to the nearest one's range, as
+ * resolve_pixel's fill and clip find them.  It walks the fresh samples,
+ * each with the pixels from it to the next, a pixel a register: no rows
+ * in between (the rows across the image, then a blend, took 1.25 times as
+ * long for the whole resolve here; the same floats). */
+static void fill_row(const resolve *R, int x0, int x1, float t, int j0, int j1, int jn, float *o)
+{
+    const int k = R->k, fw = R->fw;
+    const float inv = 1.0f / (float)k, u = 1 - t;
+    v4 ax[BLOCK_MAX], bx[BLOCK_MAX];
+    for (int r = 0; r < k; r++) {
+        const float wa = (float)r * inv;
+        ax[r] = (v4){ wa, wa, wa, wa }, bx[r] = 1 - ax[r];
+    }
+    const v4 tv = { t, t, t, t }, uv = { u, u, u, u };
+    const float *f0 = R->fresh + 4 * (size_t)j0 * fw, *f1 = R->fresh + 4 * (size_t)j1 * fw,
+                *lo = R->lo + 4 * (size_t)jn * fw, *hi = R->hi + 4 * (size_t)jn * fw;
+    int i = floor_div(x0 - R->ox, k), rx = x0 - R->ox - i * k;
+    for (int x = x0; x < x1; i++, rx = 0) {
+        const int ia = clampi(i, 0, fw - 1), ib = clampi(i + 1, 0, fw - 1);
+        const v4 a0 = load4(f0 + 4 * ia), b0 = load4(f0 + 4 * ib), a1 = load4(f1 + 4 * ia),
+                 b1 = load4(f1 + 4 * ib), la = load4(lo + 4 * ia), lb = load4(lo + 4 * ib),
+                 ha = load4(hi + 4 * ia), hb = load4(hi + 4 * ib);
+        const int end = k < rx + x1 - x ? k : rx + x1 - x;
+        for (int r = rx; r < end; r++, x++) {
+            const v4 h0 = bx[r] * a0 + ax[r] * b0, h1 = bx[r] * a1 + ax[r] * b1;
+            const int far = r + k / 2 >= k;
+            const v4 l = far ? lb : la, h = far ? hb : ha; /* (a branch on a scalar) */
+            v4 v = uv * h0 + tv * h1;
+            v = pick4(l > v, l, v); /* (maxps, minps) */
+            v = pick4(h < v, h, v);
+            memcpy(o + 4 * x, &v, sizeof v);
+        }
     }
 }
 
 /* Where no history is read (the box moved too far on screen), rows of
- * resolve_pixel's fill alone: each pixel the bilinear mean of the fresh
- * samples around it, clipped to their range.  Each part row is taken
- * across the image once (across), then each row of the image is a blend
- * of two of them: loops the compiler vectorises. */
+ * resolve_pixel's fill alone (fill_row), the background off the box. */
 static void fill_rows(resolve *R, int job, int worker)
 {
-    const int w = R->w, k = R->k, fh = R->fh, n4 = 4 * w;
-    float *h0 = R->rows + (size_t)worker * 5 * n4, *h1 = h0 + n4, *lo = h1 + n4, *hi = lo + n4,
-          *o = hi + n4;
-    int have0 = -1, have1 = -1, have_n = -1;
+    const int w = R->w, k = R->k, fh = R->fh;
     const float inv = 1.0f / (float)k, bg[4] = { R->bg[0], R->bg[1], R->bg[2], 0 };
     for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++) {
         const size_t at = (size_t)y * w;
+        float *o = R->out + 4 * at;
         const int qy = y - R->oy, j = floor_div(qy, k), ry = qy - j * k;
-        const int j0 = clampi(j, 0, fh - 1), j1 = clampi(j + 1, 0, fh - 1),
-                  jn = clampi(ry + k / 2 >= k ? j + 1 : j, 0, fh - 1);
         const int in_rows = y >= R->rect[1] && y < R->rect[3];
-        int x0 = in_rows ? R->rect[0] : w, x1 = in_rows ? R->rect[2] : w;
-        if (x0 < x1) {
-            if (have0 != j0) { /* (the rows of the last image row, again) */
-                if (have1 == j0) {
-                    float *t = h0;
-                    h0 = h1, h1 = t, have1 = -1;
-                } else {
-                    across(R, R->fresh + 4 * (size_t)j0 * R->fw, 0, h0);
-                }
-                have0 = j0;
-            }
-            if (have1 != j1) {
-                across(R, R->fresh + 4 * (size_t)j1 * R->fw, 0, h1);
-                have1 = j1;
-            }
-            if (have_n != jn) {
-                across(R, R->lo + 4 * (size_t)jn * R->fw, 1, lo);
-                across(R, R->hi + 4 * (size_t)jn * R->fw, 1, hi);
-                have_n = jn;
-            }
-            blend_clip((float)ry * inv, h0 + 4 * x0, h1 + 4 * x0, lo + 4 * x0, hi + 4 * x0,
-                       o + 4 * x0, 4 * (x1 - x0));
-        }
+        const int x0 = in_rows ? R->rect[0] : w, x1 = in_rows ? R->rect[2] : w;
+        if (x0 < x1)
+            fill_row(R, x0, x1, (float)ry * inv, clampi(j, 0, fh - 1), clampi(j + 1, 0, fh - 1),
+                     clampi(ry + k / 2 >= k ? j + 1 : j, 0, fh - 1), o);
         for (int x = 0; x < w; x++) /* off the box's footprint */
             if (x < x0 || x >= x1)
                 memcpy(o + 4 * x, bg, sizeof bg);
-        memcpy(R->out + 4 * at, o, (size_t)n4 * sizeof *o);
         for (int x = 0; x < w; x++) {
             R->odepth[at + x] = -1;
             R->ocount[at + x] = 1;
         }
         if (R->rgba)
-            memcpy(R->rgba + 4 * at, o, (size_t)n4 * sizeof *o);
+            memcpy(R->rgba + 4 * at, o, (size_t)4 * w * sizeof *o);
         if (R->bgra8)
             to_bgra(o, R->bgra8 + 4 * at, w);
     }
