@@ -58,6 +58,7 @@ add_subdirectory(app)
 
 add_subdirectory(perf)
 add_subdirectory(mpi)
+add_subdirectory(python)
 
 include(CTest)
 if(BUILD_TESTING)

@@ -36,9 +36,11 @@ typedef struct nb_cli_voice {
     const char *prog;
     char help[128];
     int mute;
+    char *said;       /* non-NULL: messages go here instead (the last one,    */
+    size_t said_size; /* without "PROG: " or the newline): the Python module's */
 } nb_cli_voice;
 
-/* A message on stderr, "PROG: " first, unless v is mute. */
+/* A message on stderr, "PROG: " first, unless v is mute (or into v->said). */
 void nb_cli_say(const nb_cli_voice *v, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 typedef struct nb_cli {

@@ -138,6 +138,14 @@ void nb_cli_say(const nb_cli_voice *v, const char *fmt, ...)
         return;
     va_list ap;
     va_start(ap, fmt);
+    if (v->said && v->said_size) {
+        vsnprintf(v->said, v->said_size, fmt, ap);
+        va_end(ap);
+        const size_t n = strlen(v->said);
+        if (n && v->said[n - 1] == '\n')
+            v->said[n - 1] = '\0';
+        return;
+    }
     fprintf(stderr, "%s: ", v->prog);
     vfprintf(stderr, fmt, ap);
     va_end(ap);

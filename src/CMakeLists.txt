@@ -57,3 +57,4 @@ target_compile_definitions(nimbus PRIVATE NB_VERSION="${PROJECT_VERSION}" NB_BUI
 target_compile_definitions(nimbus PRIVATE NB_DATA_DIR="${NB_DATA_DIR}"
                            NB_IMAGE_MODULE="$<TARGET_FILE:nb_image_oiio>")
 add_dependencies(nimbus nb_image_oiio)
+set_target_properties(nimbus PROPERTIES POSITION_INDEPENDENT_CODE ON) # (python/'s shared library)

@@ -184,3 +184,27 @@ endif()
 # Debian 12's clang-format 14).
 add_test(NAME house.formatted COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-format)
 set_tests_properties(house.formatted PROPERTIES SKIP_RETURN_CODE 77)
+
+# The Python module (python/) against nimbus render, with Debian's python3
+# (its python3-numpy; another python3 earlier on PATH may lack NumPy).
+# Under the sanitizers the module's library needs their runtimes loaded
+# first; Python's own allocations at exit are not nimbus's leaks.
+find_program(NB_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NB_PYTHON3)
+  add_test(NAME python.module_matches_render COMMAND ${NB_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/python_test.py
+           $<TARGET_FILE:nimbus_cmd> ${CMAKE_BINARY_DIR}/python)
+  set(_nb_py_env "")
+  if(NB_SANITIZE MATCHES "address")
+    execute_process(COMMAND ${CMAKE_C_COMPILER} -print-file-name=libasan.so OUTPUT_VARIABLE _nb_asan
+                    OUTPUT_STRIP_TRAILING_WHITESPACE)
+    execute_process(COMMAND ${CMAKE_C_COMPILER} -print-file-name=libubsan.so OUTPUT_VARIABLE _nb_ubsan
+                    OUTPUT_STRIP_TRAILING_WHITESPACE)
+    set(_nb_py_env "LD_PRELOAD=${_nb_asan}:${_nb_ubsan};ASAN_OPTIONS=detect_leaks=0")
+  elseif(NB_SANITIZE MATCHES "thread")
+    execute_process(COMMAND ${CMAKE_C_COMPILER} -print-file-name=libtsan.so OUTPUT_VARIABLE _nb_tsan
+                    OUTPUT_STRIP_TRAILING_WHITESPACE)
+    set(_nb_py_env "LD_PRELOAD=${_nb_tsan};TSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/tsan.supp")
+  endif()
+  set_tests_properties(python.module_matches_render PROPERTIES TIMEOUT 300 LABELS threads
+                       ENVIRONMENT "${_nb_py_env}")
+endif()
