@@ -23,8 +23,9 @@ typedef struct nbpy_scene {
 static nb_cli_voice voice_into(char *msg, size_t cap)
 {
     msg[0] = '\0';
-    nb_cli_voice v = { .prog = "nimbus", .help = "nimbus render --help", .said = msg,
-                       .said_size = cap };
+    nb_cli_voice v = {
+        .prog = "nimbus", .help = "nimbus render --help", .said = msg, .said_size = cap
+    };
     return v;
 }
 
@@ -164,6 +165,20 @@ NBPY int nbpy_volume_open(int argc, char **argv, nb_volume **out, char *msg, siz
         snprintf(msg, cap, "the volume could not be opened");
     free(c);
     return rc != 0;
+}
+
+/* A grid of nx x ny x nz texels is one nimbus takes (nb_volume_create's
+ * limits), said before the module copies an array that size. */
+NBPY int nbpy_grid_check(long long nx, long long ny, long long nz, char *msg, size_t cap)
+{
+    if (nx < 1 || ny < 1 || nz < 1 || nx > NB_GRID_SIDE_MAX || ny > NB_GRID_SIDE_MAX ||
+        nz > NB_GRID_SIDE_MAX || nx * ny * nz > NB_GRID_TEXELS_MAX) {
+        snprintf(msg, cap,
+                 "sizes %lld x %lld x %lld: each must be 1..%d and the product at most 2^31", nx,
+                 ny, nz, NB_GRID_SIDE_MAX);
+        return 1;
+    }
+    return 0;
 }
 
 /* nimbus-sweep with argv; its exit status. */

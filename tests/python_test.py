@@ -131,6 +131,8 @@ bad_arrays = [
     (-numpy.ones((4, 4, 4), numpy.float32), "-1"),
     (numpy.zeros((0, 4, 4), numpy.uint8), "empty"),
     (numpy.zeros((1, 1, 65537), numpy.uint8), "65536"),
+    # 4 G texels as a view of one byte: refused before anything is copied
+    (numpy.broadcast_to(numpy.uint8(1), (1024, 2048, 2048)), "2^31"),
 ]
 for arr, said in bad_arrays:
     try:

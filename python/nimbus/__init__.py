@@ -71,6 +71,7 @@ _lib.nbpy_render.argtypes = [_vp, _vp, _vp, _vp, ctypes.c_char_p, ctypes.c_size_
 _lib.nbpy_volume_open.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_char_p),
                                   ctypes.POINTER(_vp), ctypes.c_char_p, ctypes.c_size_t]
 _lib.nbpy_sweep.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_char_p)]
+_lib.nbpy_grid_check.argtypes = [ctypes.c_longlong] * 3 + [ctypes.c_char_p, ctypes.c_size_t]
 _lib.nb_volume_create.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int, _vp,
                                   ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_double),
                                   ctypes.c_char_p, ctypes.POINTER(_vp), ctypes.c_char_p]
@@ -157,6 +158,9 @@ class Volume:
         if a.size == 0:
             raise Error(f"{name}: the array is empty (shape {a.shape})")
         nz, ny, nx = (int(s) for s in a.shape)
+        msg = ctypes.create_string_buffer(_MSG)
+        if _lib.nbpy_grid_check(nx, ny, nz, msg, _MSG):  # (before any copy)
+            raise Error(f"{name}: {_text(msg)}")
         if box is not None and spacing is not None:
             raise Error(f"{name}: give box or spacing, not both")
         if box is not None:
