@@ -29,28 +29,36 @@ static nb_cli_voice voice_into(char *msg, size_t cap)
     return v;
 }
 
-/* render's options argv[1..argc) (argv[0] the program's name) into *out. */
-NBPY int nbpy_scene_parse(int argc, char **argv, nbpy_scene **out, char *msg, size_t cap)
+/* render's options argv[1..argc) (argv[0] the program's name), parsed;
+ * NULL after saying why in msg. */
+static nbpy_scene *parsed(int argc, char **argv, char *msg, size_t cap)
 {
-    *out = NULL;
     nbpy_scene *p = calloc(1, sizeof *p);
     if (!p) {
         snprintf(msg, cap, "out of memory for a scene");
-        return 1;
+        return NULL;
     }
     const nb_cli_voice v = voice_into(msg, cap);
-    const int rc = nb_cli_parse(argc, argv, &v, &p->c);
-    if (rc == 0 && p->c.frames > 1)
-        snprintf(msg, cap, "the options give %d frames (a range): a render is one scene",
-                 p->c.frames);
-    if (rc != 0 || p->c.frames > 1) {
+    if (nb_cli_parse(argc, argv, &v, &p->c) != 0) {
         if (!msg[0])
             snprintf(msg, cap, "the options were refused");
         free(p);
-        return 1;
+        return NULL;
     }
-    *out = p;
-    return 0;
+    return p;
+}
+
+/* render's options as one scene into *out. */
+NBPY int nbpy_scene_parse(int argc, char **argv, nbpy_scene **out, char *msg, size_t cap)
+{
+    nbpy_scene *p = *out = parsed(argc, argv, msg, cap);
+    if (p && p->c.frames > 1) {
+        snprintf(msg, cap, "the options give %d frames (a range): a render is one scene",
+                 p->c.frames);
+        free(p);
+        *out = NULL;
+    }
+    return *out == NULL;
 }
 
 /* How nimbus render frames the volume raw (nb_volume_framing: its box
@@ -148,22 +156,17 @@ NBPY int nbpy_render(nb_renderer *r, const nbpy_scene *p, float *rgba, double *s
 NBPY int nbpy_volume_open(int argc, char **argv, nb_volume **out, char *msg, size_t cap)
 {
     *out = NULL;
-    nb_cli *c = calloc(1, sizeof *c);
-    if (!c) {
-        snprintf(msg, cap, "out of memory");
+    nbpy_scene *p = parsed(argc, argv, msg, cap);
+    if (!p)
         return 1;
-    }
-    const nb_cli_voice v = voice_into(msg, cap);
-    int rc = nb_cli_parse(argc, argv, &v, c);
-    if (!rc) {
-        c->open.density_scale = 0;
-        c->open.light_paths = 0; /* any: the module renders it with any */
-        memset(c->open.light_dir, 0, sizeof c->open.light_dir);
-        rc = nb_cli_load_volume(&c->voice, c->volume, &c->open, out);
-    }
+    nb_cli *c = &p->c;
+    c->open.density_scale = 0;
+    c->open.light_paths = 0; /* any: the module renders it with any */
+    memset(c->open.light_dir, 0, sizeof c->open.light_dir);
+    const int rc = nb_cli_load_volume(&c->voice, c->volume, &c->open, out);
     if (rc && !msg[0])
         snprintf(msg, cap, "the volume could not be opened");
-    free(c);
+    nbpy_scene_free(p);
     return rc != 0;
 }
 
