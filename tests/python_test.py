@@ -174,6 +174,17 @@ except KeyboardInterrupt:
 a3, _ = r.render(vol, mode=5, width=40, height=30)
 check(numpy.array_equal(a, a3), "after Ctrl-C, a render differs")
 
+# -- the GIL is released while a frame renders: this thread runs meanwhile ----
+done, spins = threading.Event(), 0
+worker = threading.Thread(target=lambda: (r.render(d, mode=5, width=320, height=240, steps=512,
+                                                   light_steps=64), done.set()))
+worker.start()
+while not done.is_set():
+    spins += 1
+worker.join()
+check(spins > 1000, f"the main thread ran {spins} times during a render: the GIL was held")
+print(f"GIL: the main thread ran {spins} loops while another thread rendered")
+
 # -- the sweep's rows ---------------------------------------------------------
 rows = nimbus.sweep(nimbus.Volume(u8, spacing=spacing), size="24x18", n="4,8", m=2, lod=0,
                     runs=1, ref_n=64, ref_m=8, mode=5)
