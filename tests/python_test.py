@@ -175,15 +175,27 @@ a3, _ = r.render(vol, mode=5, width=40, height=30)
 check(numpy.array_equal(a, a3), "after Ctrl-C, a render differs")
 
 # -- the GIL is released while a frame renders: this thread runs meanwhile ----
-done, spins = threading.Event(), 0
-worker = threading.Thread(target=lambda: (r.render(d, mode=5, width=320, height=240, steps=512,
-                                                   light_steps=64), done.set()))
+# (its loops during the frame against its loops alone in the same time; with
+# the GIL held through the call, it would run only around the call)
+stop, alone = threading.Event(), 0
+threading.Timer(0.1, stop.set).start()
+t0 = time.perf_counter()
+while not stop.is_set():
+    alone += 1
+rate = alone / (time.perf_counter() - t0)
+done, spins, got = threading.Event(), 0, {}
+worker = threading.Thread(target=lambda: (got.update(r.render(d, mode=5, width=320, height=240,
+                                                              steps=1024, light_steps=128)[1]),
+                                          done.set()))
 worker.start()
 while not done.is_set():
     spins += 1
 worker.join()
-check(spins > 1000, f"the main thread ran {spins} times during a render: the GIL was held")
-print(f"GIL: the main thread ran {spins} loops while another thread rendered")
+share = spins / (rate * got["ms"] / 1e3)
+check(share > 0.15,
+      f"the main thread ran {share:.3f} of its loops during a render: the GIL was held")
+print(f"GIL: during a {got['ms']:.0f} ms frame the main thread ran {share:.2f} of the loops it "
+      "runs alone")
 
 # -- the sweep's rows ---------------------------------------------------------
 rows = nimbus.sweep(nimbus.Volume(u8, spacing=spacing), size="24x18", n="4,8", m=2, lod=0,
