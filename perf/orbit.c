@@ -120,15 +120,17 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
     const size_t npx = (size_t)sc.width * sc.height;
     /* the clock ran while the still frame rendered: the turn starts moved */
     double t = full / 1e3, *ms = malloc(sizeof(double) * 100000), light_t = 0;
+    double *res = malloc(sizeof(double) * 100000); /* their resolves (temporal) */
     const double t_start = t;
     double sum_block = 0, sum_reused = 0, sum_parallax = 0;
-    while (!rc && ms && t - t_start < o->seconds && frames < 100000) {
+    while (!rc && ms && res && t - t_start < o->seconds && frames < 100000) {
         sc.yaw = start->yaw + (o->turn > 0 ? o->turn : 2) * (t - t_start);
         if (o->move_light)
             nb_light_dir_at(light_t, sc.light_dir);
         rc = frame(o, r, temporal, scale, &sc, img, small, &fs);
         if (rc)
             break;
+        res[frames] = fs.resolve_ms;
         ms[frames++] = fs.ms;
         sum_block += fs.block, sum_reused += fs.reused, sum_parallax += fs.parallax_px;
         if (nk < KEPT_MAX && t - t_start >= o->seconds * nk / KEPT_MAX) {
@@ -177,19 +179,20 @@ static int run_mode(const nb_orbit *o, const nb_scene *start, int temporal, nb_r
     }
     if (!rc) {
         qsort(ms, (size_t)frames, sizeof *ms, cmp_double);
-        printf("%s: %d frames in %.2f s: %.1f fps, median %.1f ms; mean K %.2f, parallax %.1f px, "
-               "history kept %.0f%%; error %.2f%% (practice's single pass %.2f%%); still %d "
-               "frames: after "
-               "%.1f s %.2f%%, after %.1f s (%d passes) %.2f%%\n",
+        qsort(res, (size_t)frames, sizeof *res, cmp_double);
+        printf("%s: %d frames in %.2f s: %.1f fps, median %.1f ms (resolve %.1f); mean K %.2f, "
+               "parallax %.1f px, history kept %.0f%%; error %.2f%% (practice's single pass "
+               "%.2f%%); still %d frames: after %.1f s %.2f%%, after %.1f s (%d passes) %.2f%%\n",
                name, frames, t - t_start, frames / (t - t_start), frames ? ms[frames / 2] : 0,
-               temporal ? sum_block / frames : 0, temporal ? sum_parallax / frames : 0,
-               100 * sum_reused / frames, 100 * sum_err / (nerr ? nerr : 1),
-               100 * sum_prac / (nerr ? nerr : 1), still_frames, o->still < 1 ? o->still : 1.0,
-               100 * err_1s, still_t, passes, 100 * err_end);
+               frames ? res[frames / 2] : 0, temporal ? sum_block / frames : 0,
+               temporal ? sum_parallax / frames : 0, 100 * sum_reused / frames,
+               100 * sum_err / (nerr ? nerr : 1), 100 * sum_prac / (nerr ? nerr : 1), still_frames,
+               o->still < 1 ? o->still : 1.0, 100 * err_1s, still_t, passes, 100 * err_end);
     }
     for (int i = 0; i < nk; i++)
         free(k[i].img);
     free(ms);
+    free(res);
     nb_renderer_destroy(r);
     return rc;
 }
