@@ -204,6 +204,11 @@ check(len(rows) == 2 and all(r_["ms_median"] > 0 and r_["rms_error"] >= 0 for r_
       f"the sweep's rows: {rows}")
 check(len(rows) == 2 and rows[1]["rms_error"] < rows[0]["rms_error"],
       "the sweep's error does not fall with N")
+# a volume opened with options is swept as opened (procedural:32 and its
+# downsample: a 16 x 8 x 16 grid, whatever the default cloud's size)
+rows2 = nimbus.sweep(nimbus.Volume.open("procedural:32", downsample=2), size="24x18", n="4,8",
+                     m=2, lod=0, runs=1, ref_n=64, ref_m=8, mode=5)
+check(len(rows2) == 2, f"the sweep of an opened volume: {rows2}")
 try:
     nimbus.sweep("procedural", n="x")
     check(False, "the sweep took --n x")

@@ -379,16 +379,16 @@ def sweep(volume="procedural", out=None, **options):
     what --volume takes; out: the directory for its CSV and plots (None: a
     temporary one).  Options as nimbus-sweep's, with _ for -."""
     with tempfile.TemporaryDirectory(prefix="nimbus-sweep-") as tmp:
-        if isinstance(volume, Volume):
-            if volume._path is None:
-                spec = os.path.join(tmp, "volume.nhdr")
-                volume.save(spec, "uint8" if volume._array.dtype == numpy.uint8 else "float32")
-            else:
-                spec = volume._path
+        if isinstance(volume, Volume) and volume._path is None:
+            spec = os.path.join(tmp, "volume.nhdr")
+            volume.save(spec, "uint8" if volume._array.dtype == numpy.uint8 else "float32")
+            opened = ["--volume", spec]
+        elif isinstance(volume, Volume):
+            opened = volume._open[1:]  # (--volume and the options it was opened with)
         else:
-            spec = str(volume)
+            opened = ["--volume", str(volume)]
         outdir = str(out) if out is not None else os.path.join(tmp, "out")
-        words = ["nimbus-sweep", "--volume", spec, "--out", outdir]
+        words = ["nimbus-sweep"] + opened + ["--out", outdir]
         words += _options(options, {"out": "give it as out=", "volume": "give it as volume="})[1:]
         with _parse_lock, tempfile.TemporaryFile() as err:
             fd = os.dup(2)
