@@ -505,10 +505,11 @@ const char *nb_kernel_auto(void);
  * that return it again. */
 typedef struct nb_temporal {
     int block;          /* K, 1..8; 0: the smallest K whose measured cost
-                           holds budget_ms, at most one per 2.5 pixels of
-                           a texel on screen (1.5 while the box's parallax
-                           is under 1.5 pixels): larger K is further off
-                           than the practice's single pass              */
+                           holds budget_ms, at most one per 2 pixels of a
+                           texel on screen and 3 (one per 1.5 and 4 while
+                           the box's parallax is under 1.5 pixels): larger
+                           K is further off than the practice's single
+                           pass                                          */
     double budget_ms;   /* 0: 1000 / 60                                  */
     int history;        /* the most fresh samples a pixel's history weighs
                            (0: 16): the fresh one weighs 1 / (n + 1)      */
