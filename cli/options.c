@@ -146,9 +146,13 @@ void nb_cli_say(const nb_cli_voice *v, const char *fmt, ...)
             v->said[n - 1] = '\0';
         return;
     }
-    fprintf(stderr, "%s: ", v->prog);
-    vfprintf(stderr, fmt, ap);
+    /* one write for the line: ranks of nimbus-mpi share a stderr, and a
+     * prefix written apart from its message was seen between another
+     * rank's */
+    char line[sizeof(nb_err) + 256];
+    vsnprintf(line, sizeof line, fmt, ap);
     va_end(ap);
+    fprintf(stderr, "%s: %s", v->prog, line);
 }
 
 static int bad(const nb_cli_voice *v, const char *opt, const char *val, const char *want)
