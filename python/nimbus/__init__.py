@@ -302,10 +302,7 @@ class Renderer:
             _lib.nbpy_scene_free(p)
         if st:
             raise Error(_text(msg))
-        return image, dict(zip(_STATS, (int(x) if k in ("rays", "hits", "view_samples",
-                                                          "light_samples", "skipped_samples",
-                                                          "passes") else x
-                                        for k, x in zip(_STATS, stats))))
+        return image, {k: x if k.endswith("ms") else int(x) for k, x in zip(_STATS, stats)}
 
     def _run(self, p, image, stats, msg):
         """nbpy_render, one at a time (a renderer renders one frame at a
