@@ -93,6 +93,14 @@ static void march_span(const frame *f, nb_worker *w, int x, int y, float *out, d
         f->kernel->span(f->ks, sp, out, &w->k);
         return;
     }
+    if (f->passes == 1 && !sum) { /* one pass of the sequence (a temporal part's) */
+        nb_pass_offsets_row(f->sequence, f->first_pass, f->sk * x + f->sox, f->sk,
+                            f->sk * y + f->soy, sp->n, sp->view, sp->light);
+        f->kernel->span(f->ks, sp, out, &w->k);
+        for (int j = 0; j < n4; j++) /* the sums' value: (0 + v) / 1, so -0 is +0 */
+            out[j] += 0.0f;
+        return;
+    }
     if (!sum) {
         sum = w->sum;
         memset(sum, 0, (size_t)n4 * sizeof *sum);

@@ -85,6 +85,11 @@ void nb_renderer_cache_counts(const nb_renderer *r, nb_cache_counts *c);
 /* Worker i of a renderer (NULL past the last) and the size of one. */
 const void *nb_renderer_worker_at(const nb_renderer *r, int i, size_t *size);
 
+/* 1: temporal frames write every history when they make it (0, the
+ * default: a history made by the fill alone when a frame reads it,
+ * src/temporal.c's IMAGE_PENDING).  For all renderers. */
+void nb_temporal_history_at_once(int on);
+
 /* nb_image_write through OpenImageIO whatever the format: the same pixels
  * as the direct PNG and EXR writers give. */
 nb_status nb_image_write_oiio(const char *path, int width, int height, const float *rgba,

@@ -99,6 +99,21 @@ void nb_pass_offsets(nb_sequence seq, int k, int x, int y, float *view, float *l
     *light = (float)c;
 }
 
+/* The rotations of n pixels (x + i stride, y) for one salt, plus p, wrapped
+ * into [0, 1): pixel_hash's and frac's arithmetic (the row's hash of y
+ * once, and a sum in [0, 2) wraps by one subtraction), in a loop the
+ * compiler vectorises. */
+NB_VECTOR_CLONES static void rotated_row(int x, int stride, int y, uint32_t salt, double p, int n,
+                                         float *restrict out)
+{
+    const uint32_t hy = hash32((uint32_t)y + salt * 0x85ebca77u);
+    for (int i = 0; i < n; i++) {
+        const uint32_t h = hash32((uint32_t)(x + i * stride) * 0x9e3779b1u ^ hy);
+        const double v = (double)(int32_t)(h >> 8) * (1.0 / 16777216.0) + p;
+        out[i] = (float)(v - (double)(v >= 1.0)); /* (v >= 0: v - 0 is v) */
+    }
+}
+
 void nb_pass_offsets_row(nb_sequence seq, int k, int x, int stride, int y, int n, float *view,
                          float *light)
 {
@@ -107,13 +122,9 @@ void nb_pass_offsets_row(nb_sequence seq, int k, int x, int stride, int y, int n
             nb_pass_offsets(seq, k, x + i * stride, y, &view[i], &light[i]);
         return;
     }
-    /* the default's pass part, once: the same arithmetic as nb_pass_offsets */
-    const double p2 = radical_inverse((unsigned)k, 2), p3 = radical_inverse((unsigned)k, 3);
-    for (int i = 0; i < n; i++) {
-        const int px = x + i * stride;
-        view[i] = (float)frac(pixel_hash(px, y, 1) + p2);
-        light[i] = (float)frac(pixel_hash(px, y, 2) + p3);
-    }
+    /* the default's pass part, once: nb_pass_offsets' values, bit for bit */
+    rotated_row(x, stride, y, 1, radical_inverse((unsigned)k, 2), n, view);
+    rotated_row(x, stride, y, 2, radical_inverse((unsigned)k, 3), n, light);
 }
 
 /* ---- the light march's second correction: its gain ------------------------

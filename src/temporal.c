@@ -36,9 +36,25 @@
 #include <math.h>
 #include <string.h>
 
+#include "nimbus_test.h"
 #include "renderer.h"
 
 enum { BLOCK_MAX = 8, BAND = 8 /* rows a resolve task */ };
+
+/* A fill's part (resolve's fields of the same names), kept so that a
+ * history made by fill_rows alone is written only when a frame reads it:
+ * during a fast turn none does, and its 22 bytes a pixel are not written. */
+typedef struct fill_of {
+    int k, ox, oy, fw, fh, rect[4];
+    float bg[3];
+} fill_of;
+
+enum {
+    IMAGE_OK,      /* the image, its depths and counts                       */
+    IMAGE_PENDING, /* not written: the fill of the fresh samples (H->pending)
+                      still in fresh, lo and hi                              */
+    IMAGE_NONE     /* neither: a frame that reads no history comes next      */
+};
 
 struct nb_history {
     int w, h;           /* the image's size (0: nothing yet)              */
@@ -53,7 +69,9 @@ struct nb_history {
     int still;                            /* calls of this very scene since it stopped        */
     float *fresh, *fdepth, *lo, *hi, *hf; /* the part's: resolve's fields */
     size_t fresh_px;                      /* room in them, pixels         */
-    float *rows;                          /* boxes' scratch: row_ranges      */
+    float *rows;                          /* scratch: 2 rows a worker        */
+    int image;                            /* what rgba[cur] holds: IMAGE_*   */
+    fill_of pending;                      /* IMAGE_PENDING: its fill         */
     double full_ms;                       /* measured: a whole frame's render, and the resolve */
     double resolve_ms;
     double light_ms; /* the last light rebuild                            */
@@ -192,6 +210,7 @@ typedef struct resolve {
     float *rows;                 /* boxes' scratch: 2 rows a worker */
     int w, h, k, ox, oy, fw, fh; /* the image, and the part's        */
     int use_history;             /* the history is of this scene      */
+    int history_out;             /* 1: out, odepth, ocount are written */
     int cap;                     /* the most a history count weighs   */
     float detail;                /* how much of the history's detail  */
     int rect[4];                 /* the box's footprint: x0, y0, x1, y1 */
@@ -523,14 +542,16 @@ static void fill_row(const resolve *R, int x0, int x1, float t, int j0, int j1, 
 }
 
 /* Where no history is read (the box moved too far on screen), rows of
- * resolve_pixel's fill alone (fill_row), the background off the box. */
+ * resolve_pixel's fill alone (fill_row), the background off the box: into
+ * the next history (history_out), or only into the caller's images (a
+ * row of scratch a worker; the history stays IMAGE_PENDING). */
 static void fill_rows(resolve *R, int job, int worker)
 {
     const int w = R->w, k = R->k, fh = R->fh;
     const float inv = 1.0f / (float)k, bg[4] = { R->bg[0], R->bg[1], R->bg[2], 0 };
     for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++) {
         const size_t at = (size_t)y * w;
-        float *o = R->out + 4 * at;
+        float *o = R->history_out ? R->out + 4 * at : R->rows + (size_t)worker * 2 * 4 * w;
         const int qy = y - R->oy, j = floor_div(qy, k), ry = qy - j * k;
         const int in_rows = y >= R->rect[1] && y < R->rect[3];
         const int x0 = in_rows ? R->rect[0] : w, x1 = in_rows ? R->rect[2] : w;
@@ -540,7 +561,7 @@ static void fill_rows(resolve *R, int job, int worker)
         for (int x = 0; x < w; x++) /* off the box's footprint */
             if (x < x0 || x >= x1)
                 memcpy(o + 4 * x, bg, sizeof bg);
-        for (int x = 0; x < w; x++) {
+        for (int x = 0; R->history_out && x < w; x++) {
             R->odepth[at + x] = -1;
             R->ocount[at + x] = 1;
         }
@@ -694,6 +715,7 @@ static nb_status still_frame(nb_renderer *r, const nb_scene *s, float *rgba, con
         if ((st = nb_render_part(r, s, &whole, err)) != NB_OK)
             return st;
         H->cur = !H->cur;
+        H->image = IMAGE_OK;
         passes = 1;
     } else if (r->accum_passes < max_passes) {
         const nb_render_extras ex = { .accumulate = 1 };
@@ -717,6 +739,37 @@ static nb_status still_frame(nb_renderer *r, const nb_scene *s, float *rgba, con
     fs.ms = nb_clock_ms() - start;
     r->last = fs;
     return NB_OK;
+}
+
+static int history_at_once; /* nimbus_test.h */
+void nb_temporal_history_at_once(int on) { history_at_once = on != 0; }
+
+/* The fill a pending history stands for, into it (fill_rows, the same
+ * floats as if it had been written in its own frame). */
+static void write_pending(nb_renderer *r, nb_history *H)
+{
+    const fill_of *p = &H->pending;
+    resolve R = { .H = H,
+                  .out = H->rgba[H->cur],
+                  .odepth = H->depth[H->cur],
+                  .ocount = H->count[H->cur],
+                  .fresh = H->fresh,
+                  .fdepth = H->fdepth,
+                  .lo = H->lo,
+                  .hi = H->hi,
+                  .rows = H->rows,
+                  .w = H->w,
+                  .h = H->h,
+                  .k = p->k,
+                  .ox = p->ox,
+                  .oy = p->oy,
+                  .fw = p->fw,
+                  .fh = p->fh,
+                  .history_out = 1 };
+    memcpy(R.rect, p->rect, sizeof R.rect);
+    memcpy(R.bg, p->bg, sizeof R.bg);
+    nb_pool_run(r->pool, resolve_rows, &R, bands(H->h));
+    H->image = IMAGE_OK;
 }
 
 /* K for this frame: the smallest whose estimated time holds the budget,
@@ -796,7 +849,10 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
      * a pixel, none from parallax_px on (measured: docs/measurements.md) */
     const double limit = t->parallax_px > 0 ? t->parallax_px : 8;
     const double px = parallax(&H->cam, &cam, vi.bbox_min, vi.bbox_max);
-    const double keep = px >= limit ? 0 : px <= 1 ? 1 : (limit - px) / (limit - 1);
+    const double keep = H->image == IMAGE_NONE ? 0
+                        : px >= limit          ? 0
+                        : px <= 1              ? 1
+                                               : (limit - px) / (limit - 1);
     /* the box's pixels per texel of level 0, along its diagonal */
     int rc[4];
     footprint(&cam, vi.bbox_min, vi.bbox_max, s.width, s.height, rc);
@@ -806,6 +862,16 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     int ox, oy;
     block_pixel(k, H->frame, &ox, &oy);
     const int fw = nb_part_size(s.width, k, ox), fh = nb_part_size(s.height, k, oy);
+    /* a pending history: written if this frame reads it, else dropped (the
+     * part's samples take the place of those it stands for) */
+    double pending_ms = 0;
+    if (H->image == IMAGE_PENDING && keep > 0) {
+        const double t_pending = nb_clock_ms();
+        write_pending(r, H);
+        pending_ms = nb_clock_ms() - t_pending;
+    } else if (H->image == IMAGE_PENDING) {
+        H->image = IMAGE_NONE;
+    }
     if ((st = fresh_room(H, (size_t)fw * fh, err)) != NB_OK)
         return st;
     const nb_part part = { k, ox, oy, (int)(H->frame / (unsigned)(k * k)), H->fresh, H->fdepth };
@@ -852,19 +918,32 @@ nb_status nb_render_temporal(nb_renderer *r, const nb_scene *scene, float *rgba,
     footprint(&R.cam, ks->bmin, ks->bmax, s.width, s.height, R.rect);
     R.cap = (int)(R.cap * keep);
     R.use_history = keep > 0;
+    R.history_out = R.use_history || history_at_once;
     atomic_init(&R.kept, 0);
     atomic_init(&R.onbox, 0);
     nb_pool_run(r->pool, boxes, &R, bands(fh));
     nb_pool_run(r->pool, resolve_rows, &R, bands(s.height));
     const double now = nb_clock_ms();
     H->cur = !H->cur;
+    H->image = R.history_out ? IMAGE_OK : IMAGE_PENDING;
+    if (H->image == IMAGE_PENDING) {
+        fill_of *p = &H->pending;
+        *p = (fill_of){ k,
+                        ox,
+                        oy,
+                        fw,
+                        fh,
+                        { R.rect[0], R.rect[1], R.rect[2], R.rect[3] },
+                        { R.bg[0], R.bg[1], R.bg[2] } };
+    }
     H->scene = s;
     H->cam = R.cam;
     H->valid = 1;
     H->still = 0;
     H->frame++;
     /* the costs, smoothed over a few frames */
-    const double full = (t_resolve - start - fs.light_ms - fs.ao_ms) * k * k, res = now - t_resolve;
+    const double full = (t_resolve - start - pending_ms - fs.light_ms - fs.ao_ms) * k * k,
+                 res = now - t_resolve + pending_ms;
     H->full_ms = H->full_ms > 0 ? 0.7 * H->full_ms + 0.3 * full : full;
     H->resolve_ms = H->resolve_ms > 0 ? 0.7 * H->resolve_ms + 0.3 * res : res;
     if (fs.light_ms > 0)

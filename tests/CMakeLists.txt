@@ -53,7 +53,7 @@ nb_cases(pool passes CASES passes_follow_the_reference_whatever_the_threads
 nb_program(temporal test_temporal.c)
 nb_cases(temporal temporal CASES depths_follow_the_reference bad_requests_are_refused)
 nb_cases(pool temporal CASES still_frames_are_spp_k no_ghost_behind_a_moving_edge
-         threads_and_tiles_change_no_byte LABELS pool)
+         threads_and_tiles_change_no_byte a_history_written_late_is_the_same LABELS pool)
 
 nb_program(framing test_framing.c)
 nb_cases(framing framing CASES the_practice_keeps_its_camera the_scale_is_the_least_power_of_two

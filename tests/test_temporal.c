@@ -1,10 +1,11 @@
 /* test_temporal.c: temporal frames (src/temporal.c): a still camera
  * converges to nb_render's spp = K bytes, a moving sharp edge leaves no
- * ghost, threads and tiles change no byte, and the kernels' depths follow
- * the reference kernel's. */
+ * ghost, threads and tiles change no byte, a history written late is the
+ * same, and the kernels' depths follow the reference kernel's. */
 #include <stdint.h>
 
 #include "ktest.h"
+#include "nimbus_test.h"
 #include "renderer.h"
 
 static nb_scene small(const nb_volume *v, int mode, int w, int h)
@@ -197,6 +198,47 @@ static void depths_follow_the_reference(void)
     nb_volume_destroy(v);
 }
 
+/* A fast turn's frame (the fill alone, no history read) does not write
+ * its history until a frame reads it: frames turning fast and slow in
+ * turn, some with the caller's floats and some with 8 bits only, are the
+ * same bytes as those of a renderer that writes every history at once. */
+static void a_history_written_late_is_the_same(void)
+{
+    nb_volume *v = test_procedural();
+    nb_scene s = small(v, 6, 43, 29);
+    const size_t n = (size_t)s.width * s.height;
+    nb_renderer *r[2] = { test_renderer(NULL, 2, 8), test_renderer(NULL, 2, 8) };
+    float *img[2] = { malloc(n * 4 * sizeof(float)), malloc(n * 4 * sizeof(float)) };
+    uint8_t *b8[2] = { malloc(n * 4), malloc(n * 4) };
+    nb_err err;
+    int read_after_fill = 0;
+    for (int f = 0; f < 14; f++) {
+        const int fast = f % 3 != 2, floats = f % 4 != 1;
+        s.yaw += fast ? 0.3 : 0.002;
+        for (int q = 0; q < 2; q++) {
+            nb_temporal_history_at_once(q == 0);
+            const nb_temporal t = { .block = 2 + (f & 1), .bgra8 = b8[q] };
+            CHECK(nb_render_temporal(r[q], &s, floats ? img[q] : NULL, &t, &err) == NB_OK, "%s",
+                  err.msg);
+        }
+        nb_frame_stats fs;
+        nb_renderer_stats(r[1], &fs);
+        read_after_fill += f > 0 && !fast && fs.reused > 0;
+        CHECK(!floats || !memcmp(img[0], img[1], n * 4 * sizeof(float)), "frame %d's floats differ",
+              f);
+        CHECK(!memcmp(b8[0], b8[1], n * 4), "frame %d's 8 bits differ", f);
+    }
+    nb_temporal_history_at_once(0);
+    CHECK(read_after_fill >= 3, "only %d slow frames read a history a fast one made",
+          read_after_fill);
+    for (int q = 0; q < 2; q++) {
+        free(img[q]);
+        free(b8[q]);
+        nb_renderer_destroy(r[q]);
+    }
+    nb_volume_destroy(v);
+}
+
 /* Bad requests are refused before anything is rendered. */
 static void bad_requests_are_refused(void)
 {
@@ -229,5 +271,6 @@ static const nb_case cases[] = {
     { "no_ghost_behind_a_moving_edge", no_ghost_behind_a_moving_edge },
     { "threads_and_tiles_change_no_byte", threads_and_tiles_change_no_byte },
     { "depths_follow_the_reference", depths_follow_the_reference },
+    { "a_history_written_late_is_the_same", a_history_written_late_is_the_same },
 };
 NB_TEST_MAIN(cases)
