@@ -227,6 +227,9 @@ typedef struct nb_kernel {
      * k = 0 .. n - 1, of a line; for deep shadow maps. */
     void (*sample_line)(const nb_kscene *ks, int n, const double o[3], const double step[3],
                         float *out);
+    /* e^x and e^x - 1 at n points, as the march computes them (for the
+     * measurement of their error: tests/test_extremes.c, perf/). */
+    void (*exp)(int n, const float *x, float *e, float *em1);
 } nb_kernel;
 
 extern const nb_kernel nb_kernel_reference; /* double precision: the oracle  */

@@ -900,6 +900,19 @@ static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)
     }
 }
 
+static void SIMD_NAME(exp)(int n, const float *x, float *e, float *em1)
+{
+    for (int base = 0; base < n; base += W) {
+        float c[W], oe[W], om[W];
+        for (int k = 0; k < W; k++)
+            c[k] = x[base + k < n ? base + k : base];
+        vf_store(oe, vf_exp(vf_load(c)));
+        vf_store(om, vf_expm1(vf_load(c)));
+        for (int k = 0; k < W && base + k < n; k++)
+            e[base + k] = oe[k], em1[base + k] = om[k];
+    }
+}
+
 #ifdef SIMD_FETCH_PACK
 #define READS_PACK 1
 #else
@@ -914,4 +927,5 @@ const nb_kernel SIMD_NAME(nb_kernel) = {
     .sample = SIMD_NAME(sample),
     .light_bake = SIMD_NAME(light_bake),
     .sample_line = SIMD_NAME(sample_line),
+    .exp = SIMD_NAME(exp),
 };

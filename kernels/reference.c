@@ -407,6 +407,12 @@ static void ref_sample_line(const nb_kscene *ks, int n, const double o[3], const
     }
 }
 
+static void ref_exp(int n, const float *x, float *e, float *em1)
+{
+    for (int k = 0; k < n; k++)
+        e[k] = (float)exp(x[k]), em1[k] = (float)expm1(x[k]);
+}
+
 const nb_kernel nb_kernel_reference = { .name = "reference",
                                         .isa = NULL,
                                         .width = 1,
@@ -415,4 +421,5 @@ const nb_kernel nb_kernel_reference = { .name = "reference",
                                         .span = ref_span,
                                         .sample = ref_sample,
                                         .light_bake = ref_light_bake,
-                                        .sample_line = ref_sample_line };
+                                        .sample_line = ref_sample_line,
+                                        .exp = ref_exp };

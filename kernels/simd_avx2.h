@@ -1,9 +1,8 @@
-/* simd_avx2.h: the SIMD vocabulary at width 8, AVX2 + FMA, exp from SLEEF
- * (Sleef_expf8_u10avx2: at most 1 ulp).  Compile with -mavx2 -mfma. */
+/* simd_avx2.h: the SIMD vocabulary at width 8, AVX2 + FMA, exp inline
+ * (exp_simd.h).  Compile with -mavx2 -mfma. */
 #ifndef NB_SIMD_H
 #define NB_SIMD_H
 #include <immintrin.h>
-#include <sleef.h>
 #include <stdint.h>
 
 #define W               8
@@ -23,8 +22,11 @@ static inline vf vf_div(vf a, vf b) { return _mm256_div_ps(a, b); }
 static inline vf vf_fma(vf a, vf b, vf c) { return _mm256_fmadd_ps(a, b, c); }
 static inline vf vf_min(vf a, vf b) { return _mm256_min_ps(a, b); }
 static inline vf vf_max(vf a, vf b) { return _mm256_max_ps(a, b); }
-static inline vf vf_exp(vf a) { return Sleef_expf8_u10avx2(a); }
-static inline vf vf_expm1(vf a) { return Sleef_expm1f8_u10avx2(a); }
+/* to the nearest integer, ties to even */
+static inline vf vf_round(vf a)
+{
+    return _mm256_round_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+}
 static inline vf vf_lanes(void) { return _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7); }
 
 /* n (<= W) pixels, RGBA interleaved, from the channels' vectors c: a
@@ -78,9 +80,15 @@ static inline vi vi_mul(vi a, vi b) { return _mm256_mullo_epi32(a, b); }
 static inline vi vi_min(vi a, vi b) { return _mm256_min_epi32(a, b); }
 static inline vi vi_and(vi a, vi b) { return _mm256_and_si256(a, b); }
 static inline vi vi_srl(vi a, int n) { return _mm256_srli_epi32(a, n); }
+static inline vi vi_sra(vi a, int n) { return _mm256_srai_epi32(a, n); }
+static inline vi vi_sll(vi a, int n) { return _mm256_slli_epi32(a, n); }
+static inline vi vi_sub(vi a, vi b) { return _mm256_sub_epi32(a, b); }
+static inline vf vi_as_vf(vi a) { return _mm256_castsi256_ps(a); } /* the bits */
 static inline vm vi_eq(vi a, vi b) { return _mm256_castsi256_ps(_mm256_cmpeq_epi32(a, b)); }
 static inline int32_t vi_first(vi a) { return _mm256_cvtsi256_si32(a); } /* lane 0 */
 static inline vi vi_trunc(vf a) { return _mm256_cvttps_epi32(a); }
 static inline vf vf_from_vi(vi a) { return _mm256_cvtepi32_ps(a); }
+
+#include "exp_simd.h"
 
 #endif

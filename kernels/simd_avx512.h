@@ -1,10 +1,8 @@
-/* simd_avx512.h: the SIMD vocabulary at width 16, AVX-512F, exp from
- * SLEEF (Sleef_expf16_u10avx512f: at most 1 ulp).  Compile with
- * -mavx512f -mavx512bw -mavx512vbmi -mfma. */
+/* simd_avx512.h: the SIMD vocabulary at width 16, AVX-512F, exp inline
+ * (exp_simd.h).  Compile with -mavx512f -mavx512bw -mavx512vbmi -mfma. */
 #ifndef NB_SIMD_H
 #define NB_SIMD_H
 #include <immintrin.h>
-#include <sleef.h>
 #include <stdint.h>
 
 #define W               16
@@ -24,8 +22,11 @@ static inline vf vf_div(vf a, vf b) { return _mm512_div_ps(a, b); }
 static inline vf vf_fma(vf a, vf b, vf c) { return _mm512_fmadd_ps(a, b, c); }
 static inline vf vf_min(vf a, vf b) { return _mm512_min_ps(a, b); }
 static inline vf vf_max(vf a, vf b) { return _mm512_max_ps(a, b); }
-static inline vf vf_exp(vf a) { return Sleef_expf16_u10avx512f(a); }
-static inline vf vf_expm1(vf a) { return Sleef_expm1f16_u10avx512f(a); }
+/* to the nearest integer, ties to even */
+static inline vf vf_round(vf a)
+{
+    return _mm512_roundscale_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+}
 static inline vf vf_lanes(void)
 {
     return _mm512_setr_ps(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
@@ -69,6 +70,10 @@ static inline vi vi_mul(vi a, vi b) { return _mm512_mullo_epi32(a, b); }
 static inline vi vi_min(vi a, vi b) { return _mm512_min_epi32(a, b); }
 static inline vi vi_and(vi a, vi b) { return _mm512_and_si512(a, b); }
 static inline vi vi_srl(vi a, int n) { return _mm512_srli_epi32(a, (unsigned)n); }
+static inline vi vi_sra(vi a, int n) { return _mm512_srai_epi32(a, (unsigned)n); }
+static inline vi vi_sll(vi a, int n) { return _mm512_slli_epi32(a, (unsigned)n); }
+static inline vi vi_sub(vi a, vi b) { return _mm512_sub_epi32(a, b); }
+static inline vf vi_as_vf(vi a) { return _mm512_castsi512_ps(a); } /* the bits */
 static inline vm vi_eq(vi a, vi b) { return _mm512_cmpeq_epi32_mask(a, b); }
 static inline int32_t vi_first(vi a) { return _mm512_cvtsi512_si32(a); } /* lane 0 */
 static inline vi vi_trunc(vf a) { return _mm512_cvttps_epi32(a); }
@@ -120,5 +125,7 @@ static inline void vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8])
         c[4 * g + 3] = _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(r, 3)));
     }
 }
+
+#include "exp_simd.h"
 
 #endif

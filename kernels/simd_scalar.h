@@ -1,6 +1,6 @@
 /* simd_scalar.h: the SIMD vocabulary at width 1, in portable C.
  * The same names as simd_avx2.h and simd_avx512.h: march_simd.h is
- * written once in them.  No intrinsics, no SLEEF: libm's expf. */
+ * written once in them.  No intrinsics: libm's expf. */
 #ifndef NB_SIMD_H
 #define NB_SIMD_H
 #include <math.h>

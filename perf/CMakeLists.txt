@@ -12,3 +12,7 @@ add_executable(nimbus-sweep sweep_main.c)
 target_link_libraries(nimbus-sweep PRIVATE nb_sweep)
 set_target_properties(nimbus-sweep PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 set_target_properties(nb_sweep PROPERTIES POSITION_INDEPENDENT_CODE ON) # (python/'s shared library)
+
+add_executable(nimbus-exp-error exp_error.c)
+target_link_libraries(nimbus-exp-error PRIVATE nb_kernels m)
+set_target_properties(nimbus-exp-error PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})

@@ -21,6 +21,10 @@
  *   (fill_rows).  Where it holds, the fresh samples weigh 1 / (n + 1), n
  *   the history's count, at most `history` (`light_history` while the
  *   light moves).
+ * - A frame that reads no history writes none either: its fill goes to
+ *   the caller's images only, and the next history (IMAGE_PENDING) is
+ *   written from the same fresh samples by the first frame that reads it
+ *   (write_pending), before its own part is rendered over them.
  * - K is the smallest whose measured cost (the last frames' full-frame
  *   cost / K^2, the resolve and a light rebuild) holds the budget, at most
  *   what keeps the error under the practice's single pass at this parallax

@@ -129,7 +129,7 @@ nb_program(extremes test_extremes.c)
 nb_cases(extremes extremes CASES coefficients step_counts long_sums_stay_accurate empty_and_full_grids
          opacity_at_tiny_and_huge_tau cameras_at_the_edges tiny_and_huge_boxes lights_along_every_axis
          small_and_odd_grids light_paths_and_stopping hdr_light_to_exr_and_png
-         float_grids_at_the_extremes)
+         float_grids_at_the_extremes exp_is_within_its_ulps)
 
 nb_program(alloc test_alloc.c)
 nb_cases(alloc alloc CASES procedural_run header_run)

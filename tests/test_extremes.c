@@ -207,6 +207,88 @@ static void empty_and_full_grids(void)
     nb_volume_destroy(full);
 }
 
+/* |got - want| in units in the last place of want as a float (the
+ * subnormals' spacing below 2^-126); 0 where both are the same infinity. */
+static double ulps(float got, double want)
+{
+    if (isinf(want) || fabs(want) > 0x1.fffffep127)
+        return isinf(got) && (got > 0) == (want > 0) ? 0 : INFINITY;
+    int e;
+    frexp(fabs(want), &e);
+    const double ulp = fabs(want) < 0x1p-126 ? 0x1p-149 : ldexp(1.0, e - 24);
+    return fabs((double)got - want) / ulp;
+}
+
+/* Each kernel's e^x and e^x - 1 (nb_kernel.exp, the march's) against
+ * double libm on every 499th float of [-104, 89] and at the edges: exp
+ * within 1.5 ulp, expm1 within 2 (every float measured: 1.06 and 1.65,
+ * kernels/exp_simd.h); NaN stays NaN; +inf past the float range, 0 and
+ * -1 far below it; tiny x keeps e^x - 1 = x. */
+static void exp_is_within_its_ulps(void)
+{
+    const float edges[] = { 0.0f,       -0.0f,      1e-30f,     -1e-30f,   0x1p-149f, -0x1p-149f,
+                            0.34657f,   -0.34657f,  0.34658f,   -0.34658f, 1.0f,      -1.0f,
+                            16.6355f,   17.3287f,   -17.3287f,  -87.3365f, -87.3366f, -103.97f,
+                            -103.98f,   88.7228f,   88.7229f,   89.5f,     -104.5f,   -1e30f,
+                            1e30f,      INFINITY,   -INFINITY };
+    enum { EDGES = sizeof edges / sizeof edges[0], EVERY = 499 };
+    size_t n = 0, cap = (size_t)1 << 23;
+    float *x = malloc(cap * sizeof *x), *e = malloc(cap * sizeof *e), *m = malloc(cap * sizeof *m);
+    float *first = malloc(cap * sizeof *first);
+    CHECK(x && e && m && first, "out of memory");
+    if (!x || !e || !m || !first)
+        return;
+    for (int i = 0; i < EDGES; i++)
+        x[n++] = edges[i];
+    /* by their bits: +0 to 89, then -0 to -104 */
+    uint32_t top[2], b;
+    const float ends[2] = { 89.0f, -104.0f };
+    memcpy(top, ends, sizeof top);
+    for (int sign = 0; sign < 2; sign++)
+        for (b = sign ? 0x80000000u : 0; b <= top[sign] && n < cap; b += EVERY)
+            memcpy(&x[n++], &b, sizeof b);
+    int widths = 0;
+    for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
+        if ((*k)->exact_rays)
+            continue;
+        (*k)->exp((int)n, x, e, m);
+        double we = 0, wm = 0;
+        float xe = 0, xm = 0;
+        int bad = 0;
+        for (size_t i = 0; i < n; i++) {
+            const double de = exp((double)x[i]), dm = expm1((double)x[i]);
+            if (isnan(x[i]) ? !isnan(e[i]) || !isnan(m[i]) : isnan(e[i]) || isnan(m[i])) {
+                bad++;
+                continue;
+            }
+            const double ue = ulps(e[i], de), um = ulps(m[i], dm);
+            if (ue > we)
+                we = ue, xe = x[i];
+            if (um > wm)
+                wm = um, xm = x[i];
+        }
+        const float nan_in[1] = { NAN };
+        float nan_e, nan_m;
+        (*k)->exp(1, nan_in, &nan_e, &nan_m);
+        printf("  %s: exp %.3f ulp (at %.9g), expm1 %.3f ulp (at %.9g), %zu floats\n", (*k)->name,
+               we, xe, wm, xm, n);
+        CHECK(bad == 0 && isnan(nan_e) && isnan(nan_m), "%s: %d values NaN or not as x", (*k)->name,
+              bad);
+        CHECK(we <= 1.5, "%s: exp %.3f ulp off at x = %.9g", (*k)->name, we, xe);
+        CHECK(wm <= 2.0, "%s: expm1 %.3f ulp off at x = %.9g", (*k)->name, wm, xm);
+        /* the SIMD widths: the same operations, the same bits */
+        if ((*k)->width > 1 && widths++ == 0)
+            memcpy(first, e, n * sizeof *e);
+        else if ((*k)->width > 1)
+            CHECK(!memcmp(first, e, n * sizeof *e), "%s: exp differs from the wider kernel's",
+                  (*k)->name);
+    }
+    free(x);
+    free(e);
+    free(m);
+    free(first);
+}
+
 /* 1 - exp(-tau): relative accuracy for tiny tau (the expm1 form), exactly
  * 1 for huge tau; the box's chord along the centre ray is known. */
 static void opacity_at_tiny_and_huge_tau(void)
@@ -487,5 +569,6 @@ static const nb_case cases[] = {
     { "hdr_light_to_exr_and_png", hdr_light_to_exr_and_png },
     { "float_grids_at_the_extremes", float_grids_at_the_extremes },
     { "huge_boxes_the_camera_inside", huge_boxes_the_camera_inside },
+    { "exp_is_within_its_ulps", exp_is_within_its_ulps },
 };
 NB_TEST_MAIN(cases)
