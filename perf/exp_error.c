@@ -42,7 +42,8 @@ int main(int argc, char **argv)
     const float ends[2] = { 89.0f, -104.0f };
     uint32_t top[2];
     memcpy(top, ends, sizeof top);
-    printf("| kernel | floats | exp, ulps | at x | expm1, ulps | at x |\n|---|---:|---:|---:|---:|---:|\n");
+    printf("| kernel | floats | exp, ulps | at x | expm1, ulps | at x "
+           "|\n|---|---:|---:|---:|---:|---:|\n");
     for (const nb_kernel *const *k = nb_kernels_available(); *k; k++) {
         if ((*k)->exact_rays)
             continue;

@@ -211,7 +211,7 @@ typedef struct resolve {
     uint8_t *bgra8; /* the caller's, or NULL                  */
     const float *fresh, *fdepth, *lo, *hi;
     float *hf;                   /* the history at each fresh sample (or the sample) */
-    float *rows;                 /* boxes' scratch: 2 rows a worker */
+    float *rows;                 /* scratch: 2 rows a worker       */
     int w, h, k, ox, oy, fw, fh; /* the image, and the part's        */
     int use_history;             /* the history is of this scene      */
     int history_out;             /* 1: out, odepth, ocount are written */
@@ -507,37 +507,45 @@ static v4 load4(const float *p)
     return v;
 }
 
+/* o = u a + t b, n floats (restrict: a loop the compiler vectorises) */
+NB_VECTOR_CLONES static void blend(const float *restrict a, const float *restrict b, float u,
+                                   float t, float *restrict o, int n)
+{
+    for (int q = 0; q < n; q++)
+        o[q] = u * a[q] + t * b[q];
+}
+
 /* Pixels [x0, x1) of image row y, the row's blend t between part rows
  * j0 and j1 (jn nearest), into o: each the bilinear mean of the fresh
- * samples around it, clipped to the nearest one's range, as
- * resolve_pixel's fill and clip find them.  It walks the fresh samples,
- * each with the pixels from it to the next, a pixel a register: no rows
- * in between (the rows across the image, then a blend, took 1.25 times as
- * long for the whole resolve here; the same floats). */
-static void fill_row(const resolve *R, int x0, int x1, float t, int j0, int j1, int jn, float *o)
+ * samples around it, clipped to the nearest one's range.  The two rows
+ * are blended first, at the samples (into vrow, 4 fw floats), then each
+ * pixel from the two samples beside it, a pixel a register (the blend of
+ * the rows at every pixel took 1.2 times as long: docs/measurements.md,
+ * "Temporal frames"). */
+static void fill_row(const resolve *R, int x0, int x1, float t, int j0, int j1, int jn, float *o,
+                     float *vrow)
 {
     const int k = R->k, fw = R->fw;
-    const float inv = 1.0f / (float)k, u = 1 - t;
+    const float inv = 1.0f / (float)k;
     v4 ax[BLOCK_MAX], bx[BLOCK_MAX];
     for (int r = 0; r < k; r++) {
         const float wa = (float)r * inv;
         ax[r] = (v4){ wa, wa, wa, wa }, bx[r] = 1 - ax[r];
     }
-    const v4 tv = { t, t, t, t }, uv = { u, u, u, u };
-    const float *f0 = R->fresh + 4 * (size_t)j0 * fw, *f1 = R->fresh + 4 * (size_t)j1 * fw,
-                *lo = R->lo + 4 * (size_t)jn * fw, *hi = R->hi + 4 * (size_t)jn * fw;
+    const float *lo = R->lo + 4 * (size_t)jn * fw, *hi = R->hi + 4 * (size_t)jn * fw;
     int i = floor_div(x0 - R->ox, k), rx = x0 - R->ox - i * k;
+    const int i0 = clampi(i, 0, fw - 1), i1 = clampi(floor_div(x1 - 1 - R->ox, k) + 1, 0, fw - 1);
+    blend(R->fresh + 4 * ((size_t)j0 * fw + i0), R->fresh + 4 * ((size_t)j1 * fw + i0), 1 - t, t,
+          vrow + 4 * i0, 4 * (i1 - i0 + 1));
     for (int x = x0; x < x1; i++, rx = 0) {
         const int ia = clampi(i, 0, fw - 1), ib = clampi(i + 1, 0, fw - 1);
-        const v4 a0 = load4(f0 + 4 * ia), b0 = load4(f0 + 4 * ib), a1 = load4(f1 + 4 * ia),
-                 b1 = load4(f1 + 4 * ib), la = load4(lo + 4 * ia), lb = load4(lo + 4 * ib),
-                 ha = load4(hi + 4 * ia), hb = load4(hi + 4 * ib);
+        const v4 a = load4(vrow + 4 * ia), b = load4(vrow + 4 * ib), la = load4(lo + 4 * ia),
+                 lb = load4(lo + 4 * ib), ha = load4(hi + 4 * ia), hb = load4(hi + 4 * ib);
         const int end = k < rx + x1 - x ? k : rx + x1 - x;
         for (int r = rx; r < end; r++, x++) {
-            const v4 h0 = bx[r] * a0 + ax[r] * b0, h1 = bx[r] * a1 + ax[r] * b1;
             const int far = r + k / 2 >= k;
             const v4 l = far ? lb : la, h = far ? hb : ha; /* (a branch on a scalar) */
-            v4 v = uv * h0 + tv * h1;
+            v4 v = bx[r] * a + ax[r] * b;
             v = pick4(l > v, l, v); /* (maxps, minps) */
             v = pick4(h < v, h, v);
             memcpy(o + 4 * x, &v, sizeof v);
@@ -553,17 +561,24 @@ static void fill_rows(resolve *R, int job, int worker)
 {
     const int w = R->w, k = R->k, fh = R->fh;
     const float inv = 1.0f / (float)k, bg[4] = { R->bg[0], R->bg[1], R->bg[2], 0 };
+    uint8_t bg8[4];
+    to_bgra(bg, bg8, 1);
     for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++) {
         const size_t at = (size_t)y * w;
-        float *o = R->history_out ? R->out + 4 * at : R->rows + (size_t)worker * 2 * 4 * w;
+        float *scratch = R->rows + (size_t)worker * 2 * 4 * w, *vrow = scratch + 4 * w;
+        float *o = R->history_out ? R->out + 4 * at : scratch;
         const int qy = y - R->oy, j = floor_div(qy, k), ry = qy - j * k;
         const int in_rows = y >= R->rect[1] && y < R->rect[3];
         const int x0 = in_rows ? R->rect[0] : w, x1 = in_rows ? R->rect[2] : w;
         if (x0 < x1)
             fill_row(R, x0, x1, (float)ry * inv, clampi(j, 0, fh - 1), clampi(j + 1, 0, fh - 1),
-                     clampi(ry + k / 2 >= k ? j + 1 : j, 0, fh - 1), o);
-        for (int x = 0; x < w; x++) /* off the box's footprint */
-            if (x < x0 || x >= x1)
+                     clampi(ry + k / 2 >= k ? j + 1 : j, 0, fh - 1), o, vrow);
+        /* off the box's footprint, [0, x0) and [x1, w): the background, in
+         * the floats where they go out (the history, the caller's), and as
+         * its word in the 8 bits */
+        const int to[2][2] = { { 0, x0 }, { x1, w } };
+        for (int q = 0; q < 2 && (R->history_out || R->rgba); q++)
+            for (int x = to[q][0]; x < to[q][1]; x++)
                 memcpy(o + 4 * x, bg, sizeof bg);
         for (int x = 0; R->history_out && x < w; x++) {
             R->odepth[at + x] = -1;
@@ -571,8 +586,14 @@ static void fill_rows(resolve *R, int job, int worker)
         }
         if (R->rgba)
             memcpy(R->rgba + 4 * at, o, (size_t)4 * w * sizeof *o);
-        if (R->bgra8)
-            to_bgra(o, R->bgra8 + 4 * at, w);
+        if (R->bgra8) {
+            uint8_t *p = R->bgra8 + 4 * at;
+            if (x0 < x1)
+                to_bgra(o + 4 * x0, p + 4 * x0, x1 - x0);
+            for (int q = 0; q < 2; q++)
+                for (int x = to[q][0]; x < to[q][1]; x++)
+                    memcpy(p + 4 * x, bg8, sizeof bg8);
+        }
     }
 }
 

@@ -55,6 +55,8 @@ typedef struct shared {
     int temporal;   /* moving frames are temporal ones (T, --temporal) */
     int record;     /* temporal frames in floats too (record=DIR)     */
     unsigned long want_gen, done_gen;
+    double want_at; /* when the main thread last posted (now_s), and when */
+    double done_at; /* the render thread last finished a frame            */
     int quit;
     float *img;                  /* the newest finished frame, img_w x img_h      */
     size_t img_cap;              /* floats img has room for                       */
@@ -166,7 +168,14 @@ static void *render_main(void *arg)
     uint8_t *buf8 = NULL;
     pthread_mutex_lock(&sh->lock);
     for (;;) {
-        while (sh->want_gen == sh->done_gen && !sh->quit && !refine_due(sh))
+        /* a temporal frame waits for the main thread's first post after
+         * the last frame (it wakes at once: the frame posted an event): a
+         * request it posted while that frame rendered is up to a loop
+         * (8 ms) old, and its camera a part of a frame's turn past the
+         * last one, where the history's parallax is small enough to be
+         * read, which costs 3 times the fill (docs/measurements.md) */
+        while (!sh->quit && !refine_due(sh) &&
+               (sh->want_gen == sh->done_gen || (sh->want_scale == 0 && sh->want_at < sh->done_at)))
             pthread_cond_wait(&sh->wake, &sh->lock);
         if (sh->quit)
             break;
@@ -210,6 +219,7 @@ static void *render_main(void *arg)
             to_window(buf, s.width, s.height, buf8, full_w, full_h);
         pthread_mutex_lock(&sh->lock);
         sh->busy = 0;
+        sh->done_at = now_s();
         if (!refine)
             sh->done_gen = gen;
         if (st == NB_OK && refine && fs.passes < 2) {
@@ -794,14 +804,15 @@ static void post(viewer *v, const nb_scene *s, int scale)
 {
     shared *sh = &v->sh;
     pthread_mutex_lock(&sh->lock);
+    sh->want_at = now_s();
     if (!nb_scene_equal(&sh->want, s) || sh->want_scale != scale) {
         sh->want = *s;
         sh->want_scale = scale;
         sh->want_gen++;
         sh->error.msg[0] = '\0';
         cancel_frame(v, 0);
-        pthread_cond_signal(&sh->wake);
     }
+    pthread_cond_signal(&sh->wake); /* (also a request now fresh: render_main) */
     pthread_mutex_unlock(&sh->lock);
 }
 
