@@ -244,22 +244,17 @@ static void fill(const resolve *R, const float *v, int x, int y, float out[4])
         out[q] = (1 - ay) * ((1 - ax) * a[q] + ax * b[q]) + ay * ((1 - ax) * c[q] + ax * d[q]);
 }
 
-/* The ray of pixel (x, y) meets the box (float slab test). */
-static int on_box(const resolve *R, const float e[3], const float d[3], float *t0, float *t1)
+/* Four floats, a pixel's R G B A, in one register (GCC's and clang's
+ * vector extension: each lane IEEE as the scalar arithmetic). */
+typedef float v4 __attribute__((vector_size(16)));
+typedef int32_t vm4 __attribute__((vector_size(16)));
+/* per lane: m ? a : b (m from a comparison: all ones or none) */
+static v4 pick4(vm4 m, v4 a, v4 b) { return (v4)((m & (vm4)a) | (~m & (vm4)b)); }
+static v4 load4(const float *p)
 {
-    float lo = 0, hi = INFINITY;
-    for (int a = 0; a < 3; a++) {
-        const float inv = 1.0f / d[a];
-        float ta = (R->bmin[a] - e[a]) * inv, tb = (R->bmax[a] - e[a]) * inv;
-        if (ta > tb) {
-            const float s = ta;
-            ta = tb, tb = s;
-        }
-        lo = ta > lo ? ta : lo;
-        hi = tb < hi ? tb : hi;
-    }
-    *t0 = lo, *t1 = hi;
-    return lo <= hi;
+    v4 v;
+    memcpy(&v, p, sizeof v);
+    return v;
 }
 
 /* The Catmull-Rom weights of the 4 pixels around a point t past the
@@ -307,17 +302,18 @@ static int history_at(const resolve *R, const float e[3], const float d[3], floa
     float wx[4], wy[4];
     catmull_rom(ax, wx);
     catmull_rom(ay, wy);
-    for (int k = 0; k < 4; k++)
-        col[k] = 0;
+    int xs[4];
+    for (int i = 0; i < 4; i++)
+        xs[i] = clampi(x0 - 1 + i, 0, R->w - 1);
+    v4 sum = { 0, 0, 0, 0 }; /* (a pixel's 4 channels a register: the same floats) */
     for (int j = 0; j < 4; j++) {
-        const int yy = clampi(y0 - 1 + j, 0, R->h - 1);
+        const float *row = R->prev + 4 * (size_t)clampi(y0 - 1 + j, 0, R->h - 1) * R->w;
         for (int i = 0; i < 4; i++) {
-            const int xx = clampi(x0 - 1 + i, 0, R->w - 1);
-            const float *p = R->prev + 4 * ((size_t)yy * R->w + xx), wgt = wx[i] * wy[j];
-            for (int k = 0; k < 4; k++)
-                col[k] += wgt * p[k];
+            const float wgt = wx[i] * wy[j];
+            sum += (v4){ wgt, wgt, wgt, wgt } * load4(row + 4 * xs[i]);
         }
     }
+    memcpy(col, &sum, sizeof sum);
     *n = m;
     return 1;
 }
@@ -328,20 +324,51 @@ static uint8_t to8(float v)
     return (uint8_t)(int)(f * 255.0f + 0.5f);
 }
 
+/* The rays of pixels (x0 + i, y), i < n, from the eye: unit directions
+ * (d0, d1, d2), their intervals in the box [t0, t1] (the float slab
+ * test) and whether they meet it (hit); one loop the compiler vectorises,
+ * each lane the scalar arithmetic (a resolve with history spent a sixth
+ * of its time here, a pixel at a time). */
+NB_VECTOR_CLONES static void rays_row(const resolve *R, int x0, int y, int n, float *restrict d0,
+                                      float *restrict d1, float *restrict d2, float *restrict t0,
+                                      float *restrict t1, int *restrict hit)
+{
+    const double *base = R->cam.base, *ax = R->cam.ax, *ay = R->cam.ay;
+    const float e[3] = { (float)R->cam.eye[0], (float)R->cam.eye[1], (float)R->cam.eye[2] };
+    const float bmin[3] = { R->bmin[0], R->bmin[1], R->bmin[2] };
+    const float bmax[3] = { R->bmax[0], R->bmax[1], R->bmax[2] };
+    const double yc = y + 0.5;
+    for (int i = 0; i < n; i++) {
+        const double xc = (x0 + i) + 0.5;
+        float d[3], n2 = 0;
+        for (int a = 0; a < 3; a++) {
+            d[a] = (float)(base[a] + xc * ax[a] + yc * ay[a]);
+            n2 += d[a] * d[a];
+        }
+        const float inv = 1.0f / sqrtf(n2);
+        float lo = 0, hi = INFINITY;
+        for (int a = 0; a < 3; a++) {
+            d[a] *= inv;
+            const float r = 1.0f / d[a], ta = (bmin[a] - e[a]) * r, tb = (bmax[a] - e[a]) * r;
+            const float near = ta > tb ? tb : ta, far = ta > tb ? ta : tb;
+            lo = near > lo ? near : lo;
+            hi = far < hi ? far : hi;
+        }
+        d0[i] = d[0], d1[i] = d[1], d2[i] = d[2];
+        t0[i] = lo, t1[i] = hi;
+        hit[i] = lo <= hi;
+    }
+}
+
 /* Pixel (x, y)'s ray from the eye e, unit d, and its interval in the box;
- * 0 where it misses the box. */
+ * 0 where it misses the box (rays_row's, for one pixel). */
 static int pixel_ray(const resolve *R, int x, int y, float e[3], float d[3], float *t0, float *t1)
 {
-    float n2 = 0;
-    for (int a = 0; a < 3; a++) {
-        d[a] = (float)(R->cam.base[a] + (x + 0.5) * R->cam.ax[a] + (y + 0.5) * R->cam.ay[a]);
-        e[a] = (float)R->cam.eye[a];
-        n2 += d[a] * d[a];
-    }
-    const float inv = 1.0f / sqrtf(n2);
+    int hit;
+    rays_row(R, x, y, 1, &d[0], &d[1], &d[2], t0, t1, &hit);
     for (int a = 0; a < 3; a++)
-        d[a] *= inv;
-    return on_box(R, e, d, t0, t1);
+        e[a] = (float)R->cam.eye[a];
+    return hit;
 }
 
 /* Where along the ray the history is looked for: the fresh depth zf, or
@@ -434,13 +461,13 @@ static void boxes(void *ctx, int job, int worker)
  * history less the same mean of the history at the fresh samples), so
  * that what the fresh samples see now is never late; both clipped to the
  * fresh samples' range around it. */
-static void resolve_pixel(const resolve *R, int x, int y, float o[4], int *n, float *z, int *kept)
+static void resolve_pixel(const resolve *R, int x, int y, const float e[3], const float d[3],
+                          float t0, float t1, int hit, float o[4], int *n, float *z, int *kept)
 {
-    float e[3], d[3], t0 = 0, t1 = 0;
     *n = 0, *z = -1, *kept = 0;
     /* (off the box the fresh samples around are all the background, and
      * so, clipped, is the pixel: the ray is needed for the history only) */
-    if (R->use_history && !pixel_ray(R, x, y, e, d, &t0, &t1)) {
+    if (R->use_history && !hit) {
         o[0] = R->bg[0], o[1] = R->bg[1], o[2] = R->bg[2], o[3] = 0;
         return;
     }
@@ -492,19 +519,6 @@ NB_VECTOR_CLONES static void to_bgra(const float *restrict o, uint8_t *restrict 
         const uint32_t word = c[2] | c[1] << 8 | c[0] << 16 | 0xff000000u;
         memcpy(p + 4 * x, &word, 4);
     }
-}
-
-/* Four floats, a pixel's R G B A, in one register (GCC's and clang's
- * vector extension: each lane IEEE as the scalar arithmetic). */
-typedef float v4 __attribute__((vector_size(16)));
-typedef int32_t vm4 __attribute__((vector_size(16)));
-/* per lane: m ? a : b (m from a comparison: all ones or none) */
-static v4 pick4(vm4 m, v4 a, v4 b) { return (v4)((m & (vm4)a) | (~m & (vm4)b)); }
-static v4 load4(const float *p)
-{
-    v4 v;
-    memcpy(&v, p, sizeof v);
-    return v;
 }
 
 /* o = u a + t b, n floats (restrict: a loop the compiler vectorises) */
@@ -607,15 +621,27 @@ static void resolve_rows(void *ctx, int job, int worker)
     const int w = R->w;
     uint64_t kept = 0, onbox = 0;
     const float bg[4] = { R->bg[0], R->bg[1], R->bg[2], 0 };
-    for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++)
+    const float e[3] = { (float)R->cam.eye[0], (float)R->cam.eye[1], (float)R->cam.eye[2] };
+    /* the footprint's rays of a row (rays_row), in the worker's scratch */
+    float *d0 = R->rows + (size_t)worker * 2 * 4 * w, *d1 = d0 + w, *d2 = d1 + w, *t0 = d2 + w,
+          *t1 = t0 + w;
+    int *hit = (int *)(t1 + w); /* (int and float: the same size, nb_malloc's alignment) */
+    const int x0 = R->rect[0], nx = R->rect[2] - R->rect[0];
+    for (int y = job * BAND; y < (job + 1) * BAND && y < R->h; y++) {
+        const int in_rows = y >= R->rect[1] && y < R->rect[3];
+        if (in_rows && nx > 0)
+            rays_row(R, x0, y, nx, d0, d1, d2, t0, t1, hit);
         for (int x = 0; x < w; x++) {
             const size_t at = (size_t)y * w + x;
             float o[4], z = -1;
             int n = 0, got = 0;
-            if (y < R->rect[1] || y >= R->rect[3] || x < R->rect[0] || x >= R->rect[2])
+            if (!in_rows || x < R->rect[0] || x >= R->rect[2]) {
                 memcpy(o, bg, sizeof o); /* off the box's footprint */
-            else
-                resolve_pixel(R, x, y, o, &n, &z, &got);
+            } else {
+                const int i = x - x0;
+                const float d[3] = { d0[i], d1[i], d2[i] };
+                resolve_pixel(R, x, y, e, d, t0[i], t1[i], hit[i], o, &n, &z, &got);
+            }
             kept += (uint64_t)got;
             onbox += o[3] > 0 || n > 0;
             memcpy(R->out + 4 * at, o, sizeof o);
@@ -628,6 +654,7 @@ static void resolve_rows(void *ctx, int job, int worker)
                 p[0] = to8(o[2]), p[1] = to8(o[1]), p[2] = to8(o[0]), p[3] = 255;
             }
         }
+    }
     atomic_fetch_add(&R->kept, kept);
     atomic_fetch_add(&R->onbox, onbox);
 }
