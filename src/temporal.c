@@ -229,21 +229,6 @@ typedef struct resolve {
 
 static int clampi(int v, int lo, int hi) { return v < lo ? lo : v > hi ? hi : v; }
 
-/* The bilinear mean at the image's pixel (x, y) of a value per fresh
- * sample (4 floats each: the samples, or the history at them). */
-static void fill(const resolve *R, const float *v, int x, int y, float out[4])
-{
-    const float fx = (float)(x - R->ox) / R->k, fy = (float)(y - R->oy) / R->k;
-    int i0 = (int)floorf(fx), j0 = (int)floorf(fy);
-    const float ax = fx - i0, ay = fy - j0;
-    const int i1 = clampi(i0 + 1, 0, R->fw - 1), j1 = clampi(j0 + 1, 0, R->fh - 1);
-    i0 = clampi(i0, 0, R->fw - 1), j0 = clampi(j0, 0, R->fh - 1);
-    const float *a = v + 4 * ((size_t)j0 * R->fw + i0), *b = v + 4 * ((size_t)j0 * R->fw + i1),
-                *c = v + 4 * ((size_t)j1 * R->fw + i0), *d = v + 4 * ((size_t)j1 * R->fw + i1);
-    for (int q = 0; q < 4; q++)
-        out[q] = (1 - ay) * ((1 - ax) * a[q] + ax * b[q]) + ay * ((1 - ax) * c[q] + ax * d[q]);
-}
-
 /* Four floats, a pixel's R G B A, in one register (GCC's and clang's
  * vector extension: each lane IEEE as the scalar arithmetic). */
 typedef float v4 __attribute__((vector_size(16)));
@@ -255,6 +240,37 @@ static v4 load4(const float *p)
     v4 v;
     memcpy(&v, p, sizeof v);
     return v;
+}
+
+/* The bilinear mean at the image's pixel (x, y) of a value per fresh
+ * sample (4 floats each: the samples, or the history at them): where its
+ * four samples are (offsets in floats) and their weights, then the mean
+ * of a value, a pixel a register. */
+typedef struct taps {
+    size_t a, b, c, d;
+    float ax, ay;
+} taps;
+
+static taps taps_at(const resolve *R, int x, int y)
+{
+    const float fx = (float)(x - R->ox) / R->k, fy = (float)(y - R->oy) / R->k;
+    int i0 = (int)floorf(fx), j0 = (int)floorf(fy);
+    const float ax = fx - i0, ay = fy - j0;
+    const int i1 = clampi(i0 + 1, 0, R->fw - 1), j1 = clampi(j0 + 1, 0, R->fh - 1);
+    i0 = clampi(i0, 0, R->fw - 1), j0 = clampi(j0, 0, R->fh - 1);
+    return (taps){ 4 * ((size_t)j0 * R->fw + i0),
+                   4 * ((size_t)j0 * R->fw + i1),
+                   4 * ((size_t)j1 * R->fw + i0),
+                   4 * ((size_t)j1 * R->fw + i1),
+                   ax,
+                   ay };
+}
+
+static v4 fill(const taps *t, const float *v)
+{
+    const v4 a = load4(v + t->a), b = load4(v + t->b), c = load4(v + t->c), d = load4(v + t->d);
+    const float ax = t->ax, ay = t->ay;
+    return (1 - ay) * ((1 - ax) * a + ax * b) + ay * ((1 - ax) * c + ax * d);
 }
 
 /* The Catmull-Rom weights of the 4 pixels around a point t past the
@@ -316,12 +332,6 @@ static int history_at(const resolve *R, const float e[3], const float d[3], floa
     memcpy(col, &sum, sizeof sum);
     *n = m;
     return 1;
-}
-
-static uint8_t to8(float v)
-{
-    const float f = v > 0 ? (v < 1 ? v : 1) : 0;
-    return (uint8_t)(int)(f * 255.0f + 0.5f);
 }
 
 /* The rays of pixels (x0 + i, y), i < n, from the eye: unit directions
@@ -485,27 +495,27 @@ static void resolve_pixel(const resolve *R, int x, int y, const float e[3], cons
     *kept = got;
     *z = zf;
     *n = fresh ? nh + 1 : nh > 1 ? nh : 1;
-    fill(R, R->fresh, x, y, o); /* what the fresh samples say now */
+    const taps tp = taps_at(R, x, y);
+    v4 v = fill(&tp, R->fresh); /* what the fresh samples say now */
     if (got) {
         /* now's low frequencies, from the fresh samples (weighing beta
          * against the history's at them), and the history's detail
          * (weighing detail): all of the fresh samples where the history
          * cannot be trusted, 1 / (n + 1) of them where it can */
-        float mean[4];
-        fill(R, R->hf, x, y, mean);
+        const v4 mean = fill(&tp, R->hf), hv = load4(h);
         const float a = R->detail, beta = 1 - a + a / (float)(nh + 1);
-        for (int c = 0; c < 4; c++)
-            o[c] = mean[c] + a * (h[c] - mean[c]) + beta * (o[c] - mean[c]);
+        v = mean + a * (hv - mean) + beta * (v - mean);
     }
-    const float *lo = R->lo + 4 * fi, *hi = R->hi + 4 * fi;
-    for (int c = 0; c < 4; c++)
-        o[c] = o[c] < lo[c] ? lo[c] : o[c] > hi[c] ? hi[c] : o[c];
+    const v4 lo = load4(R->lo + 4 * fi), hi = load4(R->hi + 4 * fi);
+    v = pick4(v < lo, lo, pick4(v > hi, hi, v)); /* (NaN stays) */
+    memcpy(o, &v, sizeof v);
 }
 
 /* floor(a / b) for b > 0 */
 static int floor_div(int a, int b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
 
-/* n pixels of R G B A floats to B G R 255 bytes, as to8: a word a pixel
+/* n pixels of R G B A floats to B G R 255 bytes (each channel clamped to
+ * [0, 1], then (int)(v 255 + 0.5), the PNG writer's rounding): a word a pixel
  * (one loop the compiler vectorises: 5-6 times faster here than bytes
  * first and a swap after, the same bytes). */
 NB_VECTOR_CLONES static void to_bgra(const float *restrict o, uint8_t *restrict p, int n)
@@ -649,11 +659,9 @@ static void resolve_rows(void *ctx, int job, int worker)
             R->ocount[at] = (uint16_t)n;
             if (R->rgba)
                 memcpy(R->rgba + 4 * at, o, sizeof o);
-            if (R->bgra8) {
-                uint8_t *p = R->bgra8 + 4 * at;
-                p[0] = to8(o[2]), p[1] = to8(o[1]), p[2] = to8(o[0]), p[3] = 255;
-            }
         }
+        if (R->bgra8) /* (to_bgra: to8's bytes, the row at once) */
+            to_bgra(R->out + 4 * (size_t)y * w, R->bgra8 + 4 * (size_t)y * w, w);
     }
     atomic_fetch_add(&R->kept, kept);
     atomic_fetch_add(&R->onbox, onbox);
