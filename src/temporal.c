@@ -543,9 +543,9 @@ NB_VECTOR_CLONES static void blend(const float *restrict a, const float *restric
  * j0 and j1 (jn nearest), into o: each the bilinear mean of the fresh
  * samples around it, clipped to the nearest one's range.  The two rows
  * are blended first, at the samples (into vrow, 4 fw floats), then each
- * pixel from the two samples beside it, a pixel a register (the blend of
- * the rows at every pixel took 1.2 times as long: docs/measurements.md,
- * "Temporal frames"). */
+ * pixel from the two samples beside it, a pixel a register (with the rows
+ * blended at every pixel the resolve took 1.1-1.2 times as long:
+ * docs/measurements.md, "Temporal frames"). */
 static void fill_row(const resolve *R, int x0, int x1, float t, int j0, int j1, int jn, float *o,
                      float *vrow)
 {

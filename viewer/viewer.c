@@ -173,7 +173,7 @@ static void *render_main(void *arg)
          * request it posted while that frame rendered is up to a loop
          * (8 ms) old, and its camera a part of a frame's turn past the
          * last one, where the history's parallax is small enough to be
-         * read, which costs 3 times the fill (docs/measurements.md) */
+         * read, which costs 2-3 times the fill (docs/measurements.md) */
         while (!sh->quit && !refine_due(sh) &&
                (sh->want_gen == sh->done_gen || (sh->want_scale == 0 && sh->want_at < sh->done_at)))
             pthread_cond_wait(&sh->wake, &sh->lock);
