@@ -1,5 +1,6 @@
 /* dispatch.c: which kernels this build has and this CPU runs (by each
  * kernel's `isa`).  The choice is made per renderer; any thread. */
+#include <math.h>
 #include <string.h>
 #include <threads.h>
 
@@ -69,4 +70,14 @@ const nb_kernel *nb_kernel_find(const char *name, const char **why)
     if (why)
         *why = "no such kernel in this build";
     return NULL;
+}
+
+double nb_float_ulps(float got, double want)
+{
+    if (fabs(want) > 0x1.fffffep127)
+        return isinf(got) && (got > 0) == (want > 0) ? 0 : INFINITY;
+    int e;
+    frexp(fabs(want), &e);
+    const double ulp = fabs(want) < 0x1p-126 ? 0x1p-149 : ldexp(1.0, e - 24);
+    return fabs((double)got - want) / ulp;
 }

@@ -232,6 +232,10 @@ typedef struct nb_kernel {
     void (*exp)(int n, const float *x, float *e, float *em1);
 } nb_kernel;
 
+/* |got - want| in ulps of want as a float (2^-149 below 2^-126), 0 where
+ * both overflow alike: how nb_kernel.exp's error is measured. */
+double nb_float_ulps(float got, double want);
+
 extern const nb_kernel nb_kernel_reference; /* double precision: the oracle  */
 extern const nb_kernel nb_kernel_w1;        /* float, one lane: the portable fallback */
 extern const nb_kernel nb_kernel_avx2;      /* 8 lanes, AVX2 + FMA (x86-64 builds)   */

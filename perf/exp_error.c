@@ -10,18 +10,6 @@
 
 #include "kernel.h"
 
-/* |got - want| in ulps of want as a float (2^-149 below 2^-126); 0 where
- * both overflow the same way. */
-static double ulps(float got, double want)
-{
-    if (fabs(want) > 0x1.fffffep127)
-        return isinf(got) && (got > 0) == (want > 0) ? 0 : INFINITY;
-    int e;
-    frexp(fabs(want), &e);
-    const double ulp = fabs(want) < 0x1p-126 ? 0x1p-149 : ldexp(1.0, e - 24);
-    return fabs((double)got - want) / ulp;
-}
-
 int main(int argc, char **argv)
 {
     long every = 1;
@@ -60,8 +48,8 @@ int main(int argc, char **argv)
                 }
                 (*k)->exp(n, x, e, m);
                 for (int i = 0; i < n; i++) {
-                    const double ue = ulps(e[i], exp((double)x[i])),
-                                 um = ulps(m[i], expm1((double)x[i]));
+                    const double ue = nb_float_ulps(e[i], exp((double)x[i])),
+                                 um = nb_float_ulps(m[i], expm1((double)x[i]));
                     if (ue > we)
                         we = ue, xe = x[i];
                     if (um > wm)

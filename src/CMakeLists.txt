@@ -2,7 +2,7 @@
 # images.  cli/, app/, viewer/, perf/ and mpi/ are clients of its public
 # header (nimbus.h).
 add_library(nimbus STATIC alloc.c base.c volume.c readers.c nrrd.c procedural.c scene.c pool.c rayq.c
-            renderer.c cache.c bake.c estimate.c frame.c temporal.c passes.c image.c output.c png.c exr.c vdb.c)
+            renderer.c cache.c bake.c estimate.c frame.c temporal.c resolve.c passes.c image.c output.c png.c exr.c vdb.c)
 target_include_directories(nimbus PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 find_package(embree 3 REQUIRED)
 find_package(PNG REQUIRED)

@@ -207,18 +207,6 @@ static void empty_and_full_grids(void)
     nb_volume_destroy(full);
 }
 
-/* |got - want| in units in the last place of want as a float (the
- * subnormals' spacing below 2^-126); 0 where both are the same infinity. */
-static double ulps(float got, double want)
-{
-    if (isinf(want) || fabs(want) > 0x1.fffffep127)
-        return isinf(got) && (got > 0) == (want > 0) ? 0 : INFINITY;
-    int e;
-    frexp(fabs(want), &e);
-    const double ulp = fabs(want) < 0x1p-126 ? 0x1p-149 : ldexp(1.0, e - 24);
-    return fabs((double)got - want) / ulp;
-}
-
 /* Each kernel's e^x and e^x - 1 (nb_kernel.exp, the march's) against
  * double libm on every 499th float of [-104, 89] and at the edges: exp
  * within 1.5 ulp, expm1 within 2 (every float measured: 1.06 and 1.65,
@@ -261,7 +249,7 @@ static void exp_is_within_its_ulps(void)
                 bad++;
                 continue;
             }
-            const double ue = ulps(e[i], de), um = ulps(m[i], dm);
+            const double ue = nb_float_ulps(e[i], de), um = nb_float_ulps(m[i], dm);
             if (ue > we)
                 we = ue, xe = x[i];
             if (um > wm)
