@@ -447,4 +447,3 @@ void nb_resolve_rows(void *ctx, int job, int worker)
     atomic_fetch_add(&R->kept, kept);
     atomic_fetch_add(&R->onbox, onbox);
 }
-

@@ -43,7 +43,6 @@ typedef struct resolve {
     _Atomic uint64_t onbox;
 } resolve;
 
-
 /* Pool tasks over R (a resolve *): nb_resolve_boxes for bands of BAND of
  * the part's rows (the 3 x 3 ranges of the fresh samples, and the history
  * at them), then nb_resolve_rows for bands of the image's rows. */
