@@ -133,8 +133,12 @@ INLINE float empty_steps(const nb_klevel *l, const vf raw[3], const vi i[3], con
     return m > 0.0f ? m : 0.0f;
 }
 
-/* The trilinear fetch at lower corners i, fractions f: GL_LINEAR. */
-INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
+/* The trilinear fetch at lower corners i, fractions f: GL_LINEAR.  SPARSE:
+ * the fetch is often of 8 zero texels (a view ray in an occupied brick's
+ * empty part: 68% of the Disney cloud's view fetches at N = 64), so its
+ * corners are tested and, all 0, give the same +0 without the
+ * arithmetic; elsewhere the test is a branch that seldom pays. */
+INLINE vf fetch_at(const nb_klevel *l, const vi i[3], const vf f[3], const int SPARSE)
 {
     vi idx;
     if (!l->brick) {
@@ -164,7 +168,8 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
     vf c[8];
 #ifdef SIMD_FETCH_PACK
     if (l->pack) {
-        vf_fetch_pack(l->pack, idx, c);
+        if (!vf_fetch_pack(l->pack, idx, c, SPARSE))
+            return vf_set1(0.0f);
     } else
 #endif
         if (l->u8) {
@@ -186,6 +191,8 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
             w[0][k] = v0, w[1][k] = v1, w[2][k] = v2, w[3][k] = v3;
         }
         const vi v4[4] = { vi_load(w[0]), vi_load(w[1]), vi_load(w[2]), vi_load(w[3]) };
+        if (SPARSE && vi_all_zero(vi_or(vi_or(v4[0], v4[1]), vi_or(v4[2], v4[3]))))
+            return vf_set1(0.0f);
         for (int q = 0; q < 4; q++) {
             c[2 * q] = vf_from_vi(vi_and(v4[q], vi_set1(255)));
             c[2 * q + 1] = l->sx ? vf_from_vi(vi_srl(v4[q], 8)) : c[2 * q];
@@ -227,6 +234,8 @@ INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3])
     vf y0 = vf_fma(f[1], vf_sub(x10, x00), x00), y1 = vf_fma(f[1], vf_sub(x11, x01), x01);
     return vf_mul(vf_fma(f[2], vf_sub(y1, y0), y0), vf_set1(l->fvscale));
 }
+
+INLINE vf fetch(const nb_klevel *l, const vi i[3], const vf f[3]) { return fetch_at(l, i, f, 0); }
 
 /* Trilinear density on one level at W points: GL_LINEAR, CLAMP_TO_EDGE. */
 INLINE vf sample_level(const nb_klevel *l, const vf p[3])
@@ -287,7 +296,7 @@ INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask,
  * answer could only change by a lane leaving the march, and a fetch where
  * a skip was possible reads exact zeros, the same image. */
 INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned mask, int left,
-                       unsigned *fetched, int *ahead, vi i[3], vf f[3])
+                       unsigned *fetched, int *ahead, vi i[3], vf f[3], const int SPARSE)
 {
     vf raw[3];
     coords(l, p, raw, i, f);
@@ -303,7 +312,7 @@ INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned
     }
     ++*fetched;
     *ahead = 0;
-    return fetch(l, i, f);
+    return fetch_at(l, i, f, SPARSE);
 }
 
 /* Optical depth toward the light from p, in units of sigma_t: the exit of
@@ -343,8 +352,8 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         if (LOD == 2) { /* a blend: fetched when either level is, skipped when both are */
             unsigned fa = 0, fb = 0;
             int ahead1;
-            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead, i, f);
-            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1, i, f);
+            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead, i, f, 0);
+            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1, i, f, 0);
             ahead = ahead < ahead1 ? ahead : ahead1;
             *fetched += fa | fb;
             if (fa | fb) {
@@ -355,7 +364,7 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
             }
         } else {
             unsigned got = 0;
-            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &got, &ahead, i, f);
+            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &got, &ahead, i, f, 0);
             *fetched += got;
             if (got) {
                 part = vf_add(part, v);
@@ -523,8 +532,8 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const 
             int ahead;
             vi ic[3];
             vf fc[3];
-            vf rho =
-                march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &got, &ahead, ic, fc);
+            vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &got, &ahead, ic,
+                                  fc, 1);
             m->fetched_view += got;
             if (got)
                 part = vf_add(part, vf_select(m->live, rho, zero));
@@ -569,7 +578,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     vi ic[3];
     vf fc[3];
     vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, ks->steps - 1 - i, &m->fetched_view,
-                          ahead, ic, fc);
+                          ahead, ic, fc, 1);
     const unsigned dense = vm_bits(vm_and(vm_gt(rho, zero), m->live));
     if (!dense)
         return 0;

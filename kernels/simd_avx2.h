@@ -88,6 +88,8 @@ static inline vm vi_eq(vi a, vi b) { return _mm256_castsi256_ps(_mm256_cmpeq_epi
 static inline int32_t vi_first(vi a) { return _mm256_cvtsi256_si32(a); } /* lane 0 */
 static inline vi vi_trunc(vf a) { return _mm256_cvttps_epi32(a); }
 static inline vf vf_from_vi(vi a) { return _mm256_cvtepi32_ps(a); }
+static inline vi vi_or(vi a, vi b) { return _mm256_or_si256(a, b); }
+static inline int vi_all_zero(vi a) { return _mm256_testz_si256(a, a); }
 
 #include "exp_simd.h"
 

@@ -78,6 +78,8 @@ static inline vm vi_eq(vi a, vi b) { return _mm512_cmpeq_epi32_mask(a, b); }
 static inline int32_t vi_first(vi a) { return _mm512_cvtsi512_si32(a); } /* lane 0 */
 static inline vi vi_trunc(vf a) { return _mm512_cvttps_epi32(a); }
 static inline vf vf_from_vi(vi a) { return _mm512_cvtepi32_ps(a); }
+static inline vi vi_or(vi a, vi b) { return _mm512_or_si512(a, b); }
+static inline int vi_all_zero(vi a) { return _mm512_test_epi32_mask(a, a) == 0; }
 #define SIMD_GATHER_FLOAT 1 /* fetch float texels with vf_gather (march_simd.h) */
 static inline vf vf_gather(const float *base, vi idx) { return _mm512_i32gather_ps(idx, base, 4); }
 /* Texels idx and idx + 1 of every lane into lo and hi: one 64-bit gather
@@ -98,9 +100,10 @@ static inline void vf_gather_pair(const float *base, vi idx, vf *lo, vf *hi)
 
 /* The eight corners of W trilinear samples from the 8-byte neighbourhood
  * pack (kernel.h): one 64-bit load per lane, then vpermt2b gathers byte c
- * of every lane (byte 8 l + c of the two loaded vectors) into a row. */
+ * of every lane (byte 8 l + c of the two loaded vectors) into a row.
+ * Returns 0 when sparse and every corner is 0 (c then unset), else 1. */
 #define SIMD_FETCH_PACK 1
-static inline void vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8])
+static inline int vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8], int sparse)
 {
     uint32_t id[16]; /* unsigned: loaded zero-extended (signed: a sign extension each) */
     _mm512_storeu_si512(id, idx);
@@ -108,6 +111,9 @@ static inline void vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8])
     for (int k = 0; k < 16; k++)
         q[k] = pack[id[k]];
     const __m512i z0 = _mm512_loadu_si512(q), z1 = _mm512_loadu_si512(q + 8);
+    const __m512i any = _mm512_or_si512(z0, z1);
+    if (sparse && !_mm512_test_epi64_mask(any, any))
+        return 0;
     static const uint8_t sel[2][64] = {
 #define ROW(c)                                                                                     \
     8 * 0 + c, 8 * 1 + c, 8 * 2 + c, 8 * 3 + c, 8 * 4 + c, 8 * 5 + c, 8 * 6 + c, 8 * 7 + c,        \
@@ -124,6 +130,7 @@ static inline void vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8])
         c[4 * g + 2] = _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(r, 2)));
         c[4 * g + 3] = _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(r, 3)));
     }
+    return 1;
 }
 
 #include "exp_simd.h"

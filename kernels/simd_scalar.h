@@ -56,5 +56,7 @@ static inline vm vi_eq(vi a, vi b) { return a == b; }
 static inline int32_t vi_first(vi a) { return a; }     /* lane 0 */
 static inline vi vi_trunc(vf a) { return (int32_t)a; } /* a in int range */
 static inline vf vf_from_vi(vi a) { return (float)a; }
+static inline vi vi_or(vi a, vi b) { return a | b; }
+static inline int vi_all_zero(vi a) { return a == 0; }
 
 #endif
