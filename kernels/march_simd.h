@@ -175,9 +175,10 @@ INLINE vf fetch_at(const nb_klevel *l, const vi i[3], const vf f[3], const int S
         if (l->u8) {
         /* x and x+1 are neighbouring bytes: one 16-bit load gives both.
          * Scalar loads packed into vectors: as fast as hardware gathers or
-         * faster here (docs/measurements.md, and measured again for this
-         * kernel); at width 8 as fast as the 8-byte pack, which costs 8
-         * bytes a texel, so the pack is read at width 16 only. */
+         * faster here (docs/measurements.md).  The 8-byte pack, where it
+         * is built, is read instead at widths 8 and 16: one load a lane,
+         * and its zero test is one instruction (2-7% faster at width 8,
+         * docs/measurements.md). */
         uint32_t id[W];
         int32_t w[4][W];
         vi_store((int32_t *)id, idx);

@@ -91,6 +91,39 @@ static inline vf vf_from_vi(vi a) { return _mm256_cvtepi32_ps(a); }
 static inline vi vi_or(vi a, vi b) { return _mm256_or_si256(a, b); }
 static inline int vi_all_zero(vi a) { return _mm256_testz_si256(a, a); }
 
+/* The eight corners of W trilinear samples from the 8-byte neighbourhood
+ * pack (kernel.h): one 64-bit load per lane, then an 8 x 8 byte transpose
+ * (lanes by corners to corners by lanes) in three rounds of unpacks.
+ * Returns 0 when sparse and every corner is 0 (c then unset), else 1. */
+#define SIMD_FETCH_PACK 1
+static inline int vf_fetch_pack(const uint64_t *pack, vi idx, vf c[8], int sparse)
+{
+    uint32_t id[8]; /* unsigned: loaded zero-extended */
+    _mm256_storeu_si256((__m256i *)id, idx);
+    __m128i r[8];
+    for (int k = 0; k < 8; k++)
+        r[k] = _mm_loadl_epi64((const __m128i *)(pack + id[k]));
+    /* a_m: lanes 2m and 2m + 1, byte by byte: corner 0 of both, corner 1 ... */
+    const __m128i a0 = _mm_unpacklo_epi8(r[0], r[1]), a1 = _mm_unpacklo_epi8(r[2], r[3]);
+    const __m128i a2 = _mm_unpacklo_epi8(r[4], r[5]), a3 = _mm_unpacklo_epi8(r[6], r[7]);
+    if (sparse) {
+        const __m128i any = _mm_or_si128(_mm_or_si128(a0, a1), _mm_or_si128(a2, a3));
+        if (_mm_testz_si128(any, any))
+            return 0;
+    }
+    /* b: corners 0-3 (lo) or 4-7 (hi) of lanes 0-3 (b0, b1) and 4-7 (b2, b3) */
+    const __m128i b0 = _mm_unpacklo_epi16(a0, a1), b1 = _mm_unpackhi_epi16(a0, a1);
+    const __m128i b2 = _mm_unpacklo_epi16(a2, a3), b3 = _mm_unpackhi_epi16(a2, a3);
+    /* d_m: corners 2m and 2m + 1, 8 lanes each, in lane order */
+    const __m128i d[4] = { _mm_unpacklo_epi32(b0, b2), _mm_unpackhi_epi32(b0, b2),
+                           _mm_unpacklo_epi32(b1, b3), _mm_unpackhi_epi32(b1, b3) };
+    for (int m = 0; m < 4; m++) {
+        c[2 * m] = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(d[m]));
+        c[2 * m + 1] = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_srli_si128(d[m], 8)));
+    }
+    return 1;
+}
+
 #include "exp_simd.h"
 
 #endif
