@@ -134,10 +134,11 @@ INLINE float empty_steps(const nb_klevel *l, const vf raw[3], const vi i[3], con
 }
 
 /* The trilinear fetch at lower corners i, fractions f: GL_LINEAR.  SPARSE:
- * the fetch is often of 8 zero texels (a view ray in an occupied brick's
- * empty part: 68% of the Disney cloud's view fetches at N = 64), so its
- * corners are tested and, all 0, give the same +0 without the
- * arithmetic; elsewhere the test is a branch that seldom pays. */
+ * the fetch is often of 8 zero texels, so its corners are tested and, all
+ * 0, give the same +0 without the arithmetic: a view ray in an occupied
+ * brick's empty part (68% of the Disney cloud's view fetches at N = 64),
+ * a bake's light ray past the density (bakes check no occupancy).  In the
+ * march's light rays, which check it every step, the test did not pay. */
 INLINE vf fetch_at(const nb_klevel *l, const vi i[3], const vf f[3], const int SPARSE)
 {
     vi idx;
@@ -317,14 +318,15 @@ INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned
 }
 
 /* Optical depth toward the light from p, in units of sigma_t: the exit of
- * the ray p + s L is the nearest face ahead on each lit axis.  Only the
+ * the ray p + s L is the nearest face ahead on each lit axis (SPARSE:
+ * fetch_at's).  Only the
  * lanes in mask need it (the others may get any finite value); fetches
  * are counted in *fetched.  rho: the view sample's density, for the
  * passes' corrections below; NULL for a bake's midpoint rays, which need
  * none.  *jensen (passes only; else 0) is the second correction's term w:
  * channel c's light depth is depth + sigma_t[c] w. */
 INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset, unsigned mask,
-                      unsigned *fetched, const vf *rho, vf *jensen)
+                      unsigned *fetched, const vf *rho, vf *jensen, const int SPARSE)
 {
     vf sL = vf_set1(INFINITY);
     for (int a = 0; a < 3; a++)
@@ -353,8 +355,8 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         if (LOD == 2) { /* a blend: fetched when either level is, skipped when both are */
             unsigned fa = 0, fb = 0;
             int ahead1;
-            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead, i, f, 0);
-            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1, i, f, 0);
+            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead, i, f, SPARSE);
+            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1, i, f, SPARSE);
             ahead = ahead < ahead1 ? ahead : ahead1;
             *fetched += fa | fb;
             if (fa | fb) {
@@ -365,7 +367,7 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
             }
         } else {
             unsigned got = 0;
-            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &got, &ahead, i, f, 0);
+            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &got, &ahead, i, f, SPARSE);
             *fetched += got;
             if (got) {
                 part = vf_add(part, v);
@@ -618,7 +620,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         m->fetched_light++;
     } else {
         unsigned got = 0;
-        depth = light_depth(ks, LOD, p, pk->light, dense, &got, &rho, &jensen);
+        depth = light_depth(ks, LOD, p, pk->light, dense, &got, &rho, &jensen, 0);
         m->fetched_light += got;
     }
     for (int c = 0; c < nch; c++) {
@@ -900,9 +902,9 @@ static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)
                 c[a][k] = pts[base + k < n ? base + k : base][a];
         const vf p[3] = { vf_load(c[0]), vf_load(c[1]), vf_load(c[2]) }, mid = vf_set1(0.5f);
         unsigned fetched = 0;
-        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched, NULL, NULL)
-               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched, NULL, NULL)
-                                   : light_depth(ks, 2, p, mid, all, &fetched, NULL, NULL);
+        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched, NULL, NULL, 1)
+               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched, NULL, NULL, 1)
+                                   : light_depth(ks, 2, p, mid, all, &fetched, NULL, NULL, 1);
         float o[W];
         vf_store(o, v);
         for (int k = 0; k < W && base + k < n; k++)
