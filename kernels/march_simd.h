@@ -133,12 +133,12 @@ INLINE float empty_steps(const nb_klevel *l, const vf raw[3], const vi i[3], con
     return m > 0.0f ? m : 0.0f;
 }
 
-/* The trilinear fetch at lower corners i, fractions f: GL_LINEAR.  SPARSE:
- * the fetch is often of 8 zero texels, so its corners are tested and, all
- * 0, give the same +0 without the arithmetic: a view ray in an occupied
- * brick's empty part (68% of the Disney cloud's view fetches at N = 64),
- * a bake's light ray past the density (bakes check no occupancy).  In the
- * march's light rays, which check it every step, the test did not pay. */
+/* The trilinear fetch at lower corners i, fractions f: GL_LINEAR.  SPARSE
+ * (a march's samples): the fetch is often of 8 zero texels, so its corners
+ * are tested and, all 0, give the same +0 without the arithmetic: a view
+ * ray in an occupied brick's empty part (68% of the Disney cloud's view
+ * fetches at N = 64), a light ray past the density (light rays check
+ * occupancy only at steps under half a texel, bakes never). */
 INLINE vf fetch_at(const nb_klevel *l, const vi i[3], const vf f[3], const int SPARSE)
 {
     vi idx;
@@ -263,6 +263,8 @@ INLINE vf sample_lod(const nb_kscene *ks, const int LOD, const vf p[3])
 
 typedef struct stepping {
     vf inv[3]; /* steps per texel along each axis, lane by lane          */
+    int check; /* 0: no occupancy checks (every sample fetched)           */
+    int fine;  /* every lane's step is under half a texel on every axis  */
     int jumps; /* 0: steps are too long for a jump within a brick to pay */
     int stays; /* 1: after a check that finds density, find `sure`      */
     int sure;  /* steps ahead that fetch without a check: every lane stays
@@ -285,8 +287,10 @@ INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask,
     }
     st->jumps =
         l->occ && (vm_bits(vm_lt(longest, vf_set1(0.5f * (float)(1 << l->oshift)))) & mask) != 0;
+    st->fine = (vm_bits(vm_lt(longest, vf_set1(0.5f))) & mask) == mask;
     st->stays = st->jumps && stays;
     st->sure = 0;
+    st->check = 1;
 }
 
 /* A march's sample on level l: the fetch, counted in *fetched, unless no
@@ -298,13 +302,13 @@ INLINE void stepping_on(const nb_klevel *l, const vf d[3], vf dt, unsigned mask,
  * answer could only change by a lane leaving the march, and a fetch where
  * a skip was possible reads exact zeros, the same image. */
 INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned mask, int left,
-                       unsigned *fetched, int *ahead, vi i[3], vf f[3], const int SPARSE)
+                       unsigned *fetched, int *ahead, vi i[3], vf f[3])
 {
     vf raw[3];
     coords(l, p, raw, i, f);
     if (st->sure > 0) {
         st->sure--;
-    } else if (l->occ && !occupied(l, i, mask)) {
+    } else if (st->check && l->occ && !occupied(l, i, mask)) {
         float e = st->jumps ? empty_steps(l, raw, i, st->inv, mask) : 0.0f;
         *ahead = e < (float)left ? (int)e : left;
         return vf_set1(0.0f);
@@ -314,19 +318,18 @@ INLINE vf march_sample(const nb_klevel *l, const vf p[3], stepping *st, unsigned
     }
     ++*fetched;
     *ahead = 0;
-    return fetch_at(l, i, f, SPARSE);
+    return fetch_at(l, i, f, 1);
 }
 
 /* Optical depth toward the light from p, in units of sigma_t: the exit of
- * the ray p + s L is the nearest face ahead on each lit axis (SPARSE:
- * fetch_at's).  Only the
+ * the ray p + s L is the nearest face ahead on each lit axis.  Only the
  * lanes in mask need it (the others may get any finite value); fetches
  * are counted in *fetched.  rho: the view sample's density, for the
  * passes' corrections below; NULL for a bake's midpoint rays, which need
  * none.  *jensen (passes only; else 0) is the second correction's term w:
  * channel c's light depth is depth + sigma_t[c] w. */
 INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offset, unsigned mask,
-                      unsigned *fetched, const vf *rho, vf *jensen, const int SPARSE)
+                      unsigned *fetched, const vf *rho, vf *jensen)
 {
     vf sL = vf_set1(INFINITY);
     for (int a = 0; a < 3; a++)
@@ -342,6 +345,14 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
     stepping_on(l0, L, ds, mask, 0, &st0);
     if (LOD == 2)
         stepping_on(l1, L, ds, mask, 0, &st1);
+    /* Occupancy only where every lane's step is under half a texel: there
+     * an empty brick is dozens of steps and a jump pays.  At longer steps
+     * a check saves one fetch, a zero-tested one (fetch_at) costs about
+     * what the check does, and checks cost more than they saved
+     * (docs/measurements.md, 'The light march's occupancy'). */
+    st0.check = st0.jumps = st0.jumps && st0.fine;
+    if (LOD == 2)
+        st1.check = st1.jumps = st1.jumps && st1.fine;
     /* odd: the odd steps' sum, for the passes' second correction only */
     const int odds = jensen && rho && ks->step_integral && ks->flight_jensen > 0.0f;
     vf sum = vf_set1(0.0f), part = sum, odd = sum;
@@ -355,8 +366,8 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
         if (LOD == 2) { /* a blend: fetched when either level is, skipped when both are */
             unsigned fa = 0, fb = 0;
             int ahead1;
-            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead, i, f, SPARSE);
-            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1, i, f, SPARSE);
+            vf a = march_sample(l0, q, &st0, mask, M - 1 - j, &fa, &ahead, i, f);
+            vf b = march_sample(l1, q, &st1, mask, M - 1 - j, &fb, &ahead1, i, f);
             ahead = ahead < ahead1 ? ahead : ahead1;
             *fetched += fa | fb;
             if (fa | fb) {
@@ -367,7 +378,7 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
             }
         } else {
             unsigned got = 0;
-            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &got, &ahead, i, f, SPARSE);
+            vf v = march_sample(l0, q, &st0, mask, M - 1 - j, &got, &ahead, i, f);
             *fetched += got;
             if (got) {
                 part = vf_add(part, v);
@@ -535,8 +546,8 @@ INLINE void absorb(const nb_kscene *ks, const packet *pk, march_state *m, const 
             int ahead;
             vi ic[3];
             vf fc[3];
-            vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &got, &ahead, ic,
-                                  fc, 1);
+            vf rho =
+                march_sample(&ks->level[0], p, &m->step, m->mask, N - 1 - i, &got, &ahead, ic, fc);
             m->fetched_view += got;
             if (got)
                 part = vf_add(part, vf_select(m->live, rho, zero));
@@ -581,7 +592,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
     vi ic[3];
     vf fc[3];
     vf rho = march_sample(&ks->level[0], p, &m->step, m->mask, ks->steps - 1 - i, &m->fetched_view,
-                          ahead, ic, fc, 1);
+                          ahead, ic, fc);
     const unsigned dense = vm_bits(vm_and(vm_gt(rho, zero), m->live));
     if (!dense)
         return 0;
@@ -620,7 +631,7 @@ INLINE int scatter_step(const nb_kscene *ks, const packet *pk, march_state *m, i
         m->fetched_light++;
     } else {
         unsigned got = 0;
-        depth = light_depth(ks, LOD, p, pk->light, dense, &got, &rho, &jensen, 0);
+        depth = light_depth(ks, LOD, p, pk->light, dense, &got, &rho, &jensen);
         m->fetched_light += got;
     }
     for (int c = 0; c < nch; c++) {
@@ -902,9 +913,9 @@ static void SIMD_NAME(light_bake)(const nb_kscene *ks, int n, const float (*pts)
                 c[a][k] = pts[base + k < n ? base + k : base][a];
         const vf p[3] = { vf_load(c[0]), vf_load(c[1]), vf_load(c[2]) }, mid = vf_set1(0.5f);
         unsigned fetched = 0;
-        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched, NULL, NULL, 1)
-               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched, NULL, NULL, 1)
-                                   : light_depth(ks, 2, p, mid, all, &fetched, NULL, NULL, 1);
+        vf v = ks->lod_mode == 0   ? light_depth(ks, 0, p, mid, all, &fetched, NULL, NULL)
+               : ks->lod_mode == 1 ? light_depth(ks, 1, p, mid, all, &fetched, NULL, NULL)
+                                   : light_depth(ks, 2, p, mid, all, &fetched, NULL, NULL);
         float o[W];
         vf_store(o, v);
         for (int k = 0; k < W && base + k < n; k++)
