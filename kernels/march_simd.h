@@ -356,7 +356,25 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
     /* odd: the odd steps' sum, for the passes' second correction only */
     const int odds = jensen && rho && ks->step_integral && ks->flight_jensen > 0.0f;
     vf sum = vf_set1(0.0f), part = sum, odd = sum;
-    for (int j = 0; j < M;) {
+    /* No checks: every step fetched, in a loop without the jumps' control
+     * (the same operations, so the same sums, as the loop below) */
+    for (int j = 0; LOD != 2 && !st0.check && j < M; j++) {
+        vf s = vf_mul(vf_add(vf_set1((float)j), offset), ds), q[3], raw[3], f[3];
+        vi i[3];
+        for (int a = 0; a < 3; a++)
+            q[a] = vf_fma(s, L[a], p[a]);
+        coords(l0, q, raw, i, f);
+        const vf v = fetch_at(l0, i, f, 1);
+        part = vf_add(part, v);
+        if (odds & j)
+            odd = vf_add(odd, v);
+        if ((j + 1) % BLOCK == 0) { /* two-level sum: see BLOCK */
+            sum = vf_add(sum, part);
+            part = vf_set1(0.0f);
+        }
+        ++*fetched;
+    }
+    for (int j = LOD != 2 && !st0.check ? M : 0; j < M;) {
         vf s = vf_mul(vf_add(vf_set1((float)j), offset), ds), q[3];
         for (int a = 0; a < 3; a++)
             q[a] = vf_fma(s, L[a], p[a]);
