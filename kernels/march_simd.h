@@ -349,7 +349,7 @@ INLINE vf light_depth(const nb_kscene *ks, const int LOD, const vf p[3], vf offs
      * an empty brick is dozens of steps and a jump pays.  At longer steps
      * a check saves one fetch, a zero-tested one (fetch_at) costs about
      * what the check does, and checks cost more than they saved
-     * (docs/measurements.md, 'The light march's occupancy'). */
+     * (docs/measurements.md, 'The kept-light march, counted'). */
     st0.check = st0.jumps = st0.jumps && st0.fine;
     if (LOD == 2)
         st1.check = st1.jumps = st1.jumps && st1.fine;
