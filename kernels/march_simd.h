@@ -203,10 +203,12 @@ INLINE vf fetch_at(const nb_klevel *l, const vi i[3], const vf f[3], const int S
 #ifdef SIMD_GATHER_FLOAT
         /* float texels (light grids, coarse mip levels): hardware gathers,
          * at width 16 6-8% faster than scalar loads (stage 5 with the deep
-         * map, N = 256, 640 x 480: 45 against 48 ms), at width 8 no faster */
+         * map, N = 256, 640 x 480: 45 against 48 ms), at width 8 no faster;
+         * but texel pairs, where x and x + 1 are neighbours, as one 8-byte
+         * load a lane (vf_gather_pair) */
         const int32_t sx = l->sx;
 #ifdef SIMD_GATHER_PAIR
-        if (sx == 1) { /* corners x and x + 1 side by side: a pair a gather element */
+        if (sx == 1) { /* corners x and x + 1 side by side */
             const int32_t off[4] = { 0, sy, sz, sz + sy };
             for (int q = 0; q < 4; q++)
                 vf_gather_pair(l->f, vi_add(idx, vi_set1(off[q])), &c[2 * q], &c[2 * q + 1]);

@@ -4,6 +4,7 @@
 #define NB_SIMD_H
 #include <immintrin.h>
 #include <stdint.h>
+#include <string.h>
 
 #define W               16
 #define SIMD_NAME(name) name##_avx512
@@ -82,16 +83,19 @@ static inline vi vi_or(vi a, vi b) { return _mm512_or_si512(a, b); }
 static inline int vi_all_zero(vi a) { return _mm512_test_epi32_mask(a, a) == 0; }
 #define SIMD_GATHER_FLOAT 1 /* fetch float texels with vf_gather (march_simd.h) */
 static inline vf vf_gather(const float *base, vi idx) { return _mm512_i32gather_ps(idx, base, 4); }
-/* Texels idx and idx + 1 of every lane into lo and hi: one 64-bit gather
- * element a lane (two gathers of 8), half the elements of two vf_gather,
- * then the pairs split (vpermt2ps). */
+/* Texels idx and idx + 1 of every lane into lo and hi: one 8-byte load a
+ * lane (scalar loads, 1.01-1.05x the two 64-bit gathers of 8 they replace:
+ * docs/measurements.md and perf/loads.c), then the pairs split (vpermt2ps). */
 #define SIMD_GATHER_PAIR 1
 static inline void vf_gather_pair(const float *base, vi idx, vf *lo, vf *hi)
 {
-    const __m512 a = _mm512_castsi512_ps(
-        _mm512_i32gather_epi64(_mm512_castsi512_si256(idx), (const void *)base, 4));
-    const __m512 b = _mm512_castsi512_ps(
-        _mm512_i32gather_epi64(_mm512_extracti64x4_epi64(idx, 1), (const void *)base, 4));
+    uint32_t id[16]; /* unsigned: loaded zero-extended */
+    _mm512_storeu_si512(id, idx);
+    uint64_t q[16];
+    for (int k = 0; k < 16; k++)
+        memcpy(&q[k], base + id[k], 8);
+    const __m512 a = _mm512_castsi512_ps(_mm512_loadu_si512(q));
+    const __m512 b = _mm512_castsi512_ps(_mm512_loadu_si512(q + 8));
     const __m512i even =
         _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
     *lo = _mm512_permutex2var_ps(a, even, b);

@@ -16,3 +16,6 @@ set_target_properties(nb_sweep PROPERTIES POSITION_INDEPENDENT_CODE ON) # (pytho
 add_executable(nimbus-exp-error exp_error.c)
 target_link_libraries(nimbus-exp-error PRIVATE nb_kernels m)
 set_target_properties(nimbus-exp-error PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+
+add_executable(nimbus-loads loads.c)
+set_target_properties(nimbus-loads PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
