@@ -16,6 +16,8 @@
 
 enum { NIDX = 1 << 12 }; /* indices a pass: 16 KB of them, in L1 */
 
+static volatile uint64_t sink; /* what the methods read goes here: no load is dropped */
+
 static double now(void)
 {
     struct timespec t;
@@ -159,7 +161,6 @@ int main(int argc, char **argv)
     for (size_t i = 0; i < sizes[NSIZES - 1] / 4 + 2; i++)
         tab[i] = (float)(i & 1023);
     printf("| method | lanes | 64 KiB, ns | 1 MiB, ns | 64 MiB, ns |\n|---|---:|---:|---:|---:|\n");
-    uint64_t sink = 0;
     for (size_t m = 0; m < sizeof methods / sizeof methods[0]; m++) {
         if (!has_isa(methods[m].isa))
             continue;
@@ -184,7 +185,6 @@ int main(int argc, char **argv)
         }
         printf("\n");
     }
-    fprintf(stderr, "(checksum %llu)\n", (unsigned long long)(sink & 0xFFFF));
     free(tab);
     free(idx);
     return 0;
