@@ -84,7 +84,7 @@ static inline int vi_all_zero(vi a) { return _mm512_test_epi32_mask(a, a) == 0; 
 #define SIMD_GATHER_FLOAT 1 /* fetch float texels with vf_gather (march_simd.h) */
 static inline vf vf_gather(const float *base, vi idx) { return _mm512_i32gather_ps(idx, base, 4); }
 /* Texels idx and idx + 1 of every lane into lo and hi: one 8-byte load a
- * lane (scalar loads, 1.01-1.05x the two 64-bit gathers of 8 they replace:
+ * lane (scalar loads, 1.01-1.07x the two 64-bit gathers of 8 they replace:
  * docs/measurements.md and perf/loads.c), then the pairs split (vpermt2ps). */
 #define SIMD_GATHER_PAIR 1
 static inline void vf_gather_pair(const float *base, vi idx, vf *lo, vf *hi)
