@@ -138,8 +138,9 @@ int main(int argc, char **argv)
         puts("usage: nimbus-loads [--reps R]\n"
              "What a vector of lanes' texels costs to read on this CPU, each lane from its own\n"
              "random index: hardware gathers against scalar loads, from tables of 64 KiB\n"
-             "(in L1/L2), 1 MiB and 64 MiB (past the caches). The least of R repetitions\n"
-             "(default 9) of 2^12 lanes, in ns a vector; methods this CPU lacks are left out.");
+             "(past most L1 caches), 1 MiB and 64 MiB (past the caches). The least of R\n"
+             "repetitions (default 9), each 64 passes over 2^12 lanes, in ns a vector; the\n"
+             "methods this CPU lacks are left out.");
         return 0;
     }
     if (argc == 3 && !strcmp(argv[1], "--reps"))
